@@ -1,0 +1,24 @@
+"""The ``pitchcal`` command line: a thin typer app; each command module parses options and calls the library.
+
+Command modules import their heavy dependencies (torch, the renderer) inside the command functions, so that
+``pitchcal --help`` and the fast commands start quickly.
+"""
+
+from __future__ import annotations
+
+# Each module registers its commands on ``app`` when imported.
+from pitchcal.cli import (
+    annotations_cmd,  # noqa: E402,F401  (keypoints, show-annotations)
+    calibrate_cmd,  # noqa: E402,F401  (calibrate-annotations, calibrate-keypoints, tune)
+    evaluate_cmd,  # noqa: E402,F401  (issue: foundation / evaluator)
+    synth_cmd,  # noqa: E402,F401  (synth)
+    train_cmd,  # noqa: E402,F401  (train, evaluate-keypoints)
+)
+from pitchcal.cli.app import app
+
+
+def main() -> None:
+    app()
+
+
+__all__ = ["app", "main"]
