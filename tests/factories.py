@@ -1,0 +1,35 @@
+"""Shared test helpers: real broadcast cameras and paths to the shared data set."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pitchcal.camera import Camera
+
+TESTS_DATA = Path(__file__).parent / "data"
+SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+SN22_DEV = SHARED_DATA / "sn22-dev"
+
+
+def broadcast_cameras(n: int | None = None) -> list[Camera]:
+    """Real SoccerNet broadcast cameras (960x540) from the shipped fixture (50 poses of the SN23 set)."""
+    cams = []
+    for line in (TESTS_DATA / "broadcast_cameras_50.jsonl").read_text().splitlines():
+        if line.strip():
+            cams.append(Camera.from_dict(json.loads(line)))
+    return cams[:n] if n is not None else cams
+
+
+def require_shared(path: Path = SHARED_DATA) -> Path:
+    """Skip the calling test with a message when the shared data set is absent."""
+    if not path.exists():
+        pytest.skip(f"shared data not found at {path}")
+    return path
+
+
+def random_ground_points(rng: np.random.Generator, n: int) -> np.ndarray:
+    return np.column_stack([rng.uniform(-52.5, 52.5, n), rng.uniform(-34, 34, n), np.zeros(n)])
