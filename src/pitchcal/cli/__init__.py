@@ -11,8 +11,10 @@ from pitchcal.cli import (
     annotations_cmd,  # noqa: E402,F401  (keypoints, show-annotations)
     calibrate_cmd,  # noqa: E402,F401  (calibrate-annotations, calibrate-keypoints, tune)
     evaluate_cmd,  # noqa: E402,F401  (issue: foundation / evaluator)
+    inference_cmd,  # noqa: E402,F401  (calibrate, submit)
     synth_cmd,  # noqa: E402,F401  (synth)
-    train_cmd,  # noqa: E402,F401  (train, evaluate-keypoints)
+    train_cmd,  # noqa: E402,F401  (train)
+    video_cmd,  # noqa: E402,F401  (video, project, minimap)
 )
 from pitchcal.cli.app import app
 
