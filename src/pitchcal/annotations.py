@@ -1,0 +1,811 @@
+"""SoccerNet annotations -> the 57 keypoints and 23 line targets (the paper's data pipeline, made safe).
+
+Pipeline of :func:`derive` (each step's failures become warnings, never exceptions):
+
+1. parse the normalised polylines into pixels (x·(W−1), y·(H−1)); unknown classes are kept aside;
+   invalid, non-finite and duplicate points are dropped with a warning.
+2. fit every straight class (homogeneous total least squares) and intersect the 30 line-line pairs with the
+   two-step refinement (:func:`pitchcal.geometry.lines.refined_intersection`).
+3. detect reflected label sets (top/bottom or left/right swapped alone, which no camera can produce): every
+   triangle of ground line-line points must keep its world orientation; a reflected set is repaired by the
+   top/bottom relabelling, an inconsistent one is reported and gets no homography-derived points.
+4. the paper's left/right remap (§3.5 of the reference spec): for a view along the long axis, the goal area
+   nearest the camera becomes "left" (the 180° relabelling, which the metric forgives).
+5. Halir-Flusser ellipses for the three circle classes; line-conic intersections and tangent points from the
+   known external points, each root chosen geometrically: by the order of the points along the line (when a
+   corner on the same line is known), by the side of the line the arc lies on, by a trusted homography of the
+   line-line points, and only as a last resort by the image heuristic; cues that disagree drop the point.
+6. a homography of the ground points fills the extra points (and missing derived ones) only when it passes
+   every trust check of :func:`pitchcal.geometry.homography.fit_trusted_homography`.
+7. the margin filter, a last guard against two keypoints on one pixel, and the 23 line segments.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pitchcal.geometry.conics import EllipseFit, FitFailure, fit_ellipse, intersect_conic_line, tangent_points
+from pitchcal.geometry.homography import (
+    HomographyFit,
+    apply,
+    fit_trusted_homography,
+    triangle_orientation_vote,
+)
+from pitchcal.geometry.lines import (
+    LineFit,
+    fit_line,
+    refined_intersection,
+    segment_extremities,
+    signed_distance,
+    unique_points,
+)
+from pitchcal.pitch import (
+    CONIC_MARKINGS,
+    LINE_CONIC_SOURCES,
+    LINE_LINE_SOURCES,
+    LINE_MODEL_CLASSES,
+    MIRROR,
+    NUM_KEYPOINTS,
+    NUM_LINES,
+    SOCCERNET_PITCH,
+    TANGENT_SOURCES,
+    Keypoint,
+    Marking,
+    Pitch,
+    Plane,
+)
+
+log = logging.getLogger(__name__)
+
+FloatArray = np.ndarray
+
+__all__ = [
+    "AnnotationError",
+    "Derived",
+    "derive",
+    "load_annotation",
+    "SOURCE_LINE_LINE",
+    "SOURCE_LINE_CONIC",
+    "SOURCE_TANGENT",
+    "SOURCE_HOMOGRAPHY",
+    "ground_line_line_indices",
+    "CONIC_DERIVED_INDICES",
+]
+
+SOURCE_LINE_LINE = "line-line"
+SOURCE_LINE_CONIC = "line-conic"
+SOURCE_TANGENT = "tangent"
+SOURCE_HOMOGRAPHY = "homography"
+
+CONIC_DERIVED_INDICES: tuple[int, ...] = tuple(
+    sorted([*map(int, LINE_CONIC_SOURCES), *map(int, TANGENT_SOURCES)])
+)
+"""Indices of the analytically derived conic points (line-conic and tangent)."""
+
+MAX_ABS_NORMALISED = 2.0
+"""Normalised coordinates beyond [-1, 2] are treated as invalid (a little outside [0, 1] is normal)."""
+MAX_ELLIPSE_RMS_PX = 4.0
+MIN_PIXEL_SEPARATION = 1.0
+"""Two keypoints closer than this (px) are "on one pixel"."""
+
+
+class AnnotationError(ValueError):
+    """An annotation file that cannot be used at all (unreadable, not JSON, not a ``{class: [points]}`` object)."""
+
+
+def load_annotation(path: str | Path) -> dict[str, list[dict]]:
+    """Read a SoccerNet annotation JSON (``{class: [{"x", "y"}, ...]}``, normalised).
+
+    Raises:
+        AnnotationError: unreadable file, invalid JSON, or not a mapping of class names to lists.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise AnnotationError(f"cannot read {p}: {exc}") from exc
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise AnnotationError(f"not valid JSON: {exc}") from exc
+    if not isinstance(data, dict):
+        raise AnnotationError(f"expected an object of classes, got {type(data).__name__}")
+    for k, v in data.items():
+        if not isinstance(v, list):
+            raise AnnotationError(f"class {k!r}: expected a list of points, got {type(v).__name__}")
+    return data
+
+
+@dataclass
+class Derived:
+    """Everything derived from one annotation (see the module docstring for how).
+
+    Attributes:
+        image_wh: (W, H) pixels.
+        keypoints: (57, 2) pixels, NaN = missing (after the margin filter).
+        sources: 57 x ``"line-line" | "line-conic" | "tangent" | "homography" | None``.
+        quality: (57,) confidence in [0, 1] that the point is right (NaN where missing).
+        lines: (23, 2, 2) segment extremities per ``LINE_MODEL_CLASSES`` (orderless), NaN = missing.
+        line_points / conic_points: the annotated pixels per straight / conic class, after the relabellings.
+        remapped: the 180° left/right remap was applied. warnings: why points are missing, repairs, rejections.
+        unknown_classes: classes the pitch model does not know (e.g. 'Line unknown').
+        conics: the accepted ellipse fits. homography: the trusted ground homography (world m -> px) or None.
+        reflection: None, ``"repaired"`` or ``"inconsistent"``.
+        raw_keypoints: (57, 2) the points before the margin filter (NaN where not derived).
+    """
+
+    image_wh: tuple[int, int]
+    keypoints: FloatArray
+    sources: list[str | None]
+    quality: FloatArray
+    lines: FloatArray
+    line_points: dict[Marking, FloatArray]
+    conic_points: dict[Marking, FloatArray]
+    remapped: bool
+    warnings: list[str]
+    unknown_classes: list[str]
+    conics: dict[Marking, EllipseFit] = field(default_factory=dict)
+    homography: FloatArray | None = None
+    reflection: str | None = None
+    raw_keypoints: FloatArray | None = None
+
+    def to_record(self, id: str) -> dict[str, Any]:  # noqa: A002 - the record's key
+        """The JSONL record of ``pitchcal keypoints``."""
+
+        def r(v: float) -> float:
+            return round(float(v), 3)
+
+        kps = [None if not np.all(np.isfinite(p)) else [r(p[0]), r(p[1])] for p in self.keypoints]
+        lines = [None if not np.all(np.isfinite(s)) else [[r(s[0, 0]), r(s[0, 1])], [r(s[1, 0]), r(s[1, 1])]]
+                 for s in self.lines]  # fmt: skip
+        return {
+            "id": id,
+            "keypoints": kps,
+            "sources": list(self.sources),
+            "quality": [None if not np.isfinite(q) else round(float(q), 3) for q in self.quality],
+            "lines": lines,
+            "remapped": bool(self.remapped),
+            "warnings": list(self.warnings),
+        }
+
+    @property
+    def n_keypoints(self) -> int:
+        return int(np.sum(np.isfinite(self.keypoints[:, 0])))
+
+
+# ------------------------------------------------------------------------------------------- pitch facts
+def ground_line_line_indices(pitch: Pitch = SOCCERNET_PITCH) -> tuple[int, ...]:
+    """Line-line keypoints on the ground plane (0-29 without the crossbar junctions 0, 1, 24, 25)."""
+    return tuple(int(k) for k in LINE_LINE_SOURCES if Plane.GROUND in pitch.keypoint_planes[k])
+
+
+def _perp_pairs(pitch: Pitch) -> list[tuple[int, int]]:
+    """The reference's PERP_LINES: pairs (x, y, z) / (x, -y, z) among line-line and line-conic points."""
+    pts = pitch.keypoints
+    cand = [int(k) for k in (*LINE_LINE_SOURCES, *LINE_CONIC_SOURCES)]
+    out = []
+    for a in cand:
+        for b in cand:
+            if a < b and pts[a, 1] < 0 < pts[b, 1] or a < b and pts[b, 1] < 0 < pts[a, 1]:
+                if np.allclose(pts[a] * [1, -1, 1], pts[b], atol=1e-6):
+                    out.append((a, b))
+    return out
+
+
+def _side_classes(pitch: Pitch) -> tuple[frozenset[Marking], frozenset[Marking]]:
+    """(classes entirely at world x < 0, classes entirely at x > 0)."""
+    left, right = set(), set()
+    for m, (a, b) in pitch.segments.items():
+        if a[0] < -1e-6 and b[0] < -1e-6:
+            left.add(m)
+        elif a[0] > 1e-6 and b[0] > 1e-6:
+            right.add(m)
+    for m, c in pitch.circles.items():
+        if c.centre[0] < -1e-6:
+            left.add(m)
+        elif c.centre[0] > 1e-6:
+            right.add(m)
+    return frozenset(left), frozenset(right)
+
+
+def _relabel(
+    classes: Mapping[Marking, FloatArray], mapping: Mapping[Marking, Marking]
+) -> dict[Marking, FloatArray]:
+    return {mapping[m]: p for m, p in classes.items()}
+
+
+# ------------------------------------------------------------------------------------------- parsing
+def _parse(
+    annotation: Any, w: int, h: int, warnings: list[str]
+) -> tuple[dict[Marking, FloatArray], list[str]]:
+    classes: dict[Marking, FloatArray] = {}
+    unknown: list[str] = []
+    if not isinstance(annotation, Mapping):
+        warnings.append(f"annotation is not a mapping of classes ({type(annotation).__name__})")
+        return classes, unknown
+    for name, pts in annotation.items():
+        try:
+            marking = Marking.from_name(str(name))
+        except KeyError:
+            unknown.append(str(name))
+            continue
+        if not isinstance(pts, list | tuple):
+            warnings.append(f"{marking.value}: points are not a list")
+            continue
+        xy = []
+        bad = 0
+        for p in pts:
+            try:
+                x, y = float(p["x"]), float(p["y"])
+            except (TypeError, KeyError, ValueError):
+                bad += 1
+                continue
+            if (
+                not (math.isfinite(x) and math.isfinite(y))
+                or max(abs(x - 0.5), abs(y - 0.5)) > MAX_ABS_NORMALISED - 0.5
+            ):
+                bad += 1
+                continue
+            xy.append((x * (w - 1), y * (h - 1)))
+        if bad:
+            warnings.append(f"{marking.value}: {bad} invalid point(s) dropped")
+        if not xy:
+            warnings.append(f"{marking.value}: no valid points")
+            continue
+        arr = np.array(xy, dtype=np.float64)
+        uniq = unique_points(arr, tol=1e-3)
+        if len(uniq) < len(arr):
+            warnings.append(f"{marking.value}: {len(arr) - len(uniq)} duplicate point(s) dropped")
+        classes[marking] = uniq
+    return classes, unknown
+
+
+# ------------------------------------------------------------------------------------------- line-line
+@dataclass
+class _LL:
+    point: FloatArray
+    quality: float
+    fits: tuple[LineFit, LineFit]
+
+
+def _line_line(classes: Mapping[Marking, FloatArray], warnings: list[str] | None) -> dict[int, _LL]:
+    out: dict[int, _LL] = {}
+    for kp, (a, b) in LINE_LINE_SOURCES.items():
+        pa, pb = classes.get(a), classes.get(b)
+        if pa is None or pb is None or len(pa) < 2 or len(pb) < 2:
+            continue
+        res = refined_intersection(pa, pb)
+        if res is None:
+            if warnings is not None:
+                warnings.append(f"kp {int(kp)}: {a.value} and {b.value} are parallel or degenerate")
+            continue
+        x, f1, f2 = res
+        ang = abs(float(f1.line[0] * f2.line[1] - f1.line[1] * f2.line[0]))  # sin of the angle
+        ext = max(
+            float(np.min(np.linalg.norm(pa - x, axis=1))), float(np.min(np.linalg.norm(pb - x, axis=1)))
+        )
+        span = max(min(f1.extent, f2.extent), 10.0)
+        sigma = math.sqrt(f1.rms**2 + f2.rms**2 + 0.5**2) / max(ang, 1e-3) * (1.0 + ext / span)
+        out[int(kp)] = _LL(point=x, quality=1.0 / (1.0 + (sigma / 3.0) ** 2), fits=(f1, f2))
+    return out
+
+
+def _orientation_check(
+    ll: Mapping[int, _LL], pitch: Pitch, ground: tuple[int, ...], box: tuple[float, float, float, float]
+) -> tuple[int, int]:
+    idx = [k for k in ground if k in ll and _in_box(ll[k].point, box)]
+    if len(idx) < 3:
+        return 0, 0
+    world = pitch.keypoints[idx, :2]
+    image = np.array([ll[k].point for k in idx])
+    return triangle_orientation_vote(world, image)
+
+
+def _in_box(p: FloatArray, box: tuple[float, float, float, float]) -> bool:
+    return bool(box[0] <= p[0] <= box[2] and box[1] <= p[1] <= box[3])
+
+
+# ------------------------------------------------------------------------------------------- remap
+def _needs_remap(
+    classes: Mapping[Marking, FloatArray],
+    ll: Mapping[int, _LL],
+    ellipses: Mapping[Marking, EllipseFit],
+    pitch: Pitch,
+    w: int,
+    h: int,
+) -> bool:
+    """The paper's FixLRAmbiguous rule, on points inside the image (margin 0)."""
+    pts: dict[int, FloatArray] = {k: v.point for k, v in ll.items()}
+    # unordered line-conic roots: enough for the horizontality test and the side medians
+    for kp, (conic, line, _side) in LINE_CONIC_SOURCES.items():
+        e = ellipses.get(conic)
+        lp = classes.get(line)
+        if e is None or lp is None or len(lp) < 2:
+            continue
+        f = fit_line(lp)
+        if f is None:
+            continue
+        roots = intersect_conic_line(e.conic, f.line)
+        if isinstance(roots, str):
+            continue
+        pts[int(kp)] = roots.points[0 if _side < 0 else 1]
+
+    def inside(p: FloatArray) -> bool:
+        return bool(0 <= p[0] <= w - 1 and 0 <= p[1] <= h - 1)
+
+    pairs = [
+        (a, b) for a, b in _perp_pairs(pitch) if a in pts and b in pts and inside(pts[a]) and inside(pts[b])
+    ]
+    if not pairs:
+        return False
+    horizontal = 0
+    for a, b in pairs:
+        dx, dy = abs(pts[a][0] - pts[b][0]), abs(pts[a][1] - pts[b][1])
+        if dy < 1 or dx / dy > 10:
+            horizontal += 1
+    if horizontal < 0.5 * len(pairs):
+        return False
+    xs = pitch.keypoints[:, 0]
+    left_y = [pts[k][1] for a, b in pairs for k in (a, b) if xs[k] < 0]
+    right_y = [pts[k][1] for a, b in pairs for k in (a, b) if xs[k] > 0]
+    if left_y and right_y:
+        return bool(np.median(left_y) < np.median(right_y))
+    left_c, right_c = _side_classes(pitch)
+    return sum(m in classes for m in right_c) > sum(m in classes for m in left_c)
+
+
+# ------------------------------------------------------------------------------------------- conics
+def _fit_conics(
+    classes: Mapping[Marking, FloatArray], w: int, h: int, warnings: list[str]
+) -> dict[Marking, EllipseFit]:
+    out: dict[Marking, EllipseFit] = {}
+    for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
+        p = classes.get(m)
+        if p is None:
+            continue
+        fit = fit_ellipse(p)
+        if isinstance(fit, FitFailure):
+            warnings.append(f"{m.value}: no ellipse ({fit.reason})")
+            continue
+        size = max(w, h)
+        if fit.axes[0] > 20 * size or np.linalg.norm(fit.centre - [w / 2, h / 2]) > 20 * size:
+            warnings.append(
+                f"{m.value}: ellipse absurd for the view (semi-axes {fit.axes.round(0).tolist()} px)"
+            )
+            continue
+        if fit.rms > MAX_ELLIPSE_RMS_PX:
+            warnings.append(f"{m.value}: ellipse fits its points poorly (rms {fit.rms:.1f} px)")
+            continue
+        out[m] = fit
+    return out
+
+
+def _line_fit_near(points: FloatArray, near: FloatArray, full: LineFit) -> LineFit:
+    """Refit a line on its annotated points nearest ``near`` (two-step scheme), keeping the full fit if degenerate."""
+    if len(points) <= 2:
+        return full
+    d = np.linalg.norm(points - near, axis=1)
+    f = fit_line(points[np.argsort(d)[:2]])
+    return f if f is not None and f.extent > 5.0 else full
+
+
+@dataclass
+class _Cues:
+    """Per image: which image side of a line holds world x > 0 etc."""
+
+    left_pts: FloatArray
+    right_pts: FloatArray
+
+
+def _root_order_votes(
+    roots: FloatArray,
+    line: Marking,
+    arc: FloatArray,
+    conic: Marking,
+    ll: Mapping[int, _LL],
+    hom: HomographyFit | None,
+    cues: _Cues,
+    pitch: Pitch,
+) -> list[tuple[str, int]]:
+    """Votes for which of the two roots is the top one (world y < 0): a list of (cue name, root index)."""
+    votes: list[tuple[str, int]] = []
+    world = pitch.keypoints
+    # (a) order along the line, from a known corner on the same line (|y| beyond the roots' |y|)
+    for kp, (a, b) in LINE_LINE_SOURCES.items():
+        if line not in (a, b) or int(kp) not in ll or Plane.GROUND not in pitch.keypoint_planes[kp]:
+            continue
+        ref = ll[int(kp)].point
+        d = np.linalg.norm(roots - ref, axis=1)
+        nearer = int(np.argmin(d))
+        if abs(d[0] - d[1]) < 1.0:
+            continue
+        votes.append(("order", nearer if world[kp, 1] < 0 else 1 - nearer))
+    # (b) the side of the line: direction top->bottom (world +y) has world +x on its right-hand... the
+    #     orientation-preserving map keeps cross(d, offset) < 0 for offsets towards world +x.
+    d01 = roots[1] - roots[0]  # candidate direction if root 0 is top
+
+    def cross(dv: FloatArray, off: FloatArray) -> float:
+        return float(dv[0] * off[1] - dv[1] * off[0])
+
+    mid = roots.mean(axis=0)
+    if conic is not Marking.CIRCLE_CENTRAL:
+        centre_x = pitch.circles[conic].centre[0]
+        line_x = pitch.segments[line][0][0]
+        arc_towards_plus_x = line_x < centre_x + pitch.circle_radius and centre_x < 0  # left arc: +x side
+        arc_sign = +1.0 if centre_x < 0 else -1.0  # the drawn arc lies at world +x (left) / -x (right)
+        del arc_towards_plus_x
+        s = np.median([cross(d01, p - mid) for p in arc])
+        if abs(s) > 1e-6:
+            # root 0 is top iff the arc's side has cross < 0 for +x offsets
+            top0 = (s < 0) if arc_sign > 0 else (s > 0)
+            votes.append(("arc side", 0 if top0 else 1))
+    else:
+        for pts, sign in ((cues.right_pts, +1.0), (cues.left_pts, -1.0)):
+            if len(pts) == 0:
+                continue
+            s = np.median([cross(d01, p - mid) for p in pts])
+            if abs(s) > 1e-6:
+                top0 = (s < 0) if sign > 0 else (s > 0)
+                votes.append(("side classes", 0 if top0 else 1))
+    # (c) a trusted homography of the line-line points
+    if hom is not None:
+        try:
+            inv = np.linalg.inv(hom.h)
+        except np.linalg.LinAlgError:
+            inv = None
+        if inv is not None:
+            wr, wv = apply(inv, roots)
+            if np.all(np.isfinite(wr)) and wr[0, 1] * wr[1, 1] < 0:
+                votes.append(("homography", int(np.argmin(wr[:, 1]))))
+    return votes
+
+
+def _heuristic_top(roots: FloatArray) -> int:
+    """The image heuristic (last resort): top = higher in the image; for a horizontal pair, the left one."""
+    dx, dy = abs(roots[0, 0] - roots[1, 0]), abs(roots[0, 1] - roots[1, 1])
+    if dy < 1 or dx / max(dy, 1e-9) > 10:
+        return int(np.argmin(roots[:, 0]))
+    return int(np.argmin(roots[:, 1]))
+
+
+# ------------------------------------------------------------------------------------------- derive
+def _empty(w: int, h: int, warnings: list[str], unknown: list[str]) -> Derived:
+    return Derived(
+        image_wh=(w, h),
+        keypoints=np.full((NUM_KEYPOINTS, 2), np.nan),
+        sources=[None] * NUM_KEYPOINTS,
+        quality=np.full(NUM_KEYPOINTS, np.nan),
+        lines=np.full((NUM_LINES, 2, 2), np.nan),
+        line_points={},
+        conic_points={},
+        remapped=False,
+        warnings=warnings,
+        unknown_classes=unknown,
+        raw_keypoints=np.full((NUM_KEYPOINTS, 2), np.nan),
+    )
+
+
+def derive(
+    annotation: Mapping,
+    width: int = 960,
+    height: int = 540,
+    margin: float = 3.0,
+    *,
+    pitch: Pitch = SOCCERNET_PITCH,
+    remap: bool = True,
+    fill: bool = True,
+) -> Derived:
+    """Derive keypoints, their sources and qualities, and the line targets from one SoccerNet annotation.
+
+    Args:
+        annotation: ``{class name: [{"x": .., "y": ..}, ...]}`` normalised (as in ``<id>.json``).
+        width, height: the pixel frame (pixels are x·(W−1), y·(H−1)).
+        margin: a keypoint farther than this outside the image is missing (px).
+        remap: apply the paper's left/right remap. fill: use a trusted homography for the extras.
+
+    Returns:
+        :class:`Derived`; data problems are in ``warnings``, never raised.
+    """
+    w, h = int(width), int(height)
+    warnings: list[str] = []
+    classes, unknown = _parse(annotation, w, h, warnings)
+    if unknown:
+        warnings.append(f"unknown classes kept aside: {sorted(unknown)}")
+    for m, p in classes.items():
+        if not m.is_conic and len(p) < 2:
+            warnings.append(f"{m.value}: a single point, no line")
+    if not classes:
+        return _empty(w, h, warnings, unknown)
+
+    ground = ground_line_line_indices(pitch)
+    box = (-w, -h, 2.0 * w, 2.0 * h)
+
+    # --- reflected label sets
+    reflection: str | None = None
+    ll = _line_line(classes, None)
+    agree, disagree = _orientation_check(ll, pitch, ground, box)
+    if disagree > 0 and disagree >= 3 * max(agree, 1) or (agree == 0 and disagree > 0):
+        tb = pitch.marking_permutation(1.0, -1.0)
+        cand = _relabel(classes, tb)
+        a2, d2 = _orientation_check(_line_line(cand, None), pitch, ground, box)
+        if a2 > 0 and d2 * 3 <= a2:
+            classes = cand
+            reflection = "repaired"
+            warnings.append(
+                f"reflected label set (top/bottom or left/right swapped alone; {disagree}/{agree + disagree} "
+                "triangles reflected): repaired by the top/bottom relabelling"
+            )
+        else:
+            reflection = "inconsistent"
+    elif disagree > 0 and agree > 0 and disagree > 0.2 * (agree + disagree):
+        reflection = "inconsistent"
+    if reflection == "inconsistent":
+        warnings.append(
+            f"inconsistent labels ({disagree}/{agree + disagree} point triangles reflected): "
+            "no homography-derived points"
+        )
+
+    # --- left/right remap
+    ellipses = _fit_conics(classes, w, h, warnings)
+    remapped = False
+    if remap and _needs_remap(classes, _line_line(classes, None), ellipses, pitch, w, h):
+        mirror = {m: Marking.from_name(MIRROR[m.value]) for m in Marking}
+        classes = _relabel(classes, mirror)
+        ellipses = {mirror[m]: e for m, e in ellipses.items()}
+        remapped = True
+
+    # --- line-line points (final labels)
+    ll = _line_line(classes, warnings)
+    kp = np.full((NUM_KEYPOINTS, 2), np.nan)
+    quality = np.full(NUM_KEYPOINTS, np.nan)
+    sources: list[str | None] = [None] * NUM_KEYPOINTS
+    for k, v in ll.items():
+        kp[k], quality[k], sources[k] = v.point, v.quality, SOURCE_LINE_LINE
+
+    world = pitch.keypoints
+    trust_labels = reflection != "inconsistent"
+    ll_ground = [k for k in ground if k in ll and _in_box(ll[k].point, box)]
+    hom_ll = None
+    if trust_labels and len(ll_ground) >= 4:
+        hom_ll = fit_trusted_homography(
+            world[ll_ground, :2], np.array([ll[k].point for k in ll_ground]), min_inliers=4
+        )
+        if hom_ll is not None and not hom_ll.trusted:
+            hom_ll = None
+
+    left_c, right_c = _side_classes(pitch)
+    cues = _Cues(
+        left_pts=np.concatenate([classes[m] for m in left_c if m in classes] or [np.zeros((0, 2))]),
+        right_pts=np.concatenate([classes[m] for m in right_c if m in classes] or [np.zeros((0, 2))]),
+    )
+
+    # --- line-conic points
+    for kpi, (conic, line, side) in LINE_CONIC_SOURCES.items():
+        k = int(kpi)
+        e = ellipses.get(conic)
+        lp = classes.get(line)
+        if e is None or lp is None or len(lp) < 2:
+            continue
+        full = fit_line(lp)
+        if full is None:
+            continue
+        roots = intersect_conic_line(e.conic, full.line)
+        if isinstance(roots, str):
+            warnings.append(f"kp {k}: {line.value} x {conic.value}: {roots}")
+            continue
+        votes = _root_order_votes(roots.points, line, classes[conic], conic, ll, hom_ll, cues, pitch)
+        choices = {v for _, v in votes}
+        if len(choices) > 1:
+            warnings.append(f"kp {k}: root cues disagree ({votes}), point dropped")
+            continue
+        top = choices.pop() if choices else _heuristic_top(roots.points)
+        want = top if side < 0 else 1 - top
+        x0 = roots.points[want]
+        # two-step: refit the line on its points nearest the chosen root, re-intersect, keep the nearest root
+        near = _line_fit_near(lp, x0, full)
+        r2 = intersect_conic_line(e.conic, near.line)
+        crossing = float(roots.crossing[want])
+        if not isinstance(r2, str):
+            j = int(np.argmin(np.linalg.norm(r2.points - x0, axis=1)))
+            if np.linalg.norm(r2.points[j] - x0) < 0.25 * roots.separation:
+                x0, crossing = r2.points[j], float(r2.crossing[j])
+        sigma = math.sqrt(e.rms**2 + near.rms**2 + 0.5**2) / max(crossing, 0.05)
+        q = 1.0 / (1.0 + (sigma / 3.0) ** 2)
+        if not votes:
+            q *= 0.7
+        kp[k], quality[k], sources[k] = x0, q, SOURCE_LINE_CONIC
+
+    # --- tangent points
+    for kpi, (conic, ref) in TANGENT_SOURCES.items():
+        k = int(kpi)
+        e = ellipses.get(conic)
+        if e is None or int(ref) not in ll:
+            continue
+        p_ext = ll[int(ref)].point
+        tp = tangent_points(e.conic, p_ext)
+        if isinstance(tp, str):
+            warnings.append(f"kp {k}: tangent from kp {int(ref)}: {tp}")
+            continue
+        pick = _pick_tangent(k, conic, ref, tp, p_ext, e, classes, ll, pitch)
+        if pick is None:
+            warnings.append(f"kp {k}: tangent side undetermined")
+            continue
+        x0 = tp[pick]
+        q = ll[int(ref)].quality / (1.0 + (e.rms / 3.0) ** 2)
+        kp[k], quality[k], sources[k] = x0, q, SOURCE_TANGENT
+
+    # --- homography fill
+    hom: HomographyFit | None = None
+    if fill and trust_labels:
+        hom = _fill(kp, quality, sources, world, pitch, box, warnings)
+
+    raw = kp.copy()
+    # --- margin filter
+    out = (
+        (kp[:, 0] < -margin)
+        | (kp[:, 0] > w - 1 + margin)
+        | (kp[:, 1] < -margin)
+        | (kp[:, 1] > h - 1 + margin)
+    )
+    out |= ~np.isfinite(kp).all(axis=1)
+    kp[out] = np.nan
+    quality[out] = np.nan
+    for oi in np.flatnonzero(out):
+        sources[int(oi)] = None
+
+    _dedupe(kp, quality, sources, world, warnings)
+
+    # --- line targets
+    lines = np.full((NUM_LINES, 2, 2), np.nan)
+    for li, m in enumerate(LINE_MODEL_CLASSES):
+        lp = classes.get(m)
+        if lp is None or len(lp) < 2:
+            continue
+        lf = fit_line(lp)
+        if lf is None or lf.extent < 2.0:
+            warnings.append(f"{m.value}: degenerate line target dropped")
+            continue
+        lines[li] = segment_extremities(lf, lp)
+
+    return Derived(
+        image_wh=(w, h),
+        keypoints=kp,
+        sources=sources,
+        quality=np.clip(quality, 0.0, 1.0),
+        lines=lines,
+        line_points={m: p for m, p in classes.items() if not m.is_conic},
+        conic_points={m: p for m, p in classes.items() if m.is_conic},
+        remapped=remapped,
+        warnings=warnings,
+        unknown_classes=unknown,
+        conics=ellipses,
+        homography=None if hom is None else hom.h,
+        reflection=reflection,
+        raw_keypoints=raw,
+    )
+
+
+def _pick_tangent(
+    k: int,
+    conic: Marking,
+    ref: Keypoint,
+    tp: FloatArray,
+    p_ext: FloatArray,
+    e: EllipseFit,
+    classes: Mapping[Marking, FloatArray],
+    ll: Mapping[int, _LL],
+    pitch: Pitch,
+) -> int | None:
+    """Choose the tangent point geometrically; None when the geometry does not decide."""
+    if conic is not Marking.CIRCLE_CENTRAL:
+        # the drawn arc lies on one side of the 16 m line; the other tangent point is inside the penalty area
+        main_line = next(
+            m
+            for m in LINE_LINE_SOURCES[ref]
+            if m in (Marking.BIG_RECT_LEFT_MAIN, Marking.BIG_RECT_RIGHT_MAIN)
+        )
+        f = ll[int(ref)].fits[list(LINE_LINE_SOURCES[ref]).index(main_line)]
+        arc_side = float(np.median(signed_distance(f.line, classes[conic])))
+        sd = signed_distance(f.line, tp)
+        if abs(arc_side) < 1e-6:
+            return None
+        same = np.sign(sd) == np.sign(arc_side)
+        if same.sum() != 1:
+            return None
+        return int(np.flatnonzero(same)[0])
+    # centre circle: the external point is on the middle line; world +x lies where cross(d_top->bottom, .) < 0
+    top_ref = pitch.keypoints[ref, 1] < 0
+    d = (e.centre - p_ext) if top_ref else (p_ext - e.centre)
+    cr = d[0] * (tp[:, 1] - p_ext[1]) - d[1] * (tp[:, 0] - p_ext[0])
+    want_right = Keypoint(k).name.endswith("R")
+    if np.sign(cr[0]) == np.sign(cr[1]):
+        return None
+    return int(np.argmin(cr)) if want_right else int(np.argmax(cr))
+
+
+def _fill(
+    kp: FloatArray,
+    quality: FloatArray,
+    sources: list[str | None],
+    world: FloatArray,
+    pitch: Pitch,
+    box: tuple[float, float, float, float],
+    warnings: list[str],
+) -> HomographyFit | None:
+    """Project the missing ground points through a trusted homography of the derived ground points."""
+    ground_all = [i for i in range(NUM_KEYPOINTS) if Plane.GROUND in pitch.keypoint_planes[i]]
+    have = [i for i in ground_all if np.all(np.isfinite(kp[i])) and _in_box(kp[i], box)]
+    if len(have) < 4:
+        return None
+    hom = fit_trusted_homography(world[have, :2], kp[have])
+    if hom is None:
+        warnings.append("homography fill: no homography could be fitted")
+        return None
+    if not hom.trusted:
+        warnings.append(f"homography fill skipped (untrusted: {'; '.join(hom.reasons)})")
+        return None
+    # analytic conic points that the homography of everything else rejects are dropped
+    for j, i in enumerate(have):
+        if sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT) and not hom.inliers[j]:
+            warnings.append(
+                f"kp {i}: {sources[i]} point {hom.residuals[j]:.1f} px off the homography, dropped"
+            )
+            kp[i] = np.nan
+            quality[i] = np.nan
+            sources[i] = None
+    inl_world = world[have, :2][hom.inliers]
+    centre = inl_world.mean(axis=0)
+    radius = float(np.max(np.linalg.norm(inl_world - centre, axis=1)))
+    _, w_in = apply(hom.h, inl_world)
+    w_min = float(np.min(np.abs(w_in)))
+    todo = [i for i in ground_all if i > 29 and not np.all(np.isfinite(kp[i]))]
+    if not todo:
+        return hom
+    proj, wv = apply(hom.h, world[todo, :2])
+    for i, p, wi in zip(todo, proj, wv, strict=True):
+        if not (wi * np.sign(w_in[0]) > 0.2 * w_min) or not np.all(np.isfinite(p)):
+            continue  # behind / near the horizon
+        dist = float(np.linalg.norm(world[i, :2] - centre))
+        extrap = max(0.0, dist - radius)
+        if extrap > max(radius, 15.0):
+            continue
+        sigma = hom.mean_residual * (1.0 + extrap / max(radius, 1.0)) + 0.5
+        kp[i] = p
+        quality[i] = 0.9 / (1.0 + (sigma / 3.0) ** 2)
+        sources[i] = SOURCE_HOMOGRAPHY
+    return hom
+
+
+def _dedupe(
+    kp: FloatArray, quality: FloatArray, sources: list[str | None], world: FloatArray, warnings: list[str]
+) -> None:
+    """Never two keypoints on one pixel unless the pitch model says they coincide: drop the weaker one."""
+    idx = np.flatnonzero(np.isfinite(kp[:, 0]))
+    if len(idx) < 2:
+        return
+    d = np.linalg.norm(kp[idx, None, :] - kp[None, idx, :], axis=-1)
+    dw = np.linalg.norm(world[idx, None, :] - world[None, idx, :], axis=-1)
+    close = (d < MIN_PIXEL_SEPARATION) & (dw > 1e-6)
+    np.fill_diagonal(close, False)
+    for a, b in zip(*np.nonzero(np.triu(close)), strict=True):
+        i, j = int(idx[a]), int(idx[b])
+        if not (np.isfinite(kp[i, 0]) and np.isfinite(kp[j, 0])):
+            continue
+        drop = (
+            i
+            if (quality[i] if np.isfinite(quality[i]) else 0) < (quality[j] if np.isfinite(quality[j]) else 0)
+            else j
+        )
+        keep = j if drop == i else i
+        warnings.append(f"kp {drop} on the same pixel as kp {keep}, dropped")
+        kp[drop] = np.nan
+        quality[drop] = np.nan
+        sources[drop] = None

@@ -1,0 +1,307 @@
+"""Plane homographies that can be trusted: normalised DLT, seeded RANSAC, and the checks before any use.
+
+The reference implementation projects pitch points through an unchecked ``cv2.findHomography`` and, when the
+fit collapses, piles many keypoints onto one pixel. Here a homography is only used when it passes every check
+of :func:`fit_trusted_homography`: enough inliers, spread in both planes, a low residual on its own inputs, a
+well-determined solution (DLT null-space gap and condition number) and the orientation of a real camera.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+FloatArray = np.ndarray
+BoolArray = np.ndarray
+
+__all__ = [
+    "HomographyFit",
+    "dlt",
+    "apply",
+    "orientation_signs",
+    "ransac",
+    "fit_trusted_homography",
+    "triangle_orientation_vote",
+]
+
+
+def _normaliser(p: FloatArray) -> FloatArray:
+    """Hartley normalisation: (3, 3) similarity moving the centroid to 0 and the mean distance to sqrt(2)."""
+    c = p.mean(axis=0)
+    d = float(np.mean(np.linalg.norm(p - c, axis=1)))
+    s = math.sqrt(2.0) / d if d > 1e-12 else 1.0
+    return np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
+
+
+def _design(src: FloatArray, dst: FloatArray) -> FloatArray:
+    n = len(src)
+    a = np.zeros((2 * n, 9))
+    x, y = src[:, 0], src[:, 1]
+    u, v = dst[:, 0], dst[:, 1]
+    a[0::2, 0:3] = np.column_stack([x, y, np.ones(n)])
+    a[0::2, 6:9] = -u[:, None] * np.column_stack([x, y, np.ones(n)])
+    a[1::2, 3:6] = np.column_stack([x, y, np.ones(n)])
+    a[1::2, 6:9] = -v[:, None] * np.column_stack([x, y, np.ones(n)])
+    return a
+
+
+def dlt(src: FloatArray, dst: FloatArray) -> tuple[FloatArray, float] | None:
+    """Normalised DLT homography ``dst ~ H src`` from (N >= 4, 2) correspondences.
+
+    Returns:
+        ``(H (3, 3), gap)`` where ``gap`` = second-smallest / largest singular value of the normalised design
+        matrix (near 0 when the points do not determine a homography, e.g. all but one collinear), or None.
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    if len(src) < 4 or not (np.all(np.isfinite(src)) and np.all(np.isfinite(dst))):
+        return None
+    ts, td = _normaliser(src), _normaliser(dst)
+    sn = (np.column_stack([src, np.ones(len(src))]) @ ts.T)[:, :2]
+    dn = (np.column_stack([dst, np.ones(len(dst))]) @ td.T)[:, :2]
+    a = _design(sn, dn)
+    _, s, vt = np.linalg.svd(a)
+    if len(s) < 9:  # 4 points: 8 rows, the null space is the 9th right vector
+        s = np.concatenate([s, np.zeros(9 - len(s))])
+    hn = vt[-1].reshape(3, 3)
+    h = np.linalg.solve(td, hn @ ts)
+    if not np.all(np.isfinite(h)) or np.linalg.norm(h) < 1e-300:
+        return None
+    h = h / np.linalg.norm(h)
+    gap = float(s[7] / s[0]) if s[0] > 0 else 0.0
+    return h, gap
+
+
+def apply(h: FloatArray, points: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Map (N, 2) points: returns ((N, 2) mapped points, (N,) homogeneous w)."""
+    p = np.column_stack([np.asarray(points, dtype=np.float64).reshape(-1, 2), np.ones(len(points))]) @ h.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return p[:, :2] / p[:, 2:3], p[:, 2]
+
+
+def orientation_signs(h: FloatArray, points: FloatArray) -> FloatArray:
+    """(N,) sign of the Jacobian determinant of ``h`` at (N, 2) source points: ``sign(det H / w³)``.
+
+    For the world-to-image ground homography of a real camera above the pitch (SoccerNet frame, z down) it is
+    +1 at every visible point; -1 means a reflected (non-realisable) labelling.
+    """
+    _, w = apply(h, points)
+    return np.sign(np.linalg.det(h)) * np.sign(w) ** 3
+
+
+def triangle_orientation_vote(
+    world: FloatArray, image: FloatArray, min_area_m2: float = 2.0, min_area_px2: float = 20.0
+) -> tuple[int, int]:
+    """Count point triples whose image orientation agrees / disagrees with the world one.
+
+    A real camera's ground mapping preserves orientation (see :func:`orientation_signs`), so each triangle of
+    ground points keeps its sign; this needs no homography, only 3 points. Degenerate triangles are skipped.
+
+    Returns:
+        ``(agree, disagree)`` counts.
+    """
+    n = len(world)
+    if n < 3:
+        return 0, 0
+    idx = np.array(list(itertools.combinations(range(n), 3)))
+    if len(idx) > 4000:
+        idx = idx[np.random.default_rng(0).choice(len(idx), 4000, replace=False)]
+
+    def area(p: FloatArray) -> FloatArray:
+        a, b, c = p[idx[:, 0]], p[idx[:, 1]], p[idx[:, 2]]
+        return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+    aw, ai = area(np.asarray(world)), area(np.asarray(image))
+    ok = (np.abs(aw) >= min_area_m2) & (np.abs(ai) >= min_area_px2)
+    same = np.sign(aw[ok]) == np.sign(ai[ok])
+    return int(same.sum()), int((~same).sum())
+
+
+def _refine(h: FloatArray, src: FloatArray, dst: FloatArray) -> FloatArray:
+    """Gauss-Newton / LM refinement of the geometric (image-side) error, h[2, 2]-free parametrisation."""
+    scale = h.flat[np.argmax(np.abs(h))]
+    h0 = h / scale
+    k = int(np.argmax(np.abs(h0)))
+
+    def unpack(x: FloatArray) -> FloatArray:
+        return np.insert(x, k, 1.0).reshape(3, 3)
+
+    def resid(x: FloatArray) -> FloatArray:
+        m, _ = apply(unpack(x), src)
+        return (m - dst).ravel()
+
+    try:
+        r = least_squares(resid, np.delete(h0.ravel(), k), method="lm", max_nfev=200)
+    except (ValueError, np.linalg.LinAlgError):
+        return h
+    out = unpack(r.x)
+    if not np.all(np.isfinite(out)):
+        return h
+    out = out / np.linalg.norm(out)
+    return out
+
+
+def ransac(
+    src: FloatArray,
+    dst: FloatArray,
+    threshold: float = 5.0,
+    iterations: int = 300,
+    seed: int = 0,
+) -> tuple[FloatArray, BoolArray] | None:
+    """Seeded RANSAC homography (deterministic); all 4-subsets are tried when there are few points.
+
+    Returns:
+        ``(H, inliers (N,) bool)`` refined on the inliers, or None when no non-degenerate sample exists.
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    n = len(src)
+    if n < 4:
+        return None
+    if math.comb(n, 4) <= iterations:
+        samples = np.array(list(itertools.combinations(range(n), 4)))
+    else:
+        rng = np.random.default_rng(seed)
+        samples = np.array([rng.choice(n, 4, replace=False) for _ in range(iterations)])
+    best: tuple[int, float, BoolArray] | None = None
+    for s in samples:
+        res = dlt(src[s], dst[s])
+        if res is None or res[1] < 1e-6:
+            continue
+        m, w = apply(res[0], src)
+        err = np.linalg.norm(m - dst, axis=1)
+        err[~np.isfinite(err)] = np.inf
+        inl = err < threshold
+        score = (int(inl.sum()), -float(np.sum(np.minimum(err, threshold))))
+        if best is None or score > best[:2]:
+            best = (score[0], score[1], inl)
+    if best is None or best[0] < 4:
+        return None
+    inl = best[2]
+    h = None
+    for _ in range(3):
+        res = dlt(src[inl], dst[inl])
+        if res is None:
+            return None
+        h = _refine(res[0], src[inl], dst[inl]) if inl.sum() > 4 else res[0]
+        m, _ = apply(h, src)
+        err = np.linalg.norm(m - dst, axis=1)
+        new = np.isfinite(err) & (err < threshold)
+        if new.sum() < 4 or np.array_equal(new, inl):
+            break
+        inl = new
+    assert h is not None
+    return h, inl
+
+
+@dataclass
+class HomographyFit:
+    """A homography with the outcome of every trust check.
+
+    Attributes:
+        h: (3, 3) source -> destination (world metres -> image pixels), unit Frobenius norm.
+        inliers: (N,) bool. residuals: (N,) px. mean_residual: over the inliers (px).
+        spread_src / spread_dst: smallest principal std of the inliers (m / px). gap: DLT null-space gap.
+        condition: condition number of the normalised homography. orientation: fraction of inliers with the
+        orientation of a real camera (1.0 = all). trusted: every check passed. reasons: the failed checks.
+    """
+
+    h: FloatArray
+    inliers: BoolArray
+    residuals: FloatArray
+    mean_residual: float
+    spread_src: float
+    spread_dst: float
+    gap: float
+    condition: float
+    orientation: float
+    trusted: bool
+    reasons: list[str] = field(default_factory=list)
+
+
+def _minor_std(p: FloatArray) -> float:
+    if len(p) < 3:
+        return 0.0
+    s = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    return float(s[-1] / math.sqrt(len(p)))
+
+
+def fit_trusted_homography(
+    src: FloatArray,
+    dst: FloatArray,
+    *,
+    threshold: float = 5.0,
+    min_inliers: int = 5,
+    min_inlier_ratio: float = 0.6,
+    max_mean_residual: float = 3.0,
+    min_spread_src: float = 1.0,
+    min_spread_dst: float = 4.0,
+    min_gap: float = 1e-4,
+    max_condition: float = 1e7,
+    seed: int = 0,
+) -> HomographyFit | None:
+    """RANSAC + refinement, then every trust check (see the module docstring).
+
+    Args:
+        src: (N, 2) world ground coordinates (m). dst: (N, 2) image pixels.
+
+    Returns:
+        :class:`HomographyFit` (``trusted`` tells whether it may be used), or None when nothing could be fitted.
+    """
+    src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
+    dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
+    ok = np.all(np.isfinite(src), axis=1) & np.all(np.isfinite(dst), axis=1)
+    src, dst = src[ok], dst[ok]
+    if len(src) < 4:
+        return None
+    rs = ransac(src, dst, threshold=threshold, seed=seed)
+    if rs is None:
+        return None
+    h, inl = rs
+    m, w = apply(h, src)
+    res = np.linalg.norm(m - dst, axis=1)
+    res[~np.isfinite(res)] = np.inf
+    reasons: list[str] = []
+    n_in = int(inl.sum())
+    if n_in < min_inliers:
+        reasons.append(f"{n_in} inliers < {min_inliers}")
+    if n_in < min_inlier_ratio * len(src):
+        reasons.append(f"inlier ratio {n_in}/{len(src)} < {min_inlier_ratio}")
+    mean_res = float(np.mean(res[inl])) if n_in else math.inf
+    if not mean_res < max_mean_residual:
+        reasons.append(f"mean residual {mean_res:.2f} px >= {max_mean_residual}")
+    sp_s, sp_d = _minor_std(src[inl]), _minor_std(dst[inl])
+    if sp_s < min_spread_src:
+        reasons.append(f"inliers nearly collinear on the pitch (minor std {sp_s:.2f} m)")
+    if sp_d < min_spread_dst:
+        reasons.append(f"inliers nearly collinear in the image (minor std {sp_d:.2f} px)")
+    d = dlt(src[inl], dst[inl]) if n_in >= 4 else None
+    gap = d[1] if d is not None else 0.0
+    if gap < min_gap:
+        reasons.append(f"points do not determine a homography (gap {gap:.1e})")
+    hn = _normaliser(dst[inl]) @ h @ np.linalg.inv(_normaliser(src[inl])) if n_in >= 2 else h
+    sv = np.linalg.svd(hn, compute_uv=False)
+    cond = float(sv[0] / sv[2]) if sv[2] > 0 else math.inf
+    if not cond < max_condition:
+        reasons.append(f"ill-conditioned (condition {cond:.1e})")
+    signs = orientation_signs(h, src[inl])
+    orient = float(np.mean(signs > 0)) if n_in else 0.0
+    if orient < 1.0:
+        reasons.append(f"reflected orientation at {int(np.sum(signs <= 0))} of {n_in} inliers")
+    return HomographyFit(
+        h=h,
+        inliers=inl,
+        residuals=res,
+        mean_residual=mean_res,
+        spread_src=sp_s,
+        spread_dst=sp_d,
+        gap=gap,
+        condition=cond,
+        orientation=orient,
+        trusted=not reasons,
+        reasons=reasons,
+    )
