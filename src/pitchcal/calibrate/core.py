@@ -1,0 +1,298 @@
+"""``calibrate()``: one pipeline composed of the small strategy functions of this package.
+
+validate -> select keypoint groups -> drop duplicates -> fill from lines -> orientation check (repair)
+-> strategy (opencv | multiplane | voter | iterative_voter) -> joint refinement -> gates -> confidence
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from pitchcal.calibrate._points import GROUP_OF, PointSet, ground_spread_m
+from pitchcal.calibrate.config import SolverConfig
+from pitchcal.calibrate.lines import line_intersection_keypoints
+from pitchcal.calibrate.planar import Fit, mean_error
+from pitchcal.calibrate.refine import marking_samples, refine_camera
+from pitchcal.calibrate.result import CalibrationResult, FailReason
+from pitchcal.calibrate.sanity import camera_problem, is_reflected
+from pitchcal.calibrate.voter import STRATEGIES, Cache
+from pitchcal.camera import Camera
+from pitchcal.pitch import NUM_KEYPOINTS, SOCCERNET_PITCH, Marking, Plane
+
+log = logging.getLogger(__name__)
+FloatArray = np.ndarray
+
+_TB_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(1.0, -1.0)
+_TB_MARKINGS = SOCCERNET_PITCH.marking_permutation(1.0, -1.0)
+
+
+def _as_observations(
+    obs: Mapping[Marking, FloatArray] | None, what: str
+) -> dict[Marking, FloatArray] | FailReason:
+    """Validate line/conic input: (N, 2) arrays; NaN rows dropped; inf is INVALID_INPUT."""
+    out: dict[Marking, FloatArray] = {}
+    for marking, pts in (obs or {}).items():
+        if not isinstance(marking, Marking):
+            raise ValueError(f"{what} keys must be Marking, got {marking!r}")
+        a = np.asarray(pts, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != 2:
+            raise ValueError(f"{what}[{marking.name}] must have shape (N, 2), got {a.shape}")
+        if np.isinf(a).any():
+            return FailReason.INVALID_INPUT
+        a = a[~np.isnan(a).any(axis=1)]
+        if len(a):
+            out[marking] = a
+    return out
+
+
+def _invalid_keypoints(keypoints: FloatArray) -> bool:
+    """Infinite coordinates, or a present point whose confidence is NaN or outside [0, 1]."""
+    xy, conf = keypoints[:, :2], keypoints[:, 2]
+    if np.isinf(xy).any():
+        return True
+    present = np.all(np.isfinite(xy), axis=1)
+    c = conf[present]
+    return bool(np.any(~np.isfinite(c)) or np.any(c < 0.0) or np.any(c > 1.0))
+
+
+def _drop_duplicates(points: PointSet, tol_px: float) -> tuple[PointSet, list[int]]:
+    """Drop every keypoint that lies within ``tol_px`` of another (a collapsed homography fill)."""
+    idx = points.indices
+    if len(idx) < 2:
+        return points, []
+    p = points.pixels[idx]
+    d = np.linalg.norm(p[:, None] - p[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    dup = idx[(d < tol_px).any(axis=1)]
+    if len(dup) == 0:
+        return points, []
+    mask = points.mask.copy()
+    mask[dup] = False
+    return PointSet(points.pixels, points.confidence, mask), dup.tolist()
+
+
+def _fill_from_lines(
+    points: PointSet, lines: Mapping[Marking, FloatArray], image_wh: tuple[int, int], config: SolverConfig
+) -> tuple[PointSet, list[int]]:
+    """Missing line-line keypoints from intersections of the given lines (also outside the image)."""
+    if not lines or not config.use_line_intersections:
+        return points, []
+    if config.fill_only_below and points.count >= config.fill_only_below:
+        return points, []
+    inter = line_intersection_keypoints(
+        lines, image_wh, config.min_line_angle_deg, config.max_intersection_factor
+    )
+    fill = ~points.mask & np.all(np.isfinite(inter), axis=1)
+    if not fill.any():
+        return points, []
+    pix = points.pixels.copy()
+    conf = points.confidence.copy()
+    pix[fill] = inter[fill]
+    conf[fill] = config.line_point_confidence
+    return PointSet(pix, conf, points.mask | fill), np.flatnonzero(fill).tolist()
+
+
+def _relabel_top_bottom(
+    points: PointSet, markings: dict[Marking, FloatArray]
+) -> tuple[PointSet, dict[Marking, FloatArray]]:
+    """Swap top and bottom labels (y -> -y): keypoint i becomes its mirror ``perm[i]``."""
+    pix = np.full_like(points.pixels, np.nan)
+    conf = np.zeros_like(points.confidence)
+    mask = np.zeros_like(points.mask)
+    pix[_TB_KEYPOINTS] = points.pixels
+    conf[_TB_KEYPOINTS] = points.confidence
+    mask[_TB_KEYPOINTS] = points.mask
+    return PointSet(pix, conf, mask), {_TB_MARKINGS[m]: p for m, p in markings.items()}
+
+
+def _spread_fraction(pixels: FloatArray, image_wh: tuple[int, int]) -> float:
+    """Area fraction of the image covered by the bounding box of the observations (clipped to the image)."""
+    if len(pixels) < 2:
+        return 0.0
+    w, h = image_wh
+    p = np.clip(pixels, [0, 0], [w, h])
+    span = p.max(axis=0) - p.min(axis=0)
+    return float(span[0] * span[1] / (w * h))
+
+
+def confidence_score(
+    residuals_px: FloatArray, n_observations: int, spread: float, config: SolverConfig
+) -> float:
+    """Confidence in [0, 1] from the residuals, the number of observations and their spread in the image.
+
+    ``exp(-(rms / s_e)²) · (1 - exp(-n / s_n)) · min(1, spread / s_s)``: a camera that explains many
+    well-spread observations to a few pixels scores near 1; few points, a small image area or large residuals
+    pull it down. See ``bench/oracle.py`` for its calibration against the per-frame Acc@5.
+    """
+    if len(residuals_px) == 0:
+        return 0.0
+    rms = float(np.sqrt(np.mean(np.minimum(residuals_px, 100.0) ** 2)))
+    c = (
+        np.exp(-((rms / config.confidence_error_scale_px) ** 2))
+        * (1.0 - np.exp(-n_observations / config.confidence_points_scale))
+        * min(1.0, spread / config.confidence_spread_scale)
+    )
+    return float(np.clip(c, 0.0, 1.0))
+
+
+def calibrate(
+    keypoints: FloatArray,
+    lines: Mapping[Marking, FloatArray] | None = None,
+    conics: Mapping[Marking, FloatArray] | None = None,
+    image_size: tuple[int, int] = (960, 540),
+    config: SolverConfig = SolverConfig(),
+) -> CalibrationResult:
+    """Calibrate one frame from keypoints and, optionally, line and conic points.
+
+    Args:
+        keypoints: (57, 3) float64: x, y pixels (x right, y down) and confidence in [0, 1]; NaN x/y = missing.
+        lines: straight class -> (N >= 2, 2) pixels on the marking.
+        conics: conic class -> (N, 2) pixels on the circle/arc.
+        image_size: (W, H); the principal point is fixed at (W/2, H/2).
+        config: thresholds and the strategy (``config.algorithm``).
+
+    Returns:
+        A :class:`CalibrationResult`: the camera, or None with the :class:`FailReason`. Never raises for data
+        problems; wrong shapes or key types (caller bugs) raise ``ValueError``.
+    """
+    t0 = time.perf_counter()
+    kp = np.asarray(keypoints, dtype=np.float64)
+    if kp.shape != (NUM_KEYPOINTS, 3):
+        raise ValueError(f"keypoints must have shape ({NUM_KEYPOINTS}, 3), got {kp.shape}")
+    if len(image_size) != 2 or min(image_size) <= 0:
+        raise ValueError(f"image_size must be (W, H) > 0, got {image_size}")
+    w, h = int(image_size[0]), int(image_size[1])
+    image_wh = (w, h)
+    algo = config.algorithm
+    line_obs = _as_observations(lines, "lines")
+    conic_obs = _as_observations(conics, "conics")
+    if isinstance(line_obs, FailReason) or isinstance(conic_obs, FailReason) or _invalid_keypoints(kp):
+        return CalibrationResult.failure(FailReason.INVALID_INPUT, algo)
+    line_obs = {m: p for m, p in line_obs.items() if not m.is_conic}
+    conic_obs = {m: p for m, p in conic_obs.items() if m.is_conic}
+    diag: dict[str, Any] = {}
+
+    points = PointSet.from_keypoints(kp)
+    points = points.with_mask(np.array([g in config.keypoint_groups for g in GROUP_OF]))
+    points, dups = _drop_duplicates(points, config.duplicate_px)
+    if dups:
+        diag["dropped_duplicates"] = dups
+    points, filled = _fill_from_lines(points, line_obs, image_wh, config)
+    if filled:
+        diag["filled_from_lines"] = filled
+    markings: dict[Marking, FloatArray] = {**line_obs, **conic_obs}
+    t_prep = time.perf_counter()
+
+    usable = points.with_mask(points.confidence > min(config.conf_threshs + (config.conf_thresh,)))
+    if usable.count < max(config.min_points, 4):
+        return _fail(FailReason.TOO_FEW_POINTS, algo, diag, t0)
+    if usable.on_plane(Plane.GROUND).count < config.min_ground_points:
+        return _fail(FailReason.DEGENERATE_PLANE, algo, diag, t0)
+    if ground_spread_m(usable) < config.min_spread_m:
+        return _fail(FailReason.DEGENERATE_PLANE, algo, diag, t0)
+    if config.check_orientation and is_reflected(usable, config):
+        if not config.repair_reflected:
+            return _fail(FailReason.REFLECTED, algo, diag, t0)
+        points, markings = _relabel_top_bottom(points, markings)
+        diag["relabelled"] = "top-bottom"
+        usable = points.with_mask(points.confidence > min(config.conf_threshs + (config.conf_thresh,)))
+        if is_reflected(usable, config):
+            return _fail(FailReason.REFLECTED, algo, diag, t0)
+
+    cache: Cache = {}
+    outcome = STRATEGIES[algo](points, image_wh, config, cache)
+    t_solve = time.perf_counter()
+    if isinstance(outcome, FailReason):
+        return _fail(outcome, algo, diag, t0)
+    fit: Fit = outcome
+    camera = fit.camera
+    name = fit.name
+    used = points.with_mask(fit.used)
+    # keypoints of the selection that the fit left out may still be right: refine on everything it explains
+    pool = usable
+    timings = {"prepare": t_prep - t0, "solve": t_solve - t_prep}
+    if config.refine:
+        outcome_r = refine_camera(camera, pool.world, pool.image, markings, image_wh, config)
+        diag["refine"] = {
+            "accepted": outcome_r.accepted,
+            "cost_before": outcome_r.cost_before,
+            "cost_after": outcome_r.cost_after,
+            "nfev": outcome_r.nfev,
+            "marking_points": outcome_r.n_marking_points,
+        }
+        if outcome_r.accepted:
+            camera = outcome_r.camera
+            name += "+refine"
+        timings["refine"] = time.perf_counter() - t_solve
+    return _finish(camera, name, used, pool, markings, image_wh, config, diag, timings, t0)
+
+
+def _finish(
+    camera: Camera,
+    name: str,
+    used: PointSet,
+    pool: PointSet,
+    markings: Mapping[Marking, FloatArray],
+    image_wh: tuple[int, int],
+    config: SolverConfig,
+    diag: dict[str, Any],
+    timings: dict[str, float],
+    t0: float,
+) -> CalibrationResult:
+    """Final gates (sanity, error), inliers, rmse and confidence."""
+    problem = camera_problem(camera, config)
+    if problem is not None:
+        return _fail(problem, name, diag, t0)
+    rmse = mean_error(camera, used)
+    if not rmse < config.max_final_rmse_px:
+        return _fail(FailReason.RMSE_TOO_HIGH, name, diag, t0, rmse)
+    err_all = camera.reprojection_errors(pool.world, pool.image)
+    inliers = np.zeros(NUM_KEYPOINTS, dtype=bool)
+    inliers[pool.indices] = err_all < config.refine_inlier_px
+    residuals = [err_all[err_all < config.refine_inlier_px]]
+    observed = [pool.image]
+    for marking, pts in markings.items():
+        d = _marking_distances(camera, marking, pts, config)
+        residuals.append(d[d < config.refine_gate_px])
+        observed.append(pts)
+    res = np.concatenate(residuals)
+    obs_px = np.concatenate(observed)
+    conf = confidence_score(res, len(res), _spread_fraction(obs_px, image_wh), config)
+    timings["total"] = time.perf_counter() - t0
+    inlier_rmse = float(np.mean(err_all[inliers[pool.indices]])) if inliers.any() else rmse
+    diag["inlier_rmse"] = inlier_rmse
+    return CalibrationResult(
+        camera=camera, reason=None, rmse=rmse, inliers=inliers, algorithm=name, confidence=conf,
+        timings=timings, diagnostics=diag,
+    )  # fmt: skip
+
+
+def _marking_distances(camera: Camera, marking: Marking, pts: FloatArray, config: SolverConfig) -> FloatArray:
+    """(N,) distance of each observation to the camera's projection of the marking (dense samples)."""
+    samples = marking_samples(marking, max(config.refine_line_samples, 2), config.refine_circle_samples)
+    uv, front = camera.project(samples)
+    uv = uv[front]
+    if len(uv) < 2:
+        return np.full(len(pts), np.inf)
+    a, b = uv[:-1], uv[1:]
+    ab = b - a
+    p = pts[:, None, :]
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-12), 0.0, 1.0)
+    return np.asarray(np.linalg.norm(p - (a + t[..., None] * ab), axis=-1).min(axis=1))
+
+
+def _fail(
+    reason: FailReason, algorithm: str, diag: dict[str, Any], t0: float, rmse: float = float("inf")
+) -> CalibrationResult:
+    r = CalibrationResult.failure(reason, algorithm, diag)
+    r.rmse = rmse
+    r.timings = {"total": time.perf_counter() - t0}
+    return r
+
+
+__all__ = ["calibrate", "confidence_score"]

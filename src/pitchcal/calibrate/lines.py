@@ -1,0 +1,84 @@
+"""The "+lines" strategy: keypoints from intersections of detected lines, also outside the image.
+
+Lines are homogeneous total-least-squares fits ``(a, b, c)`` with ``a² + b² = 1`` (no slope/intercept, so
+vertical lines need no special case); intersections are cross products.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from pitchcal.pitch import LINE_LINE_SOURCES, NUM_KEYPOINTS, Marking
+
+FloatArray = np.ndarray
+
+
+def fit_line(points: FloatArray) -> FloatArray | None:
+    """Total-least-squares homogeneous line through (N >= 2, 2) pixels, or None when they coincide.
+
+    Returns:
+        (3,) ``(a, b, c)`` with ``a x + b y + c = 0`` and ``a² + b² = 1``.
+
+    >>> fit_line(np.array([[0.0, 1.0], [2.0, 1.0], [5.0, 1.0]])).round(6).tolist()
+    [0.0, 1.0, -1.0]
+    """
+    p = np.asarray(points, dtype=np.float64)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    if len(p) < 2:
+        return None
+    c = p.mean(axis=0)
+    _, s, vt = np.linalg.svd(p - c)
+    if s[0] < 1e-9:
+        return None
+    n = vt[-1]
+    return np.array([n[0], n[1], -float(n @ c)])
+
+
+def intersect_lines(l1: FloatArray, l2: FloatArray, min_angle_deg: float) -> FloatArray | None:
+    """Pixel intersection of two homogeneous lines, or None when they meet at less than ``min_angle_deg``.
+
+    Convention: parallel (or nearly parallel) lines have no intersection (a point at infinity is useless here).
+
+    >>> intersect_lines(np.array([1.0, 0.0, -2.0]), np.array([0.0, 1.0, -3.0]), 1.0).tolist()
+    [2.0, 3.0]
+    """
+    sin_angle = abs(l1[0] * l2[1] - l1[1] * l2[0])
+    if sin_angle < np.sin(np.radians(min_angle_deg)):
+        return None
+    p = np.cross(l1, l2)
+    return p[:2] / p[2]
+
+
+def line_intersection_keypoints(
+    lines: Mapping[Marking, FloatArray],
+    image_wh: tuple[int, int],
+    min_angle_deg: float,
+    max_distance_factor: float,
+) -> FloatArray:
+    """The line-line keypoints implied by the given lines.
+
+    Args:
+        lines: straight class -> (N >= 2, 2) pixels on it.
+        image_wh: (W, H). min_angle_deg: smallest accepted crossing angle.
+        max_distance_factor: intersections farther from the image centre than this many image diagonals are
+            dropped (a near-parallel pair far outside the image is ill-conditioned).
+
+    Returns:
+        (57, 2) float64 pixels, NaN where the two source lines are not both given or the intersection is
+        rejected.
+    """
+    out = np.full((NUM_KEYPOINTS, 2), np.nan)
+    fitted = {m: fit_line(p) for m, p in lines.items() if not m.is_conic}
+    w, h = image_wh
+    centre = np.array([w / 2, h / 2])
+    max_d = max_distance_factor * float(np.hypot(w, h))
+    for kp, (a, b) in LINE_LINE_SOURCES.items():
+        la, lb = fitted.get(a), fitted.get(b)
+        if la is None or lb is None:
+            continue
+        p = intersect_lines(la, lb, min_angle_deg)
+        if p is not None and np.all(np.isfinite(p)) and np.linalg.norm(p - centre) <= max_d:
+            out[kp] = p
+    return out

@@ -1,0 +1,311 @@
+"""Joint non-linear refinement of a camera over keypoints, line points and conic points.
+
+Parameters: one focal length f (fx = fy, principal point fixed at the image centre), the world->camera
+rotation (Rodrigues vector), the camera centre C and, optionally, radial distortion k1 (and k2). Residuals:
+
+* per inlier keypoint (crossbar points included), the 2D reprojection error (px);
+* per detected line or conic point, its distance (px) to the projected pitch marking of its class: the marking
+  is sampled densely in 3D, projected with the distortion, and the point-to-polyline distance is taken;
+* a weak Gaussian prior on the distortion terms.
+
+scipy's ``least_squares`` minimises a robust loss of these; the refined camera is kept only when it lowers the
+robust cost of the starting camera and passes the sanity limits. Otherwise the caller keeps the start.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+from scipy.optimize import least_squares
+
+from pitchcal.calibrate.config import SolverConfig
+from pitchcal.calibrate.sanity import camera_problem
+from pitchcal.camera import Camera
+from pitchcal.pitch import SOCCERNET_PITCH, Marking
+
+FloatArray = np.ndarray
+_CAP_PX = 200.0  # distance given to a point whose marking is entirely behind the camera
+_N_DIST = {"none": 0, "k1": 1, "k1k2": 2}
+
+
+@lru_cache(maxsize=16)
+def marking_samples(marking: Marking, n_line: int, n_circle: int) -> FloatArray:
+    """(S, 3) world samples along a marking; the full centre circle is closed (first sample repeated)."""
+    if marking.is_conic:
+        c = SOCCERNET_PITCH.circles[marking]
+        span = c.to_angle - c.from_angle
+        n = max(8, int(math.ceil(n_circle * span / (2 * math.pi)))) + 1
+        pts = c.points(np.linspace(c.from_angle, c.to_angle, n))
+    else:
+        a, b = SOCCERNET_PITCH.segments[marking]
+        pts = a + np.linspace(0.0, 1.0, n_line)[:, None] * (b - a)
+    pts.setflags(write=False)
+    return pts
+
+
+@dataclass(frozen=True)
+class _Group:
+    """Markings of one kind padded to a common sample count, and the observations on them."""
+
+    samples: FloatArray  # (C, S, 3) world samples, padded by repeating the last one
+    obs: FloatArray  # (M, 2) observed pixels
+    cls: np.ndarray  # (M,) index into samples
+
+
+def _build_group(observations: Mapping[Marking, FloatArray], n_line: int, n_circle: int) -> _Group | None:
+    blocks, obs, cls = [], [], []
+    for marking, pts in observations.items():
+        if len(pts) == 0:
+            continue
+        blocks.append(marking_samples(marking, n_line, n_circle))
+        obs.append(pts)
+        cls.append(np.full(len(pts), len(blocks) - 1))
+    if not blocks:
+        return None
+    s = max(len(b) for b in blocks)
+    padded = np.stack([np.concatenate([b, np.repeat(b[-1:], s - len(b), axis=0)]) for b in blocks])
+    return _Group(padded, np.concatenate(obs), np.concatenate(cls))
+
+
+def _rotations(rvecs: FloatArray) -> FloatArray:
+    """(B, 3) Rodrigues vectors -> (B, 3, 3) rotation matrices (vectorised Rodrigues formula)."""
+    theta = np.linalg.norm(rvecs, axis=1)
+    small = theta < 1e-12
+    safe = np.where(small, 1.0, theta)
+    k = rvecs / safe[:, None]
+    kx, ky, kz = k[:, 0], k[:, 1], k[:, 2]
+    zero = np.zeros_like(kx)
+    kk = np.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], axis=1).reshape(-1, 3, 3)
+    s = np.where(small, 0.0, np.sin(theta))[:, None, None]
+    c = np.where(small, 0.0, 1.0 - np.cos(theta))[:, None, None]
+    return np.eye(3)[None] + s * kk + c * (kk @ kk)
+
+
+def _project(x: FloatArray, n_dist: int, pp: FloatArray, pts: FloatArray) -> FloatArray:
+    """Batched projection.
+
+    Args:
+        x: (B, 7 + n_dist) parameter vectors [f, rvec(3), C(3), k1(, k2)].
+        pts: (P, 3) world points.
+
+    Returns:
+        (B, P, 2) pixels with radial k1, k2; NaN behind the camera (depth <= 1e-3).
+    """
+    r = _rotations(x[:, 1:4])
+    pc = np.einsum("bij,bpj->bpi", r, pts[None] - x[:, None, 4:7])
+    z = pc[..., 2:3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = pc[..., :2] / np.where(z > 1e-3, z, np.nan)
+    if n_dist:
+        r2 = np.sum(xy * xy, axis=-1, keepdims=True)
+        radial = 1.0 + x[:, None, 7:8] * r2
+        if n_dist > 1:
+            radial = radial + x[:, None, 8:9] * r2 * r2
+        xy = xy * radial
+    return x[:, None, 0:1] * xy + pp
+
+
+def _polyline_distances(proj: FloatArray, group: _Group) -> FloatArray:
+    """(B, C*S, 2) projected samples -> (B, M) distance of each observation to its class's polyline."""
+    b_, _, _ = proj.shape
+    c_, s_, _ = group.samples.shape
+    pr = proj.reshape(b_, c_, s_, 2)
+    a = pr[:, group.cls, :-1]
+    b = pr[:, group.cls, 1:]
+    ab = b - a
+    p = group.obs[None, :, None, :]
+    denom = np.maximum(np.sum(ab * ab, axis=-1), 1e-12)
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / denom, 0.0, 1.0)
+    diff = p - (a + t[..., None] * ab)
+    d = np.sqrt(np.sum(diff * diff, axis=-1))
+    d = np.where(np.isfinite(d), d, np.inf).min(axis=2)
+    return np.where(np.isfinite(d), d, _CAP_PX)
+
+
+@dataclass
+class _Problem:
+    world: FloatArray  # (N, 3) keypoints
+    pixels: FloatArray  # (N, 2)
+    groups: list[_Group]
+    pp: FloatArray
+    n_dist: int
+    line_weight: float
+    prior_sigma: float
+
+    def __post_init__(self) -> None:
+        self._pts = np.concatenate([self.world] + [g.samples.reshape(-1, 3) for g in self.groups])
+
+    def residuals_batch(self, xb: FloatArray) -> FloatArray:
+        """(B, D) parameters -> (B, R) residuals, one vectorised projection of every point."""
+        proj = _project(xb, self.n_dist, self.pp, self._pts)
+        n = len(self.world)
+        parts = [np.nan_to_num(proj[:, :n] - self.pixels, nan=_CAP_PX).reshape(len(xb), -1)]
+        off = n
+        for g in self.groups:
+            size = g.samples.shape[0] * g.samples.shape[1]
+            parts.append(self.line_weight * _polyline_distances(proj[:, off : off + size], g))
+            off += size
+        if self.n_dist:
+            parts.append(xb[:, 7 : 7 + self.n_dist] / self.prior_sigma)
+        return np.concatenate(parts, axis=1)
+
+    def residuals(self, x: FloatArray) -> FloatArray:
+        return self.residuals_batch(x[None])[0]
+
+    def jacobian(self, x: FloatArray) -> FloatArray:
+        """Forward-difference Jacobian, all perturbations in one batched evaluation."""
+        steps = 1e-6 * np.maximum(1.0, np.abs(x))
+        steps[1:4] = 1e-7
+        xb = np.concatenate([x[None], x[None] + np.diag(steps)])
+        r = self.residuals_batch(xb)
+        return ((r[1:] - r[0]) / steps[:, None]).T
+
+    def keypoint_errors(self, x: FloatArray) -> FloatArray:
+        err = np.linalg.norm(_project(x[None], self.n_dist, self.pp, self.world)[0] - self.pixels, axis=1)
+        return np.nan_to_num(err, nan=np.inf)
+
+    def marking_distances(self, x: FloatArray) -> list[FloatArray]:
+        return [
+            _polyline_distances(_project(x[None], self.n_dist, self.pp, g.samples.reshape(-1, 3)), g)[0]
+            for g in self.groups
+        ]
+
+
+def robust_cost(residuals: FloatArray, loss: str, scale: float) -> float:
+    """``0.5 Σ scale² ρ(r²/scale²)`` with scipy's loss functions (the quantity ``least_squares`` minimises)."""
+    z = (residuals / scale) ** 2
+    if loss == "linear":
+        rho = z
+    elif loss == "soft_l1":
+        rho = 2.0 * (np.sqrt(1.0 + z) - 1.0)
+    elif loss == "huber":
+        rho = np.where(z <= 1.0, z, 2.0 * np.sqrt(z) - 1.0)
+    elif loss == "cauchy":
+        rho = np.log1p(z)
+    elif loss == "arctan":
+        rho = np.arctan(z)
+    else:
+        raise ValueError(f"unknown loss {loss!r}")
+    return float(0.5 * scale**2 * np.sum(rho))
+
+
+@dataclass(frozen=True)
+class RefineOutcome:
+    """Result of :func:`refine_camera`.
+
+    Attributes:
+        camera: the refined camera, or the start when not accepted. accepted: whether the refinement was kept.
+        cost_before, cost_after: robust costs (same residuals). nfev: residual evaluations.
+        keypoint_inliers: (N,) bool over the given keypoints, within ``refine_inlier_px`` of ``camera``.
+        n_marking_points: line/conic observations used.
+    """
+
+    camera: Camera
+    accepted: bool
+    cost_before: float
+    cost_after: float
+    nfev: int
+    keypoint_inliers: np.ndarray
+    n_marking_points: int
+
+
+def _x0(camera: Camera, n_dist: int) -> FloatArray:
+    rvec, _ = cv2.Rodrigues(camera.rotation)
+    k = [camera.distortion[0], camera.distortion[1]][:n_dist]
+    return np.concatenate([[camera.fx], rvec.ravel(), camera.position, k])
+
+
+def _x_scale(x0: FloatArray, n_dist: int) -> FloatArray:
+    """Typical parameter changes: 1% of f, ~0.6 deg, 0.5 m, 0.01 of k (instead of the costlier 'jac')."""
+    return np.concatenate([[0.01 * max(x0[0], 1.0)], [0.01] * 3, [0.5] * 3, [0.01] * n_dist])
+
+
+def _camera(x: FloatArray, n_dist: int, pp: FloatArray) -> Camera:
+    dist = np.zeros(12)
+    dist[:n_dist] = x[7 : 7 + n_dist]
+    r, _ = cv2.Rodrigues(np.asarray(x[1:4], dtype=np.float64).reshape(3, 1))
+    return Camera(fx=x[0], fy=x[0], cx=pp[0], cy=pp[1], rotation=r, position=x[4:7], distortion=dist)
+
+
+def refine_camera(
+    camera: Camera,
+    world: FloatArray,
+    pixels: FloatArray,
+    markings: Mapping[Marking, FloatArray],
+    image_wh: tuple[int, int],
+    config: SolverConfig,
+) -> RefineOutcome:
+    """Jointly refine f, R, C (and k1/k2 per ``config.distortion``) of ``camera``.
+
+    Args:
+        camera: the start (principal point at the image centre is enforced).
+        world: (N, 3) keypoint world coordinates. pixels: (N, 2) their pixels.
+        markings: class -> (M, 2) pixels of detected line/conic points (may be empty).
+        image_wh: (W, H).
+
+    Returns:
+        A :class:`RefineOutcome`; ``accepted`` False means ``camera`` is returned unchanged.
+    """
+    n_dist = _N_DIST[config.distortion]
+    pp = np.array([image_wh[0] / 2, image_wh[1] / 2])
+    start = Camera(
+        fx=camera.fx,
+        fy=camera.fx,
+        cx=pp[0],
+        cy=pp[1],
+        rotation=camera.rotation,
+        position=camera.position,
+        distortion=camera.distortion,
+    )
+    x0 = _x0(start, n_dist)
+    n_line = config.refine_line_samples if n_dist else 2
+    full = _Problem(world, pixels, [], pp, n_dist, config.refine_line_weight, config.distortion_prior_sigma)
+    kp_err = full.keypoint_errors(x0)
+    finite_err = kp_err[np.isfinite(kp_err)]
+    kp_gate = max(config.refine_inlier_px, 2.0 * float(np.median(finite_err)) if len(finite_err) else 0.0)
+    kp_in = kp_err < kp_gate
+    # gate the marking points by their distance under the start camera
+    straight = {m: p for m, p in markings.items() if not m.is_conic and len(p)}
+    conic = {m: p for m, p in markings.items() if m.is_conic and len(p)}
+    groups = [g for g in (_build_group(straight, n_line, 0), _build_group(conic, 0, config.refine_circle_samples))
+              if g is not None]  # fmt: skip
+    probe = _Problem(world[kp_in], pixels[kp_in], groups, pp, n_dist, 1.0, 1.0)
+    gated: list[_Group] = []
+    for g, d in zip(groups, probe.marking_distances(x0), strict=True):
+        gate = max(config.refine_gate_px, 2.0 * float(np.median(d)))
+        keep = d < gate
+        if keep.any():
+            gated.append(_Group(g.samples, g.obs[keep], g.cls[keep]))
+    n_mark = sum(len(g.obs) for g in gated)
+    problem = _Problem(
+        world[kp_in],
+        pixels[kp_in],
+        gated,
+        pp,
+        n_dist,
+        config.refine_line_weight,
+        config.distortion_prior_sigma,
+    )
+    n_obs = int(kp_in.sum()) * 2 + n_mark
+    cost0 = robust_cost(problem.residuals(x0), config.refine_loss, config.refine_loss_scale_px)
+    if n_obs < max(config.min_points_for_refinement, 7 + n_dist):
+        return RefineOutcome(start, False, cost0, cost0, 0, kp_err < config.refine_inlier_px, n_mark)
+    sol = least_squares(
+        problem.residuals, x0, jac=problem.jacobian, ftol=1e-6, xtol=1e-8, loss=config.refine_loss,
+        f_scale=config.refine_loss_scale_px, x_scale=_x_scale(x0, n_dist), max_nfev=config.refine_max_nfev, method="trf",
+    )  # fmt: skip
+    bounded = bool(np.all(np.abs(sol.x[7:]) <= config.max_abs_distortion))
+    cost1 = robust_cost(problem.residuals(sol.x), config.refine_loss, config.refine_loss_scale_px)
+    refined = _camera(sol.x, n_dist, pp)
+    accepted = bool(
+        bounded and np.isfinite(cost1) and cost1 < cost0 and camera_problem(refined, config) is None
+    )
+    out = refined if accepted else start
+    x_out = sol.x if accepted else x0
+    inl = full.keypoint_errors(x_out) < config.refine_inlier_px
+    return RefineOutcome(out, accepted, cost0, cost1, int(sol.nfev), inl, n_mark)
