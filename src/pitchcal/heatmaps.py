@@ -1,0 +1,336 @@
+"""Heatmap codecs: keypoints and line extremities <-> Gaussian heatmaps (batched, torch).
+
+Dimension letters: N images, K keypoints (57), L lines (23); the model input is [w, h] pixels, the heatmap
+[W, H] cells with ``W = ceil(w / stride)``, ``H = ceil(h / stride)``.
+
+Pixel convention (owned here, both directions): pixel coordinates are continuous with integer values at pixel
+centres (as :mod:`pitchcal.camera`), x right, y down. Heatmap cell ``(i, j)`` covers input pixels
+``[stride·i, stride·(i+1))``, so its centre is the input pixel ``stride·i + (stride − 1)/2``::
+
+    u = (x + 0.5) / stride − 0.5        x = (u + 0.5) · stride − 0.5
+
+The same half-pixel rule maps points when an image is resized (:func:`resize_points`, as ``cv2.resize``). No
+other module turns heatmap cells into pixels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from pitchcal.pitch import NUM_KEYPOINTS, NUM_LINES
+
+__all__ = [
+    "CodecConfig",
+    "KeypointCodec",
+    "LineCodec",
+    "argmax_2d",
+    "refine_log_quadratic",
+    "resize_points",
+]
+
+REFINEMENTS = ("log_quadratic", "none")
+
+
+@dataclass(frozen=True)
+class CodecConfig:
+    """One encoding scheme, given to both the target generator and the decoder.
+
+    Attributes:
+        stride: input pixels per heatmap cell (2 for keypoints, 4 for lines).
+        sigma: Gaussian peak standard deviation in heatmap cells (3 for keypoints, 4 for lines).
+        margin_px: points up to this many input pixels outside the image are still drawn (their peak is
+            partly visible); farther points are absent (all-zero map).
+        refine: sub-pixel refinement after the arg-max: ``log_quadratic`` (a parabola through the log of the
+            3 cells around the peak on each axis; exact for a Gaussian) or ``none``.
+        suppress_sigma: lines only: the second peak is searched after multiplying the map by
+            ``1 − exp(−d²/2σ²)`` around the first peak (cells).
+    """
+
+    stride: int = 2
+    sigma: float = 3.0
+    margin_px: float = 0.0
+    refine: str = "log_quadratic"
+    suppress_sigma: float = 6.0
+
+    def __post_init__(self) -> None:
+        if self.stride < 1 or self.sigma <= 0:
+            raise ValueError(f"stride must be >= 1 and sigma > 0, got {self.stride}, {self.sigma}")
+        if self.refine not in REFINEMENTS:
+            raise ValueError(f"refine must be one of {REFINEMENTS}, got {self.refine!r}")
+
+    def to_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+def resize_points(points: np.ndarray, src_wh: tuple[int, int], dst_wh: tuple[int, int]) -> np.ndarray:
+    """Pixel coordinates after resizing an image from ``src_wh`` to ``dst_wh`` (the ``cv2.resize`` rule).
+
+    Args:
+        points: (..., 2) float pixels in the ``src_wh`` image (NaN stays NaN).
+
+    Returns:
+        (..., 2) float64 pixels in the ``dst_wh`` image: ``x' = (x + 0.5)·w'/w − 0.5``.
+
+    >>> resize_points(np.array([[959.0, 0.0]]), (960, 540), (480, 270)).tolist()
+    [[479.0, -0.25]]
+    """
+    p = np.asarray(points, dtype=np.float64)
+    s = np.array([dst_wh[0] / src_wh[0], dst_wh[1] / src_wh[1]])
+    return (p + 0.5) * s - 0.5
+
+
+def _as_tensor(x: np.ndarray | torch.Tensor, device: torch.device | None = None) -> torch.Tensor:
+    t = x if isinstance(x, torch.Tensor) else torch.from_numpy(np.asarray(x, dtype=np.float32))
+    return t.to(device=device, dtype=torch.float32)
+
+
+def argmax_2d(heatmaps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-channel arg-max of (N, C, H, W) maps -> ``(ix, iy, value)``, each (N, C) (int64, int64, float)."""
+    n, c, h, w = heatmaps.shape
+    value, flat = heatmaps.reshape(n, c, h * w).max(dim=-1)
+    return flat % w, flat // w, value
+
+
+def _gather(heatmaps: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor) -> torch.Tensor:
+    n, c, h, w = heatmaps.shape
+    flat = (iy.clamp(0, h - 1) * w + ix.clamp(0, w - 1)).reshape(n, c, 1)
+    return heatmaps.reshape(n, c, h * w).gather(-1, flat).reshape(n, c)
+
+
+def _hill_climb(
+    heatmaps: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor, steps: int = 4
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Move (N, C) cells to the largest of their 3x3 neighbours ``steps`` times (to the local maximum)."""
+    n, c, h, w = heatmaps.shape
+    off = torch.tensor([(dx, dy) for dy in (-1, 0, 1) for dx in (-1, 0, 1)], device=heatmaps.device)
+    for _ in range(steps):
+        cx = (ix[..., None] + off[:, 0]).clamp(0, w - 1)
+        cy = (iy[..., None] + off[:, 1]).clamp(0, h - 1)
+        vals = heatmaps.reshape(n, c, h * w).gather(-1, (cy * w + cx).reshape(n, c, 9))
+        best = vals.argmax(dim=-1, keepdim=True)
+        ix, iy = cx.gather(-1, best)[..., 0], cy.gather(-1, best)[..., 0]
+    return ix, iy, _gather(heatmaps, ix, iy)
+
+
+def refine_log_quadratic(
+    heatmaps: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor, eps: float = 1e-10
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sub-pixel peak positions from a parabola through the log of 3 cells per axis around the arg-max.
+
+    The log of a Gaussian is a parabola, so a sampled Gaussian peak is recovered exactly. At the map's border
+    the 3 cells are shifted inside (one-sided fit). The result stays within one cell of the arg-max.
+
+    Args:
+        heatmaps: (N, C, H, W) non-negative maps. ix, iy: (N, C) int64 arg-max cells.
+
+    Returns:
+        ``(x, y)``: (N, C) float32 peak positions in cells.
+    """
+    n, c, h, w = heatmaps.shape
+    logh = torch.log(heatmaps.clamp_min(eps))
+    out = []
+    for i, j, size, axis in ((ix, iy, w, 0), (iy, ix, h, 1)):
+        if size < 3:
+            out.append(i.float())
+            continue
+        centre = i.clamp(1, size - 2)
+
+        def at(k: torch.Tensor, j: torch.Tensor = j, axis: int = axis) -> torch.Tensor:
+            return _gather(logh, k, j) if axis == 0 else _gather(logh, j, k)
+
+        a, b, cc = at(centre - 1), at(centre), at(centre + 1)
+        denom = a - 2 * b + cc
+        ok = denom < -1e-6
+        offset = torch.where(ok, 0.5 * (a - cc) / torch.where(ok, denom, torch.ones_like(denom)), 0.0)
+        pos = (centre.float() + offset).clamp(i.float() - 1, i.float() + 1)
+        out.append(torch.where(ok, pos, i.float()))
+    return out[0], out[1]
+
+
+def _gaussians(cells: torch.Tensor, visible: torch.Tensor, wh: tuple[int, int], sigma: float) -> torch.Tensor:
+    """(N, P, 2) peak cells, (N, P) bool -> (N, P, H, W) separable Gaussians of amplitude 1 (0 where hidden)."""
+    w, h = wh
+    xs = torch.arange(w, dtype=torch.float32, device=cells.device)
+    ys = torch.arange(h, dtype=torch.float32, device=cells.device)
+    u = torch.nan_to_num(cells[..., 0], nan=-1e4)
+    v = torch.nan_to_num(cells[..., 1], nan=-1e4)
+    gx = torch.exp(-((xs - u[..., None]) ** 2) / (2 * sigma**2))
+    gy = torch.exp(-((ys - v[..., None]) ** 2) / (2 * sigma**2))
+    g = gy[..., :, None] * gx[..., None, :]
+    return g * visible[..., None, None].float()
+
+
+class _Codec:
+    def __init__(self, config: CodecConfig):
+        self.config = config
+
+    @property
+    def stride(self) -> int:
+        return self.config.stride
+
+    def heatmap_wh(self, input_wh: tuple[int, int]) -> tuple[int, int]:
+        """Heatmap size [W, H] for a model input [w, h] (the models crop their output to this)."""
+        s = self.config.stride
+        return math.ceil(input_wh[0] / s), math.ceil(input_wh[1] / s)
+
+    def to_cells(self, points_px: torch.Tensor) -> torch.Tensor:
+        """(..., 2) input pixels -> (..., 2) heatmap cells."""
+        return (points_px + 0.5) / self.config.stride - 0.5
+
+    def to_pixels(self, cells: torch.Tensor) -> torch.Tensor:
+        """(..., 2) heatmap cells -> (..., 2) input pixels."""
+        return (cells + 0.5) * self.config.stride - 0.5
+
+    def _inside(self, points_px: torch.Tensor, input_wh: tuple[int, int]) -> torch.Tensor:
+        m = self.config.margin_px
+        x, y = points_px[..., 0], points_px[..., 1]
+        return (
+            torch.isfinite(x)
+            & torch.isfinite(y)
+            & (x >= -0.5 - m)
+            & (x <= input_wh[0] - 0.5 + m)
+            & (y >= -0.5 - m)
+            & (y <= input_wh[1] - 0.5 + m)
+        )
+
+    def _peaks(
+        self, heatmaps: torch.Tensor, search: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, C, H, W) -> peak positions (N, C, 2) in input pixels and peak values (N, C).
+
+        The arg-max is taken on ``search`` (default the maps), the refinement and the value on the maps.
+        """
+        ix, iy, value = argmax_2d(heatmaps if search is None else search)
+        if search is not None:
+            ix, iy, value = _hill_climb(heatmaps, ix, iy)
+        if self.config.refine == "log_quadratic":
+            x, y = refine_log_quadratic(heatmaps, ix, iy)
+        else:
+            x, y = ix.float(), iy.float()
+        return self.to_pixels(torch.stack([x, y], dim=-1)), value
+
+
+class KeypointCodec(_Codec):
+    """Keypoints <-> K Gaussian maps plus a background channel (1 − max), as the paper's keypoint model.
+
+    Encoded (:meth:`encode`):
+        - ``heatmaps``: (N, K + 1, H, W) float32; channel K is the background.
+        - ``weights``: (N, K + 1) float32 loss weight per channel: 0 for unknown points (not annotated, the
+          model is not pushed either way), 1 for present and for known-absent points and the background.
+        - ``visible``: (N, K) bool, the points drawn (known, finite and inside the image ± margin).
+    """
+
+    def __init__(self, config: CodecConfig | None = None, num_keypoints: int = NUM_KEYPOINTS):
+        super().__init__(config or CodecConfig())
+        self.num_keypoints = num_keypoints
+
+    def encode(
+        self,
+        keypoints_px: np.ndarray | torch.Tensor,
+        input_wh: tuple[int, int],
+        known: np.ndarray | torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """Targets for a batch.
+
+        Args:
+            keypoints_px: (N, K, 2) float input pixels, NaN = not in the image (absent) or not annotated.
+            input_wh: model input size (w, h).
+            known: (N, K) bool, False where a NaN point is unknown rather than absent; default all known.
+        """
+        kp = _as_tensor(keypoints_px)
+        if kp.ndim != 3 or kp.shape[1:] != (self.num_keypoints, 2):
+            raise ValueError(f"keypoints_px must be (N, {self.num_keypoints}, 2), got {tuple(kp.shape)}")
+        n = kp.shape[0]
+        kn = torch.ones(n, self.num_keypoints, dtype=torch.bool) if known is None else torch.as_tensor(known)
+        kn = kn.to(torch.bool)
+        if kn.shape != kp.shape[:2]:
+            raise ValueError(f"known must be {tuple(kp.shape[:2])}, got {tuple(kn.shape)}")
+        visible = self._inside(kp, input_wh) & kn
+        g = _gaussians(self.to_cells(kp), visible, self.heatmap_wh(input_wh), self.config.sigma)
+        background = 1.0 - (g * kn[..., None, None].float()).amax(dim=1, keepdim=True)
+        weights = torch.cat([kn.float(), torch.ones(n, 1)], dim=1)
+        return {"heatmaps": torch.cat([g, background], dim=1), "weights": weights, "visible": visible}
+
+    def decode(self, heatmaps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Peak per keypoint channel.
+
+        Args:
+            heatmaps: (N, K + 1, H, W) or (N, K, H, W) model output (probabilities); the background is dropped.
+
+        Returns:
+            ``(keypoints_px, confidence)``: (N, K, 2) float32 input pixels and (N, K) float32 peak values.
+        """
+        if heatmaps.ndim != 4 or heatmaps.shape[1] not in (self.num_keypoints, self.num_keypoints + 1):
+            raise ValueError(
+                f"heatmaps must be (N, {self.num_keypoints}[+1], H, W), got {tuple(heatmaps.shape)}"
+            )
+        return self._peaks(heatmaps[:, : self.num_keypoints].float())
+
+
+class LineCodec(_Codec):
+    """Line segments <-> one map per line with a Gaussian peak at each visible extremity.
+
+    Encoded (:meth:`encode`):
+        - ``heatmaps``: (N, L, H, W) float32, max of the two extremity peaks.
+        - ``presence``: (N, L) float32, 1 where the line is visible.
+        - ``weights``: (N, L) float32, 0 for unknown lines.
+
+    Decoded (:meth:`decode`): ``endpoints`` (N, L, 2, 2) px (ordered by x, then y), ``peak_scores``
+    (N, L, 2), ``confidence`` (N, L) (sigmoid of the presence logit when given, else the weaker peak) and
+    ``lines`` (N, L, 3) homogeneous lines ``a x + b y + c = 0`` through both endpoints with ``a² + b² = 1``.
+    """
+
+    def __init__(self, config: CodecConfig | None = None, num_lines: int = NUM_LINES):
+        super().__init__(config or CodecConfig(stride=4, sigma=4.0))
+        self.num_lines = num_lines
+
+    def encode(
+        self,
+        lines_px: np.ndarray | torch.Tensor,
+        input_wh: tuple[int, int],
+        known: np.ndarray | torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """Targets for a batch: ``lines_px`` (N, L, 2, 2) segment extremities in input pixels, NaN = absent."""
+        ln = _as_tensor(lines_px)
+        if ln.ndim != 4 or ln.shape[1:] != (self.num_lines, 2, 2):
+            raise ValueError(f"lines_px must be (N, {self.num_lines}, 2, 2), got {tuple(ln.shape)}")
+        n = ln.shape[0]
+        kn = torch.ones(n, self.num_lines, dtype=torch.bool) if known is None else torch.as_tensor(known)
+        kn = kn.to(torch.bool)
+        inside = self._inside(ln, input_wh) & kn[..., None]
+        present = torch.isfinite(ln).all(dim=-1).all(dim=-1) & inside.any(dim=-1)
+        wh = self.heatmap_wh(input_wh)
+        g = _gaussians(self.to_cells(ln.reshape(n, -1, 2)), inside.reshape(n, -1), wh, self.config.sigma)
+        g = g.reshape(n, self.num_lines, 2, wh[1], wh[0]).amax(dim=2)
+        return {"heatmaps": g, "presence": present.float(), "weights": kn.float()}
+
+    def decode(
+        self, heatmaps: torch.Tensor, presence_logits: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
+        """First peak, suppression around it, second peak, both refined; then the line through them."""
+        if heatmaps.ndim != 4 or heatmaps.shape[1] != self.num_lines:
+            raise ValueError(f"heatmaps must be (N, {self.num_lines}, H, W), got {tuple(heatmaps.shape)}")
+        heat = heatmaps.float().clamp_min(0)
+        p1, s1 = self._peaks(heat)
+        n, c, h, w = heat.shape
+        c1 = self.to_cells(p1)
+        ss = self.config.suppress_sigma
+        xs = torch.arange(w, dtype=torch.float32, device=heat.device)
+        ys = torch.arange(h, dtype=torch.float32, device=heat.device)
+        d2 = (xs - c1[..., 0, None])[..., None, :] ** 2 + (ys - c1[..., 1, None])[..., :, None] ** 2
+        p2, s2 = self._peaks(heat, search=heat * (1 - torch.exp(-d2 / (2 * ss**2))))
+        ends = torch.stack([p1, p2], dim=2)  # (N, L, 2, 2)
+        scores = torch.stack([s1, s2], dim=-1)
+        swap = (p2[..., 0] < p1[..., 0]) | ((p2[..., 0] == p1[..., 0]) & (p2[..., 1] < p1[..., 1]))
+        ends = torch.where(swap[..., None, None], ends.flip(2), ends)
+        scores = torch.where(swap[..., None], scores.flip(-1), scores)
+        a = torch.cat([ends[..., 0, :], torch.ones(n, c, 1, device=heat.device)], dim=-1)
+        b = torch.cat([ends[..., 1, :], torch.ones(n, c, 1, device=heat.device)], dim=-1)
+        line = torch.linalg.cross(a, b)
+        line = line / line[..., :2].norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        conf = torch.sigmoid(presence_logits.float()) if presence_logits is not None else scores.amin(dim=-1)
+        return {"endpoints": ends, "peak_scores": scores, "confidence": conf, "lines": line}

@@ -1,0 +1,394 @@
+"""Training data: SoccerNet-format folders and synthetic frames drawn on the fly, with the paper's augmentations.
+
+A sample (what :meth:`FrameDataset.__getitem__` returns) is a dict of tensors at the model input size [w, h]:
+
+- ``image``: (3, h, w) float32 RGB in [0, 1];
+- ``keypoints``: (57, 2) float32 input pixels, NaN = absent; ``keypoints_known``: (57,) bool (False = unknown,
+  not annotated, as opposed to absent);
+- ``lines``: (23, 2, 2) float32 input pixels, NaN = absent; ``lines_known``: (23,) bool;
+- ``image_wh``: (2,) int64 size of the source frame (keypoints in its pixels come from
+  :func:`pitchcal.heatmaps.resize_points`).
+
+Targets (heatmaps) are made in the training loop, batched, by the codec of the run's config.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from pitchcal.heatmaps import resize_points
+from pitchcal.pitch import (
+    FLIP_X,
+    LINE_LINE_SOURCES,
+    NUM_KEYPOINTS,
+    NUM_LINES,
+    SOCCERNET_PITCH,
+    Plane,
+)
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "AugmentConfig",
+    "DataConfig",
+    "FolderSource",
+    "FrameDataset",
+    "Record",
+    "SyntheticSource",
+    "augment",
+    "flip_record",
+    "make_source",
+]
+
+FLIP_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0)
+FLIP_LINES = SOCCERNET_PITCH.line_permutation(-1.0, 1.0)
+ROTATE_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
+ROTATE_LINES = SOCCERNET_PITCH.line_permutation(-1.0, -1.0)
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """The paper's augmentations, each applied with its probability (0.5 as the paper).
+
+    Attributes:
+        p_flip: horizontal flip with the left/right relabelling of keypoints and lines, then the L/R remap.
+        p_noise: additive Gaussian noise of std U(0, noise_std_max) (0-255 scale).
+        p_color: brightness U(1±r) x per-channel colour U(1±r), then contrast U(1±r) about the channel mean.
+    """
+
+    p_flip: float = 0.5
+    p_noise: float = 0.5
+    noise_std_max: float = 30.0
+    p_color: float = 0.5
+    color_range: float = 0.2
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Where frames come from and at which size the model sees them.
+
+    Attributes:
+        input_wh: model input size [w, h]; frames are resized to it (INTER_AREA).
+        synthetic_seed: seed of the synthetic training frames.
+        frames_per_epoch: synthetic frames per epoch (an epoch of a folder is the folder).
+        synthetic_pool: 0 = fresh frames every epoch; N > 0 = cycle over N frames kept in memory.
+        synth: overrides of :class:`pitchcal.synth.SynthConfig` fields.
+        val_seed: seed of the synthetic validation frames (never used for training).
+        val_frames: number of synthetic validation frames (kept in memory).
+        batch_size: images per step (per process under DDP).
+    """
+
+    input_wh: tuple[int, int] = (480, 270)
+    synthetic_seed: int = 0
+    frames_per_epoch: int = 512
+    synthetic_pool: int = 0
+    synth: Mapping[str, Any] = field(default_factory=dict)
+    val_seed: int = 1_000_003
+    val_frames: int = 64
+    batch_size: int = 8
+
+
+@dataclass
+class Record:
+    """A frame before augmentation, at the model input size (see the module docstring for the fields).
+
+    ``annotation`` is the SoccerNet-normalised annotation (used for the left/right remap after a flip), or None.
+    """
+
+    image_bgr: np.ndarray  # (h, w, 3) uint8
+    keypoints: np.ndarray  # (57, 2) float64
+    keypoints_known: np.ndarray  # (57,) bool
+    lines: np.ndarray  # (23, 2, 2) float64
+    lines_known: np.ndarray  # (23,) bool
+    image_wh: tuple[int, int]
+    annotation: dict[str, list[dict[str, float]]] | None = None
+
+
+def _flip_annotation(annotation: Mapping[str, Any]) -> dict[str, list[dict[str, float]]]:
+    """Mirror a normalised annotation: x -> 1 − x and every class renamed by :data:`FLIP_X`."""
+    out: dict[str, list[dict[str, float]]] = {}
+    for name, pts in annotation.items():
+        out[FLIP_X.get(name, name)] = [{"x": 1.0 - float(p["x"]), "y": float(p["y"])} for p in pts]
+    return out
+
+
+_REMAP_WARNED = False
+
+
+def _needs_remap(annotation: Mapping[str, Any] | None, image_wh: tuple[int, int]) -> bool:
+    """Whether the annotations module's left/right remap relabels this annotation (180° symmetry)."""
+    global _REMAP_WARNED
+    if annotation is None:
+        return False
+    try:
+        from pitchcal.annotations import derive
+    except ImportError:
+        if not _REMAP_WARNED:
+            logger.warning("pitchcal.annotations is not available: no left/right remap of synthetic frames")
+            _REMAP_WARNED = True
+        return False
+    return bool(derive(annotation, image_wh[0], image_wh[1]).remapped)
+
+
+def _rotate_labels(rec: Record) -> Record:
+    return Record(
+        rec.image_bgr,
+        rec.keypoints[ROTATE_KEYPOINTS],
+        rec.keypoints_known[ROTATE_KEYPOINTS],
+        rec.lines[ROTATE_LINES],
+        rec.lines_known[ROTATE_LINES],
+        rec.image_wh,
+        rec.annotation,
+    )
+
+
+def flip_record(rec: Record) -> Record:
+    """Horizontal flip: image mirrored, ``x -> w − 1 − x``, and labels relabelled by the x -> −x pitch symmetry.
+
+    ``keypoints[perm[i]] = flipped(keypoints[i])`` with ``perm`` = ``Pitch.keypoint_permutation(-1, 1)`` (an
+    involution, so indexing by ``perm`` is the same); likewise the 23 lines. The annotation is flipped too.
+    """
+    w = rec.image_bgr.shape[1]
+    kp = rec.keypoints.copy()
+    kp[:, 0] = w - 1 - kp[:, 0]
+    ln = rec.lines.copy()
+    ln[..., 0] = w - 1 - ln[..., 0]
+    return Record(
+        np.ascontiguousarray(rec.image_bgr[:, ::-1]),
+        kp[FLIP_KEYPOINTS],
+        rec.keypoints_known[FLIP_KEYPOINTS],
+        ln[FLIP_LINES],
+        rec.lines_known[FLIP_LINES],
+        rec.image_wh,
+        None if rec.annotation is None else _flip_annotation(rec.annotation),
+    )
+
+
+def augment(rec: Record, config: AugmentConfig, rng: np.random.Generator) -> Record:
+    """Flip (+ relabel + remap), colour and noise, each with its probability. Returns a new record."""
+    if rng.random() < config.p_flip:
+        rec = flip_record(rec)
+        if _needs_remap(rec.annotation, rec.image_wh):
+            rec = _rotate_labels(rec)
+    img = rec.image_bgr.astype(np.float32)
+    if rng.random() < config.p_color:
+        r = config.color_range
+        gain = rng.uniform(1 - r, 1 + r) * rng.uniform(1 - r, 1 + r, size=3)
+        img = img * gain.astype(np.float32)
+        mean = img.reshape(-1, 3).mean(axis=0)
+        img = (img - mean) * np.float32(rng.uniform(1 - r, 1 + r)) + mean
+    if rng.random() < config.p_noise:
+        std = rng.uniform(0, config.noise_std_max)
+        img = img + rng.normal(0.0, std, size=img.shape).astype(np.float32)
+    img_u8 = np.clip(img, 0, 255).astype(np.uint8)
+    return Record(
+        img_u8, rec.keypoints, rec.keypoints_known, rec.lines, rec.lines_known, rec.image_wh, rec.annotation
+    )
+
+
+def to_sample(rec: Record) -> dict[str, torch.Tensor]:
+    """A record -> the sample dict of tensors (module docstring)."""
+    rgb = cv2.cvtColor(rec.image_bgr, cv2.COLOR_BGR2RGB)
+    return {
+        "image": torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255.0),
+        "keypoints": torch.from_numpy(rec.keypoints.astype(np.float32)),
+        "keypoints_known": torch.from_numpy(rec.keypoints_known.astype(bool)),
+        "lines": torch.from_numpy(rec.lines.astype(np.float32)),
+        "lines_known": torch.from_numpy(rec.lines_known.astype(bool)),
+        "image_wh": torch.tensor(rec.image_wh, dtype=torch.int64),
+    }
+
+
+def _resize(image_bgr: np.ndarray, input_wh: tuple[int, int]) -> np.ndarray:
+    h, w = image_bgr.shape[:2]
+    if (w, h) == tuple(input_wh):
+        return image_bgr
+    return cv2.resize(image_bgr, tuple(input_wh), interpolation=cv2.INTER_AREA)
+
+
+class SyntheticSource:
+    """Synthetic frames ``render_frame(seed, index)`` at the model input size, optionally cached.
+
+    Labels are the renderer's exact keypoints and visible line segments; frames whose annotation the
+    annotations module would remap (the 180° ambiguity of behind-the-goal views) are relabelled the same way.
+    """
+
+    def __init__(
+        self,
+        seed: int,
+        input_wh: tuple[int, int],
+        synth: Mapping[str, Any] | None = None,
+        cache: bool = False,
+    ):
+        from pitchcal.synth import SynthConfig
+
+        self.seed = seed
+        self.input_wh = (int(input_wh[0]), int(input_wh[1]))
+        self.synth_config = SynthConfig(**dict(synth or {}))
+        self._cache: dict[int, Record] | None = {} if cache else None
+
+    def record(self, index: int) -> Record:
+        if self._cache is not None and index in self._cache:
+            return self._cache[index]
+        from pitchcal.synth import render_frame
+
+        frame = render_frame(self.seed, index, self.synth_config)
+        h, w = frame.image.shape[:2]
+        rec = Record(
+            _resize(frame.image, self.input_wh),
+            resize_points(frame.keypoints, (w, h), self.input_wh),
+            np.ones(NUM_KEYPOINTS, dtype=bool),
+            resize_points(frame.lines, (w, h), self.input_wh),
+            np.ones(NUM_LINES, dtype=bool),
+            (w, h),
+            frame.annotation,
+        )
+        if _needs_remap(rec.annotation, rec.image_wh):
+            rec = _rotate_labels(rec)
+        if self._cache is not None:
+            self._cache[index] = rec
+        return rec
+
+
+_GROUND = set(SOCCERNET_PITCH.plane_indices(Plane.GROUND).tolist())
+_LINE_LINE = {int(k) for k in LINE_LINE_SOURCES}
+
+
+def _folder_record(image_path: Path, json_path: Path, input_wh: tuple[int, int], flip: bool) -> Record | None:
+    from pitchcal.annotations import AnnotationError, derive, load_annotation
+
+    image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
+    if image is None:
+        logger.warning("unreadable image %s: skipped", image_path)
+        return None
+    try:
+        annotation = load_annotation(json_path)
+    except AnnotationError as exc:
+        logger.warning("bad annotation %s: %s", json_path, exc)
+        return None
+    h, w = image.shape[:2]
+    if flip:
+        annotation = _flip_annotation(annotation)
+        image = np.ascontiguousarray(image[:, ::-1])
+    d = derive(annotation, w, h)
+    kp = np.asarray(d.keypoints, dtype=np.float64)
+    known = np.ones(NUM_KEYPOINTS, dtype=bool)
+    n_ground = sum(1 for i in _GROUND if np.isfinite(kp[i]).all())
+    if "homography" not in d.sources and n_ground < 4:
+        # no homography could be made: the points it would have filled are unknown, not absent
+        for i in range(NUM_KEYPOINTS):
+            if i not in _LINE_LINE and not np.isfinite(kp[i]).all():
+                known[i] = False
+    return Record(
+        _resize(image, input_wh),
+        resize_points(kp, (w, h), input_wh),
+        known,
+        resize_points(np.asarray(d.lines, dtype=np.float64), (w, h), input_wh),
+        np.ones(NUM_LINES, dtype=bool),
+        (w, h),
+        None,
+    )
+
+
+class FolderSource:
+    """A SoccerNet-Calibration folder: ``<id>.jpg`` (or .png) + ``<id>.json``; targets via ``derive``.
+
+    A flip is applied to the annotation before ``derive`` (so its left/right remap sees the flipped frame);
+    derived records are cached per (id, flip). Frames that cannot be read are skipped with a warning.
+    """
+
+    def __init__(self, folder: str | Path, input_wh: tuple[int, int]):
+        self.folder = Path(folder)
+        if not self.folder.is_dir():
+            raise FileNotFoundError(f"data folder {self.folder} does not exist")
+        self.input_wh = (int(input_wh[0]), int(input_wh[1]))
+        pairs = []
+        for img in sorted(self.folder.iterdir()):
+            if img.suffix.lower() in IMAGE_SUFFIXES and img.with_suffix(".json").is_file():
+                pairs.append((img, img.with_suffix(".json")))
+        if not pairs:
+            raise FileNotFoundError(f"no <id>.jpg + <id>.json pairs in {self.folder}")
+        self.pairs = pairs
+        self._cache: dict[tuple[int, bool], Record | None] = {}
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def record(self, index: int, flip: bool = False) -> Record | None:
+        key = (index, flip)
+        if key not in self._cache:
+            self._cache[key] = _folder_record(*self.pairs[index], self.input_wh, flip)
+        return self._cache[key]
+
+
+class FrameDataset(torch.utils.data.Dataset):
+    """Map-style dataset over a source; :meth:`set_epoch` picks the epoch's synthetic frames and augmentations.
+
+    Args:
+        source: a :class:`SyntheticSource` or :class:`FolderSource`.
+        length: samples per epoch (synthetic) - ignored for folders.
+        pool: synthetic only: 0 = frame ``epoch·length + i``; N = frame ``(epoch·length + i) mod N``.
+        augment_config: None = no augmentation (validation).
+        seed: seeds the augmentation RNG together with (epoch, index).
+    """
+
+    def __init__(
+        self,
+        source: SyntheticSource | FolderSource,
+        length: int = 0,
+        pool: int = 0,
+        augment_config: AugmentConfig | None = None,
+        seed: int = 0,
+    ):
+        self.source = source
+        self.length = len(source) if isinstance(source, FolderSource) else int(length)
+        self.pool = pool
+        self.augment_config = augment_config
+        self.seed = seed
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        rng = np.random.default_rng([self.seed, self.epoch, i])
+        cfg = self.augment_config
+        if isinstance(self.source, FolderSource):
+            flip = cfg is not None and rng.random() < cfg.p_flip
+            rec = self.source.record(i, flip)
+            if rec is None:  # an unreadable frame: fall back to the next good one
+                for j in range(1, len(self.source) + 1):
+                    rec = self.source.record((i + j) % len(self.source), flip)
+                    if rec is not None:
+                        break
+            if rec is None:
+                raise RuntimeError(f"no readable frame in {self.source.folder}")
+            if cfg is not None:
+                rec = augment(rec, AugmentConfig(**{**cfg.__dict__, "p_flip": 0.0}), rng)
+            return to_sample(rec)
+        index = self.epoch * self.length + i
+        if self.pool:
+            index %= self.pool
+        rec = self.source.record(index)
+        if cfg is not None:
+            rec = augment(rec, cfg, rng)
+        return to_sample(rec)
+
+
+def make_source(spec: str, config: DataConfig, seed: int, cache: bool) -> SyntheticSource | FolderSource:
+    """``"synthetic"`` or a folder path -> a source at ``config.input_wh``."""
+    if spec == "synthetic":
+        return SyntheticSource(seed, config.input_wh, config.synth, cache=cache)
+    return FolderSource(spec, config.input_wh)

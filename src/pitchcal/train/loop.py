@@ -1,0 +1,657 @@
+"""The training loop of the keypoint and line models (``pitchcal train``).
+
+One run = a resolved :class:`TrainConfig` (YAML, unknown keys rejected) written to ``RUN_DIR/config.yaml``,
+stages run in order (keypoints: MSE, then Adaptive Wing fine-tuning, as the paper), each with Adam,
+ReduceLROnPlateau on the validation loss and early stopping. Validation runs every epoch (keypoint L2 in source
+pixels, precision/recall at a confidence threshold; lines: endpoint error and presence precision/recall).
+
+Files in ``RUN_DIR`` (all written atomically): ``config.yaml``; ``last.safetensors`` / ``best.safetensors``
+(weights + configs embedded, :mod:`pitchcal.models.checkpoint`); ``state.pt`` (optimizer, scheduler and
+counters for ``--resume``); ``history.jsonl`` (one line per epoch); ``train.log``.
+
+DDP: under ``torchrun`` (``WORLD_SIZE`` > 1) each process takes every WORLD_SIZE-th sample; rank 0 validates,
+broadcasts the metric (so every process takes the same schedule and stop decisions) and writes the files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import os
+import tempfile
+import time
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+
+from pitchcal.heatmaps import CodecConfig, KeypointCodec, LineCodec, resize_points
+from pitchcal.models.checkpoint import save_weights
+from pitchcal.models.heads import ModelConfig, build_model
+from pitchcal.train.data import AugmentConfig, DataConfig, FrameDataset, make_source
+from pitchcal.train.losses import heatmap_loss, mse
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["StageConfig", "TrainConfig", "config_from_dict", "load_config", "train"]
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """One optimisation stage.
+
+    Attributes:
+        loss: ``mse``, ``awl``, ``gmse`` or a sum such as ``awl+gmse``.
+        lr: Adam learning rate at the stage start.
+        max_epochs: epochs at most in this stage.
+        max_minutes: wall-clock minutes at most in this stage (0 = no limit).
+        plateau_patience, plateau_factor: ReduceLROnPlateau on the validation loss.
+        early_stop: stale epochs (no validation-loss improvement) that end the stage.
+    """
+
+    loss: str = "mse"
+    lr: float = 1e-3
+    max_epochs: int = 200
+    max_minutes: float = 0.0
+    plateau_patience: int = 8
+    plateau_factor: float = 0.5
+    early_stop: int = 32
+
+
+def _default_stages() -> tuple[StageConfig, ...]:
+    return (StageConfig("mse", 1e-3), StageConfig("awl", 5e-4))
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a run needs; defaults are the paper's text values where it has them.
+
+    Attributes:
+        task: ``keypoints`` or ``lines`` (must match ``model.task``; it is set from the command).
+        data, augment, model, codec: see their classes; ``codec`` None = the task's default
+            (keypoints: stride 2, sigma 3; lines: stride 4, sigma 4).
+        stages: run in order.
+        presence_weight: lines only: weight of the presence BCE.
+        val_conf_threshold: confidence at which validation counts a detection.
+        select: which checkpoint is ``best``: ``mse`` (validation heatmap MSE, comparable across stages),
+            ``l2`` (mean keypoint/endpoint L2 of matched detections, lower is better) or ``f1``.
+        threads: torch CPU threads (0 = torch's default).
+        amp: ``auto`` (bf16 autocast on CUDA and on CPUs with native bf16), ``bf16`` or ``off``.
+        channels_last: NHWC memory format.
+        time_limit_minutes: stop the whole run after this long (0 = no limit).
+        log_every: steps between progress log lines.
+    """
+
+    task: str = "keypoints"
+    data: DataConfig = field(default_factory=DataConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    codec: CodecConfig | None = None
+    stages: tuple[StageConfig, ...] = field(default_factory=_default_stages)
+    presence_weight: float = 1.0
+    val_conf_threshold: float = 0.5
+    select: str = "mse"
+    threads: int = 0
+    amp: str = "auto"
+    channels_last: bool = True
+    seed: int = 0
+    time_limit_minutes: float = 0.0
+    log_every: int = 20
+
+    def __post_init__(self) -> None:
+        if self.task not in ("keypoints", "lines"):
+            raise ValueError(f"task must be 'keypoints' or 'lines', got {self.task!r}")
+        if self.model.task != self.task:
+            raise ValueError(f"model.task {self.model.task!r} != task {self.task!r}")
+        if self.select not in ("mse", "l2", "f1"):
+            raise ValueError(f"select must be mse, l2 or f1, got {self.select!r}")
+        if self.amp not in ("auto", "bf16", "off"):
+            raise ValueError(f"amp must be auto, bf16 or off, got {self.amp!r}")
+        if not self.stages:
+            raise ValueError("at least one stage is needed")
+
+    @property
+    def resolved_codec(self) -> CodecConfig:
+        if self.codec is not None:
+            return self.codec
+        return (
+            CodecConfig(stride=2, sigma=3.0) if self.task == "keypoints" else CodecConfig(stride=4, sigma=4.0)
+        )
+
+
+# ------------------------------------------------------------------------------------------------ config I/O
+def _convert(tp: Any, value: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        if not isinstance(value, Mapping):
+            raise ValueError(f"{where}: expected a mapping, got {value!r}")
+        return _from_dict(tp, value, where)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(args[0], value, where)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{where}: expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ValueError(f"{where}: expected {len(args)} values, got {value!r}")
+        return tuple(
+            _convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
+    if origin in (Mapping, dict) or tp in (dict, Mapping):
+        if not isinstance(value, Mapping):
+            raise ValueError(f"{where}: expected a mapping, got {value!r}")
+        return dict(value)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{where}: expected true/false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{where}: expected a string, got {value!r}")
+        return value
+    return value
+
+
+def _from_dict(cls: type, d: Mapping[str, Any], where: str = "config") -> Any:
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(names)}")
+    return cls(**{k: _convert(hints[k], v, f"{where}.{k}") for k, v in d.items()})
+
+
+def config_from_dict(d: Mapping[str, Any], task: str | None = None) -> TrainConfig:
+    """A TrainConfig from nested mappings; ``task`` (from the command) sets ``task`` and ``model.task``."""
+    d = dict(d)
+    if task is not None:
+        d["task"] = task
+        model = dict(d.get("model") or {})
+        model["task"] = task
+        model.setdefault("num_outputs", 57 if task == "keypoints" else 23)
+        d["model"] = model
+    return _from_dict(TrainConfig, d)
+
+
+def load_config(path: str | Path | None, task: str | None = None) -> TrainConfig:
+    """Read a YAML config (None = all defaults). Raises ValueError on unknown keys or wrong types."""
+    raw: Any = {}
+    if path is not None:
+        raw = yaml.safe_load(Path(path).read_text()) or {}
+        if not isinstance(raw, Mapping):
+            raise ValueError(f"{path}: the config must be a mapping")
+    return config_from_dict(raw, task)
+
+
+def config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    def plain(x: Any) -> Any:
+        if dataclasses.is_dataclass(x) and not isinstance(x, type):
+            return {f.name: plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+        if isinstance(x, (tuple, list)):
+            return [plain(v) for v in x]
+        if isinstance(x, Mapping):
+            return {k: plain(v) for k, v in x.items()}
+        return x
+
+    out = plain(config)
+    out["codec"] = plain(config.resolved_codec)
+    return out
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+# ------------------------------------------------------------------------------------------------ helpers
+@dataclass
+class _Dist:
+    rank: int = 0
+    world: int = 1
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def _init_dist(device: torch.device) -> _Dist:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return _Dist()
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    return _Dist(dist.get_rank(), dist.get_world_size())
+
+
+def _amp_enabled(config: TrainConfig, device: torch.device) -> bool:
+    if config.amp == "off":
+        return False
+    if config.amp == "bf16" or device.type == "cuda":
+        return True
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def _collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    return {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
+
+
+class _Runner:
+    """Forward + targets + loss for one task, shared by training and validation."""
+
+    def __init__(self, config: TrainConfig, device: torch.device, amp: bool):
+        self.config = config
+        self.device = device
+        self.amp = amp
+        self.input_wh = tuple(config.data.input_wh)
+        codec_cfg = config.resolved_codec
+        self.codec: KeypointCodec | LineCodec = (
+            KeypointCodec(codec_cfg) if config.task == "keypoints" else LineCodec(codec_cfg)
+        )
+
+    def forward(self, model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> Any:
+        x = batch["image"].to(self.device, non_blocking=True)
+        if self.config.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.amp):
+            return model(x)
+
+    def targets(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        if isinstance(self.codec, KeypointCodec):
+            t = self.codec.encode(batch["keypoints"], self.input_wh, batch["keypoints_known"])
+        else:
+            t = self.codec.encode(batch["lines"], self.input_wh, batch["lines_known"])
+        return {k: v.to(self.device) for k, v in t.items()}
+
+    def loss(self, out: Any, targets: dict[str, torch.Tensor], loss_name: str) -> torch.Tensor:
+        if isinstance(self.codec, KeypointCodec):
+            return heatmap_loss(loss_name, out, targets["heatmaps"], targets["weights"])
+        heat, presence = out
+        loss = heatmap_loss(loss_name, heat, targets["heatmaps"], targets["weights"])
+        bce = torch.nn.functional.binary_cross_entropy_with_logits(
+            presence, targets["presence"], weight=targets["weights"]
+        )
+        return loss + self.config.presence_weight * bce
+
+    def heat_mse(self, out: Any, targets: dict[str, torch.Tensor]) -> torch.Tensor:
+        heat = out if isinstance(self.codec, KeypointCodec) else out[0]
+        return mse(heat, targets["heatmaps"], targets["weights"])
+
+
+def _match_metrics(pred: np.ndarray, conf: np.ndarray, truth: np.ndarray, thr: float) -> dict[str, float]:
+    """Detections vs truth. ``pred``/``truth`` (M, P, 2) px (NaN truth = absent), ``conf`` (M, P).
+
+    Returns mean/median L2 of matched points, precision, recall and the counts of misses and false points.
+    """
+    present = np.isfinite(truth).all(axis=-1)
+    detected = conf > thr
+    tp = present & detected
+    d = np.linalg.norm(pred - truth, axis=-1)[tp]
+    n_det, n_true, n_tp = int(detected.sum()), int(present.sum()), int(tp.sum())
+    return {
+        "l2_mean": float(d.mean()) if d.size else math.nan,
+        "l2_median": float(np.median(d)) if d.size else math.nan,
+        "precision": n_tp / n_det if n_det else math.nan,
+        "recall": n_tp / n_true if n_true else math.nan,
+        "misses": float(n_true - n_tp),
+        "false_points": float(n_det - n_tp),
+    }
+
+
+@torch.no_grad()
+def validate(model: torch.nn.Module, runner: _Runner, loader: Any, loss_name: str) -> dict[str, float]:
+    """Validation loss, heatmap MSE and detection metrics in source-frame pixels."""
+    model.eval()
+    losses, mses = [], []
+    preds, confs, truths = [], [], []
+    for batch in loader:
+        out = runner.forward(model, batch)
+        t = runner.targets(batch)
+        losses.append(float(runner.loss(out, t, loss_name)))
+        mses.append(float(runner.heat_mse(out, t)))
+        wh = batch["image_wh"].numpy()
+        if isinstance(runner.codec, KeypointCodec):
+            p, c = runner.codec.decode(out)
+            truth = batch["keypoints"].numpy().copy()
+            truth[~t["visible"].cpu().numpy()] = np.nan
+        else:
+            dec = runner.codec.decode(out[0], out[1])
+            p, c = dec["endpoints"], dec["confidence"]
+            truth = batch["lines"].numpy().copy()
+            truth[t["presence"].cpu().numpy() < 0.5] = np.nan
+        p_np, c_np = p.float().cpu().numpy(), c.float().cpu().numpy()
+        for i in range(len(wh)):
+            src = tuple(int(v) for v in wh[i])
+            pi = resize_points(p_np[i], runner.input_wh, src)
+            ti = resize_points(truth[i], runner.input_wh, src)
+            if pi.ndim == 3:  # lines: endpoints in either order
+                flipped = pi[:, ::-1]
+                swap = np.nansum(np.linalg.norm(flipped - ti, axis=-1), -1) < np.nansum(
+                    np.linalg.norm(pi - ti, axis=-1), -1
+                )
+                pi = np.where(swap[:, None, None], flipped, pi)
+                ci = np.repeat(c_np[i][:, None], 2, axis=1)
+                pi, ti = pi.reshape(-1, 2), ti.reshape(-1, 2)
+                preds.append(pi), truths.append(ti), confs.append(ci.reshape(-1))
+            else:
+                preds.append(pi), truths.append(ti), confs.append(c_np[i])
+    metrics = _match_metrics(
+        np.stack(preds), np.stack(confs), np.stack(truths), runner.config.val_conf_threshold
+    )
+    metrics["loss"] = float(np.mean(losses))
+    metrics["mse"] = float(np.mean(mses))
+    p_, r_ = metrics["precision"], metrics["recall"]
+    metrics["f1"] = 2 * p_ * r_ / (p_ + r_) if p_ + r_ > 0 else 0.0
+    model.train()
+    return metrics
+
+
+def _selection_value(metrics: Mapping[str, float], select: str) -> float:
+    """Lower is better."""
+    if select == "f1":
+        return -metrics["f1"] if math.isfinite(metrics["f1"]) else math.inf
+    v = metrics["l2_mean" if select == "l2" else "mse"]
+    return v if math.isfinite(v) else math.inf
+
+
+# ------------------------------------------------------------------------------------------------ the loop
+def train(
+    config: TrainConfig,
+    data: str,
+    out_dir: str | Path,
+    *,
+    val: str | None = None,
+    resume: bool = False,
+    device: str = "cpu",
+    backbone_weights: str | Path | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run (or resume) a training run; returns the summary (also ``RUN_DIR/summary.json``).
+
+    Args:
+        data: ``"synthetic"`` or a SoccerNet-format folder. val: ``"synthetic"``, a folder, or None (synthetic
+            frames of ``data.val_seed`` when training on synthetic data, else no validation is impossible:
+            the folder's sibling is not guessed, so pass ``--val``).
+    """
+    out = Path(out_dir)
+    dev = torch.device(device)
+    dist = _init_dist(dev)
+    if config.threads > 0:
+        torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed + dist.rank)
+    amp = _amp_enabled(config, dev)
+    runner = _Runner(config, dev, amp)
+    resolved = config_to_dict(config)
+    if dist.main:
+        out.mkdir(parents=True, exist_ok=True)
+        _atomic_write(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False).encode())
+        logger.info(
+            "run %s: %s on %s, device %s, amp %s, %d process(es)",
+            out,
+            config.task,
+            data,
+            dev,
+            amp,
+            dist.world,
+        )
+
+    model = build_model(config.model)
+    if backbone_weights is not None:
+        from pitchcal.models.hrnet import load_backbone_weights
+
+        load_backbone_weights(model.backbone, backbone_weights)
+    model.to(dev)
+    if config.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+
+    state_path = out / "state.pt"
+    st: dict[str, Any] = {
+        "stage": 0,
+        "stage_epoch": 0,
+        "epoch": 0,
+        "best": math.inf,
+        "stale": 0,
+        "best_stage_loss": math.inf,
+        "elapsed": 0.0,
+        "step": 0,
+    }
+    opt_state = sched_state = None
+    if resume and state_path.is_file():
+        saved = torch.load(state_path, map_location="cpu", weights_only=False)
+        from safetensors.torch import load_file
+
+        model.load_state_dict(load_file(str(out / "last.safetensors")))
+        st.update(saved["counters"])
+        opt_state, sched_state = saved["optimizer"], saved["scheduler"]
+        if dist.main:
+            logger.info("resumed at epoch %d (stage %d, step %d)", st["epoch"], st["stage"], st["step"])
+
+    train_model: torch.nn.Module = model
+    if dist.world > 1:
+        train_model = torch.nn.parallel.DistributedDataParallel(model)
+
+    d = config.data
+    train_source = make_source(data, d, d.synthetic_seed, cache=d.synthetic_pool > 0)
+    train_ds = FrameDataset(train_source, d.frames_per_epoch, d.synthetic_pool, config.augment, config.seed)
+    val_spec = val if val is not None else ("synthetic" if data == "synthetic" else None)
+    val_loader = None
+    if val_spec is not None and dist.main:
+        val_source = make_source(val_spec, d, d.val_seed, cache=True)
+        n_val = d.val_frames if val_spec == "synthetic" else 0
+        val_ds = FrameDataset(val_source, n_val)
+        val_loader = torch.utils.data.DataLoader(val_ds, batch_size=d.batch_size, collate_fn=_collate)
+
+    t_run = time.monotonic() - st["elapsed"]
+    summary: dict[str, Any] = {}
+    history_path = out / "history.jsonl"
+    while st["stage"] < len(config.stages):
+        stage = config.stages[st["stage"]]
+        optimizer = torch.optim.Adam(model.parameters(), lr=stage.lr)
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+            optimizer, mode="min", factor=stage.plateau_factor, patience=stage.plateau_patience
+        )
+        if opt_state is not None:
+            optimizer.load_state_dict(opt_state)
+            scheduler.load_state_dict(sched_state)
+            opt_state = sched_state = None
+        t_stage = time.monotonic() - st.get("stage_elapsed", 0.0)
+        stop_stage = False
+        while not stop_stage and st["stage_epoch"] < stage.max_epochs:
+            epoch = st["epoch"]
+            train_ds.set_epoch(epoch)
+            indices = list(range(dist.rank, len(train_ds), dist.world))
+            sampler = torch.utils.data.SubsetRandomSampler(
+                indices, generator=torch.Generator().manual_seed(config.seed * 7919 + epoch)
+            )
+            loader = torch.utils.data.DataLoader(
+                train_ds,
+                batch_size=d.batch_size,
+                sampler=sampler,
+                collate_fn=_collate,
+                drop_last=len(indices) >= d.batch_size,
+            )
+            t_epoch = time.monotonic()
+            running, n_batches = 0.0, 0
+            with _progress(progress and dist.main, len(loader), f"epoch {epoch} {stage.loss}") as bar:
+                for batch in loader:
+                    outputs = runner.forward(train_model, batch)
+                    loss = runner.loss(outputs, runner.targets(batch), stage.loss)
+                    optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    optimizer.step()
+                    st["step"] += 1
+                    running += float(loss.detach())
+                    n_batches += 1
+                    bar(loss=running / n_batches)
+                    if dist.main and config.log_every and st["step"] % config.log_every == 0:
+                        logger.info(
+                            "step %d epoch %d loss %.6f (%.2f s/step)",
+                            st["step"],
+                            epoch,
+                            running / n_batches,
+                            (time.monotonic() - t_epoch) / n_batches,
+                        )
+            metrics = validate(model, runner, val_loader, stage.loss) if val_loader is not None else {}
+            train_loss = running / max(n_batches, 1)
+            # rank 0 decides (its validation loss and clock), every process follows
+            monitor, elapsed_stage, elapsed_run = _broadcast(
+                [metrics.get("loss", train_loss), time.monotonic() - t_stage, time.monotonic() - t_run], dist
+            )
+            scheduler.step(monitor)
+            if monitor < st["best_stage_loss"] - 1e-12:
+                st["best_stage_loss"], st["stale"] = monitor, 0
+            else:
+                st["stale"] += 1
+            st["epoch"] += 1
+            st["stage_epoch"] += 1
+            st["elapsed"] = elapsed_run
+            st["stage_elapsed"] = elapsed_stage
+            stop_stage = st["stale"] >= stage.early_stop or (
+                stage.max_minutes > 0 and elapsed_stage >= 60 * stage.max_minutes
+            )
+            stop_run = config.time_limit_minutes > 0 and st["elapsed"] >= 60 * config.time_limit_minutes
+            if dist.main:
+                record = {
+                    "epoch": epoch,
+                    "stage": st["stage"],
+                    "loss_name": stage.loss,
+                    "step": st["step"],
+                    "train_loss": train_loss,
+                    "lr": optimizer.param_groups[0]["lr"],
+                    "epoch_s": time.monotonic() - t_epoch,
+                    "elapsed_s": st["elapsed"],
+                    **{f"val_{k}": v for k, v in metrics.items()},
+                }
+                logger.info(
+                    "epoch %d: %s",
+                    epoch,
+                    json.dumps({k: round(v, 5) if isinstance(v, float) else v for k, v in record.items()}),
+                )
+                with history_path.open("a") as f:
+                    f.write(json.dumps(record) + "\n")
+                meta = {
+                    "model": config.model.to_dict(),
+                    "codec": config.resolved_codec.to_dict(),
+                    "input_wh": list(d.input_wh),
+                    "config": resolved,
+                    "epoch": epoch,
+                    "step": st["step"],
+                    "val": metrics,
+                }
+                save_weights(out / "last.safetensors", model, meta)
+                value = _selection_value(metrics, config.select) if metrics else train_loss
+                if value < st["best"]:
+                    st["best"] = value
+                    save_weights(out / "best.safetensors", model, meta)
+                    summary["best"] = {"epoch": epoch, "step": st["step"], **metrics}
+                buf = _state_bytes(optimizer, scheduler, st)
+                _atomic_write(state_path, buf)
+            if stop_run:
+                st["stage"] = len(config.stages)
+                break
+        if st["stage"] < len(config.stages):
+            st["stage"] += 1
+            st["stage_epoch"], st["stale"], st["best_stage_loss"], st["stage_elapsed"] = 0, 0, math.inf, 0.0
+    if dist.main:
+        summary.update(
+            {
+                "epochs": st["epoch"],
+                "steps": st["step"],
+                "elapsed_s": st["elapsed"],
+                "frames_seen": st["step"] * d.batch_size * dist.world,
+            }
+        )
+        _atomic_write(out / "summary.json", json.dumps(summary, indent=2).encode())
+        _atomic_write(state_path, _state_bytes(None, None, st))
+    if dist.world > 1:
+        import torch.distributed as tdist
+
+        tdist.barrier()
+    return summary
+
+
+def _state_bytes(optimizer: Any, scheduler: Any, counters: dict[str, Any]) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    torch.save(
+        {
+            "optimizer": optimizer.state_dict() if optimizer else None,
+            "scheduler": scheduler.state_dict() if scheduler else None,
+            "counters": dict(counters),
+        },
+        buf,
+    )
+    return buf.getvalue()
+
+
+def _broadcast(values: list[float], dist: _Dist) -> list[float]:
+    """Rank 0's values on every process."""
+    if dist.world <= 1:
+        return values
+    import torch.distributed as tdist
+
+    t = torch.tensor(values, dtype=torch.float64)
+    tdist.broadcast(t, src=0)
+    return [float(v) for v in t.tolist()]
+
+
+class _progress:
+    """A rich progress bar with the running loss and ETA (a no-op when disabled)."""
+
+    def __init__(self, enabled: bool, total: int, description: str):
+        self.enabled, self.total, self.description = enabled, total, description
+        self._progress: Any = None
+
+    def __enter__(self) -> _progress:
+        if self.enabled:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self._progress = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                TextColumn("loss {task.fields[loss]:.5f}"),
+                TimeRemainingColumn(),
+            )
+            self._progress.start()
+            self._task = self._progress.add_task(self.description, total=self.total, loss=math.nan)
+        return self
+
+    def __call__(self, loss: float) -> None:
+        if self._progress is not None:
+            self._progress.update(self._task, advance=1, loss=loss)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._progress is not None:
+            self._progress.stop()

@@ -1,0 +1,128 @@
+"""Heatmap codecs: encode -> decode round trips, masks, the pixel convention, line decoding."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pitchcal.heatmaps import CodecConfig, KeypointCodec, LineCodec, refine_log_quadratic, resize_points
+
+WH = (480, 270)
+
+
+def _random_points(rng: np.random.Generator, shape: tuple[int, ...], wh=WH) -> np.ndarray:
+    return rng.uniform([-0.5, -0.5], [wh[0] - 0.5, wh[1] - 0.5], size=(*shape, 2))
+
+
+def test_keypoint_encode_shapes_and_background() -> None:
+    codec = KeypointCodec()
+    kp = _random_points(np.random.default_rng(0), (3, 57))
+    kp[0, 5] = np.nan
+    enc = codec.encode(kp, WH)
+    assert enc["heatmaps"].shape == (3, 58, 135, 240)
+    assert enc["weights"].shape == (3, 58) and enc["visible"].shape == (3, 57)
+    assert not bool(enc["visible"][0, 5]) and float(enc["heatmaps"][0, 5].max()) == 0.0
+    bg = 1 - enc["heatmaps"][:, :57].amax(dim=1)
+    torch.testing.assert_close(enc["heatmaps"][:, 57], bg)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), stride=st.sampled_from([1, 2, 4]), sigma=st.floats(1.0, 4.0))
+def test_keypoint_round_trip_within_quarter_pixel(seed: int, stride: int, sigma: float) -> None:
+    codec = KeypointCodec(CodecConfig(stride=stride, sigma=sigma))
+    kp = _random_points(np.random.default_rng(seed), (2, 57), wh=(160, 90))
+    enc = codec.encode(kp, (160, 90))
+    pred, conf = codec.decode(enc["heatmaps"])
+    assert np.abs(pred.numpy() - kp).max() < 0.25
+    assert float(conf.min()) > 0.6  # worst case: half a cell off on both axes at sigma 1
+
+
+def test_decode_without_refinement_is_on_the_grid() -> None:
+    codec = KeypointCodec(CodecConfig(refine="none"))
+    kp = np.array([[[10.3, 20.7]] * 57])
+    pred, _ = codec.decode(codec.encode(kp, WH)["heatmaps"])
+    # cell centres are at input pixels 2i + 0.5
+    assert np.allclose((pred.numpy() - 0.5) % 2, 0)
+    assert np.abs(pred.numpy() - kp).max() <= 1.0 + 1e-6
+
+
+def test_pixel_convention() -> None:
+    codec = KeypointCodec(CodecConfig(stride=2))
+    cells = codec.to_cells(torch.tensor([[0.5, 2.5], [-0.5, -0.5]]))
+    torch.testing.assert_close(cells, torch.tensor([[0.0, 1.0], [-0.5, -0.5]]))
+    torch.testing.assert_close(codec.to_pixels(cells), torch.tensor([[0.5, 2.5], [-0.5, -0.5]]))
+    assert codec.heatmap_wh((481, 271)) == (241, 136)
+
+
+def test_unknown_is_not_absent() -> None:
+    codec = KeypointCodec()
+    kp = np.full((1, 57, 2), np.nan)
+    kp[0, 0] = (100.0, 100.0)
+    known = np.ones((1, 57), dtype=bool)
+    known[0, 1] = False
+    enc = codec.encode(kp, WH, known)
+    assert enc["weights"][0, 1] == 0 and enc["weights"][0, 2] == 1 and enc["weights"][0, 57] == 1
+    assert bool(enc["visible"][0, 0]) and not bool(enc["visible"][0, 2])
+
+
+def test_out_of_image_points_are_absent_unless_within_margin() -> None:
+    kp = np.full((1, 57, 2), 50.0)
+    kp[0, 0] = (-3.0, 50.0)
+    assert not bool(KeypointCodec().encode(kp, WH)["visible"][0, 0])
+    assert bool(KeypointCodec(CodecConfig(margin_px=3.0)).encode(kp, WH)["visible"][0, 0])
+
+
+def test_refine_exact_on_border_peak() -> None:
+    """A Gaussian peak just outside the map is recovered by the one-sided parabola."""
+    xs = torch.arange(10.0)
+    g = torch.exp(-((xs + 0.3) ** 2) / 8)[None, None, None, :].repeat(1, 1, 5, 1)
+    x, _ = refine_log_quadratic(g, torch.tensor([[0]]), torch.tensor([[2]]))
+    assert abs(float(x) + 0.3) < 1e-4
+
+
+def test_encode_rejects_bad_shape() -> None:
+    with pytest.raises(ValueError, match=r"\(N, 57, 2\)"):
+        KeypointCodec().encode(np.zeros((1, 56, 2)), WH)
+    with pytest.raises(ValueError, match=r"\(N, 23, 2, 2\)"):
+        LineCodec().encode(np.zeros((1, 23, 2)), WH)
+
+
+def test_resize_points_matches_cv2_resize() -> None:
+    import cv2
+
+    yy, xx = np.mgrid[0:540, 0:960]
+    img = np.exp(-((xx - 601.3) ** 2 + (yy - 300.0) ** 2) / (2 * 6.0**2)).astype(np.float32)
+    small = cv2.resize(img, (480, 270), interpolation=cv2.INTER_AREA)
+    ys, xs = np.nonzero(small)
+    centroid = np.array([np.average(xs, weights=small[ys, xs]), np.average(ys, weights=small[ys, xs])])
+    assert np.allclose(resize_points(np.array([601.3, 300.0]), (960, 540), (480, 270)), centroid, atol=1e-3)
+
+
+def test_line_round_trip_and_line_equation() -> None:
+    codec = LineCodec()
+    rng = np.random.default_rng(1)
+    lines = _random_points(rng, (4, 23, 2))
+    far = np.linalg.norm(lines[:, :, 0] - lines[:, :, 1], axis=-1) > 40
+    lines[~far] = np.nan
+    enc = codec.encode(lines, WH)
+    assert enc["heatmaps"].shape == (4, 23, 68, 120)
+    assert torch.equal(enc["presence"].bool(), torch.from_numpy(far))
+    dec = codec.decode(enc["heatmaps"])
+    ends = dec["endpoints"].numpy()
+    err = np.minimum(
+        np.abs(ends - lines).max(axis=(-1, -2)), np.abs(ends - lines[:, :, ::-1]).max(axis=(-1, -2))
+    )
+    assert err[far].max() < 0.25
+    hom = np.concatenate([ends, np.ones((*ends.shape[:-1], 1))], axis=-1)
+    dist = np.einsum("nlk,nlpk->nlp", dec["lines"].numpy(), hom)
+    assert np.abs(dist[far]).max() < 1e-3
+    assert (ends[..., 0, 0] <= ends[..., 1, 0]).all()
+
+
+def test_line_presence_confidence() -> None:
+    codec = LineCodec()
+    dec = codec.decode(torch.zeros(1, 23, 10, 10), torch.full((1, 23), 2.0))
+    torch.testing.assert_close(dec["confidence"], torch.sigmoid(torch.full((1, 23), 2.0)))

@@ -1,0 +1,104 @@
+"""HRNet backbone (timm key/shape compatibility) and the keypoint/line heads."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+import torch
+
+from factories import SHARED_DATA, TESTS_DATA
+from pitchcal.models.checkpoint import export_half, load_model, read_metadata, save_weights
+from pitchcal.models.heads import KeypointModel, LineModel, ModelConfig, build_model
+from pitchcal.models.hrnet import HRNET_VARIANTS, hrnet, load_backbone_weights
+
+HEAD_KEYS = re.compile(r"(incre_modules|downsamp_modules|final_layer|classifier)\.")
+
+
+def _timm_backbone_keys(variant: str) -> dict[str, tuple[int, ...]]:
+    path = SHARED_DATA / "timm-hrnet-state-dict-keys.json"
+    if not path.is_file():
+        if variant != "w18_small":
+            pytest.skip(f"shared data not found at {path}")
+        path = TESTS_DATA / "timm_hrnet_w18_small_keys.json"
+    keys = json.loads(path.read_text())["hrnet_" + variant]
+    return {k: tuple(s) for k, s in keys if not HEAD_KEYS.match(k)}
+
+
+@pytest.mark.parametrize("variant", sorted(HRNET_VARIANTS))
+def test_hrnet_keys_and_shapes_match_timm(variant: str) -> None:
+    ref = _timm_backbone_keys(variant)
+    own = {k: tuple(v.shape) for k, v in hrnet(variant).state_dict().items()}
+    assert sorted(set(ref) - set(own)) == []
+    assert sorted(set(own) - set(ref)) == []
+    assert {k: s for k, s in own.items() if ref[k] != s} == {}
+
+
+def test_load_backbone_weights_roundtrip_and_ignores_heads() -> None:
+    a, b = hrnet("w18_small"), hrnet("w18_small")
+    state = dict(a.state_dict())
+    state["classifier.weight"] = torch.zeros(1000, 2048)
+    ignored = load_backbone_weights(b, state)
+    assert ignored == ["classifier.weight"]
+    for k, v in a.state_dict().items():
+        assert torch.equal(v, b.state_dict()[k]), k
+
+
+def test_load_backbone_weights_rejects_other_variant() -> None:
+    with pytest.raises(ValueError, match="do not match"):
+        load_backbone_weights(hrnet("w18_small"), hrnet("w18_small_v2").state_dict())
+
+
+def test_unknown_variant() -> None:
+    with pytest.raises(ValueError, match="unknown HRNet variant"):
+        hrnet("w64")
+
+
+@pytest.mark.parametrize("hw", [(64, 96), (70, 101), (33, 31)])
+def test_keypoint_model_any_size(hw: tuple[int, int]) -> None:
+    model = KeypointModel(ModelConfig(head_channels=16)).eval()
+    with torch.no_grad():
+        y = model(torch.rand(2, 3, *hw))
+    assert y.shape == (2, 58, -(-hw[0] // 2), -(-hw[1] // 2))
+    torch.testing.assert_close(y.sum(dim=1), torch.ones(2, *y.shape[2:]))
+
+
+def test_line_model_outputs() -> None:
+    model = LineModel(ModelConfig(task="lines", num_outputs=23, head_channels=16)).eval()
+    with torch.no_grad():
+        out = model(torch.rand(2, 3, 70, 101))
+    assert out.heatmaps.shape == (2, 23, 18, 26)
+    assert out.presence_logits.shape == (2, 23)
+    assert float(out.heatmaps.min()) >= 0.0 and float(out.heatmaps.max()) <= 1.0
+
+
+def test_bad_input_shape() -> None:
+    with pytest.raises(ValueError, match=r"\(B, 3, H, W\)"):
+        KeypointModel(ModelConfig(head_channels=8))(torch.rand(1, 1, 32, 32))
+
+
+def test_bad_task() -> None:
+    with pytest.raises(ValueError, match="task"):
+        ModelConfig(task="boxes")
+
+
+def test_weights_file_roundtrip_and_fp16_export(tmp_path) -> None:
+    cfg = ModelConfig(head_channels=8)
+    model = build_model(cfg).eval()
+    meta = {"model": cfg.to_dict(), "codec": {"stride": 2, "sigma": 3.0}, "input_wh": [64, 48]}
+    save_weights(tmp_path / "m.safetensors", model, meta)
+    assert read_metadata(tmp_path / "m.safetensors")["input_wh"] == [64, 48]
+    size = export_half(tmp_path / "m.safetensors", tmp_path / "h.safetensors")
+    assert size < (tmp_path / "m.safetensors").stat().st_size * 0.6
+    loaded, codec, meta2 = load_model(tmp_path / "h.safetensors")
+    assert codec.stride == 2 and meta2["model"] == cfg.to_dict()
+    x = torch.rand(1, 3, 48, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(x), model(x), atol=2e-2, rtol=0)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_load_model_errors(tmp_path) -> None:
+    with pytest.raises(FileNotFoundError):
+        load_model(tmp_path / "missing.safetensors")
