@@ -1,5 +1,237 @@
-"""CLI commands (to be filled in by the owning module)."""
+"""``pitchcal calibrate-annotations``, ``calibrate-keypoints`` and ``tune``: thin wrappers over
+:mod:`pitchcal.calibrate` and :mod:`pitchcal.calibrate.batch`."""
 
 from __future__ import annotations
 
-from pitchcal.cli.app import app  # noqa: F401
+import json
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from enum import Enum
+from pathlib import Path
+from typing import Any, TypeVar
+
+import typer
+
+from pitchcal.cli.app import app
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+class Algorithm(str, Enum):
+    opencv = "opencv"
+    multiplane = "multiplane"
+    voter = "voter"
+    iterative_voter = "iterative_voter"
+
+
+class Distortion(str, Enum):
+    none = "none"
+    k1 = "k1"
+    k1k2 = "k1k2"
+
+
+def _solver_config(
+    config_file: Path | None, algorithm: Algorithm | None, refine: bool | None, distortion: Distortion | None
+) -> Any:
+    """The SolverConfig: defaults, then the config file, then the flags that were given."""
+    from pitchcal.calibrate import SolverConfig, load_solver_config
+
+    cfg = load_solver_config(config_file) if config_file is not None else SolverConfig()
+    overrides: dict[str, Any] = {}
+    if algorithm is not None:
+        overrides["algorithm"] = algorithm.value
+    if refine is not None:
+        overrides["refine"] = refine
+    if distortion is not None:
+        overrides["distortion"] = distortion.value
+    return cfg.with_overrides(overrides)
+
+
+def _map_with_progress(fn: Callable[[T], R], tasks: Sequence[T], workers: int, label: str) -> list[R]:
+    """Run ``fn`` over ``tasks`` in order (a process pool when ``workers > 1``), with a rich progress bar."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    out: list[R] = []
+    columns = (TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    with Progress(*columns, transient=True, disable=not sys.stderr.isatty()) as progress:
+        bar = progress.add_task(label, total=len(tasks))
+        results: Iterable[R]
+        if workers > 1:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(workers) as pool:
+                for r in pool.imap(fn, tasks, chunksize=4):
+                    out.append(r)
+                    progress.advance(bar)
+        else:
+            results = map(fn, tasks)
+            for r in results:
+                out.append(r)
+                progress.advance(bar)
+    return out
+
+
+def _print_summary(summary: dict[str, Any], out: Path) -> None:
+    from rich.console import Console
+
+    ms = summary["ms_per_frame"]["calibrate_cpu"]
+    tot = summary["ms_per_frame"]["total_cpu"]
+    c = Console(stderr=False)
+    c.print(
+        f"found {summary['found']}/{summary['frames']} cameras; not found: {summary['not_found'] or 'none'}"
+    )
+    if ms["median"] is not None:
+        c.print(
+            f"CPU ms/frame, calibration: median {ms['median']:.1f}, p99 {ms['p99']:.1f}; "
+            f"whole frame (load, derive, calibrate, write): median {tot['median']:.1f}, p99 {tot['p99']:.1f}"
+        )
+    c.print(f"wrote {out}/camera_<id>.json and {out}/summary.json")
+
+
+_ALGO_HELP = "Calibration strategy (default: the config's, iterative_voter)."
+_REFINE_HELP = "Joint least-squares refinement over keypoints, lines and conics (default: on)."
+_DIST_HELP = "Radial distortion estimated by the refinement (default: k1)."
+_CONFIG_HELP = "YAML/JSON file of SolverConfig fields (unknown keys are an error); flags override it."
+
+
+@app.command("calibrate-annotations")
+def calibrate_annotations(
+    annotations: Path = typer.Option(..., "--annotations", help="Folder of SoccerNet <id>.json annotations."),
+    out: Path = typer.Option(..., "--out", help="Output folder for camera_<id>.json and summary.json."),
+    algorithm: Algorithm | None = typer.Option(None, "--algorithm", help=_ALGO_HELP),
+    refine: bool | None = typer.Option(None, "--refine/--no-refine", help=_REFINE_HELP),
+    distortion: Distortion | None = typer.Option(None, "--distortion", help=_DIST_HELP),
+    lines: bool = typer.Option(False, "--lines", help="Also feed the annotated line and conic points."),
+    noise: float = typer.Option(0.0, "--noise", help="Detector simulation: Gaussian noise sigma (px)."),
+    dropout: float = typer.Option(
+        0.0, "--dropout", help="Detector simulation: keypoint dropout probability."
+    ),
+    outliers: float = typer.Option(
+        0.0, "--outliers", help="Detector simulation: keypoint outlier probability."
+    ),
+    seed: int = typer.Option(0, "--seed", help="Seed of the detector simulation."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes."),
+    width: int = typer.Option(960, "--width", help="Image width (px)."),
+    height: int = typer.Option(540, "--height", help="Image height (px)."),
+    config_file: Path | None = typer.Option(None, "--config", help=_CONFIG_HELP),
+) -> None:
+    """Oracle mode: calibrate from annotation-derived keypoints (confidence 1), optionally with the annotated
+    lines and conics, optionally perturbed like a detector. A bad file never stops the batch."""
+    from pitchcal.calibrate.batch import OracleTask, Perturbation, run_oracle_task, summarise, write_summary
+
+    if not annotations.is_dir():
+        raise typer.BadParameter(f"{annotations} is not a folder", param_hint="--annotations")
+    cfg = _solver_config(config_file, algorithm, refine, distortion)
+    out.mkdir(parents=True, exist_ok=True)
+    pert = Perturbation(noise, dropout, outliers, seed)
+    files = sorted(p for p in annotations.glob("*.json") if not p.name.startswith("camera_"))
+    tasks = [OracleTask(p, (width, height), lines, cfg, pert, out) for p in files]
+    outcomes = _map_with_progress(run_oracle_task, tasks, workers, "calibrating")
+    options = {
+        "annotations": str(annotations), "algorithm": cfg.algorithm, "refine": cfg.refine,
+        "distortion": cfg.distortion, "lines": lines, "noise": noise, "dropout": dropout, "outliers": outliers,
+        "seed": seed, "workers": workers, "image_wh": [width, height],
+    }  # fmt: skip
+    summary = summarise(outcomes, options)
+    write_summary(out, summary)
+    _print_summary(summary, out)
+
+
+@app.command("calibrate-keypoints")
+def calibrate_keypoints(
+    keypoints: Path = typer.Option(..., "--keypoints", help="Keypoints JSONL (pitchcal keypoints schema)."),
+    out: Path = typer.Option(..., "--out", help="Output folder for camera_<id>.json and summary.json."),
+    algorithm: Algorithm | None = typer.Option(None, "--algorithm", help=_ALGO_HELP),
+    refine: bool | None = typer.Option(None, "--refine/--no-refine", help=_REFINE_HELP),
+    distortion: Distortion | None = typer.Option(None, "--distortion", help=_DIST_HELP),
+    lines: bool = typer.Option(True, "--lines/--no-lines", help="Use the records' line segments."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Worker processes."),
+    width: int = typer.Option(960, "--width", help="Image width (px)."),
+    height: int = typer.Option(540, "--height", help="Image height (px)."),
+    config_file: Path | None = typer.Option(None, "--config", help=_CONFIG_HELP),
+) -> None:
+    """Calibrate from any detector's keypoints: one JSONL record per frame (``id``, ``keypoints`` 57 x [x, y]
+    or null, optional ``lines`` 23 segments and ``confidence`` 57 floats). A bad record never stops the run."""
+    from pitchcal.calibrate.batch import KeypointTask, run_keypoint_task, summarise, write_summary
+
+    if not keypoints.is_file():
+        raise typer.BadParameter(f"{keypoints} is not a file", param_hint="--keypoints")
+    cfg = _solver_config(config_file, algorithm, refine, distortion)
+    out.mkdir(parents=True, exist_ok=True)
+    text_lines = keypoints.read_text().splitlines()
+    tasks = [
+        KeypointTask(line, i + 1, (width, height), lines, cfg, out) for i, line in enumerate(text_lines) if line.strip()
+    ]  # fmt: skip
+    outcomes = _map_with_progress(run_keypoint_task, tasks, workers, "calibrating")
+    options = {
+        "keypoints": str(keypoints), "algorithm": cfg.algorithm, "refine": cfg.refine,
+        "distortion": cfg.distortion, "lines": lines, "workers": workers, "image_wh": [width, height],
+    }  # fmt: skip
+    summary = summarise(outcomes, options)
+    write_summary(out, summary)
+    _print_summary(summary, out)
+
+
+@app.command("tune")
+def tune(
+    annotations: Path = typer.Option(
+        ..., "--annotations", help="Validation folder of <id>.json annotations."
+    ),
+    out: Path = typer.Option(..., "--out", help="Where to write the best SolverConfig (YAML)."),
+    trials: int = typer.Option(50, "--trials", min=1, help="Optuna trials."),
+    limit: int = typer.Option(0, "--limit", min=0, help="Use only the first N annotations (0 = all)."),
+    lines: bool = typer.Option(False, "--lines", help="Tune the oracle with lines and conics."),
+    seed: int = typer.Option(123, "--seed", help="Seed of the TPE sampler (the paper: 123)."),
+    config_file: Path | None = typer.Option(None, "--config", help=_CONFIG_HELP),
+) -> None:
+    """Tune SolverConfig thresholds with Optuna (TPE) on the oracle Score of a validation set (needs the
+    optional dependency: ``pip install optuna`` or ``pitchcal[tune]``)."""
+    try:
+        import optuna
+    except ImportError:
+        typer.echo(
+            "pitchcal tune needs Optuna, which is not installed: pip install optuna (or 'pitchcal[tune]')"
+        )
+        raise typer.Exit(code=2) from None
+    from pitchcal.annotations import load_annotation
+    from pitchcal.calibrate.batch import Perturbation, calibrate_input, oracle_input
+    from pitchcal.evaluate import evaluate_camera
+
+    base = _solver_config(config_file, None, None, None)
+    files = sorted(annotations.glob("*.json"))
+    if limit:
+        files = files[:limit]
+    frames = []
+    for p in files:
+        try:
+            ann = load_annotation(p)
+            frames.append((ann, oracle_input(p.stem, ann, (960, 540), lines)))
+        except ValueError as exc:
+            typer.echo(f"skipping {p.name}: {exc}")
+
+    def objective(trial: Any) -> float:
+        cfg = base.with_overrides(
+            {
+                "max_rmse_px": trial.suggest_int("max_rmse_px", 10, 70, step=4),
+                "prefer_all_px": trial.suggest_int("prefer_all_px", 4, 16, step=2),
+                "refine_loss_scale_px": trial.suggest_float("refine_loss_scale_px", 0.5, 5.0),
+                "refine_inlier_px": trial.suggest_float("refine_inlier_px", 5.0, 30.0),
+            }
+        )
+        total = 0.0
+        for ann, inp in frames:
+            result, _, _ = calibrate_input(inp, cfg, Perturbation())
+            if result.camera is not None:
+                total += float(evaluate_camera(result.camera, ann, thresholds=(5,)).accuracy[0])
+        return total / max(len(frames), 1)  # = completeness x Acc@5
+
+    study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=seed))
+    study.optimize(objective, n_trials=trials)
+    best = {**{k: v for k, v in study.best_params.items()}}
+    import yaml
+
+    from pitchcal.camera import atomic_write_text
+
+    atomic_write_text(out, yaml.safe_dump(best))
+    typer.echo(f"best Score {study.best_value:.4f} with {json.dumps(best)}; wrote {out}")
