@@ -366,6 +366,18 @@ class Camera:
             lam = (h - self.position[2]) / rays[:, 2]
         out = self.position + lam[:, None] * rays
         out[~(lam > 0)] = np.nan
+        if self.has_distortion:
+            # pixels outside the range of the distortion map have no inverse, and those whose only inverse lies
+            # beyond the radius where the radial map folds back are not seen through a real lens: NaN
+            uv = _as_points(pixels, 2)
+            xy_d = np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
+            pc = (out - self.position) @ self.rotation.T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                xy = pc[:, :2] / pc[:, 2:3]
+                back = distort_normalised(xy, self.distortion)
+            bad = ~(np.linalg.norm(back - xy_d, axis=1) < 1e-6)
+            bad |= ~(np.linalg.norm(xy, axis=1) < distortion_fold_radius(self.distortion))
+            out[bad] = np.nan
         return out
 
     def reprojection_errors(self, world: npt.ArrayLike, pixels: npt.ArrayLike) -> FloatArray:
@@ -446,6 +458,23 @@ def distort_normalised(xy: FloatArray, dist: FloatArray) -> FloatArray:
     xd = x * f + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
     yd = y * f + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
     return np.column_stack([xd, yd])
+
+
+def distortion_fold_radius(dist: FloatArray) -> float:
+    """The smallest ideal normalised radius where the radial map ``r -> r·f(r)`` stops increasing.
+
+    Beyond it a polynomial lens model folds back (points far outside the view land inside the image), so no real
+    lens shows them. Scanned on a geometric grid up to r = 1e4; ``inf`` when the map increases up to there.
+    """
+    k1, k2, k3, k4, k5, k6 = (float(v) for v in np.asarray(dist, dtype=np.float64)[:6])
+    if k1 == k2 == k3 == k4 == k5 == k6 == 0.0:
+        return math.inf
+    r = np.concatenate([[0.0], np.geomspace(1e-3, 1e4, 6001)])
+    r2 = r * r
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        g = r * (1 + k1 * r2 + k2 * r2**2 + k3 * r2**3) / (1 + k4 * r2 + k5 * r2**2 + k6 * r2**3)
+    bad = np.flatnonzero(~(np.diff(g) > 0))
+    return float(r[bad[0]]) if len(bad) else math.inf
 
 
 def undistort_normalised(

@@ -1,5 +1,395 @@
-"""CLI commands (to be filled in by the owning module)."""
+"""``pitchcal video``, ``pitchcal project`` and ``pitchcal minimap``: video calibration and pitch coordinates."""
 
 from __future__ import annotations
 
-from pitchcal.cli.app import app  # noqa: F401
+import csv
+import io
+import json
+import logging
+import math
+import sys
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from pitchcal.cli.app import app
+
+log = logging.getLogger(__name__)
+
+
+def _parse_wh(text: str | None) -> tuple[int, int] | None:
+    if not text:
+        return None
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise typer.BadParameter(f"expected WxH such as 960x540, got {text!r}") from None
+    if w < 2 or h < 2:
+        raise typer.BadParameter(f"image size must be at least 2x2, got {text!r}")
+    return w, h
+
+
+def _read_csv(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise typer.BadParameter(f"cannot read {path}: {e}") from None
+    reader = csv.DictReader(io.StringIO(text))
+    if reader.fieldnames is None:
+        raise typer.BadParameter(f"{path} is empty or has no header row")
+    rows = list(reader)
+    return [f.strip() for f in reader.fieldnames], [
+        {k.strip(): (v or "").strip() for k, v in r.items() if k} for r in rows
+    ]
+
+
+def _float(v: str | None) -> float:
+    try:
+        return float(v) if v not in (None, "") else math.nan
+    except ValueError:
+        return math.nan
+
+
+def _load_camera(path: Path, image_wh: tuple[int, int] | None) -> Any:
+    from pitchcal.camera import Camera, CameraFormatError
+
+    try:
+        cam = Camera.from_json(path)
+    except (OSError, CameraFormatError) as e:
+        raise typer.BadParameter(f"cannot read camera {path}: {e}") from None
+    return cam.rescaled(image_wh) if image_wh is not None else cam
+
+
+def _load_cameras(path: Path, image_wh: tuple[int, int] | None) -> dict[int, Any]:
+    from pitchcal.video import read_cameras_jsonl
+
+    if not path.is_file():
+        raise typer.BadParameter(f"no such file: {path}")
+    cams = {i: c for i, (c, _rec) in read_cameras_jsonl(path).items()}
+    if image_wh is not None:
+        cams = {i: (c.rescaled(image_wh) if c is not None else None) for i, c in cams.items()}
+    return cams
+
+
+def _write_csv(rows: Iterable[dict[str, Any]], fields: list[str], out: Path | None) -> None:
+    from pitchcal.camera import atomic_write_text
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow(r)
+    if out is None:
+        sys.stdout.write(buf.getvalue())
+    else:
+        atomic_write_text(out, buf.getvalue())
+
+
+def _fmt(v: float, nd: int = 4) -> str:
+    return "" if not math.isfinite(v) else f"{v:.{nd}f}"
+
+
+# ---------------------------------------------------------------------------------------------- project
+@app.command("project")
+def project_cmd(
+    points: Path = typer.Option(
+        ..., "--points", help="CSV with a header; columns x, y (pixels, or metres with --inverse)."
+    ),
+    camera: Path | None = typer.Option(None, "--camera", help="A camera_<id>.json (SoccerNet format)."),
+    cameras: Path | None = typer.Option(
+        None, "--cameras", help="cameras.jsonl of `pitchcal video`; the CSV then needs a frame column."
+    ),
+    out: Path | None = typer.Option(None, "--out", help="Output CSV (default: standard output)."),
+    inverse: bool = typer.Option(False, "--inverse", help="Pitch metres (x, y[, z]) -> image pixels (u, v)."),
+    z: float = typer.Option(
+        0.0, "--z", help="Plane height in metres, z down (0 = ground; a head is about -1.8)."
+    ),
+    image_size: str | None = typer.Option(
+        None,
+        "--image-size",
+        help="WxH of the points' pixels when they differ from the camera's (it is rescaled).",
+    ),
+    x_column: str = typer.Option("x", "--x-column", help="Column of x."),
+    y_column: str = typer.Option("y", "--y-column", help="Column of y."),
+    frame_column: str = typer.Option(
+        "frame", "--frame-column", help="Column of the frame index (with --cameras)."
+    ),
+) -> None:
+    """Image pixels -> pitch metres (e.g. players' foot points from any detector), or back with --inverse.
+
+    All input columns are kept; pitch_x, pitch_y, pitch_z (or u, v) are added, empty where the point has no
+    answer (above the horizon, behind the camera, or a frame without a camera).
+    """
+    import numpy as np
+
+    if (camera is None) == (cameras is None):
+        raise typer.BadParameter("give exactly one of --camera and --cameras")
+    wh = _parse_wh(image_size)
+    fields, rows = _read_csv(points)
+    for col in (x_column, y_column):
+        if col not in fields:
+            raise typer.BadParameter(f"{points} has no column {col!r} (columns: {', '.join(fields)})")
+    if cameras is not None and frame_column not in fields:
+        raise typer.BadParameter(f"{points} has no frame column {frame_column!r} (needed with --cameras)")
+    cam_by_frame = _load_cameras(cameras, wh) if cameras is not None else None
+    single = _load_camera(camera, wh) if camera is not None else None
+    xy = np.array(
+        [[_float(r.get(x_column)), _float(r.get(y_column))] for r in rows], dtype=np.float64
+    ).reshape(-1, 2)
+    zc = np.array([_float(r.get("z")) if "z" in fields else z for r in rows]) if inverse else None
+    new = ["u", "v"] if inverse else ["pitch_x", "pitch_y", "pitch_z"]
+    result = np.full((len(rows), len(new)), np.nan)
+    missing = 0
+    groups: dict[int | None, list[int]] = {}
+    for i, r in enumerate(rows):
+        key = (
+            None if cam_by_frame is None else int(_float(r.get(frame_column))) if r.get(frame_column) else -1
+        )
+        groups.setdefault(key, []).append(i)
+    for key, idx in groups.items():
+        cam = single if cam_by_frame is None else cam_by_frame.get(key) if key is not None else None
+        if cam is None:
+            missing += len(idx)
+            continue
+        sel = np.array(idx)
+        if inverse:
+            assert zc is not None
+            world = np.column_stack([xy[sel], np.where(np.isfinite(zc[sel]), zc[sel], 0.0)])
+            result[sel] = cam.pitch_to_image(world)
+        else:
+            result[sel] = cam.image_to_pitch(xy[sel], z=z)
+    out_rows = []
+    for i, r in enumerate(rows):
+        rr: dict[str, Any] = dict(r)
+        for k, name in enumerate(new):
+            rr[name] = _fmt(float(result[i, k]), 2 if inverse else 4)
+        out_rows.append(rr)
+    _write_csv(out_rows, fields + [n for n in new if n not in fields], out)
+    n_ok = int(np.all(np.isfinite(result), axis=1).sum())
+    typer.echo(
+        f"projected {n_ok} of {len(rows)} points" + (f" ({missing} without a camera)" if missing else ""),
+        err=True,
+    )
+
+
+# ---------------------------------------------------------------------------------------------- minimap
+@app.command("minimap")
+def minimap_cmd(
+    out: Path = typer.Option(
+        ..., "--out", help="A .png (one image), a .mp4 (one frame per frame index) or a folder."
+    ),
+    points: Path | None = typer.Option(
+        None,
+        "--points",
+        help="CSV of points: pitch_x, pitch_y (output of `pitchcal project`) or x, y in metres.",
+    ),
+    camera: Path | None = typer.Option(None, "--camera", help="A camera_<id>.json: draw its view footprint."),
+    cameras: Path | None = typer.Option(
+        None, "--cameras", help="cameras.jsonl of `pitchcal video`: footprints per frame."
+    ),
+    pixels: bool = typer.Option(
+        False, "--pixels", help="The CSV's x, y are image pixels: project them with the camera(s) first."
+    ),
+    group_column: str | None = typer.Option(
+        "team", "--group-column", help="Column that colours points (e.g. team)."
+    ),
+    label_column: str | None = typer.Option(
+        None, "--label-column", help="Column drawn next to each point (e.g. id)."
+    ),
+    frame_column: str = typer.Option("frame", "--frame-column", help="Column of the frame index."),
+    fps: float = typer.Option(25.0, "--fps", help="Frame rate of an mp4 output."),
+    scale: float = typer.Option(8.0, "--scale", help="Pixels per metre of the diagram."),
+) -> None:
+    """Draw points (players, the ball) on a pitch diagram with the camera's view: one PNG, PNGs per frame, or an mp4."""
+    import numpy as np
+
+    from pitchcal.draw import Minimap, MinimapStyle
+    from pitchcal.video import VideoWriter
+
+    if camera is not None and cameras is not None:
+        raise typer.BadParameter("give at most one of --camera and --cameras")
+    if points is None and camera is None and cameras is None:
+        raise typer.BadParameter("nothing to draw: give --points and/or --camera/--cameras")
+    cam_by_frame = _load_cameras(cameras, None) if cameras is not None else None
+    single = _load_camera(camera, None) if camera is not None else None
+    per_frame: dict[int, list[dict[str, str]]] = {}
+    has_frames = cam_by_frame is not None
+    fields: list[str] = []
+    if points is not None:
+        fields, rows = _read_csv(points)
+        has_frames = has_frames or frame_column in fields
+        for r in rows:
+            key = int(_float(r.get(frame_column))) if has_frames and r.get(frame_column) else 0
+            per_frame.setdefault(key, []).append(r)
+    frames = sorted(set(per_frame) | (set(cam_by_frame) if cam_by_frame is not None else set())) or [0]
+    mm = Minimap(style=MinimapStyle(px_per_m=scale))
+
+    def xy_of(rows: list[dict[str, str]], cam: Any) -> np.ndarray:
+        if not rows:
+            return np.zeros((0, 2))
+        if pixels:
+            if cam is None:
+                return np.full((len(rows), 2), np.nan)
+            px = np.array([[_float(r.get("x")), _float(r.get("y"))] for r in rows])
+            return cam.image_to_pitch(px)[:, :2]
+        if "pitch_x" in fields:
+            return np.array([[_float(r.get("pitch_x")), _float(r.get("pitch_y"))] for r in rows])
+        return np.array([[_float(r.get("x")), _float(r.get("y"))] for r in rows])
+
+    def render(frame: int) -> np.ndarray:
+        cam = single if cam_by_frame is None else cam_by_frame.get(frame)
+        rows = per_frame.get(frame, [])
+        groups = [r.get(group_column, "") for r in rows] if group_column and group_column in fields else None
+        labels = [r.get(label_column, "") for r in rows] if label_column and label_column in fields else None
+        cap = f"frame {frame}" if has_frames else None
+        return mm.draw(cam, xy_of(rows, cam), groups, labels, caption=cap)
+
+    if out.suffix.lower() == ".mp4":
+        writer = VideoWriter(out, fps, mm.size_wh)
+        try:
+            for f in range(frames[0], frames[-1] + 1):
+                writer.write(render(f))
+        except BaseException:
+            writer.abort()
+            raise
+        writer.close()
+        typer.echo(f"wrote {out} ({frames[-1] - frames[0] + 1} frames)")
+        return
+    if out.suffix.lower() == ".png" and not has_frames:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        _write_png(out, render(0))
+        typer.echo(f"wrote {out}")
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    for f in frames:
+        _write_png(out / f"minimap_{f:06d}.png", render(f))
+    typer.echo(f"wrote {len(frames)} minimaps to {out}")
+
+
+def _write_png(path: Path, img: Any) -> None:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise typer.BadParameter(f"cannot encode {path}")
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(buf.tobytes())
+    tmp.replace(path)
+
+
+# ---------------------------------------------------------------------------------------------- video
+@app.command("video")
+def video_cmd(
+    input: Path = typer.Argument(..., help="The video file (anything OpenCV/FFmpeg decodes, e.g. mp4)."),
+    out: Path = typer.Option(
+        ..., "--out", help="Output folder: cameras.jsonl, summary.json, overlay.mp4, raw.jsonl."
+    ),
+    every: int = typer.Option(1, "--every", min=1, help="Calibrate every N-th frame."),
+    batch: int = typer.Option(8, "--batch", min=1, help="Frames per model batch."),
+    overlay: bool = typer.Option(
+        False, "--overlay", help="Also write overlay.mp4 (the stabilised pitch on the frames)."
+    ),
+    no_smooth: bool = typer.Option(
+        False, "--no-smooth", help="Keep the per-frame cameras (cuts only, no smoothing)."
+    ),
+    window: int = typer.Option(
+        8, "--window", min=1, help="Smoother half-width in processed frames (the maximum lag)."
+    ),
+    weights_keypoints: Path | None = typer.Option(
+        None, "--weights-keypoints", help="Keypoint model safetensors (default: the embedded model)."
+    ),
+    weights_lines: Path | None = typer.Option(
+        None, "--weights-lines", help="Line model safetensors (optional)."
+    ),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+) -> None:
+    """Calibrate a broadcast video: per-frame cameras, shot cuts, one centre per shot, smoothing, gap filling.
+
+    Writes cameras.jsonl (one line per processed frame: index, timestamp, camera or null, confidence, shot,
+    source) and summary.json. Interrupted runs resume from raw.jsonl in the output folder.
+    """
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from pitchcal.video import VideoConfig, VideoError, process_video
+
+    detect = _make_detector(weights_keypoints, weights_lines, device)
+    cfg = VideoConfig(smooth=not no_smooth, window=window)
+    with Progress(
+        TextColumn("[bold]video"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[fps]:.1f} frames/s"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    ) as bar:
+        task = bar.add_task("video", total=None, fps=0.0)
+        state: dict[str, float] = {"n0": 0.0}
+
+        def progress(done: int, total: int | None) -> None:
+            import time
+
+            now = time.perf_counter()
+            if "t0" not in state:
+                state["t0"], state["n0"] = now, float(done)
+                fps = 0.0
+            else:
+                fps = (done - state["n0"]) / max(now - state["t0"], 1e-9)
+            bar.update(task, completed=done, total=total, fps=fps)
+
+        try:
+            summary = process_video(
+                input, out, detect, cfg, every=every, batch=batch, overlay=overlay, progress=progress
+            )
+        except VideoError as e:
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(1) from None
+    msg = (
+        f"{summary.frames_processed} frames: {summary.with_camera_per_frame} calibrated per frame, "
+        f"{summary.with_camera} with a camera after stabilising ({summary.filled} filled), {len(summary.shots)} shots, "
+        f"{summary.frames_per_second:.1f} frames/s"
+    )
+    typer.echo(msg)
+    if summary.error:
+        typer.echo(f"warning: {summary.error}", err=True)
+    typer.echo(json.dumps({"cameras": str(out / "cameras.jsonl"), "summary": str(out / "summary.json")}))
+
+
+def _make_detector(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> Any:
+    """A video detector around :class:`pitchcal.inference.Calibrator` (torch imported here, not at start-up)."""
+    from pitchcal.video import FrameResult
+
+    try:
+        from pitchcal.inference import Calibrator, WeightsError
+    except ImportError as e:
+        typer.echo(f"error: the inference module is not available ({e}); install pitchcal[models]", err=True)
+        raise typer.Exit(1) from None
+    try:
+        cal = Calibrator(weights_keypoints=weights_keypoints, weights_lines=weights_lines, device=device)
+    except WeightsError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(1) from None
+
+    def detect(frames: list[Any]) -> list[FrameResult]:
+        out = []
+        for r in cal.calibrate_batch(frames):
+            out.append(
+                FrameResult(
+                    index=-1,
+                    camera=r.camera,
+                    confidence=r.confidence,
+                    keypoints=r.keypoints,
+                    reason=None if r.camera is not None else r.reason,
+                )
+            )
+        return out
+
+    return detect

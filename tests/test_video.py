@@ -1,0 +1,266 @@
+"""Video stabiliser: smoothing against a known sequence, cut detection, gap filling, the mp4 pipeline."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from _video_helpers import WH, OracleDetector, gt_sequence, per_frame_results, render, write_video
+from pitchcal.video import (
+    FrameResult,
+    VideoConfig,
+    cut_precision_recall,
+    detect_cuts,
+    frame_signature,
+    process_video,
+    projected_jitter_px,
+    stabilise,
+    view_displacement_px,
+)
+
+
+@pytest.fixture(scope="module")
+def sequence():
+    cams, sid = gt_sequence(50)
+    return cams, sid, per_frame_results(cams, seed=1, miss=0.1)
+
+
+def _err(est, truth):
+    return [view_displacement_px(t, e, WH) for t, e in zip(truth, est, strict=True) if e is not None]
+
+
+def test_smoothing_reduces_jitter_and_error(sequence):
+    cams, sid, res = sequence
+    frames, shots = stabilise(res, None, WH)
+    raw = [r.camera for r in res]
+    smooth = [f.camera for f in frames]
+    j_raw, j_smooth = projected_jitter_px(raw, cams, WH, sid), projected_jitter_px(smooth, cams, WH, sid)
+    assert j_raw > 1.0  # the per-frame fits really jitter
+    assert j_smooth < 0.5 * j_raw  # the issue's bar: at least 50 % less
+    assert np.median(_err(smooth, cams)) < np.median(_err(raw, cams))
+    # one fixed centre per shot, close to the tripod
+    assert [s.fixed_centre for s in shots] == [True, True]
+    for s, truth in zip(shots, (cams[0].position, cams[-1].position), strict=True):
+        assert np.linalg.norm(s.centre - truth) < 1.0
+
+
+def test_gap_filling_completes_shots(sequence):
+    cams, sid, res = sequence
+    frames, shots = stabilise(res, None, WH)
+    assert len(frames) == len(res)
+    assert all(f.camera is not None for f in frames)  # completeness 1.0 inside shots
+    filled = [f for f in frames if f.source == "filled"]
+    assert len(filled) == sum(r.camera is None for r in res) > 0
+    assert all(f.reason == "TOO_FEW_POINTS" for f in filled)
+    # the filled cameras are close to the truth (interpolated inside a smooth pan)
+    errs = [view_displacement_px(cams[f.index], f.camera, WH) for f in filled]
+    assert np.median(errs) < 3.0
+    assert [f.shot for f in frames] == sid
+
+
+def test_long_gap_and_shot_edges_are_filled():
+    cams, _ = gt_sequence(40, shots=((0.0, 50.0, -14.0, 8.0),))
+    res = per_frame_results(cams, seed=3, miss=0.0)
+    for i in list(range(0, 4)) + list(range(15, 30)):  # the shot's start and a 15-frame hole
+        res[i] = FrameResult(i, None, 0.0, None, "RMSE_TOO_HIGH")
+    frames, _ = stabilise(res, None, WH)
+    assert all(f.camera is not None for f in frames)
+    errs = [view_displacement_px(cams[i], frames[i].camera, WH) for i in range(15, 30)]
+    assert np.median(errs) < 15.0  # a slerp over 0.6 s of a smooth pan
+
+
+def test_outlier_frames_are_replaced():
+    cams, _ = gt_sequence(60, shots=((0.0, 50.0, -14.0, 8.0),))
+    res = per_frame_results(cams, seed=4, miss=0.0, wrong=0.1)
+    frames, shots = stabilise(res, None, WH)
+    wrong = [
+        i
+        for i, r in enumerate(res)
+        if r.camera is not None and view_displacement_px(cams[i], r.camera, WH) > 30
+    ]
+    assert wrong  # the fixture did produce wrong cameras
+    for i in wrong:
+        assert frames[i].source == "filled" and frames[i].reason == "outlier"
+        assert view_displacement_px(cams[i], frames[i].camera, WH) < 5.0
+    assert shots[0].outliers >= len(wrong)
+
+
+def test_no_smooth_keeps_per_frame_cameras(sequence):
+    cams, sid, res = sequence
+    frames, _ = stabilise(res, None, WH, VideoConfig(smooth=False))
+    for f, r in zip(frames, res, strict=True):
+        assert (f.camera is None) == (r.camera is None)
+        if r.camera is not None:
+            assert np.allclose(f.camera.rotation, r.camera.rotation)
+
+
+def test_moving_camera_falls_back_to_free_poses():
+    # a camera on a rail: the centre moves 20 m during the shot
+    cams, _ = gt_sequence(50, shots=((0.0, 50.0, -14.0, 8.0),))
+    from pitchcal.camera import Camera
+
+    moving = [
+        Camera(c.fx, c.fy, c.cx, c.cy, c.rotation, c.position + [0.4 * i, 0, 0]) for i, c in enumerate(cams)
+    ]
+    res = per_frame_results(moving, seed=5, miss=0.0)
+    frames, shots = stabilise(res, None, WH)
+    assert not shots[0].fixed_centre
+    raw = np.median(_err([r.camera for r in res], moving))
+    assert np.median(_err([f.camera for f in frames], moving)) <= raw * 1.1
+
+
+def test_cut_detection_from_cameras(sequence):
+    cams, sid, res = sequence
+    cuts = detect_cuts(None, [r.camera for r in res], WH)
+    assert cut_precision_recall(cuts, [50], tolerance=0) == (1.0, 1.0)
+
+
+def test_cut_detection_from_signatures_alone():
+    # three shots of the same tripod with different grass (a cut to another stadium feed) and a pan inside each
+    cams, _ = gt_sequence(
+        30, shots=((0.0, 50.0, -14.0, 8.0), (0.0, 50.0, -14.0, 20.0), (0.0, 50.0, -14.0, -5.0))
+    )
+    grass = [(40, 120, 40)] * 30 + [(60, 140, 70)] * 30 + [(30, 95, 35)] * 30
+    sig = np.array(
+        [frame_signature(render(c, g, seed=i)) for i, (c, g) in enumerate(zip(cams, grass, strict=True))]
+    )
+    cuts = detect_cuts(sig, [None] * len(cams), WH)
+    assert cuts == [30, 60]
+
+
+def test_pan_is_not_a_cut():
+    cams, _ = gt_sequence(60, shots=((0.0, 50.0, -14.0, 8.0),))
+    sig = np.array([frame_signature(render(c, seed=i)) for i, c in enumerate(cams)])
+    res = per_frame_results(cams, seed=2, miss=0.2, wrong=0.05)
+    assert detect_cuts(sig, [r.camera for r in res], WH) == []
+
+
+def test_cut_precision_recall():
+    assert cut_precision_recall([10, 31, 70], [10, 30, 50]) == (2 / 3, 2 / 3)
+    assert cut_precision_recall([], []) == (1.0, 1.0)
+    assert cut_precision_recall([5], []) == (0.0, 1.0)
+
+
+# ---------------------------------------------------------------------------------------------- the mp4 pipeline
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory, sequence):
+    cams, sid, res = sequence
+    path = write_video(tmp_path_factory.mktemp("clip") / "clip.mp4", cams)
+    return path, cams, sid, res
+
+
+def test_process_video_end_to_end(tmp_path, clip):
+    path, cams, sid, res = clip
+    det = OracleDetector(res)
+    summary = process_video(path, tmp_path, det, batch=7, overlay=True)
+    assert summary.frames_decoded == len(cams) and not summary.truncated and summary.error is None
+    assert sorted(det.seen) == list(range(len(cams)))
+    lines = [json.loads(x) for x in (tmp_path / "cameras.jsonl").read_text().splitlines()]
+    assert [r["index"] for r in lines] == list(range(len(cams)))
+    assert [r["shot"] for r in lines] == sid
+    assert all(r["camera"] is not None for r in lines)
+    assert abs(lines[10]["timestamp"] - 10 / 25) < 1e-6
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert len(s["shots"]) == 2 and s["reasons"] == {"TOO_FEW_POINTS": sum(r.camera is None for r in res)}
+    import cv2
+
+    cap = cv2.VideoCapture(str(tmp_path / "overlay.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == len(cams)
+    cap.release()
+
+
+def test_process_video_every_n(tmp_path, clip):
+    path, cams, sid, res = clip
+    det = OracleDetector(res)
+    summary = process_video(path, tmp_path, det, every=3)
+    assert sorted(det.seen) == list(range(0, len(cams), 3))
+    lines = [json.loads(x) for x in (tmp_path / "cameras.jsonl").read_text().splitlines()]
+    assert [r["index"] for r in lines] == list(range(0, len(cams), 3))
+    assert summary.frames_processed == len(lines)
+
+
+def test_process_video_resumes(tmp_path, clip):
+    path, cams, sid, res = clip
+    with pytest.raises(KeyboardInterrupt):
+        process_video(path, tmp_path, OracleDetector(res, fail_after=40), batch=8)
+    assert not (tmp_path / "cameras.jsonl").exists()
+    det = OracleDetector(res)
+    summary = process_video(path, tmp_path, det, batch=8)
+    assert summary.frames_resumed == 40
+    assert sorted(det.seen) == list(range(40, len(cams)))
+    lines = (tmp_path / "cameras.jsonl").read_text().splitlines()
+    assert len(lines) == len(cams)
+
+
+def test_truncated_video_keeps_what_was_decoded(tmp_path, clip):
+    path, cams, sid, res = clip
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    out = tmp_path / "out"
+    try:
+        summary = process_video(cut, out, OracleDetector(res))
+    except Exception as e:  # an mp4 cut before its index may not open at all: then it must be reported
+        from pitchcal.video import VideoError
+
+        assert isinstance(e, VideoError)
+        assert json.loads((out / "summary.json").read_text())["error"]
+        return
+    lines = (out / "cameras.jsonl").read_text().splitlines()
+    assert summary.frames_decoded == len(lines)
+    assert 0 < summary.frames_decoded <= len(cams)
+
+
+def test_truncated_video_with_index_at_front(tmp_path, clip):
+    # a stream whose header promises more frames than it holds
+    import cv2
+
+    path, cams, sid, res = clip
+    src = tmp_path / "short.avi"
+    w = cv2.VideoWriter(str(src), cv2.VideoWriter.fourcc(*"MJPG"), 25, WH)
+    for i in range(30):
+        from _video_helpers import stamp
+
+        w.write(stamp(render(cams[i], seed=i), i))
+    w.release()
+    data = src.read_bytes()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(data[: int(len(data) * 0.5)])
+    summary = process_video(cut, tmp_path / "out", OracleDetector(res))
+    assert summary.truncated and "truncated" in summary.error
+    assert 0 < summary.frames_decoded < 30
+    lines = (tmp_path / "out" / "cameras.jsonl").read_text().splitlines()
+    assert len(lines) == summary.frames_decoded
+
+
+def test_video_without_pitch(tmp_path):
+    path = write_video(tmp_path / "crowd.mp4", [None] * 20)
+    res = [FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS") for i in range(20)]
+    summary = process_video(path, tmp_path / "out", OracleDetector(res))
+    lines = [json.loads(x) for x in (tmp_path / "out" / "cameras.jsonl").read_text().splitlines()]
+    assert len(lines) == 20
+    assert all(r["camera"] is None and r["reason"] == "TOO_FEW_POINTS" for r in lines)
+    assert summary.with_camera == 0 and summary.reasons == {"TOO_FEW_POINTS": 20}
+
+
+def test_not_a_video(tmp_path):
+    from pitchcal.video import VideoError
+
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"this is not a video" * 100)
+    with pytest.raises(VideoError):
+        process_video(bad, tmp_path / "out", OracleDetector([]))
+    assert "error" in json.loads((tmp_path / "out" / "summary.json").read_text())
+
+
+def test_detector_failure_is_recorded(tmp_path, clip):
+    path, cams, sid, res = clip
+
+    def broken(frames):
+        raise RuntimeError("model exploded")
+
+    summary = process_video(path, tmp_path, broken, batch=16)
+    assert summary.with_camera_per_frame == 0
+    assert list(summary.reasons) == ["UNEXPECTED"]
