@@ -40,7 +40,8 @@ def test_overlay_draws_on_the_projected_markings():
 
 def test_overlay_curves_with_distortion_and_keeps_input():
     cam = broadcast_cameras(3)[1]
-    dist = cam.with_distortion([-0.3] + [0.0] * 11)
+    rc2 = (cam.cx / cam.fx) ** 2 + (cam.cy / cam.fy) ** 2
+    dist = cam.with_distortion([-0.1 / rc2] + [0.0] * 11)  # the image corner moves in by 10 %
     a = projected_pitch(cam, WH)
     b = projected_pitch(dist, WH)
     assert a and b
@@ -52,7 +53,7 @@ def test_overlay_curves_with_distortion_and_keeps_input():
         u = (poly[-1] - poly[0]) / np.linalg.norm(poly[-1] - poly[0])
         return np.max(np.abs(d[:, 0] * u[1] - d[:, 1] * u[0]))
 
-    assert bend(a[m][0]) < 0.5 and bend(b[m][0]) > 1.0
+    assert bend(a[m][0]) < 0.5 and bend(b[m][0]) > 2.0
     src = _blank()
     draw_pitch_overlay(src, dist)
     assert not src.any()
