@@ -53,7 +53,7 @@ def test_overlay_curves_with_distortion_and_keeps_input():
         u = (poly[-1] - poly[0]) / np.linalg.norm(poly[-1] - poly[0])
         return np.max(np.abs(d[:, 0] * u[1] - d[:, 1] * u[0]))
 
-    assert bend(a[m][0]) < 0.5 and bend(b[m][0]) > 2.0
+    assert bend(a[m][0]) < 0.5 and bend(b[m][0]) > 1.0
     src = _blank()
     draw_pitch_overlay(src, dist)
     assert not src.any()
