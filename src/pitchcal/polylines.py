@@ -30,6 +30,8 @@ class SampledPitch:
     markings: tuple[Marking, ...]
     points: FloatArray  # (P, 3)
     offsets: npt.NDArray[np.int64]  # (len(markings) + 1,)
+    marking_index: npt.NDArray[np.int64]  # (P,) index into ``markings`` of each sample
+    sample_index: npt.NDArray[np.int64]  # (P,) index of each sample within its marking
 
 
 @lru_cache(maxsize=8)
@@ -41,8 +43,102 @@ def sampled_pitch(
     sizes = [len(polys[m]) for m in markings]
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     pts = np.concatenate([polys[m] for m in markings])
-    pts.setflags(write=False)
-    return SampledPitch(markings, pts, offsets)
+    marking_index = np.repeat(np.arange(len(markings), dtype=np.int64), sizes)
+    sample_index = np.arange(len(pts), dtype=np.int64) - offsets[marking_index]
+    for a in (pts, offsets, marking_index, sample_index):
+        a.setflags(write=False)
+    return SampledPitch(markings, pts, offsets, marking_index, sample_index)
+
+
+@dataclass(frozen=True)
+class PackedPolylines:
+    """The metric polylines of one camera, concatenated (what :func:`project_polylines` returns, packed).
+
+    Attributes:
+        markings: the visible markings, in sampling order (a subset of the pitch's markings).
+        points: (V, 2) float64 pixels, the polylines one after the other.
+        offsets: (len(markings) + 1,) int64; polyline ``k`` is ``points[offsets[k]:offsets[k + 1]]``.
+        marking_index: (len(markings),) int64 index of each marking in the sampled pitch's ``markings``.
+    """
+
+    markings: tuple[Marking, ...]
+    points: FloatArray
+    offsets: npt.NDArray[np.int64]
+    marking_index: npt.NDArray[np.int64]
+
+    def as_dict(self) -> dict[Marking, FloatArray]:
+        return {m: self.points[self.offsets[k] : self.offsets[k + 1]] for k, m in enumerate(self.markings)}
+
+
+def metric_pixels(camera: Camera, points: FloatArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """Project world points with the official ``project_point`` arithmetic.
+
+    The distorted normalised coordinates are float32 (``distort`` returns ``np.float32``) and, under NumPy's
+    promotion rules (NEP 50, NumPy >= 2), ``x * fx + cx`` of a float32 scalar and Python floats stays float32;
+    the pixel values are therefore float32 numbers held in float64, as the official code computes them.
+
+    Args:
+        camera: the camera. points: (P, 3) world metres.
+
+    Returns:
+        ``(uv, in_front)``: (P, 2) float64 pixels (NaN behind the camera), (P,) bool depth > 1e-3.
+    """
+    pc = camera.world_to_camera(points)
+    z = pc[:, 2]
+    in_front = z > 1e-3
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = pc[:, :2] / z[:, None]
+        if camera.has_distortion:
+            xy = camera.distort_normalised(xy)
+        xy32 = xy.astype(np.float32)
+        u = xy32[:, 0] * np.float32(camera.fx) + np.float32(camera.cx)
+        v = xy32[:, 1] * np.float32(camera.fy) + np.float32(camera.cy)
+    uv = np.column_stack([u, v]).astype(np.float64)
+    uv[~in_front] = np.nan
+    return uv, in_front
+
+
+def project_polylines_packed(
+    camera: Camera,
+    image_wh: tuple[int, int] = (960, 540),
+    pitch: Pitch = SOCCERNET_PITCH,
+    dist: float = METRIC_DIST_M,
+    dist_circles: float = METRIC_DIST_CIRCLES_M,
+) -> PackedPolylines:
+    """:func:`project_polylines`, vectorised over all markings at once and returned packed."""
+    sp = sampled_pitch(pitch, dist, dist_circles)
+    uv_all, front = metric_pixels(camera, sp.points)
+    w, h = image_wh
+    fidx = np.flatnonzero(front)  # the walk only ever looks at samples in front of the camera
+    uv = uv_all[fidx]
+    cls = sp.marking_index[fidx]
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    n = len(fidx)
+    same_prev = np.zeros(n, dtype=bool)  # a previous in-front sample of the same marking exists (`prev`)
+    same_prev[1:] = cls[1:] == cls[:-1]
+    prev_inside = np.zeros(n, dtype=bool)  # the walk's `in_img` state
+    prev_inside[1:] = inside[:-1]
+    prev_inside &= same_prev
+    # entry needs `i > 0` and a real `prev` (with prev = (0,0,0) the official line is null: nothing added)
+    entry = inside & ~prev_inside & same_prev
+    exits = ~inside & prev_inside
+    trans = np.flatnonzero(entry | exits)
+    # slot 2k: the border point added at sample k (if any); slot 2k + 1: sample k itself if inside
+    keep = np.zeros((n, 2), dtype=bool)
+    keep[:, 1] = inside
+    slots = np.empty((n, 2, 2))
+    slots[:, 1] = uv
+    if len(trans):
+        bp, ok = _border_points(uv[trans], uv[trans - 1], w, h)
+        keep[trans, 0] = ok
+        slots[trans, 0] = bp
+    flat_keep = keep.reshape(-1)
+    points = slots.reshape(-1, 2)[flat_keep]
+    point_cls = np.repeat(cls, 2)[flat_keep]
+    counts = np.bincount(point_cls, minlength=len(sp.markings))
+    seen = np.flatnonzero(np.bincount(cls[inside], minlength=len(sp.markings)))
+    offsets = np.concatenate([[0], np.cumsum(counts[seen])]).astype(np.int64)
+    return PackedPolylines(tuple(sp.markings[k] for k in seen), points, offsets, seen)
 
 
 def project_polylines(
@@ -58,8 +154,8 @@ def project_polylines(
     touching the walk's state; a sample is inside when ``0 <= u < W and 0 <= v < H``; entering or leaving
     the image adds the intersection of the infinite line through the two projected samples with the border
     lines ``x = 0, x = W−1, y = 0, y = H−1`` that lies in the image and is closest to the current sample;
-    all pieces of a class are concatenated into one polyline. Normalised coordinates are rounded to float32
-    as the official ``distort`` does.
+    all pieces of a class are concatenated into one polyline. Pixels are computed with the official float32
+    arithmetic (:func:`metric_pixels`).
 
     Args:
         camera: the camera, in pixels of ``image_wh``.
@@ -68,59 +164,45 @@ def project_polylines(
     Returns:
         marking -> (N, 2) float64 pixels, only for markings with at least one sample inside the image.
     """
-    sp = sampled_pitch(pitch, dist, dist_circles)
-    uv_all, front_all = camera.project(sp.points, official_rounding=True)
-    w, h = image_wh
-    out: dict[Marking, FloatArray] = {}
-    for k, marking in enumerate(sp.markings):
-        a, b = sp.offsets[k], sp.offsets[k + 1]
-        front = front_all[a:b]
-        if not front.any():
-            continue
-        idx = np.flatnonzero(front)  # original sample indices of the points in front
-        uv = uv_all[a:b][idx]
-        inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-        if not inside.any():
-            continue
-        prev_inside = np.concatenate([[False], inside[:-1]])
-        has_prev = np.arange(len(idx)) > 0
-        entry = inside & ~prev_inside & (idx > 0) & has_prev
-        exits = ~inside & prev_inside
-        if not entry.any() and not exits.any():
-            out[marking] = uv[inside]
-            continue
-        pieces: list[FloatArray] = []
-        trans = np.flatnonzero(entry | exits)
-        borders = _border_points(uv[trans], uv[trans - 1], w, h)
-        last: int = 0
-        for t, bp in zip(trans, borders, strict=True):
-            keep = np.flatnonzero(inside[last:t]) + last
-            pieces.append(uv[keep])
-            if bp is not None:
-                pieces.append(bp[None])
-            last = int(t)
-        keep = np.flatnonzero(inside[last:]) + last
-        pieces.append(uv[keep])
-        out[marking] = np.concatenate(pieces)
-    return out
+    return project_polylines_packed(camera, image_wh, pitch, dist, dist_circles).as_dict()
 
 
-def _border_points(ext: FloatArray, prev: FloatArray, w: int, h: int) -> list[FloatArray | None]:
-    """For each (ext, prev) pair, the in-image border intersection closest to ext (or None), as the kit."""
-    e = np.column_stack([ext, np.ones(len(ext))])
-    p = np.column_stack([prev, np.ones(len(prev))])
-    lines = np.cross(e, p)  # (T, 3)
-    sides = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, -w + 1.0], [0.0, 1.0, 0.0], [0.0, 1.0, -h + 1.0]])
-    inter = np.cross(lines[:, None, :], sides[None, :, :])  # (T, 4, 3)
+def _border_points(
+    ext: FloatArray, prev: FloatArray, w: int, h: int
+) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """Per (ext, prev) pair, the in-image border intersection closest to ext, as the kit computes it.
+
+    The arithmetic is the official one operation for operation (``np.cross`` of homogeneous points, then of
+    the line with the four border lines, then the division by the third coordinate), written out so that it
+    runs vectorised without ``np.cross``'s per-call overhead; the results are bit-identical.
+
+    Args:
+        ext, prev: (T, 2) pixels of the current and the previous sample.
+
+    Returns:
+        ``(points, ok)``: (T, 2) pixels and (T,) bool, False where no intersection lies in the image.
+    """
+    u, v = ext[:, 0:1], ext[:, 1:2]
+    pu, pv = prev[:, 0:1], prev[:, 1:2]
+    # line = ext x prev with ext = (u, v, 1), prev = (pu, pv, 1)
+    l0 = v * 1.0 - 1.0 * pv
+    l1 = 1.0 * pu - u * 1.0
+    l2 = u * pv - v * pu
+    # intersection = line x side for the sides x = 0, x = W-1, y = 0, y = H-1
+    s0, s1, s2 = _SIDES[0], _SIDES[1], _SIDES[2] - np.array([0.0, w, 0.0, h])
+    i0 = l1 * s2 - l2 * s1
+    i1 = l2 * s0 - l0 * s2
+    i2 = l0 * s1 - l1 * s0
     with np.errstate(divide="ignore", invalid="ignore"):
-        xy = inter[..., :2] / inter[..., 2:3]
-    ok = (xy[..., 0] >= 0) & (xy[..., 0] < w) & (xy[..., 1] >= 0) & (xy[..., 1] < h)
-    d = np.linalg.norm(xy - ext[:, None, :], axis=-1)
+        x, y = i0 / i2, i1 / i2
+        ok = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        d = np.sqrt((x - u) * (x - u) + (y - v) * (y - v))
     d[~ok] = np.inf
-    out: list[FloatArray | None] = []
-    for i in range(len(ext)):
-        if not ok[i].any():
-            out.append(None)
-        else:
-            out.append(xy[i, int(np.argmin(d[i]))])
-    return out
+    best = np.argmin(d, axis=1)
+    rows = np.arange(len(ext))
+    return np.column_stack([x[rows, best], y[rows, best]]), ok.any(axis=1)
+
+
+# the border lines (a, b, c) of a*x + b*y + c = 0 as (1, 0, 0), (1, 0, 1-W), (0, 1, 0), (0, 1, 1-H); the
+# W, H parts of c are subtracted per call (the official `-width + 1` is an exact integer)
+_SIDES = np.array([[1.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 1.0], [0.0, 1.0, 0.0, 1.0]])
