@@ -83,7 +83,14 @@ class SolverConfig:
     fill_only_below: int = 0
     """Fill from lines only when fewer keypoints than this are present; 0 = always fill missing ones."""
     line_point_confidence: float = 1.0
-    """Confidence given to keypoints filled from line intersections."""
+    """Confidence given to keypoints filled from line intersections inside the image (+ ``fill_margin_px``)."""
+    outside_point_confidence: float = 0.3
+    """Confidence of intersections outside the image: extrapolated (and bent by distortion), so only the
+    iterative voter's lower levels use them, when the in-image points do not suffice."""
+    max_corner_gap_px: float = 60.0
+    """An in-image intersection must lie within this distance of points of both of its lines."""
+    fill_margin_px: float = 3.0
+    """Margin around the image within which an intersection counts as inside."""
     max_intersection_factor: float = 2.0
     """Intersections farther than this many image diagonals from the image centre are dropped."""
     min_line_angle_deg: float = 3.0
@@ -110,7 +117,7 @@ class SolverConfig:
     """Samples per straight marking in the refinement (2 suffice without distortion)."""
     refine_circle_samples: int = 64
     """Samples of the full centre circle (penalty arcs get a proportional number)."""
-    distortion_prior_sigma: float = 0.2
+    distortion_prior_sigma: float = 0.5
     """Gaussian prior width on k1, k2 (keeps them sane with few points)."""
     max_abs_distortion: float = 1.0
     """Bounds on |k1|, |k2|."""

@@ -85,7 +85,7 @@ def _fill_from_lines(
     if config.fill_only_below and points.count >= config.fill_only_below:
         return points, []
     inter = line_intersection_keypoints(
-        lines, image_wh, config.min_line_angle_deg, config.max_intersection_factor
+        lines, image_wh, config.min_line_angle_deg, config.max_intersection_factor, config.max_corner_gap_px
     )
     fill = ~points.mask & np.all(np.isfinite(inter), axis=1)
     if not fill.any():
@@ -93,7 +93,10 @@ def _fill_from_lines(
     pix = points.pixels.copy()
     conf = points.confidence.copy()
     pix[fill] = inter[fill]
-    conf[fill] = config.line_point_confidence
+    m = config.fill_margin_px
+    inside = (inter[:, 0] >= -m) & (inter[:, 0] <= image_wh[0] + m)
+    inside &= (inter[:, 1] >= -m) & (inter[:, 1] <= image_wh[1] + m)
+    conf[fill] = np.where(inside[fill], config.line_point_confidence, config.outside_point_confidence)
     return PointSet(pix, conf, points.mask | fill), np.flatnonzero(fill).tolist()
 
 
@@ -183,6 +186,8 @@ def calibrate(
     if dups:
         diag["dropped_duplicates"] = dups
     points, filled = _fill_from_lines(points, line_obs, image_wh, config)
+    filled_mask = np.zeros(NUM_KEYPOINTS, dtype=bool)
+    filled_mask[filled] = True
     if filled:
         diag["filled_from_lines"] = filled
     markings: dict[Marking, FloatArray] = {**line_obs, **conic_obs}
@@ -199,6 +204,9 @@ def calibrate(
         if not config.repair_reflected:
             return _fail(FailReason.REFLECTED, algo, diag, t0)
         points, markings = _relabel_top_bottom(points, markings)
+        relabelled_filled = np.zeros_like(filled_mask)
+        relabelled_filled[_TB_KEYPOINTS] = filled_mask
+        filled_mask = relabelled_filled
         diag["relabelled"] = "top-bottom"
         usable = points.with_mask(points.confidence > min(config.conf_threshs + (config.conf_thresh,)))
         if is_reflected(usable, config):
@@ -215,6 +223,8 @@ def calibrate(
     used = points.with_mask(fit.used)
     # keypoints of the selection that the fit left out may still be right: refine on everything it explains
     pool = usable
+    if markings:  # the line points themselves enter the refinement; their intersections need not
+        pool = usable.with_mask(~filled_mask)
     timings = {"prepare": t_prep - t0, "solve": t_solve - t_prep}
     if config.refine:
         outcome_r = refine_camera(camera, pool.world, pool.image, markings, image_wh, config)

@@ -56,6 +56,7 @@ def line_intersection_keypoints(
     image_wh: tuple[int, int],
     min_angle_deg: float,
     max_distance_factor: float,
+    max_corner_gap_px: float = np.inf,
 ) -> FloatArray:
     """The line-line keypoints implied by the given lines.
 
@@ -64,6 +65,9 @@ def line_intersection_keypoints(
         image_wh: (W, H). min_angle_deg: smallest accepted crossing angle.
         max_distance_factor: intersections farther from the image centre than this many image diagonals are
             dropped (a near-parallel pair far outside the image is ill-conditioned).
+        max_corner_gap_px: an intersection inside the image must lie within this distance of a point of each
+            of its lines (a marking visible near its corner ends there; otherwise the fits are extrapolated
+            wrongly, e.g. short pieces bent by lens distortion).
 
     Returns:
         (57, 2) float64 pixels, NaN where the two source lines are not both given or the intersection is
@@ -79,6 +83,14 @@ def line_intersection_keypoints(
         if la is None or lb is None:
             continue
         p = intersect_lines(la, lb, min_angle_deg)
-        if p is not None and np.all(np.isfinite(p)) and np.linalg.norm(p - centre) <= max_d:
-            out[kp] = p
+        if p is None or not np.all(np.isfinite(p)) or np.linalg.norm(p - centre) > max_d:
+            continue
+        inside = 0 <= p[0] <= w and 0 <= p[1] <= h
+        if inside and max(_nearest(lines[a], p), _nearest(lines[b], p)) > max_corner_gap_px:
+            continue
+        out[kp] = p
     return out
+
+
+def _nearest(points: FloatArray, p: FloatArray) -> float:
+    return float(np.min(np.linalg.norm(points - p, axis=1)))
