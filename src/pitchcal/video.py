@@ -430,9 +430,12 @@ def bundle_adjust_shot(
     for k in range(3):
         sp[rows, 3 + 3 * own2 + k] = 1
     sp[rows, 3 + 3 * nf + own2] = 1
+    # bounds keep a frame with bad points from running away (focal within x0.5..x2, rotation within 0.5 rad)
+    span = np.concatenate([np.full(3, 30.0), np.full(3 * nf, 0.5), np.full(nf, math.log(2.0))])
     sol = least_squares(
-        fun, x0, jac_sparsity=sp, method="trf", loss="soft_l1", f_scale=f_scale_px, x_scale="jac", max_nfev=60
-    )
+        fun, x0, jac_sparsity=sp, method="trf", loss="soft_l1", f_scale=f_scale_px, x_scale="jac", max_nfev=60,
+        bounds=(x0 - span, x0 + span),
+    )  # fmt: skip
     c, rv, f = unpack(sol.x)
     out = [
         Camera(fx=f[i], fy=f[i], cx=cx, cy=cy, rotation=Rotation.from_rotvec(rv[i]).as_matrix(), position=c,

@@ -1,0 +1,139 @@
+"""Issue 8 figures on synthetic sequences: jitter, Acc@5 and completeness per-frame vs stabilised, cut P/R.
+
+    .venv/bin/python bench/video_stability.py --seeds 3 [--detector oracle|model] [--out /tmp/vstab]
+
+``oracle``: the true keypoints of each frame with detector-like noise (2 px, 15 % dropout, 3 % outliers)
+calibrated by ``pitchcal.calibrate`` (no model needed). ``model``: the default ``Calibrator`` on the decoded
+frames. Sequences use seeds 880001.. (never used in training). Prints one line per seed and the totals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pitchcal.annotator import true_keypoints
+from pitchcal.calibrate import calibrate
+from pitchcal.calibrate.batch import Perturbation, perturb
+from pitchcal.evaluate import evaluate_camera
+from pitchcal.synth.sequence import SequenceConfig, read_sequence_truth, write_sequence
+from pitchcal.video import (
+    FrameResult,
+    VideoConfig,
+    cut_precision_recall,
+    detect_cuts,
+    frame_signature,
+    iter_video,
+    projected_jitter_px,
+    stabilise,
+)
+
+
+def oracle_results(cams, wh, seed: int) -> list[FrameResult]:
+    p = Perturbation(noise_px=2.0, dropout=0.15, outliers=0.03, seed=seed)
+    out = []
+    for i, cam in enumerate(cams):
+        kp2 = true_keypoints(cam, wh)
+        kp = np.column_stack([kp2, np.where(np.isfinite(kp2[:, 0]), 1.0, np.nan)])
+        kp, _ = perturb(kp, {}, wh, p, p.rng(str(i)))
+        r = calibrate(kp, None, None, wh)
+        out.append(FrameResult(i, r.camera, float(r.confidence), kp, None if r else str(r.reason.name)))
+    return out
+
+
+def model_results(video: Path, wh) -> tuple[list[FrameResult], float]:
+    from pitchcal.inference import Calibrator
+
+    cal = Calibrator()
+    frames = [img for _, _, img in iter_video(video)]
+    t0 = time.perf_counter()
+    out = []
+    for k in range(0, len(frames), 8):
+        for j, r in enumerate(cal.calibrate_batch(frames[k : k + 8])):
+            out.append(FrameResult(k + j, r.camera, r.confidence, r.keypoints, r.reason))
+    return out, len(frames) / (time.perf_counter() - t0)
+
+
+def acc5(cam, ann, wh) -> float:
+    return float(evaluate_camera(cam, ann, wh, (5.0,)).accuracy[0])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=880001)
+    ap.add_argument("--detector", choices=["oracle", "model"], default="oracle")
+    ap.add_argument("--out", type=Path, default=Path("/tmp/pitchcal-vstab"))
+    ap.add_argument("--shots", type=int, default=4)
+    args = ap.parse_args()
+    cfg = SequenceConfig(shots=args.shots, shot_seconds=(2.0, 4.0))
+    tot = {
+        "j_raw": [],
+        "j_smooth": [],
+        "a_raw": [],
+        "a_smooth": [],
+        "comp_raw": [],
+        "comp_smooth": [],
+        "p": [],
+        "r": [],
+    }
+    for s in range(args.first_seed, args.first_seed + args.seeds):
+        d = args.out / str(s)
+        if not (d / "sequence.json").exists():
+            write_sequence(d, s, cfg)
+        meta, cams = read_sequence_truth(d)
+        wh = tuple(meta["image_wh"])
+        sigs = np.array([frame_signature(img) for _, _, img in iter_video(d / "sequence.mp4")])
+        fps = float("nan")
+        if args.detector == "oracle":
+            res = oracle_results(cams, wh, s)
+        else:
+            res, fps = model_results(d / "sequence.mp4", wh)
+        frames, shots = stabilise(res, sigs, wh, VideoConfig())
+        shot_of = np.zeros(len(cams), int)
+        for k, st in enumerate(meta["cuts"]):
+            shot_of[st:] = k + 1
+        raw = [r.camera for r in res]
+        smooth = [f.camera for f in frames]
+        j_raw = projected_jitter_px(raw, cams, wh, list(shot_of))
+        j_smooth = projected_jitter_px(smooth, cams, wh, list(shot_of))
+        anns = [json.loads((d / "annotations" / f"{i:06d}.json").read_text()) for i in range(len(cams))]
+        a_raw = [acc5(c, anns[i], wh) for i, c in enumerate(raw) if c is not None]
+        a_smooth = [acc5(c, anns[i], wh) for i, c in enumerate(smooth) if c is not None]
+        a_same = [
+            acc5(smooth[i], anns[i], wh) for i, c in enumerate(raw) if c is not None and smooth[i] is not None
+        ]
+        cuts = detect_cuts(sigs, raw, wh)
+        p, r = cut_precision_recall(cuts, meta["cuts"], tolerance=1)
+        comp_raw = np.mean([c is not None for c in raw])
+        comp_smooth = np.mean([c is not None for c in smooth])
+        print(
+            f"seed {s}: {len(cams)} frames, {len(meta['cuts'])} cuts (found {cuts} vs {meta['cuts']}: P {p:.2f} R {r:.2f}); "
+            f"jitter {j_raw:.2f} -> {j_smooth:.2f} px ({100 * (1 - j_smooth / j_raw):.0f} % less); "
+            f"Acc@5 per-frame {np.mean(a_raw):.3f} (completeness {comp_raw:.3f}) -> stabilised {np.mean(a_smooth):.3f} "
+            f"(same frames {np.mean(a_same):.3f}, completeness {comp_smooth:.3f})"
+            + (f"; model {fps:.1f} frames/s" if args.detector == "model" else ""),
+            flush=True,
+        )
+        for k, v in (("j_raw", j_raw), ("j_smooth", j_smooth), ("comp_raw", comp_raw), ("comp_smooth", comp_smooth),
+                     ("p", p), ("r", r)):  # fmt: skip
+            tot[k].append(v)
+        tot["a_raw"] += a_raw
+        tot["a_smooth"] += a_smooth
+    jr, js = np.median(tot["j_raw"]), np.median(tot["j_smooth"])
+    print(
+        f"TOTAL ({args.detector}, {args.seeds} sequences): jitter median {jr:.2f} -> {js:.2f} px "
+        f"({100 * (1 - js / jr):.0f} % less); Acc@5 per-frame {np.mean(tot['a_raw']):.3f} vs stabilised "
+        f"{np.mean(tot['a_smooth']):.3f}; completeness {np.mean(tot['comp_raw']):.3f} -> {np.mean(tot['comp_smooth']):.3f}; "
+        f"cuts precision {np.mean(tot['p']):.3f} recall {np.mean(tot['r']):.3f}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
