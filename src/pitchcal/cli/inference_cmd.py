@@ -1,5 +1,288 @@
-"""CLI commands (to be filled in by the owning module)."""
+"""``pitchcal calibrate`` (images -> cameras with the models) and ``pitchcal submit`` (the 2023 challenge zip)."""
 
 from __future__ import annotations
 
-from pitchcal.cli.app import app  # noqa: F401
+import json
+import logging
+import time
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from pitchcal.cli.app import app
+
+log = logging.getLogger(__name__)
+
+IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
+RESULTS_NAME = "results.jsonl"
+
+
+def _parse_wh(text: str | None) -> tuple[int, int] | None:
+    if not text:
+        return None
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise typer.BadParameter(f"expected WxH such as 960x540, got {text!r}") from None
+    if w < 2 or h < 2:
+        raise typer.BadParameter(f"size must be at least 2x2, got {text!r}")
+    return w, h
+
+
+def collect_inputs(inputs: list[Path]) -> dict[str, Path]:
+    """Image files and folders -> id (file stem) -> path.
+
+    A folder contributes the images at its top level; when it holds none but exactly one subfolder with images
+    (a SoccerNet split folder such as ``DATA/valid``), that subfolder's. An explicit file is taken whatever its
+    extension (a non-image is then reported per item). Two inputs with the same id are an error.
+    """
+    out: dict[str, Path] = {}
+
+    def add(p: Path) -> None:
+        if p.stem in out and out[p.stem] != p:
+            raise typer.BadParameter(f"two inputs have the id {p.stem!r}: {out[p.stem]} and {p}")
+        out[p.stem] = p
+
+    for item in inputs:
+        if item.is_dir():
+            imgs = sorted(f for f in item.iterdir() if f.is_file() and f.suffix.lower() in IMAGE_EXTENSIONS)
+            if not imgs:
+                subs = [
+                    d for d in sorted(item.iterdir())
+                    if d.is_dir() and any(f.suffix.lower() in IMAGE_EXTENSIONS for f in d.iterdir())
+                ]  # fmt: skip
+                if len(subs) == 1:
+                    imgs = sorted(f for f in subs[0].iterdir() if f.suffix.lower() in IMAGE_EXTENSIONS)
+            if not imgs:
+                typer.echo(f"warning: no images in {item}", err=True)
+            for f in imgs:
+                add(f)
+        elif item.exists():
+            add(item)
+        else:
+            raise typer.BadParameter(f"no such file or folder: {item}")
+    return out
+
+
+def _load_done(out: Path) -> dict[str, dict[str, Any]]:
+    """Records of an earlier run (ids with a camera whose file exists, or with a recorded failure)."""
+    done: dict[str, dict[str, Any]] = {}
+    path = out / RESULTS_NAME
+    if not path.exists():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+            fid = str(rec["id"])
+        except (json.JSONDecodeError, KeyError, TypeError):
+            continue  # a line cut by an interruption
+        if rec.get("found") and not (out / f"camera_{fid}.json").exists():
+            continue
+        done[fid] = rec
+    return done
+
+
+def _write_png(path: Path, img: Any) -> None:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", img)
+    if not ok:
+        raise ValueError(f"cannot encode {path.name}")
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(buf.tobytes())
+    tmp.replace(path)
+
+
+def run_calibrate(
+    inputs: dict[str, Path],
+    out: Path,
+    calibrator: Any,
+    batch: int = 4,
+    size: tuple[int, int] | None = None,
+    overlay: bool = False,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Calibrate every input into ``out`` (resumable), returning the summary that is also written."""
+    import cv2
+
+    from pitchcal.camera import atomic_write_text
+    from pitchcal.draw import Minimap, draw_caption, draw_pitch_overlay
+    from pitchcal.inference import load_image
+
+    out.mkdir(parents=True, exist_ok=True)
+    done = _load_done(out)
+    todo = [(fid, p) for fid, p in inputs.items() if fid not in done]
+    minimap = Minimap() if overlay else None
+    t0 = time.perf_counter()
+    n_new = 0
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    with (
+        Progress(
+            TextColumn("[bold]calibrate"), BarColumn(), MofNCompleteColumn(),
+            TextColumn("{task.fields[fps]:.2f} frames/s"), TimeElapsedColumn(), TimeRemainingColumn(),
+            disable=quiet,
+        ) as bar,
+        open(out / RESULTS_NAME, "a") as results,
+    ):  # fmt: skip
+        task = bar.add_task("calibrate", total=len(todo), fps=0.0)
+        for k in range(0, len(todo), batch):
+            chunk = todo[k : k + batch]
+            ids = [fid for fid, _ in chunk]
+            try:
+                res = calibrator.calibrate_batch([p for _, p in chunk], ids=ids)
+            except Exception as e:  # noqa: BLE001 - the batch boundary: record and go on
+                log.exception("batch %s failed", ids)
+                from pitchcal.inference import ImageResult
+
+                res = [ImageResult(fid, None, reason=f"UNEXPECTED: {type(e).__name__}: {e}") for fid in ids]
+            for (fid, path), r in zip(chunk, res, strict=True):
+                rec: dict[str, Any] = {"id": fid, "input": str(path), "found": r.camera is not None,
+                                       "reason": r.reason, "confidence": round(float(r.confidence), 4),
+                                       "image_wh": list(r.image_wh) if r.image_wh else None,
+                                       "timings": {k2: round(v, 5) for k2, v in r.timings.items()}}  # fmt: skip
+                try:
+                    if r.camera is not None:
+                        cam = r.camera if size is None else r.camera.rescaled(size)
+                        if overlay and minimap is not None:
+                            img = load_image(path)
+                            ov = draw_caption(
+                                draw_pitch_overlay(img, r.camera), f"{fid}  conf {r.confidence:.2f}"
+                            )
+                            _write_png(out / f"{fid}_overlay.png", ov)
+                            _write_png(out / f"{fid}_minimap.png", minimap.draw(r.camera, caption=fid))
+                        cam.to_json(out / f"camera_{fid}.json", homography=cam.homography().tolist(),
+                                    confidence=float(r.confidence))  # fmt: skip
+                        if r.calibration is not None:
+                            rec["rmse_px"] = round(float(r.calibration.rmse), 3)
+                            rec["algorithm"] = r.calibration.algorithm
+                except (OSError, ValueError, cv2.error) as e:
+                    rec.update(found=False, reason=f"WRITE_FAILED: {type(e).__name__}: {e}")
+                    (out / f"camera_{fid}.json").unlink(missing_ok=True)
+                results.write(json.dumps(rec) + "\n")
+                done[fid] = rec
+                n_new += 1
+            results.flush()
+            el = time.perf_counter() - t0
+            bar.update(task, completed=min(len(todo), k + len(chunk)), fps=n_new / el if el > 0 else 0.0)
+    seconds = time.perf_counter() - t0
+    recs = [done[fid] for fid in inputs if fid in done]
+    reasons: dict[str, int] = {}
+    for r in recs:
+        if not r.get("found"):
+            key = str(r.get("reason") or "UNKNOWN").split(":")[0]
+            reasons[key] = reasons.get(key, 0) + 1
+    summary = {
+        "inputs": len(inputs),
+        "found": sum(1 for r in recs if r.get("found")),
+        "not_found": sum(1 for r in recs if not r.get("found")),
+        "reasons": reasons,
+        "processed_now": n_new,
+        "resumed": len(inputs) - n_new,
+        "seconds": round(seconds, 3),
+        "frames_per_second": round(n_new / seconds, 3) if seconds > 0 and n_new else None,
+        "size": list(size) if size else None,
+        "weights_keypoints": str(getattr(calibrator, "weights_keypoints", "")),
+        "weights_lines": str(getattr(calibrator, "weights_lines", "") or ""),
+        "not_found_items": [{"id": r["id"], "reason": r.get("reason")} for r in recs if not r.get("found")],
+    }
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    return summary
+
+
+def _calibrator(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> Any:
+    try:
+        from pitchcal.inference import Calibrator, WeightsError
+    except ImportError as e:
+        typer.echo(
+            f"error: the models need torch and safetensors (pip install pitchcal[models]): {e}", err=True
+        )
+        raise typer.Exit(1) from None
+    try:
+        return Calibrator(weights_keypoints=weights_keypoints, weights_lines=weights_lines, device=device)
+    except WeightsError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(1) from None
+
+
+@app.command("calibrate")
+def calibrate_cmd(
+    inputs: list[Path] = typer.Argument(
+        ..., help="Image files and/or folders (images at a folder's top level)."
+    ),
+    out: Path = typer.Option(..., "--out", help="Output folder (camera_<id>.json, overlays, summary.json)."),
+    weights_keypoints: Path | None = typer.Option(
+        None, "--weights-keypoints", help="Keypoint model safetensors (default: the embedded model)."
+    ),
+    weights_lines: Path | None = typer.Option(
+        None, "--weights-lines", help="Line model safetensors (default: the embedded one when shipped)."
+    ),
+    batch: int = typer.Option(4, "--batch", min=1, help="Images per model batch."),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+    size: str | None = typer.Option(
+        None,
+        "--size",
+        help="WxH of the written cameras' pixels (default: each input's own; 960x540 for SoccerNet).",
+    ),
+    overlay: bool = typer.Option(
+        False, "--overlay", help="Also write <id>_overlay.png and <id>_minimap.png."
+    ),
+) -> None:
+    """Calibrate images with the keypoint (+ line) model: one camera_<id>.json per image with a camera.
+
+    Resumable: ids already in results.jsonl (with a camera or a recorded failure) are skipped. A bad image is
+    reported in summary.json and never stops the batch.
+    """
+    wh = _parse_wh(size)
+    items = collect_inputs(inputs)
+    cal = _calibrator(weights_keypoints, weights_lines, device)
+    s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay)
+    fps = s["frames_per_second"]
+    typer.echo(
+        f"{s['found']} of {s['inputs']} images calibrated ({s['resumed']} from an earlier run)"
+        + (f", {fps:.2f} frames/s" if fps else "")
+        + (f"; not found: {s['reasons']}" if s["reasons"] else "")
+    )
+
+
+@app.command("submit")
+def submit_cmd(
+    images: Path = typer.Option(..., "--images", help="Folder of challenge images (e.g. the test split)."),
+    out: Path = typer.Option(..., "--out", help="The submission zip (camera_<id>.json at its root)."),
+    work: Path | None = typer.Option(
+        None, "--work", help="Folder for the cameras (resumable); default: <out without .zip>_cameras."
+    ),
+    weights_keypoints: Path | None = typer.Option(
+        None, "--weights-keypoints", help="Keypoint model safetensors."
+    ),
+    weights_lines: Path | None = typer.Option(None, "--weights-lines", help="Line model safetensors."),
+    batch: int = typer.Option(4, "--batch", min=1, help="Images per model batch."),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+) -> None:
+    """The SoccerNet 2023 camera-calibration submission: cameras at 960x540, zipped flat."""
+    if not images.is_dir():
+        raise typer.BadParameter(f"--images must be a folder: {images}")
+    items = collect_inputs([images])
+    work_dir = work or out.with_name(out.stem + "_cameras")
+    cal = _calibrator(weights_keypoints, weights_lines, device)
+    s = run_calibrate(items, work_dir, cal, batch=batch, size=(960, 540))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    n = 0
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for fid in items:
+            cam = work_dir / f"camera_{fid}.json"
+            if cam.exists():
+                z.write(cam, arcname=cam.name)
+                n += 1
+    tmp.replace(out)
+    typer.echo(f"wrote {out}: {n} cameras for {s['inputs']} images ({s['not_found']} without a camera)")

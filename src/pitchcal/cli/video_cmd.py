@@ -386,7 +386,7 @@ def _make_detector(weights_keypoints: Path | None, weights_lines: Path | None, d
                     index=-1,
                     camera=r.camera,
                     confidence=r.confidence,
-                    keypoints=r.keypoints,
+                    keypoints=r.keypoints_used,
                     reason=None if r.camera is not None else r.reason,
                 )
             )

@@ -1,0 +1,334 @@
+"""Image -> camera: the keypoint (and optional line) model, the codec's decoding and the calibration engine.
+
+:class:`Calibrator` loads safetensors weights (default: the embedded model in ``pitchcal/data``), runs the
+models on one image or a batch (numpy arrays in BGR or RGB, or file paths; any resolution), decodes the
+heatmaps with the codec stored in the weights' metadata, and calibrates each image with
+:func:`pitchcal.calibrate.calibrate` (iterative voter + line intersections + refinement by default).
+
+Pixel frames: the model sees the image resized to its training input size; decoded points are mapped to a
+*calibration frame* of width 960 with the image's aspect ratio (the solver's pixel thresholds are tuned for
+960 x 540), and the camera found there is rescaled to the input image's own pixels. Every returned camera,
+keypoint and line is in the input image's pixels.
+
+Data problems (an unreadable file, a 1x1 image, a grey frame with no pitch) are results with a ``reason``,
+never exceptions; a missing or malformed weights file raises :class:`WeightsError` when the Calibrator is built.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from pitchcal.calibrate import CalibrationResult, SolverConfig, calibrate
+from pitchcal.camera import Camera
+from pitchcal.heatmaps import KeypointCodec, LineCodec, resize_points
+from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS, Marking
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Calibrator", "ImageResult", "WeightsError", "default_weights", "load_image"]
+
+CALIBRATION_WIDTH = 960
+MIN_IMAGE_SIDE = 16
+"""Images smaller than this (either side) cannot show a pitch the model could read: IMAGE_TOO_SMALL."""
+
+ImageInput = np.ndarray | str | Path
+
+
+class WeightsError(RuntimeError):
+    """A weights file is missing, unreadable or not a pitchcal model of the expected task."""
+
+
+def default_weights(task: str = "keypoints") -> Path | None:
+    """The embedded default weights for ``task`` (``keypoints`` or ``lines``), or None when not shipped."""
+    ref = resources.files("pitchcal") / "data" / f"default_{task}.safetensors"
+    p = Path(str(ref))
+    return p if p.is_file() else None
+
+
+@dataclass
+class ImageResult:
+    """The outcome for one image.
+
+    Attributes:
+        id: the caller's id (file stem for paths, else the batch position as a string).
+        camera: the camera in the input image's pixels, or None (then ``reason`` says why).
+        confidence: in [0, 1] (the calibration engine's), 0 without a camera.
+        keypoints: (57, 3) float64 x, y (input pixels) and peak confidence of the detected keypoints (NaN below
+            the detection threshold), or None when the image could not be read.
+        inliers: (57,) bool, the keypoints the final camera explains.
+        lines: straight marking -> (2, 2) segment extremities (input pixels) of the lines given to the solver.
+        reason: None, a :class:`pitchcal.calibrate.FailReason` name, or ``UNREADABLE_IMAGE`` /
+            ``IMAGE_TOO_SMALL`` / ``INVALID_INPUT`` with a detail after a colon.
+        image_wh: (W, H) of the input image (None when unreadable).
+        calibration: the engine's full result (rmse, algorithm, timings, diagnostics), None before it ran.
+        timings: seconds: ``model`` (this image's share of the batch), ``calibrate``.
+    """
+
+    id: str
+    camera: Camera | None
+    confidence: float = 0.0
+    keypoints: np.ndarray | None = None
+    inliers: np.ndarray | None = None
+    lines: dict[Marking, np.ndarray] = field(default_factory=dict)
+    reason: str | None = None
+    image_wh: tuple[int, int] | None = None
+    calibration: CalibrationResult | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def __bool__(self) -> bool:
+        return self.camera is not None
+
+    @property
+    def keypoints_used(self) -> np.ndarray | None:
+        """(57, 3) the detected keypoints the camera explains (NaN elsewhere), None without keypoints."""
+        if self.keypoints is None:
+            return None
+        kp = self.keypoints.copy()
+        if self.inliers is not None and self.inliers.any():
+            kp[~self.inliers] = np.nan
+        return kp
+
+
+def load_image(item: ImageInput, color_order: str = "bgr") -> np.ndarray:
+    """A path or an array -> (H, W, 3) uint8 BGR. Raises ``ValueError`` with the reason when impossible."""
+    if isinstance(item, (str, Path)):
+        p = Path(item)
+        if not p.is_file():
+            raise ValueError(f"no such file: {p}")
+        data = np.fromfile(str(p), dtype=np.uint8)
+        img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+        if img is None:
+            raise ValueError(f"not an image OpenCV can decode: {p.name}")
+        return img
+    img = np.asarray(item)
+    if img.ndim == 2:
+        img = cv2.cvtColor(img.astype(np.uint8) if img.dtype != np.uint8 else img, cv2.COLOR_GRAY2BGR)
+    if img.ndim != 3 or img.shape[2] not in (3, 4):
+        raise ValueError(f"expected an (H, W, 3) image array, got shape {img.shape}")
+    if img.shape[2] == 4:
+        img = img[:, :, :3]
+    if img.dtype != np.uint8:
+        if np.issubdtype(img.dtype, np.floating) and np.nanmax(img, initial=0.0) <= 1.0:
+            img = img * 255.0
+        img = np.clip(np.nan_to_num(img), 0, 255).astype(np.uint8)
+    if color_order.lower() == "rgb":
+        img = img[:, :, ::-1]
+    elif color_order.lower() != "bgr":
+        raise ValueError(f"color_order must be 'bgr' or 'rgb', got {color_order!r}")
+    return np.ascontiguousarray(img)
+
+
+def _load(path: Path | None, task: str, device: str) -> tuple[Any, Any, tuple[int, int]] | None:
+    from pitchcal.models.checkpoint import load_model
+
+    if path is None:
+        return None
+    p = Path(path)
+    if not p.is_file():
+        raise WeightsError(f"{task} weights file not found: {p}")
+    try:
+        model, codec_cfg, meta = load_model(p, device)
+    except Exception as e:  # noqa: BLE001 - a corrupt file can fail in safetensors, json or torch
+        raise WeightsError(f"cannot load {task} weights {p}: {type(e).__name__}: {e}") from None
+    if model.config.task != task:
+        raise WeightsError(f"{p} holds a {model.config.task} model, expected {task}")
+    wh = meta.get("input_wh") or (480, 270)
+    return model, codec_cfg, (int(wh[0]), int(wh[1]))
+
+
+class Calibrator:
+    """Single images or batches -> cameras.
+
+    Args:
+        weights_keypoints: keypoint model safetensors; None = the embedded default (``pitchcal/data``).
+        weights_lines: line model safetensors; None = the embedded default lines model when shipped (pass
+            ``use_lines=False`` to run without it).
+        device: ``cpu`` or ``cuda`` (``cuda`` falls back to cpu with a warning when unavailable).
+        solver: the calibration engine's settings.
+        input_wh: model input size; default the size the model was trained at (from its metadata).
+        min_keypoint_confidence: decoded keypoints with a lower peak are dropped (the solver's iterative voter
+            then works down from 0.5 to 0.2).
+        min_line_confidence: lines with a lower presence are not given to the solver.
+        use_lines: run the line model when one is available.
+
+    Raises:
+        WeightsError: a weights file is missing or malformed (also when no default model is shipped).
+    """
+
+    def __init__(
+        self,
+        weights_keypoints: str | Path | None = None,
+        weights_lines: str | Path | None = None,
+        device: str = "cpu",
+        solver: SolverConfig | None = None,
+        input_wh: tuple[int, int] | None = None,
+        min_keypoint_confidence: float = 0.1,
+        min_line_confidence: float = 0.5,
+        use_lines: bool = True,
+    ) -> None:
+        if device.startswith("cuda") and not torch.cuda.is_available():
+            log.warning("CUDA is not available; running on the CPU")
+            device = "cpu"
+        self.device = torch.device(device)
+        self.solver = solver or SolverConfig()
+        self.min_keypoint_confidence = float(min_keypoint_confidence)
+        self.min_line_confidence = float(min_line_confidence)
+        kp_path = Path(weights_keypoints) if weights_keypoints is not None else default_weights("keypoints")
+        if kp_path is None:
+            raise WeightsError("no keypoint weights given and no embedded default model is shipped")
+        loaded = _load(kp_path, "keypoints", device)
+        assert loaded is not None
+        self.keypoint_model, kcfg, kwh = loaded
+        self.keypoint_codec = KeypointCodec(kcfg)
+        self.input_wh: tuple[int, int] = (int(input_wh[0]), int(input_wh[1])) if input_wh is not None else kwh
+        self.weights_keypoints = kp_path
+        ln_path = None
+        if use_lines:
+            ln_path = Path(weights_lines) if weights_lines is not None else default_weights("lines")
+        self.weights_lines = ln_path
+        lined = _load(ln_path, "lines", device) if ln_path is not None else None
+        self.line_model = lined[0] if lined is not None else None
+        self.line_codec = LineCodec(lined[1]) if lined is not None else None
+        self.line_input_wh: tuple[int, int] | None = None
+        if lined is not None:
+            self.line_input_wh = self.input_wh if input_wh is not None else lined[2]
+            (tuple(input_wh) if input_wh is not None else lined[2]) if lined is not None else None
+        )
+
+    # ------------------------------------------------------------------------------------------ running
+    def calibrate(self, image: ImageInput, color_order: str = "bgr", id: str | None = None) -> ImageResult:
+        """One image (array or path) -> :class:`ImageResult`."""
+        return self.calibrate_batch([image], color_order, [id] if id is not None else None)[0]
+
+    __call__ = calibrate
+
+    def calibrate_batch(
+        self, images: Sequence[ImageInput], color_order: str = "bgr", ids: Sequence[str] | None = None
+    ) -> list[ImageResult]:
+        """A batch of images (arrays and/or paths, any sizes) -> one :class:`ImageResult` each, in order.
+
+        Unreadable or too small images get a result with a reason; the others go through the model together.
+        """
+        n = len(images)
+        names = list(ids) if ids is not None else [_default_id(im, i) for i, im in enumerate(images)]
+        if len(names) != n:
+            raise ValueError(f"got {n} images and {len(names)} ids")
+        out: list[ImageResult | None] = [None] * n
+        good: list[int] = []
+        imgs: list[np.ndarray] = []
+        for i, item in enumerate(images):
+            try:
+                img = load_image(item, color_order)
+            except ValueError as e:
+                reason = "UNREADABLE_IMAGE" if isinstance(item, (str, Path)) else "INVALID_INPUT"
+                out[i] = ImageResult(names[i], None, reason=f"{reason}: {e}")
+                continue
+            h, w = img.shape[:2]
+            if min(w, h) < MIN_IMAGE_SIDE:
+                out[i] = ImageResult(
+                    names[i], None, reason=f"IMAGE_TOO_SMALL: {w}x{h} (at least {MIN_IMAGE_SIDE} px a side)",
+                    image_wh=(w, h),
+                )  # fmt: skip
+                continue
+            good.append(i)
+            imgs.append(img)
+        if imgs:
+            t0 = time.perf_counter()
+            kps, lines = self._detect(imgs)
+            t_model = (time.perf_counter() - t0) / len(imgs)
+            for k, i in enumerate(good):
+                res = self._solve(names[i], imgs[k], kps[k], lines[k] if lines is not None else None)
+                res.timings["model"] = t_model
+                out[i] = res
+        return [r for r in out if r is not None]
+
+    def _tensor(self, imgs: Sequence[np.ndarray], wh: tuple[int, int]) -> torch.Tensor:
+        batch = np.stack(
+            [cv2.cvtColor(cv2.resize(im, wh, interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB) for im in imgs]
+        )
+        return torch.from_numpy(batch).to(self.device).permute(0, 3, 1, 2).float().div_(255.0)
+
+    @torch.inference_mode()
+    def _detect(self, imgs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+        """Models + decoding: ((B, 57, 3) x, y, conf in model-input pixels of each model, (B, 23, 2, 3) or None).
+
+        Points are returned in *input image* pixels (mapped back from the model input with the resize rule).
+        """
+        wh = self.input_wh
+        heat = self.keypoint_model(self._tensor(imgs, wh))
+        pts, conf = self.keypoint_codec.decode(heat)
+        pts_np, conf_np = pts.cpu().numpy().astype(np.float64), conf.cpu().numpy().astype(np.float64)
+        kps = np.empty((len(imgs), NUM_KEYPOINTS, 3))
+        for b, im in enumerate(imgs):
+            src = (im.shape[1], im.shape[0])
+            kps[b, :, :2] = resize_points(pts_np[b], wh, src)
+            kps[b, :, 2] = conf_np[b]
+        if self.line_model is None or self.line_codec is None or self.line_input_wh is None:
+            return kps, None
+        lwh = self.line_input_wh
+        out = self.line_model(self._tensor(imgs, lwh))
+        dec = self.line_codec.decode(out.heatmaps, out.presence_logits)
+        ends = dec["endpoints"].cpu().numpy().astype(np.float64)
+        lconf = dec["confidence"].cpu().numpy().astype(np.float64)
+        lines = np.empty((len(imgs), len(LINE_MODEL_CLASSES), 2, 3))
+        for b, im in enumerate(imgs):
+            src = (im.shape[1], im.shape[0])
+            lines[b, :, :, :2] = resize_points(ends[b].reshape(-1, 2), lwh, src).reshape(-1, 2, 2)
+            lines[b, :, :, 2] = lconf[b][:, None]
+        return kps, lines
+
+    def _solve(self, id: str, img: np.ndarray, kp: np.ndarray, lines: np.ndarray | None) -> ImageResult:
+        """Threshold, map to the calibration frame, calibrate, and bring the camera back to the image's pixels."""
+        h, w = img.shape[:2]
+        src = (w, h)
+        calib_wh = (CALIBRATION_WIDTH, max(2, int(round(CALIBRATION_WIDTH * h / w))))
+        kp = kp.copy()
+        kp[kp[:, 2] < self.min_keypoint_confidence] = np.nan
+        kp_c = kp.copy()
+        kp_c[:, :2] = resize_points(kp[:, :2], src, calib_wh)
+        line_obs: dict[Marking, np.ndarray] = {}
+        used_lines: dict[Marking, np.ndarray] = {}
+        if lines is not None:
+            for j, m in enumerate(LINE_MODEL_CLASSES):
+                seg = lines[j]
+                if seg[0, 2] >= self.min_line_confidence and np.all(np.isfinite(seg[:, :2])):
+                    if np.linalg.norm(seg[0, :2] - seg[1, :2]) < 4.0:
+                        continue  # a collapsed segment gives no direction
+                    used_lines[m] = seg[:, :2].copy()
+                    line_obs[m] = resize_points(seg[:, :2], src, calib_wh)
+        t0 = time.perf_counter()
+        try:
+            res = calibrate(kp_c, line_obs or None, None, calib_wh, self.solver)
+        except Exception as e:  # noqa: BLE001 - the per-image boundary: a solver bug must not stop a batch
+            log.exception("calibration of %s failed", id)
+            return ImageResult(
+                id, None, 0.0, kp, None, used_lines, f"UNEXPECTED: {type(e).__name__}: {e}", src
+            )
+        t_cal = time.perf_counter() - t0
+        cam = res.camera.rescaled(src, from_wh=calib_wh) if res.camera is not None else None
+        return ImageResult(
+            id=id,
+            camera=cam,
+            confidence=float(res.confidence) if cam is not None else 0.0,
+            keypoints=kp,
+            inliers=np.asarray(res.inliers, dtype=bool),
+            lines=used_lines,
+            reason=None if cam is not None else (res.reason.name if res.reason is not None else "UNEXPECTED"),
+            image_wh=src,
+            calibration=res,
+            timings={"calibrate": t_cal},
+        )
+
+
+def _default_id(item: ImageInput, i: int) -> str:
+    return Path(item).stem if isinstance(item, (str, Path)) else str(i)

@@ -1,0 +1,216 @@
+"""Inference: the Calibrator's pixel frames, bad input per item, the calibrate / submit commands."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from factories import broadcast_cameras
+
+torch = pytest.importorskip("torch")
+
+from pitchcal.annotator import true_keypoints  # noqa: E402
+from pitchcal.cli import app  # noqa: E402
+from pitchcal.inference import Calibrator, WeightsError, default_weights  # noqa: E402
+
+runner = CliRunner()
+
+
+def _plain(text: str) -> str:
+    return " ".join(text.replace("│", " ").replace("╭", " ").replace("╰", " ").replace("─", " ").split())
+
+
+@pytest.fixture(scope="module")
+def tiny_weights(tmp_path_factory) -> tuple[Path, Path]:
+    """A tiny randomly initialised keypoint model and line model (fp16 safetensors with pitchcal metadata)."""
+    from pitchcal.heatmaps import CodecConfig
+    from pitchcal.models.checkpoint import save_weights
+    from pitchcal.models.heads import ModelConfig, build_model
+
+    d = tmp_path_factory.mktemp("weights")
+    torch.manual_seed(0)
+    kp = build_model(ModelConfig(task="keypoints", backbone="w18_small", head_channels=8))
+    ln = build_model(ModelConfig(task="lines", backbone="w18_small", head_channels=8, num_outputs=23))
+    meta = {"model": kp.config.to_dict(), "codec": CodecConfig().to_dict(), "input_wh": [96, 54]}
+    save_weights(d / "kp.safetensors", kp, meta, dtype=torch.float16)
+    meta = {
+        "model": ln.config.to_dict(),
+        "codec": CodecConfig(stride=4, sigma=4.0).to_dict(),
+        "input_wh": [96, 54],
+    }
+    save_weights(d / "ln.safetensors", ln, meta, dtype=torch.float16)
+    return d / "kp.safetensors", d / "ln.safetensors"
+
+
+@pytest.fixture(scope="module")
+def bad_inputs(tmp_path_factory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("bad")
+    grey = d / "grey.png"
+    cv2.imwrite(str(grey), np.full((270, 480, 3), 128, np.uint8))
+    tiny = d / "tiny.png"
+    cv2.imwrite(str(tiny), np.zeros((1, 1, 3), np.uint8))
+    ok, buf = cv2.imencode(".jpg", np.random.default_rng(0).integers(0, 255, (270, 480, 3), dtype=np.uint8))
+    corrupt = d / "corrupt.jpg"
+    corrupt.write_bytes(buf.tobytes()[:200])  # a JPEG cut after its header
+    text = d / "notes.jpg"
+    text.write_text("this is not an image\n")
+    return {"grey": grey, "tiny": tiny, "corrupt": corrupt, "notes": text}
+
+
+def test_missing_weights_file_is_a_clear_error(tmp_path):
+    with pytest.raises(WeightsError, match="not found"):
+        Calibrator(weights_keypoints=tmp_path / "nope.safetensors")
+    junk = tmp_path / "junk.safetensors"
+    junk.write_bytes(b"\x00" * 64)
+    with pytest.raises(WeightsError, match="cannot load"):
+        Calibrator(weights_keypoints=junk)
+
+
+def test_wrong_task_weights(tiny_weights):
+    kp, ln = tiny_weights
+    with pytest.raises(WeightsError, match="lines model, expected keypoints"):
+        Calibrator(weights_keypoints=ln)
+
+
+def test_bad_inputs_are_reported_per_item(tiny_weights, bad_inputs):
+    cal = Calibrator(*tiny_weights)
+    items = [bad_inputs["grey"], bad_inputs["tiny"], bad_inputs["corrupt"], bad_inputs["notes"],
+             np.zeros((540, 960), np.uint8), np.zeros((4, 5, 6)), "missing.png"]  # fmt: skip
+    res = cal.calibrate_batch(items)
+    assert len(res) == len(items)
+    assert all(r.camera is None for r in res)
+    reasons = [r.reason.split(":")[0] for r in res]
+    assert reasons[0] in ("TOO_FEW_POINTS", "DEGENERATE_PLANE", "RMSE_TOO_HIGH", "FOCAL_OUT_OF_RANGE",
+                          "OUT_OF_BOUNDS", "CAMERA_BELOW_PITCH", "REFLECTED")  # fmt: skip
+    assert reasons[1] == "IMAGE_TOO_SMALL"
+    assert reasons[2] == "UNREADABLE_IMAGE" and reasons[3] == "UNREADABLE_IMAGE"
+    assert reasons[5] == "INVALID_INPUT" and reasons[6] == "UNREADABLE_IMAGE"
+    assert [r.id for r in res][:4] == ["grey", "tiny", "corrupt", "notes"]
+    assert res[0].keypoints.shape == (57, 3) and res[0].image_wh == (480, 270)
+
+
+def _oracle(cal: Calibrator, cams_by_size: dict[tuple[int, int], object]) -> None:
+    """Replace the models by the true keypoints of the image's camera (tests the pixel frames and the solver)."""
+
+    def detect(imgs):
+        kps = []
+        for im in imgs:
+            cam = cams_by_size[(im.shape[1], im.shape[0])]
+            kp = true_keypoints(cam, (im.shape[1], im.shape[0]))
+            kps.append(np.column_stack([kp, np.where(np.isfinite(kp[:, 0]), 0.9, 0.0)]))
+        return np.array(kps), None
+
+    cal._detect = detect  # type: ignore[method-assign]
+
+
+@pytest.mark.parametrize("wh", [(960, 540), (1280, 720), (640, 480)])
+def test_result_is_in_the_input_pixels(tiny_weights, wh):
+    cam = broadcast_cameras(5)[3].rescaled(wh, from_wh=(960, 540))
+    cal = Calibrator(*tiny_weights)
+    _oracle(cal, {wh: cam})
+    r = cal.calibrate(np.zeros((wh[1], wh[0], 3), np.uint8))
+    assert r.camera is not None, r.reason
+    assert r.camera.image_wh == wh
+    g = cam.image_to_pitch(np.array([[wh[0] * 0.5, wh[1] * 0.8], [wh[0] * 0.2, wh[1] * 0.6]]))
+    err = np.linalg.norm(r.camera.pitch_to_image(g) - cam.pitch_to_image(g), axis=1)
+    assert err.max() < 0.01 * wh[0]
+    assert 0 < r.confidence <= 1 and r.inliers.sum() >= 5
+
+
+def test_calibrate_cli_batch_goes_on_and_resumes(tmp_path, tiny_weights, bad_inputs):
+    cam = broadcast_cameras(5)[3]
+    d = tmp_path / "in"
+    d.mkdir()
+    good = d / "good.png"
+    cv2.imwrite(str(good), np.zeros((540, 960, 3), np.uint8))
+    for p in bad_inputs.values():
+        (d / p.name).write_bytes(p.read_bytes())
+    (d / "good.json").write_text("{}")  # annotations next to images are not inputs
+    out = tmp_path / "out"
+    import pitchcal.inference as inf
+
+    orig = inf.Calibrator._detect
+
+    def patched(self, imgs):
+        _oracle(self, {(960, 540): cam, (480, 270): cam.rescaled((480, 270))})
+        return self._detect(imgs)
+
+    inf.Calibrator._detect = patched  # type: ignore[method-assign]
+    try:
+        args = ["calibrate", str(d), "--out", str(out), "--weights-keypoints", str(tiny_weights[0]),
+                "--batch", "2", "--overlay", "--size", "960x540"]  # fmt: skip
+        r = runner.invoke(app, args)
+        assert r.exit_code == 0, r.output
+        s = json.loads((out / "summary.json").read_text())
+        assert s["inputs"] == 5 and s["found"] >= 1
+        reasons = {x["id"]: x["reason"].split(":")[0] for x in s["not_found_items"]}
+        assert reasons["tiny"] == "IMAGE_TOO_SMALL" and reasons["corrupt"] == "UNREADABLE_IMAGE"
+        assert reasons["notes"] == "UNREADABLE_IMAGE"
+        files = sorted(p.name for p in out.iterdir())
+        assert "camera_good.json" in files and "good_overlay.png" in files and "good_minimap.png" in files
+        assert not any(
+            f.startswith(("camera_tiny", "camera_corrupt", "camera_notes", "tiny_", "notes_")) for f in files
+        )
+        assert not any(f.endswith(".tmp") for f in files)
+        saved = json.loads((out / "camera_good.json").read_text())
+        assert len(saved["homography"]) == 3 and 0 < saved["confidence"] <= 1
+        assert saved["principal_point"] == [480.0, 270.0]
+        r = runner.invoke(app, args)
+        assert r.exit_code == 0, r.output
+        assert json.loads((out / "summary.json").read_text())["processed_now"] == 0
+    finally:
+        inf.Calibrator._detect = orig  # type: ignore[method-assign]
+
+
+def test_calibrate_cli_missing_weights(tmp_path, bad_inputs):
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["calibrate", str(bad_inputs["grey"]), "--out", str(out),
+                            "--weights-keypoints", str(tmp_path / "none.safetensors")])  # fmt: skip
+    assert r.exit_code == 1 and "not found" in _plain(r.output)
+    assert not out.exists()
+
+
+def test_calibrate_cli_id_clash(tmp_path, tiny_weights):
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    for d in (a, b):
+        cv2.imwrite(str(d / "x.png"), np.zeros((54, 96, 3), np.uint8))
+    r = runner.invoke(app, ["calibrate", str(a), str(b), "--out", str(tmp_path / "o"),
+                            "--weights-keypoints", str(tiny_weights[0])])  # fmt: skip
+    assert r.exit_code != 0 and "two inputs have the id" in _plain(r.output)
+
+
+def test_submit_zip_layout(tmp_path, tiny_weights):
+    imgs = tmp_path / "challenge"
+    imgs.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(imgs / f"{i:05d}.jpg"), np.full((540, 960, 3), 90, np.uint8))
+    out = tmp_path / "sub" / "submission.zip"
+    r = runner.invoke(app, ["submit", "--images", str(imgs), "--out", str(out),
+                            "--weights-keypoints", str(tiny_weights[0])])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    with zipfile.ZipFile(out) as z:
+        names = z.namelist()
+    assert all("/" not in n and n.startswith("camera_") for n in names)  # flat; grey frames give none
+
+
+@pytest.mark.slow
+def test_default_model_end_to_end():
+    if default_weights("keypoints") is None:
+        pytest.skip("the embedded default model is not shipped yet")
+    from pitchcal.evaluate import evaluate_camera
+    from pitchcal.synth import render_frame
+
+    cal = Calibrator()
+    frames = [render_frame(424242, i) for i in range(4)]
+    res = cal.calibrate_batch([f.image for f in frames])
+    found = [(f, r) for f, r in zip(frames, res, strict=True) if r.camera is not None]
+    assert len(found) >= 3
+    acc = [float(evaluate_camera(r.camera, f.annotation, (960, 540), (10.0,)).accuracy[0]) for f, r in found]
+    assert np.median(acc) > 0.5
