@@ -202,8 +202,6 @@ class Calibrator:
         self.line_input_wh: tuple[int, int] | None = None
         if lined is not None:
             self.line_input_wh = self.input_wh if input_wh is not None else lined[2]
-            (tuple(input_wh) if input_wh is not None else lined[2]) if lined is not None else None
-        )
 
     # ------------------------------------------------------------------------------------------ running
     def calibrate(self, image: ImageInput, color_order: str = "bgr", id: str | None = None) -> ImageResult:
