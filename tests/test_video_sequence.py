@@ -1,0 +1,101 @@
+"""Synthetic sequences (ground truth for video) and the `pitchcal video` command end to end."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from _video_helpers import write_video
+from pitchcal.cli import app
+from pitchcal.synth.sequence import SequenceConfig, read_sequence_truth, sequence_cameras, write_sequence
+from pitchcal.video import detect_cuts, frame_signature, iter_video
+
+runner = CliRunner()
+SMALL = SequenceConfig(image_wh=(320, 180), shots=3, shot_seconds=(0.32, 0.4), supersample=1)
+
+
+def test_sequence_cameras_are_tripod_shots():
+    shots = sequence_cameras(7, SequenceConfig(shots=3))
+    assert [s.start for s in shots][1:] == [s.stop for s in shots][:-1]
+    for s in shots:
+        pos = np.array([c.position for c in s.cameras])
+        assert np.ptp(pos, axis=0).max() == 0.0  # one centre per shot
+        dist = np.array([c.distortion for c in s.cameras])
+        assert np.ptp(dist, axis=0).max() == 0.0  # one lens per shot
+        pan = np.unwrap(np.radians([c.pan_tilt_roll[0] for c in s.cameras]))
+        f = np.log([c.fx for c in s.cameras])
+        assert np.abs(np.diff(pan)).max() < np.radians(1.5)  # smooth: under 1.5 deg per frame at 25 fps
+        assert np.abs(np.diff(f)).max() < 0.02
+    # cuts change the camera
+    assert all(
+        np.linalg.norm(a.cameras[-1].position - b.cameras[0].position) > 1.0
+        for a, b in zip(shots, shots[1:], strict=False)
+    )
+    again = sequence_cameras(7, SequenceConfig(shots=3))
+    assert np.allclose(again[1].cameras[3].rotation, shots[1].cameras[3].rotation)  # reproducible
+
+
+@pytest.mark.slow
+def test_write_sequence_files(tmp_path):
+    meta = write_sequence(tmp_path, 11, SMALL)
+    n = meta["frames"]
+    assert len(meta["cuts"]) == 2 and n == len(list((tmp_path / "cameras").glob("camera_*.json")))
+    assert len(list((tmp_path / "annotations").glob("*.json"))) == n
+    m2, cams = read_sequence_truth(tmp_path)
+    assert m2 == json.loads((tmp_path / "sequence.json").read_text()) and len(cams) == n
+    frames = list(iter_video(tmp_path / "sequence.mp4"))
+    assert len(frames) == n and frames[0][2].shape == (180, 320, 3)
+    # the rendered cuts are found from the images alone
+    sig = np.array([frame_signature(f[2]) for f in frames])
+    assert detect_cuts(sig, [None] * n, (320, 180)) == meta["cuts"]
+    ann = json.loads((tmp_path / "annotations" / "000000.json").read_text())
+    assert ann and all(isinstance(v, list) for v in ann.values())
+
+
+@pytest.fixture(scope="module")
+def tiny_keypoints(tmp_path_factory):
+    torch = pytest.importorskip("torch")
+    from pitchcal.heatmaps import CodecConfig
+    from pitchcal.models.checkpoint import save_weights
+    from pitchcal.models.heads import ModelConfig, build_model
+
+    torch.manual_seed(1)
+    kp = build_model(ModelConfig(task="keypoints", backbone="w18_small", head_channels=8))
+    path = tmp_path_factory.mktemp("w") / "kp.safetensors"
+    save_weights(
+        path, kp, {"model": kp.config.to_dict(), "codec": CodecConfig().to_dict(), "input_wh": [96, 54]}
+    )
+    return path
+
+
+def test_video_cli_no_pitch_in_view(tmp_path, tiny_keypoints):
+    video = write_video(tmp_path / "crowd.mp4", [None] * 12)
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["video", str(video), "--out", str(out), "--weights-keypoints", str(tiny_keypoints),
+                            "--batch", "5", "--overlay"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    lines = [json.loads(x) for x in (out / "cameras.jsonl").read_text().splitlines()]
+    assert len(lines) == 12 and all(x["camera"] is None and x["reason"] for x in lines)
+    assert [x["index"] for x in lines] == list(range(12))
+    s = json.loads((out / "summary.json").read_text())
+    assert s["with_camera"] == 0 and sum(s["reasons"].values()) == 12
+    cap = cv2.VideoCapture(str(out / "overlay.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 12
+    cap.release()
+
+
+def test_video_cli_errors(tmp_path, tiny_keypoints):
+    bad = tmp_path / "x.mp4"
+    bad.write_text("not a video")
+    r = runner.invoke(
+        app, ["video", str(bad), "--out", str(tmp_path / "o"), "--weights-keypoints", str(tiny_keypoints)]
+    )
+    assert r.exit_code == 1 and "cannot open video" in r.output
+    r = runner.invoke(
+        app, ["video", str(bad), "--out", str(tmp_path / "o2"), "--weights-keypoints", str(tmp_path / "no")]
+    )
+    assert r.exit_code == 1 and "not found" in r.output
