@@ -1,0 +1,71 @@
+"""`pitchcal video` throughput: decode, models, calibration, stabilisation, on a synthetic sequence.
+
+    .venv/bin/python bench/video_speed.py [--seed 880101] [--shots 2] [--batch 8] [--every 1]
+        [--weights-keypoints F] [--device cpu] [--out /tmp/pitchcal-vspeed]
+
+Renders the sequence once (not timed), then runs :func:`pitchcal.video.process_video` with the default
+Calibrator from scratch and prints frames/s overall and the stabiliser's own time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import time
+from pathlib import Path
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seed", type=int, default=880101)
+    ap.add_argument("--shots", type=int, default=2)
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--every", type=int, default=1)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--weights-keypoints", default=None)
+    ap.add_argument("--weights-lines", default=None)
+    ap.add_argument("--out", type=Path, default=Path("/tmp/pitchcal-vspeed"))
+    args = ap.parse_args()
+
+    import numpy as np
+
+    from pitchcal.cli.video_cmd import _make_detector
+    from pitchcal.synth.sequence import SequenceConfig, write_sequence
+    from pitchcal.video import FrameResult, process_video, stabilise
+
+    seq = args.out / f"seq{args.seed}"
+    if not (seq / "sequence.json").exists():
+        write_sequence(
+            seq, args.seed, SequenceConfig(shots=args.shots, shot_seconds=(2.0, 3.0), annotations=False)
+        )
+    run = args.out / "run"
+    shutil.rmtree(run, ignore_errors=True)
+    detect = _make_detector(
+        Path(args.weights_keypoints) if args.weights_keypoints else None,
+        Path(args.weights_lines) if args.weights_lines else None,
+        args.device,
+    )
+    t0 = time.perf_counter()
+    s = process_video(seq / "sequence.mp4", run, detect, every=args.every, batch=args.batch)
+    wall = time.perf_counter() - t0
+    # the stabiliser alone, on the raw results just written
+    import json
+
+    recs = [json.loads(x) for x in (run / "raw.jsonl").read_text().splitlines()[1:]]
+    res = [FrameResult.from_record(r) for r in recs]
+    sig = np.array([r["signature"] for r in recs])
+    t1 = time.perf_counter()
+    stabilise(res, sig, tuple(s.image_wh))
+    stab = time.perf_counter() - t1
+    print(
+        f"{s.frames_processed} frames {s.image_wh[0]}x{s.image_wh[1]} (every {args.every}, batch {args.batch}): "
+        f"{s.frames_processed / wall:.2f} frames/s end to end ({1000 * wall / s.frames_processed:.0f} ms/frame); "
+        f"stabiliser {1000 * stab / s.frames_processed:.1f} ms/frame; per-frame cameras {s.with_camera_per_frame}, "
+        f"after stabilising {s.with_camera} ({s.filled} filled), {len(s.shots)} shots"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
