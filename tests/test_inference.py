@@ -214,3 +214,44 @@ def test_default_model_end_to_end():
     assert len(found) >= 3
     acc = [float(evaluate_camera(r.camera, f.annotation, (960, 540), (10.0,)).accuracy[0]) for f, r in found]
     assert np.median(acc) > 0.5
+
+
+@pytest.mark.slow
+def test_soccernet_folder_to_evaluation(tmp_path, tiny_weights):
+    """The real-data path on a SoccerNet-format split written by the synthetic writer: calibrate -> evaluate."""
+    from pitchcal.camera import Camera
+    from pitchcal.synth.writer import write_split
+
+    split = tmp_path / "data" / "valid"
+    write_split(split, 3, seed=777)
+    truth = {
+        p.stem.removeprefix("camera_"): Camera.from_json(p) for p in (split / "cameras").glob("camera_*.json")
+    }
+    import pitchcal.inference as inf
+
+    orig = inf.Calibrator._detect
+
+    def oracle(self, imgs):  # the true keypoints of each frame, found by its pixels' identity
+        out = []
+        for im in imgs:
+            fid = next(k for k, v in frames.items() if v.shape == im.shape and np.array_equal(v, im))
+            kp = true_keypoints(truth[fid], (960, 540))
+            out.append(np.column_stack([kp, np.where(np.isfinite(kp[:, 0]), 0.9, 0.0)]))
+        return np.array(out), None
+
+    frames = {p.stem: cv2.imread(str(p)) for p in split.glob("*.jpg")}
+    inf.Calibrator._detect = oracle  # type: ignore[method-assign]
+    try:
+        pred = tmp_path / "pred"
+        r = runner.invoke(app, ["calibrate", str(tmp_path / "data"), "--out", str(pred), "--size", "960x540",
+                                "--weights-keypoints", str(tiny_weights[0])])  # fmt: skip
+        assert r.exit_code == 0, r.output
+    finally:
+        inf.Calibrator._detect = orig  # type: ignore[method-assign]
+    assert len(list(pred.glob("camera_*.json"))) == 3
+    js = tmp_path / "eval.json"
+    r = runner.invoke(app, ["evaluate", "--gt", str(split), "--pred", str(pred), "--json", str(js), "--no-progress",
+                            "--workers", "1"])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    ev = json.loads(js.read_text())
+    assert ev["completeness"] == 1.0 and ev["score"] > 0.9
