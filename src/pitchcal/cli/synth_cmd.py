@@ -1,5 +1,92 @@
-"""CLI commands (to be filled in by the owning module)."""
+"""``pitchcal synth``: synthetic broadcast frames with exact ground truth (a SoccerNet-style split folder)."""
 
 from __future__ import annotations
 
-from pitchcal.cli.app import app  # noqa: F401
+from pathlib import Path
+
+import typer
+
+from pitchcal.cli.app import app
+
+
+@app.command("synth")
+def synth(
+    n: int = typer.Option(100, "--n", min=0, help="Number of frames (ids 00000 .. n-1)."),
+    out: Path | None = typer.Option(
+        None, "--out", help="Split folder to write (<id>.jpg, <id>.json, cameras/, truth/)."
+    ),
+    seed: int = typer.Option(0, "--seed", min=0, help="Data set seed; frame i depends only on (seed, i)."),
+    width: int = typer.Option(960, "--width", min=8, help="Image width in pixels."),
+    height: int = typer.Option(540, "--height", min=8, help="Image height in pixels."),
+    workers: int = typer.Option(
+        1, "--workers", min=1, help="Worker processes (the output bytes do not depend on it)."
+    ),
+    other_views: float = typer.Option(
+        0.15, "--other-views", min=0.0, max=1.0, help="Share of behind-goal, tactical and close-up cameras."
+    ),
+    distortion: float = typer.Option(
+        0.2, "--distortion", min=0.0, max=1.0, help="Share of cameras with mild radial distortion."
+    ),
+    players: bool = typer.Option(
+        True, "--players/--no-players", help="Draw players and referees (occluders)."
+    ),
+    preview: Path | None = typer.Option(
+        None,
+        "--preview",
+        help="Write a 4x4 contact sheet (PNG) of frames 0-15 with their annotations instead of a folder.",
+    ),
+) -> None:
+    """Render synthetic broadcast frames: realistic cameras, annotations as annotators click them, exact truth.
+
+    Resumable: complete frames in --out are kept. Each frame's files are written atomically.
+    """
+    from dataclasses import replace
+
+    import cv2
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from pitchcal.synth.frames import SynthConfig
+    from pitchcal.synth.writer import FrameResult, contact_sheet, write_split
+
+    base = SynthConfig()
+    config = replace(
+        base,
+        image_wh=(width, height),
+        cameras=replace(base.cameras, other_views_share=other_views, distortion_prob=distortion),
+        scene=replace(base.scene, players=players),
+    )
+    if preview is None and out is None:
+        raise typer.BadParameter("give --out DIR (a split folder) or --preview PNG")
+    if preview is not None:
+        sheet = contact_sheet(seed, config)
+        preview.parent.mkdir(parents=True, exist_ok=True)
+        tmp = preview.with_name(f".{preview.stem}.tmp{preview.suffix}")
+        if not cv2.imwrite(str(tmp), sheet):
+            raise typer.BadParameter(f"cannot write {preview}")
+        tmp.replace(preview)
+        typer.echo(f"contact sheet of 16 frames (seed {seed}) -> {preview}")
+        if out is None:
+            return
+    assert out is not None
+    failures: list[FrameResult] = []
+    skipped = 0
+    with Progress(
+        TextColumn("synth"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=False
+    ) as bar:
+        task = bar.add_task("frames", total=n)
+
+        def on_result(r: FrameResult) -> None:
+            nonlocal skipped
+            skipped += r.skipped
+            if r.error is not None:
+                failures.append(r)
+            bar.advance(task)
+
+        write_split(out, n, seed, config, workers=workers, on_result=on_result)
+    for r in failures:
+        typer.echo(f"frame {r.index:05d} failed: {r.error}", err=True)
+    typer.echo(
+        f"{n - len(failures)} of {n} frames in {out} ({skipped} already there, {len(failures)} failed)"
+    )
+    if failures:
+        raise typer.Exit(1)

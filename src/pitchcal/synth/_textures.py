@@ -98,8 +98,11 @@ def crowd() -> np.ndarray:
     img = np.where((present_f & (pat_full == 1))[..., None], rep(skin), img)
     img[pat_full == 3] = (25, 25, 25)
     img = np.roll(img, int(jitter[0, 0]), axis=1)
-    img = cv2.GaussianBlur(img, (3, 3), 0.7)
-    return np.ascontiguousarray(img)
+    img = cv2.GaussianBlur(img, (3, 3), 0.7).astype(np.float32)
+    # real crowds read as dark, muted texture with colourful specks: desaturate and darken
+    grey = img.mean(axis=2, keepdims=True)
+    img = 0.8 * (0.5 * img + 0.5 * grey)
+    return np.ascontiguousarray(np.clip(img, 0, 255).astype(np.uint8))
 
 
 @lru_cache(maxsize=1)

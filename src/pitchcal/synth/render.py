@@ -182,7 +182,8 @@ def _project_polys(
     with np.errstate(invalid="ignore"):
         ok = np.all(depth > min_depth, axis=1) & np.all(np.isfinite(uv), axis=(1, 2))
         ok &= np.all(np.abs(uv) < _COORD_LIMIT, axis=(1, 2))
-        lo, hi = np.nanmin(uv, axis=1), np.nanmax(uv, axis=1)
+        finite = np.nan_to_num(uv, nan=0.0, posinf=0.0, neginf=0.0)
+        lo, hi = finite.min(axis=1), finite.max(axis=1)
         ok &= (hi[:, 0] >= -1) & (lo[:, 0] <= w) & (hi[:, 1] >= -1) & (lo[:, 1] <= h)
     fixed = np.round(uv[ok] * _ONE).astype(np.int32)
     return list(fixed)
