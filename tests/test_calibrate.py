@@ -105,8 +105,9 @@ def test_goal_plane_points_are_used() -> None:
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 def test_recovery_with_distortion(algorithm: str) -> None:
-    """k1 is recovered from keypoints plus annotated line and conic points."""
-    cfg = SolverConfig(algorithm=algorithm, distortion="k1")
+    """k1 is recovered from keypoints plus annotated line and conic points (with a weak prior on k1; the
+    default prior is tuned for real frames, whose k1 is small, and pulls a large k1 towards 0)."""
+    cfg = SolverConfig(algorithm=algorithm, distortion="k1", distortion_prior_sigma=2.0)
     for cam0 in well_covered(4, min_ground=10):
         k1 = -0.08
         cam = cam0.with_distortion([k1] + [0.0] * 11)
@@ -131,7 +132,7 @@ def test_distortion_none_fits_worse_than_k1_on_distorted_frames() -> None:
     lines = {m: p for m, p in marks.items() if not m.is_conic}
     errs = {}
     for d in ("none", "k1", "k1k2"):
-        r = calibrate(kp, lines, config=SolverConfig(distortion=d))
+        r = calibrate(kp, lines, config=SolverConfig(distortion=d, distortion_prior_sigma=2.0))
         assert r
         errs[d] = r.rmse
     assert errs["k1"] < 0.3 and errs["k1k2"] < 0.3

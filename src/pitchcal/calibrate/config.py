@@ -103,7 +103,7 @@ class SolverConfig:
     """Radial terms estimated by the refinement, one of :data:`DISTORTIONS`."""
     refine_loss: str = "soft_l1"
     """scipy ``least_squares`` robust loss."""
-    refine_loss_scale_px: float = 2.0
+    refine_loss_scale_px: float = 8.0
     """Soft threshold (px) of the robust loss."""
     refine_inlier_px: float = 15.0
     """Keypoints within this error of the initial camera enter the refinement."""
@@ -111,13 +111,15 @@ class SolverConfig:
     """Line and conic points farther than this from the initial camera's projection are left out."""
     refine_line_weight: float = 1.0
     """Weight of a line/conic point distance relative to one keypoint coordinate residual."""
+    refine_keypoint_weight: float = 0.3
+    """Weight of the keypoint residuals when line/conic points are given (1 without them)."""
     refine_max_nfev: int = 80
     """Evaluation budget of the refinement (per stage)."""
     refine_line_samples: int = 9
     """Samples per straight marking in the refinement (2 suffice without distortion)."""
     refine_circle_samples: int = 64
     """Samples of the full centre circle (penalty arcs get a proportional number)."""
-    distortion_prior_sigma: float = 0.5
+    distortion_prior_sigma: float = 0.1
     """Gaussian prior width on k1, k2 (keeps them sane with few points)."""
     max_abs_distortion: float = 1.0
     """Bounds on |k1|, |k2|."""

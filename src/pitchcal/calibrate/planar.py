@@ -181,15 +181,21 @@ def fit_homography_camera(
     cam = Camera.from_homography(fit[0], image_wh)
     if cam is None:
         return FailReason.DEGENERATE_PLANE
+    # polish the pose on the homography's inliers and the off-ground points the camera already explains
+    used = np.zeros_like(points.mask)
+    used[g.indices[fit[1]]] = True
+    off = points.with_mask(~used)
+    if off.count:
+        used[off.indices[reprojection_errors(cam, off) < 10.0]] = True
+    inl = points.with_mask(used)
     rvec, tvec, k, _ = cam.to_opencv()
-    if points.count >= 4:
-        rvec, tvec = cv2.solvePnPRefineLM(
-            points.world.astype(np.float64),
-            points.image.astype(np.float64),
-            k,
-            None,
-            rvec.reshape(3, 1),
-            tvec.reshape(3, 1),
-        )
-        cam = Camera.from_opencv(rvec, tvec, k)
-    return Fit(cam, "homography", mean_error(cam, points), points.mask.copy())
+    rvec, tvec = cv2.solvePnPRefineLM(
+        inl.world.astype(np.float64),
+        inl.image.astype(np.float64),
+        k,
+        None,
+        rvec.reshape(3, 1),
+        tvec.reshape(3, 1),
+    )
+    cam = Camera.from_opencv(rvec, tvec, k)
+    return Fit(cam, "homography", mean_error(cam, inl), used)

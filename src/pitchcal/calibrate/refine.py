@@ -136,6 +136,7 @@ class _Problem:
     n_dist: int
     line_weight: float
     prior_sigma: float
+    keypoint_weight: float = 1.0
 
     def __post_init__(self) -> None:
         self._pts = np.concatenate([self.world] + [g.samples.reshape(-1, 3) for g in self.groups])
@@ -144,7 +145,8 @@ class _Problem:
         """(B, D) parameters -> (B, R) residuals, one vectorised projection of every point."""
         proj = _project(xb, self.n_dist, self.pp, self._pts)
         n = len(self.world)
-        parts = [np.nan_to_num(proj[:, :n] - self.pixels, nan=_CAP_PX).reshape(len(xb), -1)]
+        kp = np.nan_to_num(proj[:, :n] - self.pixels, nan=_CAP_PX).reshape(len(xb), -1)
+        parts = [self.keypoint_weight * kp]
         off = n
         for g in self.groups:
             size = g.samples.shape[0] * g.samples.shape[1]
@@ -290,13 +292,14 @@ def refine_camera(
         n_dist,
         config.refine_line_weight,
         config.distortion_prior_sigma,
+        config.refine_keypoint_weight if gated else 1.0,
     )
     n_obs = int(kp_in.sum()) * 2 + n_mark
     cost0 = robust_cost(problem.residuals(x0), config.refine_loss, config.refine_loss_scale_px)
     if n_obs < max(config.min_points_for_refinement, 7 + n_dist):
         return RefineOutcome(start, False, cost0, cost0, 0, kp_err < config.refine_inlier_px, n_mark)
     sol = least_squares(
-        problem.residuals, x0, jac=problem.jacobian, ftol=1e-6, xtol=1e-8, loss=config.refine_loss,
+        problem.residuals, x0, jac=problem.jacobian, ftol=1e-5, xtol=1e-7, loss=config.refine_loss,
         f_scale=config.refine_loss_scale_px, x_scale=_x_scale(x0, n_dist), max_nfev=config.refine_max_nfev, method="trf",
     )  # fmt: skip
     bounded = bool(np.all(np.abs(sol.x[7:]) <= config.max_abs_distortion))
