@@ -120,18 +120,19 @@ def test_cut_detection_from_cameras(sequence):
 def test_cut_detection_from_signatures_alone():
     # three shots of the same tripod with different grass (a cut to another stadium feed) and a pan inside each
     cams, _ = gt_sequence(
-        30, shots=((0.0, 50.0, -14.0, 8.0), (0.0, 50.0, -14.0, 20.0), (0.0, 50.0, -14.0, -5.0))
+        16, shots=((0.0, 50.0, -14.0, 8.0), (0.0, 50.0, -14.0, 20.0), (0.0, 50.0, -14.0, -5.0))
     )
-    grass = [(40, 120, 40)] * 30 + [(60, 140, 70)] * 30 + [(30, 95, 35)] * 30
+    grass = [(40, 120, 40)] * 16 + [(60, 140, 70)] * 16 + [(30, 95, 35)] * 16
     sig = np.array(
         [frame_signature(render(c, g, seed=i)) for i, (c, g) in enumerate(zip(cams, grass, strict=True))]
     )
     cuts = detect_cuts(sig, [None] * len(cams), WH)
-    assert cuts == [30, 60]
+    assert cuts == [16, 32]
 
 
 def test_pan_is_not_a_cut():
-    cams, _ = gt_sequence(60, shots=((0.0, 50.0, -14.0, 8.0),))
+    cams, _ = gt_sequence(75, shots=((0.0, 50.0, -14.0, 8.0),))
+    cams = cams[::3]  # a fast pan: every third frame of a 3 s shot
     sig = np.array([frame_signature(render(c, seed=i)) for i, c in enumerate(cams)])
     res = per_frame_results(cams, seed=2, miss=0.2, wrong=0.05)
     assert detect_cuts(sig, [r.camera for r in res], WH) == []
@@ -145,8 +146,9 @@ def test_cut_precision_recall():
 
 # ---------------------------------------------------------------------------------------------- the mp4 pipeline
 @pytest.fixture(scope="module")
-def clip(tmp_path_factory, sequence):
-    cams, sid, res = sequence
+def clip(tmp_path_factory):
+    cams, sid = gt_sequence(24)
+    res = per_frame_results(cams, seed=1, miss=0.1)
     path = write_video(tmp_path_factory.mktemp("clip") / "clip.mp4", cams)
     return path, cams, sid, res
 
