@@ -230,10 +230,11 @@ class SyntheticSource:
         cache: bool = False,
     ):
         from pitchcal.synth import SynthConfig
+        from pitchcal.train.config import from_dict
 
         self.seed = seed
         self.input_wh = (int(input_wh[0]), int(input_wh[1]))
-        self.synth_config = SynthConfig(**dict(synth or {}))
+        self.synth_config = from_dict(SynthConfig, dict(synth or {}), "data.synth")
         self._cache: dict[int, Record] | None = {} if cache else None
 
     def record(self, index: int) -> Record:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["adaptive_wing", "awl_weight_map", "gmse", "heatmap_loss", "mse"]
+__all__ = ["adaptive_wing", "awl_weight_map", "cross_entropy", "gmse", "heatmap_loss", "mse"]
 
 
 def _reduce(per_element: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
@@ -71,11 +71,25 @@ def gmse(
     return _reduce(sq * torch.exp(-sq / (2 * sigma**2)), weights)
 
 
+def cross_entropy(
+    pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None, eps: float = 1e-8
+) -> torch.Tensor:
+    """Soft-target cross-entropy over the channels, ``−Σ_c w_c t_c log p_c`` per pixel, mean over pixels.
+
+    For softmax outputs (keypoints + background). Its gradient on the logits is ``p·Σt − t``, which does not
+    vanish while the softmax is still flat, unlike MSE on probabilities (∝ p): a fast warm-up stage.
+    """
+    per = -(target * torch.log(pred.clamp_min(eps)))
+    if weights is not None:
+        per = per * weights[..., None, None].to(per.dtype)
+    return per.sum(dim=1).mean()
+
+
 def heatmap_loss(
     name: str, pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None
 ) -> torch.Tensor:
-    """A loss by config name: ``mse``, ``awl``, ``gmse`` or a sum such as ``awl+gmse``."""
-    fns = {"mse": mse, "awl": adaptive_wing, "gmse": gmse}
+    """A loss by config name: ``mse``, ``awl``, ``gmse``, ``ce`` or a sum such as ``awl+gmse``."""
+    fns = {"mse": mse, "awl": adaptive_wing, "gmse": gmse, "ce": cross_entropy}
     total = pred.new_zeros(())
     for part in name.split("+"):
         if part not in fns:

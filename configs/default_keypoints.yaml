@@ -1,0 +1,27 @@
+# The embedded default keypoint model (src/pitchcal/data/default_keypoints.safetensors):
+# HRNetV2-W18-small from scratch at 480x270 input (heatmaps 240x135), synthetic frames only, CPU.
+# Reproduce / continue:
+#   pitchcal train keypoints --data synthetic --config configs/default_keypoints.yaml --out runs/default_keypoints
+#   (add --resume to continue; --device cuda on a GPU; --data PATH for SoccerNet frames, then --val PATH)
+model:
+  backbone: w18_small
+  head_channels: 64
+data:
+  input_wh: [480, 270]
+  synthetic_seed: 0        # training frames: render_frame(0, i), never reused across epochs
+  frames_per_epoch: 400
+  val_seed: 1000003        # validation frames: a seed never used in training
+  val_frames: 48
+  batch_size: 8
+stages:
+  # soft-target cross-entropy warm-up (fast while the softmax is flat), then the paper's
+  # Adaptive Wing fine-tuning at its lr; the paper's MSE stage is skipped for lack of CPU time
+  - {loss: ce, lr: 1.0e-3, max_epochs: 200, max_minutes: 55, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
+  - {loss: awl, lr: 5.0e-4, max_epochs: 200, max_minutes: 30, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
+select: mse
+val_conf_threshold: 0.5
+threads: 1                 # measured faster than 2 on the shared 2-core machine
+amp: auto
+channels_last: true
+time_limit_minutes: 92
+log_every: 25

@@ -1,0 +1,20 @@
+# Line model (23 lines, two extremity peaks each + a presence logit), HRNetV2-W18-small at 480x270 (maps 120x68).
+#   pitchcal train lines --data synthetic --config configs/default_lines.yaml --out runs/default_lines
+model:
+  backbone: w18_small
+  head_channels: 64
+data:
+  input_wh: [480, 270]
+  synthetic_seed: 1
+  frames_per_epoch: 400
+  val_seed: 1000003
+  val_frames: 48
+  batch_size: 8
+codec: {stride: 4, sigma: 4.0, margin_px: 0.0, refine: log_quadratic, suppress_sigma: 6.0}
+stages:
+  # the paper's second line stage: Gaussian peaks (sigma 4) with AWL + Gaussian-weighted MSE
+  - {loss: awl+gmse, lr: 1.0e-3, max_epochs: 100, plateau_patience: 8, plateau_factor: 0.8, early_stop: 50}
+presence_weight: 1.0
+select: mse
+threads: 1
+time_limit_minutes: 0

@@ -1,0 +1,167 @@
+"""Training pieces: flip relabelling, augmentations, losses against hand-computed values, configs."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from factories import broadcast_cameras
+from pitchcal.annotator import true_keypoints, true_lines
+from pitchcal.camera import Camera
+from pitchcal.pitch import LINE_MODEL_CLASSES, Keypoint, Marking
+from pitchcal.train.data import FLIP_KEYPOINTS, FLIP_LINES, AugmentConfig, Record, augment, flip_record
+from pitchcal.train.loop import config_from_dict, load_config
+from pitchcal.train.losses import adaptive_wing, awl_weight_map, gmse, heatmap_loss, mse
+
+WH = (960, 540)
+
+
+def _mirrored_camera(cam: Camera, w: int) -> Camera:
+    """The camera whose image is ``cam``'s image flipped left-right, looking at the x -> -x mirrored world."""
+    s = np.diag([-1.0, 1.0, 1.0])
+    return Camera(cam.fx, cam.fy, w - 1 - cam.cx, cam.cy, s @ cam.rotation @ s, s @ cam.position)
+
+
+def _record(cam: Camera) -> Record:
+    return Record(
+        np.zeros((WH[1], WH[0], 3), np.uint8),
+        true_keypoints(cam, WH),
+        np.ones(57, bool),
+        true_lines(cam, WH),
+        np.ones(23, bool),
+        WH,
+    )
+
+
+def test_flip_permutation_names() -> None:
+    assert FLIP_KEYPOINTS[Keypoint.L_GOAL_TL_POST] == Keypoint.R_GOAL_TR_POST
+    assert FLIP_KEYPOINTS[Keypoint.CENTER_MARK] == Keypoint.CENTER_MARK
+    assert FLIP_KEYPOINTS[Keypoint.BL_PITCH_CORNER] == Keypoint.BR_PITCH_CORNER
+    idx = {m: i for i, m in enumerate(LINE_MODEL_CLASSES)}
+    assert (
+        FLIP_LINES[idx[Marking.from_name("Big rect. left top")]]
+        == idx[Marking.from_name("Big rect. right top")]
+    )
+    assert (FLIP_KEYPOINTS[FLIP_KEYPOINTS] == np.arange(57)).all()
+
+
+@pytest.mark.parametrize("cam", broadcast_cameras(6))
+def test_flip_relabelling_matches_the_mirrored_camera(cam: Camera) -> None:
+    cam = dataclasses.replace(cam, distortion=np.zeros(12))
+    flipped = flip_record(_record(cam))
+    twin = _mirrored_camera(cam, WH[0])
+    want_kp = true_keypoints(twin, WH)
+    np.testing.assert_allclose(flipped.keypoints, want_kp, atol=1e-6)
+    want_lines = true_lines(twin, WH)
+    assert (np.isfinite(flipped.lines[:, 0, 0]) == np.isfinite(want_lines[:, 0, 0])).all()
+    vis = np.isfinite(want_lines[:, 0, 0])
+    got = np.sort(flipped.lines[vis], axis=1)
+    np.testing.assert_allclose(got, np.sort(want_lines[vis], axis=1), atol=1e-4)
+    assert np.isfinite(want_kp).any()
+
+
+def test_flip_image_and_annotation() -> None:
+    img = np.zeros((4, 6, 3), np.uint8)
+    img[1, 0] = 255
+    rec = Record(
+        img,
+        np.full((57, 2), np.nan),
+        np.ones(57, bool),
+        np.full((23, 2, 2), np.nan),
+        np.ones(23, bool),
+        (6, 4),
+        {"Big rect. left top": [{"x": 0.25, "y": 0.5}]},
+    )
+    out = flip_record(rec)
+    assert out.image_bgr[1, 5].tolist() == [255, 255, 255]
+    assert out.annotation == {"Big rect. right top": [{"x": 0.75, "y": 0.5}]}
+
+
+def test_augment_probabilities_zero_is_identity_and_one_changes() -> None:
+    cam = broadcast_cameras(1)[0]
+    rec = _record(cam)
+    rec.image_bgr[:] = 100
+    off = AugmentConfig(p_flip=0, p_noise=0, p_color=0)
+    same = augment(rec, off, np.random.default_rng(0))
+    assert np.array_equal(same.image_bgr, rec.image_bgr)
+    np.testing.assert_array_equal(same.keypoints, rec.keypoints)
+    on = augment(rec, AugmentConfig(p_flip=1, p_noise=1, p_color=1), np.random.default_rng(0))
+    assert not np.array_equal(on.image_bgr, rec.image_bgr)
+    np.testing.assert_array_equal(on.keypoints, flip_record(rec).keypoints)
+
+
+def test_mse_and_mask() -> None:
+    pred = torch.zeros(1, 2, 2, 2)
+    target = torch.ones(1, 2, 2, 2)
+    target[0, 1] = 3.0
+    assert float(mse(pred, target)) == pytest.approx(5.0)
+    assert float(mse(pred, target, torch.tensor([[1.0, 0.0]]))) == pytest.approx(1.0)
+
+
+def test_adaptive_wing_hand_computed() -> None:
+    alpha, omega, eps, theta = 2.1, 14.0, 1.0, 0.5
+    # small error branch: y = 0, yhat = 0.3 -> omega ln(1 + 0.3^2.1)
+    small = omega * math.log1p(0.3**2.1)
+    got = adaptive_wing(torch.tensor([0.3]).view(1, 1, 1, 1), torch.zeros(1, 1, 1, 1), use_weight_map=False)
+    assert float(got) == pytest.approx(small, rel=1e-5)
+    # large error branch: y = 1, yhat = 0.2 (|d| = 0.8 >= theta)
+    p = alpha - 1.0
+    a = omega * (1 / (1 + (theta / eps) ** p)) * p * (theta / eps) ** (p - 1) / eps
+    c = theta * a - omega * math.log1p((theta / eps) ** p)
+    large = a * 0.8 - c
+    got = adaptive_wing(torch.tensor([0.2]).view(1, 1, 1, 1), torch.ones(1, 1, 1, 1), use_weight_map=False)
+    assert float(got) == pytest.approx(large, rel=1e-5)
+    # continuity at theta
+    y = torch.ones(1, 1, 1, 1)
+    below = adaptive_wing(y - (theta - 1e-4), y, use_weight_map=False)
+    above = adaptive_wing(y - (theta + 1e-4), y, use_weight_map=False)
+    assert float(below) == pytest.approx(float(above), abs=1e-2)
+
+
+def test_awl_weight_map_dilates_foreground() -> None:
+    t = torch.zeros(1, 1, 5, 5)
+    t[0, 0, 2, 2] = 0.9
+    w = awl_weight_map(t)
+    assert float(w[0, 0, 1:4, 1:4].min()) == 11.0 and float(w[0, 0, 0, 0]) == 1.0
+    assert int((w == 11.0).sum()) == 9
+
+
+def test_gmse_and_sum() -> None:
+    pred, target = torch.zeros(1, 1, 1, 1), torch.ones(1, 1, 1, 1)
+    assert float(gmse(pred, target)) == pytest.approx(math.exp(-1 / 32))
+    total = heatmap_loss("mse+gmse", pred, target)
+    assert float(total) == pytest.approx(1 + math.exp(-1 / 32))
+    with pytest.raises(ValueError, match="unknown loss"):
+        heatmap_loss("l1", pred, target)
+
+
+def test_config_rejects_unknown_and_wrong_types(tmp_path) -> None:
+    cfg = config_from_dict(
+        {"data": {"input_wh": [320, 180]}, "stages": [{"loss": "awl", "lr": 1e-4}]}, "lines"
+    )
+    assert cfg.data.input_wh == (320, 180) and cfg.model.task == "lines" and cfg.model.num_outputs == 23
+    assert cfg.resolved_codec.stride == 4 and cfg.stages[0].loss == "awl"
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['lr_max'\]"):
+        config_from_dict({"stages": [{"lr_max": 1}]}, "keypoints")
+    with pytest.raises(ValueError, match="data.batch_size: expected an integer"):
+        config_from_dict({"data": {"batch_size": "8"}}, "keypoints")
+    p = tmp_path / "c.yaml"
+    p.write_text("model:\n  backbone: w18\n  colour: red\n")
+    with pytest.raises(ValueError, match="colour"):
+        load_config(p, "keypoints")
+
+
+def test_shipped_configs_load() -> None:
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "configs"
+    files = sorted(root.glob("default_*.yaml"))
+    assert files, "configs/default_*.yaml missing"
+    for f in files:
+        task = "lines" if "lines" in f.name else "keypoints"
+        cfg = load_config(f, task)
+        assert cfg.task == task

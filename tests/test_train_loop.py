@@ -1,0 +1,135 @@
+"""End to end training on tiny synthetic frames: overfitting, the run files, --resume, DDP under torchrun."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from pitchcal.heatmaps import KeypointCodec
+from pitchcal.models.checkpoint import load_model
+from pitchcal.models.heads import KeypointModel, ModelConfig
+from pitchcal.train.data import SyntheticSource, to_sample
+from pitchcal.train.loop import _collate, config_from_dict, train
+from pitchcal.train.losses import heatmap_loss
+
+TINY = {
+    "data": {
+        "input_wh": [128, 72],
+        "frames_per_epoch": 4,
+        "val_frames": 2,
+        "batch_size": 2,
+        "synth": {"image_wh": [128, 72], "supersample": 1},
+    },
+    "model": {"head_channels": 8},
+    "stages": [{"loss": "ce", "max_epochs": 1}],
+    "threads": 1,
+    "log_every": 1,
+}
+
+
+@pytest.mark.slow
+def test_tiny_model_overfits_small_synthetic_frames() -> None:
+    """w18_small at 256x144 learns 3 frames' keypoints to < 3 px (eval mode) in 100 steps."""
+    torch.manual_seed(0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        wh = (256, 144)
+        src = SyntheticSource(0, wh, {"image_wh": list(wh)})
+        batch = _collate([to_sample(src.record(i)) for i in range(3)])
+        codec = KeypointCodec()
+        t = codec.encode(batch["keypoints"], wh, batch["keypoints_known"])
+        assert int(t["visible"].sum()) >= 15
+        model = KeypointModel(ModelConfig(head_channels=32)).to(memory_format=torch.channels_last)
+        opt = torch.optim.Adam(model.parameters(), lr=2e-3)
+        x = batch["image"].contiguous(memory_format=torch.channels_last)
+        for _ in range(100):
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                loss = heatmap_loss("ce", model(x), t["heatmaps"], t["weights"])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        model.eval()
+        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+            pred, conf = codec.decode(model(x))
+        err = (pred - batch["keypoints"]).norm(dim=-1)[t["visible"]]
+        assert float(err.mean()) < 3.0, f"mean L2 {float(err.mean()):.2f} px"
+        assert float(conf[t["visible"]].mean()) > float(conf[~t["visible"]].mean())
+    finally:
+        torch.set_num_threads(threads)
+
+
+@pytest.mark.slow
+def test_train_writes_run_files_and_resumes(tmp_path: Path) -> None:
+    cfg = config_from_dict(TINY, "keypoints")
+    out = tmp_path / "run"
+    s1 = train(cfg, "synthetic", out, progress=False)
+    assert s1["epochs"] == 1 and s1["steps"] == 2
+    for name in (
+        "config.yaml",
+        "last.safetensors",
+        "best.safetensors",
+        "state.pt",
+        "history.jsonl",
+        "summary.json",
+    ):
+        assert (out / name).is_file(), name
+    model, codec, meta = load_model(out / "best.safetensors")
+    assert meta["input_wh"] == [128, 72] and codec.stride == 2 and meta["config"]["stages"][0]["loss"] == "ce"
+    more = dict(TINY, stages=[{"loss": "ce", "max_epochs": 2}])
+    s2 = train(config_from_dict(more, "keypoints"), "synthetic", out, resume=True, progress=False)
+    history = [json.loads(line) for line in (out / "history.jsonl").read_text().splitlines()]
+    assert [h["epoch"] for h in history] == [0, 1] and s2["steps"] == 4
+    assert "val_l2_mean" in history[-1] and "val_recall" in history[-1]
+
+
+@pytest.mark.slow
+def test_line_training_step(tmp_path: Path) -> None:
+    cfg = config_from_dict(dict(TINY, stages=[{"loss": "awl+gmse", "max_epochs": 1}]), "lines")
+    s = train(cfg, "synthetic", tmp_path / "lines", progress=False)
+    assert s["steps"] == 2
+    model, codec, _ = load_model(tmp_path / "lines" / "last.safetensors")
+    assert codec.stride == 4 and model.config.task == "lines"
+
+
+@pytest.mark.slow
+def test_ddp_two_cpu_processes_gloo(tmp_path: Path) -> None:
+    import yaml
+
+    config = tmp_path / "tiny.yaml"
+    config.write_text(yaml.safe_dump(TINY))
+    exe = Path(sys.executable).with_name("pitchcal")
+    if not exe.is_file():
+        pytest.skip("pitchcal console script not installed next to the interpreter")
+    out = tmp_path / "ddp"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node",
+        "2",
+        str(exe),
+        "train",
+        "keypoints",
+        "--data",
+        "synthetic",
+        "--config",
+        str(config),
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    # 4 frames per epoch, 2 processes, batch 2: one step each
+    assert summary["steps"] == 1 and summary["frames_seen"] == 4
+    assert len((out / "history.jsonl").read_text().splitlines()) == 1
