@@ -138,11 +138,15 @@ def boards() -> tuple[np.ndarray, ...]:
     return tuple(out)
 
 
+NOISE_U8_SIGMA = 20.0
+
+
 @lru_cache(maxsize=4)
 def sensor_noise(w: int, h: int) -> np.ndarray:
-    """(h + 64, w + 64, 3) float32 unit Gaussian noise; frames crop it at a random offset."""
+    """(h + 64, w + 64, 3) uint8 Gaussian noise ``128 + 20 N(0, 1)``; frames crop it at a random offset."""
     rng = np.random.default_rng(61)
-    return rng.standard_normal((h + 64, w + 64, 3), dtype=np.float32)
+    n = 128.0 + NOISE_U8_SIGMA * rng.standard_normal((h + 64, w + 64, 3), dtype=np.float32)
+    return np.clip(np.round(n), 0, 255).astype(np.uint8)
 
 
 @lru_cache(maxsize=8)

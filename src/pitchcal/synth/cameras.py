@@ -141,6 +141,22 @@ def _jittered_broadcast(rng: np.random.Generator, cfg: CameraSamplerConfig, zoom
     return Camera.from_pan_tilt_roll(pan, tilt, roll, (x, y, z), f, REFERENCE_WH)
 
 
+def _to_size(camera: Camera, image_wh: tuple[int, int]) -> Camera:
+    """The same view for another image size: focal scaled by the width ratio, square pixels, centred."""
+    if image_wh == REFERENCE_WH:
+        return camera
+    k = image_wh[0] / REFERENCE_WH[0]
+    return Camera(
+        camera.fx * k,
+        camera.fy * k,
+        image_wh[0] / 2,
+        image_wh[1] / 2,
+        camera.rotation,
+        camera.position,
+        camera.distortion,
+    )
+
+
 def _hfov_focal(hfov_deg: float) -> float:
     return REFERENCE_WH[0] / 2 / math.tan(math.radians(hfov_deg) / 2)
 
@@ -207,15 +223,14 @@ def sample_camera(
         cam, kind = _draw(rng, cfg)
         if cfg.distortion_prob > 0 and rng.random() < cfg.distortion_prob:
             cam = _with_distortion(cam, rng, cfg)
-        if wh != REFERENCE_WH:
-            cam = cam.rescaled(wh, from_wh=REFERENCE_WH)
-        if camera_acceptable(cam, image_wh, cfg):
+        cam = _to_size(cam, wh)
+        if camera_acceptable(cam, wh, cfg):
             return cam, kind
     for _ in range(cfg.max_tries):  # pragma: no cover - the shipped poses are all acceptable
-        cam = _jittered_broadcast(rng, cfg).rescaled(wh, from_wh=REFERENCE_WH)
-        if camera_acceptable(cam, image_wh, cfg):
+        cam = _to_size(_jittered_broadcast(rng, cfg), wh)
+        if camera_acceptable(cam, wh, cfg):
             return cam, ViewKind.BROADCAST
     logger.warning(
         "no acceptable camera after %d tries; returning an unchecked broadcast pose", 2 * cfg.max_tries
     )
-    return _jittered_broadcast(rng, cfg).rescaled(wh, from_wh=REFERENCE_WH), ViewKind.BROADCAST
+    return _to_size(_jittered_broadcast(rng, cfg), wh), ViewKind.BROADCAST

@@ -712,9 +712,8 @@ def _effects(image: np.ndarray, scene: Scene, rng: np.random.Generator) -> np.nd
     ox, oy = int(rng.integers(64)), int(rng.integers(64))
     if scene.noise_sigma > 0.3:
         noise = tex.sensor_noise(w, h)[oy : oy + h, ox : ox + w]
-        f = img.astype(np.float32)
-        cv2.scaleAdd(noise, scene.noise_sigma, f, dst=f)
-        img = np.clip(f, 0, 255).astype(np.uint8)
+        k = scene.noise_sigma / tex.NOISE_U8_SIGMA
+        img = cv2.addWeighted(img, 1.0, noise, k, -128.0 * k)
     if scene.jpeg_quality is not None:
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, scene.jpeg_quality])
         dec = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
@@ -748,32 +747,83 @@ def _background_image(
     return cv2.resize(out.reshape(hl_, wl, 3), (w, h), interpolation=cv2.INTER_LINEAR)
 
 
-def _ground_texture(scene: Scene, gx: FloatArray, gy: FloatArray, t: FloatArray, focal: float) -> FloatArray:
-    """(H, W) float32 luminance offsets of the grass: fine texture (half resolution) + patchiness (quarter).
+def _ground_luminance(
+    scene: Scene, gx: FloatArray, gy: FloatArray, t: FloatArray, focal: float, pitch: Pitch
+) -> FloatArray:
+    """(H, W) float32 grass luminance factor: mowing stripes, fine texture, patchiness and a stand's shadow.
 
-    Texture lookups (``cv2.remap``) are the renderer's most expensive per-pixel operation, so they run on a
-    subsampled grid of ground points and are upsampled bilinearly; both textures are smooth at that scale.
+    All are smooth at a two-pixel scale, and texture lookups (``cv2.remap``) are the renderer's most expensive
+    per-pixel operation, so they are evaluated on every second ground point (patchiness on every fourth) and
+    upsampled bilinearly once.
     """
     h, w = gx.shape
     ox, oy = scene.texture_offset
-    out = np.zeros((h, w), np.float32)
-    for step, texture, scale, amp, off in (
-        (2, tex.grass_fine(), 1.0 / 0.03, scene.grass_texture, (ox, oy)),
-        (4, tex.grass_coarse(), 2.5, scene.grass_patchiness, (oy, ox)),
-    ):
-        sx = np.ascontiguousarray(gx[::step, ::step])
-        sy = np.ascontiguousarray(gy[::step, ::step])
-        val = _sample(
-            texture,
-            _wrap_coord((sx + off[0]) * scale, tex.NOISE_SIZE),
-            _wrap_coord((sy + off[1]) * scale, tex.NOISE_SIZE),
+    hx = np.ascontiguousarray(gx[::2, ::2])
+    hy = np.ascontiguousarray(gy[::2, ::2])
+    k = np.float32(math.pi / scene.stripe_width_m)
+    if scene.stripe_axis == 0:
+        s = np.sin((hx + np.float32(pitch.length / 2)) * k)
+    elif scene.stripe_axis == 1:
+        s = np.sin((hy + np.float32(pitch.width / 2)) * k)
+    else:
+        s = (
+            np.sin((hx + np.float32(pitch.length / 2)) * k)
+            * np.sin((hy + np.float32(pitch.width / 2)) * k)
+            * 2
         )
-        if step == 2:  # fade the fine texture where a pixel covers many texels (no mipmaps)
-            footprint = np.ascontiguousarray(t[::step, ::step]) * np.float32(1.0 / focal)
-            val = val / (1.0 + footprint * np.float32(1.0 / 0.04))
-        up = cv2.resize(val * np.float32(amp), (w, h), interpolation=cv2.INTER_LINEAR)
-        out += up
-    return out
+    np.clip(s * np.float32(4.0), -1.0, 1.0, out=s)
+    lum = np.float32(1.0) + np.float32(scene.stripe_contrast) * s
+    fine = _sample(
+        tex.grass_fine(),
+        _wrap_coord((hx + ox) * np.float32(1.0 / 0.03), tex.NOISE_SIZE),
+        _wrap_coord((hy + oy) * np.float32(1.0 / 0.03), tex.NOISE_SIZE),
+    )
+    # fade the fine texture where a pixel covers many texels (no mipmaps)
+    footprint = np.ascontiguousarray(t[::2, ::2]) * np.float32(1.0 / (focal * 0.04))
+    lum += np.float32(scene.grass_texture) * fine / (np.float32(1.0) + footprint)
+    qx, qy = np.ascontiguousarray(gx[::4, ::4]), np.ascontiguousarray(gy[::4, ::4])
+    coarse = _sample(
+        tex.grass_coarse(),
+        _wrap_coord((qx + oy) * np.float32(2.5), tex.NOISE_SIZE),
+        _wrap_coord((qy + ox) * np.float32(2.5), tex.NOISE_SIZE),
+    )
+    lum += cv2.resize(
+        coarse * np.float32(scene.grass_patchiness),
+        (lum.shape[1], lum.shape[0]),
+        interpolation=cv2.INTER_LINEAR,
+    )
+    if scene.half_shadow is not None:
+        lum *= _half_shadow(scene, hx, hy)
+    return cv2.resize(lum, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def _half_shadow(scene: Scene, x: FloatArray, y: FloatArray) -> FloatArray:
+    """Brightness factor (same shape as x) of a stand's shadow over part of the pitch (1 = unshaded)."""
+    if scene.half_shadow is None:
+        return np.ones_like(x)
+    a_, b_, c_ = scene.half_shadow
+    val = x * np.float32(a_) + y * np.float32(b_) + np.float32(c_)
+    return np.float32(1.0) - np.float32(scene.half_shadow_strength) * np.clip(val * 2.0 + 0.5, 0.0, 1.0)
+
+
+def _marking_coverage(camera: Camera, scene: Scene, pitch: Pitch, w: int, h: int, ss: int) -> np.ndarray:
+    """(H, W) uint8 coverage (0..255) of the 12 cm markings: filled at ``ss`` x resolution, area-averaged.
+
+    Only the band of rows the projected markings span is rasterised.
+    """
+    quads, discs = _marking_polygons(pitch, scene.line_half_width_m)
+    polys = _project_polys(camera, quads, ss) + _project_polys(camera, discs, ss)
+    cov = np.zeros((h, w), np.uint8)
+    if not polys:
+        return cov
+    ys = np.concatenate([p[:, 1] for p in polys]) >> _SHIFT
+    r0 = int(np.clip(ys.min(), 0, h * ss - 1)) // ss
+    r1 = int(np.clip(ys.max(), 0, h * ss - 1)) // ss + 1
+    hi = np.zeros(((r1 - r0) * ss, w * ss), np.uint8)
+    off = np.array([0, r0 * ss * _ONE], np.int32)
+    cv2.fillPoly(hi, [p - off for p in polys], 255, lineType=cv2.LINE_8, shift=_SHIFT)
+    cov[r0:r1] = cv2.resize(hi, (w, r1 - r0), interpolation=cv2.INTER_AREA) if ss > 1 else hi
+    return cov
 
 
 def render_camera(
@@ -805,63 +855,50 @@ def render_camera(
     bx, by = hl + scene.board_gap_ends_m, hw + scene.board_gap_sides_m
     down = dz > 1e-6
     t = np.float32(-z0) / np.maximum(dz, np.float32(1e-6))
-    gx = np.clip(x0 + t * dx, -600, 600)
-    gy = np.clip(y0 + t * dy, -600, 600)
+    gx = x0 + t * dx
+    gy = y0 + t * dy
+    np.clip(gx, -600, 600, out=gx)  # beyond the floor only; keeps texture coordinates in remap's int16 range
+    np.clip(gy, -600, 600, out=gy)
     floor = down & (np.abs(gx) < bx) & (np.abs(gy) < by)
 
-    # ---- grass: stripes + texture + patchiness, in ground coordinates
-    sw = scene.stripe_width_m
-    k = np.float32(math.pi / sw)
-    if scene.stripe_axis == 0:
-        s = np.sin((gx + hl) * k)
-    elif scene.stripe_axis == 1:
-        s = np.sin((gy + hw) * k)
-    else:
-        s = np.sin((gx + hl) * k) * np.sin((gy + hw) * k) * 2
-    lum = 1.0 + np.float32(scene.stripe_contrast) * np.clip(s * 4.0, -1.0, 1.0)
-    ox, oy = scene.texture_offset
-    lum += _ground_texture(scene, gx, gy, t, camera.fx)
+    # ---- grass: stripes, texture, patchiness and a stand's shadow, in ground coordinates
+    lum = _ground_luminance(scene, gx, gy, t, camera.fx, pitch)
+    # cast shadows of the figures, goal frames and ball (one mask for all lights)
+    shadow = np.zeros((h, w), np.uint8)
+    figures = _figures_world(camera, scene)
+    _draw_shadows([shadow] * len(scene.lights), camera, scene, pitch, figures)
+    sidx = np.flatnonzero(shadow)
+    if sidx.size:
+        lum_flat = lum.reshape(-1)
+        lum_flat[sidx] *= 1.0 - shadow.ravel()[sidx].astype(np.float32) * np.float32(
+            scene.shadow_strength / 255.0
+        )
     img = lum[..., None] * np.asarray(scene.grass_bgr, np.float32)[None, None, :]
 
     # ---- markings: supersampled coverage of the projected 12 cm polygons, worn by a ground texture
-    ss = max(1, int(supersample))
-    quads, discs = _marking_polygons(pitch, scene.line_half_width_m)
-    hi = np.zeros((h * ss, w * ss), np.uint8)
-    _fill(hi, _project_polys(camera, quads, ss), 255, aa=False)
-    _fill(hi, _project_polys(camera, discs, ss), 255, aa=False)
-    cov = cv2.resize(hi, (w, h), interpolation=cv2.INTER_AREA) if ss > 1 else hi
+    cov = _marking_coverage(camera, scene, pitch, w, h, max(1, int(supersample)))
     idx = np.flatnonzero(cov & floor.astype(np.uint8) * 255)
     if idx.size:
         a = cov.ravel()[idx].astype(np.float32) / 255.0
         wx, wy = gx.ravel()[idx], gy.ravel()[idx]
+        ox, oy = scene.texture_offset
         worn = _sample(
             tex.wear(),
             _wrap_coord((wx + oy) * 5.0, tex.NOISE_SIZE),
             _wrap_coord((wy + ox) * 5.0, tex.NOISE_SIZE),
         )
         a *= 1.0 - np.float32(scene.line_wear) * worn
+        light = _half_shadow(scene, wx, wy)
+        light *= 1.0 - shadow.ravel()[idx].astype(np.float32) * np.float32(scene.shadow_strength / 255.0)
         flat = img.reshape(-1, 3)
-        line = np.asarray(scene.line_bgr, np.float32)
-        flat[idx] += a[:, None] * (line[None, :] - flat[idx])
-
-    # ---- shade: a stand's shadow over part of the pitch, cast shadows of the figures and goal frames
-    shade = np.ones((h, w), np.float32)
-    if scene.half_shadow is not None:
-        a_, b_, c_ = scene.half_shadow
-        val = gx * np.float32(a_) + gy * np.float32(b_) + np.float32(c_)
-        shade -= np.float32(scene.half_shadow_strength) * np.clip(val * 2.0 + 0.5, 0.0, 1.0)
-    shadow_masks = [np.zeros((h, w), np.uint8) for _ in scene.lights]
-    figures = _figures_world(camera, scene)
-    _draw_shadows(shadow_masks, camera, scene, pitch, figures)
-    for light_mask in shadow_masks:
-        shade -= light_mask.astype(np.float32) * np.float32(scene.shadow_strength / 255.0)
-    img *= np.maximum(shade, 0.05)[..., None]
+        line = np.asarray(scene.line_bgr, np.float32)[None, :] * light[:, None]
+        flat[idx] += a[:, None] * (line - flat[idx])
 
     # ---- rays missing the floor: boards, stands, facade, sky (at half resolution, upsampled)
     if not floor.all():
         bgimg = _background_image(scene, camera, w, h, bx, by, pitch)
         cv2.copyTo(bgimg, (~floor).astype(np.uint8), img)
-    out = np.clip(img, 0, 255).astype(np.uint8)
+    out = cv2.convertScaleAbs(img)  # saturating, rounding float -> uint8 (values are >= 0)
 
     # ---- goals, people, ball (far to near), screen overlay, then the camera's image effects
     occ = np.zeros((h, w), np.uint8)
