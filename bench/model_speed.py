@@ -52,7 +52,7 @@ def main() -> None:
                 amp = prec == "bf16"
                 model.eval()
 
-                def fwd() -> None:
+                def fwd(model=model, x=x, amp=amp) -> None:
                     with torch.no_grad(), torch.autocast(dev.type, dtype=torch.bfloat16, enabled=amp):
                         model(x)
                     if dev.type == "cuda":
@@ -64,7 +64,7 @@ def main() -> None:
                     model.train()
                     opt = torch.optim.Adam(model.parameters(), 1e-4)
 
-                    def step() -> None:
+                    def step(model=model, x=x, amp=amp, opt=opt) -> None:
                         with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=amp):
                             y = model(x)
                         y.float().square().mean().backward()
