@@ -712,8 +712,8 @@ def _effects(image: np.ndarray, scene: Scene, rng: np.random.Generator) -> np.nd
     ox, oy = int(rng.integers(64)), int(rng.integers(64))
     if scene.noise_sigma > 0.3:
         noise = tex.sensor_noise(w, h)[oy : oy + h, ox : ox + w]
-        k = scene.noise_sigma / tex.NOISE_U8_SIGMA
-        img = cv2.addWeighted(img, 1.0, noise, k, -128.0 * k)
+        gain = float(scene.noise_sigma / tex.NOISE_U8_SIGMA)
+        img = cv2.addWeighted(img, 1.0, noise, gain, -128.0 * gain)
     if scene.jpeg_quality is not None:
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, scene.jpeg_quality])
         dec = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
