@@ -145,6 +145,8 @@ class VideoConfig:
         smooth: smooth and fill (False: per-frame cameras as they are, only shot ids).
         window: half-width of the smoother in frames (the output lags the input by at most this).
         fixed_centre: estimate one camera centre per shot.
+        centre_gate_m: frames whose own centre is further than max(this, 4x the median spread) from the shot's
+            median centre are wrong cameras: left out of the adjustment and replaced (with a fixed centre).
         centre_fallback_px: a shot whose bundle adjustment leaves a median residual above this (and 2x the
             per-frame one) is not a fixed-centre shot; its frames keep free poses.
         inlier_px: keypoints further than this from their own frame's camera are not used.
@@ -164,6 +166,7 @@ class VideoConfig:
     smooth: bool = True
     window: int = 8
     fixed_centre: bool = True
+    centre_gate_m: float = 3.0
     centre_fallback_px: float = 6.0
     inlier_px: float = 8.0
     outlier_px: float = 25.0
@@ -431,10 +434,14 @@ def bundle_adjust_shot(
         sp[rows, 3 + 3 * own2 + k] = 1
     sp[rows, 3 + 3 * nf + own2] = 1
     # bounds keep a frame with bad points from running away (focal within x0.5..x2, rotation within 0.5 rad)
-    span = np.concatenate([np.full(3, 30.0), np.full(3 * nf, 0.5), np.full(nf, math.log(2.0))])
+    span = np.concatenate([np.full(3, 15.0), np.full(3 * nf, 0.5), np.full(nf, math.log(2.0))])
+    lo, hi = x0 - span, x0 + span
+    if x0[2] < 0:  # the centre stays above the ground (z down): at most halfway down to it
+        hi[2] = min(hi[2], 0.5 * x0[2])
+        lo[2] = min(lo[2], hi[2] - 1e-3)
     sol = least_squares(
         fun, x0, jac_sparsity=sp, method="trf", loss="soft_l1", f_scale=f_scale_px, x_scale="jac", max_nfev=60,
-        bounds=(x0 - span, x0 + span),
+        bounds=(lo, hi),
     )  # fmt: skip
     c, rv, f = unpack(sol.x)
     out = [
@@ -447,14 +454,20 @@ def bundle_adjust_shot(
     return c, out, med
 
 
-def _robust_centre(cams: Sequence[Camera], weights: FloatArray) -> FloatArray:
+def _robust_centre(
+    cams: Sequence[Camera], weights: FloatArray, gate_m: float
+) -> tuple[FloatArray, FloatArray]:
+    """Weighted mean of the centres near their median: ((3,) centre, (F,) bool frames within the gate).
+
+    The gate is ``max(gate_m, 4 x the median distance to the median)``: wrong per-frame cameras (a mirrored or
+    misassigned solution) sit far from the tripod and would pull the bundle adjustment away.
+    """
     pos = np.array([c.position for c in cams])
     med = np.median(pos, axis=0)
     d = np.linalg.norm(pos - med, axis=1)
-    mad = np.median(d) + 1e-6
-    keep = d <= 3.0 * mad + 0.5
+    keep = d <= max(gate_m, 4.0 * float(np.median(d)))
     w = weights[keep]
-    return np.average(pos[keep], axis=0, weights=w if w.sum() > 0 else None)
+    return np.average(pos[keep], axis=0, weights=w if w.sum() > 0 else None), keep
 
 
 def _smooth_series(
@@ -532,11 +545,14 @@ def stabilise_shot(
     dist = np.median(np.array([c.distortion for c in cams0]), axis=0)
     cams = cams0
     fixed = False
+    gated_out: list[int] = []
     if config.fixed_centre and len(meas) >= 3:
         obs = [_observations(results[i], c, image_wh, config) for i, c in zip(meas, cams0, strict=True)]
         usable = [k for k, o in enumerate(obs) if len(o[0]) >= 4]
+        c0, near = _robust_centre(cams0, conf, config.centre_gate_m)
+        gated = [k for k in range(len(meas)) if not near[k]]
+        usable = [k for k in usable if near[k]]
         if len(usable) >= 3:
-            c0 = _robust_centre([cams0[k] for k in usable], conf[usable])
             try:
                 centre, ba, med = bundle_adjust_shot(
                     [cams0[k] for k in usable], [obs[k] for k in usable], c0, dist, 2.0 * scale
@@ -563,11 +579,12 @@ def stabilise_shot(
                 else:
                     fixed = True
                     shot.centre = centre
+                    gated_out = gated
                     cams = list(cams0)
                     for k, cam in zip(usable, ba, strict=True):
                         cams[k] = cam
                     # frames that could not enter the adjustment: keep their rotation/focal, move the centre
-                    for k in set(range(len(meas))) - set(usable):
+                    for k in set(range(len(meas))) - set(usable) - set(gated):
                         cams[k] = replace(cams0[k], position=centre, distortion=dist)
             except (ValueError, np.linalg.LinAlgError) as e:  # degenerate data: keep free poses
                 log.warning("shot %d: bundle adjustment failed (%s)", shot_id, e)
@@ -600,6 +617,7 @@ def stabilise_shot(
             w = conf.copy()
             break
     outlier = resid > config.outlier_px * scale
+    outlier[gated_out] = True
     w = np.where(outlier, 0.0, w)
     ys_all, sup = _smooth_series(t, y, w, t_all, config.window)
     good = w > 0
