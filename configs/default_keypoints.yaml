@@ -10,18 +10,21 @@ data:
   input_wh: [480, 270]
   synthetic_seed: 0        # training frames: render_frame(0, i), never reused across epochs
   frames_per_epoch: 400
+  render_at_input_size: true   # training frames rendered at 480x270 (validation: 960x540, resized)
+  synth: {supersample: 2}
   val_seed: 1000003        # validation frames: a seed never used in training
   val_frames: 48
   batch_size: 8
 stages:
   # soft-target cross-entropy warm-up (fast while the softmax is flat), then the paper's
   # Adaptive Wing fine-tuning at its lr; the paper's MSE stage is skipped for lack of CPU time
-  - {loss: ce, lr: 1.0e-3, max_epochs: 200, max_minutes: 55, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
+  - {loss: ce, lr: 1.0e-3, max_epochs: 200, max_minutes: 52, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
   - {loss: awl, lr: 5.0e-4, max_epochs: 200, max_minutes: 30, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
 select: mse
 val_conf_threshold: 0.5
+val_score_every: 3         # calibrate + SoccerNet Score of the validation frames every 3 epochs
 threads: 1                 # measured faster than 2 on the shared 2-core machine
 amp: auto
 channels_last: true
-time_limit_minutes: 92
+time_limit_minutes: 90
 log_every: 25

@@ -133,3 +133,21 @@ def test_ddp_two_cpu_processes_gloo(tmp_path: Path) -> None:
     # 4 frames per epoch, 2 processes, batch 2: one step each
     assert summary["steps"] == 1 and summary["frames_seen"] == 4
     assert len((out / "history.jsonl").read_text().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_camera_score_of_true_keypoints_is_high() -> None:
+    """Validation's camera Score: exact keypoints of synthetic frames calibrate to cameras that score well."""
+    import numpy as np
+
+    pytest.importorskip("pitchcal.calibrate")
+    from pitchcal.synth import render_frame
+    from pitchcal.train.loop import camera_score
+
+    frames = [render_frame(1000003, i) for i in range(4)]
+    kp = np.stack([np.concatenate([f.keypoints, np.ones((57, 1))], axis=1) for f in frames])
+    good = camera_score(kp, [f.annotation for f in frames])
+    assert good["completeness"] == 1.0 and good["score"] > 0.7, good
+    noisy = kp.copy()
+    noisy[..., :2] += np.random.default_rng(0).normal(0, 25.0, size=noisy[..., :2].shape)
+    assert camera_score(noisy, [f.annotation for f in frames])["score"] < good["score"]

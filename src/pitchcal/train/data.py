@@ -82,6 +82,9 @@ class DataConfig:
         frames_per_epoch: synthetic frames per epoch (an epoch of a folder is the folder).
         synthetic_pool: 0 = fresh frames every epoch; N > 0 = cycle over N frames kept in memory.
         synth: overrides of :class:`pitchcal.synth.SynthConfig` fields.
+        render_at_input_size: render the training frames directly at ``input_wh`` (about 3x cheaper than
+            rendering 960x540 and resizing); validation frames are always rendered at ``synth.image_wh`` and
+            resized, as inference resizes real frames.
         val_seed: seed of the synthetic validation frames (never used for training).
         val_frames: number of synthetic validation frames (kept in memory).
         batch_size: images per step (per process under DDP).
@@ -92,6 +95,7 @@ class DataConfig:
     frames_per_epoch: int = 512
     synthetic_pool: int = 0
     synth: Mapping[str, Any] = field(default_factory=dict)
+    render_at_input_size: bool = False
     val_seed: int = 1_000_003
     val_frames: int = 64
     batch_size: int = 8
@@ -388,8 +392,13 @@ class FrameDataset(torch.utils.data.Dataset):
         return to_sample(rec)
 
 
-def make_source(spec: str, config: DataConfig, seed: int, cache: bool) -> SyntheticSource | FolderSource:
+def make_source(
+    spec: str, config: DataConfig, seed: int, cache: bool, training: bool = False
+) -> SyntheticSource | FolderSource:
     """``"synthetic"`` or a folder path -> a source at ``config.input_wh``."""
     if spec == "synthetic":
-        return SyntheticSource(seed, config.input_wh, config.synth, cache=cache)
+        synth = dict(config.synth)
+        if training and config.render_at_input_size:
+            synth["image_wh"] = list(config.input_wh)
+        return SyntheticSource(seed, config.input_wh, synth, cache=cache)
     return FolderSource(spec, config.input_wh)

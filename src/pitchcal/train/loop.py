@@ -80,6 +80,9 @@ class TrainConfig:
         stages: run in order.
         presence_weight: lines only: weight of the presence BCE.
         val_conf_threshold: confidence at which validation counts a detection.
+        val_score_every: keypoints: every this many epochs, validation also calibrates each frame with
+            :func:`pitchcal.calibrate.calibrate` and scores the camera with the SoccerNet metric against the
+            frame's annotation (``score`` = completeness x Acc@5; 0 = never).
         select: which checkpoint is ``best``: ``mse`` (validation heatmap MSE, comparable across stages),
             ``l2`` (mean keypoint/endpoint L2 of matched detections, lower is better) or ``f1``.
         threads: torch CPU threads (0 = torch's default).
@@ -97,6 +100,7 @@ class TrainConfig:
     stages: tuple[StageConfig, ...] = field(default_factory=_default_stages)
     presence_weight: float = 1.0
     val_conf_threshold: float = 0.5
+    val_score_every: int = 1
     select: str = "mse"
     threads: int = 0
     amp: str = "auto"
@@ -275,11 +279,22 @@ def _match_metrics(pred: np.ndarray, conf: np.ndarray, truth: np.ndarray, thr: f
 
 
 @torch.no_grad()
-def validate(model: torch.nn.Module, runner: _Runner, loader: Any, loss_name: str) -> dict[str, float]:
-    """Validation loss, heatmap MSE and detection metrics in source-frame pixels."""
+def validate(
+    model: torch.nn.Module,
+    runner: _Runner,
+    loader: Any,
+    loss_name: str,
+    annotations: list[Mapping[str, Any] | None] | None = None,
+) -> dict[str, float]:
+    """Validation loss, heatmap MSE and detection metrics in source-frame pixels.
+
+    With ``annotations`` (one per validation frame, in loader order; keypoint task) the decoded keypoints are
+    also calibrated and the cameras scored (:func:`camera_score`).
+    """
     model.eval()
     losses, mses = [], []
     preds, confs, truths = [], [], []
+    whs: list[tuple[int, int]] = []
     for batch in loader:
         out = runner.forward(model, batch)
         t = runner.targets(batch)
@@ -297,7 +312,8 @@ def validate(model: torch.nn.Module, runner: _Runner, loader: Any, loss_name: st
             truth[t["presence"].cpu().numpy() < 0.5] = np.nan
         p_np, c_np = p.float().cpu().numpy(), c.float().cpu().numpy()
         for i in range(len(wh)):
-            src = tuple(int(v) for v in wh[i])
+            src = (int(wh[i][0]), int(wh[i][1]))
+            whs.append(src)
             pi = resize_points(p_np[i], runner.input_wh, src)
             ti = resize_points(truth[i], runner.input_wh, src)
             if pi.ndim == 3:  # lines: endpoints in either order
@@ -318,8 +334,48 @@ def validate(model: torch.nn.Module, runner: _Runner, loader: Any, loss_name: st
     metrics["mse"] = float(np.mean(mses))
     p_, r_ = metrics["precision"], metrics["recall"]
     metrics["f1"] = 2 * p_ * r_ / (p_ + r_) if p_ + r_ > 0 else 0.0
+    if annotations is not None and isinstance(runner.codec, KeypointCodec):
+        kp = np.concatenate([np.stack(preds), np.stack(confs)[..., None]], axis=-1)
+        metrics.update(camera_score(kp, annotations, whs))
     model.train()
     return metrics
+
+
+def camera_score(
+    keypoints: np.ndarray,
+    annotations: list[Mapping[str, Any] | None],
+    image_wh: list[tuple[int, int]] | None = None,
+) -> dict[str, float]:
+    """Calibrate each frame from its keypoints and score the cameras with the SoccerNet metric.
+
+    Args:
+        keypoints: (M, 57, 3) x, y px (960x540 frames unless ``image_wh``) and confidence.
+        annotations: M SoccerNet-normalised annotations (None = frame skipped).
+
+    Returns:
+        ``completeness`` (cameras found / frames), ``acc5`` (mean Acc@5 of the found cameras) and ``score`` =
+        completeness x acc5; ``{}`` when the calibration engine or the evaluator is not installed.
+    """
+    try:
+        from pitchcal.calibrate import calibrate
+        from pitchcal.evaluate import SCORE_THRESHOLD, evaluate_camera
+    except ImportError:
+        return {}
+    found, accs, frames = 0, [], 0
+    for i, ann in enumerate(annotations):
+        if ann is None:
+            continue
+        frames += 1
+        wh = image_wh[i] if image_wh is not None else (960, 540)
+        result = calibrate(keypoints[i], image_size=wh)
+        if result.camera is None:
+            continue
+        found += 1
+        res = evaluate_camera(result.camera, ann, wh, thresholds=(SCORE_THRESHOLD,))
+        accs.append(float(res.accuracy[0]))
+    completeness = found / frames if frames else 0.0
+    acc5 = float(np.mean(accs)) if accs else 0.0
+    return {"completeness": completeness, "acc5": acc5, "score": completeness * acc5}
 
 
 def _selection_value(metrics: Mapping[str, float], select: str) -> float:
@@ -407,15 +463,17 @@ def train(
         train_model = torch.nn.parallel.DistributedDataParallel(model)
 
     d = config.data
-    train_source = make_source(data, d, d.synthetic_seed, cache=d.synthetic_pool > 0)
+    train_source = make_source(data, d, d.synthetic_seed, cache=d.synthetic_pool > 0, training=True)
     train_ds = FrameDataset(train_source, d.frames_per_epoch, d.synthetic_pool, config.augment, config.seed)
     val_spec = val if val is not None else ("synthetic" if data == "synthetic" else None)
     val_loader = None
+    val_annotations: list[Mapping[str, Any] | None] = []
     if val_spec is not None and dist.main:
         val_source = make_source(val_spec, d, d.val_seed, cache=True)
         n_val = d.val_frames if val_spec == "synthetic" else 0
         val_ds = FrameDataset(val_source, n_val)
         val_loader = torch.utils.data.DataLoader(val_ds, batch_size=d.batch_size, collate_fn=_collate)
+        val_annotations = [_annotation(val_source, i) for i in range(len(val_ds))]
 
     t_run = time.monotonic() - st["elapsed"]
     summary: dict[str, Any] = {}
@@ -467,7 +525,12 @@ def train(
                             running / n_batches,
                             (time.monotonic() - t_epoch) / n_batches,
                         )
-            metrics = validate(model, runner, val_loader, stage.loss) if val_loader is not None else {}
+            with_score = config.val_score_every > 0 and (epoch + 1) % config.val_score_every == 0
+            metrics = (
+                validate(model, runner, val_loader, stage.loss, val_annotations if with_score else None)
+                if val_loader is not None
+                else {}
+            )
             train_loss = running / max(n_batches, 1)
             # rank 0 decides (its validation loss and clock), every process follows
             monitor, elapsed_stage, elapsed_run = _broadcast(
@@ -544,6 +607,21 @@ def train(
 
         tdist.barrier()
     return summary
+
+
+def _annotation(source: Any, index: int) -> Mapping[str, Any] | None:
+    """The SoccerNet annotation of a validation frame (synthetic frames carry one; folders: the json)."""
+    from pitchcal.train.data import FolderSource
+
+    if isinstance(source, FolderSource):
+        try:
+            from pitchcal.annotations import AnnotationError, load_annotation
+
+            return load_annotation(source.pairs[index][1])
+        except (ImportError, AnnotationError):
+            return None
+    rec = source.record(index)
+    return rec.annotation
 
 
 def _state_bytes(optimizer: Any, scheduler: Any, counters: dict[str, Any]) -> bytes:
