@@ -123,6 +123,9 @@ class SolverConfig:
     """Gaussian prior width on k1, k2 (keeps them sane with few points)."""
     max_abs_distortion: float = 1.0
     """Bounds on |k1|, |k2|."""
+    rescue: bool = True
+    """When the strategy fails for lack of points: retry with 4-point planar views and, with lines, a joint
+    point + line homography, each refined on everything (pitchcal)."""
     min_points_for_refinement: int = 6
     """Fewer keypoint + line observations than this: the refinement is skipped (paper: 6)."""
 

@@ -9,17 +9,18 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from pitchcal.calibrate._points import GROUP_OF, PointSet, ground_spread_m
 from pitchcal.calibrate.config import SolverConfig
-from pitchcal.calibrate.lines import line_intersection_keypoints
-from pitchcal.calibrate.planar import Fit, mean_error
+from pitchcal.calibrate.lines import ground_line_correspondences, line_intersection_keypoints
+from pitchcal.calibrate.planar import Fit, fit_planar_views, fit_points_lines_camera, mean_error
 from pitchcal.calibrate.refine import marking_samples, refine_camera
 from pitchcal.calibrate.result import CalibrationResult, FailReason
-from pitchcal.calibrate.sanity import camera_problem, is_reflected
+from pitchcal.calibrate.sanity import camera_problem, is_reflected, points_in_front
 from pitchcal.calibrate.voter import STRATEGIES, Cache
 from pitchcal.camera import Camera
 from pitchcal.pitch import NUM_KEYPOINTS, SOCCERNET_PITCH, Marking, Plane
@@ -194,12 +195,9 @@ def calibrate(
     t_prep = time.perf_counter()
 
     usable = points.with_mask(points.confidence > min(config.conf_threshs + (config.conf_thresh,)))
-    if usable.count < max(config.min_points, 4):
-        return _fail(FailReason.TOO_FEW_POINTS, algo, diag, t0)
-    if usable.on_plane(Plane.GROUND).count < config.min_ground_points:
-        return _fail(FailReason.DEGENERATE_PLANE, algo, diag, t0)
-    if ground_spread_m(usable) < config.min_spread_m:
-        return _fail(FailReason.DEGENERATE_PLANE, algo, diag, t0)
+    early = _point_set_problem(usable, config)
+    if early is not None:
+        return _rescue_or_fail(early, usable, line_obs, markings, image_wh, config, diag, t0)
     if config.check_orientation and is_reflected(usable, config):
         if not config.repair_reflected:
             return _fail(FailReason.REFLECTED, algo, diag, t0)
@@ -216,7 +214,7 @@ def calibrate(
     outcome = STRATEGIES[algo](points, image_wh, config, cache)
     t_solve = time.perf_counter()
     if isinstance(outcome, FailReason):
-        return _fail(outcome, algo, diag, t0)
+        return _rescue_or_fail(outcome, usable, line_obs, markings, image_wh, config, diag, t0)
     fit: Fit = outcome
     camera = fit.camera
     name = fit.name
@@ -240,6 +238,62 @@ def calibrate(
             name += "+refine"
         timings["refine"] = time.perf_counter() - t_solve
     return _finish(camera, name, used, pool, markings, image_wh, config, diag, timings, t0)
+
+
+def _point_set_problem(usable: PointSet, config: SolverConfig) -> FailReason | None:
+    """Too few points, too few ground points, or collinear ground points."""
+    if usable.count < max(config.min_points, 4):
+        return FailReason.TOO_FEW_POINTS
+    if usable.on_plane(Plane.GROUND).count < config.min_ground_points:
+        return FailReason.DEGENERATE_PLANE
+    if ground_spread_m(usable) < config.min_spread_m:
+        return FailReason.DEGENERATE_PLANE
+    return None
+
+
+def _rescue_or_fail(
+    reason: FailReason,
+    usable: PointSet,
+    lines: Mapping[Marking, FloatArray],
+    markings: Mapping[Marking, FloatArray],
+    image_wh: tuple[int, int],
+    config: SolverConfig,
+    diag: dict[str, Any],
+    t0: float,
+) -> CalibrationResult:
+    """When the strategy fails for lack of points: multiplane with planar views of only 4 points, then (with
+    lines) a joint point + line homography; the first start the refinement can make plausible wins. Otherwise
+    the failure ``reason``."""
+    rescuable = (FailReason.TOO_FEW_POINTS, FailReason.DEGENERATE_PLANE, FailReason.RMSE_TOO_HIGH)
+    if not config.rescue or not config.refine or reason not in rescuable:
+        return _fail(reason, config.algorithm, diag, t0)
+    t_solve = time.perf_counter()
+    starts: list[Fit] = []
+    if usable.on_plane(Plane.GROUND).count >= 4 and ground_spread_m(usable) >= config.min_spread_m:
+        relaxed = fit_planar_views(
+            usable, tuple(Plane), image_wh, replace(config, min_points_per_plane=4), "relaxed"
+        )
+        if isinstance(relaxed, Fit):
+            starts.append(relaxed)
+    if lines and config.use_line_intersections:
+        pitch_lines, image_lines = ground_line_correspondences(lines)
+        pl = fit_points_lines_camera(usable, pitch_lines, image_lines, image_wh)
+        if isinstance(pl, Fit):
+            starts.append(pl)
+    for start in starts:
+        refined = refine_camera(start.camera, usable.world, usable.image, markings, image_wh, config)
+        if not refined.accepted or camera_problem(refined.camera, config) is not None:
+            continue
+        if usable.count and not points_in_front(refined.camera, usable):
+            continue
+        diag["rescued_from"] = reason.value
+        diag["refine"] = {"accepted": refined.accepted, "cost_before": refined.cost_before,
+                          "cost_after": refined.cost_after, "nfev": refined.nfev,
+                          "marking_points": refined.n_marking_points}  # fmt: skip
+        timings = {"refine": time.perf_counter() - t_solve}
+        name = f"{start.name}+refine"
+        return _finish(refined.camera, name, usable, usable, markings, image_wh, config, diag, timings, t0)
+    return _fail(reason, config.algorithm, diag, t0)
 
 
 def _finish(

@@ -146,3 +146,62 @@ def orientation_sign(h: FloatArray, src: FloatArray) -> float:
     if np.all(s < 0):
         return -1.0
     return 0.0
+
+
+def find_homography_points_lines(
+    src_pts: FloatArray, dst_pts: FloatArray, src_lines: FloatArray, dst_lines: FloatArray
+) -> FloatArray | None:
+    """``dst_H_src`` from point and line correspondences by a normalised DLT (>= 4 constraints in all).
+
+    A point pair gives ``dst × (H src) = 0``; a line pair gives ``src_line × (Hᵀ dst_line) = 0`` (lines map by
+    ``H⁻ᵀ``). Each gives two independent equations.
+
+    Args:
+        src_pts, dst_pts: (N, 2). src_lines, dst_lines: (L, 3) homogeneous lines ``a x + b y + c = 0``.
+
+    Returns:
+        (3, 3) homography (H[2, 2] = 1 when possible) or None when the constraints are degenerate.
+
+    >>> h = np.array([[2.0, 0.1, 5.0], [0.0, 1.5, -3.0], [0.001, 0.0, 1.0]])
+    >>> s = np.array([[0.0, 0.0], [1.0, 0.0]])
+    >>> sl = np.array([[1.0, 0.0, -0.5], [0.0, 1.0, -1.0], [1.0, 1.0, -3.0]])
+    >>> dl = sl @ np.linalg.inv(h)
+    >>> bool(np.allclose(find_homography_points_lines(s, apply_homography(h, s), sl, dl), h))
+    True
+    """
+    n, nl = len(src_pts), len(src_lines)
+    if n + nl < 4:
+        return None
+    both_src = np.concatenate([src_pts, _line_feet(src_lines)]) if nl else src_pts
+    both_dst = np.concatenate([dst_pts, _line_feet(dst_lines)]) if nl else dst_pts
+    ts, td = _normaliser(both_src), _normaliser(both_dst)
+    rows = []
+    if n:
+        rows.append(_dlt_rows(apply_homography(ts, src_pts), apply_homography(td, dst_pts)))
+    if nl:
+        ls = src_lines @ np.linalg.inv(ts)  # lines transform by T^-T: l' = l T^-1 as rows
+        ld = dst_lines @ np.linalg.inv(td)
+        ls = ls / np.linalg.norm(ls[:, :2], axis=1, keepdims=True)
+        ld = ld / np.linalg.norm(ld[:, :2], axis=1, keepdims=True)
+        for big, small in zip(ls, ld, strict=True):
+            m = np.zeros((3, 9))  # (H^T l)_j = sum_k l_k H[k, j]
+            for j in range(3):
+                for k in range(3):
+                    m[j, 3 * k + j] = small[k]
+            cross = np.array([[0, -big[2], big[1]], [big[2], 0, -big[0]], [-big[1], big[0], 0]])
+            rows.append(cross @ m)  # rank 2; the SVD takes care of the redundant row
+    a = np.concatenate(rows)
+    if len(a) < 9:
+        a = np.concatenate([a, np.zeros((9 - len(a), 9))])
+    _, sv, vt = np.linalg.svd(a)
+    if sv[7] < 1e-8 * sv[0]:
+        return None  # fewer than 8 independent constraints
+    hn = vt[-1].reshape(3, 3)
+    h = np.linalg.solve(td, hn @ ts)
+    return _normalised(h)
+
+
+def _line_feet(lines: FloatArray) -> FloatArray:
+    """(L, 3) lines -> (L, 2) the foot of the perpendicular from the origin (a point on each line)."""
+    ab = lines[:, :2]
+    return -lines[:, 2:3] * ab / np.sum(ab * ab, axis=1, keepdims=True)

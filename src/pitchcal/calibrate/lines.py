@@ -10,7 +10,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from pitchcal.pitch import LINE_LINE_SOURCES, NUM_KEYPOINTS, Marking
+from pitchcal.pitch import LINE_LINE_SOURCES, NUM_KEYPOINTS, SOCCERNET_PITCH, Marking, Plane
 
 FloatArray = np.ndarray
 
@@ -94,3 +94,22 @@ def line_intersection_keypoints(
 
 def _nearest(points: FloatArray, p: FloatArray) -> float:
     return float(np.min(np.linalg.norm(points - p, axis=1)))
+
+
+def ground_line_correspondences(lines: Mapping[Marking, FloatArray]) -> tuple[FloatArray, FloatArray]:
+    """Per straight ground marking given: its pitch line and its fitted image line.
+
+    Returns:
+        ``(pitch_lines (L, 3), image_lines (L, 3))`` homogeneous, pitch lines in metres (x, y).
+    """
+    src, dst = [], []
+    for m in sorted(lines, key=lambda m: m.value):
+        if m.is_conic or SOCCERNET_PITCH.marking_plane(m) is not Plane.GROUND:
+            continue
+        fitted = fit_line(lines[m])
+        if fitted is None:
+            continue
+        a, b = SOCCERNET_PITCH.segments[m]
+        src.append(np.cross([a[0], a[1], 1.0], [b[0], b[1], 1.0]))
+        dst.append(fitted)
+    return np.array(src).reshape(-1, 3), np.array(dst).reshape(-1, 3)

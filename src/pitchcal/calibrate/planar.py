@@ -15,7 +15,11 @@ import numpy as np
 
 from pitchcal.calibrate._points import PointSet
 from pitchcal.calibrate.config import SolverConfig
-from pitchcal.calibrate.homography import find_homography_dlt, find_homography_ransac
+from pitchcal.calibrate.homography import (
+    find_homography_dlt,
+    find_homography_points_lines,
+    find_homography_ransac,
+)
 from pitchcal.calibrate.result import FailReason
 from pitchcal.camera import Camera, focal_from_homography
 from pitchcal.pitch import SOCCERNET_PITCH, Plane
@@ -199,3 +203,28 @@ def fit_homography_camera(
     )
     cam = Camera.from_opencv(rvec, tvec, k)
     return Fit(cam, "homography", mean_error(cam, inl), used)
+
+
+def fit_points_lines_camera(
+    points: PointSet,
+    pitch_lines: FloatArray,
+    image_lines: FloatArray,
+    image_wh: tuple[int, int],
+) -> Fit | FailReason:
+    """Camera from a ground homography fitted to ground keypoints and ground line correspondences jointly
+    (the rescue when the keypoints alone are too few or degenerate; the refinement then uses every point).
+
+    Args:
+        pitch_lines, image_lines: (L, 3) homogeneous lines (metres / pixels).
+    """
+    g = points.on_plane(Plane.GROUND)
+    if g.count + len(pitch_lines) < 4:
+        return FailReason.TOO_FEW_POINTS
+    h = find_homography_points_lines(g.world[:, :2], g.image, pitch_lines, image_lines)
+    if h is None:
+        return FailReason.DEGENERATE_PLANE
+    cam = Camera.from_homography(h, image_wh)
+    if cam is None:
+        return FailReason.DEGENERATE_PLANE
+    err = mean_error(cam, points) if points.count else 0.0
+    return Fit(cam, "points-lines", err, points.mask.copy())
