@@ -40,6 +40,7 @@ def speed(wh: tuple[int, int], n: int, seed: int = 100) -> tuple[float, float]:
 def quality(n: int, seed: int = 0) -> dict[str, float]:
     cfg = SynthConfig()
     acc, errors, views, n_kp, n_true = [], [], {}, 0, 0
+    err_dist: list[float] = []
     for i in range(n):
         f = render_frame(seed, i, cfg)
         views[f.view] = views.get(f.view, 0) + 1
@@ -49,7 +50,9 @@ def quality(n: int, seed: int = 0) -> dict[str, float]:
         both = np.isfinite(d.keypoints[:, 0]) & np.isfinite(f.keypoints[:, 0])
         n_kp += int(both.sum())
         n_true += int(np.isfinite(f.keypoints[:, 0]).sum())
-        errors.extend(np.linalg.norm(d.keypoints[both] - f.keypoints[both], axis=1).tolist())
+        err = np.linalg.norm(d.keypoints[both] - f.keypoints[both], axis=1).tolist()
+        (err_dist if f.camera.has_distortion else errors).extend(err)
+    e_d = np.asarray(err_dist) if err_dist else np.array([np.nan])
     e = np.asarray(errors)
     return {
         "frames": n,
@@ -62,6 +65,9 @@ def quality(n: int, seed: int = 0) -> dict[str, float]:
         "kp_p90_px": float(np.percentile(e, 90)),
         "kp_p99_px": float(np.percentile(e, 99)),
         "kp_max_px": float(np.max(e)),
+        "kp_dist_n": len(err_dist),
+        "kp_dist_median_px": float(np.median(e_d)),
+        "kp_dist_p90_px": float(np.percentile(e_d, 90)),
         **{f"view_{k}": v for k, v in sorted(views.items())},
     }
 
@@ -101,8 +107,10 @@ def main() -> None:
         f"- Ground-truth camera vs generated annotation, SoccerNet Acc@5: mean {q['acc5_mean']:.4f}, "
         f"min {q['acc5_min']:.4f}, frames at 1.0: {100 * q['acc5_ones']:.1f}%",
         f"- Annotation pipeline (`derive`, remap off) vs exact keypoints: {q['kp_matched']} keypoints matched "
-        f"(of {q['kp_true']} true in-image), error median {q['kp_median_px']:.3f} px, p90 {q['kp_p90_px']:.3f}, "
-        f"p99 {q['kp_p99_px']:.3f}, max {q['kp_max_px']:.2f} px",
+        f"(of {q['kp_true']} true in-image); undistorted frames: error median {q['kp_median_px']:.4f} px, "
+        f"p90 {q['kp_p90_px']:.3f}, p99 {q['kp_p99_px']:.3f}, max {q['kp_max_px']:.2f} px; frames with radial "
+        f"distortion ({q['kp_dist_n']} keypoints; `derive` fits straight lines): median "
+        f"{q['kp_dist_median_px']:.3f} px, p90 {q['kp_dist_p90_px']:.3f} px",
         "- Views: " + ", ".join(f"{k[5:]} {v}" for k, v in q.items() if k.startswith("view_")),
         "",
     ]

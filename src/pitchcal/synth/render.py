@@ -330,10 +330,12 @@ def _goal_parts(pitch: Pitch, s: float) -> tuple[list[tuple[FloatArray, FloatArr
     return bars, gy, gh
 
 
-def _net_lines(scene: Scene, pitch: Pitch, s: float, spacing: float) -> list[np.ndarray]:
-    """World polylines (each (K, 3)) of the goal net behind goal side ``s`` (-1 left, +1 right)."""
+def _net_lines(dt: float, db: float, pitch: Pitch, s: float, spacing: float) -> list[np.ndarray]:
+    """World polylines (each (K, 3)) of the goal net behind goal side ``s`` (-1 left, +1 right).
+
+    ``dt``, ``db``: how far the net reaches behind the goal line at the crossbar and on the ground (metres).
+    """
     hl, gy, gh = pitch.length / 2, pitch.goal_width / 2, pitch.goal_height
-    dt, db = scene.net_depth_top_m, scene.net_depth_bottom_m
     lines: list[np.ndarray] = []
     ys = np.arange(-gy, gy + 1e-6, spacing)
     # top: from the crossbar back to depth dt at the crossbar height
@@ -611,45 +613,64 @@ def _pad_polys(polys: list[np.ndarray]) -> np.ndarray:
     return np.stack([np.concatenate([p, np.repeat(p[-1:], vmax - len(p), axis=0)]) for p in polys])
 
 
+def _goal_in_view(camera: Camera, pitch: Pitch, s: float, depth_m: float, w: int, h: int) -> bool:
+    """Whether the goal box (frame and net) on side ``s`` can touch the image (a conservative test)."""
+    hl, gy, gh = pitch.length / 2, pitch.goal_width / 2 + 0.2, pitch.goal_height + 0.2
+    xs = (s * (hl - 0.2), s * (hl + depth_m + 0.2))
+    corners = np.array([[x, y, z] for x in xs for y in (-gy, gy) for z in (0.2, -gh)])
+    depth = camera.world_to_camera(corners)[:, 2]
+    if np.all(depth <= 0.5):
+        return False
+    if np.any(depth <= 0.5):
+        return True  # straddles the camera plane: let the per-polygon tests decide
+    uv, _ = camera.project(corners)
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    return bool(hi[0] >= 0 and lo[0] <= w and hi[1] >= 0 and lo[1] <= h)
+
+
+@lru_cache(maxsize=64)
+def _net_points(
+    pitch: Pitch, s: float, depth_top: float, depth_bottom: float, spacing: float
+) -> tuple[np.ndarray, tuple[int, ...]]:
+    """The net's polylines concatenated: (P, 3) world points and the offsets of each polyline."""
+    lines = _net_lines(depth_top, depth_bottom, pitch, s, spacing)
+    offsets = tuple(int(x) for x in np.cumsum([0] + [len(ln) for ln in lines]))
+    pts = np.concatenate(lines)
+    pts.setflags(write=False)
+    return pts, offsets
+
+
 def _draw_goal(
     img: np.ndarray, camera: Camera, scene: Scene, pitch: Pitch, s: float, dist: float, f: float
 ) -> None:
-    px_per_m = f / max(dist, 1e-3)
-    spacing = max(0.12, 3.5 / px_per_m)
-    lines = _net_lines(scene, pitch, s, spacing)
-    # project the net: polylines with at least 2 points in front
-    allp = np.concatenate(lines)
-    depth = camera.world_to_camera(allp)[:, 2]
-    if np.all(depth <= 0.5):
-        return
-    uv, _ = camera.project(allp)
     h, w = img.shape[:2]
-    polys = []
-    k = 0
-    for ln in lines:
-        seg = uv[k : k + len(ln)]
-        dd = depth[k : k + len(ln)]
-        k += len(ln)
-        if np.all(dd > 0.5) and np.all(np.abs(seg) < _COORD_LIMIT):
-            polys.append(np.round(seg * _ONE).astype(np.int32))
-    ok = np.isfinite(uv).all(axis=1) & (depth > 0.5)
-    if polys and ok.any():
-        lo = np.floor(np.maximum(uv[ok].min(axis=0) - 2, 0)).astype(int)
-        hi = np.ceil(np.minimum(uv[ok].max(axis=0) + 2, [w - 1, h - 1])).astype(int)
+    if not _goal_in_view(camera, pitch, s, scene.net_depth_bottom_m, w, h):
+        return
+    px_per_m = f / max(dist, 1e-3)
+    # net threads at least ~3.5 px apart (a far net reads as a haze); quantised so the geometry is cached
+    spacing = 0.12 * 1.25 ** max(0, math.ceil(math.log(max(3.5 / px_per_m, 0.12) / 0.12, 1.25)))
+    allp, offsets = _net_points(pitch, s, scene.net_depth_top_m, scene.net_depth_bottom_m, round(spacing, 6))
+    depth = camera.world_to_camera(allp)[:, 2]
+    uv, _ = camera.project(allp)
+    good = (depth > 0.5) & np.all(np.abs(np.nan_to_num(uv, nan=np.inf)) < _COORD_LIMIT, axis=1)
+    fixed = np.round(np.where(good[:, None], uv, 0.0) * _ONE).astype(np.int32)
+    polys = [fixed[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True) if good[a:b].all()]
+    if polys and good.any():
+        lo = np.floor(np.maximum(uv[good].min(axis=0) - 2, 0)).astype(int)
+        hi = np.ceil(np.minimum(uv[good].max(axis=0) + 2, [w - 1, h - 1])).astype(int)
         if np.all(hi > lo):
             x0, y0, x1, y1 = lo[0], lo[1], hi[0] + 1, hi[1] + 1
             layer = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            off = np.array([x0, y0]) * _ONE
+            off = np.array([x0, y0], np.int32) * _ONE
             cv2.polylines(layer, [p - off for p in polys], False, 255, 1, cv2.LINE_AA, _SHIFT)
             a = layer.astype(np.float32)[..., None] * (scene.net_alpha / 255.0)
             roi = img[y0:y1, x0:x1].astype(np.float32)
             img[y0:y1, x0:x1] = (roi + a * (np.asarray(scene.net_bgr, np.float32) - roi)).astype(np.uint8)
     bars, _, _ = _goal_parts(pitch, s)
-    for a, b in bars:
-        outline = _cylinder(camera, a, b, _POST_RADIUS_M)
-        core = _cylinder(camera, a, b, _POST_RADIUS_M * 0.45)
-        _fill(img, _project_polys(camera, outline[None], 1.0, min_depth=0.5), (200, 200, 200))
-        _fill(img, _project_polys(camera, core[None], 1.0, min_depth=0.5), (250, 250, 250))
+    outlines = [_cylinder(camera, a, b, _POST_RADIUS_M) for a, b in bars]
+    cores = [_cylinder(camera, a, b, _POST_RADIUS_M * 0.45) for a, b in bars]
+    _fill(img, _project_polys(camera, np.stack(outlines), 1.0, min_depth=0.5), (200, 200, 200))
+    _fill(img, _project_polys(camera, np.stack(cores), 1.0, min_depth=0.5), (250, 250, 250))
 
 
 def _draw_overlay(img: np.ndarray, occ: np.ndarray, overlay: tuple[int, int]) -> None:
@@ -766,11 +787,7 @@ def _ground_luminance(
     elif scene.stripe_axis == 1:
         s = np.sin((hy + np.float32(pitch.width / 2)) * k)
     else:
-        s = (
-            np.sin((hx + np.float32(pitch.length / 2)) * k)
-            * np.sin((hy + np.float32(pitch.width / 2)) * k)
-            * 2
-        )
+        s = np.sin((hx + np.float32(pitch.length / 2)) * k) * np.sin((hy + np.float32(pitch.width / 2)) * k)
     np.clip(s * np.float32(4.0), -1.0, 1.0, out=s)
     lum = np.float32(1.0) + np.float32(scene.stripe_contrast) * s
     fine = _sample(
