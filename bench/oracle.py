@@ -15,7 +15,7 @@ import argparse
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -145,7 +145,8 @@ def main() -> int:
     frames = []
     for p in files:
         ann = load_annotation(p)
-        frames.append((ann, oracle_input(p.stem, ann, WH, False), oracle_input(p.stem, ann, WH, True)))
+        with_lines = oracle_input(p.stem, ann, WH, True)
+        frames.append((ann, replace(with_lines, lines={}, conics={}), with_lines))
     print(f"derived {len(frames)} frames in {time.perf_counter() - t:.1f} s", file=sys.stderr)
     header = ["| configuration | Acc@5 | Acc@10 | completeness | Score | CPU ms/frame median | p99 | not found |",
               "|---|---|---|---|---|---|---|---|"]  # fmt: skip
