@@ -969,6 +969,9 @@ def process_video(
             res = [
                 FrameResult(p[0], None, 0.0, None, f"UNEXPECTED: {type(e).__name__}: {e}") for p in pending
             ]
+        if len(res) != len(pending):
+            log.error("detector returned %d results for %d frames", len(res), len(pending))
+            res = [FrameResult(p[0], None, 0.0, None, "UNEXPECTED: detector result count") for p in pending]
         for (idx, ts, img), r in zip(pending, res, strict=True):
             r = replace(r, index=idx, timestamp=ts)
             done[idx] = r
