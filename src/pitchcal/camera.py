@@ -115,6 +115,7 @@ class Camera:
         object.__setattr__(self, "rotation", r)
         object.__setattr__(self, "position", c)
         object.__setattr__(self, "distortion", d)
+        object.__setattr__(self, "_has_distortion", bool(np.any(d != 0.0)))  # cached: asked per projection
         for name in ("fx", "fy", "cx", "cy"):
             object.__setattr__(self, name, float(getattr(self, name)))
 
@@ -150,6 +151,13 @@ class Camera:
         """
         if not isinstance(d, Mapping):
             raise CameraFormatError(f"camera JSON must be an object, got {type(d).__name__}")
+        fast = _fast_camera_values(d)
+        if fast is not None:  # the common, well-formed case: one conversion, the same values
+            return cls(
+                fx=fast[6], fy=fast[7], cx=fast[8], cy=fast[9],
+                rotation=rotation_from_pan_tilt_roll(fast[0], fast[1], fast[2]),
+                position=fast[3:6], distortion=fast[10:22],
+            )  # fmt: skip
         missing = [k for k in JSON_KEYS if k not in d]
         if missing:
             raise CameraFormatError(f"camera JSON misses key(s): {', '.join(missing)}")
@@ -270,7 +278,7 @@ class Camera:
 
     @property
     def has_distortion(self) -> bool:
-        return bool(np.any(self.distortion != 0.0))
+        return bool(self.__dict__["_has_distortion"])
 
     @property
     def optical_axis(self) -> FloatArray:
@@ -422,6 +430,36 @@ class Camera:
             u[:, -1] *= -1
             r = u @ vt
         return cls(fx=f, fy=f, cx=cx, cy=cy, rotation=r, position=-r.T @ t)
+
+
+_SCALAR_KEYS = ("pan_degrees", "tilt_degrees", "roll_degrees")
+_FAST_ORDER = ("position_meters", "x_focal_length", "y_focal_length", "principal_point", "radial_distortion",
+               "tangential_distortion", "thin_prism_distortion")  # fmt: skip
+
+
+def _fast_camera_values(d: Mapping[str, Any]) -> FloatArray | None:
+    """The 22 numbers of a well-formed camera dict in one conversion, or None (then the validating path runs).
+
+    Order: pan, tilt, roll, position (3), fx, fy, cx, cy, radial (6), tangential (2), thin prism (4).
+    """
+    try:
+        vals = [d[k] for k in _SCALAR_KEYS]
+        for k in _FAST_ORDER:
+            v = d[k]
+            if isinstance(v, list):
+                if len(v) != _JSON_LENGTHS.get(k, 1):
+                    return None
+                vals.extend(v)
+            else:
+                vals.append(v)
+        if not {type(v) for v in vals} <= {float, int}:
+            return None
+        arr = np.array(vals, dtype=np.float64)
+    except (KeyError, TypeError, ValueError, OverflowError):
+        return None
+    if arr.shape != (22,) or not np.isfinite(arr).all():
+        return None
+    return arr
 
 
 def focal_from_homography(h: FloatArray, principal_point: tuple[float, float]) -> float | None:

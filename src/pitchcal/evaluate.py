@@ -51,8 +51,13 @@ _CLASS_INDEX = {name: i for i, name in enumerate(CLASS_ORDER)}
 _MIRROR_INDEX = np.array([_CLASS_INDEX[MIRROR[name]] for name in CLASS_ORDER], dtype=np.int64)
 _FP_POINTS = np.array([9 if "Circle" in name else 2 for name in CLASS_ORDER], dtype=np.int64)
 """Points an FP class adds to the per-class confusion (the official code: 2 for lines, 9 for circles)."""
+_LABELLINGS = np.stack([np.arange(len(CLASS_ORDER)), _MIRROR_INDEX])
+"""(2, C): each class under the original labels (itself) and under the mirrored labels."""
 _MARKING_TO_CLASS = np.array([_CLASS_INDEX[m.value] for m in Marking], dtype=np.int64)
 """Class index of each marking, by the marking's position in ``Marking`` (the sampled pitch's order)."""
+_MARKING_TO_CLASS_LIST: list[int] = _MARKING_TO_CLASS.tolist()
+_MIRROR_LIST: list[int] = _MIRROR_INDEX.tolist()
+_FP_POINTS_LIST: list[int] = _FP_POINTS.tolist()
 
 
 class GroundTruthError(ValueError):
@@ -110,32 +115,40 @@ def scale_annotation(annotation: Any, image_wh: tuple[int, int] = (960, 540)) ->
     unknown = [k for k in annotation if k not in _CLASS_INDEX]
     if unknown:
         raise GroundTruthError(f"unknown class(es): {', '.join(repr(k) for k in unknown)}")
-    w, h = image_wh
     classes: list[int] = []
-    chunks: list[list[tuple[float, float]]] = []
+    sizes: list[int] = []
+    xs: list[Any] = []
+    ys: list[Any] = []
     for name, pts in annotation.items():
         if not isinstance(pts, list):
             raise GroundTruthError(f"class {name!r}: expected a list of points, got {type(pts).__name__}")
         if not pts:
-            continue
-        xy: list[tuple[float, float]] = []
-        for p in pts:
-            try:
-                x, y = p["x"], p["y"]
-            except (TypeError, KeyError, IndexError):
-                raise GroundTruthError(
-                    f"class {name!r}: a point is not an {{'x', 'y'}} object: {p!r}"
-                ) from None
-            if isinstance(x, bool) or isinstance(y, bool) or not isinstance(x, (int, float)):
-                raise GroundTruthError(f"class {name!r}: non-numeric point {p!r}")
-            if not isinstance(y, (int, float)) or not (math.isfinite(x) and math.isfinite(y)):
-                raise GroundTruthError(f"class {name!r}: non-finite or non-numeric point {p!r}")
-            xy.append((x * (w - 1), y * (h - 1)))
+            continue  # the official scale_points drops empty classes
+        try:
+            xs.extend([p["x"] for p in pts])
+            ys.extend([p["y"] for p in pts])
+        except (TypeError, KeyError, IndexError):
+            bad = next((p for p in pts if not (isinstance(p, Mapping) and "x" in p and "y" in p)), pts)
+            raise GroundTruthError(
+                f"class {name!r}: a point is not an {{'x', 'y'}} object: {bad!r}"
+            ) from None
         classes.append(_CLASS_INDEX[name])
-        chunks.append(xy)
-    sizes = [len(c) for c in chunks]
-    points = np.array([p for c in chunks for p in c], dtype=np.float64).reshape(-1, 2)
-    offsets = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)]).astype(np.int64)
+        sizes.append(len(pts))
+    if not {type(v) for v in xs} | {type(v) for v in ys} <= {float, int}:
+        bad = next(v for v in xs + ys if type(v) not in (float, int))
+        raise GroundTruthError(f"non-numeric coordinate {bad!r}")
+    w, h = image_wh
+    points = np.empty((len(xs), 2))
+    try:
+        points[:, 0] = xs
+        points[:, 1] = ys
+    except OverflowError:
+        raise GroundTruthError("coordinate out of range") from None
+    points *= (w - 1, h - 1)  # x·(W−1), y·(H−1): the same IEEE products as the official Python floats
+    if not np.isfinite(points).all():
+        raise GroundTruthError("non-finite coordinate")
+    offsets = np.zeros(len(sizes) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offsets[1:])
     return GroundTruth(np.array(classes, dtype=np.int64), points, offsets)
 
 
@@ -175,7 +188,8 @@ class FrameResult:
         return bool(self.tp[0] + self.fp[0] + self.fn[0] == 0)
 
     def to_record(self) -> dict[str, Any]:
-        """The per-image JSON values: ``acc@t`` (float64 ratio of the counts), precision, recall, counts."""
+        """The per-image JSON values: ``acc@t``, ``precision@t``, ``recall@t`` (float64 ratios of the class
+        counts, as ``nbjw_per_image.jsonl`` writes them; the means use the float32 values) and the counts."""
         out: dict[str, Any] = {}
         for i, t in enumerate(self.thresholds):
             k = threshold_key(float(t))
@@ -183,29 +197,20 @@ class FrameResult:
             out[f"acc@{k}"] = int(self.tp[i]) / total if total else 0.0
         for i, t in enumerate(self.thresholds):
             k = threshold_key(float(t))
-            out[f"precision@{k}"] = None if np.isnan(self.precision[i]) else float(self.precision[i])
-            out[f"recall@{k}"] = None if np.isnan(self.recall[i]) else float(self.recall[i])
+            tp, fp, fn = int(self.tp[i]), int(self.fp[i]), int(self.fn[i])
+            out[f"precision@{k}"] = tp / (tp + fp) if tp + fp else None
+            out[f"recall@{k}"] = tp / (tp + fn) if tp + fn else None
             out[f"tp@{k}"], out[f"fp@{k}"], out[f"fn@{k}"] = int(self.tp[i]), int(self.fp[i]), int(self.fn[i])
         return out
-
-
-def _segments(poly: PackedPolylines) -> tuple[FloatArray, FloatArray, IntArray, IntArray]:
-    """All polyline segments: ``(a (S, 2), b (S, 2), first (K,), count (K,))``; a 1-point polyline is (p, p)."""
-    counts = np.diff(poly.offsets)
-    n_seg = np.maximum(counts - 1, 1)
-    first = np.concatenate([[0], np.cumsum(n_seg)[:-1]]).astype(np.int64)
-    owner = np.repeat(np.arange(len(counts)), n_seg)
-    local = np.arange(int(n_seg.sum())) - first[owner]
-    ia = poly.offsets[:-1][owner] + local
-    ib = np.where(counts[owner] > 1, ia + 1, ia)
-    return poly.points[ia], poly.points[ib], first, n_seg.astype(np.int64)
 
 
 def point_polyline_distances(points: FloatArray, poly: PackedPolylines, which: IntArray) -> FloatArray:
     """Distance of each point to one polyline of a packed set (the official ``distance_to_polyline``).
 
     Per segment [a, b]: the perpendicular distance if the foot's parameter lies strictly inside (0 < k < 1),
-    else the nearer endpoint; the minimum over segments. A 1-point polyline gives the point distance.
+    else the nearer endpoint (which is ``a`` for k <= 0 and ``b`` for k >= 1); the minimum over segments. This
+    is the distance to the nearest point of the segment, computed here with the clamped foot parameter. A
+    1-point polyline, or a zero-length segment, gives the point distance.
 
     Args:
         points: (Q, 2) px. poly: the packed polylines. which: (Q,) index of the polyline of each point.
@@ -215,21 +220,29 @@ def point_polyline_distances(points: FloatArray, poly: PackedPolylines, which: I
     """
     if len(points) == 0:
         return np.zeros(0)
-    a, b, first, n_seg = _segments(poly)
+    pts, offsets = poly.points, poly.offsets
+    # segment j starts at vertex j; the last vertex of a polyline is a zero-length segment (used only by
+    # 1-point polylines)
+    seg = np.empty((len(pts), 5))
+    seg[:, :2] = pts
+    seg[:-1, 2:4] = pts[1:] - pts[:-1]
+    seg[offsets[1:] - 1, 2:4] = 0.0
+    len2 = seg[:, 2] * seg[:, 2] + seg[:, 3] * seg[:, 3]
+    with np.errstate(divide="ignore"):
+        seg[:, 4] = np.where(len2 > 0, 1.0 / len2, 0.0)
+    n_seg = np.maximum(np.diff(offsets) - 1, 1)
     reps = n_seg[which]
-    q = np.repeat(np.arange(len(points)), reps)
-    starts = np.concatenate([[0], np.cumsum(reps)[:-1]]).astype(np.int64)
-    s = np.arange(int(reps.sum())) - np.repeat(starts - first[which], reps)
-    pa, pb, pp = a[s], b[s], points[q]
-    d = pb - pa
-    ap = pp - pa
-    with np.errstate(divide="ignore", invalid="ignore"):
-        len2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
-        k = (ap[:, 0] * d[:, 0] + ap[:, 1] * d[:, 1]) / len2
-        perp = np.abs(d[:, 0] * ap[:, 1] - d[:, 1] * ap[:, 0]) / np.sqrt(len2)
-    ends = np.minimum(np.hypot(ap[:, 0], ap[:, 1]), np.hypot(pp[:, 0] - pb[:, 0], pp[:, 1] - pb[:, 1]))
-    dist = np.where((k > 0) & (k < 1), perp, ends)
-    return np.minimum.reduceat(dist, starts)
+    ends = np.cumsum(reps)
+    starts = ends - reps
+    g = seg[np.arange(int(ends[-1])) - np.repeat(starts - offsets[which], reps)]  # (P, 5), one row per pair
+    p = np.repeat(points, reps, axis=0)
+    apx = p[:, 0] - g[:, 0]
+    apy = p[:, 1] - g[:, 1]
+    t = (apx * g[:, 2] + apy * g[:, 3]) * g[:, 4]
+    np.clip(t, 0.0, 1.0, out=t)
+    ex = apx - t * g[:, 2]
+    ey = apy - t * g[:, 3]
+    return np.sqrt(np.minimum.reduceat(ex * ex + ey * ey, starts))
 
 
 def evaluate_polylines(
@@ -237,69 +250,79 @@ def evaluate_polylines(
 ) -> FrameResult:
     """Score predicted metric polylines against a GT annotation at every threshold (official rules).
 
+    The distances (the bulk of the work) are one vectorised pass; the per-class bookkeeping, a few dozen
+    numbers, is plain Python, which is faster than numpy on arrays this small.
+
     Args:
         poly: the prediction's polylines (:func:`pitchcal.polylines.project_polylines_packed`).
         gt: the pixel GT (:func:`scale_annotation`; every class has at least one point).
         thresholds: (T,) px; a GT point is good when strictly closer than ``t``.
     """
-    th = np.asarray(thresholds, dtype=np.float64).reshape(-1)
+    th = [float(t) for t in np.asarray(thresholds, dtype=np.float64).reshape(-1)]
     n_t, n_cls = len(th), len(CLASS_ORDER)
-    pred_cls = _MARKING_TO_CLASS[poly.marking_index]  # (K,) class of each predicted polyline
+    pred_cls = [_MARKING_TO_CLASS_LIST[k] for k in poly.marking_index.tolist()]
     n_pred = len(pred_cls)
-    pred_of = np.full(n_cls, -1, dtype=np.int64)
-    pred_of[pred_cls] = np.arange(n_pred)
-    g_cls = gt.classes
+    pred_of = {c: k for k, c in enumerate(pred_cls)}
+    g_cls = gt.classes.tolist()
     n_g = len(g_cls)
-    g_size = np.diff(gt.offsets)
-    labels = np.stack([g_cls, _MIRROR_INDEX[g_cls]])  # (2, G) class names under original / mirrored labels
-    pk = pred_of[labels]  # (2, G) polyline of each GT class, -1 if not predicted
-    common = pk >= 0
+    g_size = np.diff(gt.offsets).tolist()
+    labels = (g_cls, [_MIRROR_LIST[c] for c in g_cls])  # class names under the original / mirrored labels
+    pk = [[pred_of.get(c, -1) for c in names] for names in labels]  # polyline of each GT class, or -1
     # the distances of all GT points of predicted classes, both labellings, in one pass
-    which = pk[:, np.repeat(np.arange(n_g), g_size)]  # (2, N)
-    lab_idx, pt_idx = np.nonzero(which >= 0)
-    dist = np.full(which.shape, np.inf)
-    dist[lab_idx, pt_idx] = point_polyline_distances(gt.points[pt_idx], poly, which[lab_idx, pt_idx])
+    th_arr = np.array(th)
     if n_g:
+        which = np.array(pk)[:, np.repeat(np.arange(n_g), g_size)]  # (2, N)
+        use = which >= 0
+        dist = np.full(which.shape, np.inf)
+        dist[use] = point_polyline_distances(gt.points[np.nonzero(use)[1]], poly, which[use])
         starts = gt.offsets[:-1]
-        max_d = np.maximum.reduceat(dist, starts, axis=1)  # (2, G)
-        below = np.add.reduceat((dist[:, :, None] < th).astype(np.int64), starts, axis=1)  # (2, G, T)
+        max_d = np.maximum.reduceat(dist, starts, axis=1).tolist()  # (2, G)
+        below = np.add.reduceat(dist[:, :, None] < th_arr, starts, axis=1).tolist()  # (2, G, T) points < t
     else:
-        max_d, below = np.zeros((2, 0)), np.zeros((2, 0, n_t), dtype=np.int64)
+        max_d, below = [[], []], [[], []]
     # class counts: TP = predicted and every GT point < t; every other predicted class is an FP; FN = the rest
-    tp = (common[:, :, None] & (max_d[:, :, None] < th)).sum(axis=1)  # (2, T)
-    fp = n_pred - tp
-    fn = np.broadcast_to((n_g - common.sum(axis=1))[:, None], tp.shape)
-    tp32, fp32, fn32 = tp.astype(np.float32), fp.astype(np.float32), fn.astype(np.float32)
-    total, pos, rel = tp32 + fp32 + fn32, tp32 + fp32, tp32 + fn32
-    with np.errstate(divide="ignore", invalid="ignore"):
-        acc = np.where(total > 0, tp32 / total, np.float32(0.0))
-        prec = np.where(pos > 0, tp32 / pos, np.float32(np.nan))
-        rec = np.where(rel > 0, tp32 / rel, np.float32(np.nan))
-    mirrored = ~(acc[0] > acc[1])  # keep the mirrored result unless the original is strictly better
-    kept = mirrored.astype(np.int64)
-    cols = np.arange(n_t)
-    # per-class point confusion [TP, FP, FN] of both labellings, then of the kept one
-    lab = np.arange(2)[:, None]
-    cp = np.zeros((2, n_cls, n_t, 3), dtype=np.int64)
-    cp[lab, labels, :, 0] = below
-    cp[lab, labels, :, 1] = np.where(common[:, :, None], g_size[None, :, None] - below, 0)
-    cp[lab, labels, :, 2] = np.where(common, 0, g_size[None, :])[:, :, None]
-    fp_cls = np.zeros((2, n_cls), dtype=bool)
-    fp_cls[:, pred_cls] = True
-    fp_cls[lab, labels] = False  # predicted classes absent from the (relabelled) GT
-    cp[:, :, :, 1] += (fp_cls * _FP_POINTS)[:, :, None]
+    f32 = np.float32
+    zero = f32(0.0)
+    res: list[list[tuple[int, int, int, Any, Any, Any]]] = [[], []]
+    for lab in (0, 1):
+        pkl, mdl = pk[lab], max_d[lab]
+        n_fn = sum(1 for k in pkl if k < 0)
+        for t in th:
+            tp = sum(1 for k, d in zip(pkl, mdl, strict=True) if k >= 0 and d < t)
+            fp = n_pred - tp
+            total, pos, rel = f32(tp + fp + n_fn), f32(tp + fp), f32(tp + n_fn)
+            acc = f32(tp) / total if total > 0 else zero
+            prec = f32(tp) / pos if pos > 0 else f32(np.nan)
+            rec = f32(tp) / rel if rel > 0 else f32(np.nan)
+            res[lab].append((tp, fp, n_fn, acc, prec, rec))
+    kept = [0 if res[0][i][3] > res[1][i][3] else 1 for i in range(n_t)]  # mirrored unless strictly worse
+    # per-class point confusion [TP, FP, FN] of the kept labelling at each threshold
+    cp = np.zeros((n_cls, n_t, 3), dtype=np.int64)
+    for i, lab in enumerate(kept):
+        names, pkl, bl = labels[lab], pk[lab], below[lab]
+        for j in range(n_g):
+            if pkl[j] >= 0:
+                cp[names[j], i, 0] = bl[j][i]
+                cp[names[j], i, 1] = g_size[j] - bl[j][i]
+            else:
+                cp[names[j], i, 2] = g_size[j]
+        in_gt = set(names)
+        for c in pred_cls:
+            if c not in in_gt:
+                cp[c, i, 1] = _FP_POINTS_LIST[c]
+    rows = [res[lab][i] for i, lab in enumerate(kept)]
     return FrameResult(
-        thresholds=th,
-        accuracy=acc[kept, cols].astype(np.float32),
-        tp=tp[kept, cols].astype(np.int64),
-        fp=fp[kept, cols].astype(np.int64),
-        fn=np.asarray(fn[kept, cols], dtype=np.int64),
-        precision=prec[kept, cols].astype(np.float32),
-        recall=rec[kept, cols].astype(np.float32),
-        mirrored=mirrored,
-        class_points=cp[kept, :, cols, :].transpose(1, 0, 2),
-        gt_classes=g_cls,
-        max_distance=max_d.T.copy(),
+        thresholds=th_arr,
+        accuracy=np.array([r[3] for r in rows], dtype=np.float32),
+        tp=np.array([r[0] for r in rows], dtype=np.int64),
+        fp=np.array([r[1] for r in rows], dtype=np.int64),
+        fn=np.array([r[2] for r in rows], dtype=np.int64),
+        precision=np.array([r[4] for r in rows], dtype=np.float32),
+        recall=np.array([r[5] for r in rows], dtype=np.float32),
+        mirrored=np.array(kept, dtype=bool),
+        class_points=cp,
+        gt_classes=gt.classes,
+        max_distance=np.array(max_d, dtype=np.float64).reshape(2, n_g).T,
         visible=tuple(m.value for m in poly.markings),
     )
 
@@ -762,9 +785,9 @@ def keypoint_errors(
     c = np.ones(NUM_KEYPOINTS) if confidence is None else np.asarray(confidence, dtype=np.float64)
     if c.shape != (NUM_KEYPOINTS,):
         raise ValueError(f"expected confidence of shape (57,), got {c.shape}")
-    present: npt.NDArray[np.bool_] = np.isfinite(t).all(axis=1)
+    present = np.asarray(np.isfinite(t).all(axis=1), dtype=bool)
     with np.errstate(invalid="ignore"):
-        detected: npt.NDArray[np.bool_] = np.isfinite(p).all(axis=1) & (c >= threshold)
+        detected = np.asarray(np.isfinite(p).all(axis=1) & (c >= threshold), dtype=bool)
     both = present & detected
     l2 = np.full(NUM_KEYPOINTS, np.nan)
     l2[both] = np.hypot(*(p[both] - t[both]).T)

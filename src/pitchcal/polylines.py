@@ -12,7 +12,7 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 
-from pitchcal.camera import Camera
+from pitchcal.camera import BEHIND_EPS, Camera
 from pitchcal.pitch import SOCCERNET_PITCH, Marking, Pitch
 
 FloatArray = np.ndarray  # float64; shapes are given in docstrings
@@ -84,18 +84,20 @@ def metric_pixels(camera: Camera, points: FloatArray) -> tuple[FloatArray, npt.N
         ``(uv, in_front)``: (P, 2) float64 pixels (NaN behind the camera), (P,) bool depth > 1e-3.
     """
     pc = camera.world_to_camera(points)
-    z = pc[:, 2]
-    in_front = z > 1e-3
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xy = pc[:, :2] / z[:, None]
-        if camera.has_distortion:
-            xy = camera.distort_normalised(xy)
-        xy32 = xy.astype(np.float32)
-        u = xy32[:, 0] * np.float32(camera.fx) + np.float32(camera.cx)
-        v = xy32[:, 1] * np.float32(camera.fy) + np.float32(camera.cy)
-    uv = np.column_stack([u, v]).astype(np.float64)
-    uv[~in_front] = np.nan
+    in_front = pc[:, 2] > BEHIND_EPS
+    uv = np.full((len(pc), 2), np.nan)
+    uv[in_front] = _pixels(camera, pc[in_front])
     return uv, in_front
+
+
+def _pixels(camera: Camera, pc: FloatArray) -> FloatArray:
+    """(N, 3) camera-frame points in front of the camera -> (N, 2) pixels, official float32 arithmetic."""
+    xy = pc[:, :2] / pc[:, 2:3]
+    if camera.has_distortion:
+        xy = camera.distort_normalised(xy)
+    f = np.array([camera.fx, camera.fy], dtype=np.float32)
+    c = np.array([camera.cx, camera.cy], dtype=np.float32)
+    return (xy.astype(np.float32) * f + c).astype(np.float64)
 
 
 def project_polylines_packed(
@@ -107,38 +109,37 @@ def project_polylines_packed(
 ) -> PackedPolylines:
     """:func:`project_polylines`, vectorised over all markings at once and returned packed."""
     sp = sampled_pitch(pitch, dist, dist_circles)
-    uv_all, front = metric_pixels(camera, sp.points)
-    w, h = image_wh
-    fidx = np.flatnonzero(front)  # the walk only ever looks at samples in front of the camera
-    uv = uv_all[fidx]
+    pc = camera.world_to_camera(sp.points)
+    fidx = np.flatnonzero(pc[:, 2] > BEHIND_EPS)  # the walk only ever looks at samples in front
+    uv = _pixels(camera, pc[fidx])
     cls = sp.marking_index[fidx]
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    w, h = image_wh
+    u, v = uv[:, 0], uv[:, 1]
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
     n = len(fidx)
     same_prev = np.zeros(n, dtype=bool)  # a previous in-front sample of the same marking exists (`prev`)
-    same_prev[1:] = cls[1:] == cls[:-1]
+    np.equal(cls[1:], cls[:-1], out=same_prev[1:])
     prev_inside = np.zeros(n, dtype=bool)  # the walk's `in_img` state
-    prev_inside[1:] = inside[:-1]
-    prev_inside &= same_prev
+    np.logical_and(inside[:-1], same_prev[1:], out=prev_inside[1:])
     # entry needs `i > 0` and a real `prev` (with prev = (0,0,0) the official line is null: nothing added)
-    entry = inside & ~prev_inside & same_prev
-    exits = ~inside & prev_inside
-    trans = np.flatnonzero(entry | exits)
-    # slot 2k: the border point added at sample k (if any); slot 2k + 1: sample k itself if inside
-    keep = np.zeros((n, 2), dtype=bool)
-    keep[:, 1] = inside
-    slots = np.empty((n, 2, 2))
-    slots[:, 1] = uv
+    trans = np.flatnonzero((inside & same_prev) != prev_inside)  # entries (in, not in_img) and exits
     if len(trans):
-        bp, ok = _border_points(uv[trans], uv[trans - 1], w, h)
-        keep[trans, 0] = ok
-        slots[trans, 0] = bp
-    flat_keep = keep.reshape(-1)
-    points = slots.reshape(-1, 2)[flat_keep]
-    point_cls = np.repeat(cls, 2)[flat_keep]
+        # slot 2k: the border point added at sample k (if any); slot 2k + 1: sample k itself if inside
+        keep = np.zeros((n, 2), dtype=bool)
+        keep[:, 1] = inside
+        slots = np.empty((n, 2, 2))
+        slots[:, 1] = uv
+        keep[trans, 0], slots[trans, 0] = _border_points(uv[trans], uv[trans - 1], w, h)[::-1]
+        flat = keep.reshape(-1)
+        points = slots.reshape(-1, 2)[flat]
+        point_cls = np.repeat(cls, 2)[flat]
+    else:
+        points, point_cls = uv[inside], cls[inside]
     counts = np.bincount(point_cls, minlength=len(sp.markings))
-    seen = np.flatnonzero(np.bincount(cls[inside], minlength=len(sp.markings)))
-    offsets = np.concatenate([[0], np.cumsum(counts[seen])]).astype(np.int64)
-    return PackedPolylines(tuple(sp.markings[k] for k in seen), points, offsets, seen)
+    seen = np.flatnonzero(counts)  # border points only come with inside samples of the same marking
+    offsets = np.zeros(len(seen) + 1, dtype=np.int64)
+    np.cumsum(counts[seen], out=offsets[1:])
+    return PackedPolylines(tuple(sp.markings[k] for k in seen.tolist()), points, offsets, seen)
 
 
 def project_polylines(
