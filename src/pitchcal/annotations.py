@@ -27,16 +27,31 @@ import logging
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from pitchcal.geometry.conics import EllipseFit, FitFailure, fit_ellipse, intersect_conic_line, tangent_points
+from pitchcal.geometry.conics import (
+    EllipseFit,
+    FitFailure,
+    circle_conic,
+    ellipse_from_conic,
+    fit_ellipse,
+    fit_projected_circle,
+    intersect_conic_line,
+    tangent_points,
+)
 from pitchcal.geometry.homography import (
     HomographyFit,
+    annotation_residuals,
     apply,
     fit_trusted_homography,
+    line_through,
+    orientation_signs,
+    prediction_std,
+    refine_on_annotation,
     triangle_orientation_vote,
 )
 from pitchcal.geometry.lines import (
@@ -93,6 +108,10 @@ CONIC_DERIVED_INDICES: tuple[int, ...] = tuple(
 MAX_ABS_NORMALISED = 2.0
 """Normalised coordinates beyond [-1, 2] are treated as invalid (a little outside [0, 1] is normal)."""
 MAX_ELLIPSE_RMS_PX = 4.0
+MAX_FILL_RESIDUAL_PX = 3.0
+"""A fill homography must fit its points and the annotated lines and arcs this well (mean, px)."""
+CONIC_FILL_TOLERANCE_PX = 6.0
+"""An analytic conic point farther than this from the annotation homography is dropped (px)."""
 MIN_PIXEL_SEPARATION = 1.0
 """Two keypoints closer than this (px) are "on one pixel"."""
 
@@ -187,6 +206,7 @@ def ground_line_line_indices(pitch: Pitch = SOCCERNET_PITCH) -> tuple[int, ...]:
     return tuple(int(k) for k in LINE_LINE_SOURCES if Plane.GROUND in pitch.keypoint_planes[k])
 
 
+@lru_cache(maxsize=4)
 def _perp_pairs(pitch: Pitch) -> list[tuple[int, int]]:
     """The reference's PERP_LINES: pairs (x, y, z) / (x, -y, z) among line-line and line-conic points."""
     pts = pitch.keypoints
@@ -200,6 +220,7 @@ def _perp_pairs(pitch: Pitch) -> list[tuple[int, int]]:
     return out
 
 
+@lru_cache(maxsize=4)
 def _side_classes(pitch: Pitch) -> tuple[frozenset[Marking], frozenset[Marking]]:
     """(classes entirely at world x < 0, classes entirely at x > 0)."""
     left, right = set(), set()
@@ -502,6 +523,9 @@ def derive(
     pitch: Pitch = SOCCERNET_PITCH,
     remap: bool = True,
     fill: bool = True,
+    conic_check: bool = True,
+    joint_conics: bool = True,
+    consistency_sigmas: float = 3.0,
 ) -> Derived:
     """Derive keypoints, their sources and qualities, and the line targets from one SoccerNet annotation.
 
@@ -510,6 +534,11 @@ def derive(
         width, height: the pixel frame (pixels are x·(W−1), y·(H−1)).
         margin: a keypoint farther than this outside the image is missing (px).
         remap: apply the paper's left/right remap. fill: use a trusted homography for the extras.
+        conic_check: drop analytic conic points that the trusted homography of all ground points rejects
+            (RANSAC outliers) or that disagree with the line-line homography by more than
+            ``consistency_sigmas`` times their combined uncertainty (+1 px); off only to measure the raw points.
+        joint_conics: when the line-line points give a trusted homography, fit each circle's image as the
+            projection of the known circle, jointly with those points (else the free Halir-Flusser ellipse).
 
     Returns:
         :class:`Derived`; data problems are in ``warnings``, never raised.
@@ -567,6 +596,7 @@ def derive(
     kp = np.full((NUM_KEYPOINTS, 2), np.nan)
     quality = np.full(NUM_KEYPOINTS, np.nan)
     sources: list[str | None] = [None] * NUM_KEYPOINTS
+    sigma_a = np.full(NUM_KEYPOINTS, np.inf)  # estimated position std (px) of the analytic conic points
     for k, v in ll.items():
         kp[k], quality[k], sources[k] = v.point, v.quality, SOURCE_LINE_LINE
 
@@ -580,6 +610,31 @@ def derive(
         )
         if hom_ll is not None and not hom_ll.trusted:
             hom_ll = None
+
+    # --- conics as images of the known circles, fitted jointly with the line-line points
+    if joint_conics and hom_ll is not None:
+        inl = [k for k, ok in zip(ll_ground, hom_ll.inliers, strict=True) if ok]
+        for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
+            arc = classes.get(m)
+            if arc is None or len(arc) < 3:
+                continue
+            circle = pitch.circles[m]
+            jf = fit_projected_circle(
+                hom_ll.h, world[inl, :2], np.array([ll[k].point for k in inl]), np.array(circle.centre),
+                circle.radius, arc,
+            )  # fmt: skip
+            if isinstance(jf, FitFailure):
+                warnings.append(f"{m.value}: {jf.reason}")
+                continue
+            if jf.arc_rms > MAX_ELLIPSE_RMS_PX or jf.point_rms > MAX_ELLIPSE_RMS_PX:
+                warnings.append(
+                    f"{m.value}: arc and line-line points disagree (arc rms {jf.arc_rms:.1f} px, points rms "
+                    f"{jf.point_rms:.1f} px); free ellipse kept"
+                )
+                continue
+            ef = ellipse_from_conic(jf.conic, arc)
+            if isinstance(ef, EllipseFit):
+                ellipses[m] = ef
 
     left_c, right_c = _side_classes(pitch)
     cues = _Cues(
@@ -622,6 +677,7 @@ def derive(
         if not votes:
             q *= 0.7
         kp[k], quality[k], sources[k] = x0, q, SOURCE_LINE_CONIC
+        sigma_a[k] = sigma
 
     # --- tangent points
     for kpi, (conic, ref) in TANGENT_SOURCES.items():
@@ -641,11 +697,30 @@ def derive(
         x0 = tp[pick]
         q = ll[int(ref)].quality / (1.0 + (e.rms / 3.0) ** 2)
         kp[k], quality[k], sources[k] = x0, q, SOURCE_TANGENT
+        sigma_a[k] = math.sqrt(e.rms**2 + 1.0) + 3.0 * (1.0 / ll[int(ref)].quality - 1.0) ** 0.5
+
+    # --- analytic conic points against the line-line homography, within the uncertainty of both
+    if conic_check and hom_ll is not None:
+        inl = [k for k, ok in zip(ll_ground, hom_ll.inliers, strict=True) if ok]
+        cand = [i for i in CONIC_DERIVED_INDICES if sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT)]
+        if cand:
+            src_w, dst_i = world[inl, :2], np.array([ll[k].point for k in inl])
+            pred, _ = apply(hom_ll.h, world[cand, :2])
+            std = prediction_std(hom_ll.h, src_w, dst_i, world[cand, :2])
+            for ci, p_h, s_h in zip(cand, pred, std, strict=True):
+                dist = float(np.linalg.norm(p_h - kp[ci]))
+                tol = consistency_sigmas * math.sqrt(s_h**2 + sigma_a[ci] ** 2) + 1.0
+                if not dist <= tol:
+                    warnings.append(
+                        f"kp {ci}: {sources[ci]} point {dist:.1f} px off the line-line homography "
+                        f"(tolerance {tol:.1f} px), dropped"
+                    )
+                    kp[ci], quality[ci], sources[ci] = np.nan, np.nan, None
 
     # --- homography fill
     hom: HomographyFit | None = None
     if fill and trust_labels:
-        hom = _fill(kp, quality, sources, world, pitch, box, warnings)
+        hom = _fill(kp, quality, sources, world, pitch, (w, h), warnings, conic_check, classes=classes)
 
     raw = kp.copy()
     # --- margin filter
@@ -737,51 +812,117 @@ def _fill(
     sources: list[str | None],
     world: FloatArray,
     pitch: Pitch,
-    box: tuple[float, float, float, float],
+    image_wh: tuple[int, int],
     warnings: list[str],
+    conic_check: bool = True,
+    fill_line_line: bool = False,
+    classes: Mapping[Marking, FloatArray] | None = None,
 ) -> HomographyFit | None:
     """Project the missing ground points through a trusted homography of the derived ground points."""
     ground_all = [i for i in range(NUM_KEYPOINTS) if Plane.GROUND in pitch.keypoint_planes[i]]
-    have = [i for i in ground_all if np.all(np.isfinite(kp[i])) and _in_box(kp[i], box)]
+    w, h = image_wh
+    # inputs: line-line points up to one image size outside the image (far ones are unstable), conic points
+    # only near the image (beyond it they are extrapolations of a partial arc)
+    wide = (-w, -h, 2.0 * w, 2.0 * h)
+    near = (-0.25 * w, -0.25 * h, 1.25 * w, 1.25 * h)
+    have = [
+        i
+        for i in ground_all
+        if np.all(np.isfinite(kp[i])) and _in_box(kp[i], wide if sources[i] == SOURCE_LINE_LINE else near)
+    ]
     if len(have) < 4:
         return None
-    hom = fit_trusted_homography(world[have, :2], kp[have])
+    hom = fit_trusted_homography(world[have, :2], kp[have], min_inliers=4)
     if hom is None:
         warnings.append("homography fill: no homography could be fitted")
         return None
+    n_inl = int(hom.inliers.sum())
+    reasons = list(hom.reasons)
+    if (
+        reasons
+        and n_inl >= 4
+        and not any("reflected" in r or "determine" in r or "ratio" in r for r in reasons)
+    ):
+        # too few points to check the homography on its own: refine it on the points and every annotated
+        # ground line and arc, and accept it only if it fits all of them
+        lines_obs, conics_obs = _annotation_evidence(classes or {}, pitch)
+        src_in, dst_in = world[have, :2][hom.inliers], kp[have][hom.inliers]
+        h_ref = refine_on_annotation(hom.h, src_in, dst_in, lines_obs, conics_obs)
+        res = annotation_residuals(h_ref, lines_obs, conics_obs)
+        n_classes = len(lines_obs) + len(conics_obs)
+        ann_mean = float(np.mean(np.minimum(res, 50.0))) if len(res) else math.inf
+        m, _ = apply(h_ref, src_in)
+        pt_mean = float(np.mean(np.linalg.norm(m - dst_in, axis=1)))
+        signs = orientation_signs(h_ref, src_in)
+        reasons = []
+        if not pt_mean < MAX_FILL_RESIDUAL_PX:
+            reasons.append(f"mean point residual {pt_mean:.2f} px >= {MAX_FILL_RESIDUAL_PX}")
+        if not ann_mean < MAX_FILL_RESIDUAL_PX:
+            reasons.append(f"annotated lines and arcs {ann_mean:.2f} px off on average")
+        if n_classes < 4:
+            reasons.append(f"{n_inl} inliers and only {n_classes} annotated classes to check them")
+        if np.any(signs <= 0):
+            reasons.append("reflected orientation after refinement")
+        if not reasons:
+            hom.h, hom.mean_residual = h_ref, max(pt_mean, ann_mean)
+        else:
+            reasons = [*hom.reasons, *reasons]
+    hom.reasons, hom.trusted = reasons, not reasons
     if not hom.trusted:
         warnings.append(f"homography fill skipped (untrusted: {'; '.join(hom.reasons)})")
         return None
-    # analytic conic points that the homography of everything else rejects are dropped
-    for j, i in enumerate(have):
-        if sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT) and not hom.inliers[j]:
-            warnings.append(
-                f"kp {i}: {sources[i]} point {hom.residuals[j]:.1f} px off the homography, dropped"
-            )
-            kp[i] = np.nan
-            quality[i] = np.nan
-            sources[i] = None
+    # analytic conic points that the homography of everything rejects are dropped (replaced by the fill)
+    if conic_check:
+        pred, _ = apply(hom.h, world[have, :2])
+        for j, i in enumerate(have):
+            if sources[i] not in (SOURCE_LINE_CONIC, SOURCE_TANGENT):
+                continue
+            dist = float(np.linalg.norm(pred[j] - kp[i]))
+            if dist > CONIC_FILL_TOLERANCE_PX:
+                warnings.append(
+                    f"kp {i}: {sources[i]} point {dist:.1f} px off the annotation homography, dropped"
+                )
+                kp[i], quality[i], sources[i] = np.nan, np.nan, None
     inl_world = world[have, :2][hom.inliers]
     centre = inl_world.mean(axis=0)
     radius = float(np.max(np.linalg.norm(inl_world - centre, axis=1)))
     _, w_in = apply(hom.h, inl_world)
     w_min = float(np.min(np.abs(w_in)))
-    todo = [i for i in ground_all if i > 29 and not np.all(np.isfinite(kp[i]))]
+    todo = [i for i in ground_all if (fill_line_line or i > 29) and not np.all(np.isfinite(kp[i]))]
     if not todo:
         return hom
     proj, wv = apply(hom.h, world[todo, :2])
     for i, p, wi in zip(todo, proj, wv, strict=True):
         if not (wi * np.sign(w_in[0]) > 0.2 * w_min) or not np.all(np.isfinite(p)):
+            log.debug("skip horizon %d %s", i, p)
             continue  # behind / near the horizon
         dist = float(np.linalg.norm(world[i, :2] - centre))
         extrap = max(0.0, dist - radius)
         if extrap > max(radius, 15.0):
+            log.debug("skip extrapolation %d %s", i, p)
             continue
         sigma = hom.mean_residual * (1.0 + extrap / max(radius, 1.0)) + 0.5
         kp[i] = p
         quality[i] = 0.9 / (1.0 + (sigma / 3.0) ** 2)
         sources[i] = SOURCE_HOMOGRAPHY
     return hom
+
+
+def _annotation_evidence(
+    classes: Mapping[Marking, FloatArray], pitch: Pitch
+) -> tuple[list[tuple[FloatArray, FloatArray]], list[tuple[FloatArray, FloatArray]]]:
+    """(world line, image points) of the annotated ground straight classes and (world conic, points) of the arcs."""
+    lines: list[tuple[FloatArray, FloatArray]] = []
+    conics: list[tuple[FloatArray, FloatArray]] = []
+    for m, pts in classes.items():
+        if m.is_conic:
+            if len(pts) >= 3:
+                c = pitch.circles[m]
+                conics.append((circle_conic(np.array(c.centre), c.radius), pts))
+        elif pitch.marking_plane(m) is Plane.GROUND and len(pts) >= 2:
+            a, b = pitch.segments[m]
+            lines.append((line_through(a[:2], b[:2]), pts))
+    return lines, conics
 
 
 def _dedupe(

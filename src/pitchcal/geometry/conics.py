@@ -27,6 +27,11 @@ __all__ = [
     "sampson_distances",
     "ellipse_points",
     "ConicLineRoots",
+    "ellipse_from_conic",
+    "fit_projected_circle",
+    "ProjectedCircleFit",
+    "circle_conic",
+    "image_conic",
 ]
 
 _C1_INV = np.array([[0.0, 0.0, 0.5], [0.0, -1.0, 0.0], [0.5, 0.0, 0.0]])
@@ -148,6 +153,12 @@ def fit_ellipse(points: FloatArray, min_points: int = 5) -> EllipseFit | FitFail
     cn = conic_from_coefficients(coef)
     norm = np.array([[scale, 0.0, -scale * mean[0]], [0.0, scale, -scale * mean[1]], [0.0, 0.0, 1.0]])
     conic = norm.T @ cn @ norm
+    return ellipse_from_conic(conic, p)
+
+
+def ellipse_from_conic(conic: FloatArray, points: FloatArray) -> EllipseFit | FitFailure:
+    """An :class:`EllipseFit` for a given conic and the (N, 2) points it was fitted to (rms, arc span)."""
+    p = unique_points(points)
     conic = conic / np.linalg.norm(conic)
     geo = _ellipse_geometry(conic)
     if geo is None:
@@ -156,6 +167,8 @@ def fit_ellipse(points: FloatArray, min_points: int = 5) -> EllipseFit | FitFail
     # negative inside
     if float(np.array([*centre, 1.0]) @ conic @ np.array([*centre, 1.0])) > 0:
         conic = -conic
+    if len(p) == 0:
+        return FitFailure("no points")
     ang = np.sort(np.arctan2(p[:, 1] - centre[1], p[:, 0] - centre[0]))
     gaps = np.diff(np.concatenate([ang, [ang[0] + 2 * math.pi]]))
     arc_span = float(2 * math.pi - gaps.max())
@@ -248,3 +261,101 @@ def ellipse_points(fit: EllipseFit, n: int = 180) -> FloatArray:
     x = fit.axes[0] * np.cos(t)
     y = fit.axes[1] * np.sin(t)
     return np.column_stack([fit.centre[0] + ca * x - sa * y, fit.centre[1] + sa * x + ca * y])
+
+
+def circle_conic(centre: FloatArray, radius: float) -> FloatArray:
+    """(3, 3) conic of a circle in its plane (negative inside)."""
+    cx, cy = float(centre[0]), float(centre[1])
+    return np.array([[1.0, 0.0, -cx], [0.0, 1.0, -cy], [-cx, -cy, cx * cx + cy * cy - radius * radius]])
+
+
+def image_conic(h: FloatArray, plane_conic: FloatArray) -> FloatArray | None:
+    """The image of a plane conic under the homography ``h`` (plane -> image): ``H^-T C H^-1``, unit norm."""
+    try:
+        hi = np.linalg.inv(h)
+    except np.linalg.LinAlgError:
+        return None
+    c = hi.T @ plane_conic @ hi
+    n = np.linalg.norm(c)
+    if not np.isfinite(n) or n == 0:
+        return None
+    return c / n
+
+
+@dataclass(frozen=True)
+class ProjectedCircleFit:
+    """A known circle's image, fitted jointly with plane point correspondences.
+
+    Attributes:
+        h: (3, 3) refined plane -> image homography. conic: (3, 3) image conic of the circle (negative inside).
+        arc_rms: RMS Sampson distance (px) of the arc points. point_rms: RMS residual (px) of the points.
+    """
+
+    h: FloatArray
+    conic: FloatArray
+    arc_rms: float
+    point_rms: float
+
+
+def fit_projected_circle(
+    h0: FloatArray,
+    plane_points: FloatArray,
+    image_points: FloatArray,
+    centre: FloatArray,
+    radius: float,
+    arc: FloatArray,
+    f_scale_px: float = 3.0,
+) -> ProjectedCircleFit | FitFailure:
+    """Refine a plane homography on point correspondences and an arc of a known circle together.
+
+    A general ellipse has 5 free parameters, which a short, noisy arc does not determine; the arc of a known
+    circle (radius, centre on the pitch) under a homography that must also map the known points is far better
+    constrained. Robust (soft-L1) least squares on the point residuals and the arc points' Sampson distances.
+
+    Args:
+        h0: (3, 3) initial homography (plane -> image). plane_points / image_points: (N, 2) correspondences.
+        centre, radius: the circle on the plane. arc: (M, 2) annotated image points of the circle.
+    """
+    from scipy.optimize import least_squares
+
+    wc = circle_conic(centre, radius)
+    src = np.asarray(plane_points, dtype=np.float64)
+    dst = np.asarray(image_points, dtype=np.float64)
+    arc = np.asarray(arc, dtype=np.float64)
+    scale = h0.flat[int(np.argmax(np.abs(h0)))]
+    hs = h0 / scale
+    k = int(np.argmax(np.abs(hs)))
+
+    def unpack(x: FloatArray) -> FloatArray:
+        return np.insert(x, k, 1.0).reshape(3, 3)
+
+    def resid(x: FloatArray) -> FloatArray:
+        h = unpack(x)
+        p = np.column_stack([src, np.ones(len(src))]) @ h.T
+        r1 = (p[:, :2] / p[:, 2:3] - dst).ravel()
+        c = image_conic(h, wc)
+        r2 = sampson_distances(c, arc) if c is not None else np.full(len(arc), 1e3)
+        out = np.concatenate([r1, r2])
+        return np.where(np.isfinite(out), out, 1e3)
+
+    try:
+        r = least_squares(resid, np.delete(hs.ravel(), k), loss="soft_l1", f_scale=f_scale_px, max_nfev=200)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return FitFailure(f"joint fit failed: {exc}")
+    h = unpack(r.x)
+    c = image_conic(h, wc)
+    if c is None or _ellipse_geometry(c) is None:
+        return FitFailure("the circle's image is not an ellipse")
+    geo = _ellipse_geometry(c)
+    assert geo is not None
+    if float(np.array([*geo[0], 1.0]) @ c @ np.array([*geo[0], 1.0])) > 0:
+        c = -c
+    res = resid(r.x)
+    n1 = 2 * len(src)
+    pr = res[:n1].reshape(-1, 2)
+    return ProjectedCircleFit(
+        h=h / np.linalg.norm(h),
+        conic=c,
+        arc_rms=float(np.sqrt(np.mean(res[n1:] ** 2))),
+        point_rms=float(np.sqrt(np.mean(np.sum(pr**2, axis=1)))),
+    )

@@ -167,18 +167,30 @@ def ransac(
     else:
         rng = np.random.default_rng(seed)
         samples = np.array([rng.choice(n, 4, replace=False) for _ in range(iterations)])
-    best: tuple[int, float, BoolArray] | None = None
-    for s in samples:
-        res = dlt(src[s], dst[s])
-        if res is None or res[1] < 1e-6:
-            continue
-        m, w = apply(res[0], src)
-        err = np.linalg.norm(m - dst, axis=1)
-        err[~np.isfinite(err)] = np.inf
-        inl = err < threshold
-        score = (int(inl.sum()), -float(np.sum(np.minimum(err, threshold))))
-        if best is None or score > best[:2]:
-            best = (score[0], score[1], inl)
+    # all minimal samples at once: batched normalised DLT (S, 8, 9) and batched scoring
+    ts, td = _normaliser(src), _normaliser(dst)
+    sn = (np.column_stack([src, np.ones(n)]) @ ts.T)[:, :2]
+    dn = (np.column_stack([dst, np.ones(n)]) @ td.T)[:, :2]
+    a_all = _design(sn, dn).reshape(n, 2, 9)
+    a = a_all[samples].reshape(len(samples), 8, 9)
+    _, sv, vt = np.linalg.svd(a)
+    hn = vt[:, -1, :].reshape(-1, 3, 3)
+    good = sv[:, 7] / np.maximum(sv[:, 0], 1e-300) > 1e-6
+    if not good.any():
+        return None
+    hn = hn[good]
+    ph = np.einsum("sij,nj->sni", hn, np.column_stack([sn, np.ones(n)]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m = ph[..., :2] / ph[..., 2:3]
+    # residuals in pixels: undo the destination normalisation scale
+    err = np.linalg.norm(m - dn[None], axis=-1) / td[0, 0]
+    err[~np.isfinite(err)] = np.inf
+    inl_all = err < threshold
+    count = inl_all.sum(axis=1)
+    cost = np.minimum(err, threshold).sum(axis=1)
+    order = np.lexsort((cost, -count))
+    bi = int(order[0])
+    best: tuple[int, float, BoolArray] | None = (int(count[bi]), -float(cost[bi]), inl_all[bi])
     if best is None or best[0] < 4:
         return None
     inl = best[2]
@@ -305,3 +317,125 @@ def fit_trusted_homography(
         trusted=not reasons,
         reasons=reasons,
     )
+
+
+def _param(h: FloatArray) -> tuple[FloatArray, int]:
+    hs = h / h.flat[int(np.argmax(np.abs(h)))]
+    k = int(np.argmax(np.abs(hs)))
+    return np.delete(hs.ravel(), k), k
+
+
+def _unparam(x: FloatArray, k: int) -> FloatArray:
+    return np.insert(x, k, 1.0).reshape(3, 3)
+
+
+def _jac(x: FloatArray, k: int, pts: FloatArray, eps: float = 1e-7) -> FloatArray:
+    """(2N, 8) Jacobian of the mapped points with respect to the 8 free homography parameters."""
+    base, _ = apply(_unparam(x, k), pts)
+    cols = []
+    for j in range(len(x)):
+        step = eps * max(1.0, abs(x[j]))
+        xp = x.copy()
+        xp[j] += step
+        mp, _ = apply(_unparam(xp, k), pts)
+        cols.append(((mp - base) / step).ravel())
+    return np.column_stack(cols)
+
+
+def prediction_std(
+    h: FloatArray, src: FloatArray, dst: FloatArray, query: FloatArray, min_sigma_px: float = 1.0
+) -> FloatArray:
+    """(M,) standard deviation (px, the larger principal axis) of the homography's prediction at query points.
+
+    First-order propagation of the fit's uncertainty: ``Σ = σ² (JᵀJ)⁻¹`` over the 8 free parameters, ``σ`` the
+    residual standard error of the (N, 2) correspondences (at least ``min_sigma_px``: clicks are not exact);
+    large where the points extrapolate (a homography of a small region, far from it).
+    """
+    src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
+    dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
+    x, k = _param(h)
+    j = _jac(x, k, src)
+    m, _ = apply(h, src)
+    res = (m - dst).ravel()
+    dof = len(res) - 8
+    sigma2 = float(res @ res / dof) if dof > 0 else 0.0
+    sigma2 = max(sigma2, min_sigma_px**2)
+    try:
+        cov = sigma2 * np.linalg.pinv(j.T @ j)
+    except np.linalg.LinAlgError:
+        return np.full(len(query), np.inf)
+    jq = _jac(x, k, np.asarray(query, dtype=np.float64).reshape(-1, 2)).reshape(-1, 2, 8)
+    pc = np.einsum("nij,jk,nlk->nil", jq, cov, jq)
+    ev = np.linalg.eigvalsh(pc)
+    return np.sqrt(np.maximum(ev[:, -1], 0.0))
+
+
+def line_through(a: FloatArray, b: FloatArray) -> FloatArray:
+    """(3,) homogeneous line through two (2,) points."""
+    return np.cross([a[0], a[1], 1.0], [b[0], b[1], 1.0])
+
+
+def annotation_residuals(
+    h: FloatArray,
+    lines: list[tuple[FloatArray, FloatArray]],
+    conics: list[tuple[FloatArray, FloatArray]],
+) -> FloatArray:
+    """Distances (px) of annotated image points to the images of known plane lines and conics under ``h``.
+
+    Args:
+        h: (3, 3) plane -> image. lines: (world line (3,), image points (N, 2)) pairs. conics: (world conic
+            (3, 3), image points (M, 2)) pairs.
+
+    Returns:
+        (sum N + sum M,) point-to-line distances and Sampson distances, px (inf when ``h`` is singular).
+    """
+    try:
+        hi = np.linalg.inv(h)
+    except np.linalg.LinAlgError:
+        n = sum(len(p) for _, p in lines) + sum(len(p) for _, p in conics)
+        return np.full(n, np.inf)
+    out = []
+    for wl, pts in lines:
+        li = hi.T @ wl
+        nn = math.hypot(li[0], li[1])
+        p = np.asarray(pts, dtype=np.float64)
+        out.append(np.abs(p @ li[:2] + li[2]) / nn if nn > 0 else np.full(len(p), np.inf))
+    for wc, pts in conics:
+        c = hi.T @ wc @ hi
+        p = np.column_stack([np.asarray(pts, dtype=np.float64), np.ones(len(pts))])
+        val = np.einsum("ni,ij,nj->n", p, c, p)
+        grad = 2.0 * (p @ c)[:, :2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out.append(np.abs(val) / np.linalg.norm(grad, axis=1))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def refine_on_annotation(
+    h0: FloatArray,
+    src: FloatArray,
+    dst: FloatArray,
+    lines: list[tuple[FloatArray, FloatArray]],
+    conics: list[tuple[FloatArray, FloatArray]],
+    f_scale_px: float = 2.0,
+) -> FloatArray:
+    """Refine a homography on points, annotated line points and annotated conic points together (soft-L1).
+
+    Lines and arcs constrain the homography where there are few intersection points (a wide view with the touch
+    lines, the penalty box side and an arc), so it extrapolates far better than a fit of the points alone.
+    """
+    src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
+    dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
+    x0, k = _param(h0)
+
+    def resid(x: FloatArray) -> FloatArray:
+        h = _unparam(x, k)
+        m, _ = apply(h, src)
+        r = np.concatenate([(m - dst).ravel(), annotation_residuals(h, lines, conics)])
+        return np.where(np.isfinite(r), r, 1e3)
+
+    try:
+        r = least_squares(resid, x0, loss="soft_l1", f_scale=f_scale_px, max_nfev=100)
+    except (ValueError, np.linalg.LinAlgError):
+        return h0
+    out = _unparam(r.x, k)
+    return out / np.linalg.norm(out) if np.all(np.isfinite(out)) else h0

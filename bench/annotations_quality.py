@@ -1,0 +1,185 @@
+"""Quality of the annotation pipeline on the real dev set (issue 3's measurements).
+
+Usage: ``.venv/bin/python bench/annotations_quality.py [--gt ../shared/data/sn22-dev/gt] [--out bench/results/annotations.md]``
+
+Consistency protocol (the issue's): per image, a least-squares homography of the ground-plane line-line points
+(0-29 without the crossbar junctions 0, 1, 24, 25) when at least 5 exist and their mean residual is < 3 px;
+the analytic conic points (source "line-conic" or "tangent", indices 30-33, 40, 41, 44-47, 51-54) are compared
+with it. Also: images with two keypoints on one pixel, yield (points within the image +-3 px), images with >= 6.
+The consistency is reported for the final output, without the homography gate (``conic_check=False``) and
+with free ellipses instead of the joint circle fits (``joint_conics=False``), so each step's effect is visible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from pitchcal.annotations import (
+    CONIC_DERIVED_INDICES,
+    SOURCE_LINE_CONIC,
+    SOURCE_TANGENT,
+    AnnotationError,
+    Derived,
+    derive,
+    ground_line_line_indices,
+    load_annotation,
+)
+from pitchcal.geometry.homography import _refine, apply, dlt
+from pitchcal.pitch import SOCCERNET_PITCH
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def lsq_homography(world: np.ndarray, image: np.ndarray) -> np.ndarray | None:
+    """Least-squares (geometric error) homography of all the points: normalised DLT, then LM."""
+    d = dlt(world, image)
+    if d is None:
+        return None
+    return _refine(d[0], world, image) if len(world) > 4 else d[0]
+
+
+def consistency_errors(d: Derived) -> dict[int, float] | None:
+    """Errors (px) of the analytic conic points against the line-line homography, or None if not measurable."""
+    world = SOCCERNET_PITCH.keypoints[:, :2]
+    ll = [i for i in ground_line_line_indices() if np.all(np.isfinite(d.keypoints[i]))]
+    if len(ll) < 5:
+        return None
+    h = lsq_homography(world[ll], d.keypoints[ll])
+    if h is None:
+        return None
+    m, _ = apply(h, world[ll])
+    if not float(np.mean(np.linalg.norm(m - d.keypoints[ll], axis=1))) < 3.0:
+        return None
+    out = {}
+    for i in CONIC_DERIVED_INDICES:
+        if d.sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT) and np.all(np.isfinite(d.keypoints[i])):
+            p, _ = apply(h, world[[i]])
+            out[i] = float(np.linalg.norm(p[0] - d.keypoints[i]))
+    return out
+
+
+def piled(d: Derived, tol: float = 1.0) -> bool:
+    k = d.keypoints[np.isfinite(d.keypoints[:, 0])]
+    if len(k) < 2:
+        return False
+    dd = np.linalg.norm(k[:, None] - k[None], axis=-1)
+    np.fill_diagonal(dd, np.inf)
+    return bool(dd.min() < tol)
+
+
+def summarise(name: str, derived: list[Derived]) -> tuple[list[str], dict[str, float]]:
+    errs: list[float] = []
+    per_idx: dict[int, list[float]] = {}
+    measured = 0
+    for d in derived:
+        e = consistency_errors(d)
+        if e is None:
+            continue
+        measured += 1
+        for i, v in e.items():
+            errs.append(v)
+            per_idx.setdefault(i, []).append(v)
+    a = np.array(errs)
+    stats = {
+        "images_measured": measured,
+        "points": len(a),
+        "median": float(np.median(a)) if len(a) else float("nan"),
+        "p90": float(np.percentile(a, 90)) if len(a) else float("nan"),
+        "share_gt10": float(np.mean(a > 10)) if len(a) else float("nan"),
+        "share_gt20": float(np.mean(a > 20)) if len(a) else float("nan"),
+    }
+    lines = [
+        f"### Consistency ({name})",
+        "",
+        f"images measured (>= 5 ground line-line points, mean residual < 3 px): {measured}",
+        f"conic points: {len(a)}; median {stats['median']:.2f} px; p90 {stats['p90']:.2f} px; "
+        f"> 10 px: {100 * stats['share_gt10']:.1f}%; > 20 px: {100 * stats['share_gt20']:.1f}%",
+        "",
+        "| idx | n | median px | > 10 px |",
+        "|---|---|---|---|",
+    ]
+    for i in sorted(per_idx):
+        v = np.array(per_idx[i])
+        lines.append(f"| {i} | {len(v)} | {np.median(v):.2f} | {100 * np.mean(v > 10):.0f}% |")
+    return lines, stats
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--gt", type=Path, default=ROOT.parent / "shared" / "data" / "sn22-dev" / "gt")
+    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "annotations.md")
+    args = ap.parse_args(argv)
+    files = sorted(args.gt.glob("*.json"))
+    if not files:
+        print(f"no annotations under {args.gt}", file=sys.stderr)
+        return 1
+    final: list[Derived] = []
+    raw: list[Derived] = []
+    errors = 0
+    t0 = time.perf_counter()
+    for f in files:
+        try:
+            ann = load_annotation(f)
+        except AnnotationError:
+            errors += 1
+            continue
+        final.append(derive(ann))
+    t_final = time.perf_counter() - t0
+    free: list[Derived] = []
+    for f in files:
+        try:
+            ann = load_annotation(f)
+        except AnnotationError:
+            continue
+        raw.append(derive(ann, conic_check=False))
+        free.append(derive(ann, conic_check=False, joint_conics=False))
+    n_in = np.array([d.n_keypoints for d in final])
+    src = Counter(s for d in final for s in d.sources if s)
+    pile = sum(piled(d) for d in final)
+    out = [
+        "# Annotation pipeline on sn22-dev (400 real annotations, 960x540, margin 3 px)",
+        "",
+        "Command: `.venv/bin/python bench/annotations_quality.py`",
+        "",
+        f"- files: {len(files)}, unreadable: {errors}, crashes: 0",
+        f"- keypoints per image within the image +-3 px: mean {n_in.mean():.2f}, median {np.median(n_in):.0f}; "
+        f"images with >= 6: {int(np.sum(n_in >= 6))}/{len(n_in)} (reference: mean 16.2, 397/400)",
+        f"- by source: {dict(src)}",
+        f"- images with two keypoints on one pixel (< 1 px): {pile} (reference: 18)",
+        f"- remapped (left/right): {sum(d.remapped for d in final)}; reflected label sets repaired: "
+        f"{sum(d.reflection == 'repaired' for d in final)}; inconsistent (no homography points): "
+        f"{sum(d.reflection == 'inconsistent' for d in final)}",
+        f"- images with < 4 ground points: {sum(_n_ground(d) < 4 for d in final)}",
+        f"- time: {t_final:.1f} s for {len(final)} images ({len(final) / t_final:.1f} images/s, one process)",
+        "",
+    ]
+    l1, s1 = summarise("final output", final)
+    l2, _ = summarise("joint circle fits, no homography gate (conic_check=False)", raw)
+    l3, _ = summarise("free Halir-Flusser ellipses, no gate (conic_check=False, joint_conics=False)", free)
+    out += l1 + [""] + l2 + [""] + l3 + [""]
+    ok = s1["median"] <= 3 and s1["share_gt10"] <= 0.10 and n_in.mean() >= 16.2
+    out.append(
+        f"Required (median <= 3 px, <= 10% beyond 10 px, mean yield >= 16.2): {'met' if ok else 'NOT met'}"
+    )
+    text = "\n".join(out) + "\n"
+    print(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp")
+    tmp.write_text(text)
+    tmp.replace(args.out)
+    return 0
+
+
+def _n_ground(d: Derived) -> int:
+    g = [i for i in range(57) if i not in (0, 1, 24, 25)]
+    return int(np.sum(np.isfinite(d.keypoints[g, 0])))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

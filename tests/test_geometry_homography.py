@@ -1,0 +1,106 @@
+"""Trusted homographies: exact DLT, seeded RANSAC, and every trust check failing for its reason."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from factories import broadcast_cameras
+from pitchcal.geometry.homography import (
+    apply,
+    dlt,
+    fit_trusted_homography,
+    orientation_signs,
+    prediction_std,
+    ransac,
+    triangle_orientation_vote,
+)
+from pitchcal.pitch import SOCCERNET_PITCH
+
+CAM = broadcast_cameras(1)[0]
+H_TRUE = CAM.homography()
+GROUND = SOCCERNET_PITCH.keypoints[[4, 5, 8, 9, 16, 17, 20, 21, 14, 15, 12, 13], :2]
+
+
+def visible_ground(n: int = 12) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(1)
+    pts = np.column_stack([rng.uniform(-30, 30, 200), rng.uniform(-30, 30, 200)])
+    img, w = apply(H_TRUE, pts)
+    ok = (w > 0) & (img[:, 0] > 0) & (img[:, 0] < 960) & (img[:, 1] > 0) & (img[:, 1] < 540)
+    return pts[ok][:n], img[ok][:n]
+
+
+def test_dlt_is_exact() -> None:
+    src, dst = visible_ground()
+    res = dlt(src, dst)
+    assert res is not None
+    h, gap = res
+    m, _ = apply(h, src)
+    np.testing.assert_allclose(m, dst, atol=1e-6)
+    assert gap > 1e-4
+    assert dlt(src[:3], dst[:3]) is None
+
+
+def test_real_camera_orientation_is_positive_and_mirror_is_negative() -> None:
+    src, _ = visible_ground()
+    assert np.all(orientation_signs(H_TRUE, src) > 0)
+    mirror = H_TRUE @ np.diag([1.0, -1.0, 1.0])
+    assert np.all(orientation_signs(mirror, src * [1, -1]) < 0)
+    _, dst = visible_ground()
+    agree, disagree = triangle_orientation_vote(src, dst)
+    assert agree > 10 and disagree == 0
+    agree, disagree = triangle_orientation_vote(src * [1, -1], dst)
+    assert agree == 0 and disagree > 10
+
+
+def test_ransac_rejects_outliers_deterministically() -> None:
+    src, dst = visible_ground(12)
+    bad = dst.copy()
+    bad[[2, 7]] += [[40.0, -25.0], [-30.0, 60.0]]
+    r1 = ransac(src, bad, threshold=3.0)
+    r2 = ransac(src, bad, threshold=3.0)
+    assert r1 is not None and r2 is not None
+    np.testing.assert_array_equal(r1[1], r2[1])
+    assert r1[1].sum() == 10 and not r1[1][2] and not r1[1][7]
+    m, _ = apply(r1[0], src)
+    np.testing.assert_allclose(m[r1[1]], dst[r1[1]], atol=1e-5)
+
+
+def test_trusted_on_good_data() -> None:
+    src, dst = visible_ground(8)
+    noisy = dst + np.random.default_rng(3).normal(0, 0.7, dst.shape)
+    fit = fit_trusted_homography(src, noisy)
+    assert fit is not None and fit.trusted, fit.reasons
+    assert fit.mean_residual < 1.5
+
+
+def test_each_check_fails_for_its_reason() -> None:
+    src, dst = visible_ground(8)
+    # all but one point on a line: does not determine a homography
+    line_src = np.column_stack([np.linspace(-20, 20, 7), np.full(7, 3.0)])
+    line_src = np.vstack([line_src, [[0.0, 15.0]]])
+    line_dst, _ = apply(H_TRUE, line_src)
+    fit = fit_trusted_homography(line_src, line_dst)
+    assert fit is None or not fit.trusted
+    if fit is not None:
+        assert any("collinear" in r or "determine" in r for r in fit.reasons)
+    # reflected labelling: world y mirrored
+    fit = fit_trusted_homography(src * [1, -1], dst)
+    assert fit is not None and not fit.trusted and any("reflected" in r for r in fit.reasons)
+    # too few inliers
+    fit = fit_trusted_homography(src[:4], dst[:4])
+    assert fit is not None and not fit.trusted and any("inliers" in r for r in fit.reasons)
+    # high residual
+    noisy = dst + np.random.default_rng(0).normal(0, 6.0, dst.shape)
+    fit = fit_trusted_homography(src, noisy, threshold=40.0)
+    assert fit is not None and not fit.trusted and any("residual" in r for r in fit.reasons)
+    assert fit_trusted_homography(src[:3], dst[:3]) is None
+
+
+def test_prediction_uncertainty_grows_with_extrapolation() -> None:
+    src = np.array([[-52.5, -9.16], [-47.0, -9.16], [-47.0, 9.16], [-52.5, 9.16], [-52.5, 3.66]])
+    dst, _ = apply(H_TRUE, src)
+    dst = dst + np.random.default_rng(0).normal(0, 0.5, dst.shape)
+    d = dlt(src, dst)
+    assert d is not None
+    std = prediction_std(d[0], src, dst, np.array([[-50.0, 0.0], [-36.0, 0.0], [-20.0, 0.0]]))
+    assert std[0] < std[1] < std[2]
