@@ -103,8 +103,10 @@ class SolverConfig:
     """Radial terms estimated by the refinement, one of :data:`DISTORTIONS`."""
     refine_loss: str = "soft_l1"
     """scipy ``least_squares`` robust loss."""
-    refine_loss_scale_px: float = 8.0
-    """Soft threshold (px) of the robust loss."""
+    refine_loss_scale_px: float = 3.0
+    """Soft threshold (px) of the robust loss over keypoints only."""
+    refine_loss_scale_lines_px: float = 8.0
+    """Soft threshold (px) of the robust loss when line/conic points are used (many more observations)."""
     refine_inlier_px: float = 15.0
     """Keypoints within this error of the initial camera enter the refinement."""
     refine_gate_px: float = 40.0
@@ -121,6 +123,8 @@ class SolverConfig:
     """Samples of the full centre circle (penalty arcs get a proportional number)."""
     distortion_prior_sigma: float = 0.1
     """Gaussian prior width on k1, k2 (keeps them sane with few points)."""
+    distortion_min_keypoints: int = 12
+    """Without line/conic points, distortion is estimated only from at least this many keypoints."""
     max_abs_distortion: float = 1.0
     """Bounds on |k1|, |k2|."""
     rescue: bool = True

@@ -110,21 +110,40 @@ def _project(x: FloatArray, n_dist: int, pp: FloatArray, pts: FloatArray) -> Flo
     return x[:, None, 0:1] * xy + pp
 
 
-def _polyline_distances(proj: FloatArray, group: _Group) -> FloatArray:
-    """(B, C*S, 2) projected samples -> (B, M) distance of each observation to its class's polyline."""
+def _polyline_distances(
+    proj: FloatArray, group: _Group, window: np.ndarray | None = None
+) -> tuple[FloatArray, np.ndarray]:
+    """Distance of each observation to its class's projected polyline.
+
+    Args:
+        proj: (B, C*S, 2) projected samples of the group.
+        window: (M,) segment index per observation: only that segment and its two neighbours are searched
+            (the Jacobian's perturbed evaluations; the nearest segment does not change for tiny steps).
+
+    Returns:
+        ``(d (B, M), nearest (M,) segment index of the first batch row)``.
+    """
     b_, _, _ = proj.shape
     c_, s_, _ = group.samples.shape
     pr = proj.reshape(b_, c_, s_, 2)
-    a = pr[:, group.cls, :-1]
-    b = pr[:, group.cls, 1:]
+    if window is None:
+        seg = np.broadcast_to(np.arange(s_ - 1), (len(group.cls), s_ - 1))
+    else:
+        seg = np.clip(window[:, None] + np.array([-1, 0, 1]), 0, s_ - 2)
+    rows = group.cls[:, None]
+    a = pr[:, rows, seg]
+    b = pr[:, rows, seg + 1]
     ab = b - a
     p = group.obs[None, :, None, :]
     denom = np.maximum(np.sum(ab * ab, axis=-1), 1e-12)
     t = np.clip(np.sum((p - a) * ab, axis=-1) / denom, 0.0, 1.0)
     diff = p - (a + t[..., None] * ab)
     d = np.sqrt(np.sum(diff * diff, axis=-1))
-    d = np.where(np.isfinite(d), d, np.inf).min(axis=2)
-    return np.where(np.isfinite(d), d, _CAP_PX)
+    d = np.where(np.isfinite(d), d, np.inf)
+    k = np.argmin(d[0], axis=1)
+    nearest = seg[np.arange(len(k)), k]
+    dmin = d.min(axis=2)
+    return np.where(np.isfinite(dmin), dmin, _CAP_PX), nearest
 
 
 @dataclass
@@ -141,31 +160,40 @@ class _Problem:
     def __post_init__(self) -> None:
         self._pts = np.concatenate([self.world] + [g.samples.reshape(-1, 3) for g in self.groups])
 
-    def residuals_batch(self, xb: FloatArray) -> FloatArray:
-        """(B, D) parameters -> (B, R) residuals, one vectorised projection of every point."""
+    def residuals_batch(
+        self, xb: FloatArray, windows: list[np.ndarray] | None = None
+    ) -> tuple[FloatArray, list[np.ndarray]]:
+        """(B, D) parameters -> (B, R) residuals (one vectorised projection of every point) and, per marking
+        group, the nearest segment of each observation under ``xb[0]``."""
         proj = _project(xb, self.n_dist, self.pp, self._pts)
         n = len(self.world)
         kp = np.nan_to_num(proj[:, :n] - self.pixels, nan=_CAP_PX).reshape(len(xb), -1)
         parts = [self.keypoint_weight * kp]
+        nearest = []
         off = n
-        for g in self.groups:
+        for i, g in enumerate(self.groups):
             size = g.samples.shape[0] * g.samples.shape[1]
-            parts.append(self.line_weight * _polyline_distances(proj[:, off : off + size], g))
+            d, near = _polyline_distances(
+                proj[:, off : off + size], g, None if windows is None else windows[i]
+            )
+            parts.append(self.line_weight * d)
+            nearest.append(near)
             off += size
         if self.n_dist:
             parts.append(xb[:, 7 : 7 + self.n_dist] / self.prior_sigma)
-        return np.concatenate(parts, axis=1)
+        return np.concatenate(parts, axis=1), nearest
 
     def residuals(self, x: FloatArray) -> FloatArray:
-        return self.residuals_batch(x[None])[0]
+        return self.residuals_batch(x[None])[0][0]
 
     def jacobian(self, x: FloatArray) -> FloatArray:
-        """Forward-difference Jacobian, all perturbations in one batched evaluation."""
+        """Forward-difference Jacobian, all perturbations in one batched evaluation; the distance residuals
+        only search the segments next to the nearest one at ``x``."""
         steps = 1e-6 * np.maximum(1.0, np.abs(x))
         steps[1:4] = 1e-7
-        xb = np.concatenate([x[None], x[None] + np.diag(steps)])
-        r = self.residuals_batch(xb)
-        return ((r[1:] - r[0]) / steps[:, None]).T
+        r0, nearest = self.residuals_batch(x[None])
+        r, _ = self.residuals_batch(x[None] + np.diag(steps), nearest)
+        return ((r - r0) / steps[:, None]).T
 
     def keypoint_errors(self, x: FloatArray) -> FloatArray:
         err = np.linalg.norm(_project(x[None], self.n_dist, self.pp, self.world)[0] - self.pixels, axis=1)
@@ -173,7 +201,7 @@ class _Problem:
 
     def marking_distances(self, x: FloatArray) -> list[FloatArray]:
         return [
-            _polyline_distances(_project(x[None], self.n_dist, self.pp, g.samples.reshape(-1, 3)), g)[0]
+            _polyline_distances(_project(x[None], self.n_dist, self.pp, g.samples.reshape(-1, 3)), g)[0][0]
             for g in self.groups
         ]
 
@@ -254,6 +282,9 @@ def refine_camera(
         A :class:`RefineOutcome`; ``accepted`` False means ``camera`` is returned unchanged.
     """
     n_dist = _N_DIST[config.distortion]
+    n_marking_given = sum(len(p) for p in markings.values())
+    if n_marking_given == 0 and len(world) < config.distortion_min_keypoints:
+        n_dist = 0  # too few observations to tell distortion from noise
     pp = np.array([image_wh[0] / 2, image_wh[1] / 2])
     start = Camera(
         fx=camera.fx,
@@ -295,15 +326,16 @@ def refine_camera(
         config.refine_keypoint_weight if gated else 1.0,
     )
     n_obs = int(kp_in.sum()) * 2 + n_mark
-    cost0 = robust_cost(problem.residuals(x0), config.refine_loss, config.refine_loss_scale_px)
+    scale = config.refine_loss_scale_lines_px if gated else config.refine_loss_scale_px
+    cost0 = robust_cost(problem.residuals(x0), config.refine_loss, scale)
     if n_obs < max(config.min_points_for_refinement, 7 + n_dist):
         return RefineOutcome(start, False, cost0, cost0, 0, kp_err < config.refine_inlier_px, n_mark)
     sol = least_squares(
         problem.residuals, x0, jac=problem.jacobian, ftol=1e-5, xtol=1e-7, loss=config.refine_loss,
-        f_scale=config.refine_loss_scale_px, x_scale=_x_scale(x0, n_dist), max_nfev=config.refine_max_nfev, method="trf",
+        f_scale=scale, x_scale=_x_scale(x0, n_dist), max_nfev=config.refine_max_nfev, method="trf",
     )  # fmt: skip
     bounded = bool(np.all(np.abs(sol.x[7:]) <= config.max_abs_distortion))
-    cost1 = robust_cost(problem.residuals(sol.x), config.refine_loss, config.refine_loss_scale_px)
+    cost1 = robust_cost(problem.residuals(sol.x), config.refine_loss, scale)
     refined = _camera(sol.x, n_dist, pp)
     accepted = bool(
         bounded and np.isfinite(cost1) and cost1 < cost0 and camera_problem(refined, config) is None
