@@ -702,12 +702,12 @@ def derive(
     # --- analytic conic points against the line-line homography, within the uncertainty of both
     if conic_check and hom_ll is not None:
         inl = [k for k, ok in zip(ll_ground, hom_ll.inliers, strict=True) if ok]
-        cand = [i for i in CONIC_DERIVED_INDICES if sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT)]
-        if cand:
+        conic_idx = [i for i in CONIC_DERIVED_INDICES if sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT)]
+        if conic_idx:
             src_w, dst_i = world[inl, :2], np.array([ll[k].point for k in inl])
-            pred, _ = apply(hom_ll.h, world[cand, :2])
-            std = prediction_std(hom_ll.h, src_w, dst_i, world[cand, :2])
-            for ci, p_h, s_h in zip(cand, pred, std, strict=True):
+            pred, _ = apply(hom_ll.h, world[conic_idx, :2])
+            std = prediction_std(hom_ll.h, src_w, dst_i, world[conic_idx, :2])
+            for ci, p_h, s_h in zip(conic_idx, pred, std, strict=True):
                 dist = float(np.linalg.norm(p_h - kp[ci]))
                 tol = consistency_sigmas * math.sqrt(s_h**2 + sigma_a[ci] ** 2) + 1.0
                 if not dist <= tol:
