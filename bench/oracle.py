@@ -134,11 +134,12 @@ def main() -> int:
     ap.add_argument("--limit", type=int, default=0, help="Only the first N annotations.")
     ap.add_argument("--rows", default="", help="Only rows whose name contains this text.")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--gt", type=Path, default=DEV, help="Folder of <id>.json annotations.")
     args = ap.parse_args()
-    if not DEV.is_dir():
-        print(f"{DEV} not found: the shared data set is needed", file=sys.stderr)
+    if not args.gt.is_dir():
+        print(f"{args.gt} not found: the shared data set is needed", file=sys.stderr)
         return 1
-    files = sorted(DEV.glob("*.json"))
+    files = sorted(args.gt.glob("*.json"))
     if args.limit:
         files = files[: args.limit]
     t = time.perf_counter()

@@ -18,7 +18,7 @@ from pitchcal.calibrate._points import GROUP_OF, PointSet, ground_spread_m
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.lines import ground_line_correspondences, line_intersection_keypoints
 from pitchcal.calibrate.planar import Fit, fit_planar_views, fit_points_lines_camera, mean_error
-from pitchcal.calibrate.refine import marking_samples, refine_camera
+from pitchcal.calibrate.refine import marking_distances, refine_camera
 from pitchcal.calibrate.result import CalibrationResult, FailReason
 from pitchcal.calibrate.sanity import camera_problem, is_reflected, points_in_front
 from pitchcal.calibrate.voter import STRATEGIES, Cache
@@ -125,20 +125,27 @@ def _spread_fraction(pixels: FloatArray, image_wh: tuple[int, int]) -> float:
 
 
 def confidence_score(
-    residuals_px: FloatArray, n_observations: int, spread: float, config: SolverConfig
+    inlier_residuals_px: FloatArray, n_observations: int, spread: float, config: SolverConfig
 ) -> float:
-    """Confidence in [0, 1] from the residuals, the number of observations and their spread in the image.
+    """Confidence in [0, 1] from the inlier residuals, the inlier share, their number and their spread.
 
-    ``exp(-(rms / s_e)²) · (1 - exp(-n / s_n)) · min(1, spread / s_s)``: a camera that explains many
-    well-spread observations to a few pixels scores near 1; few points, a small image area or large residuals
-    pull it down. See ``bench/oracle.py`` for its calibration against the per-frame Acc@5.
+    ``exp(-(rms / s_e)²) · (n_in / n) · (1 - exp(-n_in / s_n)) · min(1, spread / s_s)``: a camera that explains
+    many well-spread observations to a few pixels scores near 1; few points, many outliers, a small image area
+    or large residuals pull it down. ``bench/oracle.py`` tabulates the per-frame Acc@5 against it.
+
+    Args:
+        inlier_residuals_px: (K,) residuals of the observations the camera explains.
+        n_observations: all observations (keypoints and line/conic points), inliers or not.
+        spread: fraction of the image box the observations cover.
     """
-    if len(residuals_px) == 0:
+    n_in = len(inlier_residuals_px)
+    if n_in == 0 or n_observations == 0:
         return 0.0
-    rms = float(np.sqrt(np.mean(np.minimum(residuals_px, 100.0) ** 2)))
+    rms = float(np.sqrt(np.mean(inlier_residuals_px**2)))
     c = (
         np.exp(-((rms / config.confidence_error_scale_px) ** 2))
-        * (1.0 - np.exp(-n_observations / config.confidence_points_scale))
+        * (n_in / n_observations)
+        * (1.0 - np.exp(-n_in / config.confidence_points_scale))
         * min(1.0, spread / config.confidence_spread_scale)
     )
     return float(np.clip(c, 0.0, 1.0))
@@ -318,15 +325,11 @@ def _finish(
     err_all = camera.reprojection_errors(pool.world, pool.image)
     inliers = np.zeros(NUM_KEYPOINTS, dtype=bool)
     inliers[pool.indices] = err_all < config.refine_inlier_px
-    residuals = [err_all[err_all < config.refine_inlier_px]]
-    observed = [pool.image]
-    for marking, pts in markings.items():
-        d = _marking_distances(camera, marking, pts, config)
-        residuals.append(d[d < config.refine_gate_px])
-        observed.append(pts)
-    res = np.concatenate(residuals)
-    obs_px = np.concatenate(observed)
-    conf = confidence_score(res, len(res), _spread_fraction(obs_px, image_wh), config)
+    d_mark = marking_distances(camera, markings, config)
+    res = np.concatenate([err_all[err_all < config.refine_inlier_px], d_mark[d_mark < config.refine_gate_px]])
+    n_all = len(err_all) + len(d_mark)
+    obs_px = np.concatenate([pool.image, *markings.values()]) if markings else pool.image
+    conf = confidence_score(res, n_all, _spread_fraction(obs_px, image_wh), config)
     timings["total"] = time.perf_counter() - t0
     inlier_rmse = float(np.mean(err_all[inliers[pool.indices]])) if inliers.any() else rmse
     diag["inlier_rmse"] = inlier_rmse
@@ -334,20 +337,6 @@ def _finish(
         camera=camera, reason=None, rmse=rmse, inliers=inliers, algorithm=name, confidence=conf,
         timings=timings, diagnostics=diag,
     )  # fmt: skip
-
-
-def _marking_distances(camera: Camera, marking: Marking, pts: FloatArray, config: SolverConfig) -> FloatArray:
-    """(N,) distance of each observation to the camera's projection of the marking (dense samples)."""
-    samples = marking_samples(marking, max(config.refine_line_samples, 2), config.refine_circle_samples)
-    uv, front = camera.project(samples)
-    uv = uv[front]
-    if len(uv) < 2:
-        return np.full(len(pts), np.inf)
-    a, b = uv[:-1], uv[1:]
-    ab = b - a
-    p = pts[:, None, :]
-    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-12), 0.0, 1.0)
-    return np.asarray(np.linalg.norm(p - (a + t[..., None] * ab), axis=-1).min(axis=1))
 
 
 def _fail(

@@ -344,3 +344,25 @@ def refine_camera(
     x_out = sol.x if accepted else x0
     inl = full.keypoint_errors(x_out) < config.refine_inlier_px
     return RefineOutcome(out, accepted, cost0, cost1, int(sol.nfev), inl, n_mark)
+
+
+def marking_distances(
+    camera: Camera, markings: Mapping[Marking, FloatArray], config: SolverConfig
+) -> FloatArray:
+    """Distance (px) of every line/conic observation to the camera's projection of its marking.
+
+    Args:
+        markings: class -> (N, 2) pixels.
+
+    Returns:
+        (sum N,) float64, in the order of ``markings`` (``_CAP_PX`` where the marking is behind the camera).
+    """
+    out = []
+    for marking, pts in markings.items():
+        if len(pts) == 0:
+            continue
+        group = _build_group({marking: pts}, max(config.refine_line_samples, 2), config.refine_circle_samples)
+        assert group is not None
+        uv, _ = camera.project(group.samples.reshape(-1, 3))
+        out.append(_polyline_distances(uv[None], group)[0][0])
+    return np.concatenate(out) if out else np.zeros(0)
