@@ -21,6 +21,7 @@ import numpy as np
 
 from pitchcal.annotations import derive
 from pitchcal.evaluate import evaluate_camera
+from pitchcal.pitch import Keypoint
 from pitchcal.synth import SynthConfig, render_frame
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,6 +42,7 @@ def quality(n: int, seed: int = 0) -> dict[str, float]:
     cfg = SynthConfig()
     acc, errors, views, n_kp, n_true = [], [], {}, 0, 0
     err_dist: list[float] = []
+    worst: list[tuple[float, int, str, bool]] = []
     for i in range(n):
         f = render_frame(seed, i, cfg)
         views[f.view] = views.get(f.view, 0) + 1
@@ -51,6 +53,9 @@ def quality(n: int, seed: int = 0) -> dict[str, float]:
         n_kp += int(both.sum())
         n_true += int(np.isfinite(f.keypoints[:, 0]).sum())
         err = np.linalg.norm(d.keypoints[both] - f.keypoints[both], axis=1).tolist()
+        for k, ek in zip(np.flatnonzero(both), err, strict=True):
+            if ek > 5.0:
+                worst.append((ek, i, Keypoint(int(k)).name, f.camera.has_distortion))
         (err_dist if f.camera.has_distortion else errors).extend(err)
     e_d = np.asarray(err_dist) if err_dist else np.array([np.nan])
     e = np.asarray(errors)
@@ -69,6 +74,8 @@ def quality(n: int, seed: int = 0) -> dict[str, float]:
         "kp_dist_median_px": float(np.median(e_d)),
         "kp_dist_p90_px": float(np.percentile(e_d, 90)),
         **{f"view_{k}": v for k, v in sorted(views.items())},
+        "over_5px": len(worst),
+        "worst": sorted(worst, reverse=True)[:5],
     }
 
 
@@ -111,6 +118,8 @@ def main() -> None:
         f"p90 {q['kp_p90_px']:.3f}, p99 {q['kp_p99_px']:.3f}, max {q['kp_max_px']:.2f} px; frames with radial "
         f"distortion ({q['kp_dist_n']} keypoints; `derive` fits straight lines): median "
         f"{q['kp_dist_median_px']:.3f} px, p90 {q['kp_dist_p90_px']:.3f} px",
+        f"- Keypoints off by more than 5 px: {q['over_5px']}; worst (error px, frame, keypoint, distorted): "
+        + "; ".join(f"{e:.1f} {i:05d} {n} {d}" for e, i, n, d in q["worst"]),
         "- Views: " + ", ".join(f"{k[5:]} {v}" for k, v in q.items() if k.startswith("view_")),
         "",
     ]
