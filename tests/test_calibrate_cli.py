@@ -225,3 +225,60 @@ def test_lines_input_uses_annotated_points() -> None:
     assert inp.lines and all(isinstance(m, Marking) and not m.is_conic for m in inp.lines)
     assert all(m.is_conic for m in inp.conics)
     assert not oracle_input("x", ann, WH, False).lines
+
+
+class _FakeTrial:
+    """The two Optuna trial methods tune uses; returns the low end of each range."""
+
+    def __init__(self) -> None:
+        self.params: dict[str, float] = {}
+
+    def suggest_int(self, name: str, low: int, high: int, step: int = 1) -> int:
+        self.params[name] = low
+        return low
+
+    def suggest_float(self, name: str, low: float, high: float) -> float:
+        self.params[name] = low
+        return low
+
+
+class _FakeStudy:
+    def __init__(self) -> None:
+        self.best_value = -1.0
+        self.best_params: dict[str, float] = {}
+
+    def optimize(self, objective, n_trials: int) -> None:  # noqa: ANN001
+        for _ in range(n_trials):
+            trial = _FakeTrial()
+            value = objective(trial)
+            if value > self.best_value:
+                self.best_value, self.best_params = value, trial.params
+
+
+def test_tune_writes_a_loadable_config(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The tune command end to end, with a stand-in for Optuna (an optional dependency)."""
+    import sys
+    import types
+
+    from pitchcal.calibrate import load_solver_config
+
+    fake = types.ModuleType("optuna")
+    fake.create_study = lambda direction, sampler: _FakeStudy()  # type: ignore[attr-defined]
+    fake.samplers = types.SimpleNamespace(TPESampler=lambda seed: None)  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "optuna", fake)
+    out = tmp_path / "best.yaml"
+    res = runner.invoke(
+        app, ["tune", "--annotations", str(ORACLE), "--out", str(out), "--trials", "1", "--limit", "3"]
+    )
+    assert res.exit_code == 0, res.output
+    cfg = load_solver_config(out)
+    assert cfg.max_rmse_px == 10 and cfg.prefer_all_px == 4 and cfg.refine_inlier_px == 5.0
+    assert "best Score" in res.output
+
+
+def test_oracle_score_reflects_the_config() -> None:
+    frames = [
+        (load_annotation(p), oracle_input(p.stem, load_annotation(p), WH, False)) for p in oracle_files()[:3]
+    ]
+    assert batch_mod.oracle_score(frames, SolverConfig()) > 0.5
+    assert batch_mod.oracle_score(frames, SolverConfig(max_focal_px=50.0)) == 0.0

@@ -328,3 +328,17 @@ def run_keypoint_task(task: KeypointTask) -> FrameOutcome:
 
     outcome, _ = run_frame_safely(frame_id, make, task.config, Perturbation(), task.out_dir)
     return outcome
+
+
+def oracle_score(frames: Sequence[tuple[Mapping[str, Any], FrameInput]], config: SolverConfig) -> float:
+    """Score (completeness x Acc@5, the SoccerNet metric) of ``config`` on (annotation, input) pairs."""
+    from pitchcal.evaluate import evaluate_camera
+
+    total = 0.0
+    for annotation, inp in frames:
+        result, _, _ = calibrate_input(inp, config, Perturbation())
+        if result.camera is not None:
+            total += float(
+                evaluate_camera(result.camera, annotation, inp.image_wh, thresholds=(5,)).accuracy[0]
+            )
+    return total / max(len(frames), 1)

@@ -195,8 +195,7 @@ def tune(
         )
         raise typer.Exit(code=2) from None
     from pitchcal.annotations import load_annotation
-    from pitchcal.calibrate.batch import Perturbation, calibrate_input, oracle_input
-    from pitchcal.evaluate import evaluate_camera
+    from pitchcal.calibrate.batch import oracle_input, oracle_score
 
     base = _solver_config(config_file, None, None, None)
     files = sorted(annotations.glob("*.json"))
@@ -210,25 +209,22 @@ def tune(
         except ValueError as exc:
             typer.echo(f"skipping {p.name}: {exc}")
 
+    scale_key = "refine_loss_scale_lines_px" if lines else "refine_loss_scale_px"
+
     def objective(trial: Any) -> float:
         cfg = base.with_overrides(
             {
                 "max_rmse_px": trial.suggest_int("max_rmse_px", 10, 70, step=4),
                 "prefer_all_px": trial.suggest_int("prefer_all_px", 4, 16, step=2),
-                "refine_loss_scale_px": trial.suggest_float("refine_loss_scale_px", 0.5, 5.0),
+                scale_key: trial.suggest_float(scale_key, 1.0, 10.0),
                 "refine_inlier_px": trial.suggest_float("refine_inlier_px", 5.0, 30.0),
             }
         )
-        total = 0.0
-        for ann, inp in frames:
-            result, _, _ = calibrate_input(inp, cfg, Perturbation())
-            if result.camera is not None:
-                total += float(evaluate_camera(result.camera, ann, thresholds=(5,)).accuracy[0])
-        return total / max(len(frames), 1)  # = completeness x Acc@5
+        return oracle_score(frames, cfg)
 
     study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=seed))
     study.optimize(objective, n_trials=trials)
-    best = {**{k: v for k, v in study.best_params.items()}}
+    best = dict(study.best_params)
     import yaml
 
     from pitchcal.camera import atomic_write_text
