@@ -145,6 +145,9 @@ class VideoConfig:
         smooth: smooth and fill (False: per-frame cameras as they are, only shot ids).
         window: half-width of the smoother in frames (the output lags the input by at most this).
         fixed_centre: estimate one camera centre per shot.
+        refine_k1: fit the shot's radial k1 in the adjustment (when most frames give keypoints). Off: on
+            synthetic sequences it wandered (±5 % at the corner) with 2 px keypoint noise and cost Acc@5; the
+            median of the frames' own k1 is steadier.
         centre_gate_m: frames whose own centre is further than max(this, 4x the median spread) from the shot's
             median centre are wrong cameras: left out of the adjustment and replaced (with a fixed centre).
         centre_fallback_px: a shot whose bundle adjustment leaves a median residual above this (and 2x the
@@ -166,6 +169,7 @@ class VideoConfig:
     smooth: bool = True
     window: int = 8
     fixed_centre: bool = True
+    refine_k1: bool = False
     centre_gate_m: float = 3.0
     centre_fallback_px: float = 6.0
     inlier_px: float = 8.0
@@ -391,16 +395,19 @@ def bundle_adjust_shot(
     centre0: FloatArray,
     distortion: FloatArray,
     f_scale_px: float = 2.0,
+    refine_k1: bool = False,
 ) -> tuple[FloatArray, list[Camera], FloatArray]:
     """One centre shared by all frames, a rotation and a focal per frame, minimising reprojection (robust).
 
     Args:
         cams: F initial cameras (rotation, focal, principal point taken from them).
         obs: F (world (M, 3), pixels (M, 2), weights (M,)).
-        centre0: (3,) initial centre. distortion: (12,) fixed for the shot.
+        centre0: (3,) initial centre. distortion: (12,) the shot's lens (initial value when refined).
+        refine_k1: also fit the shot's radial k1 (one value for all frames; bounded to move the image corner
+            by at most 5 % more than the initial value does).
 
     Returns:
-        (centre (3,), F cameras, (F,) median residual px per frame).
+        (centre (3,), F cameras (with the shot's distortion), (F,) median residual px per frame).
     """
     nf = len(cams)
     cx, cy = cams[0].cx, cams[0].cy
@@ -409,32 +416,40 @@ def bundle_adjust_shot(
     world = np.concatenate([o[0] for o in obs])
     pix = np.concatenate([o[1] for o in obs])
     wts = np.sqrt(np.concatenate([o[2] for o in obs]))
+    f_med = float(np.median([0.5 * (c.fx + c.fy) for c in cams]))
+    rc2 = (cx / f_med) ** 2 + (cy / f_med) ** 2  # squared normalised radius of the image corner
+    ng = 4  # global parameters: centre (3) and k1 x rc2 (the relative radial shift at the corner)
     x0 = np.concatenate(
         [
             np.asarray(centre0, float),
+            [float(distortion[0]) * rc2],
             np.concatenate([Rotation.from_matrix(c.rotation).as_rotvec() for c in cams]),
             np.log([0.5 * (c.fx + c.fy) for c in cams]),
         ]
     )
 
-    def unpack(x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        return x[:3], x[3 : 3 + 3 * nf].reshape(nf, 3), np.exp(x[3 + 3 * nf :])
+    def unpack(x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        d = np.array(distortion, dtype=np.float64)
+        d[0] = x[3] / rc2
+        return x[:3], d, x[ng : ng + 3 * nf].reshape(nf, 3), np.exp(x[ng + 3 * nf :])
 
     def fun(x: FloatArray) -> FloatArray:
-        c, rv, f = unpack(x)
-        uv = _project_batch(world, rv[owner], c, f[owner], cx, cy, distortion)
+        c, d, rv, f = unpack(x)
+        uv = _project_batch(world, rv[owner], c, f[owner], cx, cy, d)
         return ((uv - pix) * wts[:, None]).ravel()
 
     m = len(world)
     sp = lil_matrix((2 * m, len(x0)), dtype=np.int8)
     rows = np.arange(2 * m)
     own2 = np.repeat(owner, 2)
-    sp[:, :3] = 1
+    sp[:, :ng] = 1
     for k in range(3):
-        sp[rows, 3 + 3 * own2 + k] = 1
-    sp[rows, 3 + 3 * nf + own2] = 1
+        sp[rows, ng + 3 * own2 + k] = 1
+    sp[rows, ng + 3 * nf + own2] = 1
     # bounds keep a frame with bad points from running away (focal within x0.5..x2, rotation within 0.5 rad)
-    span = np.concatenate([np.full(3, 15.0), np.full(3 * nf, 0.5), np.full(nf, math.log(2.0))])
+    span = np.concatenate(
+        [np.full(3, 15.0), [0.05 if refine_k1 else 1e-9], np.full(3 * nf, 0.5), np.full(nf, math.log(2.0))]
+    )
     lo, hi = x0 - span, x0 + span
     if x0[2] < 0:  # the centre stays above the ground (z down): at most halfway down to it
         hi[2] = min(hi[2], 0.5 * x0[2])
@@ -443,10 +458,12 @@ def bundle_adjust_shot(
         fun, x0, jac_sparsity=sp, method="trf", loss="soft_l1", f_scale=f_scale_px, x_scale="jac", max_nfev=60,
         bounds=(lo, hi),
     )  # fmt: skip
-    c, rv, f = unpack(sol.x)
+    c, dist, rv, f = unpack(sol.x)
+    if not refine_k1:
+        dist = np.asarray(distortion, dtype=np.float64)
     out = [
         Camera(fx=f[i], fy=f[i], cx=cx, cy=cy, rotation=Rotation.from_rotvec(rv[i]).as_matrix(), position=c,
-               distortion=distortion)
+               distortion=dist)
         for i in range(nf)
     ]  # fmt: skip
     r = np.linalg.norm((sol.fun.reshape(-1, 2) / wts[:, None]), axis=1)
@@ -554,16 +571,27 @@ def stabilise_shot(
         usable = [k for k in usable if near[k]]
         if len(usable) >= 3:
             try:
+                k1 = config.refine_k1 and 2 * sum(
+                    results[meas[k]].keypoints is not None for k in usable
+                ) >= len(usable)
                 centre, ba, med = bundle_adjust_shot(
-                    [cams0[k] for k in usable], [obs[k] for k in usable], c0, dist, 2.0 * scale
+                    [cams0[k] for k in usable], [obs[k] for k in usable], c0, dist, 2.0 * scale, k1
                 )
                 # drop frames the shared centre cannot explain, then adjust once more
                 good = med < config.outlier_px * scale
+                ba_dist = np.array(ba[0].distortion)
+                bad_ba = [usable[k] for k in np.flatnonzero(~good)]
                 if good.sum() >= 3 and not good.all():
                     keep = [usable[k] for k in np.flatnonzero(good)]
                     centre, ba2, med2 = bundle_adjust_shot(
-                        [cams0[k] for k in keep], [obs[k] for k in keep], centre, dist, 2.0 * scale
+                        [cams0[k] for k in keep],
+                        [obs[k] for k in keep],
+                        centre,
+                        ba[0].distortion,
+                        2.0 * scale,
+                        k1,
                     )
+                    ba_dist = np.array(ba2[0].distortion)
                     ba = [ba2[list(keep).index(usable[k])] if good[k] else ba[k] for k in range(len(usable))]
                     med = np.where(good, np.interp(np.arange(len(usable)), np.flatnonzero(good), med2), med)
                 own = np.array([_own_residual(cams0[k], obs[k]) for k in usable])
@@ -579,7 +607,8 @@ def stabilise_shot(
                 else:
                     fixed = True
                     shot.centre = centre
-                    gated_out = gated
+                    dist = ba_dist
+                    gated_out = gated + bad_ba
                     cams = list(cams0)
                     for k, cam in zip(usable, ba, strict=True):
                         cams[k] = cam
