@@ -376,7 +376,6 @@ class _Figure:
     offsets: tuple[int, ...]
     colours: tuple[tuple[int, int, int], ...]
     body: tuple[bool, ...]  # parts that cast a shadow and hide the pitch
-    shade_part: int  # index of the torso half that is darkened away from the light
 
 
 def _scaled(c: tuple[int, int, int], k: float) -> tuple[int, int, int]:
@@ -442,7 +441,6 @@ def _figure(
         (-0.21, 0.8 * hgt),
     ]
     parts.append((torso, kit_shirt, True))
-    shade_part = len(parts)
     parts.append(
         (
             [(0.0, 0.83 * hgt), (0.16, 0.83 * hgt), (0.21, 0.8 * hgt), (0.17, 0.55 * hgt), (0.0, 0.55 * hgt)],
@@ -464,7 +462,7 @@ def _figure(
     uh = np.array([v for poly, _, _ in parts for v in poly], dtype=np.float64)
     uh[:, 0] += p.lean * uh[:, 1]
     offsets = tuple(int(x) for x in np.cumsum([0] + [len(poly) for poly, _, _ in parts]))
-    return _Figure(uh, offsets, tuple(c for _, c, _ in parts), tuple(b for _, _, b in parts), shade_part)
+    return _Figure(uh, offsets, tuple(c for _, c, _ in parts), tuple(b for _, _, b in parts))
 
 
 def _figures_world(camera: Camera, scene: Scene) -> list[tuple[Person, _Figure, np.ndarray]]:
