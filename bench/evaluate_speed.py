@@ -16,6 +16,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import shutil
 import statistics
 import subprocess
@@ -56,17 +57,20 @@ def cli_command() -> list[str]:
     return [sys.executable, "-c", "from pitchcal.cli import main; main()"]
 
 
-def time_cli(folder: Path, workers: int | None, repeat: int) -> tuple[list[float], dict]:
+def time_cli(folder: Path, workers: int | None, repeat: int) -> tuple[list[float], list[float], dict]:
     cmd = [*cli_command(), "evaluate", "--gt", str(folder / "gt"), "--pred", str(folder / "pred")]
     cmd += ["--json", str(folder / "out.json"), "--no-progress"]
     if workers:
         cmd += ["--workers", str(workers)]
-    walls = []
+    walls, cpus = [], []
     for _ in range(repeat):
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
         walls.append(time.perf_counter() - t0)
-    return walls, json.loads((folder / "out.json").read_text())
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
+    return walls, cpus, json.loads((folder / "out.json").read_text())
 
 
 def time_startup(repeat: int) -> float:
@@ -115,7 +119,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         n = replicate(dev, folder, args.frames)
-        walls, summary = time_cli(folder, args.workers or None, args.repeat)
+        walls, cpus, summary = time_cli(folder, args.workers or None, args.repeat)
     startup = time_startup(3)
     mean_s, median_s, n_in = time_in_process(dev)
     best, med = min(walls), statistics.median(walls)
@@ -130,14 +134,17 @@ def main() -> None:
         f"| whole CLI run, {n} GT frames ({summary['predicted']} predicted), start-up included, best of "
         f"{len(walls)} | {best:.3f} s = **{1e3 * best / n:.3f} ms/frame** ({n / best:.0f} frames/s) |",
         f"| same, median of {len(walls)} | {med:.3f} s = {1e3 * med / n:.3f} ms/frame ({n / med:.0f} frames/s) |",
+        f"| CPU time of the CLI run (user + sys, all its processes), least of {len(cpus)} | {min(cpus):.3f} s = "
+        f"{1e3 * min(cpus) / n:.3f} ms/frame |",
         f"| speed-up vs the official ~{OFFICIAL_S_PER_FRAME} s/frame (best run) | "
         f"{OFFICIAL_S_PER_FRAME * n / best:.0f}x (the issue asks >= 50x) |",
         f"| Python start-up + `import pitchcal.cli` | {1e3 * startup:.0f} ms |",
         f"| in-process evaluator, per frame (read, parse, project, score; {n_in} frames, 1 core) | "
         f"mean {1e3 * mean_s:.3f} ms, median {1e3 * median_s:.3f} ms |",
         "",
-        f"CLI workers: {args.workers or 'default (all cores)'}; Score of the replicated set "
-        f"{summary['score']:.7f} (the dev set's, as the replicas are copies).",
+        f"CLI workers: {args.workers or 'default (all cores)'}. The replicated set (copies of the dev files, cut "
+        f"at {n} frames) scores Acc@5 {summary['acc@5']:.7f}, completeness {summary['completeness']}.",
+        "Wall times depend on what else runs on the shared cores (see the load average); the CPU time does less.",
         "",
     ]
     text = "\n".join(lines)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import shutil
@@ -20,6 +21,7 @@ from pitchcal.evaluate import (
     FrameRecord,
     GroundTruth,
     GroundTruthError,
+    Summary,
     aggregate,
     evaluate_camera,
     evaluate_folder,
@@ -48,14 +50,20 @@ REFERENCE_NBJW = {
 REFERENCE_PNLCALIB = {"acc@5": 0.81271, "acc@10": 0.92558, "acc@20": 0.94819, "score": 0.80052}
 
 
+@functools.lru_cache(maxsize=2)
+def _dev(method: str) -> tuple[Summary, list[FrameRecord]]:
+    """The dev set evaluated once per test session (each run is 400 frames)."""
+    dev = require_shared(SN22_DEV)
+    return evaluate_folder(dev / "gt", dev / method)
+
+
 def _per_image(path: Path) -> dict[str, dict]:
     return {r["id"]: r for r in (json.loads(line) for line in path.read_text().splitlines() if line.strip())}
 
 
 # ------------------------------------------------------------------------------------------ reference numbers
 def test_reference_numbers_nbjw() -> None:
-    dev = require_shared(SN22_DEV)
-    summary, _ = evaluate_folder(dev / "gt", dev / "nbjw")
+    summary, _ = _dev("nbjw")
     assert (summary.frames, summary.predicted) == (400, 394)
     assert summary.completeness == pytest.approx(0.985, abs=1e-12)
     for t, ref in REFERENCE_NBJW.items():
@@ -68,8 +76,7 @@ def test_reference_numbers_nbjw() -> None:
 
 
 def test_reference_numbers_pnlcalib() -> None:
-    dev = require_shared(SN22_DEV)
-    summary, _ = evaluate_folder(dev / "gt", dev / "pnlcalib")
+    summary, _ = _dev("pnlcalib")
     d = summary.to_dict()
     for key, ref in REFERENCE_PNLCALIB.items():
         assert d[key] == pytest.approx(ref, abs=5e-6), key  # REFERENCE.md gives 5 decimals
@@ -82,7 +89,7 @@ def test_reference_numbers_pnlcalib() -> None:
 def test_per_image_values_match_official_on_all_400() -> None:
     dev = require_shared(SN22_DEV)
     official = _per_image(dev / "nbjw_per_image.jsonl")
-    _, records = evaluate_folder(dev / "gt", dev / "nbjw")
+    _, records = _dev("nbjw")
     assert {r.id for r in records} == set(official)
     worst = 0.0
     for rec in records:

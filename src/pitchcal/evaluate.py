@@ -557,7 +557,10 @@ class Source:
     def read(self, name: str) -> bytes:
         if self.is_zip:
             return _zip_handle(self.path).read(self.prefix + name)
-        return (self.path / self.prefix / name).read_bytes()
+        with open(
+            os.path.join(self.path, self.prefix, name), "rb"
+        ) as f:  # no Path objects: this is per frame
+            return f.read()
 
     def describe(self) -> str:
         return f"{self.path}{'::' if self.is_zip else '/'}{self.prefix}"
