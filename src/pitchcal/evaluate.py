@@ -34,7 +34,7 @@ import numpy.typing as npt
 
 from pitchcal.camera import Camera, CameraFormatError
 from pitchcal.pitch import MIRROR, NUM_KEYPOINTS, Marking
-from pitchcal.polylines import PackedPolylines, project_polylines_packed
+from pitchcal.polylines import PackedPolylines, project_polylines_batch, project_polylines_packed
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +44,9 @@ IntArray = npt.NDArray[np.int64]
 DEFAULT_THRESHOLDS: tuple[float, ...] = (5.0, 10.0, 20.0)
 SCORE_THRESHOLD = 5.0
 """The challenge Score is completeness x Acc@5; 5 px is therefore always evaluated."""
+
+BATCH_FRAMES = 16
+"""Frames whose cameras are projected together (amortises numpy's per-call cost; the results are the same)."""
 
 CLASS_ORDER: tuple[str, ...] = tuple(MIRROR)
 """Every class name the metric knows: the 26 pitch classes and 'Goal unknown' / 'Line unknown' (always FN)."""
@@ -385,6 +388,49 @@ def evaluate_json(
     thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
 ) -> FrameRecord:
     """Score one frame from the raw file contents; never raises (bad input becomes a reasoned record)."""
+    return evaluate_json_batch([(frame_id, gt_text, pred_text)], image_wh, thresholds)[0]
+
+
+def evaluate_json_batch(
+    frames: Sequence[tuple[str, bytes | str, bytes | str | None]],
+    image_wh: tuple[int, int] = (960, 540),
+    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+) -> list[FrameRecord]:
+    """:func:`evaluate_json` for ``(id, gt_text, pred_text)`` triples, projecting all cameras in one pass."""
+    records: list[FrameRecord | None] = []
+    todo: list[tuple[int, GroundTruth, Camera]] = []
+    for frame_id, gt_text, pred_text in frames:
+        parsed = _parse_frame(frame_id, gt_text, pred_text, image_wh)
+        if isinstance(parsed, FrameRecord):
+            records.append(parsed)
+        else:
+            todo.append((len(records), *parsed))
+            records.append(FrameRecord(frame_id, warnings=_camera_warnings(parsed[1], image_wh)))
+    polys: list[PackedPolylines | None]
+    try:
+        with np.errstate(all="ignore"):
+            polys = list(project_polylines_batch([cam for _, _, cam in todo], image_wh))
+    except Exception:  # noqa: BLE001 - fall back to one camera at a time to pin the failure on its frame
+        log.exception("batch projection failed; projecting frame by frame")
+        polys = [None] * len(todo)
+    for (k, gt, cam), poly in zip(todo, polys, strict=True):
+        rec = records[k]
+        assert rec is not None
+        try:
+            with np.errstate(all="ignore"):
+                if poly is None:
+                    poly = project_polylines_packed(cam, image_wh)
+                rec.result = evaluate_polylines(poly, gt, thresholds)
+        except Exception as e:  # noqa: BLE001 - a per-frame failure must not end the batch
+            log.exception("frame %s: unexpected failure", rec.id)
+            rec.error = f"unexpected: {type(e).__name__}: {e}"
+    return [r for r in records if r is not None]
+
+
+def _parse_frame(
+    frame_id: str, gt_text: bytes | str, pred_text: bytes | str | None, image_wh: tuple[int, int]
+) -> FrameRecord | tuple[GroundTruth, Camera]:
+    """The pixel GT and the camera of a frame, or the record saying why the frame cannot be scored."""
     try:
         gt_obj = json.loads(gt_text)
     except (ValueError, UnicodeDecodeError) as e:
@@ -400,20 +446,17 @@ def evaluate_json(
     except (ValueError, UnicodeDecodeError) as e:  # CameraFormatError is a ValueError
         kind = "" if isinstance(e, CameraFormatError) else "not valid JSON: "
         return FrameRecord(frame_id, error=f"prediction: {kind}{e}")
-    warnings = []
+    return gt, cam
+
+
+def _camera_warnings(cam: Camera, image_wh: tuple[int, int]) -> list[str]:
     w, h = image_wh
     if abs(cam.cx - w / 2) > 0.25 * w or abs(cam.cy - h / 2) > 0.25 * h:
-        warnings.append(
+        return [
             f"principal point ({cam.cx:g}, {cam.cy:g}) is far from the image centre of {w}x{h}: "
             "is the camera in pixels of another resolution? (it is evaluated as given)"
-        )
-    try:
-        with np.errstate(all="ignore"):
-            result = evaluate_polylines(project_polylines_packed(cam, image_wh), gt, thresholds)
-    except Exception as e:  # noqa: BLE001 - a per-frame failure must not end the batch
-        log.exception("frame %s: unexpected failure", frame_id)
-        return FrameRecord(frame_id, error=f"unexpected: {type(e).__name__}: {e}")
-    return FrameRecord(frame_id, result=result, warnings=warnings)
+        ]
+    return []
 
 
 # ----------------------------------------------------------------------------------------- aggregation
@@ -677,17 +720,39 @@ def evaluate_sources(
     thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
 ) -> FrameRecord:
     """Read and score one frame; never raises (unreadable files become reasoned records)."""
-    try:
-        gt_text = gt.read(f"{gt_id}.json")
-    except (OSError, KeyError, zipfile.BadZipFile) as e:
-        return FrameRecord(gt_id, error=f"ground truth: cannot read ({e})", gt_error=True)
-    pred_text: bytes | None = None
-    if pred is not None and pred_name is not None:
+    return evaluate_sources_batch(gt, [(gt_id, pred_name)], pred, image_wh, thresholds)[0]
+
+
+def evaluate_sources_batch(
+    gt: Source,
+    frames: Sequence[tuple[str, str | None]],
+    pred: Source | None,
+    image_wh: tuple[int, int] = (960, 540),
+    thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
+) -> list[FrameRecord]:
+    """Read and score ``(GT id, prediction file name or None)`` frames, in order; never raises."""
+    out: list[FrameRecord | None] = []
+    batch: list[tuple[str, bytes | str, bytes | str | None]] = []
+    slots: list[int] = []
+    for gt_id, pred_name in frames:
         try:
-            pred_text = pred.read(pred_name)
+            gt_text = gt.read(f"{gt_id}.json")
         except (OSError, KeyError, zipfile.BadZipFile) as e:
-            return FrameRecord(gt_id, error=f"prediction: cannot read ({e})")
-    return evaluate_json(gt_id, gt_text, pred_text, image_wh, thresholds)
+            out.append(FrameRecord(gt_id, error=f"ground truth: cannot read ({e})", gt_error=True))
+            continue
+        pred_text: bytes | None = None
+        if pred is not None and pred_name is not None:
+            try:
+                pred_text = pred.read(pred_name)
+            except (OSError, KeyError, zipfile.BadZipFile) as e:
+                out.append(FrameRecord(gt_id, error=f"prediction: cannot read ({e})"))
+                continue
+        slots.append(len(out))
+        out.append(None)
+        batch.append((gt_id, gt_text, pred_text))
+    for k, rec in zip(slots, evaluate_json_batch(batch, image_wh, thresholds), strict=True):
+        out[k] = rec
+    return [r for r in out if r is not None]
 
 
 def evaluate_folder(
@@ -700,7 +765,10 @@ def evaluate_folder(
     th = normalise_thresholds(thresholds)
     gt_src, ids = find_ground_truth(gt_path)
     pred_src, preds = find_predictions(pred_path, gt_src.prefix.rstrip("/") or None)
-    records = [evaluate_sources(gt_src, i, pred_src, preds.get(i), image_wh, th) for i in ids]
+    records: list[FrameRecord] = []
+    for k in range(0, len(ids), BATCH_FRAMES):
+        chunk = [(i, preds.get(i)) for i in ids[k : k + BATCH_FRAMES]]
+        records.extend(evaluate_sources_batch(gt_src, chunk, pred_src, image_wh, th))
     return aggregate(records, th, image_wh), records
 
 

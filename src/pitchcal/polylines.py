@@ -6,6 +6,7 @@ writer, overlays) uses this one function, so "a class is in view" means the same
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -108,11 +109,42 @@ def project_polylines_packed(
     dist_circles: float = METRIC_DIST_CIRCLES_M,
 ) -> PackedPolylines:
     """:func:`project_polylines`, vectorised over all markings at once and returned packed."""
+    return project_polylines_batch([camera], image_wh, pitch, dist, dist_circles)[0]
+
+
+def project_polylines_batch(
+    cameras: Sequence[Camera],
+    image_wh: tuple[int, int] = (960, 540),
+    pitch: Pitch = SOCCERNET_PITCH,
+    dist: float = METRIC_DIST_M,
+    dist_circles: float = METRIC_DIST_CIRCLES_M,
+) -> list[PackedPolylines]:
+    """:func:`project_polylines_packed` for many cameras in one vectorised pass (the same values per camera).
+
+    The walk of every marking of every camera runs at once: a sample's "marking" is (camera, marking), so the
+    walk's state never crosses from one camera or marking to the next.
+    """
     sp = sampled_pitch(pitch, dist, dist_circles)
-    pc = camera.world_to_camera(sp.points)
-    fidx = np.flatnonzero(pc[:, 2] > BEHIND_EPS)  # the walk only ever looks at samples in front
-    uv = _pixels(camera, pc[fidx])
-    cls = sp.marking_index[fidx]
+    n_cam, n_pts, n_mark = len(cameras), len(sp.points), len(sp.markings)
+    if n_cam == 0:
+        return []
+    rot = np.stack([c.rotation for c in cameras])  # (B, 3, 3)
+    pos = np.stack([c.position for c in cameras])  # (B, 3)
+    pc = (sp.points[None, :, :] - pos[:, None, :]) @ rot.transpose(0, 2, 1)  # (B, P, 3) camera frame
+    fidx = np.flatnonzero(
+        pc[:, :, 2].reshape(-1) > BEHIND_EPS
+    )  # the walk only ever looks at samples in front
+    cam_of = fidx // n_pts
+    pcf = pc.reshape(-1, 3)[fidx]
+    xy = pcf[:, :2] / pcf[:, 2:3]
+    for b in [b for b, c in enumerate(cameras) if c.has_distortion]:
+        sel = cam_of == b
+        xy[sel] = cameras[b].distort_normalised(xy[sel])
+    # the official float32 arithmetic (see metric_pixels), per camera
+    f = np.array([[c.fx, c.fy] for c in cameras], dtype=np.float32)
+    c0 = np.array([[c.cx, c.cy] for c in cameras], dtype=np.float32)
+    uv = (xy.astype(np.float32) * f[cam_of] + c0[cam_of]).astype(np.float64)
+    cls = cam_of * n_mark + sp.marking_index[fidx - cam_of * n_pts]  # (camera, marking), non-decreasing
     w, h = image_wh
     u, v = uv[:, 0], uv[:, 1]
     inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
@@ -135,11 +167,20 @@ def project_polylines_packed(
         point_cls = np.repeat(cls, 2)[flat]
     else:
         points, point_cls = uv[inside], cls[inside]
-    counts = np.bincount(point_cls, minlength=len(sp.markings))
-    seen = np.flatnonzero(counts)  # border points only come with inside samples of the same marking
-    offsets = np.zeros(len(seen) + 1, dtype=np.int64)
-    np.cumsum(counts[seen], out=offsets[1:])
-    return PackedPolylines(tuple(sp.markings[k] for k in seen.tolist()), points, offsets, seen)
+    counts = np.bincount(point_cls, minlength=n_cam * n_mark).reshape(n_cam, n_mark)
+    starts = np.zeros(n_cam + 1, dtype=np.int64)
+    np.cumsum(counts.sum(axis=1), out=starts[1:])
+    out = []
+    for b in range(n_cam):
+        seen = np.flatnonzero(counts[b])  # border points only come with inside samples of the same marking
+        offsets = np.zeros(len(seen) + 1, dtype=np.int64)
+        np.cumsum(counts[b, seen], out=offsets[1:])
+        out.append(
+            PackedPolylines(
+                tuple(sp.markings[k] for k in seen.tolist()), points[starts[b] : starts[b + 1]], offsets, seen
+            )
+        )
+    return out
 
 
 def project_polylines(

@@ -30,12 +30,11 @@ def _init_worker(
     _STATE.update(gt=gt, pred=pred, image_wh=image_wh, thresholds=thresholds)
 
 
-def _work(task: tuple[str, str | None]) -> FrameRecord:
-    from pitchcal.evaluate import evaluate_sources
+def _work(tasks: list[tuple[str, str | None]]) -> list[FrameRecord]:
+    from pitchcal.evaluate import evaluate_sources_batch
 
-    frame_id, pred_name = task
-    return evaluate_sources(
-        _STATE["gt"], frame_id, _STATE["pred"], pred_name, _STATE["image_wh"], _STATE["thresholds"]
+    return evaluate_sources_batch(
+        _STATE["gt"], tasks, _STATE["pred"], _STATE["image_wh"], _STATE["thresholds"]
     )
 
 
@@ -62,29 +61,27 @@ def run_evaluation(
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from pitchcal.evaluate import BATCH_FRAMES
+
     tasks = [(i, preds.get(i)) for i in ids]
+    batches = [tasks[k : k + BATCH_FRAMES] for k in range(0, len(tasks), BATCH_FRAMES)]
     records: list[FrameRecord] = []
-    columns = (
-        TextColumn("evaluating"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-    )
+    columns = (TextColumn("evaluating"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     with Progress(*columns, disable=not progress, transient=True) as bar:
         job = bar.add_task("evaluate", total=len(tasks))
         if workers <= 1 or len(tasks) < _IN_PROCESS_BELOW:
             _init_worker(gt, pred, image_wh, thresholds)
-            for task in tasks:
-                records.append(_work(task))
-                bar.advance(job)
+            for batch in batches:
+                records.extend(_work(batch))
+                bar.advance(job, len(batch))
             return records
         methods = mp.get_all_start_methods()
         ctx = mp.get_context("fork" if "fork" in methods else None)  # fork: no re-import in the workers
-        chunk = max(8, min(64, len(tasks) // (workers * 8) or 1))
+        chunk = max(1, min(4, len(batches) // (workers * 4)))
         with ctx.Pool(workers, initializer=_init_worker, initargs=(gt, pred, image_wh, thresholds)) as pool:
-            for rec in pool.imap(_work, tasks, chunksize=chunk):
-                records.append(rec)
-                bar.advance(job)
+            for recs in pool.imap(_work, batches, chunksize=chunk):
+                records.extend(recs)
+                bar.advance(job, len(recs))
     return records
 
 
