@@ -123,6 +123,8 @@ class SolverConfig:
     """Samples of the full centre circle (penalty arcs get a proportional number)."""
     distortion_prior_sigma: float = 0.1
     """Gaussian prior width on k1, k2 (keeps them sane with few points)."""
+    roll_prior_deg: float = 1.0
+    """Width of a Gaussian prior on the roll (the image x axis's elevation); 0 switches it off."""
     distortion_min_keypoints: int = 12
     """Without line/conic points, distortion is estimated only from at least this many keypoints."""
     max_abs_distortion: float = 1.0

@@ -6,7 +6,8 @@ rotation (Rodrigues vector), the camera centre C and, optionally, radial distort
 * per inlier keypoint (crossbar points included), the 2D reprojection error (px);
 * per detected line or conic point, its distance (px) to the projected pitch marking of its class: the marking
   is sampled densely in 3D, projected with the distortion, and the point-to-polyline distance is taken;
-* a weak Gaussian prior on the distortion terms.
+* weak Gaussian priors on the distortion terms and on the camera's roll (broadcast cameras are levelled:
+  the image x axis of the 2,444 SN23 cameras is within 0.3 deg of horizontal in the median, 0.9 deg at p90).
 
 scipy's ``least_squares`` minimises a robust loss of these; the refined camera is kept only when it lowers the
 robust cost of the starting camera and passes the sanity limits. Otherwise the caller keeps the start.
@@ -156,6 +157,7 @@ class _Problem:
     line_weight: float
     prior_sigma: float
     keypoint_weight: float = 1.0
+    roll_sigma: float = 0.0
 
     def __post_init__(self) -> None:
         self._pts = np.concatenate([self.world] + [g.samples.reshape(-1, 3) for g in self.groups])
@@ -181,6 +183,9 @@ class _Problem:
             off += size
         if self.n_dist:
             parts.append(xb[:, 7 : 7 + self.n_dist] / self.prior_sigma)
+        if self.roll_sigma > 0:
+            # z component of the image x axis in the world: sin(roll)·sin(tilt), ~0 for levelled cameras
+            parts.append(_rotations(xb[:, 1:4])[:, 0, 2:3] / self.roll_sigma)
         return np.concatenate(parts, axis=1), nearest
 
     def residuals(self, x: FloatArray) -> FloatArray:
@@ -324,6 +329,7 @@ def refine_camera(
         config.refine_line_weight,
         config.distortion_prior_sigma,
         config.refine_keypoint_weight if gated else 1.0,
+        math.sin(math.radians(config.roll_prior_deg)),
     )
     n_obs = int(kp_in.sum()) * 2 + n_mark
     scale = config.refine_loss_scale_lines_px if gated else config.refine_loss_scale_px
