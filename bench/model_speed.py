@@ -35,18 +35,22 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2, help="timed repeats after one warm-up")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--train", action="store_true", help="also time a training step (forward+backward+Adam)")
-    ap.add_argument("--no-bf16", action="store_true", help="skip the bf16 autocast rows")
+    ap.add_argument("--precisions", default="fp32,bf16", help="comma-separated: fp32 and/or bf16 (autocast)")
+    ap.add_argument("--max-batch-params", type=float, default=1e9,
+                    help="only batch 1 for variants with more than this many million parameters")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     w, h = (int(v) for v in args.size.split("x"))
     dev = torch.device(args.device)
-    precisions = ["fp32"] + ([] if args.no_bf16 else ["bf16"])
+    precisions = args.precisions.split(",")
     print(f"device {dev}, threads {torch.get_num_threads()}, input {w}x{h}")
     for variant in args.variants.split(","):
         model = KeypointModel(ModelConfig(backbone=variant, head_channels=args.head_channels)).to(dev)
         model = model.to(memory_format=torch.channels_last)
         n_par = sum(p.numel() for p in model.parameters()) / 1e6
         for batch in (int(b) for b in args.batches.split(",")):
+            if batch > 1 and n_par > args.max_batch_params:
+                continue
             x = torch.rand(batch, 3, h, w, device=dev).contiguous(memory_format=torch.channels_last)
             for prec in precisions:
                 amp = prec == "bf16"

@@ -102,3 +102,18 @@ def test_weights_file_roundtrip_and_fp16_export(tmp_path) -> None:
 def test_load_model_errors(tmp_path) -> None:
     with pytest.raises(FileNotFoundError):
         load_model(tmp_path / "missing.safetensors")
+
+
+def test_export_weights_command(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from pitchcal.cli import app
+
+    cfg = ModelConfig(head_channels=8)
+    meta = {"model": cfg.to_dict(), "codec": {"stride": 2, "sigma": 3.0}, "input_wh": [64, 48], "epoch": 3}
+    save_weights(tmp_path / "best.safetensors", build_model(cfg), meta)
+    res = CliRunner().invoke(app, ["export-weights", str(tmp_path / "best.safetensors"), str(tmp_path / "h.st")])
+    assert res.exit_code == 0, res.output
+    assert "epoch 3" in res.output and read_metadata(tmp_path / "h.st")["epoch"] == 3
+    res = CliRunner().invoke(app, ["export-weights", str(tmp_path / "nope.safetensors"), str(tmp_path / "x.st")])
+    assert res.exit_code == 2 and not (tmp_path / "x.st").exists()

@@ -87,3 +87,25 @@ def train_command(
         f"val L2 mean {best.get('l2_mean', float('nan')):.2f} px, median {best.get('l2_median', float('nan')):.2f} px, "
         f"precision {best.get('precision', float('nan')):.3f}, recall {best.get('recall', float('nan')):.3f}"
     )
+
+
+@app.command("export-weights")
+def export_weights_command(
+    src: Path = typer.Argument(..., help="A weights file of a run, e.g. RUN_DIR/best.safetensors."),
+    dst: Path = typer.Argument(..., help="Output .safetensors (float16, configs kept, written atomically)."),
+) -> None:
+    """Export a checkpoint as float16 safetensors (how the embedded default model is made)."""
+    from pitchcal.models.checkpoint import export_half, read_metadata
+
+    if not src.is_file():
+        typer.echo(f"error: {src} does not exist", err=True)
+        raise typer.Exit(2)
+    meta = read_metadata(src)
+    if "model" not in meta:
+        typer.echo(f"error: {src} has no pitchcal model metadata", err=True)
+        raise typer.Exit(2)
+    size = export_half(src, dst)
+    typer.echo(
+        f"wrote {dst} ({size / 1e6:.2f} MB, {meta['model']['backbone']} {meta['model']['task']}, "
+        f"epoch {meta.get('epoch')}, input {meta.get('input_wh')})"
+    )

@@ -477,6 +477,8 @@ def train(
 
     t_run = time.monotonic() - st["elapsed"]
     summary: dict[str, Any] = {}
+    if resume and (out / "summary.json").is_file():
+        summary["best"] = json.loads((out / "summary.json").read_text()).get("best")
     history_path = out / "history.jsonl"
     while st["stage"] < len(config.stages):
         stage = config.stages[st["stage"]]
@@ -600,8 +602,9 @@ def train(
                 "frames_seen": st["step"] * d.batch_size * dist.world,
             }
         )
+        # state.pt keeps the last epoch's counters (not the finished-stage index), so --resume with larger
+        # max_epochs / max_minutes / time_limit_minutes continues the last stage
         _atomic_write(out / "summary.json", json.dumps(summary, indent=2).encode())
-        _atomic_write(state_path, _state_bytes(None, None, st))
     if dist.world > 1:
         import torch.distributed as tdist
 
