@@ -62,7 +62,7 @@ def well_covered(n: int, min_ground: int = 8) -> list[Camera]:
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 @pytest.mark.parametrize("refine", [False, True])
 def test_exact_recovery_every_algorithm(algorithm: str, refine: bool) -> None:
-    cfg = SolverConfig(algorithm=algorithm, refine=refine)
+    cfg = SolverConfig(algorithm=algorithm, refine=refine, roll_prior_deg=0.0)
     for cam in well_covered(8):
         r = calibrate(project_keypoints(cam), config=cfg)
         assert r, (algorithm, r.reason)
@@ -72,6 +72,16 @@ def test_exact_recovery_every_algorithm(algorithm: str, refine: bool) -> None:
         assert r.camera.fx == r.camera.fy
         assert r.algorithm.startswith(algorithm)
         assert r.inliers.sum() == np.isfinite(project_keypoints(cam)[:, 0]).sum()
+
+
+def test_default_priors_barely_move_exact_solutions() -> None:
+    """The default roll and distortion priors pull exact data by a negligible amount."""
+    for cam in well_covered(8):
+        kp = project_keypoints(cam)
+        r = calibrate(kp)
+        assert r, r.reason
+        assert_close(r.camera, cam, 1e-4, 0.05, 0.01)
+        assert r.rmse < 0.05
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
@@ -257,7 +267,7 @@ def test_reflected_point_set() -> None:
     r = calibrate(swapped)
     assert r, r.reason
     assert r.diagnostics["relabelled"] == "top-bottom"
-    assert_close(r.camera, cam, 1e-6, 1e-3, 1e-4)
+    assert_close(r.camera, cam, 1e-4, 0.05, 0.01)
     # without the orientation check, no implausible camera comes out either
     r = calibrate(swapped, config=SolverConfig(check_orientation=False, repair_reflected=False))
     assert r.camera is None or camera_problem(r.camera, SolverConfig()) is None
@@ -347,11 +357,29 @@ def test_confidence_orders_good_and_bad_frames() -> None:
     assert good.confidence > 0.8
 
 
-def test_refine_keeps_start_when_it_cannot_improve() -> None:
+def test_refine_keeps_start_when_it_cannot_improve(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A refinement that raises the robust cost is dropped: the camera is the strategy's own."""
+    import types
+
+    from pitchcal.calibrate import refine as refine_mod
+
+    rng = np.random.default_rng(7)
     kp = project_keypoints(well_covered(1)[0])
-    r = calibrate(kp, config=SolverConfig(distortion="none"))
-    assert r
-    assert r.diagnostics["refine"]["cost_before"] < 1e-6
+    kp[:, :2] += rng.normal(0, 1.0, (57, 2))
+    plain = calibrate(kp, config=SolverConfig(refine=False))
+
+    def worse(fun, x0, **kw):  # noqa: ANN001, ANN003
+        return types.SimpleNamespace(
+            x=np.asarray(x0) + np.r_[50.0, 0.01, 0.0, 0.0, 1.0, 0.0, 0.0, np.zeros(len(x0) - 7)], nfev=1
+        )
+
+    monkeypatch.setattr(refine_mod, "least_squares", worse)
+    r = calibrate(kp)
+    assert r and plain
+    assert r.diagnostics["refine"]["accepted"] is False
+    assert r.diagnostics["refine"]["cost_after"] > r.diagnostics["refine"]["cost_before"]
+    assert "refine" not in r.algorithm
+    assert r.camera.fx == plain.camera.fx and np.array_equal(r.camera.position, plain.camera.position)
 
 
 # ----------------------------------------------------------------------------------------- config
