@@ -165,3 +165,34 @@ def test_shipped_configs_load() -> None:
         task = "lines" if "lines" in f.name else "keypoints"
         cfg = load_config(f, task)
         assert cfg.task == task
+
+
+def test_folder_source_derives_targets_and_flips(tmp_path) -> None:
+    """A SoccerNet-format folder built from synthetic frames: derived targets match the exact ones."""
+    import json
+
+    import cv2
+
+    from pitchcal.synth import render_frame
+    from pitchcal.train.data import FolderSource, FrameDataset
+
+    frame = render_frame(7, 0)
+    cv2.imwrite(str(tmp_path / "a.jpg"), frame.image, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    (tmp_path / "a.json").write_text(json.dumps(frame.annotation))
+    (tmp_path / "b.jpg").write_bytes(b"not an image")
+    (tmp_path / "b.json").write_text("{}")
+    src = FolderSource(tmp_path, (480, 270))
+    assert len(src) == 2 and src.record(1) is None
+    rec = src.record(0)
+    exact = (frame.keypoints + 0.5) * 0.5 - 0.5
+    both = np.isfinite(rec.keypoints).all(1) & np.isfinite(exact).all(1)
+    assert both.sum() >= 4
+    assert np.abs(rec.keypoints[both] - exact[both]).max() < 2.0
+    flipped = src.record(0, flip=True)
+    fb = np.isfinite(flipped.keypoints).all(1) & np.isfinite(rec.keypoints[FLIP_KEYPOINTS]).all(1)
+    mirrored = rec.keypoints[FLIP_KEYPOINTS].copy()
+    mirrored[:, 0] = 479 - mirrored[:, 0]
+    assert fb.sum() >= 4 and np.abs(flipped.keypoints[fb] - mirrored[fb]).max() < 1.0
+    ds = FrameDataset(src, augment_config=AugmentConfig())
+    sample = ds[1]  # the unreadable frame falls back to the good one
+    assert sample["image"].shape == (3, 270, 480) and sample["keypoints"].shape == (57, 2)
