@@ -18,7 +18,7 @@ from pitchcal.calibrate._points import GROUP_OF, PointSet, ground_spread_m
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.lines import ground_line_correspondences, line_intersection_keypoints
 from pitchcal.calibrate.planar import Fit, fit_planar_views, fit_points_lines_camera, mean_error
-from pitchcal.calibrate.refine import marking_distances, refine_camera
+from pitchcal.calibrate.refine import RefineOutcome, marking_distances, refine_camera
 from pitchcal.calibrate.result import CalibrationResult, FailReason
 from pitchcal.calibrate.sanity import camera_problem, is_reflected, points_in_front
 from pitchcal.calibrate.voter import STRATEGIES, Cache
@@ -201,7 +201,7 @@ def calibrate(
     markings: dict[Marking, FloatArray] = {**line_obs, **conic_obs}
     t_prep = time.perf_counter()
 
-    usable = points.with_mask(points.confidence > min(config.conf_threshs + (config.conf_thresh,)))
+    usable = _usable(points, config)
     early = _point_set_problem(usable, config)
     if early is not None:
         return _rescue_or_fail(early, usable, line_obs, markings, image_wh, config, diag, t0)
@@ -209,11 +209,12 @@ def calibrate(
         if not config.repair_reflected:
             return _fail(FailReason.REFLECTED, algo, diag, t0)
         points, markings = _relabel_top_bottom(points, markings)
+        line_obs = {m: p for m, p in markings.items() if not m.is_conic}
         relabelled_filled = np.zeros_like(filled_mask)
         relabelled_filled[_TB_KEYPOINTS] = filled_mask
         filled_mask = relabelled_filled
         diag["relabelled"] = "top-bottom"
-        usable = points.with_mask(points.confidence > min(config.conf_threshs + (config.conf_thresh,)))
+        usable = _usable(points, config)
         if is_reflected(usable, config):
             return _fail(FailReason.REFLECTED, algo, diag, t0)
 
@@ -233,18 +234,27 @@ def calibrate(
     timings = {"prepare": t_prep - t0, "solve": t_solve - t_prep}
     if config.refine:
         outcome_r = refine_camera(camera, pool.world, pool.image, markings, image_wh, config)
-        diag["refine"] = {
-            "accepted": outcome_r.accepted,
-            "cost_before": outcome_r.cost_before,
-            "cost_after": outcome_r.cost_after,
-            "nfev": outcome_r.nfev,
-            "marking_points": outcome_r.n_marking_points,
-        }
+        diag["refine"] = _refine_diagnostics(outcome_r)
         if outcome_r.accepted:
             camera = outcome_r.camera
             name += "+refine"
         timings["refine"] = time.perf_counter() - t_solve
     return _finish(camera, name, used, pool, markings, image_wh, config, diag, timings, t0)
+
+
+def _usable(points: PointSet, config: SolverConfig) -> PointSet:
+    """The points above the lowest confidence level any strategy of ``config`` uses."""
+    return points.with_mask(points.confidence > min((*config.conf_threshs, config.conf_thresh)))
+
+
+def _refine_diagnostics(outcome: RefineOutcome) -> dict[str, Any]:
+    return {
+        "accepted": outcome.accepted,
+        "cost_before": outcome.cost_before,
+        "cost_after": outcome.cost_after,
+        "nfev": outcome.nfev,
+        "marking_points": outcome.n_marking_points,
+    }
 
 
 def _point_set_problem(usable: PointSet, config: SolverConfig) -> FailReason | None:
@@ -294,9 +304,7 @@ def _rescue_or_fail(
         if usable.count and not points_in_front(refined.camera, usable):
             continue
         diag["rescued_from"] = reason.value
-        diag["refine"] = {"accepted": refined.accepted, "cost_before": refined.cost_before,
-                          "cost_after": refined.cost_after, "nfev": refined.nfev,
-                          "marking_points": refined.n_marking_points}  # fmt: skip
+        diag["refine"] = _refine_diagnostics(refined)
         timings = {"refine": time.perf_counter() - t_solve}
         name = f"{start.name}+refine"
         return _finish(refined.camera, name, usable, usable, markings, image_wh, config, diag, timings, t0)
