@@ -33,6 +33,8 @@ class SampledPitch:
     offsets: npt.NDArray[np.int64]  # (len(markings) + 1,)
     marking_index: npt.NDArray[np.int64]  # (P,) index into ``markings`` of each sample
     sample_index: npt.NDArray[np.int64]  # (P,) index of each sample within its marking
+    hull: FloatArray  # (len(markings), 4, 3) points whose convex hull holds each marking (a segment's ends
+    # twice, a circle's bounding square)
 
 
 @lru_cache(maxsize=8)
@@ -46,9 +48,18 @@ def sampled_pitch(
     pts = np.concatenate([polys[m] for m in markings])
     marking_index = np.repeat(np.arange(len(markings), dtype=np.int64), sizes)
     sample_index = np.arange(len(pts), dtype=np.int64) - offsets[marking_index]
-    for a in (pts, offsets, marking_index, sample_index):
+    hull = np.empty((len(markings), 4, 3))
+    for k, m in enumerate(markings):
+        if m in pitch.segments:
+            a, b = pitch.segments[m]
+            hull[k] = (a, b, a, b)
+        else:
+            c = pitch.circles[m]
+            (x, y), r = c.centre, c.radius
+            hull[k] = ((x - r, y - r, 0), (x + r, y - r, 0), (x - r, y + r, 0), (x + r, y + r, 0))
+    for a in (pts, offsets, marking_index, sample_index, hull):
         a.setflags(write=False)
-    return SampledPitch(markings, pts, offsets, marking_index, sample_index)
+    return SampledPitch(markings, pts, offsets, marking_index, sample_index, hull)
 
 
 @dataclass(frozen=True)
@@ -131,9 +142,11 @@ def project_polylines_batch(
     rot = np.stack([c.rotation for c in cameras])  # (B, 3, 3)
     pos = np.stack([c.position for c in cameras])  # (B, 3)
     pc = (sp.points[None, :, :] - pos[:, None, :]) @ rot.transpose(0, 2, 1)  # (B, P, 3) camera frame
-    fidx = np.flatnonzero(
-        pc[:, :, 2].reshape(-1) > BEHIND_EPS
-    )  # the walk only ever looks at samples in front
+    front = pc[:, :, 2] > BEHIND_EPS  # the walk only ever looks at samples in front
+    skip = _unseen_markings(cameras, sp, rot, pos, image_wh)
+    if skip.any():
+        front &= ~skip[:, sp.marking_index]
+    fidx = np.flatnonzero(front.reshape(-1))
     cam_of = fidx // n_pts
     pcf = pc.reshape(-1, 3)[fidx]
     xy = pcf[:, :2] / pcf[:, 2:3]
@@ -207,6 +220,42 @@ def project_polylines(
         marking -> (N, 2) float64 pixels, only for markings with at least one sample inside the image.
     """
     return project_polylines_packed(camera, image_wh, pitch, dist, dist_circles).as_dict()
+
+
+CULL_MARGIN_PX = 1.0
+"""Slack of the cull test, far above the float32 rounding of pixels near the image (1e-4 px)."""
+
+
+def _unseen_markings(
+    cameras: Sequence[Camera],
+    sp: SampledPitch,
+    rot: FloatArray,
+    pos: FloatArray,
+    image_wh: tuple[int, int],
+) -> npt.NDArray[np.bool_]:
+    """(B, M) markings that provably have no sample in the image, so their walk can be skipped.
+
+    Only for cameras without distortion: a marking whose hull (segment ends, circle's bounding square) lies
+    wholly in front of the camera projects inside the projection of that hull, a convex polygon within the
+    bounding box of the projected hull points; if that box misses the image (with a margin), no sample can be in
+    the image and the marking is not predicted. Anything else is walked.
+    """
+    plain = np.array([not c.has_distortion for c in cameras])
+    skip = np.zeros((len(cameras), len(sp.markings)), dtype=bool)
+    if not plain.any():
+        return skip
+    hc = (sp.hull.reshape(1, -1, 3) - pos[:, None, :]) @ rot.transpose(0, 2, 1)  # (B, 4M, 3)
+    z = hc[:, :, 2]
+    f = np.array([[c.fx, c.fy, c.cx, c.cy] for c in cameras])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = (f[:, 0:1] * hc[:, :, 0] / z + f[:, 2:3]).reshape(len(cameras), -1, 4)
+        v = (f[:, 1:2] * hc[:, :, 1] / z + f[:, 3:4]).reshape(len(cameras), -1, 4)
+    in_front = z.reshape(len(cameras), -1, 4).min(axis=2) > BEHIND_EPS + 1e-6
+    w, h = image_wh
+    m = CULL_MARGIN_PX
+    away = (u.max(axis=2) < -m) | (u.min(axis=2) > w + m) | (v.max(axis=2) < -m) | (v.min(axis=2) > h + m)
+    skip[:] = plain[:, None] & in_front & away
+    return skip
 
 
 def _border_points(
