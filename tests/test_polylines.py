@@ -58,17 +58,19 @@ def _border(u: float, v: float, pu: float, pv: float, w: int, h: int) -> tuple[f
 
 
 def _cameras() -> list[Camera]:
-    """Real broadcast cameras, plus zoomed / turned / distorted variants that cross the border often."""
+    """Real broadcast cameras, plus zoomed / turned variants, with and without distortion, that cross the border
+    often (the undistorted ones exercise the skipping of markings that cannot be in view)."""
     rng = np.random.default_rng(7)
     cams = broadcast_cameras(20)
     more = []
-    for c in cams:
+    for i, c in enumerate(cams * 2):
         pan, tilt, roll = c.pan_tilt_roll
         f = c.fx * rng.uniform(0.3, 3.0)
+        dist = [rng.normal(0, 0.1), rng.normal(0, 0.03), 0, 0, 0, 0, rng.normal(0, 0.005), 0, 0, 0, 0, 0]
         more.append(
             Camera.from_pan_tilt_roll(
                 pan + rng.uniform(-40, 40), tilt + rng.uniform(-15, 10), roll, c.position, f,
-                distortion=[rng.normal(0, 0.1), rng.normal(0, 0.03), 0, 0, 0, 0, rng.normal(0, 0.005), 0, 0, 0, 0, 0],
+                distortion=dist if i % 2 else None,
             )
         )  # fmt: skip
     return cams + more
