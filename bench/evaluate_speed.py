@@ -139,7 +139,7 @@ def main() -> None:
         f"| speed-up vs the official ~{OFFICIAL_S_PER_FRAME} s/frame (best run) | "
         f"{OFFICIAL_S_PER_FRAME * n / best:.0f}x (the issue asks >= 50x) |",
         f"| Python start-up + `import pitchcal.cli` | {1e3 * startup:.0f} ms |",
-        f"| in-process evaluator, per frame (read, parse, project, score; {n_in} frames, 1 core) | "
+        f"| in-process evaluator, one frame at a time (`evaluate_sources`: read, parse, project, score; {n_in} frames, 1 core) | "
         f"mean {1e3 * mean_s:.3f} ms, median {1e3 * median_s:.3f} ms |",
         "",
         f"CLI workers: {args.workers or 'default (all cores)'}. The replicated set (copies of the dev files, cut "
