@@ -144,9 +144,10 @@ def test_calibrate_cli_batch_goes_on_and_resumes(tmp_path, tiny_weights, bad_inp
     inf.Calibrator._detect = patched  # type: ignore[method-assign]
     try:
         args = ["calibrate", str(d), "--out", str(out), "--weights-keypoints", str(tiny_weights[0]),
-                "--batch", "2", "--overlay", "--size", "960x540"]  # fmt: skip
+                "--batch", "2", "--overlay", "--size", "960x540", "--list"]  # fmt: skip
         r = runner.invoke(app, args)
         assert r.exit_code == 0, r.output
+        assert "tiny: no camera (IMAGE_TOO_SMALL" in r.output and "good: camera, confidence" in r.output
         s = json.loads((out / "summary.json").read_text())
         assert s["inputs"] == 5 and s["found"] >= 1
         reasons = {x["id"]: x["reason"].split(":")[0] for x in s["not_found_items"]}

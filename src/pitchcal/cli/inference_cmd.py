@@ -236,6 +236,7 @@ def calibrate_cmd(
     overlay: bool = typer.Option(
         False, "--overlay", help="Also write <id>_overlay.png and <id>_minimap.png."
     ),
+    list_results: bool = typer.Option(False, "--list", help="Print one line per image (camera or reason)."),
 ) -> None:
     """Calibrate images with the keypoint (+ line) model: one camera_<id>.json per image with a camera.
 
@@ -246,6 +247,15 @@ def calibrate_cmd(
     items = collect_inputs(inputs)
     cal = _calibrator(weights_keypoints, weights_lines, device)
     s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay)
+    if list_results:
+        for rec in _load_done(out).values():
+            if rec["id"] not in items:
+                continue
+            if rec.get("found"):
+                extra = f", rmse {rec['rmse_px']:.2f} px" if rec.get("rmse_px") is not None else ""
+                typer.echo(f"{rec['id']}: camera, confidence {rec['confidence']:.2f}{extra}")
+            else:
+                typer.echo(f"{rec['id']}: no camera ({rec.get('reason')})")
     fps = s["frames_per_second"]
     typer.echo(
         f"{s['found']} of {s['inputs']} images calibrated ({s['resumed']} from an earlier run)"
