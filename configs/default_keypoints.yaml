@@ -16,10 +16,10 @@ data:
   val_frames: 48
   batch_size: 8
 stages:
-  # soft-target cross-entropy warm-up (fast while the softmax is flat), then the paper's
+  # soft-target cross-entropy with the AWL foreground weight map (fast while the softmax is flat), then the paper's
   # Adaptive Wing fine-tuning at its lr; the paper's MSE stage is skipped for lack of CPU time
-  - {loss: ce, lr: 1.0e-3, max_epochs: 200, max_minutes: 52, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
-  - {loss: awl, lr: 5.0e-4, max_epochs: 200, max_minutes: 30, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
+  - {loss: wce, lr: 1.0e-3, max_epochs: 200, max_minutes: 72, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
+  - {loss: awl, lr: 5.0e-4, max_epochs: 200, max_minutes: 15, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
 select: mse
 val_conf_threshold: 0.5
 val_score_every: 3         # calibrate + SoccerNet Score of the validation frames every 3 epochs

@@ -9,7 +9,15 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-__all__ = ["adaptive_wing", "awl_weight_map", "cross_entropy", "gmse", "heatmap_loss", "mse"]
+__all__ = [
+    "adaptive_wing",
+    "awl_weight_map",
+    "cross_entropy",
+    "gmse",
+    "heatmap_loss",
+    "mse",
+    "weighted_cross_entropy",
+]
 
 
 def _reduce(per_element: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
@@ -85,11 +93,26 @@ def cross_entropy(
     return per.sum(dim=1).mean()
 
 
+def weighted_cross_entropy(
+    pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None, eps: float = 1e-8
+) -> torch.Tensor:
+    """:func:`cross_entropy` with the AWL weighted loss map per pixel (``W·M + 1`` on the keypoint channels).
+
+    The weight is per pixel, the same for every channel, so the per-pixel optimum ``p = t / Σt`` (and hence the
+    confidences) is unchanged; it only stops the ~95 % background pixels from dominating the gradient.
+    """
+    per = -(target * torch.log(pred.clamp_min(eps)))
+    if weights is not None:
+        per = per * weights[..., None, None].to(per.dtype)
+    fg = target[:, :-1].amax(dim=1, keepdim=True)
+    return (per.sum(dim=1, keepdim=True) * awl_weight_map(fg)).mean()
+
+
 def heatmap_loss(
     name: str, pred: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None = None
 ) -> torch.Tensor:
-    """A loss by config name: ``mse``, ``awl``, ``gmse``, ``ce`` or a sum such as ``awl+gmse``."""
-    fns = {"mse": mse, "awl": adaptive_wing, "gmse": gmse, "ce": cross_entropy}
+    """A loss by config name: ``mse``, ``awl``, ``gmse``, ``ce``, ``wce`` or a sum such as ``awl+gmse``."""
+    fns = {"mse": mse, "awl": adaptive_wing, "gmse": gmse, "ce": cross_entropy, "wce": weighted_cross_entropy}
     total = pred.new_zeros(())
     for part in name.split("+"):
         if part not in fns:
