@@ -87,6 +87,7 @@ def test_train_writes_run_files_and_resumes(tmp_path: Path) -> None:
     history = [json.loads(line) for line in (out / "history.jsonl").read_text().splitlines()]
     assert [h["epoch"] for h in history] == [0, 1] and s2["steps"] == 4
     assert "val_l2_mean" in history[-1] and "val_recall" in history[-1]
+    assert 0.0 <= history[-1]["val_score"] <= 1.0 and "val_completeness" in history[-1]
 
 
 @pytest.mark.slow

@@ -359,7 +359,8 @@ def camera_score(
     try:
         from pitchcal.calibrate import calibrate
         from pitchcal.evaluate import SCORE_THRESHOLD, evaluate_camera
-    except ImportError:
+    except ImportError as exc:
+        logger.warning("no camera Score in validation: %s", exc)
         return {}
     found, accs, frames = 0, [], 0
     for i, ann in enumerate(annotations):
