@@ -139,6 +139,12 @@ def test_calibrate_annotations_cli(tmp_path: Path) -> None:
         assert np.allclose(h / h[2, 2], cam.homography() / cam.homography()[2, 2])
         assert d["principal_point"] == [480.0, 270.0] and d["radial_distortion"][0] != 0.0
     assert not list(out.glob(".*.tmp"))
+    frames = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
+    assert len(frames) == 5 and sum(f["found"] for f in frames) == 3
+    assert {f["frame_id"]: f["reason"] for f in frames if not f["found"]} == {
+        "99999": "invalid_input",
+        "99998": "invalid_input",
+    }
 
 
 def test_calibrate_annotations_cli_options(tmp_path: Path) -> None:

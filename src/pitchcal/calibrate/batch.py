@@ -269,8 +269,13 @@ def summarise(outcomes: Sequence[FrameOutcome], options: Mapping[str, Any]) -> d
     }
 
 
-def write_summary(out_dir: Path, summary: Mapping[str, Any]) -> None:
+def write_summary(out_dir: Path, summary: Mapping[str, Any], outcomes: Sequence[FrameOutcome] = ()) -> None:
+    """``summary.json`` and, per frame, ``frames.jsonl`` (found, reason, algorithm, rmse, confidence, times)."""
     atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2))
+    if outcomes:
+        atomic_write_text(
+            out_dir / "frames.jsonl", "".join(json.dumps(o.to_record()) + "\n" for o in outcomes)
+        )
 
 
 @dataclass(frozen=True)

@@ -86,7 +86,7 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
             f"CPU ms/frame, calibration: median {ms['median']:.1f}, p99 {ms['p99']:.1f}; "
             f"whole frame (load, derive, calibrate, write): median {tot['median']:.1f}, p99 {tot['p99']:.1f}"
         )
-    c.print(f"wrote {out}/camera_<id>.json and {out}/summary.json")
+    c.print(f"wrote {out}/camera_<id>.json, {out}/summary.json and {out}/frames.jsonl")
 
 
 _ALGO_HELP = "Calibration strategy (default: the config's, iterative_voter)."
@@ -134,7 +134,7 @@ def calibrate_annotations(
         "seed": seed, "workers": workers, "image_wh": [width, height],
     }  # fmt: skip
     summary = summarise(outcomes, options)
-    write_summary(out, summary)
+    write_summary(out, summary, outcomes)
     _print_summary(summary, out)
 
 
@@ -169,7 +169,7 @@ def calibrate_keypoints(
         "distortion": cfg.distortion, "lines": lines, "workers": workers, "image_wh": [width, height],
     }  # fmt: skip
     summary = summarise(outcomes, options)
-    write_summary(out, summary)
+    write_summary(out, summary, outcomes)
     _print_summary(summary, out)
 
 
