@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import logging
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -40,23 +40,26 @@ from pitchcal.geometry.conics import (
     ellipse_from_conic,
     fit_ellipse,
     fit_projected_circle,
+    image_conic,
     intersect_conic_line,
     tangent_points,
 )
 from pitchcal.geometry.homography import (
+    AnnotationHomography,
     HomographyFit,
-    annotation_residuals,
     apply,
+    dlt_points_lines,
+    fit_annotation_homography,
     fit_trusted_homography,
     line_through,
     orientation_signs,
     prediction_std,
-    refine_on_annotation,
     triangle_orientation_vote,
 )
 from pitchcal.geometry.lines import (
     LineFit,
     fit_line,
+    intersection_std,
     refined_intersection,
     segment_extremities,
     signed_distance,
@@ -108,6 +111,12 @@ CONIC_DERIVED_INDICES: tuple[int, ...] = tuple(
 MAX_ABS_NORMALISED = 2.0
 """Normalised coordinates beyond [-1, 2] are treated as invalid (a little outside [0, 1] is normal)."""
 MAX_ELLIPSE_RMS_PX = 4.0
+CLICK_SIGMA_PX = 1.0
+"""Assumed std of an annotator's click (px): the floor of every propagated uncertainty."""
+MAX_LINE_LINE_STD_PX = 10.0
+"""A line-line point whose propagated std exceeds this (px) is not kept."""
+MAX_FILL_STD_PX = 5.0
+"""A homography-filled point whose prediction std exceeds this (px) is not kept."""
 MAX_FILL_RESIDUAL_PX = 3.0
 """A fill homography must fit its points and the annotated lines and arcs this well (mean, px)."""
 CONIC_FILL_TOLERANCE_PX = 6.0
@@ -295,6 +304,7 @@ class _LL:
     point: FloatArray
     quality: float
     fits: tuple[LineFit, LineFit]
+    std: float = 1.0
 
 
 def _line_line(classes: Mapping[Marking, FloatArray], warnings: list[str] | None) -> dict[int, _LL]:
@@ -309,14 +319,22 @@ def _line_line(classes: Mapping[Marking, FloatArray], warnings: list[str] | None
                 warnings.append(f"kp {int(kp)}: {a.value} and {b.value} are parallel or degenerate")
             continue
         x, f1, f2 = res
-        ang = abs(float(f1.line[0] * f2.line[1] - f1.line[1] * f2.line[0]))  # sin of the angle
-        ext = max(
-            float(np.min(np.linalg.norm(pa - x, axis=1))), float(np.min(np.linalg.norm(pb - x, axis=1)))
-        )
-        span = max(min(f1.extent, f2.extent), 10.0)
-        sigma = math.sqrt(f1.rms**2 + f2.rms**2 + 0.5**2) / max(ang, 1e-3) * (1.0 + ext / span)
-        out[int(kp)] = _LL(point=x, quality=1.0 / (1.0 + (sigma / 3.0) ** 2), fits=(f1, f2))
+        # the fits on all points give the uncertainty (the two-step refits use 2-3 points by design)
+        g1, g2 = fit_line(pa), fit_line(pb)
+        std = intersection_std(g1 or f1, g2 or f2, x, CLICK_SIGMA_PX)
+        if not std <= MAX_LINE_LINE_STD_PX:
+            if warnings is not None:
+                warnings.append(
+                    f"kp {int(kp)}: too uncertain (std {std:.1f} px: near-parallel or far extrapolated lines)"
+                )
+            continue
+        out[int(kp)] = _LL(point=x, quality=_quality(std), fits=(f1, f2), std=std)
     return out
+
+
+def _quality(std: float) -> float:
+    """Confidence in [0, 1] from a position std (px): 0.8 at 1 px, 0.5 at 2 px, 0.2 at 4 px."""
+    return 1.0 / (1.0 + (std / 2.0) ** 2)
 
 
 def _orientation_check(
@@ -432,7 +450,7 @@ def _root_order_votes(
     arc: FloatArray,
     conic: Marking,
     ll: Mapping[int, _LL],
-    hom: HomographyFit | None,
+    hom: HomographyFit | AnnotationHomography | None,
     cues: _Cues,
     pitch: Pitch,
 ) -> list[tuple[str, int]]:
@@ -611,8 +629,53 @@ def derive(
         if hom_ll is not None and not hom_ll.trusted:
             hom_ll = None
 
-    # --- conics as images of the known circles, fitted jointly with the line-line points
+    # --- the annotation homography: line-line points, every annotated ground line and every arc together
+    ann_h: AnnotationHomography | None = None
     if joint_conics and hom_ll is not None:
+        inl = [k for k, ok in zip(ll_ground, hom_ll.inliers, strict=True) if ok]
+        src_in = world[inl, :2]
+        lines_obs, conics_obs = _annotation_evidence(classes, pitch)
+        ah = fit_annotation_homography(
+            hom_ll.h, src_in, np.array([ll[k].point for k in inl]), lines_obs, conics_obs
+        )
+        if (
+            ah is not None
+            and ah.point_mean < MAX_FILL_RESIDUAL_PX
+            and ah.curve_mean < MAX_FILL_RESIDUAL_PX
+            and bool(np.all(orientation_signs(ah.h, src_in) > 0))
+        ):
+            ann_h = ah
+            for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
+                arc = classes.get(m)
+                if arc is None or len(arc) < 3:
+                    continue
+                c = pitch.circles[m]
+                ic = image_conic(ah.h, circle_conic(np.array(c.centre), c.radius))
+                ef = ellipse_from_conic(ic, arc) if ic is not None else FitFailure("singular homography")
+                if isinstance(ef, EllipseFit):
+                    ellipses[m] = ef
+        elif ah is not None:
+            warnings.append(
+                f"annotation homography rejected (points {ah.point_mean:.1f} px, lines/arcs {ah.curve_mean:.1f} px "
+                "off on average): conics fitted per arc"
+            )
+
+    if joint_conics and trust_labels and hom_ll is None:
+        # too few (or collinear) intersection points: seed from points and lines together
+        ann_h = _line_seeded_homography(ll, ll_ground, classes, pitch, warnings)
+        if ann_h is not None:
+            for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
+                arc = classes.get(m)
+                if arc is None or len(arc) < 3:
+                    continue
+                c = pitch.circles[m]
+                ic = image_conic(ann_h.h, circle_conic(np.array(c.centre), c.radius))
+                ef = ellipse_from_conic(ic, arc) if ic is not None else FitFailure("singular homography")
+                if isinstance(ef, EllipseFit):
+                    ellipses[m] = ef
+
+    # --- conics as images of the known circles, fitted jointly with the line-line points
+    if joint_conics and hom_ll is not None and ann_h is None:
         inl = [k for k, ok in zip(ll_ground, hom_ll.inliers, strict=True) if ok]
         for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
             arc = classes.get(m)
@@ -656,7 +719,7 @@ def derive(
         if isinstance(roots, str):
             warnings.append(f"kp {k}: {line.value} x {conic.value}: {roots}")
             continue
-        votes = _root_order_votes(roots.points, line, classes[conic], conic, ll, hom_ll, cues, pitch)
+        votes = _root_order_votes(roots.points, line, classes[conic], conic, ll, ann_h or hom_ll, cues, pitch)
         choices = {v for _, v in votes}
         if len(choices) > 1:
             warnings.append(f"kp {k}: root cues disagree ({votes}), point dropped")
@@ -672,8 +735,8 @@ def derive(
             j = int(np.argmin(np.linalg.norm(r2.points - x0, axis=1)))
             if np.linalg.norm(r2.points[j] - x0) < 0.25 * roots.separation:
                 x0, crossing = r2.points[j], float(r2.crossing[j])
-        sigma = math.sqrt(e.rms**2 + near.rms**2 + 0.5**2) / max(crossing, 0.05)
-        q = 1.0 / (1.0 + (sigma / 3.0) ** 2)
+        sigma = math.sqrt(e.rms**2 + near.rms**2 + CLICK_SIGMA_PX**2) / max(crossing, 0.05)
+        q = _quality(sigma)
         if not votes:
             q *= 0.7
         kp[k], quality[k], sources[k] = x0, q, SOURCE_LINE_CONIC
@@ -695,12 +758,25 @@ def derive(
             warnings.append(f"kp {k}: tangent side undetermined")
             continue
         x0 = tp[pick]
-        q = ll[int(ref)].quality / (1.0 + (e.rms / 3.0) ** 2)
-        kp[k], quality[k], sources[k] = x0, q, SOURCE_TANGENT
-        sigma_a[k] = math.sqrt(e.rms**2 + 1.0) + 3.0 * (1.0 / ll[int(ref)].quality - 1.0) ** 0.5
+        sigma_a[k] = math.sqrt(e.rms**2 + CLICK_SIGMA_PX**2) + ll[int(ref)].std
+        kp[k], quality[k], sources[k] = x0, _quality(sigma_a[k]), SOURCE_TANGENT
 
-    # --- analytic conic points against the line-line homography, within the uncertainty of both
-    if conic_check and hom_ll is not None:
+    # --- analytic conic points against the annotation (or line-line) homography, within both uncertainties
+    if conic_check and ann_h is not None:
+        conic_idx = [i for i in CONIC_DERIVED_INDICES if sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT)]
+        if conic_idx:
+            pred, _ = apply(ann_h.h, world[conic_idx, :2])
+            std = ann_h.std(world[conic_idx, :2])
+            for ci, p_h, s_h in zip(conic_idx, pred, std, strict=True):
+                dist = float(np.linalg.norm(p_h - kp[ci]))
+                tol = consistency_sigmas * math.sqrt(s_h**2 + sigma_a[ci] ** 2) + 1.0
+                if not dist <= tol:
+                    warnings.append(
+                        f"kp {ci}: {sources[ci]} point {dist:.1f} px off the annotation homography "
+                        f"(tolerance {tol:.1f} px), dropped"
+                    )
+                    kp[ci], quality[ci], sources[ci] = np.nan, np.nan, None
+    elif conic_check and hom_ll is not None:
         inl = [k for k, ok in zip(ll_ground, hom_ll.inliers, strict=True) if ok]
         conic_idx = [i for i in CONIC_DERIVED_INDICES if sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT)]
         if conic_idx:
@@ -718,9 +794,22 @@ def derive(
                     kp[ci], quality[ci], sources[ci] = np.nan, np.nan, None
 
     # --- homography fill
-    hom: HomographyFit | None = None
+    hom: FloatArray | None = None
     if fill and trust_labels:
-        hom = _fill(kp, quality, sources, world, pitch, (w, h), warnings, conic_check, classes=classes)
+        hom = _fill(
+            kp,
+            quality,
+            sources,
+            world,
+            pitch,
+            (w, h),
+            warnings,
+            conic_check,
+            classes=classes,
+            sigma_a=sigma_a,
+            consistency_sigmas=consistency_sigmas,
+            pre=ann_h,
+        )
 
     raw = kp.copy()
     # --- margin filter
@@ -762,7 +851,7 @@ def derive(
         warnings=warnings,
         unknown_classes=unknown,
         conics=ellipses,
-        homography=None if hom is None else hom.h,
+        homography=hom,
         reflection=reflection,
         raw_keypoints=raw,
     )
@@ -815,11 +904,16 @@ def _fill(
     image_wh: tuple[int, int],
     warnings: list[str],
     conic_check: bool = True,
-    fill_line_line: bool = False,
+    fill_line_line: bool = True,
     classes: Mapping[Marking, FloatArray] | None = None,
-) -> HomographyFit | None:
+    sigma_a: FloatArray | None = None,
+    consistency_sigmas: float = 3.0,
+    pre: AnnotationHomography | None = None,
+) -> FloatArray | None:
     """Project the missing ground points through a trusted homography of the derived ground points."""
     ground_all = [i for i in range(NUM_KEYPOINTS) if Plane.GROUND in pitch.keypoint_planes[i]]
+    if sigma_a is None:
+        sigma_a = np.full(NUM_KEYPOINTS, np.inf)
     w, h = image_wh
     # inputs: line-line points up to one image size outside the image (far ones are unstable), conic points
     # only near the image (beyond it they are extrapolations of a partial arc)
@@ -830,6 +924,18 @@ def _fill(
         for i in ground_all
         if np.all(np.isfinite(kp[i])) and _in_box(kp[i], wide if sources[i] == SOURCE_LINE_LINE else near)
     ]
+    # the analytic conic points are checked against the fill, never fitted by it, unless the line-line points
+    # alone cannot seed a homography (the arcs then constrain the refinement as curves)
+    have_ll = [i for i in have if sources[i] == SOURCE_LINE_LINE]
+    if len(have_ll) >= 4:
+        have = have_ll
+    if pre is not None:
+        # the annotation homography was fitted and checked already: use it as it is
+        if have_ll:
+            ref = world[have_ll, :2]
+        else:  # the pitch point seen at the image centre
+            ref, _ = apply(np.linalg.inv(pre.h), np.array([[w / 2, h / 2]]))
+        return _project_fill(kp, quality, sources, world, ground_all, pre.h, pre.std, ref, fill_line_line)
     if len(have) < 4:
         return None
     hom = fit_trusted_homography(world[have, :2], kp[have], min_inliers=4)
@@ -837,75 +943,142 @@ def _fill(
         warnings.append("homography fill: no homography could be fitted")
         return None
     n_inl = int(hom.inliers.sum())
-    reasons = list(hom.reasons)
-    if (
-        reasons
-        and n_inl >= 4
-        and not any("reflected" in r or "determine" in r or "ratio" in r for r in reasons)
-    ):
-        # too few points to check the homography on its own: refine it on the points and every annotated
-        # ground line and arc, and accept it only if it fits all of them
+    inl_ll = hom.inliers & np.array([sources[i] == SOURCE_LINE_LINE for i in have])
+    src_in, dst_in = world[have, :2][inl_ll], kp[have][inl_ll]
+    src_all_in, dst_all_in = world[have, :2][hom.inliers], kp[have][hom.inliers]
+    fatal = [
+        r for r in hom.reasons if "reflected" in r or "determine" in r or "ratio" in r or "collinear" in r
+    ]
+    reasons: list[str] = list(fatal)
+    chosen_h = hom.h
+    std_fn: Callable[[FloatArray], FloatArray] | None = None
+    if not fatal and n_inl >= 4:
+        # refine on the points and every annotated ground line and arc: far better determined than the points
         lines_obs, conics_obs = _annotation_evidence(classes or {}, pitch)
-        src_in, dst_in = world[have, :2][hom.inliers], kp[have][hom.inliers]
-        h_ref = refine_on_annotation(hom.h, src_in, dst_in, lines_obs, conics_obs)
-        res = annotation_residuals(h_ref, lines_obs, conics_obs)
+        ah = fit_annotation_homography(hom.h, src_in, dst_in, lines_obs, conics_obs)
         n_classes = len(lines_obs) + len(conics_obs)
-        ann_mean = float(np.mean(np.minimum(res, 50.0))) if len(res) else math.inf
-        m, _ = apply(h_ref, src_in)
-        pt_mean = float(np.mean(np.linalg.norm(m - dst_in, axis=1)))
-        signs = orientation_signs(h_ref, src_in)
-        reasons = []
-        if not pt_mean < MAX_FILL_RESIDUAL_PX:
-            reasons.append(f"mean point residual {pt_mean:.2f} px >= {MAX_FILL_RESIDUAL_PX}")
-        if not ann_mean < MAX_FILL_RESIDUAL_PX:
-            reasons.append(f"annotated lines and arcs {ann_mean:.2f} px off on average")
-        if n_classes < 4:
-            reasons.append(f"{n_inl} inliers and only {n_classes} annotated classes to check them")
-        if np.any(signs <= 0):
-            reasons.append("reflected orientation after refinement")
-        if not reasons:
-            hom.h, hom.mean_residual = h_ref, max(pt_mean, ann_mean)
+        ok_ah = (
+            ah is not None
+            and ah.point_mean < MAX_FILL_RESIDUAL_PX
+            and ah.curve_mean < MAX_FILL_RESIDUAL_PX
+            and bool(np.all(orientation_signs(ah.h, src_all_in) > 0))
+            and (n_inl >= 5 or n_classes >= 4)
+        )
+        if ok_ah and ah is not None:
+            chosen_h, std_fn = ah.h, ah.std
+        elif hom.trusted:
+            h_pts = hom.h
+
+            def std_fn(q: FloatArray) -> FloatArray:
+                return prediction_std(h_pts, src_all_in, dst_all_in, q)
+
         else:
-            reasons = [*hom.reasons, *reasons]
-    hom.reasons, hom.trusted = reasons, not reasons
-    if not hom.trusted:
-        warnings.append(f"homography fill skipped (untrusted: {'; '.join(hom.reasons)})")
-        return None
-    # analytic conic points that the homography of everything rejects are dropped (replaced by the fill)
-    if conic_check:
-        pred, _ = apply(hom.h, world[have, :2])
-        for j, i in enumerate(have):
-            if sources[i] not in (SOURCE_LINE_CONIC, SOURCE_TANGENT):
-                continue
-            dist = float(np.linalg.norm(pred[j] - kp[i]))
-            if dist > CONIC_FILL_TOLERANCE_PX:
-                warnings.append(
-                    f"kp {i}: {sources[i]} point {dist:.1f} px off the annotation homography, dropped"
+            reasons = list(hom.reasons)
+            if ah is not None:
+                reasons.append(
+                    f"refined on the annotation: points {ah.point_mean:.1f} px, lines/arcs {ah.curve_mean:.1f} px off"
                 )
-                kp[i], quality[i], sources[i] = np.nan, np.nan, None
-    inl_world = world[have, :2][hom.inliers]
-    centre = inl_world.mean(axis=0)
-    radius = float(np.max(np.linalg.norm(inl_world - centre, axis=1)))
-    _, w_in = apply(hom.h, inl_world)
+    if std_fn is None:
+        warnings.append(f"homography fill skipped (untrusted: {'; '.join(reasons or hom.reasons)})")
+        return None
+    hom.h = chosen_h
+    hom.trusted, hom.reasons = True, []
+    # analytic conic points that the homography of everything rejects are dropped (the fill replaces them)
+    if conic_check:
+        conic_idx = [i for i in have if sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT)]
+        if conic_idx:
+            pred, _ = apply(chosen_h, world[conic_idx, :2])
+            std = std_fn(world[conic_idx, :2])
+            for i, p_h, s_h in zip(conic_idx, pred, std, strict=True):
+                dist = float(np.linalg.norm(p_h - kp[i]))
+                tol = consistency_sigmas * math.sqrt(s_h**2 + sigma_a[i] ** 2) + 1.0
+                if not dist <= tol:
+                    warnings.append(
+                        f"kp {i}: {sources[i]} point {dist:.1f} px off the annotation homography "
+                        f"(tolerance {tol:.1f} px), dropped"
+                    )
+                    kp[i], quality[i], sources[i] = np.nan, np.nan, None
+    return _project_fill(
+        kp, quality, sources, world, ground_all, chosen_h, std_fn, src_all_in, fill_line_line
+    )
+
+
+def _project_fill(
+    kp: FloatArray,
+    quality: FloatArray,
+    sources: list[str | None],
+    world: FloatArray,
+    ground_all: list[int],
+    chosen_h: FloatArray,
+    std_fn: Callable[[FloatArray], FloatArray],
+    src_all_in: FloatArray,
+    fill_line_line: bool,
+) -> FloatArray:
+    """Fill the missing ground points that the homography predicts precisely enough."""
+    _, w_in = apply(chosen_h, src_all_in)
     w_min = float(np.min(np.abs(w_in)))
     todo = [i for i in ground_all if (fill_line_line or i > 29) and not np.all(np.isfinite(kp[i]))]
     if not todo:
-        return hom
-    proj, wv = apply(hom.h, world[todo, :2])
-    for i, p, wi in zip(todo, proj, wv, strict=True):
+        return chosen_h
+    proj, wv = apply(chosen_h, world[todo, :2])
+    stds = std_fn(world[todo, :2])
+    for i, p, wi, sd in zip(todo, proj, wv, stds, strict=True):
         if not (wi * np.sign(w_in[0]) > 0.2 * w_min) or not np.all(np.isfinite(p)):
-            log.debug("skip horizon %d %s", i, p)
-            continue  # behind / near the horizon
-        dist = float(np.linalg.norm(world[i, :2] - centre))
-        extrap = max(0.0, dist - radius)
-        if extrap > max(radius, 15.0):
-            log.debug("skip extrapolation %d %s", i, p)
-            continue
-        sigma = hom.mean_residual * (1.0 + extrap / max(radius, 1.0)) + 0.5
+            continue  # behind the camera or near the horizon
+        if not sd <= MAX_FILL_STD_PX:
+            continue  # too uncertain (far from everything annotated)
         kp[i] = p
-        quality[i] = 0.9 / (1.0 + (sigma / 3.0) ** 2)
+        quality[i] = 0.9 * _quality(math.hypot(float(sd), CLICK_SIGMA_PX))
         sources[i] = SOURCE_HOMOGRAPHY
-    return hom
+    return chosen_h
+
+
+def _line_seeded_homography(
+    ll: Mapping[int, _LL],
+    ll_ground: list[int],
+    classes: Mapping[Marking, FloatArray],
+    pitch: Pitch,
+    warnings: list[str],
+) -> AnnotationHomography | None:
+    """An annotation homography seeded by a point + line DLT, accepted only if it fits everything annotated."""
+    lines_obs, conics_obs = _annotation_evidence(classes, pitch)
+    img_lines = []
+    for _, pts in lines_obs:
+        f = fit_line(pts)
+        img_lines.append(f.line if f is not None else np.full(3, np.nan))
+    keep = [i for i, ln in enumerate(img_lines) if np.all(np.isfinite(ln))]
+    src = pitch.keypoints[ll_ground, :2]
+    dst = np.array([ll[k].point for k in ll_ground]).reshape(-1, 2)
+    n_constraints = 2 * len(src) + 2 * len(keep) + sum(min(len(p), 5) for _, p in conics_obs)
+    if 2 * len(src) + 2 * len(keep) < 8 or n_constraints < 12:
+        return None
+    seed = dlt_points_lines(
+        src, dst, np.array([lines_obs[i][0] for i in keep]), np.array([img_lines[i] for i in keep])
+    )
+    if seed is None or seed[1] < 1e-4:
+        return None
+    ah = fit_annotation_homography(seed[0], src, dst, lines_obs, conics_obs)
+    if ah is None:
+        return None
+    # orientation and sanity at every annotated ground point, back-projected onto the pitch
+    pts = np.concatenate([p for _, p in lines_obs] + [p for _, p in conics_obs])
+    try:
+        back, _ = apply(np.linalg.inv(ah.h), pts)
+    except np.linalg.LinAlgError:
+        return None
+    ok = (
+        (len(src) == 0 or ah.point_mean < MAX_FILL_RESIDUAL_PX)
+        and ah.curve_mean < MAX_FILL_RESIDUAL_PX
+        and bool(np.all(np.isfinite(back)))
+        and bool(np.all(orientation_signs(ah.h, back) > 0))
+        and bool(np.all((np.abs(back[:, 0]) < 80.0) & (np.abs(back[:, 1]) < 60.0)))
+    )
+    if not ok:
+        warnings.append(
+            f"line-seeded homography rejected (points {ah.point_mean:.1f} px, lines/arcs {ah.curve_mean:.1f} px)"
+        )
+        return None
+    return ah
 
 
 def _annotation_evidence(

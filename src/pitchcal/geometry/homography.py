@@ -439,3 +439,130 @@ def refine_on_annotation(
         return h0
     out = _unparam(r.x, k)
     return out / np.linalg.norm(out) if np.all(np.isfinite(out)) else h0
+
+
+@dataclass
+class AnnotationHomography:
+    """A homography refined on points, lines and arcs, with the covariance of its 8 free parameters.
+
+    Attributes:
+        h: (3, 3). point_mean / curve_mean: mean residual (px) of the points / of the line and arc points.
+        sigma: residual standard error (px, at least the click floor). cov: (8, 8). k: the fixed element.
+    """
+
+    h: FloatArray
+    point_mean: float
+    curve_mean: float
+    sigma: float
+    cov: FloatArray
+    k: int
+
+    def std(self, query: FloatArray) -> FloatArray:
+        """(M,) prediction std (px, larger principal axis) at (M, 2) plane points."""
+        x, _ = _param_fixed(self.h, self.k)
+        jq = _jac(x, self.k, np.asarray(query, dtype=np.float64).reshape(-1, 2)).reshape(-1, 2, 8)
+        pc = np.einsum("nij,jk,nlk->nil", jq, self.cov, jq)
+        return np.sqrt(np.maximum(np.linalg.eigvalsh(pc)[:, -1], 0.0))
+
+
+def _param_fixed(h: FloatArray, k: int) -> tuple[FloatArray, int]:
+    hs = h / h.flat[k]
+    return np.delete(hs.ravel(), k), k
+
+
+def fit_annotation_homography(
+    h0: FloatArray,
+    src: FloatArray,
+    dst: FloatArray,
+    lines: list[tuple[FloatArray, FloatArray]],
+    conics: list[tuple[FloatArray, FloatArray]],
+    f_scale_px: float = 2.0,
+    min_sigma_px: float = 1.0,
+) -> AnnotationHomography | None:
+    """:func:`refine_on_annotation` plus the first-order covariance of the result (for prediction stds)."""
+    src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
+    dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
+    x0, k = _param(h0)
+
+    def resid(x: FloatArray) -> FloatArray:
+        h = _unparam(x, k)
+        m, _ = apply(h, src)
+        r = np.concatenate([(m - dst).ravel(), annotation_residuals(h, lines, conics)])
+        return np.where(np.isfinite(r), r, 1e3)
+
+    try:
+        r = least_squares(resid, x0, loss="soft_l1", f_scale=f_scale_px, max_nfev=100)
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    if not np.all(np.isfinite(r.x)):
+        return None
+    h = _unparam(r.x, k)
+    res = resid(r.x)
+    n_pt = 2 * len(src)
+    pt = res[:n_pt].reshape(-1, 2)
+    point_mean = float(np.mean(np.linalg.norm(pt, axis=1))) if len(pt) else 0.0
+    curve = np.abs(res[n_pt:])
+    curve_mean = float(np.mean(np.minimum(curve, 50.0))) if len(curve) else 0.0
+    dof = len(res) - 8
+    robust = np.minimum(np.abs(res), 3 * f_scale_px)
+    sigma = max(float(np.sqrt(robust @ robust / dof)) if dof > 0 else 0.0, min_sigma_px)
+    j = r.jac
+    try:
+        cov = sigma**2 * np.linalg.pinv(j.T @ j)
+    except np.linalg.LinAlgError:
+        return None
+    return AnnotationHomography(h=h, point_mean=point_mean, curve_mean=curve_mean, sigma=sigma, cov=cov, k=k)
+
+
+def dlt_points_lines(
+    src: FloatArray, dst: FloatArray, world_lines: FloatArray, image_lines: FloatArray
+) -> tuple[FloatArray, float] | None:
+    """Normalised DLT from point and line correspondences together (``dst ~ H src``, ``l_src ~ Hᵀ l_dst``).
+
+    Lines seed a homography where the intersection points alone cannot (too few, or all on one line).
+
+    Args:
+        src, dst: (N, 2) points. world_lines, image_lines: (L, 3) homogeneous lines; 2N + 2L >= 8.
+
+    Returns:
+        ``(H, gap)`` as :func:`dlt`, or None.
+    """
+    src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
+    dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
+    wl = np.asarray(world_lines, dtype=np.float64).reshape(-1, 3)
+    il = np.asarray(image_lines, dtype=np.float64).reshape(-1, 3)
+    if 2 * len(src) + 2 * len(wl) < 8:
+        return None
+    # normalising transforms from the points and the lines' feet nearest the origin of each frame
+    def feet(lines: FloatArray) -> FloatArray:
+        n2 = lines[:, 0] ** 2 + lines[:, 1] ** 2
+        return -lines[:, :2] * (lines[:, 2] / n2)[:, None]
+
+    ts = _normaliser(np.vstack([src, feet(wl)]) if len(wl) else src)
+    td = _normaliser(np.vstack([dst, feet(il)]) if len(il) else dst)
+    rows = []
+    if len(src):
+        sn = (np.column_stack([src, np.ones(len(src))]) @ ts.T)[:, :2]
+        dn = (np.column_stack([dst, np.ones(len(dst))]) @ td.T)[:, :2]
+        rows.append(_design(sn, dn))
+    if len(wl):
+        wn = wl @ np.linalg.inv(ts)  # l' = T^-T l, as rows
+        inn = il @ np.linalg.inv(td)
+        wn /= np.linalg.norm(wn, axis=1, keepdims=True)
+        inn /= np.linalg.norm(inn, axis=1, keepdims=True)
+        for lw, li in zip(wn, inn, strict=True):
+            m = np.zeros((3, 9))
+            for j in range(3):
+                for r in range(3):
+                    m[j, 3 * r + j] = li[r]
+            cx = np.array([[0, -lw[2], lw[1]], [lw[2], 0, -lw[0]], [-lw[1], lw[0], 0]])
+            rows.append(cx @ m)
+    a = np.vstack(rows)
+    _, s, vt = np.linalg.svd(a)
+    if len(s) < 9:
+        s = np.concatenate([s, np.zeros(9 - len(s))])
+    hn = vt[-1].reshape(3, 3)
+    h = np.linalg.solve(td, hn @ ts)
+    if not np.all(np.isfinite(h)) or np.linalg.norm(h) == 0:
+        return None
+    return h / np.linalg.norm(h), float(s[7] / s[0]) if s[0] > 0 else 0.0

@@ -18,6 +18,7 @@ __all__ = [
     "fit_line",
     "intersect",
     "intersection_angle",
+    "intersection_std",
     "refined_intersection",
     "project_onto_line",
     "segment_extremities",
@@ -35,7 +36,8 @@ class LineFit:
     Attributes:
         line: (3,) ``(a, b, c)``, ``a² + b² = 1``. centroid: (2,) mean of the points. direction: (2,) unit vector
         along the line. rms: RMS orthogonal distance of the points (px). n: number of distinct points.
-        extent: spread of the points along the line (px).
+        extent: spread of the points along the line (px). t2: sum of the squared coordinates of the points along
+        the line from the centroid (px², for the fit's uncertainty).
     """
 
     line: FloatArray
@@ -44,6 +46,12 @@ class LineFit:
     rms: float
     n: int
     extent: float
+    t2: float = 0.0
+
+    def offset_std(self, point: FloatArray, sigma: float) -> float:
+        """Std (px) of the fitted line's perpendicular position at ``point`` for click noise ``sigma``."""
+        t = float((np.asarray(point, dtype=np.float64) - self.centroid) @ self.direction)
+        return sigma * math.sqrt(1.0 / self.n + t * t / max(self.t2, 1e-12))
 
 
 def unique_points(points: FloatArray, tol: float = DUPLICATE_TOL_PX) -> FloatArray:
@@ -89,6 +97,7 @@ def fit_line(points: FloatArray) -> LineFit | None:
         rms=float(np.sqrt(np.mean(dist**2))),
         n=len(p),
         extent=float(t.max() - t.min()),
+        t2=float(t @ t),
     )
 
 
@@ -151,6 +160,23 @@ def refined_intersection(
     if x1 is None:
         return x0, f1, f2
     return x1, fits[0], fits[1]
+
+
+def intersection_std(f1: LineFit, f2: LineFit, point: FloatArray, sigma: float = 1.0) -> float:
+    """Std (px, the larger principal axis) of the intersection of two fitted lines for click noise ``sigma``.
+
+    Each line's perpendicular error at the point (from its fit) moves the intersection by ``N⁻¹ e`` with ``N`` the
+    stacked normals: large for near-parallel lines and for corners far beyond the clicked segments.
+    """
+    s1 = f1.offset_std(point, max(sigma, f1.rms * math.sqrt(f1.n / max(f1.n - 2, 1))))
+    s2 = f2.offset_std(point, max(sigma, f2.rms * math.sqrt(f2.n / max(f2.n - 2, 1))))
+    n = np.array([f1.line[:2], f2.line[:2]])
+    try:
+        ni = np.linalg.inv(n)
+    except np.linalg.LinAlgError:
+        return math.inf
+    cov = ni @ np.diag([s1 * s1, s2 * s2]) @ ni.T
+    return float(math.sqrt(max(np.linalg.eigvalsh(cov)[-1], 0.0)))
 
 
 def project_onto_line(fit: LineFit, points: FloatArray) -> FloatArray:
