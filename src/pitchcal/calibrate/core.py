@@ -299,15 +299,16 @@ def _rescue_or_fail(
             starts.append(pl)
     for start in starts:
         refined = refine_camera(start.camera, usable.world, usable.image, markings, image_wh, config)
-        if not refined.accepted or camera_problem(refined.camera, config) is not None:
+        camera = refined.camera  # the start itself when the refinement could not improve it
+        if camera_problem(camera, config) is not None:
             continue
-        if usable.count and not points_in_front(refined.camera, usable):
+        if usable.count and not points_in_front(camera, usable):
             continue
         diag["rescued_from"] = reason.value
         diag["refine"] = _refine_diagnostics(refined)
         timings = {"refine": time.perf_counter() - t_solve}
-        name = f"{start.name}+refine"
-        return _finish(refined.camera, name, usable, usable, markings, image_wh, config, diag, timings, t0)
+        name = f"{start.name}+refine" if refined.accepted else start.name
+        return _finish(camera, name, usable, usable, markings, image_wh, config, diag, timings, t0)
     return _fail(reason, config.algorithm, diag, t0)
 
 
