@@ -409,3 +409,38 @@ def test_paper_defaults() -> None:
         250.0,
         100.0,
     )
+
+
+def test_multiplane_passes_each_plane_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The reference passes the ground view ~50 times; here each plane is one view, goal planes included."""
+    import cv2
+
+    from pitchcal.calibrate import planar
+
+    seen: list[int] = []
+    real = cv2.calibrateCamera
+
+    def recording(obj, img, *args, **kw):  # noqa: ANN001, ANN002, ANN003
+        seen.append(len(obj))
+        return real(obj, img, *args, **kw)
+
+    monkeypatch.setattr(planar.cv2, "calibrateCamera", recording)
+    cam = next(c for c in CAMERAS if np.isfinite(project_keypoints(c)[[0, 1, 24, 25], 0]).sum() >= 2)
+    kp = project_keypoints(cam)
+    r = calibrate(kp, config=SolverConfig(algorithm="multiplane", refine=False, min_points_per_plane=4))
+    assert r
+    goal_views = sum(
+        np.isfinite(
+            kp[
+                [
+                    i
+                    for i, p in enumerate(SOCCERNET_PITCH.keypoints)
+                    if abs(abs(p[0]) - 52.5) < 1e-9 and p[0] * s > 0
+                ],
+                0,
+            ]
+        ).sum()
+        >= 4
+        for s in (-1, 1)
+    )
+    assert seen == [1 + goal_views] and goal_views >= 1
