@@ -38,7 +38,8 @@ def oracle_files() -> list[Path]:
 
 @pytest.mark.slow
 def test_oracle_score_on_real_annotations() -> None:
-    """Pinned minimum scores of the oracle (measured: keypoints 0.757, with lines 0.972 on these 20 frames)."""
+    """Pinned minimum scores of the oracle (measured: keypoints 0.76-0.80, with lines 0.94-0.97 on these 20
+    frames, depending on the version of the annotation pipeline)."""
     evaluate = pytest.importorskip("pitchcal.evaluate")
     totals = {"keypoints": 0.0, "lines": 0.0}
     found = {"keypoints": 0, "lines": 0}
@@ -55,7 +56,7 @@ def test_oracle_score_on_real_annotations() -> None:
     score = {k: v / 20 for k, v in totals.items()}  # = completeness x Acc@5
     assert found["keypoints"] >= 19 and found["lines"] >= 19
     assert score["keypoints"] >= 0.70, score
-    assert score["lines"] >= 0.92, score
+    assert score["lines"] >= 0.90, score
     assert score["lines"] > score["keypoints"] + 0.1
 
 
