@@ -1,6 +1,6 @@
 """Quality of the annotation pipeline on the real dev set (issue 3's measurements).
 
-Usage: ``.venv/bin/python bench/annotations_quality.py [--gt ../shared/data/sn22-dev/gt] [--out bench/results/annotations.md]``
+Usage: ``.venv/bin/python bench/annotations_quality.py [--gt DIR] [--out bench/results/annotations.md]``
 
 Consistency protocol (the issue's): per image, a least-squares homography of the ground-plane line-line points
 (0-29 without the crossbar junctions 0, 1, 24, 25) when at least 5 exist and their mean residual is < 3 px;
@@ -30,7 +30,7 @@ from pitchcal.annotations import (
     ground_line_line_indices,
     load_annotation,
 )
-from pitchcal.geometry.homography import _refine, apply, dlt
+from pitchcal.geometry.homography import _refine, apply, dlt, prediction_std
 from pitchcal.pitch import SOCCERNET_PITCH
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,8 +73,23 @@ def piled(d: Derived, tol: float = 1.0) -> bool:
     return bool(dd.min() < tol)
 
 
+def reference_std(d: Derived) -> dict[int, float]:
+    """Prediction std (px) of the protocol's line-line homography at each measured conic point."""
+    world = SOCCERNET_PITCH.keypoints[:, :2]
+    ll = [i for i in ground_line_line_indices() if np.all(np.isfinite(d.keypoints[i]))]
+    h = lsq_homography(world[ll], d.keypoints[ll]) if len(ll) >= 5 else None
+    if h is None:
+        return {}
+    idx = [i for i in CONIC_DERIVED_INDICES if d.sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT)]
+    if not idx:
+        return {}
+    std = prediction_std(h, world[ll], d.keypoints[ll], world[idx])
+    return dict(zip(idx, std.tolist(), strict=True))
+
+
 def summarise(name: str, derived: list[Derived]) -> tuple[list[str], dict[str, float]]:
     errs: list[float] = []
+    by_std: list[tuple[float, float]] = []
     per_idx: dict[int, list[float]] = {}
     measured = 0
     for d in derived:
@@ -82,9 +97,11 @@ def summarise(name: str, derived: list[Derived]) -> tuple[list[str], dict[str, f
         if e is None:
             continue
         measured += 1
+        rs = reference_std(d)
         for i, v in e.items():
             errs.append(v)
             per_idx.setdefault(i, []).append(v)
+            by_std.append((rs.get(i, np.inf), v))
     a = np.array(errs)
     stats = {
         "images_measured": measured,
@@ -107,13 +124,79 @@ def summarise(name: str, derived: list[Derived]) -> tuple[list[str], dict[str, f
     for i in sorted(per_idx):
         v = np.array(per_idx[i])
         lines.append(f"| {i} | {len(v)} | {np.median(v):.2f} | {100 * np.mean(v > 10):.0f}% |")
+    bs = np.array(by_std).reshape(-1, 2)
+    lines += [
+        "",
+        "By the prediction std of the protocol's own line-line homography at the point (1 px click floor):",
+        "",
+        "| reference std | n | median px | > 10 px |",
+        "|---|---|---|---|",
+    ]
+    for lo, hi in ((0, 2), (2, 4), (4, 8), (8, np.inf)):
+        m = (bs[:, 0] >= lo) & (bs[:, 0] < hi)
+        if m.any():
+            v = bs[m, 1]
+            lines.append(
+                f"| [{lo}, {hi}) px | {m.sum()} | {np.median(v):.2f} | {100 * np.mean(v > 10):.0f}% |"
+            )
     return lines, stats
+
+
+def synthetic_truth(n_cameras: int, noise_px: float) -> list[str]:
+    """True errors on simulated annotations of real SN23 cameras (the annotator simulation, with click noise)."""
+    import json
+
+    from pitchcal.annotator import simulate_annotation, true_keypoints
+    from pitchcal.camera import Camera
+
+    path = ROOT.parent / "shared" / "data" / "broadcast-cameras-sn23.jsonl"
+    if not path.exists():
+        return [f"(no {path}: synthetic check skipped)"]
+    rows = path.read_text().splitlines()
+    pick = np.random.default_rng(0).choice(len(rows), min(n_cameras, len(rows)), replace=False)
+    per_src: dict[str, list[float]] = {}
+    metric: list[float] = []
+    n_img = 0
+    for j, i in enumerate(pick):
+        cam = Camera.from_dict(json.loads(rows[i]))
+        d = derive(simulate_annotation(cam, rng=np.random.default_rng(j), noise_px=noise_px))
+        if d.remapped:
+            continue
+        n_img += 1
+        t = true_keypoints(cam)
+        for k in range(57):
+            if d.sources[k] and np.isfinite(t[k, 0]):
+                per_src.setdefault(str(d.sources[k]), []).append(float(np.linalg.norm(d.keypoints[k] - t[k])))
+        e = consistency_errors(d)
+        if e:
+            metric.extend(e.values())
+    allv = np.concatenate([np.array(v) for v in per_src.values()])
+    out = [
+        f"### Synthetic truth: {n_img} simulated annotations of real SN23 cameras, {noise_px:g} px click noise",
+        "",
+        f"keypoints per image {len(allv) / max(n_img, 1):.2f}; error vs the true projection: median "
+        f"{np.median(allv):.2f} px, > 5 px {100 * np.mean(allv > 5):.1f}%, > 10 px {100 * np.mean(allv > 10):.1f}%",
+        f"the issue's consistency measure on the same images: median {np.median(metric):.2f} px, > 10 px "
+        f"{100 * np.mean(np.array(metric) > 10):.1f}% (it measures the protocol homography's own error too)",
+        "",
+        "| source | n | median px | > 5 px | > 10 px |",
+        "|---|---|---|---|---|",
+    ]
+    for src, v in sorted(per_src.items()):
+        a = np.array(v)
+        out.append(
+            f"| {src} | {len(a)} | {np.median(a):.2f} | {100 * np.mean(a > 5):.1f}% | {100 * np.mean(a > 10):.1f}% |"
+        )
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--gt", type=Path, default=ROOT.parent / "shared" / "data" / "sn22-dev" / "gt")
     ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "annotations.md")
+    ap.add_argument(
+        "--synthetic", type=int, default=300, help="simulated annotations of real cameras (0: none)"
+    )
     args = ap.parse_args(argv)
     files = sorted(args.gt.glob("*.json"))
     if not files:
@@ -163,6 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     l2, _ = summarise("joint circle fits, no homography gate (conic_check=False)", raw)
     l3, _ = summarise("free Halir-Flusser ellipses, no gate (conic_check=False, joint_conics=False)", free)
     out += l1 + [""] + l2 + [""] + l3 + [""]
+    out += synthetic_truth(args.synthetic, 1.0) + [""]
     ok = s1["median"] <= 3 and s1["share_gt10"] <= 0.10 and n_in.mean() >= 16.2
     out.append(
         f"Required (median <= 3 px, <= 10% beyond 10 px, mean yield >= 16.2): {'met' if ok else 'NOT met'}"

@@ -470,6 +470,36 @@ def _param_fixed(h: FloatArray, k: int) -> tuple[FloatArray, int]:
     return np.delete(hs.ravel(), k), k
 
 
+class _Evidence:
+    """Annotated lines and conics stacked once, for fast residuals in the refinement loop."""
+
+    def __init__(self, lines: list[tuple[FloatArray, FloatArray]], conics: list[tuple[FloatArray, FloatArray]]):
+        self.wl = np.array([wl for wl, _ in lines]).reshape(-1, 3)
+        pts = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for _, p in lines]
+        self.lp = np.concatenate(pts) if pts else np.zeros((0, 2))
+        self.lidx = np.concatenate([np.full(len(p), i) for i, p in enumerate(pts)]) if pts else np.zeros(0, int)
+        self.conics = [(wc, np.column_stack([np.asarray(p, float), np.ones(len(p))])) for wc, p in conics]
+
+    def residuals(self, h: FloatArray) -> FloatArray:
+        try:
+            hi = np.linalg.inv(h)
+        except np.linalg.LinAlgError:
+            return np.full(len(self.lp) + sum(len(p) for _, p in self.conics), np.inf)
+        out = []
+        if len(self.lp):
+            li = self.wl @ hi  # rows: (H^-T l)^T = l^T H^-1
+            li = li / np.hypot(li[:, 0], li[:, 1])[:, None]
+            g = li[self.lidx]
+            out.append(np.abs(self.lp[:, 0] * g[:, 0] + self.lp[:, 1] * g[:, 1] + g[:, 2]))
+        for wc, p in self.conics:
+            c = hi.T @ wc @ hi
+            pc = p @ c
+            val = np.sum(pc * p, axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                out.append(np.abs(val) / (2.0 * np.hypot(pc[:, 0], pc[:, 1])))
+        return np.concatenate(out) if out else np.zeros(0)
+
+
 def fit_annotation_homography(
     h0: FloatArray,
     src: FloatArray,
@@ -482,16 +512,20 @@ def fit_annotation_homography(
     """:func:`refine_on_annotation` plus the first-order covariance of the result (for prediction stds)."""
     src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
     dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
+    ev = _Evidence(lines, conics)
     x0, k = _param(h0)
+    srch = np.column_stack([src, np.ones(len(src))])
 
     def resid(x: FloatArray) -> FloatArray:
         h = _unparam(x, k)
-        m, _ = apply(h, src)
-        r = np.concatenate([(m - dst).ravel(), annotation_residuals(h, lines, conics)])
+        p = srch @ h.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            m = p[:, :2] / p[:, 2:3]
+        r = np.concatenate([(m - dst).ravel(), ev.residuals(h)])
         return np.where(np.isfinite(r), r, 1e3)
 
     try:
-        r = least_squares(resid, x0, loss="soft_l1", f_scale=f_scale_px, max_nfev=100)
+        r = least_squares(resid, x0, loss="soft_l1", f_scale=f_scale_px, max_nfev=60, x_scale="jac")
     except (ValueError, np.linalg.LinAlgError):
         return None
     if not np.all(np.isfinite(r.x)):
