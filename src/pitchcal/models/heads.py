@@ -16,6 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from pitchcal.models.efficientnet import EfficientNetLite0
 from pitchcal.models.hrnet import STRIDE, HRNetBackbone, hrnet
 
 __all__ = ["KeypointModel", "LineModel", "LineOutput", "ModelConfig", "build_model"]
@@ -31,7 +32,8 @@ class ModelConfig:
     Attributes:
         task: ``"keypoints"`` (stride 2, 57 + background channels, softmax over channels) or ``"lines"``
             (stride 4, 23 channels, sigmoid, plus a presence logit per line).
-        backbone: HRNet variant (``w18_small``, ``w18_small_v2``, ``w18``, ``w32``, ``w48``).
+        backbone: HRNet variant (``w18_small``, ``w18_small_v2``, ``w18``, ``w32``, ``w48``) or
+            ``efficientnet_lite0`` (same heads on its stride 2/4/8/16/32 features).
         head_channels: width of the hidden 1x1 conv; 0 = the concatenated width, as the paper.
         num_outputs: 57 keypoints or 23 lines (the background channel is added for keypoints).
     """
@@ -65,7 +67,9 @@ class _Base(nn.Module):
     def __init__(self, config: ModelConfig):
         super().__init__()
         self.config = config
-        self.backbone: HRNetBackbone = hrnet(config.backbone)
+        self.backbone: HRNetBackbone | EfficientNetLite0 = (
+            EfficientNetLite0() if config.backbone == "efficientnet_lite0" else hrnet(config.backbone)
+        )
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
