@@ -20,7 +20,7 @@ stages:
   # Adaptive Wing fine-tuning at its lr; the paper's MSE stage is skipped for lack of CPU time
   - {loss: wce, lr: 1.0e-3, max_epochs: 200, max_minutes: 72, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
   - {loss: awl, lr: 5.0e-4, max_epochs: 200, max_minutes: 15, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
-select: mse
+select: score             # the camera Score (paper); MSE picks the background-only early model
 val_conf_threshold: 0.5
 val_score_every: 3         # calibrate + SoccerNet Score of the validation frames every 3 epochs
 threads: 1                 # measured faster than 2 on the shared 2-core machine

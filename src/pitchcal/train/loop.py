@@ -84,7 +84,9 @@ class TrainConfig:
             :func:`pitchcal.calibrate.calibrate` and scores the camera with the SoccerNet metric against the
             frame's annotation (``score`` = completeness x Acc@5; 0 = never).
         select: which checkpoint is ``best``: ``mse`` (validation heatmap MSE, comparable across stages),
-            ``l2`` (mean keypoint/endpoint L2 of matched detections, lower is better) or ``f1``.
+            ``l2`` (mean keypoint/endpoint L2 of matched detections, lower is better), ``f1`` or ``score``
+            (the camera Score, as the paper; only epochs where it is computed, see ``val_score_every``).
+            MSE favours a model that predicts background everywhere early in training.
         threads: torch CPU threads (0 = torch's default).
         amp: ``auto`` (bf16 autocast on CUDA and on CPUs with native bf16), ``bf16`` or ``off``.
         channels_last: NHWC memory format.
@@ -118,8 +120,8 @@ class TrainConfig:
             raise ValueError(f"task must be 'keypoints' or 'lines', got {self.task!r}")
         if self.model.task != self.task:
             raise ValueError(f"model.task {self.model.task!r} != task {self.task!r}")
-        if self.select not in ("mse", "l2", "f1"):
-            raise ValueError(f"select must be mse, l2 or f1, got {self.select!r}")
+        if self.select not in ("mse", "l2", "f1", "score"):
+            raise ValueError(f"select must be mse, l2, f1 or score, got {self.select!r}")
         if self.amp not in ("auto", "bf16", "off"):
             raise ValueError(f"amp must be auto, bf16 or off, got {self.amp!r}")
         if not self.stages:
@@ -387,6 +389,8 @@ def _selection_value(metrics: Mapping[str, float], select: str) -> float:
     """Lower is better."""
     if select == "f1":
         return -metrics["f1"] if math.isfinite(metrics["f1"]) else math.inf
+    if select == "score":
+        return -metrics["score"] if "score" in metrics else math.inf
     v = metrics["l2_mean" if select == "l2" else "mse"]
     return v if math.isfinite(v) else math.inf
 
