@@ -146,6 +146,8 @@ def test_no_two_keypoints_on_one_pixel_on_the_fixture() -> None:
     for f in sorted(FIXTURE.glob("*.json")):
         k = derive(load_annotation(f)).keypoints
         k = k[np.isfinite(k[:, 0])]
+        if len(k) < 2:
+            continue
         d = np.linalg.norm(k[:, None] - k[None], axis=-1)
         np.fill_diagonal(d, np.inf)
         assert d.min() >= 1.0, f.name
@@ -225,17 +227,28 @@ def test_dev_set_consistency_and_safety() -> None:
     import sys
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-    from annotations_quality import consistency_errors, piled
+    from annotations_quality import consistency_errors, piled, reference_std
 
     files = sorted(gt.glob("*.json"))
     assert len(files) == 400
     derived = [derive(load_annotation(f)) for f in files]
     assert not any(piled(d) for d in derived)
     yields = np.array([d.n_keypoints for d in derived])
-    assert yields.mean() > 14.5 and (yields >= 6).sum() >= 385
-    errs = [v for d in derived if (e := consistency_errors(d)) for v in e.values()]
-    a = np.array(errs)
+    assert yields.mean() > 14.0 and (yields >= 6).sum() >= 385
+    errs, stds = [], []
+    for d in derived:
+        e = consistency_errors(d)
+        if e:
+            rs = reference_std(d)
+            for k, v in e.items():
+                errs.append(v)
+                stds.append(rs.get(k, np.inf))
+    a, s = np.array(errs), np.array(stds)
     assert len(a) > 500
-    # measured: median 5.7 px, 34% beyond 10 px (the reference: 9.2 px, 48%); see the bench for why
+    # measured: median 5.7 px, 33% beyond 10 px (the reference: 9.2 px, 48%) -- dominated by the error of the
+    # protocol's own line-line homography where it extrapolates; where it is well determined (prediction std
+    # < 2 px) the conic points agree: median 1.4 px, none beyond 10 px (see bench/annotations_quality.py)
     assert np.median(a) < 7.0 and np.mean(a > 10) < 0.40
+    good = a[s < 2.0]
+    assert len(good) > 50 and np.median(good) < 3.0 and np.mean(good > 10) < 0.05
     assert set(CONIC_DERIVED_INDICES) >= {44, 45, 46, 47, 51, 52, 53, 54}

@@ -8,16 +8,26 @@ Pipeline of :func:`derive` (each step's failures become warnings, never exceptio
    two-step refinement (:func:`pitchcal.geometry.lines.refined_intersection`).
 3. detect reflected label sets (top/bottom or left/right swapped alone, which no camera can produce): every
    triangle of ground line-line points must keep its world orientation; a reflected set is repaired by the
-   top/bottom relabelling, an inconsistent one is reported and gets no homography-derived points.
+   top/bottom relabelling; an inconsistent one (mixed orientations: some classes mislabelled) is rejected.
 4. the paper's left/right remap (§3.5 of the reference spec): for a view along the long axis, the goal area
    nearest the camera becomes "left" (the 180° relabelling, which the metric forgives).
-5. Halir-Flusser ellipses for the three circle classes; line-conic intersections and tangent points from the
-   known external points, each root chosen geometrically: by the order of the points along the line (when a
-   corner on the same line is known), by the side of the line the arc lies on, by a trusted homography of the
-   line-line points, and only as a last resort by the image heuristic; cues that disagree drop the point.
-6. a homography of the ground points fills the extra points (and missing derived ones) only when it passes
-   every trust check of :func:`pitchcal.geometry.homography.fit_trusted_homography`.
-7. the margin filter, a last guard against two keypoints on one pixel, and the 23 line segments.
+5. the annotation homography: seeded by RANSAC on the ground line-line points (or by a point + line DLT when
+   they are too few or collinear) and refined on those points, every annotated ground line (point-to-line
+   distances) and every arc (Sampson distances to the projected circle), robustly; it is used only if it fits
+   all of them (mean < 3 px) with a real camera's orientation. Its parameter covariance gives a prediction std
+   at any pitch point.
+6. circles: the image of each known circle through that homography (otherwise a joint fit with the line-line
+   points, otherwise a Halir-Flusser ellipse of the arc on normalised coordinates); line-conic intersections and
+   tangent points from the known external points, solved analytically (complex and near-tangent roots rejected),
+   each root chosen geometrically: by the order of the points along the line (a corner on the same line), by the
+   side of the line the drawn arc lies on, by the homography, and only as a last resort by the image heuristic;
+   cues that disagree drop the point. A conic point that disagrees with the homography beyond 3 combined stds
+   is dropped.
+7. propagated uncertainties (click noise >= 1 px, line fits, intersection angles, homography covariance) give
+   every point its quality; too uncertain line-line points (std > 10 px) and fills (std > 5 px) are not kept.
+   The homography fills the 13 extras and any missing ground point it predicts well enough.
+8. the margin filter, a last guard against two keypoints on one pixel, and the 23 line segments (TLS fit of
+   each class, extreme projected points; degenerate ones dropped individually).
 """
 
 from __future__ import annotations
@@ -544,6 +554,7 @@ def derive(
     conic_check: bool = True,
     joint_conics: bool = True,
     consistency_sigmas: float = 3.0,
+    reject_inconsistent: bool = True,
 ) -> Derived:
     """Derive keypoints, their sources and qualities, and the line targets from one SoccerNet annotation.
 
@@ -552,11 +563,15 @@ def derive(
         width, height: the pixel frame (pixels are x·(W−1), y·(H−1)).
         margin: a keypoint farther than this outside the image is missing (px).
         remap: apply the paper's left/right remap. fill: use a trusted homography for the extras.
-        conic_check: drop analytic conic points that the trusted homography of all ground points rejects
-            (RANSAC outliers) or that disagree with the line-line homography by more than
-            ``consistency_sigmas`` times their combined uncertainty (+1 px); off only to measure the raw points.
-        joint_conics: when the line-line points give a trusted homography, fit each circle's image as the
-            projection of the known circle, jointly with those points (else the free Halir-Flusser ellipse).
+        conic_check: drop analytic conic points that disagree with the annotation homography (or, without one,
+            the line-line homography) by more than ``consistency_sigmas`` times their combined propagated
+            uncertainty + 1 px; off only to measure the raw analytic points.
+        joint_conics: fit each circle's image as the projection of the known circle through the annotation
+            homography (line-line points + every annotated ground line + every arc); without one, jointly with
+            the line-line points; else (and with False) the free Halir-Flusser ellipse of the arc alone.
+        consistency_sigmas: see ``conic_check``.
+        reject_inconsistent: an image whose ground points have mixed orientations (some classes mislabelled,
+            not a plain reflection) gets no keypoints and no line targets.
 
     Returns:
         :class:`Derived`; data problems are in ``warnings``, never raised.
@@ -594,6 +609,16 @@ def derive(
             reflection = "inconsistent"
     elif disagree > 0 and agree > 0 and disagree > 0.2 * (agree + disagree):
         reflection = "inconsistent"
+    if reflection == "inconsistent" and reject_inconsistent:
+        # some classes are mislabelled and the geometry cannot tell which: a wrong point is worse than none
+        warnings.append(
+            f"inconsistent labels ({disagree}/{agree + disagree} point triangles reflected): image rejected"
+        )
+        rejected = _empty(w, h, warnings, unknown)
+        rejected.reflection = reflection
+        rejected.line_points = {m: p for m, p in classes.items() if not m.is_conic}
+        rejected.conic_points = {m: p for m, p in classes.items() if m.is_conic}
+        return rejected
     if reflection == "inconsistent":
         warnings.append(
             f"inconsistent labels ({disagree}/{agree + disagree} point triangles reflected): "

@@ -132,7 +132,8 @@ def _refine(h: FloatArray, src: FloatArray, dst: FloatArray) -> FloatArray:
 
     def resid(x: FloatArray) -> FloatArray:
         m, _ = apply(unpack(x), src)
-        return (m - dst).ravel()
+        r = (m - dst).ravel()
+        return np.where(np.isfinite(r), r, 1e3)
 
     try:
         r = least_squares(resid, np.delete(h0.ravel(), k), method="lm", max_nfev=200)
