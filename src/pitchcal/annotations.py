@@ -199,7 +199,7 @@ class Derived:
         """The JSONL record of ``pitchcal keypoints``."""
 
         def r(v: float) -> float:
-            return round(float(v), 3)
+            return round(float(v), 3) + 0.0  # no "-0.0" in the JSON
 
         kps = [None if not np.all(np.isfinite(p)) else [r(p[0]), r(p[1])] for p in self.keypoints]
         lines = [None if not np.all(np.isfinite(s)) else [[r(s[0, 0]), r(s[0, 1])], [r(s[1, 0]), r(s[1, 1])]]

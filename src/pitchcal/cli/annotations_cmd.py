@@ -112,7 +112,7 @@ def keypoints_cmd(
     table.add_row("images with < 4 ground points", str(few))
     table.add_row("left/right remaps", str(sum(bool(r["remapped"]) for r in ok)))
     table.add_row("reflected label sets repaired", str(reflections.get("repaired", 0)))
-    table.add_row("inconsistent label sets (no homography points)", str(reflections.get("inconsistent", 0)))
+    table.add_row("inconsistent label sets (rejected)", str(reflections.get("inconsistent", 0)))
     console.print(table)
 
 
