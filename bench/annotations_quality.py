@@ -236,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         f"- by source: {dict(src)}",
         f"- images with two keypoints on one pixel (< 1 px): {pile} (reference: 18)",
         f"- remapped (left/right): {sum(d.remapped for d in final)}; reflected label sets repaired: "
-        f"{sum(d.reflection == 'repaired' for d in final)}; inconsistent (no homography points): "
+        f"{sum(d.reflection == 'repaired' for d in final)}; inconsistent label sets (rejected): "
         f"{sum(d.reflection == 'inconsistent' for d in final)}",
         f"- images with < 4 ground points: {sum(_n_ground(d) < 4 for d in final)}",
         f"- time: {t_final:.1f} s for {len(final)} images ({len(final) / t_final:.1f} images/s, one process)",

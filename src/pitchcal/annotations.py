@@ -663,13 +663,23 @@ def derive(
         ah = fit_annotation_homography(
             hom_ll.h, src_in, np.array([ll[k].point for k in inl]), lines_obs, conics_obs
         )
+        res_pts = np.zeros(0)
+        if ah is not None:
+            mp, _ = apply(ah.h, src_in)
+            res_pts = np.linalg.norm(mp - np.array([ll[k].point for k in inl]), axis=1)
         if (
             ah is not None
-            and ah.point_mean < MAX_FILL_RESIDUAL_PX
+            and float(np.median(res_pts)) < MAX_FILL_RESIDUAL_PX
             and ah.curve_mean < MAX_FILL_RESIDUAL_PX
             and bool(np.all(orientation_signs(ah.h, src_in) > 0))
         ):
             ann_h = ah
+            # line-line points the annotation homography (robust to them) disowns are wrong: drop them
+            for k, r in zip(inl, res_pts, strict=True):
+                if conic_check and r > max(3.0 * math.hypot(ll[k].std, CLICK_SIGMA_PX), 6.0):
+                    warnings.append(f"kp {k}: line-line point {r:.1f} px off the annotation homography, dropped")
+                    del ll[k]
+                    kp[k], quality[k], sources[k] = np.nan, np.nan, None
             for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
                 arc = classes.get(m)
                 if arc is None or len(arc) < 3:
@@ -991,7 +1001,8 @@ def _fill(
         )
         if ok_ah and ah is not None:
             chosen_h, std_fn = ah.h, ah.std
-        elif hom.trusted:
+        elif hom.trusted and (ah is None or n_classes < 2 or ah.curve_mean < MAX_FILL_RESIDUAL_PX):
+            # the points alone, unless the annotated lines and arcs contradict them
             h_pts = hom.h
 
             def std_fn(q: FloatArray) -> FloatArray:
