@@ -113,6 +113,8 @@ class SolverConfig:
     """Line and conic points farther than this from the initial camera's projection are left out."""
     refine_line_weight: float = 1.0
     """Weight of a line/conic point distance relative to one keypoint coordinate residual."""
+    refine_keypoint_groups: tuple[str, ...] = KEYPOINT_GROUPS
+    """Keypoint groups the refinement fits (the solver may use more)."""
     refine_keypoint_weight: float = 0.3
     """Weight of the keypoint residuals when line/conic points are given (1 without them)."""
     refine_max_nfev: int = 80

@@ -228,7 +228,7 @@ def calibrate(
     name = fit.name
     used = points.with_mask(fit.used)
     # keypoints of the selection that the fit left out may still be right: refine on everything it explains
-    pool = usable
+    pool = usable.with_mask(np.array([g in config.refine_keypoint_groups for g in GROUP_OF]))
     if markings:  # the line points themselves enter the refinement; their intersections need not
         pool = usable.with_mask(~filled_mask)
     timings = {"prepare": t_prep - t0, "solve": t_solve - t_prep}
