@@ -319,19 +319,22 @@ class _LL:
 
 def _line_line(classes: Mapping[Marking, FloatArray], warnings: list[str] | None) -> dict[int, _LL]:
     out: dict[int, _LL] = {}
+    full: dict[Marking, LineFit | None] = {}
     for kp, (a, b) in LINE_LINE_SOURCES.items():
         pa, pb = classes.get(a), classes.get(b)
         if pa is None or pb is None or len(pa) < 2 or len(pb) < 2:
             continue
-        res = refined_intersection(pa, pb)
+        for m, p in ((a, pa), (b, pb)):
+            if m not in full:
+                full[m] = fit_line(p)
+        res = refined_intersection(pa, pb, fits=(full[a], full[b]))
         if res is None:
             if warnings is not None:
                 warnings.append(f"kp {int(kp)}: {a.value} and {b.value} are parallel or degenerate")
             continue
         x, f1, f2 = res
         # the fits on all points give the uncertainty (the two-step refits use 2-3 points by design)
-        g1, g2 = fit_line(pa), fit_line(pb)
-        std = intersection_std(g1 or f1, g2 or f2, x, CLICK_SIGMA_PX)
+        std = intersection_std(full[a] or f1, full[b] or f2, x, CLICK_SIGMA_PX)
         if not std <= MAX_LINE_LINE_STD_PX:
             if warnings is not None:
                 warnings.append(

@@ -125,7 +125,11 @@ def intersect(l1: FloatArray, l2: FloatArray, min_angle: float = math.radians(0.
 
 
 def refined_intersection(
-    p1: FloatArray, p2: FloatArray, n_near: int = 2, min_angle: float = math.radians(0.5)
+    p1: FloatArray,
+    p2: FloatArray,
+    n_near: int = 2,
+    min_angle: float = math.radians(0.5),
+    fits: tuple[LineFit | None, LineFit | None] | None = None,
 ) -> tuple[FloatArray, LineFit, LineFit] | None:
     """The two-step intersection of two annotated polylines.
 
@@ -137,29 +141,31 @@ def refined_intersection(
     Args:
         p1, p2: (N, 2) annotated points of the two classes (N >= 2 distinct).
 
+        fits: the full fits of p1 and p2 when already known (saves refitting).
+
     Returns:
         ``(point (2,), fit1, fit2)`` with the fits actually used, or None (degenerate or parallel lines).
     """
-    f1, f2 = fit_line(p1), fit_line(p2)
+    f1, f2 = fits if fits is not None else (fit_line(p1), fit_line(p2))
     if f1 is None or f2 is None:
         return None
     x0 = intersect(f1.line, f2.line, min_angle)
     if x0 is None:
         return None
-    fits = []
+    local: list[LineFit] = []
     for p, f in ((p1, f1), (p2, f2)):
         q = unique_points(p)
         if len(q) > n_near:
             d = np.linalg.norm(q - x0, axis=1)
             near = fit_line(q[np.argsort(d)[:n_near]])
             # keep the local fit only when it is not much shorter than the click noise would allow
-            fits.append(near if near is not None and near.extent > 5.0 else f)
+            local.append(near if near is not None and near.extent > 5.0 else f)
         else:
-            fits.append(f)
-    x1 = intersect(fits[0].line, fits[1].line, min_angle)
+            local.append(f)
+    x1 = intersect(local[0].line, local[1].line, min_angle)
     if x1 is None:
         return x0, f1, f2
-    return x1, fits[0], fits[1]
+    return x1, local[0], local[1]
 
 
 def intersection_std(f1: LineFit, f2: LineFit, point: FloatArray, sigma: float = 1.0) -> float:
