@@ -289,3 +289,20 @@ def test_oracle_score_reflects_the_config() -> None:
     ]
     assert batch_mod.oracle_score(frames, SolverConfig()) > 0.5
     assert batch_mod.oracle_score(frames, SolverConfig(max_focal_px=50.0)) == 0.0
+
+
+@pytest.mark.slow
+def test_workers_give_the_same_cameras(tmp_path: Path) -> None:
+    src = tmp_path / "ann"
+    src.mkdir()
+    for p in oracle_files()[:3]:
+        (src / p.name).write_text(p.read_text())
+    outs = []
+    for workers in ("1", "2"):
+        out = tmp_path / f"out{workers}"
+        res = runner.invoke(
+            app, ["calibrate-annotations", "--annotations", str(src), "--out", str(out), "--workers", workers]
+        )
+        assert res.exit_code == 0, res.output
+        outs.append({p.name: p.read_text() for p in out.glob("camera_*.json")})
+    assert len(outs[0]) == 3 and outs[0] == outs[1]
