@@ -46,16 +46,18 @@ def oracle_results(cams, wh, seed: int) -> list[FrameResult]:
     return out
 
 
-def model_results(video: Path, wh) -> tuple[list[FrameResult], float]:
+def model_results(
+    video: Path, wh, weights_keypoints=None, weights_lines=None
+) -> tuple[list[FrameResult], float]:
     from pitchcal.inference import Calibrator
 
-    cal = Calibrator()
+    cal = Calibrator(weights_keypoints, weights_lines)
     frames = [img for _, _, img in iter_video(video)]
     t0 = time.perf_counter()
     out = []
     for k in range(0, len(frames), 8):
         for j, r in enumerate(cal.calibrate_batch(frames[k : k + 8])):
-            out.append(FrameResult(k + j, r.camera, r.confidence, r.keypoints, r.reason))
+            out.append(FrameResult(k + j, r.camera, r.confidence, r.keypoints_used, r.reason))
     return out, len(frames) / (time.perf_counter() - t0)
 
 
@@ -70,6 +72,10 @@ def main() -> int:
     ap.add_argument("--detector", choices=["oracle", "model"], default="oracle")
     ap.add_argument("--out", type=Path, default=Path("/tmp/pitchcal-vstab"))
     ap.add_argument("--shots", type=int, default=4)
+    ap.add_argument(
+        "--weights-keypoints", default=None, help="model detector: keypoint weights (default embedded)"
+    )
+    ap.add_argument("--weights-lines", default=None, help="model detector: line weights")
     args = ap.parse_args()
     cfg = SequenceConfig(shots=args.shots, shot_seconds=(2.0, 4.0))
     tot = {
@@ -93,7 +99,7 @@ def main() -> int:
         if args.detector == "oracle":
             res = oracle_results(cams, wh, s)
         else:
-            res, fps = model_results(d / "sequence.mp4", wh)
+            res, fps = model_results(d / "sequence.mp4", wh, args.weights_keypoints, args.weights_lines)
         frames, shots = stabilise(res, sigs, wh, VideoConfig())
         shot_of = np.zeros(len(cams), int)
         for k, st in enumerate(meta["cuts"]):

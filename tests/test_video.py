@@ -266,3 +266,24 @@ def test_detector_failure_is_recorded(tmp_path, clip):
     summary = process_video(path, tmp_path, broken, batch=16)
     assert summary.with_camera_per_frame == 0
     assert list(summary.reasons) == ["UNEXPECTED"]
+
+
+def test_shot_of_disagreeing_cameras_is_not_filled():
+    """When a shot's per-frame cameras do not agree (a detector failing on a view), nothing is invented."""
+    from pitchcal.camera import Camera
+
+    cams, _ = gt_sequence(30, shots=((0.0, 50.0, -14.0, 8.0),))
+    rng = np.random.default_rng(9)
+    res = []
+    for i, c in enumerate(cams):
+        if i % 3 == 0:
+            res.append(FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS"))
+            continue
+        pan, tilt, roll = c.pan_tilt_roll
+        wild = Camera.from_pan_tilt_roll(pan + rng.normal(0, 20), tilt + rng.normal(0, 5), roll,
+                                         c.position + rng.normal(0, 15, 3), c.fx * np.exp(rng.normal(0, 0.5)))  # fmt: skip
+        res.append(FrameResult(i, wild, 0.5))
+    frames, shots = stabilise(res, None, WH)
+    assert not shots[0].reliable
+    assert all((f.camera is None) == (r.camera is None) for f, r in zip(frames, res, strict=True))
+    assert not any(f.source == "filled" for f in frames)

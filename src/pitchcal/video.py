@@ -159,6 +159,8 @@ class VideoConfig:
         max_points_per_frame: cap on observations per frame in the bundle adjustment.
         fill_gaps: give frames without a camera the interpolated one inside their shot.
         filled_confidence: factor applied to the neighbours' confidence for filled frames.
+        min_shot_inliers, min_inlier_share: a shot where fewer measured cameras than max(these) agree with the
+            smoothed track is unreliable: its per-frame cameras are kept as they are and nothing is filled.
     """
 
     cut_distance: float = 0.25
@@ -178,6 +180,8 @@ class VideoConfig:
     max_points_per_frame: int = 24
     fill_gaps: bool = True
     filled_confidence: float = 0.5
+    min_shot_inliers: int = 3
+    min_inlier_share: float = 0.3
 
 
 @dataclass
@@ -193,6 +197,7 @@ class Shot:
     filled: int = 0
     outliers: int = 0
     residual_px: float = float("nan")
+    reliable: bool = True
 
     def to_dict(self, indices: Sequence[int]) -> dict[str, Any]:
         return {
@@ -204,6 +209,7 @@ class Shot:
             "filled": self.filled,
             "outliers": self.outliers,
             "fixed_centre": self.fixed_centre,
+            "reliable": self.reliable,
             "centre_m": None if self.centre is None else [round(float(v), 3) for v in self.centre],
             "residual_px": None if not math.isfinite(self.residual_px) else round(self.residual_px, 3),
         }
@@ -647,6 +653,20 @@ def stabilise_shot(
             break
     outlier = resid > config.outlier_px * scale
     outlier[gated_out] = True
+    if (~outlier).sum() < max(config.min_shot_inliers, config.min_inlier_share * len(meas)):
+        # the frames do not agree with each other: nothing to smooth towards, nothing to fill from
+        log.info(
+            "shot %d: only %d of %d cameras agree; kept as they are", shot_id, (~outlier).sum(), len(meas)
+        )
+        shot.reliable = False
+        shot.measured = len(meas)
+        out = [
+            frame(
+                i, r.camera, r.confidence if r.camera else 0.0, "measured" if r.camera else "none", r.reason
+            )
+            for i, r in enumerate(results)
+        ]
+        return out, shot
     w = np.where(outlier, 0.0, w)
     ys_all, sup = _smooth_series(t, y, w, t_all, config.window)
     good = w > 0
