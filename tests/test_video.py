@@ -287,3 +287,20 @@ def test_shot_of_disagreeing_cameras_is_not_filled():
     assert not shots[0].reliable
     assert all((f.camera is None) == (r.camera is None) for f, r in zip(frames, res, strict=True))
     assert not any(f.source == "filled" for f in frames)
+
+
+def test_consistent_wrong_cameras_without_image_change_are_not_a_cut():
+    cams, _ = gt_sequence(40, shots=((0.0, 50.0, -14.0, 8.0),))
+    sig = np.array([frame_signature(render(c, seed=i)) for i, c in enumerate(cams)])
+    res = per_frame_results(cams, seed=3, miss=0.0)
+    from pitchcal.camera import Camera
+
+    c = cams[25]
+    wrong = Camera.from_pan_tilt_roll(
+        c.pan_tilt_roll[0] + 25, c.pan_tilt_roll[1], 0.0, c.position, c.fx * 1.5
+    )
+    for i in range(20, 30):  # the detector locks onto a wrong solution for 10 frames
+        res[i] = FrameResult(i, wrong, 0.5)
+    cams_only = detect_cuts(None, [r.camera for r in res], WH)
+    assert cams_only  # from the cameras alone this looks like two cuts...
+    assert detect_cuts(sig, [r.camera for r in res], WH) == []  # ...but the images did not change

@@ -140,7 +140,8 @@ class VideoConfig:
         cut_distance: absolute signature distance above which a boundary may be a cut.
         cut_ratio: ... and it must exceed this multiple of the median distance of its neighbours.
         cut_context: neighbours on each side for that median.
-        cut_jump_px: a camera jump larger than this between consecutive frames (both sides consistent) is a cut.
+        cut_jump_px: a camera jump larger than this between consecutive frames (both sides consistent) is a cut,
+            when the signature distance there is also at least ``cut_jump_distance`` and 3x its local median.
         min_shot_frames: shorter shots are merged into the previous one unless the cut is certain.
         smooth: smooth and fill (False: per-frame cameras as they are, only shot ids).
         window: half-width of the smoother in frames (the output lags the input by at most this).
@@ -167,6 +168,7 @@ class VideoConfig:
     cut_ratio: float = 4.0
     cut_context: int = 6
     cut_jump_px: float = 120.0
+    cut_jump_distance: float = 0.03
     min_shot_frames: int = 3
     smooth: bool = True
     window: int = 8
@@ -334,6 +336,14 @@ def detect_cuts(
             continue
         # put the cut at the boundary with the largest image change between the two cameras
         p = b_i if b_i - a_i == 1 else a_i + 1 + int(np.argmax(d[a_i + 1 : b_i + 1]))
+        if signatures is not None:
+            # the image must change too: consistent pairs of wrong cameras (a detector failing on a view)
+            # otherwise look like a jump
+            k = config.cut_context
+            ctx = np.concatenate([d[max(1, p - k) : p], d[p + 1 : p + 1 + k]])
+            base = float(np.median(ctx)) if len(ctx) else 0.0
+            if d[p] < max(config.cut_jump_distance, 3.0 * base):
+                continue
         score[p] = max(score[p], 1.0)
     cuts = [p for p in range(1, n) if score[p] >= 1.0]
     # enforce a minimum shot length: keep the stronger of two close cuts
