@@ -317,24 +317,44 @@ class _LL:
     std: float = 1.0
 
 
-def _line_line(classes: Mapping[Marking, FloatArray], warnings: list[str] | None) -> dict[int, _LL]:
+_LLMemo = dict[tuple[int, int], tuple[FloatArray, FloatArray, tuple[FloatArray, LineFit, LineFit] | None, float]]
+"""Per :func:`derive` call: (id(points a), id(points b)) -> (points a, points b, intersection, std)."""
+
+
+def _line_line(
+    classes: Mapping[Marking, FloatArray], warnings: list[str] | None, memo: _LLMemo | None = None
+) -> dict[int, _LL]:
+    """The line-line keypoints of a labelling; ``memo`` reuses the intersections of the same point arrays.
+
+    The relabellings (reflection repair, left/right remap) only rename classes, so the same pairs of point
+    arrays are intersected again under other keypoint indices: the result depends on the arrays alone.
+    """
     out: dict[int, _LL] = {}
     full: dict[Marking, LineFit | None] = {}
     for kp, (a, b) in LINE_LINE_SOURCES.items():
         pa, pb = classes.get(a), classes.get(b)
         if pa is None or pb is None or len(pa) < 2 or len(pb) < 2:
             continue
-        for m, p in ((a, pa), (b, pb)):
-            if m not in full:
-                full[m] = fit_line(p)
-        res = refined_intersection(pa, pb, fits=(full[a], full[b]))
+        key = (id(pa), id(pb))
+        hit = memo.get(key) if memo is not None else None
+        if hit is not None and hit[0] is pa and hit[1] is pb:
+            res, std = hit[2], hit[3]
+        else:
+            for m, p in ((a, pa), (b, pb)):
+                if m not in full:
+                    full[m] = fit_line(p)
+            res = refined_intersection(pa, pb, fits=(full[a], full[b]))
+            std = math.nan
+            if res is not None:
+                # the fits on all points give the uncertainty (the two-step refits use 2-3 points by design)
+                std = intersection_std(full[a] or res[1], full[b] or res[2], res[0], CLICK_SIGMA_PX)
+            if memo is not None:
+                memo[key] = (pa, pb, res, std)  # the arrays are kept alive, so their ids stay unique
         if res is None:
             if warnings is not None:
                 warnings.append(f"kp {int(kp)}: {a.value} and {b.value} are parallel or degenerate")
             continue
         x, f1, f2 = res
-        # the fits on all points give the uncertainty (the two-step refits use 2-3 points by design)
-        std = intersection_std(full[a] or f1, full[b] or f2, x, CLICK_SIGMA_PX)
         if not std <= MAX_LINE_LINE_STD_PX:
             if warnings is not None:
                 warnings.append(
@@ -595,12 +615,13 @@ def derive(
 
     # --- reflected label sets
     reflection: str | None = None
-    ll = _line_line(classes, None)
+    ll_memo: _LLMemo = {}
+    ll = _line_line(classes, None, ll_memo)
     agree, disagree = _orientation_check(ll, pitch, ground, box)
     if disagree > 0 and disagree >= 3 * max(agree, 1) or (agree == 0 and disagree > 0):
         tb = pitch.marking_permutation(1.0, -1.0)
         cand = _relabel(classes, tb)
-        a2, d2 = _orientation_check(_line_line(cand, None), pitch, ground, box)
+        a2, d2 = _orientation_check(_line_line(cand, None, ll_memo), pitch, ground, box)
         if a2 > 0 and d2 * 3 <= a2:
             classes = cand
             reflection = "repaired"
@@ -631,14 +652,14 @@ def derive(
     # --- left/right remap
     ellipses = _fit_conics(classes, w, h, warnings)
     remapped = False
-    if remap and _needs_remap(classes, _line_line(classes, None), ellipses, pitch, w, h):
+    if remap and _needs_remap(classes, _line_line(classes, None, ll_memo), ellipses, pitch, w, h):
         mirror = {m: Marking.from_name(MIRROR[m.value]) for m in Marking}
         classes = _relabel(classes, mirror)
         ellipses = {mirror[m]: e for m, e in ellipses.items()}
         remapped = True
 
     # --- line-line points (final labels)
-    ll = _line_line(classes, warnings)
+    ll = _line_line(classes, warnings, ll_memo)
     kp = np.full((NUM_KEYPOINTS, 2), np.nan)
     quality = np.full(NUM_KEYPOINTS, np.nan)
     sources: list[str | None] = [None] * NUM_KEYPOINTS

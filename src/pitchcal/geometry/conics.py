@@ -318,6 +318,8 @@ def fit_projected_circle(
     """
     from scipy.optimize import least_squares
 
+    from pitchcal.geometry.homography import fd_jacobian, unparam_batch
+
     wc = circle_conic(centre, radius)
     src = np.asarray(plane_points, dtype=np.float64)
     dst = np.asarray(image_points, dtype=np.float64)
@@ -329,17 +331,45 @@ def fit_projected_circle(
     def unpack(x: FloatArray) -> FloatArray:
         return np.insert(x, k, 1.0).reshape(3, 3)
 
-    def resid(x: FloatArray) -> FloatArray:
-        h = unpack(x)
-        p = np.column_stack([src, np.ones(len(src))]) @ h.T
-        r1 = (p[:, :2] / p[:, 2:3] - dst).ravel()
-        c = image_conic(h, wc)
-        r2 = sampson_distances(c, arc) if c is not None else np.full(len(arc), 1e3)
-        out = np.concatenate([r1, r2])
+    srch = np.column_stack([src, np.ones(len(src))])
+    arch = np.column_stack([arc, np.ones(len(arc))])
+
+    def resid_batch(xs: FloatArray) -> FloatArray:
+        # batched, element for element the same arithmetic as image_conic + sampson_distances per homography
+        hb = unparam_batch(xs, k)
+        p = srch @ np.transpose(hb, (0, 2, 1))
+        r1 = (p[..., :2] / p[..., 2:3] - dst).reshape(len(hb), -1)
+        r2 = np.full((len(hb), len(arc)), 1e3)
+        try:
+            hi = np.linalg.inv(hb)
+        except np.linalg.LinAlgError:
+            for b, hh in enumerate(hb):
+                c1 = image_conic(hh, wc)
+                if c1 is not None:
+                    r2[b] = sampson_distances(c1, arc)
+        else:
+            c = np.transpose(hi, (0, 2, 1)) @ wc @ hi
+            norms = np.array([np.linalg.norm(cb) for cb in c])
+            ok = np.isfinite(norms) & (norms != 0)
+            if ok.any():
+                cn = c[ok] / norms[ok, None, None]
+                val = np.einsum("ni,bij,nj->bn", arch, cn, arch)
+                grad = 2.0 * (arch @ cn)[..., :2]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    r2[ok] = np.abs(val) / np.linalg.norm(grad, axis=-1)
+        out = np.concatenate([r1, r2], axis=1)
         return np.where(np.isfinite(out), out, 1e3)
 
+    def resid(x: FloatArray) -> FloatArray:
+        return resid_batch(x[None, :])[0]
+
+    def jac(x: FloatArray) -> FloatArray:
+        return fd_jacobian(resid_batch, x)
+
     try:
-        r = least_squares(resid, np.delete(hs.ravel(), k), loss="soft_l1", f_scale=f_scale_px, max_nfev=200)
+        r = least_squares(
+            resid, np.delete(hs.ravel(), k), jac=jac, loss="soft_l1", f_scale=f_scale_px, max_nfev=200
+        )
     except (ValueError, np.linalg.LinAlgError) as exc:
         return FitFailure(f"joint fit failed: {exc}")
     h = unpack(r.x)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -500,6 +501,57 @@ class _Evidence:
                 out.append(np.abs(val) / (2.0 * np.hypot(pc[:, 0], pc[:, 1])))
         return np.concatenate(out) if out else np.zeros(0)
 
+    def residuals_batch(self, hs: FloatArray) -> FloatArray:
+        """(B, R) :meth:`residuals` of (B, 3, 3) homographies at once (falls back per item when one is singular)."""
+        try:
+            hi = np.linalg.inv(hs)
+        except np.linalg.LinAlgError:
+            return np.stack([self.residuals(h) for h in hs])
+        out = []
+        if len(self.lp):
+            li = self.wl @ hi
+            li = li / np.hypot(li[..., 0], li[..., 1])[..., None]
+            g = li[:, self.lidx]
+            out.append(np.abs(self.lp[:, 0] * g[..., 0] + self.lp[:, 1] * g[..., 1] + g[..., 2]))
+        for wc, p in self.conics:
+            c = np.transpose(hi, (0, 2, 1)) @ wc @ hi
+            pc = p @ c
+            val = np.sum(pc * p, axis=2)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                out.append(np.abs(val) / (2.0 * np.hypot(pc[..., 0], pc[..., 1])))
+        return np.concatenate(out, axis=1) if out else np.zeros((len(hs), 0))
+
+
+def unparam_batch(xs: FloatArray, k: int) -> FloatArray:
+    """(B, 8) free parameters -> (B, 3, 3) homographies with element ``k`` fixed to 1 (batched :func:`_unparam`)."""
+    xs = np.asarray(xs, dtype=np.float64).reshape(-1, 8)
+    out = np.empty((len(xs), 9))
+    out[:, :k] = xs[:, :k]
+    out[:, k] = 1.0
+    out[:, k + 1 :] = xs[:, k:]
+    return out.reshape(-1, 3, 3)
+
+
+def fd_jacobian(resid_batch: Callable[[FloatArray], FloatArray], x: FloatArray) -> FloatArray:
+    """(R, n) forward-difference Jacobian of a batched residual at ``x`` (n,), as scipy's ``jac='2-point'``.
+
+    The same steps as ``scipy.optimize.approx_derivative`` (``sqrt(eps) * sign(x) * max(1, |x|)``, the step
+    actually represented), but the n + 1 residual vectors are computed in one batched call instead of n + 1
+    Python calls: the optimiser follows the same path, several times faster.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    sign = (x >= 0).astype(float) * 2 - 1
+    h = _FD_REL_STEP * sign * np.maximum(1.0, np.abs(x))
+    xs = np.repeat(x[None, :], len(x) + 1, axis=0)
+    idx = np.arange(len(x))
+    xs[idx + 1, idx] = x + h
+    dx = (x + h) - x
+    f = resid_batch(xs)
+    return ((f[1:] - f[0]) / dx[:, None]).T
+
+
+_FD_REL_STEP = float(np.finfo(np.float64).eps) ** 0.5
+
 
 def fit_annotation_homography(
     h0: FloatArray,
@@ -517,16 +569,24 @@ def fit_annotation_homography(
     x0, k = _param(h0)
     srch = np.column_stack([src, np.ones(len(src))])
 
-    def resid(x: FloatArray) -> FloatArray:
-        h = _unparam(x, k)
-        p = srch @ h.T
+    def resid_batch(xs: FloatArray) -> FloatArray:
+        hs = unparam_batch(xs, k)
+        p = srch @ np.transpose(hs, (0, 2, 1))
         with np.errstate(divide="ignore", invalid="ignore"):
-            m = p[:, :2] / p[:, 2:3]
-        r = np.concatenate([(m - dst).ravel(), ev.residuals(h)])
+            m = p[..., :2] / p[..., 2:3]
+        r = np.concatenate([(m - dst).reshape(len(hs), -1), ev.residuals_batch(hs)], axis=1)
         return np.where(np.isfinite(r), r, 1e3)
 
+    def resid(x: FloatArray) -> FloatArray:
+        return resid_batch(x[None, :])[0]
+
+    def jac(x: FloatArray) -> FloatArray:
+        return fd_jacobian(resid_batch, x)
+
     try:
-        r = least_squares(resid, x0, loss="soft_l1", f_scale=f_scale_px, max_nfev=60, x_scale="jac")
+        r = least_squares(
+            resid, x0, jac=jac, loss="soft_l1", f_scale=f_scale_px, max_nfev=60, x_scale="jac"
+        )
     except (ValueError, np.linalg.LinAlgError):
         return None
     if not np.all(np.isfinite(r.x)):
