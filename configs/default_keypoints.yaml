@@ -3,6 +3,11 @@
 # Reproduce / continue:
 #   pitchcal train keypoints --data synthetic --config configs/default_keypoints.yaml --out runs/default_keypoints
 #   (add --resume to continue; --device cuda on a GPU; --data PATH for SoccerNet frames, then --val PATH)
+#   then: pitchcal export-weights runs/default_keypoints/best.safetensors src/pitchcal/data/default_keypoints.safetensors
+# How the shipped weights were actually made (2 shared CPU cores, 1 thread, ~90 min wall): epochs 0-2 with
+# plain `ce` (150 steps), then resumed (--resume) with this file's `wce` stages (the second stage replaced an
+# `awl` stage before it started); that run still selected by `select: mse`, and the shipped epoch was picked
+# by the camera Score on the validation frames.
 model:
   backbone: w18_small
   head_channels: 64
@@ -16,15 +21,16 @@ data:
   val_frames: 48
   batch_size: 8
 stages:
-  # soft-target cross-entropy with the AWL foreground weight map (fast while the softmax is flat), then the paper's
-  # Adaptive Wing fine-tuning at its lr; the paper's MSE stage is skipped for lack of CPU time
+  # soft-target cross-entropy with the AWL foreground weight map (fast while the softmax is flat), then the same
+  # at a lower lr. The paper's MSE -> AWL schedule (stages [{loss: mse}, {loss: awl, lr: 5.0e-4}]) needs far
+  # more steps than ~1000 CPU steps: MSE on softmax outputs barely moves while the softmax is flat.
   - {loss: wce, lr: 1.0e-3, max_epochs: 200, max_minutes: 72, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
-  - {loss: awl, lr: 5.0e-4, max_epochs: 200, max_minutes: 15, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
+  - {loss: wce, lr: 3.0e-4, max_epochs: 200, max_minutes: 15, plateau_patience: 8, plateau_factor: 0.5, early_stop: 32}
 select: score             # the camera Score (paper); MSE picks the background-only early model
 val_conf_threshold: 0.5
 val_score_every: 3         # calibrate + SoccerNet Score of the validation frames every 3 epochs
 threads: 1                 # measured faster than 2 on the shared 2-core machine
 amp: auto
 channels_last: true
-time_limit_minutes: 90
+time_limit_minutes: 88
 log_every: 25
