@@ -12,6 +12,7 @@ import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -131,13 +132,23 @@ def _refine(h: FloatArray, src: FloatArray, dst: FloatArray) -> FloatArray:
     def unpack(x: FloatArray) -> FloatArray:
         return np.insert(x, k, 1.0).reshape(3, 3)
 
-    def resid(x: FloatArray) -> FloatArray:
-        m, _ = apply(unpack(x), src)
-        r = (m - dst).ravel()
+    srch = np.column_stack([src, np.ones(len(src))])
+
+    def resid_batch(xs: FloatArray) -> FloatArray:
+        # element for element the arithmetic of apply() per homography
+        p = srch @ np.transpose(unparam_batch(xs, k), (0, 2, 1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = (p[..., :2] / p[..., 2:3] - dst).reshape(len(xs), -1)
         return np.where(np.isfinite(r), r, 1e3)
 
+    def resid(x: FloatArray) -> FloatArray:
+        return resid_batch(x[None, :])[0]
+
+    def jac(x: FloatArray) -> FloatArray:
+        return fd_jacobian(resid_batch, x)
+
     try:
-        r = least_squares(resid, np.delete(h0.ravel(), k), method="lm", max_nfev=200)
+        r = least_squares(resid, np.delete(h0.ravel(), k), jac=jac, method="lm", max_nfev=200)
     except (ValueError, np.linalg.LinAlgError):
         return h
     out = unpack(r.x)
@@ -145,6 +156,18 @@ def _refine(h: FloatArray, src: FloatArray, dst: FloatArray) -> FloatArray:
         return h
     out = out / np.linalg.norm(out)
     return out
+
+
+@lru_cache(maxsize=256)
+def _ransac_samples(n: int, iterations: int, seed: int) -> FloatArray:
+    """(S, 4) the minimal samples of :func:`ransac` for n points (deterministic, so computed once per n)."""
+    if math.comb(n, 4) <= iterations:
+        samples = np.array(list(itertools.combinations(range(n), 4)))
+    else:
+        rng = np.random.default_rng(seed)
+        samples = np.array([rng.choice(n, 4, replace=False) for _ in range(iterations)])
+    samples.flags.writeable = False
+    return samples
 
 
 def ransac(
@@ -164,11 +187,7 @@ def ransac(
     n = len(src)
     if n < 4:
         return None
-    if math.comb(n, 4) <= iterations:
-        samples = np.array(list(itertools.combinations(range(n), 4)))
-    else:
-        rng = np.random.default_rng(seed)
-        samples = np.array([rng.choice(n, 4, replace=False) for _ in range(iterations)])
+    samples = _ransac_samples(n, iterations, seed)
     # all minimal samples at once: batched normalised DLT (S, 8, 9) and batched scoring
     ts, td = _normaliser(src), _normaliser(dst)
     sn = (np.column_stack([src, np.ones(n)]) @ ts.T)[:, :2]

@@ -60,8 +60,12 @@ def unique_points(points: FloatArray, tol: float = DUPLICATE_TOL_PX) -> FloatArr
     p = p[np.all(np.isfinite(p), axis=1)]
     if len(p) < 2:
         return p
-    keep = np.ones(len(p), dtype=bool)
     d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
+    close = d <= tol
+    np.fill_diagonal(close, False)
+    if not close.any():  # the usual case: no duplicates, nothing to remove
+        return p
+    keep = np.ones(len(p), dtype=bool)
     for i in range(len(p)):
         if keep[i]:
             dup = d[i] <= tol
