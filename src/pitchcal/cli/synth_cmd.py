@@ -35,6 +35,14 @@ def synth(
         "--preview",
         help="Write a 4x4 contact sheet (PNG) of frames 0-15 with their annotations instead of a folder.",
     ),
+    sequence: bool = typer.Option(
+        False,
+        "--sequence",
+        help="Write a broadcast-like video instead of single frames: tripod shots with smooth pan/tilt/zoom "
+        "separated by cuts, players moving; --out gets sequence.mp4, cameras/camera_<frame>.json, annotations "
+        "and sequence.json (cuts, shots). --n is ignored; --seed picks the sequence.",
+    ),
+    shots: int = typer.Option(4, "--shots", min=1, help="With --sequence: number of shots (cuts = shots - 1)."),
 ) -> None:
     """Render synthetic broadcast frames: realistic cameras, annotations as annotators click them, exact truth.
 
@@ -57,6 +65,11 @@ def synth(
     )
     if preview is None and out is None:
         raise typer.BadParameter("give --out DIR (a split folder) or --preview PNG")
+    if sequence:
+        if out is None:
+            raise typer.BadParameter("--sequence needs --out DIR")
+        _write_sequence(out, seed, (width, height), shots, other_views, distortion)
+        return
     if preview is not None:
         sheet = contact_sheet(seed, config)
         preview.parent.mkdir(parents=True, exist_ok=True)
@@ -90,3 +103,27 @@ def synth(
     )
     if failures:
         raise typer.Exit(1)
+
+
+def _write_sequence(
+    out: Path, seed: int, image_wh: tuple[int, int], shots: int, other_views: float, distortion: float
+) -> None:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from pitchcal.synth.sequence import SequenceConfig, write_sequence
+
+    config = SequenceConfig(
+        image_wh=image_wh, shots=shots, other_views=other_views, distortion_prob=distortion
+    )
+    with Progress(
+        TextColumn("synth --sequence"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()
+    ) as bar:
+        task = bar.add_task("frames", total=None)
+
+        def on_progress(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        info = write_sequence(out, seed, config, progress=on_progress)
+    typer.echo(
+        f"sequence {seed}: {info['frames']} frames, {len(info['cuts'])} cuts (at {info['cuts']}) -> {out}"  # type: ignore[arg-type]
+    )
