@@ -650,7 +650,13 @@ def stabilise_shot(
         ys, _sup = _smooth_series(t, y, w, t, config.window)
         resid = np.linalg.norm(rv - ys[:, :3], axis=1) * f_med + np.abs(lf - ys[:, 3]) * half_diag
         if not fixed:
-            resid += np.linalg.norm(pos - ys[:, 4:7], axis=1) * f_med / 50.0
+            # free poses: compare in the image (a centre moved along the view is mostly undone by the focal)
+            for k in range(len(meas)):
+                if np.all(np.isfinite(ys[k])):
+                    fk = float(np.exp(ys[k, 3]))
+                    sm = Camera(fk, fk, cams[0].cx, cams[0].cy, (Rotation.from_rotvec(ys[k, :3]) * ref).as_matrix(),
+                                ys[k, 4:7], cams[k].distortion)  # fmt: skip
+                    resid[k] = view_displacement_px(cams[k], sm, image_wh)
         resid = np.where(np.isfinite(resid), resid, np.inf)
         s = max(
             6.0 * float(np.median(resid[np.isfinite(resid)])) if np.isfinite(resid).any() else 0.0,
