@@ -316,8 +316,7 @@ def fit_projected_circle(
         h0: (3, 3) initial homography (plane -> image). plane_points / image_points: (N, 2) correspondences.
         centre, radius: the circle on the plane. arc: (M, 2) annotated image points of the circle.
     """
-    from scipy.optimize import least_squares
-
+    from pitchcal.geometry._trf import trf_least_squares
     from pitchcal.geometry.homography import fd_jacobian, unparam_batch
 
     wc = circle_conic(centre, radius)
@@ -367,9 +366,7 @@ def fit_projected_circle(
         return fd_jacobian(resid_batch, x)
 
     try:
-        r = least_squares(
-            resid, np.delete(hs.ravel(), k), jac=jac, loss="soft_l1", f_scale=f_scale_px, max_nfev=200
-        )
+        r = trf_least_squares(resid, jac, np.delete(hs.ravel(), k), loss="soft_l1", f_scale=f_scale_px, max_nfev=200)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return FitFailure(f"joint fit failed: {exc}")
     h = unpack(r.x)

@@ -17,6 +17,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.optimize import least_squares
 
+from pitchcal.geometry._trf import trf_least_squares
+
 FloatArray = np.ndarray
 BoolArray = np.ndarray
 
@@ -603,9 +605,7 @@ def fit_annotation_homography(
         return fd_jacobian(resid_batch, x)
 
     try:
-        r = least_squares(
-            resid, x0, jac=jac, loss="soft_l1", f_scale=f_scale_px, max_nfev=60, x_scale="jac"
-        )
+        r = trf_least_squares(resid, jac, x0, loss="soft_l1", f_scale=f_scale_px, max_nfev=60, x_scale="jac")
     except (ValueError, np.linalg.LinAlgError):
         return None
     if not np.all(np.isfinite(r.x)):
