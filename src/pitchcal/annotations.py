@@ -36,7 +36,7 @@ import json
 import logging
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -319,6 +319,52 @@ class _LL:
 
 _LLMemo = dict[tuple[int, int], tuple[FloatArray, FloatArray, tuple[FloatArray, LineFit, LineFit] | None, float]]
 """Per :func:`derive` call: (id(points a), id(points b)) -> (points a, points b, intersection, std)."""
+
+
+def _key(*arrays: FloatArray) -> tuple[bytes, ...]:
+    """Exact content key of float arrays (shape included), for reusing deterministic fits."""
+    out: list[bytes] = []
+    for a in arrays:
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        out += [str(a.shape).encode(), a.tobytes()]
+    return tuple(out)
+
+
+class _FitCache:
+    """Per :func:`derive` call: the deterministic homography fits by exact input, so that the fill does not redo
+    the RANSAC and the annotation refinement that the annotation-homography step already ran on the same points
+    (it does whenever that homography was rejected)."""
+
+    def __init__(self) -> None:
+        self._trusted: dict[tuple[bytes, ...], HomographyFit | None] = {}
+        self._annotation: dict[tuple[bytes, ...], AnnotationHomography | None] = {}
+
+    def trusted(self, src: FloatArray, dst: FloatArray) -> HomographyFit | None:
+        """:func:`fit_trusted_homography` (``min_inliers=4``); a fresh copy each time (callers modify it)."""
+        key = _key(src, dst)
+        if key not in self._trusted:
+            self._trusted[key] = fit_trusted_homography(src, dst, min_inliers=4)
+        fit = self._trusted[key]
+        return None if fit is None else replace(fit, reasons=list(fit.reasons))
+
+    def annotation(
+        self,
+        h0: FloatArray,
+        src: FloatArray,
+        dst: FloatArray,
+        lines_obs: list[tuple[FloatArray, FloatArray]],
+        conics_obs: list[tuple[FloatArray, FloatArray]],
+    ) -> AnnotationHomography | None:
+        """:func:`fit_annotation_homography` with the default options (the result is never modified)."""
+        key = (
+            _key(h0, src, dst)
+            + tuple(b for w, q in lines_obs for b in _key(w, q))
+            + (b"|",)
+            + tuple(b for w, q in conics_obs for b in _key(w, q))
+        )
+        if key not in self._annotation:
+            self._annotation[key] = fit_annotation_homography(h0, src, dst, lines_obs, conics_obs)
+        return self._annotation[key]
 
 
 def _line_line(
@@ -671,10 +717,9 @@ def derive(
     trust_labels = reflection != "inconsistent"
     ll_ground = [k for k in ground if k in ll and _in_box(ll[k].point, box)]
     hom_ll = None
+    fits = _FitCache()
     if trust_labels and len(ll_ground) >= 4:
-        hom_ll = fit_trusted_homography(
-            world[ll_ground, :2], np.array([ll[k].point for k in ll_ground]), min_inliers=4
-        )
+        hom_ll = fits.trusted(world[ll_ground, :2], np.array([ll[k].point for k in ll_ground]))
         if hom_ll is not None and not hom_ll.trusted:
             hom_ll = None
 
@@ -684,9 +729,7 @@ def derive(
         inl = [k for k, ok in zip(ll_ground, hom_ll.inliers, strict=True) if ok]
         src_in = world[inl, :2]
         lines_obs, conics_obs = _annotation_evidence(classes, pitch)
-        ah = fit_annotation_homography(
-            hom_ll.h, src_in, np.array([ll[k].point for k in inl]), lines_obs, conics_obs
-        )
+        ah = fits.annotation(hom_ll.h, src_in, np.array([ll[k].point for k in inl]), lines_obs, conics_obs)
         res_pts = np.zeros(0)
         if ah is not None:
             mp, _ = apply(ah.h, src_in)
@@ -868,6 +911,7 @@ def derive(
             sigma_a=sigma_a,
             consistency_sigmas=consistency_sigmas,
             pre=ann_h,
+            fits=fits,
         )
 
     raw = kp.copy()
@@ -968,8 +1012,11 @@ def _fill(
     sigma_a: FloatArray | None = None,
     consistency_sigmas: float = 3.0,
     pre: AnnotationHomography | None = None,
+    fits: _FitCache | None = None,
 ) -> FloatArray | None:
     """Project the missing ground points through a trusted homography of the derived ground points."""
+    if fits is None:
+        fits = _FitCache()
     ground_all = [i for i in range(NUM_KEYPOINTS) if Plane.GROUND in pitch.keypoint_planes[i]]
     if sigma_a is None:
         sigma_a = np.full(NUM_KEYPOINTS, np.inf)
@@ -997,7 +1044,7 @@ def _fill(
         return _project_fill(kp, quality, sources, world, ground_all, pre.h, pre.std, ref, fill_line_line)
     if len(have) < 4:
         return None
-    hom = fit_trusted_homography(world[have, :2], kp[have], min_inliers=4)
+    hom = fits.trusted(world[have, :2], kp[have])
     if hom is None:
         warnings.append("homography fill: no homography could be fitted")
         return None
@@ -1014,7 +1061,7 @@ def _fill(
     if not fatal and n_inl >= 4:
         # refine on the points and every annotated ground line and arc: far better determined than the points
         lines_obs, conics_obs = _annotation_evidence(classes or {}, pitch)
-        ah = fit_annotation_homography(hom.h, src_in, dst_in, lines_obs, conics_obs)
+        ah = fits.annotation(hom.h, src_in, dst_in, lines_obs, conics_obs)
         n_classes = len(lines_obs) + len(conics_obs)
         ok_ah = (
             ah is not None
