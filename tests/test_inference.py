@@ -209,10 +209,10 @@ def test_default_model_end_to_end():
     from pitchcal.synth import render_frame
 
     cal = Calibrator()
-    frames = [render_frame(424242, i) for i in range(4)]
+    frames = [render_frame(424242, i) for i in range(8)]
     res = cal.calibrate_batch([f.image for f in frames])
     found = [(f, r) for f, r in zip(frames, res, strict=True) if r.camera is not None]
-    assert len(found) >= 3
+    assert len(found) >= 5
     acc = [float(evaluate_camera(r.camera, f.annotation, (960, 540), (10.0,)).accuracy[0]) for f, r in found]
     assert np.median(acc) > 0.5
 
