@@ -54,8 +54,13 @@ def trf_least_squares(
     ftol: float = 1e-8,
     xtol: float = 1e-8,
     gtol: float = 1e-8,
+    fun_jac: Callable[[FloatArray], tuple[FloatArray, FloatArray]] | None = None,
 ) -> TrfResult:
     """Minimise ``sum(loss(fun(x)**2))`` from ``x0`` (n,) as ``scipy.optimize.least_squares`` (trf, no bounds).
+
+    ``fun_jac``, when given, returns ``(fun(x), jac(x))`` together: each trial point then costs one call (a
+    batched forward-difference Jacobian computes the residuals at ``x`` anyway), and an accepted step needs no
+    second call.
 
     Raises:
         ValueError: as ``least_squares``: a non-finite ``x0`` or non-finite residuals at ``x0``.
@@ -115,7 +120,10 @@ def trf_least_squares(
             predicted_reduction = -evaluate_quadratic(j_h, g_h, step_h)
             step = d * step_h
             x_new = x + step
-            f_new = fun(x_new)
+            if fun_jac is not None:
+                f_new, j_new = fun_jac(x_new)
+            else:
+                f_new, j_new = fun(x_new), None
             nfev += 1
             step_h_norm = norm(step_h)
             if not np.all(np.isfinite(f_new)):
@@ -141,7 +149,7 @@ def trf_least_squares(
             x = x_new
             f = f_new
             cost = cost_new
-            j = jac(x)
+            j = jac(x) if j_new is None else j_new
             if loss_function is not None:
                 rho = loss_function(f)
                 j, f = scale_for_robust_loss_function(j, f, rho)

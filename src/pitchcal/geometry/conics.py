@@ -317,7 +317,7 @@ def fit_projected_circle(
         centre, radius: the circle on the plane. arc: (M, 2) annotated image points of the circle.
     """
     from pitchcal.geometry._trf import trf_least_squares
-    from pitchcal.geometry.homography import fd_jacobian, unparam_batch
+    from pitchcal.geometry.homography import fd_jacobian, fd_residuals_jacobian, unparam_batch
 
     wc = circle_conic(centre, radius)
     src = np.asarray(plane_points, dtype=np.float64)
@@ -365,8 +365,13 @@ def fit_projected_circle(
     def jac(x: FloatArray) -> FloatArray:
         return fd_jacobian(resid_batch, x)
 
+    def fun_jac(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return fd_residuals_jacobian(resid_batch, x)
+
     try:
-        r = trf_least_squares(resid, jac, np.delete(hs.ravel(), k), loss="soft_l1", f_scale=f_scale_px, max_nfev=200)
+        r = trf_least_squares(
+            resid, jac, np.delete(hs.ravel(), k), loss="soft_l1", f_scale=f_scale_px, max_nfev=200, fun_jac=fun_jac
+        )
     except (ValueError, np.linalg.LinAlgError) as exc:
         return FitFailure(f"joint fit failed: {exc}")
     h = unpack(r.x)

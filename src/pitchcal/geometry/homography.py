@@ -554,7 +554,15 @@ def unparam_batch(xs: FloatArray, k: int) -> FloatArray:
 
 
 def fd_jacobian(resid_batch: Callable[[FloatArray], FloatArray], x: FloatArray) -> FloatArray:
-    """(R, n) forward-difference Jacobian of a batched residual at ``x`` (n,), as scipy's ``jac='2-point'``.
+    """(R, n) forward-difference Jacobian (see :func:`fd_residuals_jacobian`)."""
+    return fd_residuals_jacobian(resid_batch, x)[1]
+
+
+def fd_residuals_jacobian(
+    resid_batch: Callable[[FloatArray], FloatArray], x: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """(R,) residuals and (R, n) forward-difference Jacobian of a batched residual at ``x`` (n,), as scipy's
+    ``jac='2-point'``.
 
     The same steps as ``scipy.optimize.approx_derivative`` (``sqrt(eps) * sign(x) * max(1, |x|)``, the step
     actually represented), but the n + 1 residual vectors are computed in one batched call instead of n + 1
@@ -568,7 +576,7 @@ def fd_jacobian(resid_batch: Callable[[FloatArray], FloatArray], x: FloatArray) 
     xs[idx + 1, idx] = x + h
     dx = (x + h) - x
     f = resid_batch(xs)
-    return ((f[1:] - f[0]) / dx[:, None]).T
+    return f[0], ((f[1:] - f[0]) / dx[:, None]).T
 
 
 _FD_REL_STEP = float(np.finfo(np.float64).eps) ** 0.5
@@ -604,8 +612,13 @@ def fit_annotation_homography(
     def jac(x: FloatArray) -> FloatArray:
         return fd_jacobian(resid_batch, x)
 
+    def fun_jac(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return fd_residuals_jacobian(resid_batch, x)
+
     try:
-        r = trf_least_squares(resid, jac, x0, loss="soft_l1", f_scale=f_scale_px, max_nfev=60, x_scale="jac")
+        r = trf_least_squares(
+            resid, jac, x0, loss="soft_l1", f_scale=f_scale_px, max_nfev=60, x_scale="jac", fun_jac=fun_jac
+        )
     except (ValueError, np.linalg.LinAlgError):
         return None
     if not np.all(np.isfinite(r.x)):
