@@ -6,8 +6,8 @@
 #   then: pitchcal export-weights runs/default_keypoints/best.safetensors src/pitchcal/data/default_keypoints.safetensors
 # How the shipped weights were actually made (2 shared CPU cores, 1 thread, ~90 min wall): epochs 0-2 with
 # plain `ce` (150 steps), then resumed (--resume) with this file's `wce` stages (the second stage replaced an
-# `awl` stage before it started); that run still selected by `select: mse`, and the shipped epoch was picked
-# by the camera Score on the validation frames.
+# `awl` stage before it started); that run still selected by `select: mse`. Shipped: epoch 22 (1150 steps,
+# 9200 frames, ~85 min), picked by bench/score_checkpoints.py over seeds 1000003 and 2000003 (48 frames each).
 model:
   backbone: w18_small
   head_channels: 64
