@@ -20,3 +20,16 @@ def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log debug
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )
+
+
+def parse_wh(text: str | None) -> tuple[int, int] | None:
+    """A ``WxH`` option such as ``960x540`` -> (W, H); None when not given."""
+    if not text:
+        return None
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise typer.BadParameter(f"expected WxH such as 960x540, got {text!r}") from None
+    if w < 2 or h < 2:
+        raise typer.BadParameter(f"image size must be at least 2x2, got {text!r}")
+    return w, h

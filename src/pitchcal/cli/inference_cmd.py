@@ -11,24 +11,12 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app
+from pitchcal.cli.app import app, parse_wh
 
 log = logging.getLogger(__name__)
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff")
 RESULTS_NAME = "results.jsonl"
-
-
-def _parse_wh(text: str | None) -> tuple[int, int] | None:
-    if not text:
-        return None
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise typer.BadParameter(f"expected WxH such as 960x540, got {text!r}") from None
-    if w < 2 or h < 2:
-        raise typer.BadParameter(f"size must be at least 2x2, got {text!r}")
-    return w, h
 
 
 def collect_inputs(inputs: list[Path]) -> dict[str, Path]:
@@ -243,7 +231,7 @@ def calibrate_cmd(
     Resumable: ids already in results.jsonl (with a camera or a recorded failure) are skipped. A bad image is
     reported in summary.json and never stops the batch.
     """
-    wh = _parse_wh(size)
+    wh = parse_wh(size)
     items = collect_inputs(inputs)
     cal = _calibrator(weights_keypoints, weights_lines, device)
     s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay)

@@ -14,21 +14,9 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app
+from pitchcal.cli.app import app, parse_wh
 
 log = logging.getLogger(__name__)
-
-
-def _parse_wh(text: str | None) -> tuple[int, int] | None:
-    if not text:
-        return None
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise typer.BadParameter(f"expected WxH such as 960x540, got {text!r}") from None
-    if w < 2 or h < 2:
-        raise typer.BadParameter(f"image size must be at least 2x2, got {text!r}")
-    return w, h
 
 
 def _read_csv(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -126,7 +114,7 @@ def project_cmd(
 
     if (camera is None) == (cameras is None):
         raise typer.BadParameter("give exactly one of --camera and --cameras")
-    wh = _parse_wh(image_size)
+    wh = parse_wh(image_size)
     fields, rows = _read_csv(points)
     for col in (x_column, y_column):
         if col not in fields:
