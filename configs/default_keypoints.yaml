@@ -1,5 +1,7 @@
 # The embedded default keypoint model (src/pitchcal/data/default_keypoints.safetensors):
 # HRNetV2-W18-small from scratch at 480x270 input (heatmaps 240x135), synthetic frames only, CPU.
+# The shipped weights are epoch 26 of this run, continued (--resume) for 25 more minutes with the second stage's
+# max_minutes raised to 40 and time_limit_minutes to 130 (Score 0.632 on 200 held-out frames vs 0.599 at epoch 22).
 # Reproduce / continue:
 #   pitchcal train keypoints --data synthetic --config configs/default_keypoints.yaml --out runs/default_keypoints
 #   (add --resume to continue; --device cuda on a GPU; --data PATH for SoccerNet frames, then --val PATH)
