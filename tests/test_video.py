@@ -171,6 +171,10 @@ def test_process_video_end_to_end(tmp_path, clip):
     cap = cv2.VideoCapture(str(tmp_path / "overlay.mp4"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == len(cams)
     cap.release()
+    from pitchcal.mp4 import is_faststart
+
+    assert is_faststart(tmp_path / "overlay.mp4")
+    assert not any(p.name.startswith(".") for p in tmp_path.iterdir())  # no temp files left
 
 
 def test_process_video_every_n(tmp_path, clip):
@@ -180,7 +184,7 @@ def test_process_video_every_n(tmp_path, clip):
     assert sorted(det.seen) == list(range(0, len(cams), 3))
     lines = [json.loads(x) for x in (tmp_path / "cameras.jsonl").read_text().splitlines()]
     assert [r["index"] for r in lines] == list(range(0, len(cams), 3))
-    assert summary.frames_processed == len(lines)
+    assert summary.frames_processed == len(lines) and not summary.truncated
 
 
 def test_process_video_resumes(tmp_path, clip):
@@ -196,23 +200,46 @@ def test_process_video_resumes(tmp_path, clip):
     assert len(lines) == len(cams)
 
 
-def test_truncated_video_keeps_what_was_decoded(tmp_path, clip):
+def test_truncated_faststart_mp4_keeps_what_was_decoded(tmp_path, clip):
+    from _video_helpers import read_stamp
+    from pitchcal.mp4 import complete_video_frames, faststart
+    from pitchcal.video import iter_video
+
+    path, cams, sid, res = clip
+    fs = tmp_path / "fs.mp4"
+    faststart(path, fs)
+    data = fs.read_bytes()
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    n_complete, n_total = complete_video_frames(cut)
+    assert n_total == len(cams) and 5 < n_complete < len(cams)
+    # the damaged frame the cut goes through is not decoded: every frame yielded is intact
+    assert [read_stamp(img) for _, _, img in iter_video(cut)] == list(range(n_complete))
+    out = tmp_path / "out"
+    summary = process_video(cut, out, OracleDetector(res))
+    assert summary.truncated and "truncated" in summary.error
+    assert summary.frames_decoded == summary.frames_processed == n_complete
+    lines = [json.loads(x) for x in (out / "cameras.jsonl").read_text().splitlines()]
+    assert [r["index"] for r in lines] == list(range(n_complete))
+    assert all(r["camera"] is not None for r in lines)  # stabilised and filled like a whole clip
+    s = json.loads((out / "summary.json").read_text())
+    assert s["truncated"] is True and s["frames_decoded"] == n_complete and s["error"] == summary.error
+
+
+def test_truncated_plain_mp4_is_a_clear_error(tmp_path, clip):
+    # an mp4 as OpenCV writes it (index at the end) cut short: nothing can be located, it cannot be opened
+    from pitchcal.video import VideoError
+
     path, cams, sid, res = clip
     data = path.read_bytes()
     cut = tmp_path / "cut.mp4"
     cut.write_bytes(data[: int(len(data) * 0.6)])
     out = tmp_path / "out"
-    try:
-        summary = process_video(cut, out, OracleDetector(res))
-    except Exception as e:  # an mp4 cut before its index may not open at all: then it must be reported
-        from pitchcal.video import VideoError
-
-        assert isinstance(e, VideoError)
-        assert json.loads((out / "summary.json").read_text())["error"]
-        return
-    lines = (out / "cameras.jsonl").read_text().splitlines()
-    assert summary.frames_decoded == len(lines)
-    assert 0 < summary.frames_decoded <= len(cams)
+    with pytest.raises(VideoError, match="no index"):
+        process_video(cut, out, OracleDetector(res))
+    s = json.loads((out / "summary.json").read_text())
+    assert "no index" in s["error"] and s["frames_decoded"] == 0
+    assert not (out / "cameras.jsonl").exists()
 
 
 def test_truncated_video_with_index_at_front(tmp_path, clip):

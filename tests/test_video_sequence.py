@@ -88,6 +88,33 @@ def test_video_cli_no_pitch_in_view(tmp_path, tiny_keypoints):
     cap.release()
 
 
+def test_video_cli_truncated_video(tmp_path, tiny_keypoints):
+    from pitchcal.mp4 import complete_video_frames, faststart
+
+    video = write_video(tmp_path / "crowd.mp4", [None] * 16)
+    faststart(video)
+    data = video.read_bytes()
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    n = complete_video_frames(cut)[0]
+    assert 0 < n < 16
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["video", str(cut), "--out", str(out), "--weights-keypoints", str(tiny_keypoints)])
+    assert r.exit_code == 3, r.output
+    assert "truncated" in r.output
+    lines = [json.loads(x) for x in (out / "cameras.jsonl").read_text().splitlines()]
+    assert [x["index"] for x in lines] == list(range(n))
+    s = json.loads((out / "summary.json").read_text())
+    assert s["truncated"] is True and s["frames_decoded"] == n
+    # the same cut of an mp4 with its index at the end: a clear error, exit 1, no cameras
+    plain = write_video(tmp_path / "plain.mp4", [None] * 16)
+    cut2 = tmp_path / "cut2.mp4"
+    cut2.write_bytes(plain.read_bytes()[: int(plain.stat().st_size * 0.6)])
+    r = runner.invoke(app, ["video", str(cut2), "--out", str(tmp_path / "o2"), "--weights-keypoints", str(tiny_keypoints)])  # fmt: skip
+    assert r.exit_code == 1 and "no index" in r.output
+    assert not (tmp_path / "o2" / "cameras.jsonl").exists()
+
+
 def test_video_cli_errors(tmp_path, tiny_keypoints):
     bad = tmp_path / "x.mp4"
     bad.write_text("not a video")

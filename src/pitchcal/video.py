@@ -815,28 +815,57 @@ def cut_precision_recall(
 # ---------------------------------------------------------------------------------------------- video I/O
 @dataclass
 class VideoInfo:
-    """What OpenCV says about a video before decoding it."""
+    """What OpenCV (and, for an mp4, its index) says about a video before decoding it.
+
+    Attributes:
+        frame_count: from the container header (may be wrong or 0).
+        complete_frames: for an mp4 with a readable index, the frames (from the start) whose data lies wholly in
+            the file: fewer than ``frame_count`` when the file was cut short; None for other containers.
+    """
 
     path: str
     fps: float
-    frame_count: int  # from the container header (may be wrong or 0)
+    frame_count: int
     width: int
     height: int
+    complete_frames: int | None = None
 
 
 class VideoError(RuntimeError):
     """The video cannot be opened at all."""
 
 
+def _unopenable_reason(p: Path) -> str:
+    """Why OpenCV could not open ``p``: a clearer message for an mp4 cut before its index was written."""
+    from pitchcal.mp4 import Mp4Error, read_atoms
+
+    try:
+        atoms = read_atoms(p, allow_truncated=True)
+    except (OSError, Mp4Error):
+        atoms = []
+    kinds = [a.kind for a in atoms]
+    size = p.stat().st_size
+    if atoms and atoms[0].kind == b"ftyp" and b"mdat" in kinds and b"moov" not in kinds:
+        cut = " (the file ends inside its media data)" if atoms[-1].end > size else ""
+        return (
+            f"cannot open video {p}: the mp4 has no index (moov atom){cut}; it was cut short and was not written "
+            "fast-start, so no frame can be located. pitchcal writes its mp4s fast-start, which keeps the "
+            "complete frames of a cut file decodable"
+        )
+    return f"cannot open video {p} (not a video, or a codec OpenCV lacks)"
+
+
 def probe_video(path: str | Path) -> VideoInfo:
     """Open a video and read its header. Raises :class:`VideoError` when OpenCV cannot open it."""
+    from pitchcal.mp4 import complete_video_frames
+
     p = Path(path)
     if not p.is_file():
         raise VideoError(f"no such file: {p}")
     cap = cv2.VideoCapture(str(p))
     try:
         if not cap.isOpened():
-            raise VideoError(f"cannot open video {p} (not a video, or a codec OpenCV lacks)")
+            raise VideoError(_unopenable_reason(p))
         info = VideoInfo(
             str(p),
             float(cap.get(cv2.CAP_PROP_FPS) or 0.0),
@@ -848,20 +877,29 @@ def probe_video(path: str | Path) -> VideoInfo:
         cap.release()
     if info.width <= 0 or info.height <= 0:
         raise VideoError(f"video {p} reports no frame size")
+    extent = complete_video_frames(p)
+    # trust the index only when it lists the frames the decoder announces (a fragmented mp4 keeps its sample
+    # tables elsewhere and lists none)
+    if extent is not None and extent[1] > 0 and extent[1] == info.frame_count:
+        info.complete_frames = extent[0]
     return info
 
 
-def iter_video(path: str | Path, every: int = 1) -> Iterator[tuple[int, float, np.ndarray]]:
+def iter_video(
+    path: str | Path, every: int = 1, info: VideoInfo | None = None
+) -> Iterator[tuple[int, float, np.ndarray]]:
     """Decode a video: ``(index, timestamp_s, frame BGR (H, W, 3))`` for every ``every``-th frame.
 
-    Decoding stops quietly at the first frame OpenCV cannot read (the caller compares the count with the header
-    to report truncation).
+    Decoding stops quietly at the first frame OpenCV cannot read, and, for an mp4 cut short, before the first
+    frame whose data is not wholly in the file (the decoder would return it half grey or smeared); the caller
+    compares the count with the header to report truncation.
     """
-    info = probe_video(path)
+    info = info if info is not None else probe_video(path)
+    stop = info.complete_frames
     cap = cv2.VideoCapture(str(path))
     try:
         idx = 0
-        while True:
+        while stop is None or idx < stop:
             if idx % every == 0:
                 ok, img = cap.read()
             else:
@@ -878,7 +916,11 @@ def iter_video(path: str | Path, every: int = 1) -> Iterator[tuple[int, float, n
 
 
 class VideoWriter:
-    """An mp4 writer (``mp4v``) that writes to a temp file and renames it on :meth:`close` (atomic output)."""
+    """An mp4 writer (``mp4v``) that writes to a temp file, makes it fast-start and renames it on :meth:`close`.
+
+    Fast-start (the index before the media data, :func:`pitchcal.mp4.faststart`) keeps a copy that gets cut short
+    decodable up to where it ends; the rename makes the output atomic.
+    """
 
     def __init__(self, path: str | Path, fps: float, size_wh: tuple[int, int]) -> None:
         self.path = Path(path)
@@ -896,11 +938,22 @@ class VideoWriter:
 
     def close(self) -> None:
         self._w.release()
-        self.tmp.replace(self.path)
+        finish_mp4(self.tmp, self.path)
 
     def abort(self) -> None:
         self._w.release()
         self.tmp.unlink(missing_ok=True)
+
+
+def finish_mp4(tmp: Path, path: Path) -> None:
+    """Make the mp4 ``tmp`` fast-start and rename it to ``path`` (a failed rewrite keeps the file as written)."""
+    from pitchcal.mp4 import Mp4Error, faststart
+
+    try:
+        faststart(tmp)
+    except (Mp4Error, OSError) as e:
+        log.warning("%s: not made fast-start (%s)", path, e)
+    tmp.replace(path)
 
 
 # ---------------------------------------------------------------------------------------------- pipeline
@@ -1050,7 +1103,7 @@ def process_video(
             progress(len(done), expected)
 
     with open(raw_path, "a") as raw:
-        for idx, ts, img in iter_video(input_path, every):
+        for idx, ts, img in iter_video(input_path, every, info):
             decoded = idx + 1
             order.append(idx)
             timestamps[idx] = ts
@@ -1061,11 +1114,22 @@ def process_video(
                 flush(raw)
         flush(raw)
     summary.frames_decoded = decoded
-    if info.frame_count > 0 and decoded < info.frame_count:
+    # ``decoded`` counts frames up to the last one read (with --every, up to the last sampled one)
+    seen = decoded
+    complete = info.complete_frames
+    if complete is not None and complete < info.frame_count:
         summary.truncated = True
         summary.error = (
-            f"decoding stopped at frame {decoded} of {info.frame_count} (truncated or corrupt video)"
+            f"truncated video: the file holds the data of {complete} of its {info.frame_count} frames; "
+            f"decoded {len(order)} processed frames up to frame {max(seen - 1, 0)}, and kept them"
         )
+    elif info.frame_count > 0 and seen + every - 1 < info.frame_count:
+        summary.truncated = True
+        summary.error = (
+            f"decoding stopped at frame {seen} of {info.frame_count} (truncated or corrupt video); "
+            "the frames decoded before are kept"
+        )
+    if summary.truncated:
         log.warning("%s: %s", input_path, summary.error)
     results = [done[i] for i in order if i in done]
     sig_arr = np.array([sigs[i] for i in order if i in done], dtype=np.float64) if results else None

@@ -297,6 +297,11 @@ def video_cmd(
 
     Writes cameras.jsonl (one line per processed frame: index, timestamp, camera or null, confidence, shot,
     source) and summary.json. Interrupted runs resume from raw.jsonl in the output folder.
+
+    Exit codes: 0 done; 1 the video cannot be opened at all (or bad weights), summary.json holds the error;
+    3 the video is truncated or corrupt: the frames decoded before the damage are calibrated and written, and
+    summary.json has "truncated": true and the "error". (An mp4 cut short decodes only when written
+    fast-start, with its index first, as pitchcal's own mp4s are.)
     """
     from rich.progress import (
         BarColumn,
@@ -349,6 +354,12 @@ def video_cmd(
     if summary.error:
         typer.echo(f"warning: {summary.error}", err=True)
     typer.echo(json.dumps({"cameras": str(out / "cameras.jsonl"), "summary": str(out / "summary.json")}))
+    if summary.truncated:
+        raise typer.Exit(EXIT_TRUNCATED)
+
+
+EXIT_TRUNCATED = 3
+"""Exit code of ``pitchcal video`` for a truncated or corrupt video (what was decoded is written)."""
 
 
 def _make_detector(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> Any:

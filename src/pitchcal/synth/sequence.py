@@ -5,9 +5,10 @@ A broadcast shot is a PTZ head on a tripod: the camera centre is fixed while pan
 camera position (the main camera, or with ``other_views`` a behind-goal / high tactical / close-up camera) and
 its own scene (stadium, light, kits), and the players and the ball move continuously through it.
 
-:func:`write_sequence` writes ``sequence.mp4``, ``cameras/camera_<frame>.json`` (the true camera of every
-frame, SoccerNet format), ``annotations/<frame>.json`` (the simulated annotator's clicks, SoccerNet format)
-and ``sequence.json`` (fps, image size, shots, cut positions). Everything is a function of the seed.
+:func:`write_sequence` writes ``sequence.mp4`` (fast-start: its index first), ``cameras/camera_<frame>.json``
+(the true camera of every frame, SoccerNet format), ``annotations/<frame>.json`` (the simulated annotator's
+clicks, SoccerNet format) and ``sequence.json`` (fps, image size, shots, cut positions). Everything is a function
+of the seed.
 """
 
 from __future__ import annotations
@@ -198,6 +199,7 @@ def write_sequence(
     """
     from pitchcal.annotator import simulate_annotation
     from pitchcal.synth.frames import occlusion_test
+    from pitchcal.video import finish_mp4
 
     out = Path(out_dir)
     (out / "cameras").mkdir(parents=True, exist_ok=True)
@@ -233,7 +235,7 @@ def write_sequence(
         tmp.unlink(missing_ok=True)
         raise
     writer.release()
-    tmp.replace(video)
+    finish_mp4(tmp, video)  # fast-start: a copy cut short still decodes up to its end
     meta: dict[str, object] = {
         "seed": seed,
         "fps": config.fps,
