@@ -126,3 +126,59 @@ def test_line_presence_confidence() -> None:
     codec = LineCodec()
     dec = codec.decode(torch.zeros(1, 23, 10, 10), torch.full((1, 23), 2.0))
     torch.testing.assert_close(dec["confidence"], torch.sigmoid(torch.full((1, 23), 2.0)))
+
+
+def test_blob_target_is_a_blurred_3x3_block_pinned() -> None:
+    """The paper's first line target: the extremity cell and its 8 neighbours at the peak, blurred (sigma 1).
+
+    Values at cell offsets from an extremity on a cell centre, by hand: ``b(d) = Φ(d + 1.5) − Φ(d − 1.5)``
+    over ``b(0) = erf(1.5/√2) = 0.866386``: b(1)/b(0) = (0.993790 − 0.308538) / 0.866386 = 0.790931,
+    b(2)/b(0) = (0.999767 − 0.691462) / 0.866386 = 0.355852.
+    """
+    codec = LineCodec(CodecConfig(stride=4, sigma=4.0, target="blob", blob_sigma=1.0))
+    lines = np.full((1, 23, 2, 2), np.nan)
+    # cell (5, 4) centre = input pixel 4·5 + 1.5 = 21.5, 4·4 + 1.5 = 17.5; the other end far away
+    lines[0, 0] = [[21.5, 17.5], [61.5, 25.5]]
+    heat = codec.encode(lines, (80, 40))["heatmaps"][0, 0].numpy()
+    assert heat.shape == (10, 20)
+    block = heat[3:6, 4:7]
+    want = np.array(
+        [[0.625572, 0.790931, 0.625572], [0.790931, 1.0, 0.790931], [0.625572, 0.790931, 0.625572]]
+    )
+    np.testing.assert_allclose(block, want, atol=1e-5)
+    assert heat[4, 7] == pytest.approx(0.355852, abs=1e-5) and heat[4, 3] == pytest.approx(0.355852, abs=1e-5)
+    outside = heat.copy()
+    outside[3:6, 4:7] = 0
+    outside[5:8, 14:17] = 0  # the second extremity's block (cell (15, 6))
+    assert outside.max() < 0.36 < block.min()
+    # the Gaussian target of the same codec is different (sigma 4 cells: wider)
+    gauss = LineCodec(CodecConfig(stride=4, sigma=4.0)).encode(lines, (80, 40))["heatmaps"][0, 0].numpy()
+    assert gauss[4, 5] == pytest.approx(1.0) and gauss[4, 7] == pytest.approx(np.exp(-4 / 32), abs=1e-6)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_blob_target_decodes_to_the_extremities_within_half_a_pixel(seed: int) -> None:
+    """Arg-max + log-quadratic refinement on a blob: < 0.5 px (measured 0.03) away from the map's border cells;
+    in a border cell the one-sided parabola (exact for Gaussians only) is within 1 px (measured 0.95)."""
+    codec = LineCodec(CodecConfig(stride=4, sigma=4.0, target="blob"))
+    rng = np.random.default_rng(seed)
+    lines = _random_points(rng, (2, 23, 2))
+    far = np.linalg.norm(lines[:, :, 0] - lines[:, :, 1], axis=-1) > 40
+    lines[~far] = np.nan
+    enc = codec.encode(lines, WH)
+    assert torch.equal(enc["presence"].bool(), torch.from_numpy(far))
+    ends = codec.decode(enc["heatmaps"])["endpoints"].numpy()
+    swap = np.abs(ends - lines).max(axis=(-1, -2)) > np.abs(ends - lines[:, :, ::-1]).max(axis=(-1, -2))
+    ends = np.where(swap[..., None, None], ends[:, :, ::-1], ends)
+    err = np.abs(ends - lines).max(axis=-1)[far]  # (M, 2) per extremity
+    cells = codec.to_cells(torch.from_numpy(lines[far])).numpy()
+    size = np.array(codec.heatmap_wh(WH)) - 1
+    border = (np.minimum(cells, size - cells) < 0.5).any(axis=-1)
+    assert err[~border].max() < 0.5
+    assert err.max() < 1.0
+
+
+def test_codec_rejects_unknown_target() -> None:
+    with pytest.raises(ValueError, match="target"):
+        CodecConfig(target="box")

@@ -159,8 +159,8 @@ def test_shipped_configs_load() -> None:
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1] / "configs"
-    files = sorted(root.glob("default_*.yaml"))
-    assert files, "configs/default_*.yaml missing"
+    files = sorted(root.glob("*.yaml"))
+    assert {"default_keypoints.yaml", "default_lines.yaml"} <= {f.name for f in files}
     for f in files:
         task = "lines" if "lines" in f.name else "keypoints"
         cfg = load_config(f, task)
@@ -196,3 +196,88 @@ def test_folder_source_derives_targets_and_flips(tmp_path) -> None:
     ds = FrameDataset(src, augment_config=AugmentConfig())
     sample = ds[1]  # the unreadable frame falls back to the good one
     assert sample["image"].shape == (3, 270, 480) and sample["keypoints"].shape == (57, 2)
+
+
+def _synth_root(root, n_train: int = 4, n_valid: int = 2, wh=(128, 72)):
+    """A SoccerNet-Calibration root (train/, valid/) written by ``pitchcal synth`` at a tiny size."""
+    from typer.testing import CliRunner
+
+    from pitchcal.cli import app
+
+    for split, n, seed in (("train", n_train, 11), ("valid", n_valid, 12)):
+        args = ["synth", "--n", str(n), "--out", str(root / split), "--seed", str(seed)]
+        res = CliRunner().invoke(app, [*args, "--width", str(wh[0]), "--height", str(wh[1])])
+        assert res.exit_code == 0, res.output
+    return root
+
+
+def test_resolve_folder_root_and_split(tmp_path) -> None:
+    from pitchcal.train.data import resolve_folder
+
+    root = _synth_root(tmp_path / "sn", n_train=2, n_valid=1)
+    assert resolve_folder(root) == (root / "train", root / "valid")
+    assert resolve_folder(root / "train") == (root / "train", None)
+
+
+def test_mixed_dataset_batches_hold_the_configured_ratio(tmp_path) -> None:
+    """A folder written by ``pitchcal synth`` mixed with synthetic frames: exact per-batch ratio, seeded."""
+    from pitchcal.train.data import DataConfig, MixedDataset, make_train_dataset
+
+    root = _synth_root(tmp_path / "sn", n_train=6)
+    cfg = DataConfig(input_wh=(128, 72), synthetic_fraction=0.25, synth={"image_wh": [128, 72]})
+    ds, val = make_train_dataset([str(root), "synthetic"], cfg, AugmentConfig(), seed=3)
+    assert isinstance(ds, MixedDataset) and val == str(root / "valid")
+    assert len(ds) == 8  # ceil(6 / 0.75): every folder frame once + 2 synthetic
+    kinds = [ds.kind(i) for i in range(len(ds))]
+    for b in range(0, len(ds), 4):  # batch 4 at f = 0.25: exactly one synthetic frame per batch
+        assert sum(k == "synthetic" for k, _ in kinds[b : b + 4]) == 1
+    assert sorted(j for k, j in kinds if k == "folder") == list(range(6))
+    again, _ = make_train_dataset([str(root), "synthetic"], cfg, AugmentConfig(), seed=3)
+    assert [again.kind(i) for i in range(len(ds))] == kinds  # seeded
+    ds.set_epoch(1)
+    kinds1 = [ds.kind(i) for i in range(len(ds))]
+    syn0 = {j for k, j in kinds if k == "synthetic"}
+    syn1 = {j for k, j in kinds1 if k == "synthetic"}
+    assert not syn0 & syn1  # fresh synthetic frames every epoch
+    assert [j for k, j in kinds1 if k == "folder"] != [j for k, j in kinds if k == "folder"]  # reshuffled
+    # two DDP processes: each rank's positions keep the ratio and together they cover the folder
+    ddp = MixedDataset(ds.folder, ds.synthetic, 0.5, world=2, seed=3)
+    for rank in (0, 1):
+        ks = [ddp.kind(i)[0] for i in range(rank, len(ddp), 2)]
+        assert all(ks[p : p + 2].count("synthetic") == 1 for p in range(0, len(ks) - 1, 2))
+    assert {ddp.kind(i)[1] for i in range(len(ddp)) if ddp.kind(i)[0] == "folder"} == set(range(6))
+    # real samples: both kinds, the model input size, flagged
+    ds.set_epoch(0)
+    samples = [ds[i] for i in range(4)]
+    assert [bool(s["synthetic"]) for s in samples] == [k == "synthetic" for k, _ in kinds[:4]]
+    assert all(s["image"].shape == (3, 72, 128) and s["keypoints"].shape == (57, 2) for s in samples)
+
+
+def test_mixed_data_rejects_two_folders_and_bad_fraction(tmp_path) -> None:
+    from pitchcal.train.data import DataConfig, make_train_dataset
+
+    with pytest.raises(ValueError, match="synthetic_fraction"):
+        DataConfig(synthetic_fraction=1.0)
+    with pytest.raises(ValueError, match="one folder"):
+        make_train_dataset([str(tmp_path), str(tmp_path)], DataConfig(), None)
+
+
+def test_stage_target_selects_the_encoder() -> None:
+    """A stage's ``target: blob`` changes the training targets, not the decoding codec."""
+    import dataclasses as dc
+
+    from pitchcal.train.loop import StageConfig, _Runner
+
+    cfg = config_from_dict({"data": {"input_wh": [128, 72]}}, "lines")
+    runner = _Runner(cfg, torch.device("cpu"), amp=False)
+    lines = np.full((1, 23, 2, 2), np.nan, np.float32)
+    lines[0, 0] = [[21.5, 17.5], [101.5, 49.5]]
+    batch = {"lines": torch.from_numpy(lines), "lines_known": torch.ones(1, 23, dtype=torch.bool)}
+    blob = runner.targets(batch, "blob")["heatmaps"][0, 0]
+    gauss = runner.targets(batch)["heatmaps"][0, 0]
+    assert float(blob[4, 6]) == pytest.approx(0.790931, abs=1e-5)  # a blob neighbour (hand value)
+    assert float(gauss[4, 6]) == pytest.approx(math.exp(-1 / 32), abs=1e-6)  # sigma-4 Gaussian
+    assert runner.codec.config.target == "gaussian" and runner.encoder("blob").config.target == "blob"
+    assert dc.replace(runner.codec.config, target="blob") == runner.encoder("blob").config
+    with pytest.raises(ValueError, match="stage target"):
+        StageConfig(target="box")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -91,12 +92,61 @@ def test_train_writes_run_files_and_resumes(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_line_training_step(tmp_path: Path) -> None:
-    cfg = config_from_dict(dict(TINY, stages=[{"loss": "awl+gmse", "max_epochs": 1}]), "lines")
+def test_line_training_both_paper_stages(tmp_path: Path) -> None:
+    """The shipped line config's two stages (blob + AWL, then Gaussian + AWL + GMSE) on tiny frames."""
+    import yaml
+
+    shipped = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs/default_lines.yaml").read_text())
+    stages = [dict(s, max_epochs=1) for s in shipped["stages"]]
+    assert [(s["target"], s["loss"]) for s in stages] == [("blob", "awl"), ("gaussian", "awl+gmse")]
+    cfg = config_from_dict(dict(TINY, stages=stages, codec=shipped["codec"]), "lines")
     s = train(cfg, "synthetic", tmp_path / "lines", progress=False)
-    assert s["steps"] == 2
-    model, codec, _ = load_model(tmp_path / "lines" / "last.safetensors")
-    assert codec.stride == 4 and model.config.task == "lines"
+    assert s["steps"] == 4 and s["epochs"] == 2
+    history = [json.loads(line) for line in (tmp_path / "lines" / "history.jsonl").read_text().splitlines()]
+    assert [(h["stage"], h["target"], h["loss_name"]) for h in history] == [
+        (0, "blob", "awl"),
+        (1, "gaussian", "awl+gmse"),
+    ]
+    assert all(math.isfinite(h["train_loss"]) and math.isfinite(h["val_mse"]) for h in history)
+    model, codec, meta = load_model(tmp_path / "lines" / "last.safetensors")
+    assert codec.stride == 4 and model.config.task == "lines" and codec.target == "gaussian"
+    assert meta["config"]["stages"][0]["target"] == "blob"
+
+
+@pytest.mark.slow
+def test_mixed_folder_and_synthetic_training_steps(tmp_path: Path) -> None:
+    """``--data ROOT --data synthetic``: a few steps on a pitchcal-synth root mixed with synthetic frames."""
+    from typer.testing import CliRunner
+
+    from pitchcal.cli import app
+
+    root = tmp_path / "sn"
+    for split, n in (("train", 3), ("valid", 2)):
+        res = CliRunner().invoke(
+            app, ["synth", "--n", str(n), "--out", str(root / split), "--width", "128", "--height", "72"]
+        )
+        assert res.exit_code == 0, res.output
+    config = tmp_path / "mixed.yaml"
+    config.write_text(
+        yaml_dump(dict(TINY, data=dict(TINY["data"], synthetic_fraction=0.5), val_score_every=0))
+    )
+    res = CliRunner().invoke(
+        app,
+        ["train", "keypoints", "--data", str(root), "--data", "synthetic", "--config", str(config)]
+        + ["--out", str(tmp_path / "run"), "--no-progress"],
+    )
+    assert res.exit_code == 0, res.output
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["steps"] == 3  # ceil(3 / 0.5) = 6 samples, batch 2
+    history = [json.loads(line) for line in (tmp_path / "run" / "history.jsonl").read_text().splitlines()]
+    assert "val_l2_mean" in history[0]  # validated on the root's valid/ (2 frames)
+    assert "validation: " + str(root / "valid") in (tmp_path / "run" / "train.log").read_text()
+
+
+def yaml_dump(d: dict) -> str:
+    import yaml
+
+    return yaml.safe_dump(d)
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""Heatmap codecs: keypoints and line extremities <-> Gaussian heatmaps (batched, torch).
+"""Heatmap codecs: keypoints and line extremities <-> Gaussian (or blurred-blob) heatmaps (batched, torch).
 
 Dimension letters: N images, K keypoints (57), L lines (23); the model input is [w, h] pixels, the heatmap
 [W, H] cells with ``W = ceil(w / stride)``, ``H = ceil(h / stride)``.
@@ -33,6 +33,7 @@ __all__ = [
 ]
 
 REFINEMENTS = ("log_quadratic", "none")
+TARGETS = ("gaussian", "blob")
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,12 @@ class CodecConfig:
             3 cells around the peak on each axis; exact for a Gaussian) or ``none``.
         suppress_sigma: lines only: the second peak is searched after multiplying the map by
             ``1 − exp(−d²/2σ²)`` around the first peak (cells).
+        target: the peak drawn at each point by the encoder (decoding is the same for both):
+            ``gaussian`` (sigma above) or ``blob``, the paper's first line-model stage: the point's cell and its
+            8 neighbours set to the peak value, then blurred - here a 3x3-cell box centred on the exact,
+            sub-cell point, convolved with a Gaussian of ``blob_sigma`` cells and scaled to peak 1, so it keeps
+            sub-cell information and its arg-max + refinement decodes to the point.
+        blob_sigma: the blur of the ``blob`` target, in cells.
     """
 
     stride: int = 2
@@ -55,12 +62,18 @@ class CodecConfig:
     margin_px: float = 0.0
     refine: str = "log_quadratic"
     suppress_sigma: float = 6.0
+    target: str = "gaussian"
+    blob_sigma: float = 1.0
 
     def __post_init__(self) -> None:
         if self.stride < 1 or self.sigma <= 0:
             raise ValueError(f"stride must be >= 1 and sigma > 0, got {self.stride}, {self.sigma}")
         if self.refine not in REFINEMENTS:
             raise ValueError(f"refine must be one of {REFINEMENTS}, got {self.refine!r}")
+        if self.target not in TARGETS:
+            raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
+        if self.blob_sigma <= 0:
+            raise ValueError(f"blob_sigma must be > 0, got {self.blob_sigma}")
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -164,9 +177,37 @@ def _gaussians(cells: torch.Tensor, visible: torch.Tensor, wh: tuple[int, int], 
     return g * visible[..., None, None].float()
 
 
+def _blobs(cells: torch.Tensor, visible: torch.Tensor, wh: tuple[int, int], sigma: float) -> torch.Tensor:
+    """(N, P, 2) point cells, (N, P) bool -> (N, P, H, W) blurred 3x3-cell blobs of peak 1 (0 where hidden).
+
+    Per axis ``b(x) = Φ((x − u + 1.5)/σ) − Φ((x − u − 1.5)/σ)`` (a 3-cell box centred on u, blurred), divided
+    by its peak ``b(u) = erf(1.5 / (σ√2))``; the 2D blob is the product of both axes (separable).
+    """
+    w, h = wh
+    xs = torch.arange(w, dtype=torch.float32, device=cells.device)
+    ys = torch.arange(h, dtype=torch.float32, device=cells.device)
+    u = torch.nan_to_num(cells[..., 0], nan=-1e4)
+    v = torch.nan_to_num(cells[..., 1], nan=-1e4)
+    k = 1.0 / (sigma * math.sqrt(2.0))
+    peak = math.erf(1.5 * k)
+
+    def axis(t: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        d = t - c[..., None]
+        return 0.5 * (torch.erf((d + 1.5) * k) - torch.erf((d - 1.5) * k)) / peak
+
+    g = axis(ys, v)[..., :, None] * axis(xs, u)[..., None, :]
+    return g * visible[..., None, None].float()
+
+
 class _Codec:
     def __init__(self, config: CodecConfig):
         self.config = config
+
+    def _draw(self, cells: torch.Tensor, visible: torch.Tensor, wh: tuple[int, int]) -> torch.Tensor:
+        """The configured target (:attr:`CodecConfig.target`) at each visible point: (N, P, H, W)."""
+        if self.config.target == "blob":
+            return _blobs(cells, visible, wh, self.config.blob_sigma)
+        return _gaussians(cells, visible, wh, self.config.sigma)
 
     @property
     def stride(self) -> int:
@@ -250,7 +291,7 @@ class KeypointCodec(_Codec):
         if kn.shape != kp.shape[:2]:
             raise ValueError(f"known must be {tuple(kp.shape[:2])}, got {tuple(kn.shape)}")
         visible = self._inside(kp, input_wh) & kn
-        g = _gaussians(self.to_cells(kp), visible, self.heatmap_wh(input_wh), self.config.sigma)
+        g = self._draw(self.to_cells(kp), visible, self.heatmap_wh(input_wh))
         background = 1.0 - (g * kn[..., None, None].float()).amax(dim=1, keepdim=True)
         weights = torch.cat([kn.float(), torch.ones(n, 1)], dim=1)
         return {"heatmaps": torch.cat([g, background], dim=1), "weights": weights, "visible": visible}
@@ -272,7 +313,8 @@ class KeypointCodec(_Codec):
 
 
 class LineCodec(_Codec):
-    """Line segments <-> one map per line with a Gaussian peak at each visible extremity.
+    """Line segments <-> one map per line with a peak (Gaussian or blob, :class:`CodecConfig`) at each visible
+    extremity.
 
     Encoded (:meth:`encode`):
         - ``heatmaps``: (N, L, H, W) float32, max of the two extremity peaks.
@@ -304,7 +346,7 @@ class LineCodec(_Codec):
         inside = self._inside(ln, input_wh) & kn[..., None]
         present = torch.isfinite(ln).all(dim=-1).all(dim=-1) & inside.any(dim=-1)
         wh = self.heatmap_wh(input_wh)
-        g = _gaussians(self.to_cells(ln.reshape(n, -1, 2)), inside.reshape(n, -1), wh, self.config.sigma)
+        g = self._draw(self.to_cells(ln.reshape(n, -1, 2)), inside.reshape(n, -1), wh)
         g = g.reshape(n, self.num_lines, 2, wh[1], wh[0]).amax(dim=2)
         return {"heatmaps": g, "presence": present.float(), "weights": kn.float()}
 

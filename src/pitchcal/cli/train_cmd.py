@@ -19,10 +19,14 @@ class Task(str, Enum):
 @app.command("train")
 def train_command(
     task: Task = typer.Argument(..., help="Which model to train: keypoints (57 + background) or lines (23)."),
-    data: str = typer.Option(
+    data: list[str] = typer.Option(
         ...,
         "--data",
-        help="'synthetic' (frames rendered on the fly) or a SoccerNet-format folder of <id>.jpg + <id>.json.",
+        help=(
+            "'synthetic' (frames rendered on the fly), a folder of <id>.jpg + <id>.json, or a SoccerNet root "
+            "with train/ (and valid/). Give it twice, a folder and 'synthetic', to mix both in one run "
+            "(config data.synthetic_fraction)."
+        ),
     ),
     out: Path = typer.Option(
         ..., "--out", help="Run folder: config.yaml, checkpoints, history.jsonl, train.log."
@@ -30,7 +34,10 @@ def train_command(
     val: str = typer.Option(
         None,
         "--val",
-        help="Validation: 'synthetic' or a folder (default: synthetic frames of data.val_seed).",
+        help=(
+            "Validation: 'synthetic' or a folder (default: a SoccerNet root's valid/, else synthetic frames "
+            "of data.val_seed when synthetic frames are trained on, else none)."
+        ),
     ),
     config: Path = typer.Option(
         None, "--config", help="YAML config (unknown keys are errors); default: built-in."
@@ -67,7 +74,7 @@ def train_command(
     try:
         summary = train(
             cfg,
-            data,
+            data[0] if len(data) == 1 else data,
             out,
             val=val,
             resume=resume,

@@ -10,11 +10,16 @@ A sample (what :meth:`FrameDataset.__getitem__` returns) is a dict of tensors at
   :func:`pitchcal.heatmaps.resize_points`).
 
 Targets (heatmaps) are made in the training loop, batched, by the codec of the run's config.
+
+Data specs (``pitchcal train --data``): ``synthetic``; a split folder of ``<id>.jpg`` + ``<id>.json`` (what
+``pitchcal synth`` writes); a SoccerNet-Calibration root holding such ``train/`` (and ``valid/``) folders; or a
+folder and ``synthetic`` together, mixed in one run (:class:`MixedDataset`, ``data.synthetic_fraction``).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,11 +46,14 @@ __all__ = [
     "DataConfig",
     "FolderSource",
     "FrameDataset",
+    "MixedDataset",
     "Record",
     "SyntheticSource",
     "augment",
     "flip_record",
     "make_source",
+    "make_train_dataset",
+    "resolve_folder",
 ]
 
 FLIP_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0)
@@ -88,6 +96,9 @@ class DataConfig:
         val_seed: seed of the synthetic validation frames (never used for training).
         val_frames: number of synthetic validation frames (kept in memory).
         batch_size: images per step (per process under DDP).
+        synthetic_fraction: runs mixing a folder with synthetic frames (``--data DIR --data synthetic``): the
+            share of synthetic frames in every batch (0 < f < 1); an epoch is every folder frame once plus
+            ``f / (1 − f)`` times as many fresh synthetic frames. Ignored by single-source runs.
     """
 
     input_wh: tuple[int, int] = (480, 270)
@@ -99,6 +110,11 @@ class DataConfig:
     val_seed: int = 1_000_003
     val_frames: int = 64
     batch_size: int = 8
+    synthetic_fraction: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.synthetic_fraction < 1.0:
+            raise ValueError(f"data.synthetic_fraction must be in (0, 1), got {self.synthetic_fraction}")
 
 
 @dataclass
@@ -369,36 +385,176 @@ class FrameDataset(torch.utils.data.Dataset):
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         rng = np.random.default_rng([self.seed, self.epoch, i])
-        cfg = self.augment_config
         if isinstance(self.source, FolderSource):
-            flip = cfg is not None and rng.random() < cfg.p_flip
-            rec = self.source.record(i, flip)
-            if rec is None:  # an unreadable frame: fall back to the next good one
-                for j in range(1, len(self.source) + 1):
-                    rec = self.source.record((i + j) % len(self.source), flip)
-                    if rec is not None:
-                        break
-            if rec is None:
-                raise RuntimeError(f"no readable frame in {self.source.folder}")
-            if cfg is not None:
-                rec = augment(rec, AugmentConfig(**{**cfg.__dict__, "p_flip": 0.0}), rng)
-            return to_sample(rec)
+            return _folder_sample(self.source, i, rng, self.augment_config)
         index = self.epoch * self.length + i
         if self.pool:
             index %= self.pool
-        rec = self.source.record(index)
-        if cfg is not None:
-            rec = augment(rec, cfg, rng)
-        return to_sample(rec)
+        return _synthetic_sample(self.source, index, rng, self.augment_config)
+
+
+def _folder_sample(
+    source: FolderSource, i: int, rng: np.random.Generator, cfg: AugmentConfig | None
+) -> dict[str, torch.Tensor]:
+    """Folder frame ``i``: flipped (before ``derive``, so its left/right remap sees the flipped frame), then
+    colour and noise; an unreadable frame falls back to the next good one."""
+    flip = cfg is not None and rng.random() < cfg.p_flip
+    rec = source.record(i, flip)
+    if rec is None:
+        for j in range(1, len(source) + 1):
+            rec = source.record((i + j) % len(source), flip)
+            if rec is not None:
+                break
+    if rec is None:
+        raise RuntimeError(f"no readable frame in {source.folder}")
+    if cfg is not None:
+        rec = augment(rec, AugmentConfig(**{**cfg.__dict__, "p_flip": 0.0}), rng)
+    return to_sample(rec)
+
+
+def _synthetic_sample(
+    source: SyntheticSource, index: int, rng: np.random.Generator, cfg: AugmentConfig | None
+) -> dict[str, torch.Tensor]:
+    """Synthetic frame ``index``, augmented (flip + relabel + remap, colour, noise)."""
+    rec = source.record(index)
+    if cfg is not None:
+        rec = augment(rec, cfg, rng)
+    return to_sample(rec)
+
+
+class MixedDataset(torch.utils.data.Dataset):
+    """A folder's frames and synthetic frames drawn on the fly in one epoch, at a fixed synthetic fraction f.
+
+    Positions are laid out for in-order reading (``ordered = True``: the training loop does not shuffle it):
+    a process of a ``world``-process run reads positions ``rank, rank + world, ...``; its p-th position is
+    synthetic when ``floor((p + 1)·f) > floor(p·f)``, so each of its batches of B holds ``floor(B·f)`` or
+    ``ceil(B·f)`` synthetic frames. The folder frames are shuffled per epoch (seeded by ``seed`` and the
+    epoch); the synthetic frames are new every epoch (``synthetic_pool`` > 0 cycles over that many). An epoch
+    has ``ceil(n / (1 − f))`` samples for n folder frames, so it shows every folder frame at least once.
+
+    Args:
+        folder, synthetic: the sources. fraction: f, 0 < f < 1. world: processes (DDP) reading the epoch.
+        pool, augment_config, seed: as :class:`FrameDataset`.
+    """
+
+    ordered = True
+
+    def __init__(
+        self,
+        folder: FolderSource,
+        synthetic: SyntheticSource,
+        fraction: float,
+        world: int = 1,
+        pool: int = 0,
+        augment_config: AugmentConfig | None = None,
+        seed: int = 0,
+    ):
+        if not 0.0 < fraction < 1.0:
+            raise ValueError(f"synthetic fraction must be in (0, 1), got {fraction}")
+        self.folder, self.synthetic = folder, synthetic
+        self.fraction, self.world = float(fraction), max(int(world), 1)
+        self.pool, self.augment_config, self.seed = pool, augment_config, seed
+        self.length = math.ceil(len(folder) / (1.0 - self.fraction))
+        self.epoch = 0
+        self._perm = self._permutation(0)
+
+    def _permutation(self, epoch: int) -> np.ndarray:
+        return np.random.default_rng([self.seed, epoch, 1]).permutation(len(self.folder))
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+        self._perm = self._permutation(epoch)
+
+    def __len__(self) -> int:
+        return self.length
+
+    def kind(self, i: int) -> tuple[str, int]:
+        """``("synthetic", frame index)`` or ``("folder", frame index)`` of position ``i`` in this epoch."""
+        p, rank = divmod(i, self.world)
+        n_syn = math.floor(p * self.fraction)
+        if math.floor((p + 1) * self.fraction) > n_syn:
+            index = self.epoch * self.length + n_syn * self.world + rank
+            return "synthetic", index % self.pool if self.pool else index
+        j = (p - n_syn) * self.world + rank
+        return "folder", int(self._perm[j % len(self.folder)])
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        rng = np.random.default_rng([self.seed, self.epoch, i])
+        kind, index = self.kind(i)
+        if kind == "synthetic":
+            sample = _synthetic_sample(self.synthetic, index, rng, self.augment_config)
+        else:
+            sample = _folder_sample(self.folder, index, rng, self.augment_config)
+        sample["synthetic"] = torch.tensor(kind == "synthetic")
+        return sample
+
+
+def resolve_folder(path: str | Path) -> tuple[Path, Path | None]:
+    """A data folder -> (training split folder, its validation folder or None).
+
+    A folder with ``<id>.jpg`` + ``<id>.json`` pairs at its top level is a split (no validation folder is
+    guessed); otherwise a SoccerNet-Calibration root with ``train/`` (and optionally ``valid/``).
+    """
+    root = Path(path)
+    if root.is_dir() and not _has_pairs(root) and (root / "train").is_dir():
+        valid = root / "valid"
+        return root / "train", valid if valid.is_dir() else None
+    return root, None
+
+
+def _has_pairs(folder: Path) -> bool:
+    return any(
+        p.suffix.lower() in IMAGE_SUFFIXES and p.with_suffix(".json").is_file() for p in folder.iterdir()
+    )
 
 
 def make_source(
     spec: str, config: DataConfig, seed: int, cache: bool, training: bool = False
 ) -> SyntheticSource | FolderSource:
-    """``"synthetic"`` or a folder path -> a source at ``config.input_wh``."""
+    """``"synthetic"`` or a folder path (a split, or a root with ``train/``) -> a source at ``config.input_wh``."""
     if spec == "synthetic":
         synth = dict(config.synth)
         if training and config.render_at_input_size:
             synth["image_wh"] = list(config.input_wh)
         return SyntheticSource(seed, config.input_wh, synth, cache=cache)
-    return FolderSource(spec, config.input_wh)
+    return FolderSource(resolve_folder(spec)[0], config.input_wh)
+
+
+def make_train_dataset(
+    specs: str | list[str] | tuple[str, ...],
+    config: DataConfig,
+    augment_config: AugmentConfig | None,
+    seed: int = 0,
+    world: int = 1,
+) -> tuple[FrameDataset | MixedDataset, str | None]:
+    """The training dataset of ``--data`` spec(s) and the default validation spec (None = no validation).
+
+    One spec: :class:`FrameDataset` as before (default validation: synthetic frames of ``val_seed`` for
+    ``synthetic``, the root's ``valid/`` for a SoccerNet root, none for a split folder). A folder and
+    ``synthetic``: :class:`MixedDataset` (default validation: the root's ``valid/`` if any, else synthetic).
+    Raises ValueError for other combinations.
+    """
+    items = [specs] if isinstance(specs, str) else list(specs)
+    if len(items) == 1:
+        spec = items[0]
+        source = make_source(
+            spec, config, config.synthetic_seed, cache=config.synthetic_pool > 0, training=True
+        )
+        ds = FrameDataset(source, config.frames_per_epoch, config.synthetic_pool, augment_config, seed)
+        if spec == "synthetic":
+            return ds, "synthetic"
+        valid = resolve_folder(spec)[1]
+        return ds, None if valid is None else str(valid)
+    folders = [s for s in items if s != "synthetic"]
+    if len(items) != 2 or len(folders) != 1:
+        raise ValueError(f"--data takes one folder, 'synthetic', or one folder and 'synthetic'; got {items}")
+    folder = make_source(folders[0], config, config.synthetic_seed, cache=False, training=True)
+    synthetic = make_source(
+        "synthetic", config, config.synthetic_seed, cache=config.synthetic_pool > 0, training=True
+    )
+    assert isinstance(folder, FolderSource) and isinstance(synthetic, SyntheticSource)
+    mixed = MixedDataset(
+        folder, synthetic, config.synthetic_fraction, world, config.synthetic_pool, augment_config, seed
+    )
+    valid = resolve_folder(folders[0])[1]
+    return mixed, "synthetic" if valid is None else str(valid)

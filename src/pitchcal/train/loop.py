@@ -31,11 +31,11 @@ import numpy as np
 import torch
 import yaml
 
-from pitchcal.heatmaps import CodecConfig, KeypointCodec, LineCodec, resize_points
+from pitchcal.heatmaps import TARGETS, CodecConfig, KeypointCodec, LineCodec, resize_points
 from pitchcal.models.checkpoint import save_weights
 from pitchcal.models.heads import ModelConfig, build_model
 from pitchcal.train.config import from_dict as _from_dict
-from pitchcal.train.data import AugmentConfig, DataConfig, FrameDataset, make_source
+from pitchcal.train.data import AugmentConfig, DataConfig, FrameDataset, make_source, make_train_dataset
 from pitchcal.train.losses import heatmap_loss, mse
 
 logger = logging.getLogger(__name__)
@@ -54,6 +54,9 @@ class StageConfig:
         max_minutes: wall-clock minutes at most in this stage (0 = no limit).
         plateau_patience, plateau_factor: ReduceLROnPlateau on the validation loss.
         early_stop: stale epochs (no validation-loss improvement) that end the stage.
+        target: the heatmap target of this stage, ``gaussian`` or ``blob``
+            (:attr:`pitchcal.heatmaps.CodecConfig.target`); empty = the run's codec target. The line model's
+            first stage uses ``blob``, as the paper. Decoding (validation, the saved codec) is unaffected.
     """
 
     loss: str = "mse"
@@ -63,6 +66,11 @@ class StageConfig:
     plateau_patience: int = 8
     plateau_factor: float = 0.5
     early_stop: int = 32
+    target: str = ""
+
+    def __post_init__(self) -> None:
+        if self.target not in ("", *TARGETS):
+            raise ValueError(f"stage target must be one of {TARGETS} or empty, got {self.target!r}")
 
 
 def _default_stages() -> tuple[StageConfig, ...]:
@@ -232,9 +240,20 @@ class _Runner:
         self.amp = amp
         self.input_wh = tuple(config.data.input_wh)
         codec_cfg = config.resolved_codec
-        self.codec: KeypointCodec | LineCodec = (
-            KeypointCodec(codec_cfg) if config.task == "keypoints" else LineCodec(codec_cfg)
-        )
+        self.codec: KeypointCodec | LineCodec = self._make_codec(codec_cfg)
+        self._encoders: dict[str, KeypointCodec | LineCodec] = {codec_cfg.target: self.codec}
+
+    def _make_codec(self, cfg: CodecConfig) -> KeypointCodec | LineCodec:
+        return KeypointCodec(cfg) if self.config.task == "keypoints" else LineCodec(cfg)
+
+    def encoder(self, target: str = "") -> KeypointCodec | LineCodec:
+        """The codec that draws ``target`` (empty = the run's codec); decoding always uses :attr:`codec`."""
+        if not target:
+            return self.codec
+        if target not in self._encoders:
+            cfg = dataclasses.replace(self.config.resolved_codec, target=target)
+            self._encoders[target] = self._make_codec(cfg)
+        return self._encoders[target]
 
     def forward(self, model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> Any:
         x = batch["image"].to(self.device, non_blocking=True)
@@ -243,11 +262,13 @@ class _Runner:
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.amp):
             return model(x)
 
-    def targets(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        if isinstance(self.codec, KeypointCodec):
-            t = self.codec.encode(batch["keypoints"], self.input_wh, batch["keypoints_known"])
+    def targets(self, batch: dict[str, torch.Tensor], target: str = "") -> dict[str, torch.Tensor]:
+        """Encoded targets of a batch with the stage's ``target`` (empty = the run's codec)."""
+        codec = self.encoder(target)
+        if isinstance(codec, KeypointCodec):
+            t = codec.encode(batch["keypoints"], self.input_wh, batch["keypoints_known"])
         else:
-            t = self.codec.encode(batch["lines"], self.input_wh, batch["lines_known"])
+            t = codec.encode(batch["lines"], self.input_wh, batch["lines_known"])
         return {k: v.to(self.device) for k, v in t.items()}
 
     def loss(self, out: Any, targets: dict[str, torch.Tensor], loss_name: str) -> torch.Tensor:
@@ -292,10 +313,12 @@ def validate(
     loader: Any,
     loss_name: str,
     annotations: list[Mapping[str, Any] | None] | None = None,
+    target: str = "",
 ) -> dict[str, float]:
     """Validation loss, heatmap MSE and detection metrics in source-frame pixels.
 
-    With ``annotations`` (one per validation frame, in loader order; keypoint task) the decoded keypoints are
+    The loss is computed against the stage's ``target``; the MSE against the run's codec target (so it stays
+    comparable across stages). With ``annotations`` (one per validation frame, in loader order; keypoint task) the decoded keypoints are
     also calibrated and the cameras scored (:func:`camera_score`).
     """
     model.eval()
@@ -305,7 +328,8 @@ def validate(
     for batch in loader:
         out = runner.forward(model, batch)
         t = runner.targets(batch)
-        losses.append(float(runner.loss(out, t, loss_name)))
+        ts = runner.targets(batch, target) if target else t
+        losses.append(float(runner.loss(out, ts, loss_name)))
         mses.append(float(runner.heat_mse(out, t)))
         wh = batch["image_wh"].numpy()
         if isinstance(runner.codec, KeypointCodec):
@@ -399,7 +423,7 @@ def _selection_value(metrics: Mapping[str, float], select: str) -> float:
 # ------------------------------------------------------------------------------------------------ the loop
 def train(
     config: TrainConfig,
-    data: str,
+    data: str | list[str] | tuple[str, ...],
     out_dir: str | Path,
     *,
     val: str | None = None,
@@ -411,9 +435,13 @@ def train(
     """Run (or resume) a training run; returns the summary (also ``RUN_DIR/summary.json``).
 
     Args:
-        data: ``"synthetic"`` or a SoccerNet-format folder. val: ``"synthetic"``, a folder, or None (synthetic
-            frames of ``data.val_seed`` when training on synthetic data, else no validation is impossible:
-            the folder's sibling is not guessed, so pass ``--val``).
+        data: ``"synthetic"``, a SoccerNet-format split folder or a root with ``train/`` (and ``valid/``), or
+            a list of one folder and ``"synthetic"`` (mixed, ``data.synthetic_fraction``;
+            :func:`pitchcal.train.data.make_train_dataset`).
+        val: ``"synthetic"``, a folder, or None = the default of
+            :func:`~pitchcal.train.data.make_train_dataset`: synthetic frames of ``data.val_seed`` when
+            synthetic frames are trained on, a root's ``valid/``; a split folder alone gets no validation
+            (its sibling is not guessed: pass ``--val``).
     """
     out = Path(out_dir)
     dev = torch.device(device)
@@ -472,9 +500,10 @@ def train(
         train_model = torch.nn.parallel.DistributedDataParallel(model)
 
     d = config.data
-    train_source = make_source(data, d, d.synthetic_seed, cache=d.synthetic_pool > 0, training=True)
-    train_ds = FrameDataset(train_source, d.frames_per_epoch, d.synthetic_pool, config.augment, config.seed)
-    val_spec = val if val is not None else ("synthetic" if data == "synthetic" else None)
+    train_ds, default_val = make_train_dataset(data, d, config.augment, config.seed, dist.world)
+    val_spec = val if val is not None else default_val
+    if dist.main:
+        logger.info("validation: %s", val_spec or "none")
     val_loader = None
     val_annotations: list[Mapping[str, Any] | None] = []
     if val_spec is not None and dist.main:
@@ -505,8 +534,12 @@ def train(
             epoch = st["epoch"]
             train_ds.set_epoch(epoch)
             indices = list(range(dist.rank, len(train_ds), dist.world))
-            sampler = torch.utils.data.SubsetRandomSampler(
-                indices, generator=torch.Generator().manual_seed(config.seed * 7919 + epoch)
+            sampler: Any = (
+                indices  # a mixed dataset lays its epoch out for in-order reading (per-batch ratio)
+                if getattr(train_ds, "ordered", False)
+                else torch.utils.data.SubsetRandomSampler(
+                    indices, generator=torch.Generator().manual_seed(config.seed * 7919 + epoch)
+                )
             )
             loader = torch.utils.data.DataLoader(
                 train_ds,
@@ -520,7 +553,7 @@ def train(
             with _progress(progress and dist.main, len(loader), f"epoch {epoch} {stage.loss}") as bar:
                 for batch in loader:
                     outputs = runner.forward(train_model, batch)
-                    loss = runner.loss(outputs, runner.targets(batch), stage.loss)
+                    loss = runner.loss(outputs, runner.targets(batch, stage.target), stage.loss)
                     optimizer.zero_grad(set_to_none=True)
                     loss.backward()
                     optimizer.step()
@@ -538,7 +571,14 @@ def train(
                         )
             with_score = config.val_score_every > 0 and (epoch + 1) % config.val_score_every == 0
             metrics = (
-                validate(model, runner, val_loader, stage.loss, val_annotations if with_score else None)
+                validate(
+                    model,
+                    runner,
+                    val_loader,
+                    stage.loss,
+                    val_annotations if with_score else None,
+                    stage.target,
+                )
                 if val_loader is not None
                 else {}
             )
@@ -565,6 +605,7 @@ def train(
                     "epoch": epoch,
                     "stage": st["stage"],
                     "loss_name": stage.loss,
+                    "target": stage.target or runner.codec.config.target,
                     "step": st["step"],
                     "train_loss": train_loss,
                     "lr": optimizer.param_groups[0]["lr"],
