@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from pitchcal.geometry.conics import (
+    ConicLineRoots,
     EllipseFit,
     FitFailure,
     circle_conic,
@@ -431,6 +432,22 @@ def _in_box(p: FloatArray, box: tuple[float, float, float, float]) -> bool:
     return bool(box[0] <= p[0] <= box[2] and box[1] <= p[1] <= box[3])
 
 
+def _line_conic_roots(
+    ellipse: EllipseFit | None, line_points: FloatArray | None
+) -> tuple[LineFit, ConicLineRoots | str] | None:
+    """The full TLS fit of a straight class and its two unordered intersections with a fitted conic.
+
+    Returns None when the conic or the line is missing or degenerate, ``(fit, reason)`` when the roots are
+    complex or near-tangent. Shared by the left/right remap test and the line-conic points.
+    """
+    if ellipse is None or line_points is None or len(line_points) < 2:
+        return None
+    fit = fit_line(line_points)
+    if fit is None:
+        return None
+    return fit, intersect_conic_line(ellipse.conic, fit.line)
+
+
 # ------------------------------------------------------------------------------------------- remap
 def _needs_remap(
     classes: Mapping[Marking, FloatArray],
@@ -444,17 +461,10 @@ def _needs_remap(
     pts: dict[int, FloatArray] = {k: v.point for k, v in ll.items()}
     # unordered line-conic roots: enough for the horizontality test and the side medians
     for kp, (conic, line, _side) in LINE_CONIC_SOURCES.items():
-        e = ellipses.get(conic)
-        lp = classes.get(line)
-        if e is None or lp is None or len(lp) < 2:
+        found = _line_conic_roots(ellipses.get(conic), classes.get(line))
+        if found is None or isinstance(found[1], str):
             continue
-        f = fit_line(lp)
-        if f is None:
-            continue
-        roots = intersect_conic_line(e.conic, f.line)
-        if isinstance(roots, str):
-            continue
-        pts[int(kp)] = roots.points[0 if _side < 0 else 1]
+        pts[int(kp)] = found[1].points[0 if _side < 0 else 1]
 
     def inside(p: FloatArray) -> bool:
         return bool(0 <= p[0] <= w - 1 and 0 <= p[1] <= h - 1)
@@ -812,12 +822,10 @@ def derive(
         k = int(kpi)
         e = ellipses.get(conic)
         lp = classes.get(line)
-        if e is None or lp is None or len(lp) < 2:
+        found = _line_conic_roots(e, lp)
+        if found is None or e is None or lp is None:
             continue
-        full = fit_line(lp)
-        if full is None:
-            continue
-        roots = intersect_conic_line(e.conic, full.line)
+        full, roots = found
         if isinstance(roots, str):
             warnings.append(f"kp {k}: {line.value} x {conic.value}: {roots}")
             continue
