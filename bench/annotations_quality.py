@@ -23,6 +23,7 @@ import numpy as np
 from pitchcal.annotations import (
     CONIC_DERIVED_INDICES,
     SOURCE_LINE_CONIC,
+    SOURCE_LINE_LINE,
     SOURCE_TANGENT,
     AnnotationError,
     Derived,
@@ -142,6 +143,90 @@ def summarise(name: str, derived: list[Derived]) -> tuple[list[str], dict[str, f
     return lines, stats
 
 
+def independent_cameras(derived: dict[str, Derived], dev: Path) -> tuple[list[str], dict[str, float]]:
+    """Our points and the protocol homography against two independent published calibrations of the images.
+
+    NBJW and PnLCalib estimated these cameras from the image pixels, not from our keypoints. Reference at a
+    keypoint: the midpoint of their two projections where they agree to < 5 px, on images whose NBJW camera the
+    official metric scores Acc@5 >= 0.8 against these annotations (per-image file shipped with the data). The
+    label mirror (the metric forgives the 180 degree relabelling) is chosen per camera by our line-line points.
+    """
+    import json
+
+    from pitchcal.camera import Camera
+
+    per_img = dev / "nbjw_per_image.jsonl"
+    if not per_img.exists():
+        return [f"(no {per_img}: independent-camera check skipped)"], {}
+    good = {r["id"] for r in map(json.loads, per_img.read_text().splitlines()) if r.get("acc@5", 0) >= 0.8}
+    world = SOCCERNET_PITCH.keypoints
+    perm = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
+    per_src: dict[str, list[float]] = {}
+    conic_rows: list[tuple[float, float, float]] = []  # (protocol error, ours vs reference, protocol H vs ref)
+    n_img = 0
+    for pid, d in sorted(derived.items()):
+        files = [dev / m / f"camera_{pid}.json" for m in ("nbjw", "pnlcalib")]
+        if pid not in good or not all(f.exists() for f in files):
+            continue
+        ll = [i for i in range(30) if d.sources[i] == SOURCE_LINE_LINE]
+        if len(ll) < 2:
+            continue
+        uvs = []
+        for f in files:
+            uv, front = Camera.from_json(f.read_text()).project(world)
+            uv = np.where(front[:, None], uv, np.nan)
+            err = [np.nanmedian(np.linalg.norm(u[ll] - d.keypoints[ll], axis=1)) for u in (uv, uv[perm])]
+            uvs.append(uv if not err[1] < err[0] else uv[perm])
+        agree = np.linalg.norm(uvs[0] - uvs[1], axis=1) < 5.0
+        ref = 0.5 * (uvs[0] + uvs[1])
+        n_img += 1
+        for i in range(57):
+            if d.sources[i] and agree[i]:
+                per_src.setdefault(str(d.sources[i]), []).append(float(np.linalg.norm(d.keypoints[i] - ref[i])))
+        e = consistency_errors(d)
+        if e:
+            llp = [i for i in ground_line_line_indices() if np.all(np.isfinite(d.keypoints[i]))]
+            h = lsq_homography(world[llp, :2], d.keypoints[llp])
+            for i, v in e.items():
+                if agree[i] and h is not None:
+                    p, _ = apply(h, world[[i], :2])
+                    conic_rows.append(
+                        (v, float(np.linalg.norm(d.keypoints[i] - ref[i])), float(np.linalg.norm(p[0] - ref[i])))
+                    )
+    out = [
+        f"### Independent cameras: {n_img} images (NBJW official per-image Acc@5 >= 0.8), points where NBJW and "
+        "PnLCalib agree to < 5 px",
+        "",
+        "| source | n | median px | > 5 px | > 10 px |",
+        "|---|---|---|---|---|",
+    ]
+    stats: dict[str, float] = {}
+    for src, v in sorted(per_src.items()):
+        a = np.array(v)
+        out.append(
+            f"| {src} | {len(a)} | {np.median(a):.2f} | {100 * np.mean(a > 5):.1f}% | {100 * np.mean(a > 10):.1f}% |"
+        )
+    if conic_rows:
+        c = np.array(conic_rows)
+        stats = {"ours_median": float(np.median(c[:, 1])), "protocol_median": float(np.median(c[:, 2]))}
+        out += [
+            "",
+            "The measured conic points of the consistency protocol on these images: distance to the reference of our",
+            "point and of the protocol homography's prediction, by the protocol's error:",
+            "",
+            "| protocol error | n | ours vs ref: median | > 10 px | protocol H vs ref: median | > 10 px |",
+            "|---|---|---|---|---|---|",
+        ]
+        for lo, hi in ((0, 3), (3, 10), (10, np.inf), (0, np.inf)):
+            m = (c[:, 0] >= lo) & (c[:, 0] < hi)
+            if m.any():
+                out.append(
+                    f"| [{lo}, {hi}) px | {m.sum()} | {np.median(c[m, 1]):.2f} | {100 * np.mean(c[m, 1] > 10):.0f}% | "
+                    f"{np.median(c[m, 2]):.2f} | {100 * np.mean(c[m, 2] > 10):.0f}% |"
+                )
+    return out, stats
+
+
 def synthetic_truth(n_cameras: int, noise_px: float) -> list[str]:
     """True errors on simulated annotations of real SN23 cameras (the annotator simulation, with click noise)."""
     import json
@@ -203,6 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no annotations under {args.gt}", file=sys.stderr)
         return 1
     final: list[Derived] = []
+    by_id: dict[str, Derived] = {}
     raw: list[Derived] = []
     errors = 0
     t0 = time.perf_counter()
@@ -213,6 +299,7 @@ def main(argv: list[str] | None = None) -> int:
             errors += 1
             continue
         final.append(derive(ann))
+        by_id[f.stem] = final[-1]
     t_final = time.perf_counter() - t0
     free: list[Derived] = []
     for f in files:
@@ -246,6 +333,7 @@ def main(argv: list[str] | None = None) -> int:
     l2, _ = summarise("joint circle fits, no homography gate (conic_check=False)", raw)
     l3, _ = summarise("free Halir-Flusser ellipses, no gate (conic_check=False, joint_conics=False)", free)
     out += l1 + [""] + l2 + [""] + l3 + [""]
+    out += independent_cameras(by_id, args.gt.parent)[0] + [""]
     out += synthetic_truth(args.synthetic, 1.0) + [""]
     ok = s1["median"] <= 3 and s1["share_gt10"] <= 0.10 and n_in.mean() >= 16.2
     out.append(
