@@ -1,7 +1,8 @@
-"""Forward ms/frame of the keypoint model per HRNet variant (and a training step), on this machine.
+"""Forward ms/frame of the keypoint model per backbone (and a training step), on this machine.
 
     .venv/bin/python bench/model_speed.py                       # all variants, 960x540, batch 1 and 8
     .venv/bin/python bench/model_speed.py --variants w18_small --size 480x270 --train
+    .venv/bin/python bench/model_speed.py --variants w18_small,efficientnet_lite0 --size 480x270 --head-channels 64
 
 Prints one line per (variant, batch, precision); ``--train`` also times forward + backward + Adam step.
 """
@@ -27,7 +28,8 @@ def _time(fn, repeats: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--variants", default=",".join(HRNET_VARIANTS), help="comma-separated HRNet variants")
+    ap.add_argument("--variants", default=",".join(HRNET_VARIANTS),
+                    help="comma-separated backbones: HRNet variants and/or efficientnet_lite0")
     ap.add_argument("--size", default="960x540", help="input WxH")
     ap.add_argument("--batches", default="1,8", help="comma-separated batch sizes")
     ap.add_argument("--head-channels", type=int, default=0, help="hidden head width (0 = the paper's)")

@@ -193,6 +193,10 @@ def test_folder_source_derives_targets_and_flips(tmp_path) -> None:
     mirrored = rec.keypoints[FLIP_KEYPOINTS].copy()
     mirrored[:, 0] = 479 - mirrored[:, 0]
     assert fb.sum() >= 4 and np.abs(flipped.keypoints[fb] - mirrored[fb]).max() < 1.0
+    # derived targets are cached, images are not (a real training set would not fit in memory twice)
+    assert set(src._labels) == {(0, False), (1, False), (0, True)} and src._labels[(1, False)] is None
+    assert src._images == {(1, False): None}
+    np.testing.assert_array_equal(src.record(0).image_bgr, rec.image_bgr)
     ds = FrameDataset(src, augment_config=AugmentConfig())
     sample = ds[1]  # the unreadable frame falls back to the good one
     assert sample["image"].shape == (3, 270, 480) and sample["keypoints"].shape == (57, 2)

@@ -284,22 +284,30 @@ _GROUND = set(SOCCERNET_PITCH.plane_indices(Plane.GROUND).tolist())
 _LINE_LINE = {int(k) for k in LINE_LINE_SOURCES}
 
 
-def _folder_record(image_path: Path, json_path: Path, input_wh: tuple[int, int], flip: bool) -> Record | None:
+@dataclass(frozen=True)
+class _Labels:
+    """A folder frame's derived targets at the model input size (what the folder source caches)."""
+
+    keypoints: np.ndarray  # (57, 2)
+    keypoints_known: np.ndarray  # (57,)
+    lines: np.ndarray  # (23, 2, 2)
+    image_wh: tuple[int, int]
+
+
+def _folder_labels(
+    json_path: Path, image_wh: tuple[int, int], input_wh: tuple[int, int], flip: bool
+) -> _Labels | None:
+    """``derive`` of the (flipped) annotation, resized to ``input_wh``; None (logged) if it is unreadable."""
     from pitchcal.annotations import AnnotationError, derive, load_annotation
 
-    image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
-    if image is None:
-        logger.warning("unreadable image %s: skipped", image_path)
-        return None
     try:
         annotation = load_annotation(json_path)
     except AnnotationError as exc:
         logger.warning("bad annotation %s: %s", json_path, exc)
         return None
-    h, w = image.shape[:2]
+    w, h = image_wh
     if flip:
         annotation = _flip_annotation(annotation)
-        image = np.ascontiguousarray(image[:, ::-1])
     d = derive(annotation, w, h)
     kp = np.asarray(d.keypoints, dtype=np.float64)
     known = np.ones(NUM_KEYPOINTS, dtype=bool)
@@ -309,25 +317,24 @@ def _folder_record(image_path: Path, json_path: Path, input_wh: tuple[int, int],
         for i in range(NUM_KEYPOINTS):
             if i not in _LINE_LINE and not np.isfinite(kp[i]).all():
                 known[i] = False
-    return Record(
-        _resize(image, input_wh),
+    return _Labels(
         resize_points(kp, (w, h), input_wh),
         known,
         resize_points(np.asarray(d.lines, dtype=np.float64), (w, h), input_wh),
-        np.ones(NUM_LINES, dtype=bool),
         (w, h),
-        None,
     )
 
 
 class FolderSource:
-    """A SoccerNet-Calibration folder: ``<id>.jpg`` (or .png) + ``<id>.json``; targets via ``derive``.
+    """A SoccerNet-Calibration split folder: ``<id>.jpg`` (or .png) + ``<id>.json``; targets via ``derive``.
 
-    A flip is applied to the annotation before ``derive`` (so its left/right remap sees the flipped frame);
-    derived records are cached per (id, flip). Frames that cannot be read are skipped with a warning.
+    A flip is applied to the annotation before ``derive`` (so its left/right remap sees the flipped frame).
+    The derived targets are cached per (id, flip) (``derive`` costs ~20 ms a frame); the images are read
+    again for every sample unless ``cache_images`` (a real training set at 480x270 is ~0.4 MB a frame per
+    flip). Frames that cannot be read are skipped with a warning.
     """
 
-    def __init__(self, folder: str | Path, input_wh: tuple[int, int]):
+    def __init__(self, folder: str | Path, input_wh: tuple[int, int], cache_images: bool = False):
         self.folder = Path(folder)
         if not self.folder.is_dir():
             raise FileNotFoundError(f"data folder {self.folder} does not exist")
@@ -339,16 +346,54 @@ class FolderSource:
         if not pairs:
             raise FileNotFoundError(f"no <id>.jpg + <id>.json pairs in {self.folder}")
         self.pairs = pairs
-        self._cache: dict[tuple[int, bool], Record | None] = {}
+        self.cache_images = cache_images
+        self._labels: dict[tuple[int, bool], _Labels | None] = {}
+        self._images: dict[tuple[int, bool], np.ndarray | None] = {}
+
+    def _image(self, index: int, flip: bool) -> np.ndarray | None:
+        """(h, w, 3) uint8 BGR at the source size (flipped), or None when unreadable (logged once per flip)."""
+        key = (index, flip)
+        if key in self._images:
+            return self._images[key]
+        path = self.pairs[index][0]
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            logger.warning("unreadable image %s: skipped", path)
+            self._images[key] = None  # never retried
+            return None
+        if flip:
+            image = np.ascontiguousarray(image[:, ::-1])
+        if self.cache_images:
+            self._images[key] = image
+        return image
 
     def __len__(self) -> int:
         return len(self.pairs)
 
     def record(self, index: int, flip: bool = False) -> Record | None:
+        """Frame ``index`` (flipped) at the model input size, or None when its image or json is unreadable."""
         key = (index, flip)
-        if key not in self._cache:
-            self._cache[key] = _folder_record(*self.pairs[index], self.input_wh, flip)
-        return self._cache[key]
+        if key in self._labels and self._labels[key] is None:
+            return None
+        image = self._image(index, flip)
+        if image is None:
+            self._labels[key] = None
+            return None
+        if key not in self._labels:
+            h, w = image.shape[:2]
+            self._labels[key] = _folder_labels(self.pairs[index][1], (w, h), self.input_wh, flip)
+        labels = self._labels[key]
+        if labels is None:
+            return None
+        return Record(
+            _resize(image, self.input_wh),
+            labels.keypoints,
+            labels.keypoints_known,
+            labels.lines,
+            np.ones(NUM_LINES, dtype=bool),
+            labels.image_wh,
+            None,
+        )
 
 
 class FrameDataset(torch.utils.data.Dataset):
@@ -517,7 +562,7 @@ def make_source(
         if training and config.render_at_input_size:
             synth["image_wh"] = list(config.input_wh)
         return SyntheticSource(seed, config.input_wh, synth, cache=cache)
-    return FolderSource(resolve_folder(spec)[0], config.input_wh)
+    return FolderSource(resolve_folder(spec)[0], config.input_wh, cache_images=cache)
 
 
 def make_train_dataset(
