@@ -1,7 +1,7 @@
 """Image -> camera on held-out synthetic frames: ms per frame (models, calibration) and the metric.
 
     .venv/bin/python bench/pipeline_speed.py [--frames 20] [--batch 4] [--seed 990001] [--device cpu]
-        [--weights-keypoints F --weights-lines F] [--threads N]
+        [--weights-keypoints F --weights-lines F] [--threads N] [--no-flip-test]
 
 Frames are rendered at 960x540 from a seed never used in training (render time is not counted). Prints the
 wall-clock ms per frame of the models (batched) and of the calibration, frames/s end to end, and Score
@@ -26,6 +26,7 @@ def main() -> int:
     ap.add_argument("--weights-keypoints", default=None)
     ap.add_argument("--weights-lines", default=None)
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    ap.add_argument("--no-flip-test", action="store_true", help="run the models on the image only (no mirror TTA)")
     args = ap.parse_args()
 
     import torch
@@ -36,9 +37,11 @@ def main() -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    cal = Calibrator(args.weights_keypoints, args.weights_lines, device=args.device)
+    cal = Calibrator(
+        args.weights_keypoints, args.weights_lines, device=args.device, flip_test=not args.no_flip_test
+    )
     print(f"weights: {cal.weights_keypoints} (+ lines: {cal.weights_lines}); model input {cal.input_wh}; "
-          f"device {cal.device}; torch threads {torch.get_num_threads()}")  # fmt: skip
+          f"device {cal.device}; flip test {cal.flip_test}; torch threads {torch.get_num_threads()}")  # fmt: skip
     frames = [render_frame(args.seed, i) for i in range(args.frames)]
     cal.calibrate_batch([frames[0].image])  # warm-up
     t0 = time.perf_counter()

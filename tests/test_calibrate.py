@@ -80,8 +80,8 @@ def test_default_priors_barely_move_exact_solutions() -> None:
         kp = project_keypoints(cam)
         r = calibrate(kp)
         assert r, r.reason
-        assert_close(r.camera, cam, 1e-4, 0.05, 0.01)
-        assert r.rmse < 0.05
+        assert_close(r.camera, cam, 1e-3, 0.1, 0.05)
+        assert r.rmse < 0.1
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)

@@ -256,3 +256,31 @@ def test_soccernet_folder_to_evaluation(tmp_path, tiny_weights):
     assert r.exit_code == 0, r.output
     ev = json.loads(js.read_text())
     assert ev["completeness"] == 1.0 and ev["score"] > 0.9
+
+
+@pytest.mark.parametrize("task", ["keypoints", "lines"])
+def test_flip_test_is_exactly_mirror_equivariant(tiny_weights, task):
+    """With flip_test, the output for the mirrored image is the mirrored, left/right-relabelled output.
+
+    Fails if the flip axis, the keypoint/line permutation or the averaging were wrong (a plain model is not
+    equivariant at all)."""
+    from pitchcal.pitch import SOCCERNET_PITCH
+
+    cal = Calibrator(*tiny_weights, flip_test=True)
+    torch.manual_seed(1)
+    x = torch.rand(1, 3, 54, 96)
+    both = torch.cat([x, x.flip(-1)])
+    with torch.inference_mode():
+        if task == "keypoints":
+            out = cal._forward_keypoints(both)
+            perm = torch.from_numpy(SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0))
+            mirrored = out[1:].flip(-1).clone()
+            mirrored[:, :57] = out[1:].flip(-1)[:, perm]
+            plain = cal.keypoint_model(both)
+        else:
+            out, _ = cal._forward_lines(both)
+            perm = torch.from_numpy(SOCCERNET_PITCH.line_permutation(-1.0, 1.0))
+            mirrored = out[1:].flip(-1)[:, perm]
+            plain = cal.line_model(both).heatmaps
+    torch.testing.assert_close(mirrored, out[:1], rtol=1e-4, atol=1e-5)
+    assert not torch.allclose(plain[:1], plain[1:].flip(-1), atol=1e-5)  # the plain model is not symmetric

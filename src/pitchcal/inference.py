@@ -31,7 +31,7 @@ import torch
 from pitchcal.calibrate import CalibrationResult, SolverConfig, calibrate
 from pitchcal.camera import Camera
 from pitchcal.heatmaps import KeypointCodec, LineCodec, resize_points
-from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS, Marking
+from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS, SOCCERNET_PITCH, Marking
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +42,15 @@ MIN_IMAGE_SIDE = 16
 """Images smaller than this (either side) cannot show a pitch the model could read: IMAGE_TOO_SMALL."""
 
 ImageInput = np.ndarray | str | Path
+
+DETECTOR_SOLVER = SolverConfig(ransac_threshold_px=10.0, refine_inlier_px=10.0)
+"""The engine's settings for heatmap detections: their gross errors and spread (median ~4 px at 960 x 540 for
+the embedded model) are larger than annotators' clicks, so the homography filter and the refinement's inlier
+gate are wider than the paper's 5 px (measured on held-out synthetic frames: Score +0.005)."""
+
+_FLIP_KEYPOINTS = torch.from_numpy(SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0))
+_ROTATE_KEYPOINTS = torch.from_numpy(SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0))
+_FLIP_LINES = torch.from_numpy(SOCCERNET_PITCH.line_permutation(-1.0, 1.0))
 
 
 class WeightsError(RuntimeError):
@@ -160,6 +169,9 @@ class Calibrator:
             then works down from 0.5 to 0.2).
         min_line_confidence: lines with a lower presence are not given to the solver.
         use_lines: run the line model when one is available.
+        flip_test: also run the models on the mirrored image and average the heatmaps, relabelled left <->
+            right (test-time augmentation as in mmpose's ``flip_test``): twice the model time, measured
+            +0.02 Score and lower keypoint L2 on held-out synthetic frames.
 
     Raises:
         WeightsError: a weights file is missing or malformed (also when no default model is shipped).
@@ -175,12 +187,14 @@ class Calibrator:
         min_keypoint_confidence: float = 0.1,
         min_line_confidence: float = 0.5,
         use_lines: bool = True,
+        flip_test: bool = True,
     ) -> None:
         if device.startswith("cuda") and not torch.cuda.is_available():
             log.warning("CUDA is not available; running on the CPU")
             device = "cpu"
         self.device = torch.device(device)
-        self.solver = solver or SolverConfig()
+        self.solver = solver or DETECTOR_SOLVER
+        self.flip_test = bool(flip_test)
         self.min_keypoint_confidence = float(min_keypoint_confidence)
         self.min_line_confidence = float(min_line_confidence)
         kp_path = Path(weights_keypoints) if weights_keypoints is not None else default_weights("keypoints")
@@ -263,7 +277,7 @@ class Calibrator:
         Points are returned in *input image* pixels (mapped back from the model input with the resize rule).
         """
         wh = self.input_wh
-        heat = self.keypoint_model(self._tensor(imgs, wh))
+        heat = self._forward_keypoints(self._tensor(imgs, wh))
         pts, conf = self.keypoint_codec.decode(heat)
         pts_np, conf_np = pts.cpu().numpy().astype(np.float64), conf.cpu().numpy().astype(np.float64)
         kps = np.empty((len(imgs), NUM_KEYPOINTS, 3))
@@ -274,8 +288,8 @@ class Calibrator:
         if self.line_model is None or self.line_codec is None or self.line_input_wh is None:
             return kps, None
         lwh = self.line_input_wh
-        out = self.line_model(self._tensor(imgs, lwh))
-        dec = self.line_codec.decode(out.heatmaps, out.presence_logits)
+        line_heat, presence = self._forward_lines(self._tensor(imgs, lwh))
+        dec = self.line_codec.decode(line_heat, presence)
         ends = dec["endpoints"].cpu().numpy().astype(np.float64)
         lconf = dec["confidence"].cpu().numpy().astype(np.float64)
         lines = np.empty((len(imgs), len(LINE_MODEL_CLASSES), 2, 3))
@@ -284,6 +298,42 @@ class Calibrator:
             lines[b, :, :, :2] = resize_points(ends[b].reshape(-1, 2), lwh, src).reshape(-1, 2, 2)
             lines[b, :, :, 2] = lconf[b][:, None]
         return kps, lines
+
+    def _forward_keypoints(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) -> (B, 58, h, w) probabilities, averaged with the mirrored image's when ``flip_test``.
+
+        The mirrored prediction is flipped back and relabelled left <-> right; when the image's labels follow
+        the 180° remap (views along the long axis), the relabelling that agrees better with the direct
+        prediction is used, so the two never split one point between the two labels.
+        """
+        if not self.flip_test:
+            return self.keypoint_model(x)
+        n = len(x)
+        both = self.keypoint_model(torch.cat([x, x.flip(-1)]))
+        direct, back = both[:n], both[n:].flip(-1)
+        k = NUM_KEYPOINTS
+        flipped = back.clone()
+        flipped[:, :k] = back[:, _FLIP_KEYPOINTS]
+        rotated = flipped.clone()
+        rotated[:, :k] = flipped[:, _ROTATE_KEYPOINTS]
+        agree_f = (direct[:, :k] * flipped[:, :k]).sum(dim=(1, 2, 3))
+        agree_r = (direct[:, :k] * rotated[:, :k]).sum(dim=(1, 2, 3))
+        other = torch.where((agree_r > agree_f)[:, None, None, None], rotated, flipped)
+        return 0.5 * (direct + other)
+
+    def _forward_lines(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(B, 3, H, W) -> line heatmaps (B, 23, h, w) and presence logits, flip-averaged like the keypoints."""
+        assert self.line_model is not None
+        if not self.flip_test:
+            out = self.line_model(x)
+            return out.heatmaps, out.presence_logits
+        n = len(x)
+        out = self.line_model(torch.cat([x, x.flip(-1)]))
+        heat = 0.5 * (out.heatmaps[:n] + out.heatmaps[n:].flip(-1)[:, _FLIP_LINES])
+        pres = out.presence_logits
+        if pres is not None:
+            pres = 0.5 * (pres[:n] + pres[n:][:, _FLIP_LINES])
+        return heat, pres
 
     def _solve(self, id: str, img: np.ndarray, kp: np.ndarray, lines: np.ndarray | None) -> ImageResult:
         """Threshold, map to the calibration frame, calibrate, and bring the camera back to the image's pixels."""

@@ -117,6 +117,9 @@ class SolverConfig:
     """Keypoint groups the refinement fits (the solver may use more)."""
     refine_keypoint_weight: float = 0.3
     """Weight of the keypoint residuals when line/conic points are given (1 without them)."""
+    refine_confidence_power: float = 1.0
+    """Keypoint residuals are weighted by confidence ** this in the refinement (0: unweighted); annotation
+    keypoints have confidence 1, so only a detector's output is affected."""
     refine_max_nfev: int = 80
     """Evaluation budget of the refinement (per stage)."""
     refine_line_samples: int = 9
@@ -125,7 +128,7 @@ class SolverConfig:
     """Samples of the full centre circle (penalty arcs get a proportional number)."""
     distortion_prior_sigma: float = 0.1
     """Gaussian prior width on k1, k2 (keeps them sane with few points)."""
-    roll_prior_deg: float = 1.0
+    roll_prior_deg: float = 0.3
     """Width of a Gaussian prior on the roll (the image x axis's elevation); 0 switches it off."""
     distortion_min_keypoints: int = 12
     """Without line/conic points, distortion is estimated only from at least this many keypoints."""

@@ -233,7 +233,9 @@ def calibrate(
         pool = usable.with_mask(~filled_mask)
     timings = {"prepare": t_prep - t0, "solve": t_solve - t_prep}
     if config.refine:
-        outcome_r = refine_camera(camera, pool.world, pool.image, markings, image_wh, config)
+        outcome_r = refine_camera(
+            camera, pool.world, pool.image, markings, image_wh, config, pool.confidence[pool.mask]
+        )
         diag["refine"] = _refine_diagnostics(outcome_r)
         if outcome_r.accepted:
             camera = outcome_r.camera
@@ -298,7 +300,9 @@ def _rescue_or_fail(
         if isinstance(pl, Fit):
             starts.append(pl)
     for start in starts:
-        refined = refine_camera(start.camera, usable.world, usable.image, markings, image_wh, config)
+        refined = refine_camera(
+            start.camera, usable.world, usable.image, markings, image_wh, config, usable.confidence[usable.mask]
+        )
         camera = refined.camera  # the start itself when the refinement could not improve it
         if camera_problem(camera, config) is not None:
             continue

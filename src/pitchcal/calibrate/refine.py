@@ -158,9 +158,12 @@ class _Problem:
     prior_sigma: float
     keypoint_weight: float = 1.0
     roll_sigma: float = 0.0
+    point_weights: FloatArray | None = None  # (N,) per-keypoint weights (detector confidence), None = 1
 
     def __post_init__(self) -> None:
         self._pts = np.concatenate([self.world] + [g.samples.reshape(-1, 3) for g in self.groups])
+        w = np.ones(len(self.world)) if self.point_weights is None else np.asarray(self.point_weights, float)
+        self._kp_w = self.keypoint_weight * np.repeat(w, 2)
 
     def residuals_batch(
         self, xb: FloatArray, windows: list[np.ndarray] | None = None
@@ -170,7 +173,7 @@ class _Problem:
         proj = _project(xb, self.n_dist, self.pp, self._pts)
         n = len(self.world)
         kp = np.nan_to_num(proj[:, :n] - self.pixels, nan=_CAP_PX).reshape(len(xb), -1)
-        parts = [self.keypoint_weight * kp]
+        parts = [self._kp_w * kp]
         nearest = []
         off = n
         for i, g in enumerate(self.groups):
@@ -249,6 +252,13 @@ class RefineOutcome:
     n_marking_points: int
 
 
+def _confidence_weights(confidence: FloatArray | None, keep: np.ndarray, power: float) -> FloatArray | None:
+    if confidence is None or power == 0:
+        return None
+    c = np.clip(np.nan_to_num(np.asarray(confidence, dtype=np.float64)[keep], nan=0.0), 1e-3, 1.0)
+    return c**power
+
+
 def _x0(camera: Camera, n_dist: int) -> FloatArray:
     rvec, _ = cv2.Rodrigues(camera.rotation)
     k = [camera.distortion[0], camera.distortion[1]][:n_dist]
@@ -274,6 +284,7 @@ def refine_camera(
     markings: Mapping[Marking, FloatArray],
     image_wh: tuple[int, int],
     config: SolverConfig,
+    confidence: FloatArray | None = None,
 ) -> RefineOutcome:
     """Jointly refine f, R, C (and k1/k2 per ``config.distortion``) of ``camera``.
 
@@ -282,6 +293,9 @@ def refine_camera(
         world: (N, 3) keypoint world coordinates. pixels: (N, 2) their pixels.
         markings: class -> (M, 2) pixels of detected line/conic points (may be empty).
         image_wh: (W, H).
+        confidence: (N,) detector confidences in [0, 1]; each keypoint's residual is weighted by
+            ``confidence ** config.refine_confidence_power`` (a detector's low peaks are its noisy ones);
+            None = all 1 (annotations).
 
     Returns:
         A :class:`RefineOutcome`; ``accepted`` False means ``camera`` is returned unchanged.
@@ -330,6 +344,7 @@ def refine_camera(
         config.distortion_prior_sigma,
         config.refine_keypoint_weight if gated else 1.0,
         math.sin(math.radians(config.roll_prior_deg)),
+        _confidence_weights(confidence, kp_in, config.refine_confidence_power),
     )
     n_obs = int(kp_in.sum()) * 2 + n_mark
     scale = config.refine_loss_scale_lines_px if gated else config.refine_loss_scale_px

@@ -187,7 +187,12 @@ def run_calibrate(
     return summary
 
 
-def _calibrator(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> Any:
+FLIP_TEST_HELP = "Average the models' output with the mirrored image's (2x model time, more accurate)."
+
+
+def _calibrator(
+    weights_keypoints: Path | None, weights_lines: Path | None, device: str, flip_test: bool = True
+) -> Any:
     try:
         from pitchcal.inference import Calibrator, WeightsError
     except ImportError as e:
@@ -196,7 +201,9 @@ def _calibrator(weights_keypoints: Path | None, weights_lines: Path | None, devi
         )
         raise typer.Exit(1) from None
     try:
-        return Calibrator(weights_keypoints=weights_keypoints, weights_lines=weights_lines, device=device)
+        return Calibrator(
+            weights_keypoints=weights_keypoints, weights_lines=weights_lines, device=device, flip_test=flip_test
+        )
     except WeightsError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(1) from None
@@ -225,6 +232,7 @@ def calibrate_cmd(
         False, "--overlay", help="Also write <id>_overlay.png and <id>_minimap.png."
     ),
     list_results: bool = typer.Option(False, "--list", help="Print one line per image (camera or reason)."),
+    flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
 ) -> None:
     """Calibrate images with the keypoint (+ line) model: one camera_<id>.json per image with a camera.
 
@@ -233,7 +241,7 @@ def calibrate_cmd(
     """
     wh = parse_wh(size)
     items = collect_inputs(inputs)
-    cal = _calibrator(weights_keypoints, weights_lines, device)
+    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test)
     s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay)
     if list_results:
         for rec in _load_done(out).values():
@@ -265,13 +273,14 @@ def submit_cmd(
     weights_lines: Path | None = typer.Option(None, "--weights-lines", help="Line model safetensors."),
     batch: int = typer.Option(4, "--batch", min=1, help="Images per model batch."),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+    flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
 ) -> None:
     """The SoccerNet 2023 camera-calibration submission: cameras at 960x540, zipped flat."""
     if not images.is_dir():
         raise typer.BadParameter(f"--images must be a folder: {images}")
     items = collect_inputs([images])
     work_dir = work or out.with_name(out.stem + "_cameras")
-    cal = _calibrator(weights_keypoints, weights_lines, device)
+    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test)
     s = run_calibrate(items, work_dir, cal, batch=batch, size=(960, 540))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")
