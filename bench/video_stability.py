@@ -46,9 +46,22 @@ def oracle_results(cams, wh, seed: int) -> list[FrameResult]:
     return out
 
 
+def _fingerprint(path) -> str:
+    import hashlib
+
+    from pitchcal import inference
+
+    p = Path(path) if path else Path(inference.__file__).parent / "data" / "default_keypoints.safetensors"
+    return hashlib.sha256(p.read_bytes()).hexdigest()[:12] if p.is_file() else "missing"
+
+
 def model_results(
-    video: Path, wh, weights_keypoints=None, weights_lines=None
+    video: Path, wh, weights_keypoints=None, weights_lines=None, cache: Path | None = None
 ) -> tuple[list[FrameResult], float]:
+    """The default (or given) Calibrator on every frame; cached per weights file in ``cache`` (JSONL)."""
+    if cache is not None and cache.exists():
+        recs = [json.loads(x) for x in cache.read_text().splitlines()]
+        return [FrameResult.from_record(r) for r in recs], float("nan")
     from pitchcal.inference import Calibrator
 
     cal = Calibrator(weights_keypoints, weights_lines)
@@ -58,7 +71,12 @@ def model_results(
     for k in range(0, len(frames), 8):
         for j, r in enumerate(cal.calibrate_batch(frames[k : k + 8])):
             out.append(FrameResult(k + j, r.camera, r.confidence, r.keypoints_used, r.reason))
-    return out, len(frames) / (time.perf_counter() - t0)
+    fps = len(frames) / (time.perf_counter() - t0)
+    if cache is not None:
+        from pitchcal.camera import atomic_write_text
+
+        atomic_write_text(cache, "".join(json.dumps(r.to_record()) + "\n" for r in out))
+    return out, fps
 
 
 def acc5(cam, ann, wh) -> float:
@@ -76,7 +94,18 @@ def main() -> int:
         "--weights-keypoints", default=None, help="model detector: keypoint weights (default embedded)"
     )
     ap.add_argument("--weights-lines", default=None, help="model detector: line weights")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (the CPU is shared)")
+    ap.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="run the model again (default: per-frame results are cached per weights file under --out)",
+    )
     args = ap.parse_args()
+    if args.detector == "model":
+        import torch
+
+        torch.set_num_threads(args.threads)
+    fp = _fingerprint(args.weights_keypoints) if args.detector == "model" else ""
     cfg = SequenceConfig(shots=args.shots, shot_seconds=(2.0, 4.0))
     tot = {
         "j_raw": [],
@@ -99,7 +128,10 @@ def main() -> int:
         if args.detector == "oracle":
             res = oracle_results(cams, wh, s)
         else:
-            res, fps = model_results(d / "sequence.mp4", wh, args.weights_keypoints, args.weights_lines)
+            cache = None if args.no_cache or args.weights_lines else d / f"results_model_{fp}.jsonl"
+            res, fps = model_results(
+                d / "sequence.mp4", wh, args.weights_keypoints, args.weights_lines, cache
+            )
         frames, shots = stabilise(res, sigs, wh, VideoConfig())
         shot_of = np.zeros(len(cams), int)
         for k, st in enumerate(meta["cuts"]):

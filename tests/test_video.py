@@ -295,25 +295,70 @@ def test_detector_failure_is_recorded(tmp_path, clip):
     assert list(summary.reasons) == ["UNEXPECTED"]
 
 
-def test_shot_of_disagreeing_cameras_is_not_filled():
-    """When a shot's per-frame cameras do not agree (a detector failing on a view), nothing is invented."""
+def _wild(c, rng):
+    """A badly wrong camera near ``c`` (another centre, pan, tilt and zoom): a detector failing on a view."""
     from pitchcal.camera import Camera
 
+    pan, tilt, roll = c.pan_tilt_roll
+    return Camera.from_pan_tilt_roll(pan + rng.normal(0, 20), tilt + rng.normal(0, 5), roll,
+                                     c.position + rng.normal(0, 15, 3), c.fx * np.exp(rng.normal(0, 0.5)))  # fmt: skip
+
+
+def test_shot_of_disagreeing_cameras_is_filled_with_low_confidence():
+    """No consensus: the per-frame cameras are kept as they are, the others filled from them, confidence low."""
     cams, _ = gt_sequence(30, shots=((0.0, 50.0, -14.0, 8.0),))
     rng = np.random.default_rng(9)
-    res = []
-    for i, c in enumerate(cams):
-        if i % 3 == 0:
-            res.append(FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS"))
-            continue
-        pan, tilt, roll = c.pan_tilt_roll
-        wild = Camera.from_pan_tilt_roll(pan + rng.normal(0, 20), tilt + rng.normal(0, 5), roll,
-                                         c.position + rng.normal(0, 15, 3), c.fx * np.exp(rng.normal(0, 0.5)))  # fmt: skip
-        res.append(FrameResult(i, wild, 0.5))
+    res = [
+        FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS")
+        if i % 3 == 0
+        else FrameResult(i, _wild(c, rng), 0.5)
+        for i, c in enumerate(cams)
+    ]
     frames, shots = stabilise(res, None, WH)
-    assert not shots[0].reliable
-    assert all((f.camera is None) == (r.camera is None) for f, r in zip(frames, res, strict=True))
-    assert not any(f.source == "filled" for f in frames)
+    assert not shots[0].reliable and shots[0].consensus is not None and shots[0].consensus < 6
+    assert all(f.camera is not None for f in frames)  # completeness 1.0 inside the shot
+    for f, r in zip(frames, res, strict=True):
+        if r.camera is not None:  # nothing to smooth towards: the measured cameras stay
+            assert f.source == "measured" and np.allclose(f.camera.rotation, r.camera.rotation)
+            assert f.confidence < 0.5 * r.confidence  # scaled by the consensus share
+        else:  # the nearer neighbour's camera (they disagree, so no interpolation)
+            assert f.source == "filled" and f.reason == "TOO_FEW_POINTS"
+            src = res[f.index + 1] if f.index == 0 else res[f.index - 1]
+            assert np.allclose(f.camera.rotation, src.camera.rotation)
+            assert 0 < f.confidence < frames[src.index].confidence
+
+
+def test_consensus_recovers_the_right_minority():
+    """40 % right (noisy) cameras, 60 % wrong ones all over the place: the tripod consensus finds the right ones."""
+    cams, _ = gt_sequence(50, shots=((0.0, 50.0, -14.0, 8.0),))
+    good = per_frame_results(cams, seed=6, miss=0.0)
+    rng = np.random.default_rng(3)
+    right = set(rng.choice(50, 20, replace=False).tolist())
+    res = [good[i] if i in right else FrameResult(i, _wild(cams[i], rng), 0.8) for i in range(50)]
+    assert np.median(_err([r.camera for r in res], cams)) > 50  # most per-frame cameras are badly wrong
+    frames, shots = stabilise(res, None, WH)
+    assert all(f.camera is not None for f in frames)
+    assert not shots[0].reliable and 18 <= shots[0].consensus <= 24
+    errs = np.array(_err([f.camera for f in frames], cams))
+    assert np.median(errs) < 5.0 and np.mean(errs < 15.0) > 0.9  # the right track, through the wrong frames
+    assert all(frames[i].source == "filled" and frames[i].reason == "outlier" for i in set(range(50)) - right
+               if view_displacement_px(cams[i], res[i].camera, WH) > 50)  # fmt: skip
+    assert np.linalg.norm(shots[0].centre - cams[0].position) < 1.5
+
+
+def test_one_camera_fills_its_shot():
+    cams, _ = gt_sequence(20, shots=((0.0, 50.0, -14.0, 8.0),))
+    res = [FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS") for i in range(20)]
+    res[7] = per_frame_results(cams[7:8], seed=2, miss=0.0)[0]
+    res[7].index = 7
+    frames, shots = stabilise(res, None, WH)
+    assert all(f.camera is not None for f in frames)
+    assert [f.source for f in frames].count("measured") == 1 and frames[7].source == "measured"
+    assert all(f.confidence < frames[7].confidence for f in frames if f.source == "filled")
+    assert view_displacement_px(cams[8], frames[8].camera, WH) < 25  # the next frame: nearly the same view
+    # with gap filling off, nothing is invented
+    frames, _ = stabilise(res, None, WH, VideoConfig(fill_gaps=False))
+    assert [f.camera is not None for f in frames].count(True) == 1
 
 
 def test_consistent_wrong_cameras_without_image_change_are_not_a_cut():

@@ -161,7 +161,12 @@ class VideoConfig:
         fill_gaps: give frames without a camera the interpolated one inside their shot.
         filled_confidence: factor applied to the neighbours' confidence for filled frames.
         min_shot_inliers, min_inlier_share: a shot where fewer measured cameras than max(these) agree with the
-            smoothed track is unreliable: its per-frame cameras are kept as they are and nothing is filled.
+            smoothed track is a low-agreement shot: it is stabilised again from its largest consensus (the
+            frames that fit one tripod centre, :func:`consensus_frames`), every frame gets a camera, and all
+            confidences of the shot are scaled by the consensus share.
+        consensus_px: a frame is consistent with a candidate centre when its observations, refitted with the
+            centre fixed there (rotation and focal free), leave a median residual below this.
+        consensus_candidates: candidate centres tried (the most confident frames', then spread over the shot).
     """
 
     cut_distance: float = 0.25
@@ -184,6 +189,8 @@ class VideoConfig:
     filled_confidence: float = 0.5
     min_shot_inliers: int = 3
     min_inlier_share: float = 0.3
+    consensus_px: float = 6.0
+    consensus_candidates: int = 12
 
 
 @dataclass
@@ -200,6 +207,7 @@ class Shot:
     outliers: int = 0
     residual_px: float = float("nan")
     reliable: bool = True
+    consensus: int | None = None
 
     def to_dict(self, indices: Sequence[int]) -> dict[str, Any]:
         return {
@@ -212,6 +220,7 @@ class Shot:
             "outliers": self.outliers,
             "fixed_centre": self.fixed_centre,
             "reliable": self.reliable,
+            "consensus": self.consensus,
             "centre_m": None if self.centre is None else [round(float(v), 3) for v in self.centre],
             "residual_px": None if not math.isfinite(self.residual_px) else round(self.residual_px, 3),
         }
@@ -412,6 +421,8 @@ def bundle_adjust_shot(
     distortion: FloatArray,
     f_scale_px: float = 2.0,
     refine_k1: bool = False,
+    fix_centre: bool = False,
+    max_nfev: int = 60,
 ) -> tuple[FloatArray, list[Camera], FloatArray]:
     """One centre shared by all frames, a rotation and a focal per frame, minimising reprojection (robust).
 
@@ -421,6 +432,8 @@ def bundle_adjust_shot(
         centre0: (3,) initial centre. distortion: (12,) the shot's lens (initial value when refined).
         refine_k1: also fit the shot's radial k1 (one value for all frames; bounded to move the image corner
             by at most 5 % more than the initial value does).
+        fix_centre: keep the centre at ``centre0`` (only rotations and focals are fitted).
+        max_nfev: iteration budget of the solver.
 
     Returns:
         (centre (3,), F cameras (with the shot's distortion), (F,) median residual px per frame).
@@ -464,17 +477,24 @@ def bundle_adjust_shot(
     sp[rows, ng + 3 * nf + own2] = 1
     # bounds keep a frame with bad points from running away (focal within x0.5..x2, rotation within 0.5 rad)
     span = np.concatenate(
-        [np.full(3, 15.0), [0.05 if refine_k1 else 1e-9], np.full(3 * nf, 0.5), np.full(nf, math.log(2.0))]
+        [
+            np.full(3, 1e-9 if fix_centre else 15.0),
+            [0.05 if refine_k1 else 1e-9],
+            np.full(3 * nf, 0.5),
+            np.full(nf, math.log(2.0)),
+        ]
     )
     lo, hi = x0 - span, x0 + span
     if x0[2] < 0:  # the centre stays above the ground (z down): at most halfway down to it
         hi[2] = min(hi[2], 0.5 * x0[2])
         lo[2] = min(lo[2], hi[2] - 1e-3)
     sol = least_squares(
-        fun, x0, jac_sparsity=sp, method="trf", loss="soft_l1", f_scale=f_scale_px, x_scale="jac", max_nfev=60,
-        bounds=(lo, hi),
+        fun, x0, jac_sparsity=sp, method="trf", loss="soft_l1", f_scale=f_scale_px, x_scale="jac",
+        max_nfev=max_nfev, bounds=(lo, hi),
     )  # fmt: skip
     c, dist, rv, f = unpack(sol.x)
+    if fix_centre:
+        c = np.asarray(centre0, dtype=np.float64)
     if not refine_k1:
         dist = np.asarray(distortion, dtype=np.float64)
     out = [
@@ -548,13 +568,118 @@ def _interp_fill(
     return Slerp(t, rots)(tc), np.interp(tc, t, lf)
 
 
+def consensus_frames(
+    results: Sequence[FrameResult], image_wh: tuple[int, int], config: VideoConfig = VideoConfig()
+) -> tuple[list[int], FloatArray | None]:
+    """The largest set of a shot's per-frame cameras that fit one tripod centre (a RANSAC over centres).
+
+    Each candidate centre (a frame's own centre: the most confident frames first, then frames spread over the
+    shot) is tested by refitting every frame's observations (its inlier keypoints, or pseudo-points of its
+    ground view) with the centre fixed there, rotation and focal free; the frames left within
+    ``consensus_px`` are consistent with it. The pan/tilt/zoom of a shot leave the centre where it is, so this
+    holds over the whole shot, unlike a comparison of views. The candidate with the most consistent frames
+    (confidence breaks ties) wins; its own frame is always in.
+
+    Returns:
+        (positions in ``results`` of the consensus frames, in order; the winning centre (3,), None when the shot
+        has no camera).
+    """
+    meas = [i for i, r in enumerate(results) if r.camera is not None]
+    if not meas:
+        return [], None
+    cams: list[Camera] = [results[i].camera for i in meas]  # type: ignore[misc]
+    conf = np.array([max(results[i].confidence, 0.0) for i in meas])
+    best_single = [meas[int(np.argmax(conf))]]
+    if len(meas) < 2:
+        return best_single, cams[int(np.argmax(conf))].position
+    scale = image_wh[0] / 960.0
+    obs = [_observations(results[i], c, image_wh, config) for i, c in zip(meas, cams, strict=True)]
+    usable = [k for k, o in enumerate(obs) if len(o[0]) >= 4]
+    if not usable:
+        return best_single, cams[int(np.argmax(conf))].position
+    m = config.consensus_candidates
+    by_conf = [usable[k] for k in np.argsort(-conf[usable], kind="stable")]
+    cand = by_conf[: max(1, m // 2)]
+    spread = [usable[int(round(x))] for x in np.linspace(0, len(usable) - 1, m)]
+    cand += [k for k in spread if k not in cand][: m - len(cand)]
+    # undistorted pixels of every usable frame (its own lens), for the closed-form fits below
+    und = []
+    for j in usable:
+        c = cams[j]
+        w, px, wt = obs[j]
+        pp = np.array([c.cx, c.cy])
+        if c.has_distortion:
+            fj = 0.5 * (c.fx + c.fy)
+            px = c.undistort_normalised((px - pp) / fj) * fj + pp
+        und.append((w, px, wt, pp, 0.5 * (c.fx + c.fy)))
+    best: tuple[float, list[int], FloatArray] | None = None
+    for k in cand:
+        centre = cams[k].position
+        med = np.array([_fixed_centre_residual(w, px, wt, pp, f0, centre) for w, px, wt, pp, f0 in und])
+        ok = {usable[j] for j in np.flatnonzero(med < config.consensus_px * scale)} | {k}
+        score = float(sum(1.0 + conf[j] for j in ok))
+        if best is None or score > best[0]:
+            best = (score, sorted(ok), np.array(centre, dtype=np.float64))
+    if best is None:
+        return best_single, cams[int(np.argmax(conf))].position
+    return [meas[j] for j in best[1]], best[2]
+
+
+_LOG_F_GRID = np.linspace(-0.5, 0.5, 21)
+_LOG_F_FINE = np.linspace(-0.05, 0.05, 11)
+
+
+def _fixed_centre_residual(
+    world: FloatArray, px: FloatArray, wt: FloatArray, pp: FloatArray, f0: float, centre: FloatArray
+) -> float:
+    """Median reprojection residual (px) of one frame's (undistorted) observations by the best camera with its
+    centre at ``centre``: for each focal of a grid around ``f0`` (x0.6..x1.65, then refined) the rotation is
+    the closed-form Wahba / Kabsch solution of the viewing directions. A few hundred microseconds per frame.
+
+    Args:
+        world: (M, 3) points. px: (M, 2) undistorted pixels. wt: (M,) weights. pp: (2,) principal point.
+    """
+    a = world - centre
+    a /= np.linalg.norm(a, axis=1, keepdims=True)  # directions in the world
+    d = px - pp
+
+    def residual(log_f: FloatArray) -> FloatArray:
+        f = f0 * np.exp(log_f)  # (G,)
+        b = np.concatenate([d[None] / f[:, None, None], np.ones((len(f), len(d), 1))], axis=2)  # (G, M, 3)
+        b /= np.linalg.norm(b, axis=2, keepdims=True)
+        m = np.einsum("gmi,gmj->gij", b * wt[None, :, None], np.broadcast_to(a, b.shape))  # (G, 3, 3)
+        u, _, vt = np.linalg.svd(m)
+        sgn = np.sign(np.linalg.det(u @ vt))
+        u[:, :, 2] *= sgn[:, None]
+        r = u @ vt  # world -> camera rotations
+        pc = np.einsum("gij,mj->gmi", r, world - centre)
+        z = pc[:, :, 2]
+        uv = pc[:, :, :2] / np.where(z > 1e-6, z, np.nan)[:, :, None] * f[:, None, None]
+        e = np.linalg.norm(uv - d[None], axis=2)
+        e = np.where(np.isfinite(e), e, 1e6)
+        return np.median(e, axis=1)
+
+    coarse = residual(_LOG_F_GRID)
+    lf = _LOG_F_GRID[int(np.argmin(coarse))]
+    fine = residual(lf + _LOG_F_FINE)
+    return float(min(coarse.min(), fine.min()))
+
+
 def stabilise_shot(
     results: Sequence[FrameResult],
     image_wh: tuple[int, int],
     config: VideoConfig = VideoConfig(),
     shot_id: int = 0,
+    _consensus: bool = False,
 ) -> tuple[list[StableFrame], Shot]:
-    """Stabilise the frames of one shot (see the module docstring). Frames keep their order and count."""
+    """Stabilise the frames of one shot (see the module docstring). Frames keep their order and count.
+
+    A shot whose cameras do not agree with one smooth track (fewer inliers than ``min_shot_inliers`` /
+    ``min_inlier_share``) is stabilised again from its :func:`consensus_frames` alone (the others are treated
+    as outliers), so that every frame still gets a camera; all its confidences are then scaled by the consensus
+    share and the shot is marked ``reliable = False``. With ``fill_gaps`` off, such a shot keeps its per-frame
+    cameras as they are.
+    """
     n = len(results)
     shot = Shot(shot_id, 0, n)
     meas = [i for i, r in enumerate(results) if r.camera is not None]
@@ -669,8 +794,14 @@ def stabilise_shot(
             break
     outlier = resid > config.outlier_px * scale
     outlier[gated_out] = True
-    if (~outlier).sum() < max(config.min_shot_inliers, config.min_inlier_share * len(meas)):
-        # the frames do not agree with each other: nothing to smooth towards, nothing to fill from
+    if _consensus and not (~outlier).any():
+        outlier[:] = False  # the consensus itself is all there is to follow
+    if not _consensus and (~outlier).sum() < max(
+        config.min_shot_inliers, config.min_inlier_share * len(meas)
+    ):
+        if config.fill_gaps:
+            return _stabilise_from_consensus(results, image_wh, config, shot_id, int((~outlier).sum()))
+        # the frames do not agree with each other and no filling is wanted: keep them as they are
         log.info(
             "shot %d: only %d of %d cameras agree; kept as they are", shot_id, (~outlier).sum(), len(meas)
         )
@@ -724,6 +855,92 @@ def stabilise_shot(
     shot.filled = int(sum(1 for f in out if f.source == "filled"))
     shot.outliers = int(outlier.sum())
     return out, shot
+
+
+def _stabilise_from_consensus(
+    results: Sequence[FrameResult],
+    image_wh: tuple[int, int],
+    config: VideoConfig,
+    shot_id: int,
+    agreeing: int,
+) -> tuple[list[StableFrame], Shot]:
+    """A low-agreement shot: stabilise from its consensus frames only when they are enough (``min_shot_inliers``
+    and ``min_inlier_share``), else keep the per-frame cameras and fill the others from their nearest measured
+    neighbours (:func:`_fill_from_neighbours`); scale all confidences of the shot by the consensus share."""
+    keep, _centre = consensus_frames(results, image_wh, config)
+    n_meas = sum(r.camera is not None for r in results)
+    share = len(keep) / max(n_meas, 1)
+    if len(keep) < max(config.min_shot_inliers, config.min_inlier_share * n_meas):
+        log.info(
+            "shot %d: only %d of %d cameras agree (consensus %d); kept, and the others filled from them",
+            shot_id, agreeing, n_meas, len(keep),
+        )  # fmt: skip
+        out = _fill_from_neighbours(results, image_wh, config, shot_id)
+        for f in out:
+            f.confidence *= share
+        shot = Shot(shot_id, 0, len(results), reliable=False, consensus=len(keep), measured=n_meas)
+        shot.filled = sum(f.source == "filled" for f in out)
+        return out, shot
+    kept = set(keep)
+    sub = [
+        r if i in kept or r.camera is None else replace(r, camera=None, keypoints=None, reason="outlier")
+        for i, r in enumerate(results)
+    ]
+    out, shot = stabilise_shot(sub, image_wh, config, shot_id, _consensus=True)
+    log.info(
+        "shot %d: only %d of %d cameras agreed with a smooth track; stabilised from a consensus of %d",
+        shot_id, agreeing, n_meas, len(keep),
+    )  # fmt: skip
+    for f in out:
+        f.confidence *= share
+    shot.reliable = False
+    shot.consensus = len(keep)
+    shot.outliers += n_meas - len(keep)
+    return out, shot
+
+
+def _fill_from_neighbours(
+    results: Sequence[FrameResult], image_wh: tuple[int, int], config: VideoConfig, shot_id: int
+) -> list[StableFrame]:
+    """Per-frame cameras kept; a frame without one gets the interpolation of its previous and next measured
+    frames when those two agree (view displacement under ``outlier_px``), else the nearer one's camera."""
+    from scipy.spatial.transform import Slerp
+
+    meas = [i for i, r in enumerate(results) if r.camera is not None]
+    thr = config.outlier_px * image_wh[0] / 960.0
+    out = []
+    for i, r in enumerate(results):
+        if r.camera is not None:
+            out.append(StableFrame(r.index, r.timestamp, r.camera, r.confidence, shot_id, "measured", None))
+            continue
+        k = int(np.searchsorted(meas, i))
+        prev = meas[k - 1] if k > 0 else None
+        nxt = meas[k] if k < len(meas) else None
+        if prev is not None and nxt is not None:
+            a, b = results[prev], results[nxt]
+            assert a.camera is not None and b.camera is not None
+            if view_displacement_px(a.camera, b.camera, image_wh) < thr:
+                u = (i - prev) / (nxt - prev)
+                rot = Slerp(
+                    [0.0, 1.0], Rotation.from_matrix(np.array([a.camera.rotation, b.camera.rotation]))
+                )(u)
+                fi = math.exp((1 - u) * math.log(a.camera.fx) + u * math.log(b.camera.fx))
+                near = a if u <= 0.5 else b
+                assert near.camera is not None
+                cam = replace(
+                    near.camera, fx=fi, fy=fi * near.camera.fy / near.camera.fx, rotation=rot.as_matrix(),
+                    position=(1 - u) * a.camera.position + u * b.camera.position,
+                )  # fmt: skip
+                conf = (1 - u) * a.confidence + u * b.confidence
+                out.append(StableFrame(r.index, r.timestamp, cam, config.filled_confidence * conf, shot_id, "filled",
+                                       r.reason))  # fmt: skip
+                continue
+        cands = [j for j in (prev, nxt) if j is not None]
+        j = min(cands, key=lambda j: (abs(j - i), -results[j].confidence))
+        src = results[j]
+        out.append(StableFrame(r.index, r.timestamp, src.camera, config.filled_confidence * src.confidence, shot_id,
+                               "filled", r.reason))  # fmt: skip
+    return out
 
 
 def _own_residual(cam: Camera, obs: tuple[FloatArray, FloatArray, FloatArray]) -> float:
