@@ -92,6 +92,27 @@ def test_line_targets_match_the_visible_segments() -> None:
                 assert min(d1, d2) < 1e-3
 
 
+@pytest.mark.parametrize(
+    ("ci", "wrong", "as_"),
+    [(0, "Big rect. right main", "Big rect. left top"), (2, "Big rect. left main", "Big rect. left bottom")],
+)
+def test_one_mislabelled_class_is_dropped_not_the_whole_fill(ci: int, wrong: str, as_: str) -> None:
+    """A class drawn under another class's name makes every homography of the whole annotation fail its gates;
+    the class the robust fit disowns is dropped and the rest gives correct fills (true error < 5 px)."""
+    ann = simulate_annotation(CAMS[ci], (W, H), np.random.default_rng(ci), noise_px=1.0)
+    ann = {(as_ if k == wrong else k): v for k, v in ann.items()}
+    before = derive(ann, drop_outlier_class=False)
+    d = derive(ann)
+    assert before.homography is None and d.homography is not None
+    assert any(w.startswith(f"{as_}: inconsistent with the rest") for w in d.warnings), d.warnings
+    assert Marking.from_name(as_) not in d.line_points
+    assert d.n_keypoints >= before.n_keypoints + 4
+    t = truth_for(d, CAMS[ci])
+    ok = np.isfinite(d.keypoints[:, 0]) & np.isfinite(t[:, 0])
+    assert ok.sum() >= d.n_keypoints - 1
+    assert np.linalg.norm(d.keypoints[ok] - t[ok], axis=1).max() < 5.0
+
+
 def test_reflected_label_set_is_detected_and_repaired() -> None:
     tb = {m.value: n.value for m, n in SOCCERNET_PITCH.marking_permutation(1.0, -1.0).items()}
     repaired = 0

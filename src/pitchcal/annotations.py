@@ -58,6 +58,7 @@ from pitchcal.geometry.conics import (
 from pitchcal.geometry.homography import (
     AnnotationHomography,
     HomographyFit,
+    annotation_residuals,
     apply,
     dlt_points_lines,
     fit_annotation_homography,
@@ -132,6 +133,10 @@ MAX_FILL_RESIDUAL_PX = 3.0
 """A fill homography must fit its points and the annotated lines and arcs this well (mean, px)."""
 CONIC_FILL_TOLERANCE_PX = 6.0
 """An analytic conic point farther than this from the annotation homography is dropped (px)."""
+OUTLIER_CLASS_PX = 6.0
+"""A class this far (median, px) off the homography of all the others is dropped as inconsistent."""
+MIN_CLASSES_AFTER_DROP = 4
+"""At least this many annotated ground classes must remain after dropping one."""
 MIN_PIXEL_SEPARATION = 1.0
 """Two keypoints closer than this (px) are "on one pixel"."""
 
@@ -634,6 +639,7 @@ def derive(
     joint_conics: bool = True,
     consistency_sigmas: float = 3.0,
     reject_inconsistent: bool = True,
+    drop_outlier_class: bool = True,
 ) -> Derived:
     """Derive keypoints, their sources and qualities, and the line targets from one SoccerNet annotation.
 
@@ -651,6 +657,10 @@ def derive(
         consistency_sigmas: see ``conic_check``.
         reject_inconsistent: an image whose ground points have mixed orientations (some classes mislabelled,
             not a plain reflection) gets no keypoints and no line targets.
+        drop_outlier_class: when no homography passes its gates, find the ground class that the robust fit of
+            everything disowns most; if the rest then fits a homography that passes the gates and that class is
+            far off it (> ``OUTLIER_CLASS_PX``), derive the image without that class (a mislabelled or badly
+            drawn class must not cost the whole image its fill).
 
     Returns:
         :class:`Derived`; data problems are in ``warnings``, never raised.
@@ -668,6 +678,8 @@ def derive(
 
     ground = ground_line_line_indices(pitch)
     box = (-w, -h, 2.0 * w, 2.0 * h)
+    raw_names = {id(p): m.value for m, p in classes.items()}  # relabellings keep the arrays
+    rejected_h: list[AnnotationHomography] = []  # homographies of everything that failed their gates
 
     # --- reflected label sets
     reflection: str | None = None
@@ -767,6 +779,7 @@ def derive(
                 if isinstance(ef, EllipseFit):
                     ellipses[m] = ef
         elif ah is not None:
+            rejected_h.append(ah)
             warnings.append(
                 f"annotation homography rejected (points {ah.point_mean:.1f} px, lines/arcs {ah.curve_mean:.1f} px "
                 "off on average): conics fitted per arc"
@@ -774,7 +787,7 @@ def derive(
 
     if joint_conics and trust_labels and hom_ll is None:
         # too few (or collinear) intersection points: seed from points and lines together
-        ann_h = _line_seeded_homography(ll, ll_ground, classes, pitch, warnings)
+        ann_h = _line_seeded_homography(ll, ll_ground, classes, pitch, warnings, rejected_h)
         if ann_h is not None:
             for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
                 arc = classes.get(m)
@@ -922,15 +935,20 @@ def derive(
             fits=fits,
         )
 
+    if hom is None and fill and trust_labels and drop_outlier_class and rejected_h:
+        retry = _without_outlier_class(
+            annotation, classes, raw_names, rejected_h[0], pitch,
+            dict(width=w, height=h, margin=margin, pitch=pitch, remap=remap, fill=fill, conic_check=conic_check,
+                 joint_conics=joint_conics, consistency_sigmas=consistency_sigmas,
+                 reject_inconsistent=reject_inconsistent),
+        )  # fmt: skip
+        if retry is not None and retry.n_keypoints > int(np.sum(_in_margin(kp, w, h, margin))):
+            retry.warnings[:0] = warnings
+            return retry
+
     raw = kp.copy()
     # --- margin filter
-    out = (
-        (kp[:, 0] < -margin)
-        | (kp[:, 0] > w - 1 + margin)
-        | (kp[:, 1] < -margin)
-        | (kp[:, 1] > h - 1 + margin)
-    )
-    out |= ~np.isfinite(kp).all(axis=1)
+    out = ~_in_margin(kp, w, h, margin)
     kp[out] = np.nan
     quality[out] = np.nan
     for oi in np.flatnonzero(out):
@@ -966,6 +984,15 @@ def derive(
         reflection=reflection,
         raw_keypoints=raw,
     )
+
+
+def _in_margin(kp: FloatArray, w: int, h: int, margin: float) -> np.ndarray:
+    """(57,) bool: finite and within the image +- ``margin`` px."""
+    with np.errstate(invalid="ignore"):
+        inside = (
+            (kp[:, 0] >= -margin) & (kp[:, 0] <= w - 1 + margin) & (kp[:, 1] >= -margin) & (kp[:, 1] <= h - 1 + margin)
+        )
+    return inside & np.isfinite(kp).all(axis=1)
 
 
 def _pick_tangent(
@@ -1154,8 +1181,10 @@ def _line_seeded_homography(
     classes: Mapping[Marking, FloatArray],
     pitch: Pitch,
     warnings: list[str],
+    rejected: list[AnnotationHomography] | None = None,
 ) -> AnnotationHomography | None:
-    """An annotation homography seeded by a point + line DLT, accepted only if it fits everything annotated."""
+    """An annotation homography seeded by a point + line DLT, accepted only if it fits everything annotated
+    (a fitted one that fails the checks is appended to ``rejected``)."""
     lines_obs, conics_obs = _annotation_evidence(classes, pitch)
     img_lines = []
     for _, pts in lines_obs:
@@ -1189,11 +1218,63 @@ def _line_seeded_homography(
         and bool(np.all((np.abs(back[:, 0]) < 80.0) & (np.abs(back[:, 1]) < 60.0)))
     )
     if not ok:
+        if rejected is not None:
+            rejected.append(ah)
         warnings.append(
             f"line-seeded homography rejected (points {ah.point_mean:.1f} px, lines/arcs {ah.curve_mean:.1f} px)"
         )
         return None
     return ah
+
+
+def _class_residuals(
+    hom: FloatArray, classes: Mapping[Marking, FloatArray], pitch: Pitch
+) -> dict[Marking, float]:
+    """Median residual (px) of each annotated ground class (line points, arc Sampson distances) under ``hom``."""
+    out: dict[Marking, float] = {}
+    for m, pts in classes.items():
+        one = {m: pts}
+        lines_obs, conics_obs = _annotation_evidence(one, pitch)
+        if lines_obs or conics_obs:
+            r = annotation_residuals(hom, lines_obs, conics_obs)
+            out[m] = float(np.median(r)) if len(r) else math.nan
+    return out
+
+
+def _without_outlier_class(
+    annotation: Mapping,
+    classes: Mapping[Marking, FloatArray],
+    raw_names: Mapping[int, str],
+    rejected: AnnotationHomography,
+    pitch: Pitch,
+    kwargs: dict[str, Any],
+) -> Derived | None:
+    """The image derived again without the one class the robust homography of everything disowns most, or None.
+
+    Accepted only when the others still give at least ``MIN_CLASSES_AFTER_DROP`` ground classes, the derivation
+    without the class finds a homography that passes every gate, and the dropped class is more than
+    ``OUTLIER_CLASS_PX`` (median) off that homography: a genuinely inconsistent class, not a marginal fit.
+    """
+    res = _class_residuals(rejected.h, classes, pitch)
+    res = {m: r for m, r in res.items() if math.isfinite(r)}
+    if len(res) < MIN_CLASSES_AFTER_DROP + 1:
+        return None
+    worst = max(res, key=lambda m: res[m])
+    name = raw_names.get(id(classes[worst]))
+    if name is None or name not in annotation:
+        return None
+    sub = derive({k: v for k, v in annotation.items() if k != name}, **kwargs, drop_outlier_class=False)
+    if sub.homography is None:
+        return None
+    off = _class_residuals(sub.homography, {worst: classes[worst]}, pitch).get(worst, math.nan)
+    if not off > OUTLIER_CLASS_PX:
+        return None
+    sub.warnings.insert(
+        0,
+        f"{name}: inconsistent with the rest of the annotation (median {off:.1f} px off the homography of the "
+        "other classes): image derived without it",
+    )
+    return sub
 
 
 def _annotation_evidence(
