@@ -323,7 +323,9 @@ class _LL:
     std: float = 1.0
 
 
-_LLMemo = dict[tuple[int, int], tuple[FloatArray, FloatArray, tuple[FloatArray, LineFit, LineFit] | None, float]]
+_LLMemo = dict[
+    tuple[int, int], tuple[FloatArray, FloatArray, tuple[FloatArray, LineFit, LineFit] | None, float]
+]
 """Per :func:`derive` call: (id(points a), id(points b)) -> (points a, points b, intersection, std)."""
 
 
@@ -766,7 +768,9 @@ def derive(
             # line-line points the annotation homography (robust to them) disowns are wrong: drop them
             for k, r in zip(inl, res_pts, strict=True):
                 if conic_check and r > max(3.0 * math.hypot(ll[k].std, CLICK_SIGMA_PX), 6.0):
-                    warnings.append(f"kp {k}: line-line point {r:.1f} px off the annotation homography, dropped")
+                    warnings.append(
+                        f"kp {k}: line-line point {r:.1f} px off the annotation homography, dropped"
+                    )
                     del ll[k]
                     kp[k], quality[k], sources[k] = np.nan, np.nan, None
             for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
@@ -990,7 +994,10 @@ def _in_margin(kp: FloatArray, w: int, h: int, margin: float) -> np.ndarray:
     """(57,) bool: finite and within the image +- ``margin`` px."""
     with np.errstate(invalid="ignore"):
         inside = (
-            (kp[:, 0] >= -margin) & (kp[:, 0] <= w - 1 + margin) & (kp[:, 1] >= -margin) & (kp[:, 1] <= h - 1 + margin)
+            (kp[:, 0] >= -margin)
+            & (kp[:, 0] <= w - 1 + margin)
+            & (kp[:, 1] >= -margin)
+            & (kp[:, 1] <= h - 1 + margin)
         )
     return inside & np.isfinite(kp).all(axis=1)
 
