@@ -444,3 +444,32 @@ def test_multiplane_passes_each_plane_once(monkeypatch: pytest.MonkeyPatch) -> N
         for s in (-1, 1)
     )
     assert seen == [1 + goal_views] and goal_views >= 1
+
+
+def test_camera_ransac_finds_the_camera_among_outliers() -> None:
+    """The last rescue: 40% of all points (goal-plane points included) moved anywhere -> the true camera."""
+    from pitchcal.calibrate._points import PointSet
+    from pitchcal.calibrate.planar import fit_camera_ransac
+
+    rng = np.random.default_rng(3)
+    cfg = SolverConfig()
+    for cam in well_covered(6, min_ground=10):
+        kp = project_keypoints(cam)
+        idx = np.flatnonzero(np.isfinite(kp[:, 0]))
+        bad = rng.choice(idx, int(0.4 * len(idx)), replace=False)
+        kp[bad, :2] = rng.uniform([0, 0], WH, (len(bad), 2))
+        fit = fit_camera_ransac(PointSet.from_keypoints(kp), WH, cfg)
+        assert not isinstance(fit, FailReason), fit
+        assert not fit.used[bad].any() or fit.used[bad].sum() <= 1  # a moved point may land near its spot
+        assert fit.used.sum() >= len(idx) - len(bad) - 1
+        assert_close(fit.camera, cam, 1e-3, 0.1, 0.05)
+
+
+def test_camera_ransac_reports_too_few_ground_points() -> None:
+    from pitchcal.calibrate._points import PointSet
+    from pitchcal.calibrate.planar import fit_camera_ransac
+
+    kp = project_keypoints(well_covered(1)[0])
+    ground = np.flatnonzero(np.isfinite(kp[:, 0]) & (SOCCERNET_PITCH.keypoints[:, 2] == 0))
+    kp[ground[3:]] = np.nan
+    assert fit_camera_ransac(PointSet.from_keypoints(kp), WH, SolverConfig()) is FailReason.TOO_FEW_POINTS

@@ -137,6 +137,11 @@ class SolverConfig:
     rescue: bool = True
     """When the strategy fails for lack of points: retry with 4-point planar views and, with lines, a joint
     point + line homography, each refined on everything (pitchcal)."""
+    rescue_ransac_iterations: int = 300
+    """4-point samples of the last rescue, a camera RANSAC over all points with the sanity limits inside the
+    loop (for detector output with outliers or label swaps); 0 switches it off (pitchcal)."""
+    rescue_inlier_px: float = 10.0
+    """Reprojection error within which a point supports a camera RANSAC sample."""
     min_points_for_refinement: int = 6
     """Fewer keypoint + line observations than this: the refinement is skipped (paper: 6)."""
 

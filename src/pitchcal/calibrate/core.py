@@ -17,7 +17,13 @@ import numpy as np
 from pitchcal.calibrate._points import GROUP_OF, PointSet, ground_spread_m
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.lines import ground_line_correspondences, line_intersection_keypoints
-from pitchcal.calibrate.planar import Fit, fit_planar_views, fit_points_lines_camera, mean_error
+from pitchcal.calibrate.planar import (
+    Fit,
+    fit_camera_ransac,
+    fit_planar_views,
+    fit_points_lines_camera,
+    mean_error,
+)
 from pitchcal.calibrate.refine import RefineOutcome, marking_distances, refine_camera
 from pitchcal.calibrate.result import CalibrationResult, FailReason
 from pitchcal.calibrate.sanity import camera_problem, is_reflected, points_in_front
@@ -208,6 +214,7 @@ def calibrate(
     if config.check_orientation and is_reflected(usable, config):
         if not config.repair_reflected:
             return _fail(FailReason.REFLECTED, algo, diag, t0)
+        given = (usable, line_obs, markings)
         points, markings = _relabel_top_bottom(points, markings)
         line_obs = {m: p for m, p in markings.items() if not m.is_conic}
         relabelled_filled = np.zeros_like(filled_mask)
@@ -215,8 +222,8 @@ def calibrate(
         filled_mask = relabelled_filled
         diag["relabelled"] = "top-bottom"
         usable = _usable(points, config)
-        if is_reflected(usable, config):
-            return _fail(FailReason.REFLECTED, algo, diag, t0)
+        if is_reflected(usable, config):  # a mix, not a swap: the camera RANSAC may find a consistent subset
+            return _rescue_or_fail(FailReason.REFLECTED, *given, image_wh, config, diag, t0)
 
     cache: Cache = {}
     outcome = STRATEGIES[algo](points, image_wh, config, cache)
@@ -280,11 +287,11 @@ def _rescue_or_fail(
     diag: dict[str, Any],
     t0: float,
 ) -> CalibrationResult:
-    """When the strategy fails for lack of points: multiplane with planar views of only 4 points, then (with
-    lines) a joint point + line homography; the first start the refinement can make plausible wins. Otherwise
-    the failure ``reason``."""
-    rescuable = (FailReason.TOO_FEW_POINTS, FailReason.DEGENERATE_PLANE, FailReason.RMSE_TOO_HIGH)
-    if not config.rescue or not config.refine or reason not in rescuable:
+    """When the strategy fails: multiplane with planar views of only 4 points, then (with lines) a joint
+    point + line homography, then (unless points are simply too few) a camera RANSAC over all points with the
+    sanity limits inside its loop; the first start the refinement can make plausible wins. Otherwise the
+    failure ``reason``."""
+    if not config.rescue or not config.refine or reason is FailReason.INVALID_INPUT:
         return _fail(reason, config.algorithm, diag, t0)
     t_solve = time.perf_counter()
     starts: list[Fit] = []
@@ -299,7 +306,13 @@ def _rescue_or_fail(
         pl = fit_points_lines_camera(usable, pitch_lines, image_lines, image_wh)
         if isinstance(pl, Fit):
             starts.append(pl)
+    if config.rescue_ransac_iterations > 0 and reason is not FailReason.TOO_FEW_POINTS:
+        ransac = fit_camera_ransac(usable, image_wh, config)
+        if isinstance(ransac, Fit):
+            starts.append(ransac)
     for start in starts:
+        if start.name == "ransac":
+            usable = usable.with_mask(start.used)  # the refinement must not see the sample's outliers
         refined = refine_camera(
             start.camera, usable.world, usable.image, markings, image_wh, config, usable.confidence[usable.mask]
         )

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pitchcal.calibrate._points import PointSet
+from pitchcal.calibrate._points import WORLD, PointSet
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.homography import (
     find_homography_dlt,
@@ -21,6 +21,7 @@ from pitchcal.calibrate.homography import (
     find_homography_ransac,
 )
 from pitchcal.calibrate.result import FailReason
+from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera, focal_from_homography
 from pitchcal.pitch import SOCCERNET_PITCH, Plane
 
@@ -203,6 +204,48 @@ def fit_homography_camera(
     )
     cam = Camera.from_opencv(rvec, tvec, k)
     return Fit(cam, "homography", mean_error(cam, inl), used)
+
+
+def fit_camera_ransac(
+    points: PointSet, image_wh: tuple[int, int], config: SolverConfig
+) -> Fit | FailReason:
+    """A camera from the largest subset of *all* points (ground and goal planes) that one plausible camera
+    explains: seeded 4-point ground samples -> homography -> camera (sanity-checked), inliers within
+    ``rescue_inlier_px`` by reprojection of every point. The fallback for detector output whose outliers or
+    label swaps make every voter candidate implausible. Samples are drawn with probability ∝ confidence."""
+    g = points.on_plane(Plane.GROUND)
+    if g.count < 4:
+        return FailReason.TOO_FEW_POINTS
+    rng = np.random.default_rng(config.seed)
+    gi = g.indices
+    weights = np.maximum(points.confidence[gi], 1e-3)
+    weights = weights / weights.sum()
+    world, image = points.world, points.image
+    best: tuple[int, float, Camera, np.ndarray] | None = None
+    tried: set[tuple[int, ...]] = set()
+    for _ in range(config.rescue_ransac_iterations):
+        pick = tuple(sorted(rng.choice(len(gi), 4, replace=False, p=weights)))
+        if pick in tried:
+            continue
+        tried.add(pick)
+        idx = gi[list(pick)]
+        h = find_homography_dlt(WORLD[idx, :2], points.pixels[idx])
+        if h is None:
+            continue
+        cam = Camera.from_homography(h, image_wh)
+        if cam is None or camera_problem(cam, config) is not None:
+            continue
+        uv, front = cam.project(world, distort=False)
+        err = np.where(front, np.linalg.norm(uv - image, axis=1), np.inf)
+        inl = err < config.rescue_inlier_px
+        n, e = int(inl.sum()), float(np.mean(err[inl])) if inl.any() else np.inf
+        if best is None or n > best[0] or (n == best[0] and e < best[1]):
+            best = (n, e, cam, inl)
+    if best is None or best[0] < config.min_points:
+        return FailReason.TOO_FEW_POINTS if best is None else FailReason.RMSE_TOO_HIGH
+    used = np.zeros_like(points.mask)
+    used[points.indices[best[3]]] = True
+    return Fit(best[2], "ransac", best[1], used)
 
 
 def fit_points_lines_camera(
