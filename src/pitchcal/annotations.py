@@ -375,6 +375,25 @@ class _FitCache:
         return self._annotation[key]
 
 
+_LINE_FITS: dict[tuple[tuple[int, ...], bytes], LineFit | None] = {}
+"""Content-keyed memo of :func:`fit_line` (deterministic): the relabellings, the remap test, the line-conic
+points and the line targets fit the same point arrays again."""
+
+
+def _fit_line(points: FloatArray) -> LineFit | None:
+    """:func:`pitchcal.geometry.lines.fit_line`, memoised by the exact content of ``points`` (N, 2)."""
+    a = np.ascontiguousarray(points, dtype=np.float64)
+    key = (a.shape, a.tobytes())
+    try:
+        return _LINE_FITS[key]
+    except KeyError:
+        pass
+    if len(_LINE_FITS) > 4096:
+        _LINE_FITS.clear()
+    fit = _LINE_FITS[key] = fit_line(a)
+    return fit
+
+
 def _line_line(
     classes: Mapping[Marking, FloatArray], warnings: list[str] | None, memo: _LLMemo | None = None
 ) -> dict[int, _LL]:
@@ -396,7 +415,7 @@ def _line_line(
         else:
             for m, p in ((a, pa), (b, pb)):
                 if m not in full:
-                    full[m] = fit_line(p)
+                    full[m] = _fit_line(p)
             res = refined_intersection(pa, pb, fits=(full[a], full[b]))
             std = math.nan
             if res is not None:
@@ -449,7 +468,7 @@ def _line_conic_roots(
     """
     if ellipse is None or line_points is None or len(line_points) < 2:
         return None
-    fit = fit_line(line_points)
+    fit = _fit_line(line_points)
     if fit is None:
         return None
     return fit, intersect_conic_line(ellipse.conic, fit.line)
@@ -528,7 +547,7 @@ def _line_fit_near(points: FloatArray, near: FloatArray, full: LineFit) -> LineF
     if len(points) <= 2:
         return full
     d = np.linalg.norm(points - near, axis=1)
-    f = fit_line(points[np.argsort(d)[:2]])
+    f = _fit_line(points[np.argsort(d)[:2]])
     return f if f is not None and f.extent > 5.0 else full
 
 
@@ -966,7 +985,7 @@ def derive(
         lp = classes.get(m)
         if lp is None or len(lp) < 2:
             continue
-        lf = fit_line(lp)
+        lf = _fit_line(lp)
         if lf is None or lf.extent < 2.0:
             warnings.append(f"{m.value}: degenerate line target dropped")
             continue
@@ -1195,7 +1214,7 @@ def _line_seeded_homography(
     lines_obs, conics_obs = _annotation_evidence(classes, pitch)
     img_lines = []
     for _, pts in lines_obs:
-        f = fit_line(pts)
+        f = _fit_line(pts)
         img_lines.append(f.line if f is not None else np.full(3, np.nan))
     keep = [i for i, ln in enumerate(img_lines) if np.all(np.isfinite(ln))]
     src = pitch.keypoints[ll_ground, :2]

@@ -348,7 +348,8 @@ def fit_projected_circle(
                     r2[b] = sampson_distances(c1, arc)
         else:
             c = np.transpose(hi, (0, 2, 1)) @ wc @ hi
-            norms = np.array([np.linalg.norm(cb) for cb in c])
+            flat = c.reshape(len(c), 9)  # Frobenius norms, bit for bit np.linalg.norm of each (3, 3)
+            norms = np.sqrt((flat[:, None, :] @ flat[:, :, None])[:, 0, 0])
             ok = np.isfinite(norms) & (norms != 0)
             if ok.any():
                 cn = c[ok] / norms[ok, None, None]
