@@ -1277,15 +1277,18 @@ def _without_outlier_class(
 ) -> Derived | None:
     """The image derived again without the one class the robust homography of everything disowns most, or None.
 
-    Accepted only when the others still give at least ``MIN_CLASSES_AFTER_DROP`` ground classes, the derivation
-    without the class finds a homography that passes every gate, and the dropped class is more than
-    ``OUTLIER_CLASS_PX`` (median) off that homography: a genuinely inconsistent class, not a marginal fit.
+    Tried only when that class is more than ``OUTLIER_CLASS_PX`` (median) off the robust fit of everything and
+    the others still give at least ``MIN_CLASSES_AFTER_DROP`` ground classes; accepted only when the derivation
+    without the class finds a homography that passes every gate and the class is more than ``OUTLIER_CLASS_PX``
+    off that one too: a genuinely inconsistent class, not a marginal fit.
     """
     res = _class_residuals(rejected.h, classes, pitch)
     res = {m: r for m, r in res.items() if math.isfinite(r)}
     if len(res) < MIN_CLASSES_AFTER_DROP + 1:
         return None
     worst = max(res, key=lambda m: res[m])
+    if not res[worst] > OUTLIER_CLASS_PX:
+        return None  # even the robust fit of everything does not disown it: no outlier class to find
     name = raw_names.get(id(classes[worst]))
     if name is None or name not in annotation:
         return None
