@@ -71,6 +71,21 @@ def test_long_gap_and_shot_edges_are_filled():
     assert np.median(errs) < 15.0  # a slerp over 0.6 s of a smooth pan
 
 
+def test_shot_end_follows_the_motion():
+    """The last 15 frames of a pan-and-zoom shot are missed: the track goes on with its end velocity (damped)."""
+    cams, _ = gt_sequence(60, shots=((0.0, 50.0, -14.0, 8.0),))
+    res = per_frame_results(cams, seed=7, miss=0.0)
+    for i in range(45, 60):
+        res[i] = FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS")
+    frames, _ = stabilise(res, None, WH)
+    held, _ = stabilise(res, None, WH, VideoConfig(extrapolate_frames=0.0))
+    moving = [view_displacement_px(cams[i], frames[i].camera, WH) for i in range(45, 60)]
+    constant = [view_displacement_px(cams[i], held[i].camera, WH) for i in range(45, 60)]
+    assert np.median(constant) > 10.0  # holding the last camera lags the pan
+    assert np.median(moving) < 0.7 * np.median(constant)
+    assert all(f.source == "filled" and f.camera is not None for f in frames[45:])
+
+
 def test_outlier_frames_are_replaced():
     cams, _ = gt_sequence(60, shots=((0.0, 50.0, -14.0, 8.0),))
     res = per_frame_results(cams, seed=4, miss=0.0, wrong=0.1)
