@@ -1,6 +1,6 @@
 """`pitchcal video` throughput: decode, models, calibration, stabilisation, on a synthetic sequence.
 
-    .venv/bin/python bench/video_speed.py [--seed 880101] [--shots 2] [--batch 8] [--every 1]
+    .venv/bin/python bench/video_speed.py [--seed 880101] [--shots 2] [--batch 8] [--every 1] [--threads N]
         [--weights-keypoints F] [--device cpu] [--out /tmp/pitchcal-vspeed]
 
 Renders the sequence once (not timed), then runs :func:`pitchcal.video.process_video` with the default
@@ -10,6 +10,7 @@ Calibrator from scratch and prints frames/s overall and the stabiliser's own tim
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import sys
 import time
@@ -26,7 +27,12 @@ def main() -> int:
     ap.add_argument("--weights-keypoints", default=None)
     ap.add_argument("--weights-lines", default=None)
     ap.add_argument("--out", type=Path, default=Path("/tmp/pitchcal-vspeed"))
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     args = ap.parse_args()
+    if args.threads > 0:
+        import torch
+
+        torch.set_num_threads(args.threads)
 
     import numpy as np
 
@@ -34,7 +40,7 @@ def main() -> int:
     from pitchcal.synth.sequence import SequenceConfig, write_sequence
     from pitchcal.video import FrameResult, process_video, stabilise
 
-    seq = args.out / f"seq{args.seed}"
+    seq = args.out / f"seq{args.seed}_{args.shots}shots"
     if not (seq / "sequence.json").exists():
         write_sequence(
             seq, args.seed, SequenceConfig(shots=args.shots, shot_seconds=(2.0, 3.0), annotations=False)
@@ -58,7 +64,10 @@ def main() -> int:
     t1 = time.perf_counter()
     stabilise(res, sig, tuple(s.image_wh))
     stab = time.perf_counter() - t1
+    import torch
+
     print(
+        f"torch threads {torch.get_num_threads()}, load average {os.getloadavg()[0]:.1f}: "
         f"{s.frames_processed} frames {s.image_wh[0]}x{s.image_wh[1]} (every {args.every}, batch {args.batch}): "
         f"{s.frames_processed / wall:.2f} frames/s end to end ({1000 * wall / s.frames_processed:.0f} ms/frame); "
         f"stabiliser {1000 * stab / s.frames_processed:.1f} ms/frame; per-frame cameras {s.with_camera_per_frame}, "

@@ -1,10 +1,14 @@
 """Issue 8 figures on synthetic sequences: jitter, Acc@5 and completeness per-frame vs stabilised, cut P/R.
 
-    .venv/bin/python bench/video_stability.py --seeds 3 [--detector oracle|model] [--out /tmp/vstab]
+    .venv/bin/python bench/video_stability.py --seeds 3 [--detector oracle|model] [--out /tmp/pitchcal-vstab]
+        [--weights-keypoints F] [--threads 1] [--no-cache]
 
 ``oracle``: the true keypoints of each frame with detector-like noise (2 px, 15 % dropout, 3 % outliers)
 calibrated by ``pitchcal.calibrate`` (no model needed). ``model``: the default ``Calibrator`` on the decoded
-frames. Sequences use seeds 880001.. (never used in training). Prints one line per seed and the totals.
+frames (1 torch thread by default; per-frame results are cached per weights file next to each sequence, so a
+rerun only re-stabilises, and a new model file is run afresh). Sequences use seeds 880001.. (never used in
+training), rendered once under --out. Prints one line per seed and the totals (Acc@5 of the stabilised cameras
+over all frames that have one, of the frames the per-frame calibration also solved, and of the filled frames).
 """
 
 from __future__ import annotations
@@ -116,6 +120,9 @@ def main() -> int:
         "comp_smooth": [],
         "p": [],
         "r": [],
+        "a_same": [],
+        "a_filled": [],
+        "n": [],
     }
     for s in range(args.first_seed, args.first_seed + args.seeds):
         d = args.out / str(s)
@@ -123,7 +130,12 @@ def main() -> int:
             write_sequence(d, s, cfg)
         meta, cams = read_sequence_truth(d)
         wh = tuple(meta["image_wh"])
-        sigs = np.array([frame_signature(img) for _, _, img in iter_video(d / "sequence.mp4")])
+        sig_path = d / "signatures.npy"  # a function of the video: cached next to it
+        if sig_path.exists():
+            sigs = np.load(sig_path)
+        else:
+            sigs = np.array([frame_signature(img) for _, _, img in iter_video(d / "sequence.mp4")])
+            np.save(sig_path, sigs)
         fps = float("nan")
         if args.detector == "oracle":
             res = oracle_results(cams, wh, s)
@@ -146,6 +158,8 @@ def main() -> int:
         a_same = [
             acc5(smooth[i], anns[i], wh) for i, c in enumerate(raw) if c is not None and smooth[i] is not None
         ]
+        a_filled = [acc5(f.camera, anns[i], wh) for i, f in enumerate(frames) if f.source == "filled"]
+        low = sum(not sh.reliable for sh in shots)
         cuts = detect_cuts(sigs, raw, wh)
         p, r = cut_precision_recall(cuts, meta["cuts"], tolerance=1)
         comp_raw = np.mean([c is not None for c in raw])
@@ -154,7 +168,8 @@ def main() -> int:
             f"seed {s}: {len(cams)} frames, {len(meta['cuts'])} cuts (found {cuts} vs {meta['cuts']}: P {p:.2f} R {r:.2f}); "
             f"jitter {j_raw:.2f} -> {j_smooth:.2f} px ({100 * (1 - j_smooth / j_raw):.0f} % less); "
             f"Acc@5 per-frame {np.mean(a_raw):.3f} (completeness {comp_raw:.3f}) -> stabilised {np.mean(a_smooth):.3f} "
-            f"(same frames {np.mean(a_same):.3f}, completeness {comp_smooth:.3f})"
+            f"(same frames {np.mean(a_same):.3f}, filled {np.mean(a_filled) if a_filled else float('nan'):.3f} "
+            f"on {len(a_filled)}, completeness {comp_smooth:.3f}; low-agreement shots {low})"
             + (f"; model {fps:.1f} frames/s" if args.detector == "model" else ""),
             flush=True,
         )
@@ -163,12 +178,19 @@ def main() -> int:
             tot[k].append(v)
         tot["a_raw"] += a_raw
         tot["a_smooth"] += a_smooth
+        tot["a_same"] += a_same
+        tot["a_filled"] += a_filled
+        tot["n"].append(len(cams))
     jr, js = np.median(tot["j_raw"]), np.median(tot["j_smooth"])
+    n = np.array(tot["n"])
+    c_raw = float(np.sum(np.array(tot["comp_raw"]) * n) / n.sum())
+    c_smooth = float(np.sum(np.array(tot["comp_smooth"]) * n) / n.sum())
     print(
-        f"TOTAL ({args.detector}, {args.seeds} sequences): jitter median {jr:.2f} -> {js:.2f} px "
+        f"TOTAL ({args.detector}, {args.seeds} sequences, {n.sum()} frames): jitter median {jr:.2f} -> {js:.2f} px "
         f"({100 * (1 - js / jr):.0f} % less); Acc@5 per-frame {np.mean(tot['a_raw']):.3f} vs stabilised "
-        f"{np.mean(tot['a_smooth']):.3f}; completeness {np.mean(tot['comp_raw']):.3f} -> {np.mean(tot['comp_smooth']):.3f}; "
-        f"cuts precision {np.mean(tot['p']):.3f} recall {np.mean(tot['r']):.3f}"
+        f"{np.mean(tot['a_smooth']):.3f} (same frames {np.mean(tot['a_same']):.3f}, filled frames "
+        f"{np.mean(tot['a_filled']) if tot['a_filled'] else float('nan'):.3f} on {len(tot['a_filled'])}); "
+        f"completeness {c_raw:.3f} -> {c_smooth:.3f}; cuts precision {np.mean(tot['p']):.3f} recall {np.mean(tot['r']):.3f}"
     )
     return 0
 

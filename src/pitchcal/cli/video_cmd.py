@@ -295,14 +295,12 @@ def video_cmd(
 ) -> None:
     """Calibrate a broadcast video: per-frame cameras, shot cuts, one centre per shot, smoothing, gap filling.
 
-    Writes cameras.jsonl (one line per processed frame: index, timestamp, camera or null, confidence, shot,
-    source) and summary.json. Interrupted runs resume from raw.jsonl in the output folder.
+    Writes cameras.jsonl (one line per processed frame: index, timestamp, camera or null, confidence, shot, source) and summary.json. Interrupted runs resume from raw.jsonl in the output folder.
 
-    Exit codes: 0 done; 1 the video cannot be opened at all (or bad weights), summary.json holds the error;
-    3 the video is truncated or corrupt: the frames decoded before the damage are calibrated and written, and
-    summary.json has "truncated": true and the "error". (An mp4 cut short decodes only when written
-    fast-start, with its index first, as pitchcal's own mp4s are.)
-    """
+    Exit codes: 0 done; 1 the video cannot be opened at all, or bad weights (summary.json holds the error); 3 the video is truncated or corrupt: the frames decoded before the damage are calibrated and written, and summary.json has "truncated": true and the "error".
+
+    An mp4 cut short can be decoded only when it was written fast-start (its index first), as pitchcal's own mp4s are.
+    """  # one line per paragraph: typer keeps the line breaks of help text
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
