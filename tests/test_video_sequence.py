@@ -54,6 +54,24 @@ def test_write_sequence_files(tmp_path):
     assert detect_cuts(sig, [None] * n, (320, 180)) == meta["cuts"]
     ann = json.loads((tmp_path / "annotations" / "000000.json").read_text())
     assert ann and all(isinstance(v, list) for v in ann.values())
+    # the synthetic mp4 is fast-start: cut at 60 % it still decodes its complete frames, and the run says so
+    from pitchcal.mp4 import complete_video_frames, is_faststart
+    from pitchcal.video import FrameResult, process_video
+
+    assert is_faststart(tmp_path / "sequence.mp4")
+    data = (tmp_path / "sequence.mp4").read_bytes()
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(data[: int(0.6 * len(data))])
+    k, total = complete_video_frames(cut)
+    assert total == n and 0.3 * n < k < n
+    summary = process_video(
+        cut, tmp_path / "run", lambda imgs: [FrameResult(-1, None, 0.0, None, "NONE")] * len(imgs)
+    )
+    assert summary.truncated and summary.frames_processed == k
+    kept = [json.loads(x) for x in (tmp_path / "run" / "cameras.jsonl").read_text().splitlines()]
+    assert [x["index"] for x in kept] == list(range(k))
+    for (_, _, a), (_, _, b) in zip(iter_video(cut), frames[:k], strict=True):
+        assert np.array_equal(a, b)  # the kept frames are the real ones, not a damaged decode
 
 
 @pytest.fixture(scope="module")
