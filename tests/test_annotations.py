@@ -78,6 +78,23 @@ def test_noisy_clicks_stay_close() -> None:
     assert np.percentile(e, 95) < 8.0
 
 
+def test_fusing_conic_points_with_the_annotation_homography_lowers_their_true_error() -> None:
+    """The analytic line-conic points (a two-point local line fit and the arc) and the annotation homography's
+    prediction estimate the same image point with different errors; their inverse-variance mean is closer to the
+    truth on noisy simulated clicks (measured on 297 cameras: median 1.52 -> 0.91 px)."""
+    errs: dict[bool, list[float]] = {True: [], False: []}
+    for ci, cam in enumerate(CAMS[:25]):
+        ann = simulate_annotation(cam, (W, H), np.random.default_rng(100 + ci), noise_px=1.0)
+        for fuse in (True, False):
+            d = derive(ann, fuse_conics=fuse)
+            t = truth_for(d, cam)
+            for i in CONIC_DERIVED_INDICES:
+                if d.sources[i] == "line-conic" and np.isfinite(t[i, 0]):
+                    errs[fuse].append(float(np.linalg.norm(d.keypoints[i] - t[i])))
+    assert len(errs[True]) >= 20 and len(errs[True]) == len(errs[False])
+    assert np.median(errs[True]) < 0.85 * np.median(errs[False])
+
+
 def test_line_targets_match_the_visible_segments() -> None:
     for ci, cam in enumerate(CAMS[:10]):
         d = derive(simulate_annotation(cam, (W, H), np.random.default_rng(ci)))

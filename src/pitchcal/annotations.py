@@ -661,6 +661,7 @@ def derive(
     consistency_sigmas: float = 3.0,
     reject_inconsistent: bool = True,
     drop_outlier_class: bool = True,
+    fuse_conics: bool = True,
 ) -> Derived:
     """Derive keypoints, their sources and qualities, and the line targets from one SoccerNet annotation.
 
@@ -678,6 +679,10 @@ def derive(
         consistency_sigmas: see ``conic_check``.
         reject_inconsistent: an image whose ground points have mixed orientations (some classes mislabelled,
             not a plain reflection) gets no keypoints and no line targets.
+        fuse_conics: an analytic conic point that passes ``conic_check`` against the annotation homography
+            becomes the inverse-variance weighted mean of itself and that homography's prediction (both estimate
+            the same image point from the same annotation, with different errors: the two-point local line fit
+            and the arc's ellipse vs every line, arc and intersection at once); its quality follows the fused std.
         drop_outlier_class: when no homography passes its gates, find the ground class that the robust fit of
             everything disowns most; if the rest then fits a homography that passes the gates and that class is
             far off it (> ``OUTLIER_CLASS_PX``), derive the image without that class (a mislabelled or badly
@@ -922,6 +927,8 @@ def derive(
                         f"(tolerance {tol:.1f} px), dropped"
                     )
                     kp[ci], quality[ci], sources[ci] = np.nan, np.nan, None
+                elif fuse_conics:
+                    _fuse(kp, quality, sigma_a, ci, p_h, float(s_h))
     elif conic_check and hom_ll is not None:
         inl = [k for k, ok in zip(ll_ground, hom_ll.inliers, strict=True) if ok]
         conic_idx = [i for i in CONIC_DERIVED_INDICES if sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT)]
@@ -963,7 +970,7 @@ def derive(
             annotation, classes, raw_names, rejected_h[0], pitch,
             dict(width=w, height=h, margin=margin, pitch=pitch, remap=remap, fill=fill, conic_check=conic_check,
                  joint_conics=joint_conics, consistency_sigmas=consistency_sigmas,
-                 reject_inconsistent=reject_inconsistent),
+                 reject_inconsistent=reject_inconsistent, fuse_conics=fuse_conics),
         )  # fmt: skip
         if retry is not None and retry.n_keypoints > int(np.sum(_in_margin(kp, w, h, margin))):
             retry.warnings[:0] = warnings
@@ -1007,6 +1014,16 @@ def derive(
         reflection=reflection,
         raw_keypoints=raw,
     )
+
+
+def _fuse(
+    kp: FloatArray, quality: FloatArray, sigma_a: FloatArray, i: int, p_h: FloatArray, s_h: float
+) -> None:
+    """Replace analytic point ``i`` (std ``sigma_a[i]``) by its inverse-variance mean with ``p_h`` (std ``s_h``)."""
+    wa, wh = 1.0 / max(float(sigma_a[i]), 1e-6) ** 2, 1.0 / max(s_h, 1e-6) ** 2
+    kp[i] = (wa * kp[i] + wh * np.asarray(p_h)) / (wa + wh)
+    sigma_a[i] = 1.0 / math.sqrt(wa + wh)
+    quality[i] = _quality(float(sigma_a[i]))
 
 
 def _in_margin(kp: FloatArray, w: int, h: int, margin: float) -> np.ndarray:
