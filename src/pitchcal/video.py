@@ -561,6 +561,9 @@ def _smooth_series(
     return out, support
 
 
+_VELOCITY_FRAMES = 3  # the end velocity: smoothed track difference over this many frames
+
+
 def _extrapolate_ends(
     ys: FloatArray, support: FloatArray, t_good: FloatArray, tau: float, rotation_only: int
 ) -> None:
@@ -582,7 +585,7 @@ def _extrapolate_ends(
     for end, step in ((int(t_good.max()), 1), (int(t_good.min()), -1)):
         if not np.all(np.isfinite(ys[end])):
             continue
-        back = end - step * min(3, int(t_good.max() - t_good.min()))
+        back = end - step * min(_VELOCITY_FRAMES, int(t_good.max() - t_good.min()))
         v = np.zeros(ys.shape[1])
         if back != end and np.all(np.isfinite(ys[back])):
             v[:rotation_only] = (ys[end, :rotation_only] - ys[back, :rotation_only]) / abs(end - back)
