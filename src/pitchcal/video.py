@@ -15,7 +15,17 @@ zoom change smoothly. This module uses that:
 3. **Smoothing and gap filling**: a robust local-quadratic fixed-lag smoother (tricube kernel over ``±window``
    frames, bisquare reweighting so bad frames drop out) on rotation vectors (relative to the shot's mean
    rotation) and log-focal; frames without a camera inside a shot get the smoother's value, or an interpolation
-   (slerp / log-linear) between the nearest measured frames, or the nearest one at the shot's ends.
+   (slerp / log-linear) between the nearest measured frames; past a shot's first / last inlier the track goes on
+   with its end velocity, damped.
+4. **Low-agreement shots** (the detector failing on a view: too few cameras agree with one smooth track): the
+   largest set of cameras that fit one tripod centre (:func:`consensus_frames`) is stabilised alone when it is
+   big enough; otherwise the per-frame cameras are kept and the other frames filled from the plausible ones.
+   Either way every frame of a shot with a plausible camera gets one, and the shot's confidences are scaled by
+   the consensus share (``Shot.reliable`` False, ``Shot.consensus``).
+
+Video I/O: :func:`iter_video` decodes with OpenCV and, for an mp4 cut short, stops before the first frame whose
+data is not complete (:mod:`pitchcal.mp4`); :class:`VideoWriter` writes fast-start mp4s, so that a copy of one
+cut short still decodes.
 
 It works on :class:`FrameResult` lists from any detector (camera or None, keypoints used, confidence), and on
 per-frame signatures from :func:`frame_signature`. Pure numpy/scipy; OpenCV only to decode and encode video.
