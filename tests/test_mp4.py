@@ -202,3 +202,47 @@ def test_cut_faststart_mp4_decodes_its_complete_frames(tmp_path, opencv_mp4, sha
     cap = cv2.VideoCapture(str(plain))
     assert not cap.isOpened()
     cap.release()
+
+
+def test_every_track_is_shifted(tmp_path):
+    """A second (sound) track's chunk offsets move too; the video track is found by its handler."""
+    from pitchcal.mp4 import _child, _children
+
+    data, samples = synthetic_mp4([120, 80, 60], [1, 2])
+    atoms = {}
+    pos = 0
+    while pos < len(data):
+        size, kind = struct.unpack_from(">I4s", data, pos)
+        atoms[kind] = data[pos : pos + size]
+        pos += size
+    moov_payload = atoms[b"moov"][8:]
+    trak = next(p for k, p in _children(moov_payload) if k == b"trak")
+    sound = trak.replace(b"vide", b"soun")
+    # the sound track points at the same first chunk (offset values are what matters here)
+    moov = box(b"moov", box(b"trak", sound) + moov_payload)
+    src = tmp_path / "two.mp4"
+    src.write_bytes(data[: len(data) - len(atoms[b"moov"])] + moov)
+    assert samples_of(src) == samples  # the video track is the second trak here
+
+    def offsets(path):
+        atoms_ = read_atoms(path)
+        m = next(a for a in atoms_ if a.kind == b"moov")
+        payload = path.read_bytes()[m.offset + m.header : m.end]
+        out = []
+        for k, t in _children(payload):
+            if k == b"trak":
+                stbl = _child(_child(_child(t, b"mdia"), b"minf"), b"stbl")
+                co = _child(stbl, b"stco")
+                (n,) = struct.unpack_from(">I", co, 4)
+                out.append(struct.unpack_from(f">{n}I", co, 8))
+        return out, m.size
+
+    before, moov_size = offsets(src)
+    dst = tmp_path / "fs.mp4"
+    assert faststart(src, dst)
+    after, _ = offsets(dst)
+    assert len(after) == 2 and all(
+        all(b - a == moov_size for a, b in zip(t0, t1, strict=True))
+        for t0, t1 in zip(before, after, strict=True)
+    )
+    assert samples_of(dst) == samples
