@@ -43,10 +43,16 @@ MIN_IMAGE_SIDE = 16
 
 ImageInput = np.ndarray | str | Path
 
-DETECTOR_SOLVER = SolverConfig(ransac_threshold_px=10.0, refine_inlier_px=10.0)
+DETECTOR_SOLVER = SolverConfig(
+    ransac_threshold_px=10.0,
+    refine_inlier_px=10.0,
+    refine_keypoint_groups=("line-line", "line-conic", "tangent"),
+)
 """The engine's settings for heatmap detections: their gross errors and spread (median ~4 px at 960 x 540 for
 the embedded model) are larger than annotators' clicks, so the homography filter and the refinement's inlier
-gate are wider than the paper's 5 px (measured on held-out synthetic frames: Score +0.005)."""
+gate are wider than the paper's 5 px; the 13 "extra" points (centre and penalty marks, circle quarter points:
+no visible intersection marks them) seed the solver but stay out of the final refinement. Measured on 200
+synthetic frames of a validation seed (2000003), default model with flip test: Score 0.732 -> 0.749."""
 
 _FLIP_KEYPOINTS = torch.from_numpy(SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0))
 _ROTATE_KEYPOINTS = torch.from_numpy(SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0))
