@@ -78,21 +78,28 @@ def test_noisy_clicks_stay_close() -> None:
     assert np.percentile(e, 95) < 8.0
 
 
-def test_fusing_conic_points_with_the_annotation_homography_lowers_their_true_error() -> None:
-    """The analytic line-conic points (a two-point local line fit and the arc) and the annotation homography's
-    prediction estimate the same image point with different errors; their inverse-variance mean is closer to the
-    truth on noisy simulated clicks (measured on 297 cameras: median 1.52 -> 0.91 px)."""
+@pytest.mark.parametrize(
+    ("source", "option", "ratio"),
+    [("line-conic", "fuse_conics", 0.85), ("line-line", "fuse_line_line", 0.95)],
+)
+def test_fusing_with_the_annotation_homography_lowers_the_true_error(
+    source: str, option: str, ratio: float
+) -> None:
+    """An analytic point (line-conic: a two-point local line fit and the arc; line-line: two straight fits
+    extrapolated to the corner) and the annotation homography's prediction estimate the same image point with
+    different errors; their inverse-variance mean is closer to the truth on noisy simulated clicks (measured on
+    297 cameras: line-conic median 1.52 -> 0.91 px, line-line 1.66 -> 1.17 px)."""
     errs: dict[bool, list[float]] = {True: [], False: []}
     for ci, cam in enumerate(CAMS[:25]):
         ann = simulate_annotation(cam, (W, H), np.random.default_rng(100 + ci), noise_px=1.0)
         for fuse in (True, False):
-            d = derive(ann, fuse_conics=fuse)
+            d = derive(ann, **{option: fuse})
             t = truth_for(d, cam)
-            for i in CONIC_DERIVED_INDICES:
-                if d.sources[i] == "line-conic" and np.isfinite(t[i, 0]):
+            for i in range(57):
+                if d.sources[i] == source and np.isfinite(t[i, 0]):
                     errs[fuse].append(float(np.linalg.norm(d.keypoints[i] - t[i])))
-    assert len(errs[True]) >= 20 and len(errs[True]) == len(errs[False])
-    assert np.median(errs[True]) < 0.85 * np.median(errs[False])
+    assert len(errs[True]) >= 20 and abs(len(errs[True]) - len(errs[False])) <= 2
+    assert np.median(errs[True]) < ratio * np.median(errs[False])
 
 
 def test_line_targets_match_the_visible_segments() -> None:

@@ -662,6 +662,7 @@ def derive(
     reject_inconsistent: bool = True,
     drop_outlier_class: bool = True,
     fuse_conics: bool = True,
+    fuse_line_line: bool = False,
 ) -> Derived:
     """Derive keypoints, their sources and qualities, and the line targets from one SoccerNet annotation.
 
@@ -683,6 +684,12 @@ def derive(
             becomes the inverse-variance weighted mean of itself and that homography's prediction (both estimate
             the same image point from the same annotation, with different errors: the two-point local line fit
             and the arc's ellipse vs every line, arc and intersection at once); its quality follows the fused std.
+        fuse_line_line: likewise, each line-line point the annotation homography keeps (the intersection of two
+            straight fits extrapolated to the corner) becomes the inverse-variance mean of itself and that
+            homography's prediction. The unfused point still serves the tangent and root-choice steps. Off by
+            default: closer to the truth in simulation (pinhole cameras: median 1.66 -> 1.17 px) and to two
+            pinhole calibrations of the dev images (2.43 -> 2.03 px), but it imposes the homography (no lens
+            distortion) on every corner and the keypoints-only oracle calibration scores 0.8144 -> 0.8094.
         drop_outlier_class: when no homography passes its gates, find the ground class that the robust fit of
             everything disowns most; if the rest then fits a homography that passes the gates and that class is
             far off it (> ``OUTLIER_CLASS_PX``), derive the image without that class (a mislabelled or badly
@@ -797,6 +804,15 @@ def derive(
                     )
                     del ll[k]
                     kp[k], quality[k], sources[k] = np.nan, np.nan, None
+            if fuse_line_line:
+                kept = [k for k in inl if k in ll]
+                if kept:
+                    pred_ll, _ = apply(ah.h, world[kept, :2])
+                    std_ll = ah.std(world[kept, :2])
+                    for k, p_h, s_h in zip(kept, pred_ll, std_ll, strict=True):
+                        sig = np.full(NUM_KEYPOINTS, np.inf)
+                        sig[k] = max(ll[k].std, CLICK_SIGMA_PX)
+                        _fuse(kp, quality, sig, k, p_h, float(s_h))
             for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
                 arc = classes.get(m)
                 if arc is None or len(arc) < 3:
@@ -970,7 +986,8 @@ def derive(
             annotation, classes, raw_names, rejected_h[0], pitch,
             dict(width=w, height=h, margin=margin, pitch=pitch, remap=remap, fill=fill, conic_check=conic_check,
                  joint_conics=joint_conics, consistency_sigmas=consistency_sigmas,
-                 reject_inconsistent=reject_inconsistent, fuse_conics=fuse_conics),
+                 reject_inconsistent=reject_inconsistent, fuse_conics=fuse_conics,
+                 fuse_line_line=fuse_line_line),
         )  # fmt: skip
         if retry is not None and retry.n_keypoints > int(np.sum(_in_margin(kp, w, h, margin))):
             retry.warnings[:0] = warnings
