@@ -35,6 +35,7 @@ from pitchcal.geometry.homography import _refine, apply, dlt, prediction_std
 from pitchcal.pitch import SOCCERNET_PITCH
 
 ROOT = Path(__file__).resolve().parents[1]
+ANALYSIS_BEGIN, ANALYSIS_END = "<!-- analysis -->", "<!-- /analysis -->"
 
 
 def lsq_homography(world: np.ndarray, image: np.ndarray) -> np.ndarray | None:
@@ -162,9 +163,18 @@ def independent_cameras(derived: dict[str, Derived], dev: Path) -> tuple[list[st
     world = SOCCERNET_PITCH.keypoints
     perm = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
     per_src: dict[str, list[float]] = {}
-    conic_rows: list[tuple[float, float, float]] = []  # (protocol error, ours vs reference, protocol H vs ref)
+    conic_rows: list[
+        tuple[float, float, float]
+    ] = []  # (protocol error, ours vs reference, protocol H vs ref)
     n_img = 0
+    visible: list[tuple[int, int]] = []  # (keypoints NBJW's camera puts in the image +-3 px, ours)
     for pid, d in sorted(derived.items()):
+        f_nbjw = dev / "nbjw" / f"camera_{pid}.json"
+        if f_nbjw.exists():
+            uv, front = Camera.from_json(f_nbjw.read_text()).project(world)
+            w, h = d.image_wh
+            vis = front & (uv[:, 0] >= -3) & (uv[:, 0] <= w + 2) & (uv[:, 1] >= -3) & (uv[:, 1] <= h + 2)
+            visible.append((int(vis.sum()), d.n_keypoints))
         files = [dev / m / f"camera_{pid}.json" for m in ("nbjw", "pnlcalib")]
         if pid not in good or not all(f.exists() for f in files):
             continue
@@ -182,7 +192,9 @@ def independent_cameras(derived: dict[str, Derived], dev: Path) -> tuple[list[st
         n_img += 1
         for i in range(57):
             if d.sources[i] and agree[i]:
-                per_src.setdefault(str(d.sources[i]), []).append(float(np.linalg.norm(d.keypoints[i] - ref[i])))
+                per_src.setdefault(str(d.sources[i]), []).append(
+                    float(np.linalg.norm(d.keypoints[i] - ref[i]))
+                )
         e = consistency_errors(d)
         if e:
             llp = [i for i in ground_line_line_indices() if np.all(np.isfinite(d.keypoints[i]))]
@@ -191,7 +203,11 @@ def independent_cameras(derived: dict[str, Derived], dev: Path) -> tuple[list[st
                 if agree[i] and h is not None:
                     p, _ = apply(h, world[[i], :2])
                     conic_rows.append(
-                        (v, float(np.linalg.norm(d.keypoints[i] - ref[i])), float(np.linalg.norm(p[0] - ref[i])))
+                        (
+                            v,
+                            float(np.linalg.norm(d.keypoints[i] - ref[i])),
+                            float(np.linalg.norm(p[0] - ref[i])),
+                        )
                     )
     out = [
         f"### Independent cameras: {n_img} images (NBJW official per-image Acc@5 >= 0.8), points where NBJW and "
@@ -201,6 +217,13 @@ def independent_cameras(derived: dict[str, Derived], dev: Path) -> tuple[list[st
         "|---|---|---|---|---|",
     ]
     stats: dict[str, float] = {}
+    if visible:
+        v = np.array(visible)
+        out[1:1] = [
+            "",
+            f"Yield ceiling: on the {len(v)} images with an NBJW camera, that camera puts {v[:, 0].mean():.2f} "
+            f"keypoints per image in the image +-3 px; we derive {v[:, 1].mean():.2f} on the same images.",
+        ]
     for src, v in sorted(per_src.items()):
         a = np.array(v)
         out.append(
@@ -227,51 +250,94 @@ def independent_cameras(derived: dict[str, Derived], dev: Path) -> tuple[list[st
     return out, stats
 
 
-def synthetic_truth(n_cameras: int, noise_px: float) -> list[str]:
-    """True errors on simulated annotations of real SN23 cameras (the annotator simulation, with click noise)."""
+def synthetic_truth(
+    n_cameras: int,
+    noise_px: float,
+    *,
+    k1: tuple[float, float] | None = None,
+    mislabel: bool = False,
+    variants: dict[str, dict[str, bool]] | None = None,
+) -> list[str]:
+    """True errors on simulated annotations of real SN23 cameras (the annotator simulation, with click noise).
+
+    ``k1``: (mean, std) of a radial distortion drawn per camera (clipped to [-0.15, 0.5]; None: pinhole).
+    ``mislabel``: one present straight class of each annotation renamed to an absent one (an annotator's
+    mislabel). ``variants``: derive() options compared with the defaults on the same annotations.
+    """
+    import dataclasses
     import json
 
     from pitchcal.annotator import simulate_annotation, true_keypoints
     from pitchcal.camera import Camera
+    from pitchcal.pitch import Marking
 
     path = ROOT.parent / "shared" / "data" / "broadcast-cameras-sn23.jsonl"
     if not path.exists():
         return [f"(no {path}: synthetic check skipped)"]
     rows = path.read_text().splitlines()
     pick = np.random.default_rng(0).choice(len(rows), min(n_cameras, len(rows)), replace=False)
-    per_src: dict[str, list[float]] = {}
+    straight = [m.value for m in Marking if not m.is_conic and not m.is_goal]
+    runs = {"defaults": {}, **(variants or {})}
+    per_src: dict[str, dict[str, list[float]]] = {r: {} for r in runs}
+    n_out: dict[str, int] = dict.fromkeys(runs, 0)
     metric: list[float] = []
     n_img = 0
+    rng = np.random.default_rng(1)
     for j, i in enumerate(pick):
         cam = Camera.from_dict(json.loads(rows[i]))
-        d = derive(simulate_annotation(cam, rng=np.random.default_rng(j), noise_px=noise_px))
-        if d.remapped:
+        if k1 is not None:
+            dist = np.zeros(12)
+            dist[0] = float(np.clip(rng.normal(*k1), -0.15, 0.5))
+            cam = dataclasses.replace(cam, distortion=dist)
+        ann = simulate_annotation(cam, rng=np.random.default_rng(j), noise_px=noise_px)
+        if mislabel:
+            present = [c for c in ann if c in straight]
+            absent = [c for c in straight if c not in ann]
+            if len(ann) < 6 or not present or not absent:
+                continue
+            a, b = present[rng.integers(len(present))], absent[rng.integers(len(absent))]
+            ann = {(b if k == a else k): v for k, v in ann.items()}
+        t = true_keypoints(cam)
+        derived = {r: derive(ann, **kw) for r, kw in runs.items()}
+        if any(d.remapped for d in derived.values()):
             continue
         n_img += 1
-        t = true_keypoints(cam)
-        for k in range(57):
-            if d.sources[k] and np.isfinite(t[k, 0]):
-                per_src.setdefault(str(d.sources[k]), []).append(float(np.linalg.norm(d.keypoints[k] - t[k])))
-        e = consistency_errors(d)
+        for r, d in derived.items():
+            for k in range(57):
+                if d.sources[k] and np.isfinite(t[k, 0]):
+                    e = float(np.linalg.norm(d.keypoints[k] - t[k]))
+                    per_src[r].setdefault(str(d.sources[k]), []).append(e)
+                elif d.sources[k]:
+                    n_out[r] += 1
+        e = consistency_errors(derived["defaults"])
         if e:
             metric.extend(e.values())
-    allv = np.concatenate([np.array(v) for v in per_src.values()])
+    what = "pinhole" if k1 is None else f"radial distortion k1 ~ N({k1[0]:g}, {k1[1]:g})"
     out = [
-        f"### Synthetic truth: {n_img} simulated annotations of real SN23 cameras, {noise_px:g} px click noise",
+        f"### Synthetic truth: {n_img} simulated annotations of real SN23 cameras, {what}, {noise_px:g} px click noise"
+        + (", one straight class mislabelled per image" if mislabel else ""),
         "",
-        f"keypoints per image {len(allv) / max(n_img, 1):.2f}; error vs the true projection: median "
-        f"{np.median(allv):.2f} px, > 5 px {100 * np.mean(allv > 5):.1f}%, > 10 px {100 * np.mean(allv > 10):.1f}%",
-        f"the issue's consistency measure on the same images: median {np.median(metric):.2f} px, > 10 px "
-        f"{100 * np.mean(np.array(metric) > 10):.1f}% (it measures the protocol homography's own error too)",
-        "",
-        "| source | n | median px | > 5 px | > 10 px |",
-        "|---|---|---|---|---|",
     ]
-    for src, v in sorted(per_src.items()):
-        a = np.array(v)
+    for r in runs:
+        allv = np.concatenate([np.array(v) for v in per_src[r].values()])
         out.append(
-            f"| {src} | {len(a)} | {np.median(a):.2f} | {100 * np.mean(a > 5):.1f}% | {100 * np.mean(a > 10):.1f}% |"
+            f"- {r}: keypoints per image {len(allv) / max(n_img, 1):.2f} (+{n_out[r]} just outside the margin in "
+            f"truth); error vs the true projection: median {np.median(allv):.2f} px, > 5 px "
+            f"{100 * np.mean(allv > 5):.1f}%, > 10 px {100 * np.mean(allv > 10):.1f}%, > 50 px {100 * np.mean(allv > 50):.1f}%"
         )
+    if metric:
+        out.append(
+            f"- the issue's consistency measure on the same images (defaults): median {np.median(metric):.2f} px, "
+            f"> 10 px {100 * np.mean(np.array(metric) > 10):.1f}% (it measures the protocol homography's own error too)"
+        )
+    out += ["", "| run | source | n | median px | > 5 px | > 10 px |", "|---|---|---|---|---|---|"]
+    for r in runs:
+        for src, v in sorted(per_src[r].items()):
+            a = np.array(v)
+            out.append(
+                f"| {r} | {src} | {len(a)} | {np.median(a):.2f} | {100 * np.mean(a > 5):.1f}% | "
+                f"{100 * np.mean(a > 10):.1f}% |"
+            )
     return out
 
 
@@ -302,6 +368,7 @@ def main(argv: list[str] | None = None) -> int:
         by_id[f.stem] = final[-1]
     t_final = time.perf_counter() - t0
     free: list[Derived] = []
+    fused_ll: list[Derived] = []
     for f in files:
         try:
             ann = load_annotation(f)
@@ -309,6 +376,7 @@ def main(argv: list[str] | None = None) -> int:
             continue
         raw.append(derive(ann, conic_check=False))
         free.append(derive(ann, conic_check=False, joint_conics=False))
+        fused_ll.append(derive(ann, fuse_line_line=True))
     n_in = np.array([d.n_keypoints for d in final])
     src = Counter(s for d in final for s in d.sources if s)
     pile = sum(piled(d) for d in final)
@@ -332,9 +400,19 @@ def main(argv: list[str] | None = None) -> int:
     l1, s1 = summarise("final output", final)
     l2, _ = summarise("joint circle fits, no homography gate (conic_check=False)", raw)
     l3, _ = summarise("free Halir-Flusser ellipses, no gate (conic_check=False, joint_conics=False)", free)
-    out += l1 + [""] + l2 + [""] + l3 + [""]
+    l4, _ = summarise(
+        "line-line points fused with the annotation homography (fuse_line_line=True, not the default; the protocol "
+        "homography then shares information with the conic points)",
+        fused_ll,
+    )
+    out += l1 + [""] + l2 + [""] + l3 + [""] + l4 + [""]
     out += independent_cameras(by_id, args.gt.parent)[0] + [""]
-    out += synthetic_truth(args.synthetic, 1.0) + [""]
+    fusion = {"no conic fusion": {"fuse_conics": False}, "line-line fusion": {"fuse_line_line": True}}
+    out += synthetic_truth(args.synthetic, 1.0, variants=fusion) + [""]
+    out += synthetic_truth(args.synthetic, 1.0, k1=(0.06, 0.15), variants=fusion) + [""]
+    out += synthetic_truth(
+        args.synthetic, 1.0, mislabel=True, variants={"no outlier-class drop": {"drop_outlier_class": False}}
+    ) + [""]
     ok = s1["median"] <= 3 and s1["share_gt10"] <= 0.10 and n_in.mean() >= 16.2
     out.append(
         f"Required (median <= 3 px, <= 10% beyond 10 px, mean yield >= 16.2): {'met' if ok else 'NOT met'}"
@@ -342,6 +420,12 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(out) + "\n"
     print(text)
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    # a hand-written analysis between the markers survives re-runs (placed after the title)
+    old = args.out.read_text() if args.out.exists() else ""
+    a, b = old.find(ANALYSIS_BEGIN), old.find(ANALYSIS_END)
+    if 0 <= a < b:
+        title, rest = text.split("\n", 1)
+        text = f"{title}\n\n{old[a : b + len(ANALYSIS_END)]}\n{rest}"
     tmp = args.out.with_suffix(".tmp")
     tmp.write_text(text)
     tmp.replace(args.out)
