@@ -113,6 +113,10 @@ def keypoints_cmd(
     table.add_row("left/right remaps", str(sum(bool(r["remapped"]) for r in ok)))
     table.add_row("reflected label sets repaired", str(reflections.get("repaired", 0)))
     table.add_row("inconsistent label sets (rejected)", str(reflections.get("inconsistent", 0)))
+    dropped = sum(
+        1 for r in ok if any("inconsistent with the rest of the annotation" in w for w in r["warnings"])
+    )
+    table.add_row("images with an inconsistent class dropped", str(dropped))
     console.print(table)
 
 
