@@ -5,8 +5,9 @@
 
 ``oracle``: the true keypoints of each frame with detector-like noise (2 px, 15 % dropout, 3 % outliers)
 calibrated by ``pitchcal.calibrate`` (no model needed). ``model``: the default ``Calibrator`` on the decoded
-frames (1 torch thread by default; per-frame results are cached per weights file next to each sequence, so a
-rerun only re-stabilises, and a new model file is run afresh). Sequences use seeds 880001.. (never used in
+frames (1 torch thread by default; per-frame results are cached next to each sequence, keyed by the weights
+file and the source of the per-frame pipeline, so a rerun only re-stabilises, and a new model or a changed
+Calibrator is run afresh). Sequences use seeds 880001.. (never used in
 training), rendered once under --out. Prints one line per seed and the totals (Acc@5 of the stabilised cameras
 over all frames that have one, of the frames the per-frame calibration also solved, and of the filled frames).
 """
@@ -51,12 +52,22 @@ def oracle_results(cams, wh, seed: int) -> list[FrameResult]:
 
 
 def _fingerprint(path) -> str:
+    """Of the weights file and of the per-frame pipeline's source (inference, decoding, calibration, models):
+    a cached result is reused only while both are unchanged."""
     import hashlib
 
-    from pitchcal import inference
+    import pitchcal
 
-    p = Path(path) if path else Path(inference.__file__).parent / "data" / "default_keypoints.safetensors"
-    return hashlib.sha256(p.read_bytes()).hexdigest()[:12] if p.is_file() else "missing"
+    root = Path(pitchcal.__file__).parent
+    p = Path(path) if path else root / "data" / "default_keypoints.safetensors"
+    h = hashlib.sha256(p.read_bytes() if p.is_file() else b"missing")
+    code = [root / n for n in ("inference.py", "heatmaps.py", "camera.py", "pitch.py")]
+    for sub in ("calibrate", "geometry", "models"):
+        code += sorted((root / sub).rglob("*.py"))
+    for f in code:
+        if f.is_file():
+            h.update(f.read_bytes())
+    return h.hexdigest()[:12]
 
 
 def model_results(
@@ -123,6 +134,8 @@ def main() -> int:
         "a_same": [],
         "a_filled": [],
         "n": [],
+        "plaus_n": [],
+        "plaus_c": [],
     }
     for s in range(args.first_seed, args.first_seed + args.seeds):
         d = args.out / str(s)
@@ -159,6 +172,18 @@ def main() -> int:
             acc5(smooth[i], anns[i], wh) for i, c in enumerate(raw) if c is not None and smooth[i] is not None
         ]
         a_filled = [acc5(f.camera, anns[i], wh) for i, f in enumerate(frames) if f.source == "filled"]
+        # completeness inside the true shots that have at least one plausible per-frame camera
+        plaus = VideoConfig().plausible_confidence
+        in_plausible = [
+            i
+            for i in range(len(cams))
+            if any(
+                res[j].camera is not None and res[j].confidence >= plaus
+                for j in range(len(cams))
+                if shot_of[j] == shot_of[i]
+            )
+        ]
+        comp_plaus = float(np.mean([smooth[i] is not None for i in in_plausible])) if in_plausible else 1.0
         low = sum(not sh.reliable for sh in shots)
         cuts = detect_cuts(sigs, raw, wh)
         p, r = cut_precision_recall(cuts, meta["cuts"], tolerance=1)
@@ -169,7 +194,8 @@ def main() -> int:
             f"jitter {j_raw:.2f} -> {j_smooth:.2f} px ({100 * (1 - j_smooth / j_raw):.0f} % less); "
             f"Acc@5 per-frame {np.mean(a_raw):.3f} (completeness {comp_raw:.3f}) -> stabilised {np.mean(a_smooth):.3f} "
             f"(same frames {np.mean(a_same):.3f}, filled {np.mean(a_filled) if a_filled else float('nan'):.3f} "
-            f"on {len(a_filled)}, completeness {comp_smooth:.3f}; low-agreement shots {low})"
+            f"on {len(a_filled)}, completeness {comp_smooth:.3f}, {comp_plaus:.3f} in the shots with a plausible "
+            f"camera; low-agreement shots {low})"
             + (f"; model {fps:.1f} frames/s" if args.detector == "model" else ""),
             flush=True,
         )
@@ -181,6 +207,8 @@ def main() -> int:
         tot["a_same"] += a_same
         tot["a_filled"] += a_filled
         tot["n"].append(len(cams))
+        tot["plaus_n"].append(len(in_plausible))
+        tot["plaus_c"].append(comp_plaus * len(in_plausible))
     jr, js = np.median(tot["j_raw"]), np.median(tot["j_smooth"])
     n = np.array(tot["n"])
     c_raw = float(np.sum(np.array(tot["comp_raw"]) * n) / n.sum())
@@ -190,7 +218,8 @@ def main() -> int:
         f"({100 * (1 - js / jr):.0f} % less); Acc@5 per-frame {np.mean(tot['a_raw']):.3f} vs stabilised "
         f"{np.mean(tot['a_smooth']):.3f} (same frames {np.mean(tot['a_same']):.3f}, filled frames "
         f"{np.mean(tot['a_filled']) if tot['a_filled'] else float('nan'):.3f} on {len(tot['a_filled'])}); "
-        f"completeness {c_raw:.3f} -> {c_smooth:.3f}; cuts precision {np.mean(tot['p']):.3f} recall {np.mean(tot['r']):.3f}"
+        f"completeness {c_raw:.3f} -> {c_smooth:.3f} ({sum(tot['plaus_c']) / max(sum(tot['plaus_n']), 1):.3f} in the "
+        f"{sum(tot['plaus_n'])} frames of shots with a plausible camera); cuts precision {np.mean(tot['p']):.3f} recall {np.mean(tot['r']):.3f}"
     )
     return 0
 
