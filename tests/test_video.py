@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -341,6 +342,26 @@ def test_shot_of_disagreeing_cameras_is_filled_with_low_confidence():
             src = res[f.index + 1] if f.index == 0 else res[f.index - 1]
             assert np.allclose(f.camera.rotation, src.camera.rotation)
             assert 0 < f.confidence < frames[src.index].confidence
+
+
+def test_shot_without_a_plausible_camera_is_not_filled():
+    """Disagreeing cameras that the calibrator itself doubts (confidence < 0.1): kept, nothing invented from them."""
+    cams, _ = gt_sequence(30, shots=((0.0, 50.0, -14.0, 8.0),))
+    rng = np.random.default_rng(9)
+    res = [
+        FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS")
+        if i % 3 == 0
+        else FrameResult(i, _wild(c, rng), 0.05)
+        for i, c in enumerate(cams)
+    ]
+    frames, shots = stabilise(res, None, WH)
+    assert not shots[0].reliable and shots[0].filled == 0
+    assert all((f.camera is None) == (r.camera is None) for f, r in zip(frames, res, strict=True))
+    assert all(f.reason == "TOO_FEW_POINTS" for f in frames if f.camera is None)
+    # one confident camera among them is enough to fill the shot
+    res[4] = replace(res[4], confidence=0.6)
+    frames, _ = stabilise(res, None, WH)
+    assert all(f.camera is not None for f in frames)
 
 
 def test_consensus_recovers_the_right_minority():
