@@ -344,8 +344,10 @@ def test_shot_of_disagreeing_cameras_is_filled_with_low_confidence():
             assert 0 < f.confidence < frames[src.index].confidence
 
 
-def test_shot_without_a_plausible_camera_is_not_filled():
-    """Disagreeing cameras that the calibrator itself doubts (confidence < 0.1): kept, nothing invented from them."""
+def test_shot_without_a_plausible_camera_is_filled_from_what_it_has():
+    """Disagreeing cameras that the calibrator itself doubts (confidence < 0.1): kept as they are, and the frames
+    without a camera filled from them (a complete shot), at a lower confidence than theirs; a confident camera
+    among them is preferred as the source."""
     cams, _ = gt_sequence(30, shots=((0.0, 50.0, -14.0, 8.0),))
     rng = np.random.default_rng(9)
     res = [
@@ -355,13 +357,18 @@ def test_shot_without_a_plausible_camera_is_not_filled():
         for i, c in enumerate(cams)
     ]
     frames, shots = stabilise(res, None, WH)
-    assert not shots[0].reliable and shots[0].filled == 0
-    assert all((f.camera is None) == (r.camera is None) for f, r in zip(frames, res, strict=True))
-    assert all(f.reason == "TOO_FEW_POINTS" for f in frames if f.camera is None)
-    # one confident camera among them is enough to fill the shot
+    assert not shots[0].reliable and shots[0].filled == 10
+    assert all(f.camera is not None for f in frames)
+    for f, r in zip(frames, res, strict=True):
+        if r.camera is not None:
+            assert f.camera is r.camera or np.allclose(f.camera.rotation, r.camera.rotation)
+        else:
+            assert f.reason == "TOO_FEW_POINTS" and f.confidence < 0.05
+    # one confident camera among them: it is the only source of the fills
     res[4] = replace(res[4], confidence=0.6)
     frames, _ = stabilise(res, None, WH)
-    assert all(f.camera is not None for f in frames)
+    filled = [f for f, r in zip(frames, res, strict=True) if r.camera is None]
+    assert all(np.allclose(f.camera.rotation, res[4].camera.rotation) for f in filled)
 
 
 def test_consensus_recovers_the_right_minority():

@@ -181,7 +181,7 @@ class VideoConfig:
             damped with this time constant (frames; 0: held constant).
         plausible_confidence: in a shot without a consensus, only per-frame cameras at least this confident fill
             the other frames (below 0.05 the default model's cameras were wrong 94 % of the time, from 0.1 right
-            81 %); a shot with none keeps its per-frame cameras and fills nothing.
+            81 %); a shot with none is filled from the cameras it has.
     """
 
     cut_distance: float = 0.25
@@ -959,7 +959,9 @@ def _fill_from_neighbours(
 ) -> list[StableFrame]:
     """Per-frame cameras kept; a frame without one gets the interpolation of its previous and next plausible
     (``plausible_confidence``) measured frames when those two agree (view displacement under ``outlier_px``),
-    else the nearer one's camera; nothing when the shot has no plausible camera."""
+    else the nearer one's camera. A shot with no plausible camera is filled from whatever cameras it has (the
+    issue asks for complete shots; their low confidences, already scaled by the missing consensus, say how
+    little to trust them); nothing only when the shot has no camera at all."""
     from scipy.spatial.transform import Slerp
 
     meas = [
@@ -967,6 +969,8 @@ def _fill_from_neighbours(
         for i, r in enumerate(results)
         if r.camera is not None and r.confidence >= config.plausible_confidence
     ]
+    if not meas:
+        meas = [i for i, r in enumerate(results) if r.camera is not None]
     thr = config.outlier_px * image_wh[0] / 960.0
     out = []
     for i, r in enumerate(results):
