@@ -185,3 +185,30 @@ def test_write_split_workers_independent_and_resumable(tmp_path: Path) -> None:
     again = write_split(a, 4, seed=5, config=cfg, workers=1)
     assert [r.skipped for r in again] == [True, False, True, False]
     assert img.read_bytes() == before
+
+
+@pytest.mark.slow
+def test_write_split_workers_after_opencv_and_torch_threads_ran(tmp_path):
+    """A pool forked from a process whose OpenCV/torch thread pools have run deadlocks in the child's first cv2
+    call; write_split's forkserver pool must not (run in a subprocess, so a hang is a timeout, not a stuck suite)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = tmp_path / "run.py"
+    script.write_text(textwrap.dedent(f"""
+        import cv2, numpy as np, torch
+        from pathlib import Path
+        from pitchcal.synth.writer import write_split
+
+        if __name__ == "__main__":
+            img = np.random.default_rng(0).integers(0, 255, (1080, 1920, 3), dtype=np.uint8)
+            for _ in range(3):
+                cv2.GaussianBlur(img, (31, 31), 5)
+            torch.ones(500, 500) @ torch.ones(500, 500)
+            write_split(Path({str(tmp_path / "split")!r}), 4, seed=5, workers=2)
+            print("done")
+    """))
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=180)
+    assert r.returncode == 0 and "done" in r.stdout, r.stderr[-2000:]
+    assert len(list((tmp_path / "split").glob("*.jpg"))) == 4

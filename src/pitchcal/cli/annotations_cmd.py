@@ -79,7 +79,11 @@ def keypoints_cmd(
                 records.append(_derive_file(j))
                 progress.advance(task)
         else:
-            with ProcessPoolExecutor(max_workers=n_workers) as ex:
+            import multiprocessing
+
+            # forkserver: a forked child of a process whose OpenCV thread pool has run can deadlock in cv2
+            ctx = multiprocessing.get_context("forkserver")
+            with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx) as ex:
                 for rec in ex.map(_derive_file, jobs, chunksize=16):
                     records.append(rec)
                     progress.advance(task)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import multiprocessing
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -132,7 +133,8 @@ def write_split(
     """Write frames ``0 .. n-1`` of set ``seed`` to ``out``, skipping complete ones.
 
     Args:
-        out: the split folder. n: number of frames. workers: processes (1 = in this process).
+        out: the split folder. n: number of frames. workers: processes (1 = in this process; more start a forkserver pool, so a script calling
+            this must do so under ``if __name__ == "__main__":``).
         on_result: called once per frame as it completes (e.g. to advance a progress bar).
 
     Returns:
@@ -159,7 +161,10 @@ def write_split(
                 on_result(r)
     else:
         chunk = max(1, min(8, math.ceil(len(jobs) / (4 * workers))))
-        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool:
+        # forkserver, not fork: a child forked from a process whose OpenCV (or torch) thread pool has run can
+        # deadlock in its first cv2 call (seen with pytest-xdist workers)
+        ctx = multiprocessing.get_context("forkserver")
+        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, mp_context=ctx) as pool:
             for r in pool.map(_job, jobs, chunksize=chunk):
                 results[r.index] = r
                 if on_result is not None:
