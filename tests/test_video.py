@@ -320,16 +320,19 @@ def _wild(c, rng):
                                      c.position + rng.normal(0, 15, 3), c.fx * np.exp(rng.normal(0, 0.5)))  # fmt: skip
 
 
-def test_shot_of_disagreeing_cameras_is_filled_with_low_confidence():
-    """No consensus: the per-frame cameras are kept as they are, the others filled from them, confidence low."""
+def _disagreeing_shot(confidence: float) -> list[FrameResult]:
+    """One 30-frame tripod shot: every third frame without a camera, the others wildly wrong at ``confidence``."""
     cams, _ = gt_sequence(30, shots=((0.0, 50.0, -14.0, 8.0),))
     rng = np.random.default_rng(9)
-    res = [
-        FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS")
-        if i % 3 == 0
-        else FrameResult(i, _wild(c, rng), 0.5)
+    return [
+        FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS") if i % 3 == 0 else FrameResult(i, _wild(c, rng), confidence)
         for i, c in enumerate(cams)
     ]
+
+
+def test_shot_of_disagreeing_cameras_is_filled_with_low_confidence():
+    """No consensus: the per-frame cameras are kept as they are, the others filled from them, confidence low."""
+    res = _disagreeing_shot(0.5)
     frames, shots = stabilise(res, None, WH)
     assert not shots[0].reliable and shots[0].consensus is not None and shots[0].consensus < 6
     assert all(f.camera is not None for f in frames)  # completeness 1.0 inside the shot
@@ -348,14 +351,7 @@ def test_shot_without_a_plausible_camera_is_filled_from_what_it_has():
     """Disagreeing cameras that the calibrator itself doubts (confidence < 0.1): kept as they are, and the frames
     without a camera filled from them (a complete shot), at a lower confidence than theirs; a confident camera
     among them is preferred as the source."""
-    cams, _ = gt_sequence(30, shots=((0.0, 50.0, -14.0, 8.0),))
-    rng = np.random.default_rng(9)
-    res = [
-        FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS")
-        if i % 3 == 0
-        else FrameResult(i, _wild(c, rng), 0.05)
-        for i, c in enumerate(cams)
-    ]
+    res = _disagreeing_shot(0.05)
     frames, shots = stabilise(res, None, WH)
     assert not shots[0].reliable and shots[0].filled == 10
     assert all(f.camera is not None for f in frames)
