@@ -647,6 +647,23 @@ def _empty(w: int, h: int, warnings: list[str], unknown: list[str]) -> Derived:
     )
 
 
+
+def _circle_images(h: FloatArray, classes: Mapping[Marking, FloatArray], pitch: Pitch) -> dict[Marking, EllipseFit]:
+    """The ellipses a trusted ground homography ``h`` (pitch metres -> px) makes of the known circles, for every
+    circle class annotated with at least 3 points (its points parametrise the visible arc)."""
+    out: dict[Marking, EllipseFit] = {}
+    for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
+        arc = classes.get(m)
+        if arc is None or len(arc) < 3:
+            continue
+        c = pitch.circles[m]
+        ic = image_conic(h, circle_conic(np.array(c.centre), c.radius))
+        ef = ellipse_from_conic(ic, arc) if ic is not None else FitFailure("singular homography")
+        if isinstance(ef, EllipseFit):
+            out[m] = ef
+    return out
+
+
 def derive(
     annotation: Mapping,
     width: int = 960,
@@ -813,15 +830,7 @@ def derive(
                         sig = np.full(NUM_KEYPOINTS, np.inf)
                         sig[k] = max(ll[k].std, CLICK_SIGMA_PX)
                         _fuse(kp, quality, sig, k, p_h, float(s_h))
-            for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
-                arc = classes.get(m)
-                if arc is None or len(arc) < 3:
-                    continue
-                c = pitch.circles[m]
-                ic = image_conic(ah.h, circle_conic(np.array(c.centre), c.radius))
-                ef = ellipse_from_conic(ic, arc) if ic is not None else FitFailure("singular homography")
-                if isinstance(ef, EllipseFit):
-                    ellipses[m] = ef
+            ellipses.update(_circle_images(ah.h, classes, pitch))
         elif ah is not None:
             rejected_h.append(ah)
             warnings.append(
@@ -833,15 +842,7 @@ def derive(
         # too few (or collinear) intersection points: seed from points and lines together
         ann_h = _line_seeded_homography(ll, ll_ground, classes, pitch, warnings, rejected_h)
         if ann_h is not None:
-            for m in sorted(CONIC_MARKINGS, key=lambda c: c.value):
-                arc = classes.get(m)
-                if arc is None or len(arc) < 3:
-                    continue
-                c = pitch.circles[m]
-                ic = image_conic(ann_h.h, circle_conic(np.array(c.centre), c.radius))
-                ef = ellipse_from_conic(ic, arc) if ic is not None else FitFailure("singular homography")
-                if isinstance(ef, EllipseFit):
-                    ellipses[m] = ef
+            ellipses.update(_circle_images(ann_h.h, classes, pitch))
 
     # --- conics as images of the known circles, fitted jointly with the line-line points
     if joint_conics and hom_ll is not None and ann_h is None:
