@@ -317,7 +317,7 @@ def fit_projected_circle(
         centre, radius: the circle on the plane. arc: (M, 2) annotated image points of the circle.
     """
     from pitchcal.geometry._trf import trf_least_squares
-    from pitchcal.geometry.homography import fd_jacobian, fd_residuals_jacobian, unparam_batch
+    from pitchcal.geometry.homography import fd_problem, unparam_batch
 
     wc = circle_conic(centre, radius)
     src = np.asarray(plane_points, dtype=np.float64)
@@ -360,14 +360,7 @@ def fit_projected_circle(
         out = np.concatenate([r1, r2], axis=1)
         return np.where(np.isfinite(out), out, 1e3)
 
-    def resid(x: FloatArray) -> FloatArray:
-        return resid_batch(x[None, :])[0]
-
-    def jac(x: FloatArray) -> FloatArray:
-        return fd_jacobian(resid_batch, x)
-
-    def fun_jac(x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return fd_residuals_jacobian(resid_batch, x)
+    resid, jac, fun_jac = fd_problem(resid_batch)
 
     try:
         r = trf_least_squares(

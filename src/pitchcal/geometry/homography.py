@@ -558,6 +558,28 @@ def fd_jacobian(resid_batch: Callable[[FloatArray], FloatArray], x: FloatArray) 
     return fd_residuals_jacobian(resid_batch, x)[1]
 
 
+def fd_problem(
+    resid_batch: Callable[[FloatArray], FloatArray],
+) -> tuple[
+    Callable[[FloatArray], FloatArray],
+    Callable[[FloatArray], FloatArray],
+    Callable[[FloatArray], tuple[FloatArray, FloatArray]],
+]:
+    """``(fun, jac, fun_jac)`` for :func:`pitchcal.geometry._trf.trf_least_squares` from one batched residual
+    ``(B, n) -> (B, R)``: the residual at one ``x``, its forward-difference Jacobian, and both in one call."""
+
+    def fun(x: FloatArray) -> FloatArray:
+        return resid_batch(x[None, :])[0]
+
+    def jac(x: FloatArray) -> FloatArray:
+        return fd_jacobian(resid_batch, x)
+
+    def fun_jac(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return fd_residuals_jacobian(resid_batch, x)
+
+    return fun, jac, fun_jac
+
+
 def fd_residuals_jacobian(
     resid_batch: Callable[[FloatArray], FloatArray], x: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
@@ -606,14 +628,7 @@ def fit_annotation_homography(
         r = np.concatenate([(m - dst).reshape(len(hs), -1), ev.residuals_batch(hs)], axis=1)
         return np.where(np.isfinite(r), r, 1e3)
 
-    def resid(x: FloatArray) -> FloatArray:
-        return resid_batch(x[None, :])[0]
-
-    def jac(x: FloatArray) -> FloatArray:
-        return fd_jacobian(resid_batch, x)
-
-    def fun_jac(x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        return fd_residuals_jacobian(resid_batch, x)
+    resid, jac, fun_jac = fd_problem(resid_batch)
 
     try:
         r = trf_least_squares(
