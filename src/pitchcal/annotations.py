@@ -647,8 +647,37 @@ def _empty(w: int, h: int, warnings: list[str], unknown: list[str]) -> Derived:
     )
 
 
+def _check_conic_points(
+    kp: FloatArray,
+    quality: FloatArray,
+    sources: list[str | None],
+    sigma: FloatArray,
+    indices: list[int],
+    pred: FloatArray,
+    pred_std: FloatArray,
+    n_sigmas: float,
+    label: str,
+    fuse: bool,
+    warnings: list[str],
+) -> None:
+    """Drop (in place) each analytic conic point farther from a homography's prediction than ``n_sigmas`` of
+    both uncertainties (+1 px); with ``fuse``, move the others to the inverse-variance mean of the two."""
+    for ci, p_h, s_h in zip(indices, pred, pred_std, strict=True):
+        dist = float(np.linalg.norm(p_h - kp[ci]))
+        tol = n_sigmas * math.sqrt(s_h**2 + sigma[ci] ** 2) + 1.0
+        if not dist <= tol:
+            warnings.append(
+                f"kp {ci}: {sources[ci]} point {dist:.1f} px off the {label} homography "
+                f"(tolerance {tol:.1f} px), dropped"
+            )
+            kp[ci], quality[ci], sources[ci] = np.nan, np.nan, None
+        elif fuse:
+            _fuse(kp, quality, sigma, ci, p_h, float(s_h))
 
-def _circle_images(h: FloatArray, classes: Mapping[Marking, FloatArray], pitch: Pitch) -> dict[Marking, EllipseFit]:
+
+def _circle_images(
+    h: FloatArray, classes: Mapping[Marking, FloatArray], pitch: Pitch
+) -> dict[Marking, EllipseFit]:
     """The ellipses a trusted ground homography ``h`` (pitch metres -> px) makes of the known circles, for every
     circle class annotated with at least 3 points (its points parametrise the visible arc)."""
     out: dict[Marking, EllipseFit] = {}
@@ -935,17 +964,10 @@ def derive(
         if conic_idx:
             pred, _ = apply(ann_h.h, world[conic_idx, :2])
             std = ann_h.std(world[conic_idx, :2])
-            for ci, p_h, s_h in zip(conic_idx, pred, std, strict=True):
-                dist = float(np.linalg.norm(p_h - kp[ci]))
-                tol = consistency_sigmas * math.sqrt(s_h**2 + sigma_a[ci] ** 2) + 1.0
-                if not dist <= tol:
-                    warnings.append(
-                        f"kp {ci}: {sources[ci]} point {dist:.1f} px off the annotation homography "
-                        f"(tolerance {tol:.1f} px), dropped"
-                    )
-                    kp[ci], quality[ci], sources[ci] = np.nan, np.nan, None
-                elif fuse_conics:
-                    _fuse(kp, quality, sigma_a, ci, p_h, float(s_h))
+            _check_conic_points(
+                kp, quality, sources, sigma_a, conic_idx, pred, std, consistency_sigmas, "annotation", fuse_conics,
+                warnings,
+            )  # fmt: skip
     elif conic_check and hom_ll is not None:
         inl = [k for k, ok in zip(ll_ground, hom_ll.inliers, strict=True) if ok]
         conic_idx = [i for i in CONIC_DERIVED_INDICES if sources[i] in (SOURCE_LINE_CONIC, SOURCE_TANGENT)]
@@ -953,15 +975,19 @@ def derive(
             src_w, dst_i = world[inl, :2], np.array([ll[k].point for k in inl])
             pred, _ = apply(hom_ll.h, world[conic_idx, :2])
             std = prediction_std(hom_ll.h, src_w, dst_i, world[conic_idx, :2])
-            for ci, p_h, s_h in zip(conic_idx, pred, std, strict=True):
-                dist = float(np.linalg.norm(p_h - kp[ci]))
-                tol = consistency_sigmas * math.sqrt(s_h**2 + sigma_a[ci] ** 2) + 1.0
-                if not dist <= tol:
-                    warnings.append(
-                        f"kp {ci}: {sources[ci]} point {dist:.1f} px off the line-line homography "
-                        f"(tolerance {tol:.1f} px), dropped"
-                    )
-                    kp[ci], quality[ci], sources[ci] = np.nan, np.nan, None
+            _check_conic_points(
+                kp,
+                quality,
+                sources,
+                sigma_a,
+                conic_idx,
+                pred,
+                std,
+                consistency_sigmas,
+                "line-line",
+                False,
+                warnings,
+            )
 
     # --- homography fill
     hom: FloatArray | None = None
