@@ -311,21 +311,21 @@ def _rescue_or_fail(
         if isinstance(ransac, Fit):
             starts.append(ransac)
     for start in starts:
-        if start.name == "ransac":
-            usable = usable.with_mask(start.used)  # the refinement must not see the sample's outliers
+        # the RANSAC's outliers must not enter its refinement; the other starts refine on every usable point
+        pool = usable.with_mask(start.used) if start.name == "ransac" else usable
         refined = refine_camera(
-            start.camera, usable.world, usable.image, markings, image_wh, config, usable.confidence[usable.mask]
+            start.camera, pool.world, pool.image, markings, image_wh, config, pool.confidence[pool.mask]
         )
         camera = refined.camera  # the start itself when the refinement could not improve it
         if camera_problem(camera, config) is not None:
             continue
-        if usable.count and not points_in_front(camera, usable):
+        if pool.count and not points_in_front(camera, pool):
             continue
         diag["rescued_from"] = reason.value
         diag["refine"] = _refine_diagnostics(refined)
         timings = {"refine": time.perf_counter() - t_solve}
         name = f"{start.name}+refine" if refined.accepted else start.name
-        return _finish(camera, name, usable, usable, markings, image_wh, config, diag, timings, t0)
+        return _finish(camera, name, pool, pool, markings, image_wh, config, diag, timings, t0)
     return _fail(reason, config.algorithm, diag, t0)
 
 
