@@ -1218,15 +1218,9 @@ def _fill(
         if conic_idx:
             pred, _ = apply(chosen_h, world[conic_idx, :2])
             std = std_fn(world[conic_idx, :2])
-            for i, p_h, s_h in zip(conic_idx, pred, std, strict=True):
-                dist = float(np.linalg.norm(p_h - kp[i]))
-                tol = consistency_sigmas * math.sqrt(s_h**2 + sigma_a[i] ** 2) + 1.0
-                if not dist <= tol:
-                    warnings.append(
-                        f"kp {i}: {sources[i]} point {dist:.1f} px off the annotation homography "
-                        f"(tolerance {tol:.1f} px), dropped"
-                    )
-                    kp[i], quality[i], sources[i] = np.nan, np.nan, None
+            _check_conic_points(
+                kp, quality, sources, sigma_a, conic_idx, pred, std, consistency_sigmas, "annotation", False, warnings
+            )  # fmt: skip
     return _project_fill(
         kp, quality, sources, world, ground_all, chosen_h, std_fn, src_all_in, fill_line_line
     )
