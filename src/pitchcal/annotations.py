@@ -5,7 +5,8 @@ Pipeline of :func:`derive` (each step's failures become warnings, never exceptio
 1. parse the normalised polylines into pixels (x·(W−1), y·(H−1)); unknown classes are kept aside;
    invalid, non-finite and duplicate points are dropped with a warning.
 2. fit every straight class (homogeneous total least squares) and intersect the 30 line-line pairs with the
-   two-step refinement (:func:`pitchcal.geometry.lines.refined_intersection`).
+   two-step refinement (:func:`pitchcal.geometry.lines.refined_intersection`) on the 3 points of each line
+   nearest the coarse corner (the reference uses 2; see :data:`LOCAL_FIT_POINTS`).
 3. detect reflected label sets (top/bottom or left/right swapped alone, which no camera can produce): every
    triangle of ground line-line points must keep its world orientation; a reflected set is repaired by the
    top/bottom relabelling; an inconsistent one (mixed orientations: some classes mislabelled) is rejected.
@@ -125,6 +126,11 @@ MAX_ABS_NORMALISED = 2.0
 MAX_ELLIPSE_RMS_PX = 4.0
 CLICK_SIGMA_PX = 1.0
 """Assumed std of an annotator's click (px): the floor of every propagated uncertainty."""
+LOCAL_FIT_POINTS = 3
+"""Points per line of the two-step scheme's local refit (the reference: 2). Measured on 200 simulated
+annotations of real cameras (1 px clicks): line-line error median 1.64 -> 1.45 px, > 5 px 11.6% -> 6.9%
+(pinhole), 1.74 -> 1.51 px and 13.3% -> 8.0% with radial distortion; on sn22-dev against the NBJW/PnLCalib
+cameras > 10 px 2.1% -> 1.6%; keypoints-only oracle Score +0.003. More points stop helping (5: the same)."""
 MAX_LINE_LINE_STD_PX = 10.0
 """A line-line point whose propagated std exceeds this (px) is not kept."""
 MAX_FILL_STD_PX = 5.0
@@ -416,7 +422,7 @@ def _line_line(
             for m, p in ((a, pa), (b, pb)):
                 if m not in full:
                     full[m] = _fit_line(p)
-            res = refined_intersection(pa, pb, fits=(full[a], full[b]))
+            res = refined_intersection(pa, pb, LOCAL_FIT_POINTS, fits=(full[a], full[b]))
             std = math.nan
             if res is not None:
                 # the fits on all points give the uncertainty (the two-step refits use 2-3 points by design)

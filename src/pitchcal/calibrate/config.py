@@ -142,6 +142,12 @@ class SolverConfig:
     loop (for detector output with outliers or label swaps); 0 switches it off (pitchcal)."""
     rescue_inlier_px: float = 10.0
     """Reprojection error within which a point supports a camera RANSAC sample."""
+    pose_prior_min_points: int = 4
+    """The very last rescue, from the positions of real broadcast cameras, needs at least this many keypoints
+    (3 determine rotation and focal length at a known position, a 4th checks them); 0 switches it off
+    (pitchcal)."""
+    pose_prior_sigma_m: float = 5.0
+    """Width of the Gaussian prior that keeps that rescue's camera near a real camera position."""
     min_points_for_refinement: int = 6
     """Fewer keypoint + line observations than this: the refinement is skipped (paper: 6)."""
 

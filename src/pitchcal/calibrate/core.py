@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import replace
 from typing import Any
 
@@ -24,6 +24,7 @@ from pitchcal.calibrate.planar import (
     fit_points_lines_camera,
     mean_error,
 )
+from pitchcal.calibrate.pose_prior import fit_camera_pose_prior
 from pitchcal.calibrate.refine import RefineOutcome, marking_distances, refine_camera
 from pitchcal.calibrate.result import CalibrationResult, FailReason
 from pitchcal.calibrate.sanity import camera_problem, is_reflected, points_in_front
@@ -289,8 +290,8 @@ def _rescue_or_fail(
 ) -> CalibrationResult:
     """When the strategy fails: multiplane with planar views of only 4 points, then (with lines) a joint
     point + line homography, then (unless points are simply too few) a camera RANSAC over all points with the
-    sanity limits inside its loop; the first start the refinement can make plausible wins. Otherwise the
-    failure ``reason``."""
+    sanity limits inside its loop, and last a camera from the real broadcast camera positions (3 points
+    suffice); the first start the refinement can make plausible wins. Otherwise the failure ``reason``."""
     if not config.rescue or not config.refine or reason is FailReason.INVALID_INPUT:
         return _fail(reason, config.algorithm, diag, t0)
     t_solve = time.perf_counter()
@@ -310,9 +311,9 @@ def _rescue_or_fail(
         ransac = fit_camera_ransac(usable, image_wh, config)
         if isinstance(ransac, Fit):
             starts.append(ransac)
-    for start in starts:
+    for start in _rescue_starts(starts, usable, image_wh, config):
         # the RANSAC's outliers must not enter its refinement; the other starts refine on every usable point
-        pool = usable.with_mask(start.used) if start.name == "ransac" else usable
+        pool = usable.with_mask(start.used) if start.name in _INLIER_STARTS else usable
         refined = refine_camera(
             start.camera, pool.world, pool.image, markings, image_wh, config, pool.confidence[pool.mask]
         )
@@ -327,6 +328,21 @@ def _rescue_or_fail(
         name = f"{start.name}+refine" if refined.accepted else start.name
         return _finish(camera, name, pool, pool, markings, image_wh, config, diag, timings, t0)
     return _fail(reason, config.algorithm, diag, t0)
+
+
+_INLIER_STARTS = ("ransac", "pose-prior")
+"""Rescue starts that chose their points: only those enter the refinement."""
+
+
+def _rescue_starts(
+    starts: list[Fit], usable: PointSet, image_wh: tuple[int, int], config: SolverConfig
+) -> Iterator[Fit]:
+    """The rescue's starts in order, then (only when all of those failed: it costs ~20 ms) the pose prior's."""
+    yield from starts
+    if config.pose_prior_min_points > 0 and usable.count >= config.pose_prior_min_points:
+        prior = fit_camera_pose_prior(usable, image_wh, config)
+        if isinstance(prior, Fit):
+            yield prior
 
 
 def _finish(

@@ -2,7 +2,7 @@
 
 The real distribution is the 2,444 cameras of ``broadcast-cameras-sn23.jsonl`` (pan, tilt, roll, position,
 focal at 960 x 540). The compact pose table that the sampler needs ships with the package
-(``pitchcal/data/broadcast_poses.npz``, made by ``tools/make_pose_table.py``). A broadcast camera is one real pose
+(:mod:`pitchcal.poses`). A broadcast camera is one real pose
 plus small independent jitter on each parameter, so the correlations between parameters (a high camera looks
 down more, a far one zooms in more) are those of the real set; a random mirror ``x -> -x`` (pan and roll change
 sign) doubles the variety without changing the focal or height distribution.
@@ -17,22 +17,17 @@ import logging
 import math
 from dataclasses import dataclass
 from enum import Enum
-from functools import lru_cache
-from importlib import resources
 
 import numpy as np
 
 from pitchcal.camera import Camera
 from pitchcal.pitch import SOCCERNET_PITCH
 from pitchcal.polylines import project_polylines
+from pitchcal.poses import POSE_COLUMNS, REFERENCE_WH, load_pose_table
 
 FloatArray = np.ndarray
 
 logger = logging.getLogger(__name__)
-
-REFERENCE_WH = (960, 540)
-"""Image size the pose table's focal lengths refer to; cameras for other sizes are rescaled."""
-POSE_COLUMNS = ("pan_deg", "tilt_deg", "roll_deg", "x_m", "y_m", "z_m", "focal_px")
 
 __all__ = [
     "POSE_COLUMNS",
@@ -83,16 +78,6 @@ class CameraSamplerConfig:
     jitter_log_focal: float = 0.05
     mirror: bool = True
     max_tries: int = 200
-
-
-@lru_cache(maxsize=1)
-def load_pose_table() -> FloatArray:
-    """(N, 7) float64 real poses, columns :data:`POSE_COLUMNS` (degrees, metres, pixels at 960 x 540)."""
-    ref = resources.files("pitchcal") / "data" / "broadcast_poses.npz"
-    with resources.as_file(ref) as path, np.load(path) as z:
-        table = np.asarray(z["poses"], dtype=np.float64)
-    table.setflags(write=False)
-    return table
 
 
 def camera_from_look_at(
