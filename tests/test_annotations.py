@@ -137,6 +137,25 @@ def test_one_mislabelled_class_is_dropped_not_the_whole_fill(ci: int, wrong: str
     assert np.linalg.norm(d.keypoints[ok] - t[ok], axis=1).max() < 5.0
 
 
+def test_real_image_with_a_mislabelled_touch_line_is_salvaged_not_rejected() -> None:
+    """sn22 01610: 'Side line bottom' is drawn where no bottom touch line can be (720 px off the rest), which
+    mixes the orientations of the ground triangles. Left out, the rest is consistent and gives points that agree
+    with NBJW's independent camera of the frame (~2 px); without the salvage the image is rejected."""
+    ann = load_annotation(FIXTURE / "01610.json")
+    rejected = derive(ann, drop_outlier_class=False)
+    assert rejected.n_keypoints == 0 and rejected.reflection == "inconsistent"
+    d = derive(ann)
+    assert d.reflection is None and d.homography is not None
+    assert any(w.startswith("Side line bottom: mislabelled") for w in d.warnings), d.warnings
+    assert Marking.SIDE_LINE_BOTTOM not in d.line_points
+    assert d.n_keypoints >= 10
+    nbjw = Camera.from_json((TESTS_DATA / "cameras" / "nbjw_01610.json").read_text())
+    ok = np.isfinite(d.keypoints[:, 0])
+    uv, _ = nbjw.project(SOCCERNET_PITCH.keypoints[ok])
+    err = np.linalg.norm(uv - d.keypoints[ok], axis=1)
+    assert np.median(err) < 3.0 and err.max() < 10.0
+
+
 def test_reflected_label_set_is_detected_and_repaired() -> None:
     tb = {m.value: n.value for m, n in SOCCERNET_PITCH.marking_permutation(1.0, -1.0).items()}
     repaired = 0

@@ -745,7 +745,9 @@ def derive(
         drop_outlier_class: when no homography passes its gates, find the ground class that the robust fit of
             everything disowns most; if the rest then fits a homography that passes the gates and that class is
             far off it (> ``OUTLIER_CLASS_PX``), derive the image without that class (a mislabelled or badly
-            drawn class must not cost the whole image its fill).
+            drawn class must not cost the whole image its fill). Likewise an image that ``reject_inconsistent``
+            would reject is derived without the one straight class whose removal leaves a consistent, trusted
+            set, when exactly one such class exists.
 
     Returns:
         :class:`Derived`; data problems are in ``warnings``, never raised.
@@ -787,6 +789,16 @@ def derive(
     elif disagree > 0 and agree > 0 and disagree > 0.2 * (agree + disagree):
         reflection = "inconsistent"
     if reflection == "inconsistent" and reject_inconsistent:
+        kwargs = dict(width=w, height=h, margin=margin, pitch=pitch, remap=remap, fill=fill,
+                      conic_check=conic_check, joint_conics=joint_conics, consistency_sigmas=consistency_sigmas,
+                      fuse_conics=fuse_conics, fuse_line_line=fuse_line_line)  # fmt: skip
+        salvaged = _without_mislabelled_class(annotation, classes, raw_names, pitch, kwargs) if (
+            drop_outlier_class and fill
+        ) else None
+        if salvaged is not None:
+            salvaged.warnings[:0] = [*warnings, f"inconsistent labels ({disagree}/{agree + disagree} point "
+                                     "triangles reflected) until one class was left out"]  # fmt: skip
+            return salvaged
         # some classes are mislabelled and the geometry cannot tell which: a wrong point is worse than none
         warnings.append(
             f"inconsistent labels ({disagree}/{agree + disagree} point triangles reflected): image rejected"
@@ -1365,6 +1377,37 @@ def _without_outlier_class(
         "other classes): image derived without it",
     )
     return sub
+
+
+def _without_mislabelled_class(
+    annotation: Mapping,
+    classes: Mapping[Marking, FloatArray],
+    raw_names: Mapping[int, str],
+    pitch: Pitch,
+    kwargs: dict[str, Any],
+) -> Derived | None:
+    """For a label set with mixed orientations: the image derived without the one straight class whose removal
+    leaves a consistent set (no reflection, no repair) with a homography that passes every gate and that the class
+    itself misses by more than ``OUTLIER_CLASS_PX``; None when no class or more than one class qualifies (then the
+    geometry cannot tell which label is wrong and the image stays rejected)."""
+    found: list[Derived] = []
+    straight = [m for m in classes if not m.is_conic and not m.is_goal]
+    if len(straight) < MIN_CLASSES_AFTER_DROP + 1:
+        return None
+    for m in straight:
+        name = raw_names.get(id(classes[m]))
+        if name is None or name not in annotation:
+            continue
+        sub = derive({k: v for k, v in annotation.items() if k != name}, **kwargs, drop_outlier_class=False)
+        if sub.reflection is not None or sub.homography is None:
+            continue
+        off = _class_residuals(sub.homography, {m: classes[m]}, pitch).get(m, math.nan)
+        if off > OUTLIER_CLASS_PX:
+            sub.warnings.insert(
+                0, f"{name}: mislabelled (median {off:.1f} px off the homography of the other classes): left out"
+            )
+            found.append(sub)
+    return found[0] if len(found) == 1 else None
 
 
 def _annotation_evidence(
