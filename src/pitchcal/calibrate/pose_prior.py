@@ -1,17 +1,17 @@
 """The last rescue: a camera for a frame whose keypoints alone cannot determine one, from where real broadcast
 cameras stand.
 
-Three points in general position fix a rotation and a focal length once the camera position is known (four
-are required, so that one is checked), and
-broadcast cameras stand in few places (the main camera high on the halfway line, the others near the 16 m lines
-and behind the goals). So when every other start fails (too few points, a degenerate ground set, or outliers that
-make every candidate implausible), the rescue tries every camera position of the shipped real pose table
-(:mod:`pitchcal.poses`, mirrored x -> -x too) with a grid of focal lengths: the rotation of each (position,
-focal) pair is the closed-form best rotation of the viewing rays (Kabsch), its cost the truncated reprojection
-error plus the roll prior. The best few are refined on the points with the position held near its table
-value by a Gaussian prior, and the lowest total cost wins. The result is a plausible camera, not a measured
-one: with three or four points its accuracy away from them is what the prior makes it, which the result's
-confidence (few points) says.
+Three points in general position fix a rotation and a focal length once the camera position is known (four are
+required, so that one checks the others), and broadcast cameras stand in few places (the main camera high on the
+halfway line, the others near the 16 m lines and behind the goals). So when every other start fails (too few
+points, a degenerate ground set, or outliers that make every candidate implausible), the rescue scores every camera
+position of the shipped real pose table (:mod:`pitchcal.poses`, mirrored x -> -x too) without any rotation: the
+angle between the rays to two points is the same seen from the world and from the camera, which fixes the focal
+length of each position (a grid). The best positions get their closed-form rotation (Kabsch, alternating with the
+closed-form focal length and dropping the points they do not explain), a truncated reprojection cost plus a roll
+prior; the best few are refined on their points with the position held near its table value by a Gaussian prior,
+and the lowest total cost wins. The result is a plausible camera, not a measured one: with four or five points its
+accuracy away from them is what the prior makes it, which the result's confidence (few points) says.
 """
 
 from __future__ import annotations
@@ -142,7 +142,9 @@ def _grid_search(
     return chosen
 
 
-def _errors(rot: FloatArray, world_dirs: FloatArray, focals: FloatArray, pixels: FloatArray, pp: FloatArray):
+def _errors(
+    rot: FloatArray, world_dirs: FloatArray, focals: FloatArray, pixels: FloatArray, pp: FloatArray
+) -> FloatArray:
     """(P, N) reprojection errors of candidates (rotation, rays from the position, focal); inf behind."""
     cam = np.einsum("pij,pnj->pni", rot, world_dirs)
     z = cam[..., 2]
