@@ -41,6 +41,8 @@ _GRID_ROLL_SIGMA_DEG = 1.0
 """Roll prior of the grid stage (looser than the refinement's: the grid rotation is not yet the optimum)."""
 _CANDIDATES = 3
 """Grid winners refined; they are taken from distinct positions (> 5 m apart)."""
+_ANGLE_POINTS = 10
+"""At most this many points (the most confident) score the positions by their pairwise angles."""
 
 __all__ = ["fit_camera_pose_prior", "prior_positions"]
 
@@ -101,7 +103,9 @@ def _grid_search(
     rays = world[None] - positions[:, None]  # (P, N, 3)
     world_dirs = rays / np.linalg.norm(rays, axis=2, keepdims=True)
     image_dirs = _image_rays(pixels, pp, focals)  # (F, N, 3)
-    i, j = np.triu_indices(len(world), 1)
+    # the angle stage on the most confident points only: its (P, F, pairs) array grows with the square
+    top = np.sort(np.argsort(-weights, kind="stable")[:_ANGLE_POINTS])
+    i, j = (top[k] for k in np.triu_indices(len(top), 1))
     pair_w = weights[i] * weights[j]
     ang_world = np.arccos(np.clip(np.sum(world_dirs[:, i] * world_dirs[:, j], axis=2), -1.0, 1.0))  # (P, Q)
     ang_image = np.arccos(np.clip(np.sum(image_dirs[:, i] * image_dirs[:, j], axis=2), -1.0, 1.0))  # (F, Q)
