@@ -767,6 +767,12 @@ def derive(
     box = (-w, -h, 2.0 * w, 2.0 * h)
     raw_names = {id(p): m.value for m, p in classes.items()}  # relabellings keep the arrays
     rejected_h: list[AnnotationHomography] = []  # homographies of everything that failed their gates
+    # the options of a derivation again without one class (the mislabel retries; they never retry themselves)
+    retry_kwargs: dict[str, Any] = dict(
+        width=w, height=h, margin=margin, pitch=pitch, remap=remap, fill=fill, conic_check=conic_check,
+        joint_conics=joint_conics, consistency_sigmas=consistency_sigmas, reject_inconsistent=reject_inconsistent,
+        fuse_conics=fuse_conics, fuse_line_line=fuse_line_line,
+    )  # fmt: skip
 
     # --- reflected label sets
     reflection: str | None = None
@@ -789,10 +795,7 @@ def derive(
     elif disagree > 0 and agree > 0 and disagree > 0.2 * (agree + disagree):
         reflection = "inconsistent"
     if reflection == "inconsistent" and reject_inconsistent:
-        kwargs = dict(width=w, height=h, margin=margin, pitch=pitch, remap=remap, fill=fill,
-                      conic_check=conic_check, joint_conics=joint_conics, consistency_sigmas=consistency_sigmas,
-                      fuse_conics=fuse_conics, fuse_line_line=fuse_line_line)  # fmt: skip
-        salvaged = _without_mislabelled_class(annotation, classes, raw_names, pitch, kwargs) if (
+        salvaged = _without_mislabelled_class(annotation, classes, raw_names, pitch, retry_kwargs) if (
             drop_outlier_class and fill
         ) else None
         if salvaged is not None:
@@ -1029,11 +1032,8 @@ def derive(
     if hom is None and fill and trust_labels and drop_outlier_class and rejected_h:
         retry = _without_outlier_class(
             annotation, classes, raw_names, rejected_h[0], pitch,
-            dict(width=w, height=h, margin=margin, pitch=pitch, remap=remap, fill=fill, conic_check=conic_check,
-                 joint_conics=joint_conics, consistency_sigmas=consistency_sigmas,
-                 reject_inconsistent=reject_inconsistent, fuse_conics=fuse_conics,
-                 fuse_line_line=fuse_line_line),
-        )  # fmt: skip
+            retry_kwargs,
+        )
         if retry is not None and retry.n_keypoints > int(np.sum(_in_margin(kp, w, h, margin))):
             retry.warnings[:0] = warnings
             return retry
