@@ -290,7 +290,7 @@ def _rescue_or_fail(
 ) -> CalibrationResult:
     """When the strategy fails: multiplane with planar views of only 4 points, then (with lines) a joint
     point + line homography, then (unless points are simply too few) a camera RANSAC over all points with the
-    sanity limits inside its loop, and last a camera from the real broadcast camera positions (3 points
+    sanity limits inside its loop, and last a camera from the real broadcast camera positions (4 points
     suffice); the first start the refinement can make plausible wins. Otherwise the failure ``reason``."""
     if not config.rescue or not config.refine or reason is FailReason.INVALID_INPUT:
         return _fail(reason, config.algorithm, diag, t0)
@@ -312,7 +312,8 @@ def _rescue_or_fail(
         if isinstance(ransac, Fit):
             starts.append(ransac)
     for start in _rescue_starts(starts, usable, image_wh, config):
-        # the RANSAC's outliers must not enter its refinement; the other starts refine on every usable point
+        # the outliers of the RANSAC and the pose prior must not enter their refinement; the other starts
+        # refine on every usable point
         pool = usable.with_mask(start.used) if start.name in _INLIER_STARTS else usable
         refined = refine_camera(
             start.camera, pool.world, pool.image, markings, image_wh, config, pool.confidence[pool.mask]
