@@ -26,10 +26,11 @@ from scipy.optimize import least_squares
 from pitchcal.calibrate._points import PointSet
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.planar import Fit, mean_error
-from pitchcal.calibrate.refine import _project, _rotations
+from pitchcal.calibrate.refine import _camera, _project, _rotations
 from pitchcal.calibrate.result import FailReason
 from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera
+from pitchcal.geometry.homography import fd_problem
 from pitchcal.pitch import Plane
 from pitchcal.poses import REFERENCE_WH, load_pose_table
 
@@ -123,15 +124,15 @@ def _grid_search(
     w_sel = np.broadcast_to(weights, (len(order), len(weights)))
     centred = pixels - pp
     for _ in range(4):  # alternate Kabsch and the closed-form focal length on the points explained so far
-        rot = _kabsch(dirs_sel, _image_rays(pixels, pp, f_sel)[np.arange(len(order))], w_sel)
+        rot = _kabsch(dirs_sel, _image_rays(pixels, pp, f_sel), w_sel)
         cam = np.einsum("pij,pnj->pni", rot, dirs_sel)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):  # NaN behind the camera
             q = cam[..., :2] / np.where(cam[..., 2] > 1e-6, cam[..., 2], np.nan)[..., None]
-        q = np.nan_to_num(q, nan=0.0)
-        num = np.einsum("pn,pnk,nk->p", w_sel, q, centred)
-        den = np.einsum("pn,pnk,pnk->p", w_sel, q, q)
+        q0 = np.nan_to_num(q, nan=0.0)
+        num = np.einsum("pn,pnk,nk->p", w_sel, q0, centred)
+        den = np.einsum("pn,pnk,pnk->p", w_sel, q0, q0)
         f_sel = np.where(den > 0, np.clip(num / np.where(den > 0, den, 1.0), focals[0], focals[-1]), f_sel)
-        err = _errors(rot, dirs_sel, f_sel, pixels, pp)
+        err = np.nan_to_num(np.linalg.norm(f_sel[:, None, None] * q - centred, axis=2), nan=np.inf)
         inl = err < 3 * tau
         w_sel = np.where(inl.sum(axis=1, keepdims=True) >= 3, weights * inl, w_sel)
     cost = np.sum(weights * np.minimum(err, tau) ** 2, axis=1)
@@ -144,17 +145,6 @@ def _grid_search(
         if len(chosen) == _CANDIDATES:
             break
     return chosen
-
-
-def _errors(
-    rot: FloatArray, world_dirs: FloatArray, focals: FloatArray, pixels: FloatArray, pp: FloatArray
-) -> FloatArray:
-    """(P, N) reprojection errors of candidates (rotation, rays from the position, focal); inf behind."""
-    cam = np.einsum("pij,pnj->pni", rot, world_dirs)
-    z = cam[..., 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = focals[:, None, None] * cam[..., :2] / np.where(z > 1e-6, z, np.nan)[..., None] + pp
-    return np.nan_to_num(np.linalg.norm(uv - pixels, axis=2), nan=np.inf)
 
 
 def _rotation_vector(r: FloatArray) -> FloatArray:
@@ -195,17 +185,10 @@ def _refine(
         roll = _rotations(xb[:, 1:4])[:, 0, 2:3] / roll_sigma
         return np.concatenate([_robust(r, config.refine_loss_scale_px), (xb[:, 4:7] - c0) / sigma_c, roll], axis=1)
 
-    def jacobian(x: FloatArray) -> FloatArray:  # forward differences in one batched evaluation
-        steps = np.concatenate([[1e-6 * x[0]], [1e-7] * 3, [1e-5] * 3])
-        r = residuals_batch(np.vstack([x, x + np.diag(steps)]))
-        return ((r[1:] - r[0]) / steps[:, None]).T
-
+    fun, jac, _ = fd_problem(residuals_batch)  # forward differences in one batched evaluation
     scale = np.concatenate([[0.01 * x0[0]], [0.01] * 3, [0.5] * 3])
     try:
-        sol = least_squares(
-            lambda x: residuals_batch(x[None])[0], x0, jac=jacobian, x_scale=scale,
-            max_nfev=config.refine_max_nfev, method="trf",
-        )  # fmt: skip
+        sol = least_squares(fun, x0, jac=jac, x_scale=scale, max_nfev=config.refine_max_nfev, method="trf")
     except (ValueError, np.linalg.LinAlgError):
         return float("inf"), x0
     dropped = 2 * float(_robust(np.array(config.rescue_inlier_px), config.refine_loss_scale_px)) ** 2
@@ -247,8 +230,7 @@ def fit_camera_pose_prior(points: PointSet, image_wh: tuple[int, int], config: S
         cost, x = _refine(x0, world, pixels, weights, image_wh, config)
         if not np.isfinite(cost) or (best is not None and cost >= best[0]):
             continue
-        r = _rotations(x[None, 1:4])[0]
-        cam = Camera(fx=x[0], fy=x[0], cx=image_wh[0] / 2, cy=image_wh[1] / 2, rotation=r, position=x[4:7])
+        cam = _camera(x, 0, np.array([image_wh[0] / 2, image_wh[1] / 2]))
         if camera_problem(cam, config) is not None:
             continue
         err = np.nan_to_num(cam.reprojection_errors(world, pixels), nan=np.inf)
