@@ -1363,12 +1363,10 @@ def _without_outlier_class(
     if not res[worst] > OUTLIER_CLASS_PX:
         return None  # even the robust fit of everything does not disown it: no outlier class to find
     name = raw_names.get(id(classes[worst]))
-    if name is None or name not in annotation:
+    found = _derived_without(annotation, name, worst, classes, pitch, kwargs)
+    if found is None:
         return None
-    sub = derive({k: v for k, v in annotation.items() if k != name}, **kwargs, drop_outlier_class=False)
-    if sub.homography is None:
-        return None
-    off = _class_residuals(sub.homography, {worst: classes[worst]}, pitch).get(worst, math.nan)
+    sub, off = found
     if not off > OUTLIER_CLASS_PX:
         return None
     sub.warnings.insert(
@@ -1377,6 +1375,25 @@ def _without_outlier_class(
         "other classes): image derived without it",
     )
     return sub
+
+
+def _derived_without(
+    annotation: Mapping,
+    name: str | None,
+    marking: Marking,
+    classes: Mapping[Marking, FloatArray],
+    pitch: Pitch,
+    kwargs: dict[str, Any],
+) -> tuple[Derived, float] | None:
+    """The image derived again without class ``name`` (no further retries) and how far (median px) that class
+    lies off the homography of the rest; None when the name is unknown or the rest has no trusted homography."""
+    if name is None or name not in annotation:
+        return None
+    sub = derive({k: v for k, v in annotation.items() if k != name}, **kwargs, drop_outlier_class=False)
+    if sub.homography is None:
+        return None
+    off = _class_residuals(sub.homography, {marking: classes[marking]}, pitch).get(marking, math.nan)
+    return sub, off
 
 
 def _without_mislabelled_class(
@@ -1396,12 +1413,10 @@ def _without_mislabelled_class(
         return None
     for m in straight:
         name = raw_names.get(id(classes[m]))
-        if name is None or name not in annotation:
+        got = _derived_without(annotation, name, m, classes, pitch, kwargs)
+        if got is None or got[0].reflection is not None:
             continue
-        sub = derive({k: v for k, v in annotation.items() if k != name}, **kwargs, drop_outlier_class=False)
-        if sub.reflection is not None or sub.homography is None:
-            continue
-        off = _class_residuals(sub.homography, {m: classes[m]}, pitch).get(m, math.nan)
+        sub, off = got
         if off > OUTLIER_CLASS_PX:
             sub.warnings.insert(
                 0, f"{name}: mislabelled (median {off:.1f} px off the homography of the other classes): left out"
