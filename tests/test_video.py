@@ -84,6 +84,7 @@ def test_shot_end_follows_the_motion():
     constant = [view_displacement_px(cams[i], held[i].camera, WH) for i in range(45, 60)]
     assert np.median(constant) > 10.0  # holding the last camera lags the pan
     assert np.median(moving) < 0.7 * np.median(constant)
+    assert moving[-1] < 0.9 * constant[-1]  # the very last frame too (it was left at the held value)
     assert all(f.source == "filled" and f.camera is not None for f in frames[45:])
 
 

@@ -599,7 +599,7 @@ def _extrapolate_ends(
         v = np.zeros(ys.shape[1])
         if back != end and np.all(np.isfinite(ys[back])):
             v[:rotation_only] = (ys[end, :rotation_only] - ys[back, :rotation_only]) / abs(end - back)
-        k = np.arange(1, (n - 1 - end) if step > 0 else end + 1)
+        k = np.arange(1, (n - end) if step > 0 else end + 1)  # every frame past the end, the last one too
         if len(k) == 0:
             continue
         gain = tau * (1.0 - np.exp(-k / tau)) if tau > 0 else np.zeros(len(k))
