@@ -1419,7 +1419,9 @@ def _without_mislabelled_class(
         sub, off = got
         if off > OUTLIER_CLASS_PX:
             sub.warnings.insert(
-                0, f"{name}: mislabelled (median {off:.1f} px off the homography of the other classes): left out"
+                0,
+                f"{name}: mislabelled, inconsistent with the rest of the annotation (median {off:.1f} px off the "
+                "homography of the other classes): left out",
             )
             found.append(sub)
     return found[0] if len(found) == 1 else None
