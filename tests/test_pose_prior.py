@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from factories import broadcast_cameras
+from pitchcal.annotations import load_annotation
 from pitchcal.calibrate import FailReason, SolverConfig, calibrate
 from pitchcal.calibrate._points import PointSet
+from pitchcal.calibrate.batch import Perturbation, oracle_input, perturb
 from pitchcal.calibrate.pose_prior import fit_camera_pose_prior, prior_positions
 from pitchcal.camera import Camera
+from pitchcal.evaluate import evaluate_camera
 from pitchcal.pitch import SOCCERNET_PITCH, Keypoint, Plane
 from test_calibrate import project_keypoints
 
@@ -120,3 +124,39 @@ def test_refuses_degenerate_sets() -> None:
     assert fit_camera_pose_prior(PointSet.from_keypoints(few_points(kp, three)), WH, CFG) is (
         FailReason.TOO_FEW_POINTS
     )
+
+
+FIXTURE = Path(__file__).parent / "data" / "annotations"
+DETECTOR_NOISE = Perturbation(noise_px=2.0, dropout=0.2, outliers=0.05, seed=0)
+
+
+@pytest.mark.parametrize("frame_id", ["01357", "02089"])
+def test_recheck_rescues_few_noisy_points(frame_id: str) -> None:
+    """Real sn22 frames under the issue's detector simulation (the CLI's draws, seed 0): 01357 keeps 6
+    keypoints, one of them moved, and the voter's camera is pulled by it (9.9 px RMS); 02089 keeps 7 noisy ones
+    and the voter's camera explains one. The recheck's pose-prior camera fits them and the annotation."""
+    ann = load_annotation(FIXTURE / f"{frame_id}.json")
+    clean = oracle_input(frame_id, ann, WH, False).keypoints
+    kp, _ = perturb(clean, {}, WH, DETECTOR_NOISE, DETECTOR_NOISE.rng(frame_id))
+    rechecked = calibrate(kp, image_size=WH)
+    voter = calibrate(kp, image_size=WH, config=SolverConfig(recheck_max_points=0))
+    assert "rechecked_from" in rechecked.diagnostics
+    assert rechecked.algorithm.startswith("pose-prior")
+    assert rechecked.camera is not None and voter.camera is not None
+    acc = evaluate_camera(rechecked.camera, ann, WH, (5.0,)).accuracy[0]
+    acc_voter = evaluate_camera(voter.camera, ann, WH, (5.0,)).accuracy[0]
+    assert acc >= 0.5 > acc_voter
+    assert rechecked.rmse < 3.0 < voter.rmse
+
+
+def test_recheck_leaves_good_few_point_cameras_alone() -> None:
+    """Exact keypoints of real cameras, at most 12 of them: nothing to recheck, no time spent on it."""
+    rng = np.random.default_rng(3)
+    for cam in broadcast_cameras()[:10]:
+        kp = project_keypoints(cam)
+        vis = np.flatnonzero(np.isfinite(kp[:, 0]))
+        if len(vis) < 6:
+            continue
+        res = calibrate(few_points(kp, rng.choice(vis, min(len(vis), 8), False)), image_size=WH)
+        assert res.camera is not None
+        assert "recheck" not in res.timings and "rechecked_from" not in res.diagnostics

@@ -148,6 +148,15 @@ class SolverConfig:
     (pitchcal)."""
     pose_prior_sigma_m: float = 5.0
     """Width of the Gaussian prior that keeps that rescue's camera near a real camera position."""
+    recheck_max_points: int = 12
+    """A camera found from at most this many usable keypoints that leaves one of them beyond
+    ``rescue_inlier_px`` (or explains the rest worse than ``recheck_rmse_px``) is checked against the camera
+    RANSAC and the pose prior: with few points one outlier can pull every voter candidate; the camera with the
+    lowest truncated error over all usable points wins (pitchcal). 0 switches the check off."""
+    recheck_unexplained: int = 2
+    """A few-point camera that leaves this many keypoints beyond ``rescue_inlier_px`` is rechecked."""
+    recheck_rmse_px: float = 4.0
+    """RMS error of the explained keypoints above which a few-point camera is rechecked."""
     min_points_for_refinement: int = 6
     """Fewer keypoint + line observations than this: the refinement is skipped (paper: 6)."""
 

@@ -1,7 +1,8 @@
 """``calibrate()``: one pipeline composed of the small strategy functions of this package.
 
 validate -> select keypoint groups -> drop duplicates -> fill from lines -> orientation check (repair)
--> strategy (opencv | multiplane | voter | iterative_voter) -> joint refinement -> gates -> confidence
+-> strategy (opencv | multiplane | voter | iterative_voter) -> joint refinement -> recheck of few-point
+cameras against the pose prior -> gates -> confidence
 """
 
 from __future__ import annotations
@@ -249,6 +250,14 @@ def calibrate(
             camera = outcome_r.camera
             name += "+refine"
         timings["refine"] = time.perf_counter() - t_solve
+    if _needs_recheck(camera, pool, config):
+        t_check = time.perf_counter()
+        better = _recheck(camera, pool, markings, image_wh, config)
+        timings["recheck"] = time.perf_counter() - t_check
+        if better is not None:
+            diag["rechecked_from"] = name
+            camera, name, used = better
+            pool = used
     return _finish(camera, name, used, pool, markings, image_wh, config, diag, timings, t0)
 
 
@@ -344,6 +353,60 @@ def _rescue_starts(
         prior = fit_camera_pose_prior(usable, image_wh, config)
         if isinstance(prior, Fit):
             yield prior
+
+
+def _needs_recheck(camera: Camera, pool: PointSet, config: SolverConfig) -> bool:
+    """Few points, and the camera leaves one of them out or explains the others poorly."""
+    if config.recheck_max_points <= 0 or not config.rescue or not config.refine:
+        return False
+    if not 0 < pool.count <= config.recheck_max_points:
+        return False
+    err = np.nan_to_num(camera.reprojection_errors(pool.world, pool.image), nan=np.inf)
+    explained = err < config.rescue_inlier_px
+    if int((~explained).sum()) >= config.recheck_unexplained:
+        return True
+    return not explained.any() or float(np.sqrt(np.mean(err[explained] ** 2))) > config.recheck_rmse_px
+
+
+def _truncated_cost(camera: Camera, pool: PointSet, tau_px: float) -> float:
+    """Confidence-weighted sum of squared errors capped at ``tau_px``: an unexplained point costs tau²."""
+    err = np.nan_to_num(camera.reprojection_errors(pool.world, pool.image), nan=np.inf)
+    return float(np.sum(pool.confidence[pool.mask] * np.minimum(err, tau_px) ** 2))
+
+
+def _recheck(
+    camera: Camera,
+    pool: PointSet,
+    markings: Mapping[Marking, FloatArray],
+    image_wh: tuple[int, int],
+    config: SolverConfig,
+) -> tuple[Camera, str, PointSet] | None:
+    """The camera RANSAC and the pose prior, each refined on the points it explains; the one whose truncated
+    error over all of ``pool`` is clearly below the given camera's, with the points it explains, or None."""
+    tau = config.rescue_inlier_px
+    best_cost = _truncated_cost(camera, pool, tau)
+    best: tuple[Camera, str, PointSet] | None = None
+    starts: list[Fit] = []
+    if config.pose_prior_min_points > 0 and pool.count >= config.pose_prior_min_points:
+        prior = fit_camera_pose_prior(pool, image_wh, config)
+        if isinstance(prior, Fit):
+            starts.append(prior)
+    for start in starts:
+        chosen = pool.with_mask(start.used)
+        refined = refine_camera(
+            start.camera, chosen.world, chosen.image, markings, image_wh, config, chosen.confidence[chosen.mask]
+        )
+        cam = refined.camera
+        if camera_problem(cam, config) is not None or not points_in_front(cam, chosen):
+            continue
+        cost = _truncated_cost(cam, pool, tau)
+        if cost < 0.8 * best_cost:
+            err = np.nan_to_num(cam.reprojection_errors(pool.world, pool.image), nan=np.inf)
+            explained = np.zeros(NUM_KEYPOINTS, dtype=bool)
+            explained[pool.indices[err < tau]] = True
+            name = f"{start.name}+refine" if refined.accepted else start.name
+            best_cost, best = cost, (cam, name, pool.with_mask(explained))
+    return best
 
 
 def _finish(
