@@ -16,16 +16,23 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.linalg import norm
 from scipy.linalg import svd
-from scipy.optimize._lsq.common import (
-    check_termination,
-    compute_grad,
-    compute_jac_scale,
-    evaluate_quadratic,
-    scale_for_robust_loss_function,
-    solve_lsq_trust_region,
-    update_tr_radius,
-)
-from scipy.optimize._lsq.least_squares import construct_loss_function
+from scipy.optimize import least_squares
+
+try:  # scipy's private helpers: a scipy that moves them loses only speed (see _public_least_squares)
+    from scipy.optimize._lsq.common import (
+        check_termination,
+        compute_grad,
+        compute_jac_scale,
+        evaluate_quadratic,
+        scale_for_robust_loss_function,
+        solve_lsq_trust_region,
+        update_tr_radius,
+    )
+    from scipy.optimize._lsq.least_squares import construct_loss_function
+
+    HAVE_SCIPY_INTERNALS = True
+except ImportError:  # pragma: no cover - depends on the installed scipy
+    HAVE_SCIPY_INTERNALS = False
 
 FloatArray = np.ndarray
 
@@ -66,6 +73,8 @@ def trf_least_squares(
         ValueError: as ``least_squares``: a non-finite ``x0`` or non-finite residuals at ``x0``.
     """
     x0 = np.atleast_1d(np.asarray(x0)).astype(float)
+    if not HAVE_SCIPY_INTERNALS:
+        return _public_least_squares(fun, jac, x0, loss, f_scale, max_nfev, x_scale, ftol, xtol, gtol)
     if not np.all(np.isfinite(x0)):
         raise ValueError("Initial guess is outside of provided bounds")
     f0 = np.atleast_1d(fun(x0))
@@ -157,3 +166,23 @@ def trf_least_squares(
             if jac_scale:
                 scale, scale_inv = compute_jac_scale(j, scale_inv)
     return TrfResult(x=x, jac=j, nfev=nfev, status=0 if termination_status is None else termination_status)
+
+
+def _public_least_squares(
+    fun: Callable[[FloatArray], FloatArray],
+    jac: Callable[[FloatArray], FloatArray],
+    x0: FloatArray,
+    loss: str,
+    f_scale: float,
+    max_nfev: int | None,
+    x_scale: str | float,
+    ftol: float,
+    xtol: float,
+    gtol: float,
+) -> TrfResult:
+    """The same problem through scipy's public ``least_squares`` (the fallback when its internals moved)."""
+    r = least_squares(
+        fun, x0, jac=jac, method="trf", tr_solver="exact", loss=loss, f_scale=f_scale, max_nfev=max_nfev,
+        x_scale=x_scale, ftol=ftol, xtol=xtol, gtol=gtol,
+    )  # fmt: skip
+    return TrfResult(x=r.x, jac=np.atleast_2d(r.jac), nfev=int(r.nfev), status=int(r.status))
