@@ -273,6 +273,48 @@ def test_reflected_point_set() -> None:
     assert r.camera is None or camera_problem(r.camera, SolverConfig()) is None
 
 
+def _symmetric_error_px(camera: Camera, kp: np.ndarray) -> float:
+    """Median error over the visible keypoints, of the camera or of its 180°-rotated labelling (the pitch is
+    symmetric: a view of one goal area alone fits both; the SoccerNet metric scores the better one)."""
+    vis = np.isfinite(kp[:, 0])
+    rot = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
+    world = SOCCERNET_PITCH.keypoints
+    return float(min(np.median(camera.reprojection_errors(w[vis], kp[vis, :2])) for w in (world, world[rot])))
+
+
+def test_both_labels_of_a_symmetric_pair() -> None:
+    """A detector unsure which goal it sees fires both labels of a 180°-symmetric pair (goal-area corner left
+    and right) at one place, the wrong one even more confidently: every one-sided view of the fixture gets its
+    camera (modulo the symmetry) from the left-only or right-only labels; without the split some do not."""
+    rng = np.random.default_rng(0)
+    rot = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
+    left_half = SOCCERNET_PITCH.keypoints[:, 0] < 0
+    on_err, off_err, resolved = [], [], 0
+    for cam in broadcast_cameras():
+        kp = project_keypoints(cam)
+        vis = np.isfinite(kp[:, 0])
+        if vis.sum() < 6 or len(set(left_half[vis])) > 1:
+            continue  # one-sided views only
+        det = kp.copy()
+        det[vis, :2] += rng.normal(0.0, 1.0, (int(vis.sum()), 2))
+        det[vis, 2] = 0.8
+        for i in np.flatnonzero(vis):
+            if rng.random() < 0.9 and not vis[rot[i]]:
+                det[rot[i], :2] = det[i, :2] + rng.normal(0.0, 2.0, 2)
+                det[rot[i], 2] = 0.85
+        on = calibrate(det)
+        off = calibrate(det, config=SolverConfig(symmetric_conflict_px=0.0))
+        assert on.camera is not None, on.reason
+        assert on.diagnostics["symmetric_conflicts"]
+        resolved += on.diagnostics["kept_labels"] != "both"
+        on_err.append(_symmetric_error_px(on.camera, kp))
+        off_err.append(np.inf if off.camera is None else _symmetric_error_px(off.camera, kp))
+    assert len(on_err) >= 30
+    assert max(on_err) < 2.5 and np.median(on_err) < 1.0
+    assert resolved >= len(on_err) // 3
+    assert max(off_err) > 2.5  # the split is what fixes those
+
+
 def test_camera_below_pitch() -> None:
     """Points seen from under the ground plane give a camera below the pitch (when not caught as reflected)."""
     cam = well_covered(1, min_ground=12)[0]
@@ -473,3 +515,16 @@ def test_camera_ransac_reports_too_few_ground_points() -> None:
     ground = np.flatnonzero(np.isfinite(kp[:, 0]) & (SOCCERNET_PITCH.keypoints[:, 2] == 0))
     kp[ground[3:]] = np.nan
     assert fit_camera_ransac(PointSet.from_keypoints(kp), WH, SolverConfig()) is FailReason.TOO_FEW_POINTS
+
+
+def test_annotation_keypoints_never_look_symmetric() -> None:
+    """Keypoints derived from real annotations carry one label per place: the symmetric split never runs."""
+    from pitchcal.annotations import load_annotation
+    from pitchcal.calibrate.batch import oracle_input
+    from pitchcal.calibrate.core import _symmetric_conflicts
+
+    files = sorted((Path(__file__).parent / "data" / "annotations").glob("*.json"))
+    assert len(files) >= 8
+    for f in files:
+        kp = oracle_input(f.stem, load_annotation(f), WH, False).keypoints
+        assert _symmetric_conflicts(kp, SolverConfig()) == [], f.name

@@ -46,6 +46,11 @@ class SolverConfig:
     """Ground points whose second principal extent (RMS, metres) is below this are collinear: DEGENERATE_PLANE."""
     duplicate_px: float = 0.5
     """Keypoints closer than this to another keypoint are a collapsed fill and are dropped (pitchcal)."""
+    symmetric_conflict_px: float = 12.0
+    """Two keypoints that the pitch's 180° rotation maps onto each other, detected within this distance: a
+    detector unsure which goal it sees fired both labels. The frame is then also calibrated with only the
+    left-half and with only the right-half label of each such pair, and the camera with the lowest truncated
+    error over all the points wins (pitchcal; 0 switches it off). Annotation keypoints never trigger it."""
 
     # --- voter (paper)
     max_rmse_px: float = 55.0

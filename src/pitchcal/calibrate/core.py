@@ -37,6 +37,11 @@ log = logging.getLogger(__name__)
 FloatArray = np.ndarray
 
 _TB_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(1.0, -1.0)
+_ROT_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
+_LEFT_HALF = (SOCCERNET_PITCH.keypoints[:, 0] < 0) | (
+    (SOCCERNET_PITCH.keypoints[:, 0] == 0) & (SOCCERNET_PITCH.keypoints[:, 1] < 0)
+)
+"""Keypoints of the left half (the halfway line's: its top half); the 180° rotation maps them to the others."""
 _TB_MARKINGS = SOCCERNET_PITCH.marking_permutation(1.0, -1.0)
 
 
@@ -192,6 +197,10 @@ def calibrate(
     conic_obs = _as_observations(conics, "conics")
     if isinstance(line_obs, FailReason) or isinstance(conic_obs, FailReason) or _invalid_keypoints(kp):
         return CalibrationResult.failure(FailReason.INVALID_INPUT, algo)
+    if config.symmetric_conflict_px > 0:
+        pairs = _symmetric_conflicts(kp, config)
+        if pairs:
+            return _resolve_symmetric(kp, pairs, lines, conics, image_wh, config, t0)
     line_obs = {m: p for m, p in line_obs.items() if not m.is_conic}
     conic_obs = {m: p for m, p in conic_obs.items() if m.is_conic}
     diag: dict[str, Any] = {}
@@ -259,6 +268,52 @@ def calibrate(
             camera, name, used = better
             pool = used
     return _finish(camera, name, used, pool, markings, image_wh, config, diag, timings, t0)
+
+
+def _symmetric_conflicts(kp: FloatArray, config: SolverConfig) -> list[tuple[int, int]]:
+    """(left, right) index pairs that the 180° rotation swaps, both usable and within
+    ``symmetric_conflict_px`` of each other in the image."""
+    usable = _usable(PointSet.from_keypoints(kp), config).mask
+    pairs = []
+    for i in np.flatnonzero(usable & _LEFT_HALF):
+        j = int(_ROT_KEYPOINTS[i])
+        if usable[j] and np.linalg.norm(kp[i, :2] - kp[j, :2]) < config.symmetric_conflict_px:
+            pairs.append((int(i), j))
+    return pairs
+
+
+def _resolve_symmetric(
+    kp: FloatArray,
+    pairs: list[tuple[int, int]],
+    lines: Mapping[Marking, FloatArray] | None,
+    conics: Mapping[Marking, FloatArray] | None,
+    image_wh: tuple[int, int],
+    config: SolverConfig,
+    t0: float,
+) -> CalibrationResult:
+    """Calibrate with both labels of each conflicting pair, with only the left ones and with only the right
+    ones; keep the camera with the lowest truncated error over every usable point (each camera can explain
+    at most one label of a pair, so the comparison is fair). Ties keep the unchanged input."""
+    inner = replace(config, symmetric_conflict_px=0.0)
+    left = [i for i, _ in pairs]
+    right = [j for _, j in pairs]
+    candidates = []
+    for kept, drop in (("both", []), ("left", right), ("right", left)):
+        variant = kp.copy()
+        variant[drop] = np.nan
+        candidates.append((kept, calibrate(variant, lines, conics, image_wh, inner)))
+    everything = _usable(PointSet.from_keypoints(kp), config)
+    best_cost, best_kept, best = np.inf, "both", candidates[0][1]
+    for kept, res in candidates:
+        if res.camera is None:
+            continue
+        cost = _truncated_cost(res.camera, everything, config.rescue_inlier_px)
+        if cost < best_cost:
+            best_cost, best_kept, best = cost, kept, res
+    best.diagnostics["symmetric_conflicts"] = pairs
+    best.diagnostics["kept_labels"] = best_kept
+    best.timings["total"] = time.perf_counter() - t0
+    return best
 
 
 def _usable(points: PointSet, config: SolverConfig) -> PointSet:
