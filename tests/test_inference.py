@@ -164,9 +164,44 @@ def test_calibrate_cli_batch_goes_on_and_resumes(tmp_path, tiny_weights, bad_inp
         assert saved["principal_point"] == [480.0, 270.0]
         r = runner.invoke(app, args)
         assert r.exit_code == 0, r.output
-        assert json.loads((out / "summary.json").read_text())["processed_now"] == 0
+        # resumed: only the two unreadable files are tried again (they may have been mid-copy)
+        assert json.loads((out / "summary.json").read_text())["processed_now"] == 2
+        # other settings into the same folder: nothing of the first run is reused
+        r = runner.invoke(app, [*args, "--no-flip-test"])
+        assert r.exit_code == 0, r.output
+        assert "came from other weights or settings" in r.output
+        s = json.loads((out / "summary.json").read_text())
+        assert s["processed_now"] == 5 and s["resumed"] == 0
     finally:
         inf.Calibrator._detect = orig  # type: ignore[method-assign]
+
+
+def test_calibrate_cli_rerun_removes_outdated_cameras(tmp_path, tiny_weights):
+    """A rerun with other settings that finds no camera leaves no camera file of the earlier run behind."""
+    cam = broadcast_cameras(5)[3]
+    d = tmp_path / "in"
+    d.mkdir()
+    cv2.imwrite(str(d / "good.png"), np.zeros((540, 960, 3), np.uint8))
+    out = tmp_path / "out"
+    args = ["calibrate", str(d), "--out", str(out), "--weights-keypoints", str(tiny_weights[0]), "--overlay"]
+    import pitchcal.inference as inf
+
+    orig = inf.Calibrator._detect
+
+    def patched(self, imgs):
+        _oracle(self, {(960, 540): cam, (480, 270): cam.rescaled((480, 270))})
+        return self._detect(imgs)
+
+    inf.Calibrator._detect = patched  # type: ignore[method-assign]
+    try:
+        assert runner.invoke(app, args).exit_code == 0
+    finally:
+        inf.Calibrator._detect = orig  # type: ignore[method-assign]
+    assert (out / "camera_good.json").exists() and (out / "good_overlay.png").exists()
+    r = runner.invoke(app, [*args, "--no-flip-test"])  # the untrained tiny model: no camera
+    assert r.exit_code == 0, r.output
+    assert json.loads((out / "summary.json").read_text())["found"] == 0
+    assert not (out / "camera_good.json").exists() and not (out / "good_overlay.png").exists()
 
 
 def test_calibrate_cli_missing_weights(tmp_path, bad_inputs):

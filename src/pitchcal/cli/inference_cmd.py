@@ -54,8 +54,34 @@ def collect_inputs(inputs: list[Path]) -> dict[str, Path]:
     return out
 
 
-def _load_done(out: Path) -> dict[str, dict[str, Any]]:
-    """Records of an earlier run (ids with a camera whose file exists, or with a recorded failure)."""
+RETRIED_REASONS = ("UNEXPECTED", "WRITE_FAILED", "UNREADABLE_IMAGE")
+"""Failures a resumed run tries again (a bug, a full disk, a file being copied); calibration failures stay."""
+
+
+def run_signature(calibrator: Any, size: tuple[int, int] | None) -> str:
+    """What a result depends on: the weights' bytes, the Calibrator's settings, the output size and the version.
+
+    A resumed run reuses only results with the same signature, so new weights or settings in the same --out
+    recompute every image instead of mixing two models' cameras."""
+    import hashlib
+
+    import pitchcal
+
+    h = hashlib.sha256(pitchcal.__version__.encode())
+    for attr in ("weights_keypoints", "weights_lines"):
+        w = getattr(calibrator, attr, None)
+        h.update(attr.encode())
+        if w and Path(w).is_file():
+            h.update(hashlib.sha256(Path(w).read_bytes()).digest())
+    for attr in ("flip_test", "solver", "input_wh", "min_keypoint_confidence", "min_line_confidence"):
+        h.update(f"{attr}={getattr(calibrator, attr, None)!r}".encode())
+    h.update(f"size={size!r}".encode())
+    return h.hexdigest()[:16]
+
+
+def _load_done(out: Path, signature: str | None = None) -> dict[str, dict[str, Any]]:
+    """Records of an earlier run with this ``signature`` (any, when None): ids with a camera whose file exists,
+    or with a recorded calibration failure (not one of :data:`RETRIED_REASONS`). The last record of an id wins."""
     done: dict[str, dict[str, Any]] = {}
     path = out / RESULTS_NAME
     if not path.exists():
@@ -66,7 +92,12 @@ def _load_done(out: Path) -> dict[str, dict[str, Any]]:
             fid = str(rec["id"])
         except (json.JSONDecodeError, KeyError, TypeError):
             continue  # a line cut by an interruption
+        if signature is not None and rec.get("signature") != signature:
+            continue
         if rec.get("found") and not (out / f"camera_{fid}.json").exists():
+            continue
+        if not rec.get("found") and str(rec.get("reason") or "").startswith(RETRIED_REASONS):
+            done.pop(fid, None)
             continue
         done[fid] = rec
     return done
@@ -100,8 +131,16 @@ def run_calibrate(
     from pitchcal.inference import load_image
 
     out.mkdir(parents=True, exist_ok=True)
-    done = _load_done(out)
+    signature = run_signature(calibrator, size)
+    done = _load_done(out, signature)
     todo = [(fid, p) for fid, p in inputs.items() if fid not in done]
+    stale = [fid for fid in _load_done(out) if fid in inputs and fid not in done]
+    if stale and not quiet:
+        typer.echo(
+            f"note: {len(stale)} earlier result(s) in {out} came from other weights or settings; "
+            "computing them again",
+            err=True,
+        )
     minimap = Minimap() if overlay else None
     t0 = time.perf_counter()
     n_new = 0
@@ -134,12 +173,16 @@ def run_calibrate(
 
                 res = [ImageResult(fid, None, reason=f"UNEXPECTED: {type(e).__name__}: {e}") for fid in ids]
             for (fid, path), r in zip(chunk, res, strict=True):
-                rec: dict[str, Any] = {"id": fid, "input": str(path), "found": r.camera is not None,
+                rec: dict[str, Any] = {"id": fid, "signature": signature, "input": str(path),
+                                       "found": r.camera is not None,
                                        "reason": r.reason, "confidence": round(float(r.confidence), 4),
                                        "image_wh": list(r.image_wh) if r.image_wh else None,
                                        "timings": {k2: round(v, 5) for k2, v in r.timings.items()}}  # fmt: skip
                 try:
-                    if r.camera is not None:
+                    if r.camera is None:  # no camera file of an earlier run may outlive this result
+                        for stale_file in (f"camera_{fid}.json", f"{fid}_overlay.png", f"{fid}_minimap.png"):
+                            (out / stale_file).unlink(missing_ok=True)
+                    else:
                         cam = r.camera if size is None else r.camera.rescaled(size)
                         if overlay and minimap is not None:
                             img = load_image(path)
@@ -236,15 +279,17 @@ def calibrate_cmd(
 ) -> None:
     """Calibrate images with the keypoint (+ line) model: one camera_<id>.json per image with a camera.
 
-    Resumable: ids already in results.jsonl (with a camera or a recorded failure) are skipped. A bad image is
-    reported in summary.json and never stops the batch.
+    Resumable: ids already in results.jsonl from the same weights and settings (with a camera or a recorded
+    calibration failure) are skipped; other weights or settings recompute them, and unreadable images, write
+    failures and unexpected errors are tried again. A bad image is reported in summary.json and never stops
+    the batch.
     """
     wh = parse_wh(size)
     items = collect_inputs(inputs)
     cal = _calibrator(weights_keypoints, weights_lines, device, flip_test)
     s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay)
     if list_results:
-        for rec in _load_done(out).values():
+        for rec in _load_done(out, run_signature(cal, wh)).values():
             if rec["id"] not in items:
                 continue
             if rec.get("found"):
