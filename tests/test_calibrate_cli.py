@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from factories import TESTS_DATA
 from pitchcal.annotations import derive, load_annotation
 from pitchcal.calibrate import FailReason, SolverConfig
 from pitchcal.calibrate import batch as batch_mod
@@ -111,6 +112,10 @@ def test_calibrate_annotations_cli(tmp_path: Path) -> None:
     (src / "99999.json").write_text("{not json")
     (src / "99998.json").write_text('{"Side line top": 3}')
     out = tmp_path / "out"
+    out.mkdir()
+    # a camera an earlier run wrote for a frame that now has none must not survive (the evaluator reads it)
+    stale = out / "camera_99999.json"
+    stale.write_text((TESTS_DATA / "cameras" / "nbjw_01610.json").read_text())
     res = runner.invoke(
         app,
         [
@@ -140,6 +145,7 @@ def test_calibrate_annotations_cli(tmp_path: Path) -> None:
         assert np.allclose(h / h[2, 2], cam.homography() / cam.homography()[2, 2])
         assert d["principal_point"] == [480.0, 270.0] and d["radial_distortion"][0] != 0.0
     assert not list(out.glob(".*.tmp"))
+    assert not stale.exists()
     frames = [json.loads(line) for line in (out / "frames.jsonl").read_text().splitlines()]
     assert len(frames) == 5 and sum(f["found"] for f in frames) == 3
     assert {f["frame_id"]: f["reason"] for f in frames if not f["found"]} == {

@@ -192,6 +192,8 @@ def run_frame_safely(
     INVALID_INPUT; any other exception is UNEXPECTED, both with the exception type and message.
     """
     t0, c0 = time.perf_counter(), time.process_time()
+    if out_dir is not None:  # a camera of an earlier run into this folder must not outlive this frame's result
+        (out_dir / f"camera_{frame_id}.json").unlink(missing_ok=True)
     try:
         inp = make_input()
     except ValueError as exc:  # AnnotationError, CameraFormatError and malformed records are ValueErrors
