@@ -154,10 +154,10 @@ class SolverConfig:
     pose_prior_sigma_m: float = 5.0
     """Width of the Gaussian prior that keeps that rescue's camera near a real camera position."""
     recheck_max_points: int = 12
-    """A camera found from at most this many usable keypoints that leaves one of them beyond
-    ``rescue_inlier_px`` (or explains the rest worse than ``recheck_rmse_px``) is checked against the camera
-    RANSAC and the pose prior: with few points one outlier can pull every voter candidate; the camera with the
-    lowest truncated error over all usable points wins (pitchcal). 0 switches the check off."""
+    """A camera found from at most this many usable keypoints that leaves ``recheck_unexplained`` of them
+    beyond ``rescue_inlier_px`` (or explains the rest worse than ``recheck_rmse_px``) is checked against the
+    pose prior's camera: with few points one outlier can pull every voter candidate; the lower truncated error
+    over all usable points wins (pitchcal). 0 switches the check off."""
     recheck_unexplained: int = 2
     """A few-point camera that leaves this many keypoints beyond ``rescue_inlier_px`` is rechecked."""
     recheck_rmse_px: float = 4.0

@@ -410,8 +410,12 @@ def _rescue_starts(
             yield prior
 
 
+_RECHECK_MARGIN = 0.8
+"""The pose prior's camera replaces a rechecked one only below this fraction of its truncated error."""
+
+
 def _needs_recheck(camera: Camera, pool: PointSet, config: SolverConfig) -> bool:
-    """Few points, and the camera leaves one of them out or explains the others poorly."""
+    """Few points, and the camera leaves ``recheck_unexplained`` of them out or explains the others poorly."""
     if config.recheck_max_points <= 0 or not config.rescue or not config.refine:
         return False
     if not 0 < pool.count <= config.recheck_max_points:
@@ -436,32 +440,29 @@ def _recheck(
     image_wh: tuple[int, int],
     config: SolverConfig,
 ) -> tuple[Camera, str, PointSet] | None:
-    """The camera RANSAC and the pose prior, each refined on the points it explains; the one whose truncated
-    error over all of ``pool`` is clearly below the given camera's, with the points it explains, or None."""
+    """The pose prior's camera, refined on the points it explains, with those points, when its truncated
+    error over all of ``pool`` is below ``_RECHECK_MARGIN`` times the given camera's; else None. (The camera
+    RANSAC as a second candidate changed no dev-set score and cost ~30 ms per rechecked frame.)"""
+    if config.pose_prior_min_points <= 0 or pool.count < config.pose_prior_min_points:
+        return None
+    prior = fit_camera_pose_prior(pool, image_wh, config)
+    if not isinstance(prior, Fit):
+        return None
+    chosen = pool.with_mask(prior.used)
+    refined = refine_camera(
+        prior.camera, chosen.world, chosen.image, markings, image_wh, config, chosen.confidence[chosen.mask]
+    )
+    cam = refined.camera
+    if camera_problem(cam, config) is not None or not points_in_front(cam, chosen):
+        return None
     tau = config.rescue_inlier_px
-    best_cost = _truncated_cost(camera, pool, tau)
-    best: tuple[Camera, str, PointSet] | None = None
-    starts: list[Fit] = []
-    if config.pose_prior_min_points > 0 and pool.count >= config.pose_prior_min_points:
-        prior = fit_camera_pose_prior(pool, image_wh, config)
-        if isinstance(prior, Fit):
-            starts.append(prior)
-    for start in starts:
-        chosen = pool.with_mask(start.used)
-        refined = refine_camera(
-            start.camera, chosen.world, chosen.image, markings, image_wh, config, chosen.confidence[chosen.mask]
-        )
-        cam = refined.camera
-        if camera_problem(cam, config) is not None or not points_in_front(cam, chosen):
-            continue
-        cost = _truncated_cost(cam, pool, tau)
-        if cost < 0.8 * best_cost:
-            err = np.nan_to_num(cam.reprojection_errors(pool.world, pool.image), nan=np.inf)
-            explained = np.zeros(NUM_KEYPOINTS, dtype=bool)
-            explained[pool.indices[err < tau]] = True
-            name = f"{start.name}+refine" if refined.accepted else start.name
-            best_cost, best = cost, (cam, name, pool.with_mask(explained))
-    return best
+    if _truncated_cost(cam, pool, tau) >= _RECHECK_MARGIN * _truncated_cost(camera, pool, tau):
+        return None
+    err = np.nan_to_num(cam.reprojection_errors(pool.world, pool.image), nan=np.inf)
+    explained = np.zeros(NUM_KEYPOINTS, dtype=bool)
+    explained[pool.indices[err < tau]] = True
+    name = f"{prior.name}+refine" if refined.accepted else prior.name
+    return cam, name, pool.with_mask(explained)
 
 
 def _finish(
