@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -109,6 +111,24 @@ def _oracle(cal: Calibrator, cams_by_size: dict[tuple[int, int], object]) -> Non
     cal._detect = detect  # type: ignore[method-assign]
 
 
+@contextmanager
+def _every_calibrator_sees(cam) -> Iterator[None]:
+    """Every Calibrator built meanwhile (the CLI builds its own) detects the true keypoints of ``cam``."""
+    import pitchcal.inference as inf
+
+    orig = inf.Calibrator._detect
+
+    def patched(self, imgs):
+        _oracle(self, {(960, 540): cam, (480, 270): cam.rescaled((480, 270))})
+        return self._detect(imgs)
+
+    inf.Calibrator._detect = patched  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        inf.Calibrator._detect = orig  # type: ignore[method-assign]
+
+
 @pytest.mark.parametrize("wh", [(960, 540), (1280, 720), (640, 480)])
 def test_result_is_in_the_input_pixels(tiny_weights, wh):
     cam = broadcast_cameras(5)[3].rescaled(wh, from_wh=(960, 540))
@@ -133,16 +153,7 @@ def test_calibrate_cli_batch_goes_on_and_resumes(tmp_path, tiny_weights, bad_inp
         (d / p.name).write_bytes(p.read_bytes())
     (d / "good.json").write_text("{}")  # annotations next to images are not inputs
     out = tmp_path / "out"
-    import pitchcal.inference as inf
-
-    orig = inf.Calibrator._detect
-
-    def patched(self, imgs):
-        _oracle(self, {(960, 540): cam, (480, 270): cam.rescaled((480, 270))})
-        return self._detect(imgs)
-
-    inf.Calibrator._detect = patched  # type: ignore[method-assign]
-    try:
+    with _every_calibrator_sees(cam):
         args = ["calibrate", str(d), "--out", str(out), "--weights-keypoints", str(tiny_weights[0]),
                 "--batch", "2", "--overlay", "--size", "960x540", "--list"]  # fmt: skip
         r = runner.invoke(app, args)
@@ -172,8 +183,6 @@ def test_calibrate_cli_batch_goes_on_and_resumes(tmp_path, tiny_weights, bad_inp
         assert "came from other weights or settings" in r.output
         s = json.loads((out / "summary.json").read_text())
         assert s["processed_now"] == 5 and s["resumed"] == 0
-    finally:
-        inf.Calibrator._detect = orig  # type: ignore[method-assign]
 
 
 def test_calibrate_cli_rerun_removes_outdated_cameras(tmp_path, tiny_weights):
@@ -184,19 +193,8 @@ def test_calibrate_cli_rerun_removes_outdated_cameras(tmp_path, tiny_weights):
     cv2.imwrite(str(d / "good.png"), np.zeros((540, 960, 3), np.uint8))
     out = tmp_path / "out"
     args = ["calibrate", str(d), "--out", str(out), "--weights-keypoints", str(tiny_weights[0]), "--overlay"]
-    import pitchcal.inference as inf
-
-    orig = inf.Calibrator._detect
-
-    def patched(self, imgs):
-        _oracle(self, {(960, 540): cam, (480, 270): cam.rescaled((480, 270))})
-        return self._detect(imgs)
-
-    inf.Calibrator._detect = patched  # type: ignore[method-assign]
-    try:
+    with _every_calibrator_sees(cam):
         assert runner.invoke(app, args).exit_code == 0
-    finally:
-        inf.Calibrator._detect = orig  # type: ignore[method-assign]
     assert (out / "camera_good.json").exists() and (out / "good_overlay.png").exists()
     r = runner.invoke(app, [*args, "--no-flip-test"])  # the untrained tiny model: no camera
     assert r.exit_code == 0, r.output
