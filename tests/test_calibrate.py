@@ -520,6 +520,7 @@ def test_camera_ransac_reports_too_few_ground_points() -> None:
 def test_annotation_keypoints_never_look_symmetric() -> None:
     """Keypoints derived from real annotations carry one label per place: the symmetric split never runs."""
     from pitchcal.annotations import load_annotation
+    from pitchcal.calibrate._points import PointSet
     from pitchcal.calibrate.batch import oracle_input
     from pitchcal.calibrate.core import _symmetric_conflicts
 
@@ -527,4 +528,4 @@ def test_annotation_keypoints_never_look_symmetric() -> None:
     assert len(files) >= 8
     for f in files:
         kp = oracle_input(f.stem, load_annotation(f), WH, False).keypoints
-        assert _symmetric_conflicts(kp, SolverConfig()) == [], f.name
+        assert _symmetric_conflicts(kp, PointSet.from_keypoints(kp), SolverConfig()) == [], f.name

@@ -198,9 +198,10 @@ def calibrate(
     if isinstance(line_obs, FailReason) or isinstance(conic_obs, FailReason) or _invalid_keypoints(kp):
         return CalibrationResult.failure(FailReason.INVALID_INPUT, algo)
     if config.symmetric_conflict_px > 0:
-        pairs = _symmetric_conflicts(kp, config)
+        given = _usable(PointSet.from_keypoints(kp), config)
+        pairs = _symmetric_conflicts(kp, given, config)
         if pairs:
-            return _resolve_symmetric(kp, pairs, lines, conics, image_wh, config, t0)
+            return _resolve_symmetric(kp, given, pairs, lines, conics, image_wh, config, t0)
     line_obs = {m: p for m, p in line_obs.items() if not m.is_conic}
     conic_obs = {m: p for m, p in conic_obs.items() if m.is_conic}
     diag: dict[str, Any] = {}
@@ -270,10 +271,10 @@ def calibrate(
     return _finish(camera, name, used, pool, markings, image_wh, config, diag, timings, t0)
 
 
-def _symmetric_conflicts(kp: FloatArray, config: SolverConfig) -> list[tuple[int, int]]:
+def _symmetric_conflicts(kp: FloatArray, usable_points: PointSet, config: SolverConfig) -> list[tuple[int, int]]:
     """(left, right) index pairs that the 180° rotation swaps, both usable and within
     ``symmetric_conflict_px`` of each other in the image."""
-    usable = _usable(PointSet.from_keypoints(kp), config).mask
+    usable = usable_points.mask
     pairs = []
     for i in np.flatnonzero(usable & _LEFT_HALF):
         j = int(_ROT_KEYPOINTS[i])
@@ -284,6 +285,7 @@ def _symmetric_conflicts(kp: FloatArray, config: SolverConfig) -> list[tuple[int
 
 def _resolve_symmetric(
     kp: FloatArray,
+    everything: PointSet,
     pairs: list[tuple[int, int]],
     lines: Mapping[Marking, FloatArray] | None,
     conics: Mapping[Marking, FloatArray] | None,
@@ -292,8 +294,8 @@ def _resolve_symmetric(
     t0: float,
 ) -> CalibrationResult:
     """Calibrate with both labels of each conflicting pair, with only the left ones and with only the right
-    ones; keep the camera with the lowest truncated error over every usable point (each camera can explain
-    at most one label of a pair, so the comparison is fair). Ties keep the unchanged input."""
+    ones; keep the camera with the lowest truncated error over ``everything`` (the usable points; each camera
+    can explain at most one label of a pair, so the comparison is fair). Ties keep the unchanged input."""
     inner = replace(config, symmetric_conflict_px=0.0)
     left = [i for i, _ in pairs]
     right = [j for _, j in pairs]
@@ -302,7 +304,6 @@ def _resolve_symmetric(
         variant = kp.copy()
         variant[drop] = np.nan
         candidates.append((kept, calibrate(variant, lines, conics, image_wh, inner)))
-    everything = _usable(PointSet.from_keypoints(kp), config)
     best_cost, best_kept, best = np.inf, "both", candidates[0][1]
     for kept, res in candidates:
         if res.camera is None:

@@ -222,6 +222,7 @@ def run_calibrate(
         "seconds": round(seconds, 3),
         "frames_per_second": round(n_new / seconds, 3) if seconds > 0 and n_new else None,
         "size": list(size) if size else None,
+        "signature": signature,
         "weights_keypoints": str(getattr(calibrator, "weights_keypoints", "")),
         "weights_lines": str(getattr(calibrator, "weights_lines", "") or ""),
         "not_found_items": [{"id": r["id"], "reason": r.get("reason")} for r in recs if not r.get("found")],
@@ -289,7 +290,7 @@ def calibrate_cmd(
     cal = _calibrator(weights_keypoints, weights_lines, device, flip_test)
     s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay)
     if list_results:
-        for rec in _load_done(out, run_signature(cal, wh)).values():
+        for rec in _load_done(out, s["signature"]).values():
             if rec["id"] not in items:
                 continue
             if rec.get("found"):
