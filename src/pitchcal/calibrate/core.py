@@ -198,10 +198,10 @@ def calibrate(
     if isinstance(line_obs, FailReason) or isinstance(conic_obs, FailReason) or _invalid_keypoints(kp):
         return CalibrationResult.failure(FailReason.INVALID_INPUT, algo)
     if config.symmetric_conflict_px > 0:
-        given = _usable(PointSet.from_keypoints(kp), config)
-        pairs = _symmetric_conflicts(kp, given, config)
+        offered = _usable(PointSet.from_keypoints(kp), config)
+        pairs = _symmetric_conflicts(kp, offered, config)
         if pairs:
-            return _resolve_symmetric(kp, given, pairs, lines, conics, image_wh, config, t0)
+            return _resolve_symmetric(kp, offered, pairs, lines, conics, image_wh, config, t0)
     line_obs = {m: p for m, p in line_obs.items() if not m.is_conic}
     conic_obs = {m: p for m, p in conic_obs.items() if m.is_conic}
     diag: dict[str, Any] = {}
