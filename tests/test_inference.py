@@ -192,9 +192,13 @@ def test_calibrate_cli_rerun_removes_outdated_cameras(tmp_path, tiny_weights):
     d.mkdir()
     cv2.imwrite(str(d / "good.png"), np.zeros((540, 960, 3), np.uint8))
     out = tmp_path / "out"
-    args = ["calibrate", str(d), "--out", str(out), "--weights-keypoints", str(tiny_weights[0]), "--overlay"]
+    args = ["calibrate", str(d), "--out", str(out), "--weights-keypoints", str(tiny_weights[0])]
     with _every_calibrator_sees(cam):
         assert runner.invoke(app, args).exit_code == 0
+        assert not (out / "good_overlay.png").exists()
+        args.append("--overlay")  # asked for later: the resumed run draws the pictures of the cameras it has
+        assert runner.invoke(app, args).exit_code == 0
+        assert json.loads((out / "summary.json").read_text())["processed_now"] == 1
     assert (out / "camera_good.json").exists() and (out / "good_overlay.png").exists()
     r = runner.invoke(app, [*args, "--no-flip-test"])  # the untrained tiny model: no camera
     assert r.exit_code == 0, r.output

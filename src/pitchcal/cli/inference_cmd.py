@@ -133,6 +133,8 @@ def run_calibrate(
     out.mkdir(parents=True, exist_ok=True)
     signature = run_signature(calibrator, size)
     done = _load_done(out, signature)
+    if overlay:  # a camera of a run without --overlay gets its pictures now
+        done = {k: r for k, r in done.items() if not r.get("found") or (out / f"{k}_overlay.png").exists()}
     todo = [(fid, p) for fid, p in inputs.items() if fid not in done]
     stale = [fid for fid in _load_done(out) if fid in inputs and fid not in done]
     if stale and not quiet:
@@ -282,8 +284,8 @@ def calibrate_cmd(
 
     Resumable: ids already in results.jsonl from the same weights and settings (with a camera or a recorded
     calibration failure) are skipped; other weights or settings recompute them, and unreadable images, write
-    failures and unexpected errors are tried again. A bad image is reported in summary.json and never stops
-    the batch.
+    failures, unexpected errors and (with --overlay) cameras without pictures are done again. A bad image is
+    reported in summary.json and never stops the batch.
     """
     wh = parse_wh(size)
     items = collect_inputs(inputs)
