@@ -528,4 +528,4 @@ def test_annotation_keypoints_never_look_symmetric() -> None:
     assert len(files) >= 8
     for f in files:
         kp = oracle_input(f.stem, load_annotation(f), WH, False).keypoints
-        assert _symmetric_conflicts(kp, PointSet.from_keypoints(kp), SolverConfig()) == [], f.name
+        assert _symmetric_conflicts(PointSet.from_keypoints(kp), SolverConfig()) == [], f.name

@@ -199,7 +199,7 @@ def calibrate(
         return CalibrationResult.failure(FailReason.INVALID_INPUT, algo)
     if config.symmetric_conflict_px > 0:
         offered = _usable(PointSet.from_keypoints(kp), config)
-        pairs = _symmetric_conflicts(kp, offered, config)
+        pairs = _symmetric_conflicts(offered, config)
         if pairs:
             return _resolve_symmetric(kp, offered, pairs, lines, conics, image_wh, config, t0)
     line_obs = {m: p for m, p in line_obs.items() if not m.is_conic}
@@ -271,14 +271,14 @@ def calibrate(
     return _finish(camera, name, used, pool, markings, image_wh, config, diag, timings, t0)
 
 
-def _symmetric_conflicts(kp: FloatArray, usable_points: PointSet, config: SolverConfig) -> list[tuple[int, int]]:
-    """(left, right) index pairs that the 180° rotation swaps, both usable and within
+def _symmetric_conflicts(points: PointSet, config: SolverConfig) -> list[tuple[int, int]]:
+    """(left, right) index pairs that the 180° rotation swaps, both in ``points`` and within
     ``symmetric_conflict_px`` of each other in the image."""
-    usable = usable_points.mask
+    usable, pix = points.mask, points.pixels
     pairs = []
     for i in np.flatnonzero(usable & _LEFT_HALF):
         j = int(_ROT_KEYPOINTS[i])
-        if usable[j] and np.linalg.norm(kp[i, :2] - kp[j, :2]) < config.symmetric_conflict_px:
+        if usable[j] and np.linalg.norm(pix[i] - pix[j]) < config.symmetric_conflict_px:
             pairs.append((int(i), j))
     return pairs
 
@@ -380,20 +380,33 @@ def _rescue_or_fail(
         # the outliers of the RANSAC and the pose prior must not enter their refinement; the other starts
         # refine on every usable point
         pool = usable.with_mask(start.used) if start.name in _INLIER_STARTS else usable
-        refined = refine_camera(
-            start.camera, pool.world, pool.image, markings, image_wh, config, pool.confidence[pool.mask]
-        )
+        refined = _refined_plausible(start.camera, pool, markings, image_wh, config)
+        if refined is None:
+            continue
         camera = refined.camera  # the start itself when the refinement could not improve it
-        if camera_problem(camera, config) is not None:
-            continue
-        if pool.count and not points_in_front(camera, pool):
-            continue
         diag["rescued_from"] = reason.value
         diag["refine"] = _refine_diagnostics(refined)
         timings = {"refine": time.perf_counter() - t_solve}
         name = f"{start.name}+refine" if refined.accepted else start.name
         return _finish(camera, name, pool, pool, markings, image_wh, config, diag, timings, t0)
     return _fail(reason, config.algorithm, diag, t0)
+
+
+def _refined_plausible(
+    start: Camera,
+    pool: PointSet,
+    markings: Mapping[Marking, FloatArray],
+    image_wh: tuple[int, int],
+    config: SolverConfig,
+) -> RefineOutcome | None:
+    """``start`` refined on ``pool`` (and the markings), or None when the result fails the sanity limits or has
+    points of ``pool`` behind it."""
+    refined = refine_camera(start, pool.world, pool.image, markings, image_wh, config, pool.confidence[pool.mask])
+    if camera_problem(refined.camera, config) is not None:
+        return None
+    if pool.count and not points_in_front(refined.camera, pool):
+        return None
+    return refined
 
 
 _INLIER_STARTS = ("ransac", "pose-prior")
@@ -449,13 +462,10 @@ def _recheck(
     prior = fit_camera_pose_prior(pool, image_wh, config)
     if not isinstance(prior, Fit):
         return None
-    chosen = pool.with_mask(prior.used)
-    refined = refine_camera(
-        prior.camera, chosen.world, chosen.image, markings, image_wh, config, chosen.confidence[chosen.mask]
-    )
-    cam = refined.camera
-    if camera_problem(cam, config) is not None or not points_in_front(cam, chosen):
+    refined = _refined_plausible(prior.camera, pool.with_mask(prior.used), markings, image_wh, config)
+    if refined is None:
         return None
+    cam = refined.camera
     tau = config.rescue_inlier_px
     if _truncated_cost(cam, pool, tau) >= _RECHECK_MARGIN * _truncated_cost(camera, pool, tau):
         return None
