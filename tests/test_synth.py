@@ -122,7 +122,7 @@ def test_markings_rendered_where_the_camera_projects_them(distortion: float) -> 
 
 
 def test_sampler_other_views() -> None:
-    cfg = CameraSamplerConfig(other_views_share=1.0)
+    cfg = CameraSamplerConfig(other_views_share=1.0, high_wide_share=0.0)
     rng = np.random.default_rng(0)
     kinds = set()
     for _ in range(30):
@@ -132,6 +132,63 @@ def test_sampler_other_views() -> None:
         assert pitch_coverage(cam, (960, 540)) >= cfg.min_pitch_fraction
         assert len(project_polylines(cam, (960, 540))) >= cfg.min_classes
     assert kinds == {ViewKind.BEHIND_GOAL, ViewKind.TACTICAL, ViewKind.CLOSE_UP}
+
+
+def test_sampler_high_wide_views() -> None:
+    """High wide scouting views: 25-45 m up, set back from the near touch line, wide lens, most of the pitch."""
+    cfg = CameraSamplerConfig(high_wide_share=1.0, distortion_prob=0.0)
+    rng = np.random.default_rng(5)
+    xs, ys = np.meshgrid(np.linspace(-52.5, 52.5, 22), np.linspace(-34.0, 34.0, 15))
+    pitch_pts = np.column_stack([xs.ravel(), ys.ravel()])
+    shown = []
+    for _ in range(25):
+        cam, kind = sample_camera(rng, (960, 540), cfg)
+        assert kind is ViewKind.HIGH_WIDE
+        assert 25.0 <= -cam.position[2] <= 45.0 and 40.0 <= cam.position[1] <= 80.0
+        hfov = 2 * np.degrees(np.arctan(480.0 / cam.fx))
+        assert 60.0 - 1e-6 <= hfov <= 95.0 + 1e-6
+        assert pitch_coverage(cam, (960, 540)) >= cfg.min_pitch_fraction
+        uv = cam.pitch_to_image(pitch_pts)
+        inside = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] < 960) & (uv[:, 1] >= 0)
+        inside &= uv[:, 1] < 540
+        shown.append(inside.mean())
+    assert min(shown) >= 0.4 and np.median(shown) >= 0.7, shown
+    # the default config draws them at about their share, and never with the broadcast-only settings
+    rng = np.random.default_rng(6)
+    kinds = [sample_camera(rng, (320, 180))[1] for _ in range(150)]
+    assert 5 <= kinds.count(ViewKind.HIGH_WIDE) <= 35
+    off = CameraSamplerConfig(other_views_share=0.0, high_wide_share=0.0)
+    assert all(sample_camera(rng, (320, 180), off)[1] is ViewKind.BROADCAST for _ in range(20))
+
+
+def test_night_frames_darker_surroundings_exact_labels() -> None:
+    """Night frames: the stands and sky (off the floor) are darker than by day; labels stay exact."""
+    cams = CameraSamplerConfig(high_wide_share=1.0, distortion_prob=0.0)
+    day = SynthConfig(image_wh=(480, 270), cameras=cams, scene=replace(CLEAN_SCENE, night_prob=0.0))
+    night = replace(day, scene=replace(CLEAN_SCENE, night_prob=1.0))
+    ratios = []
+    for i in range(4):
+        fd, fn = render_frame(3, i, day), render_frame(3, i, night)
+        # same camera stream: same camera, same ground truth
+        assert fd.camera.to_json() == fn.camera.to_json()
+        np.testing.assert_array_equal(fd.keypoints, fn.keypoints)
+        np.testing.assert_array_equal(fd.lines, fn.lines)
+        assert json.dumps(fd.annotation) == json.dumps(fn.annotation)
+        res = evaluate_camera(fn.camera, fn.annotation, (480, 270), thresholds=(5.0,))
+        assert res.accuracy[0] == pytest.approx(1.0), i
+        # off the pitch-and-surround floor (ground point beyond 70 m x 50 m, or the sky)
+        h, w = 270, 480
+        uu, vv = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+        g = fn.camera.image_to_pitch(np.column_stack([uu.ravel(), vv.ravel()]))[:, :2].reshape(h, w, 2)
+        with np.errstate(invalid="ignore"):
+            off = ~((np.abs(g[..., 0]) < 60.0) & (np.abs(g[..., 1]) < 42.0))
+        on = ~off & np.isfinite(g[..., 0])
+        if off.mean() < 0.05:
+            continue
+        ratios.append(_luma(fn.image)[off].mean() / _luma(fd.image)[off].mean())
+        # the floodlit pitch stays bright against its surroundings
+        assert _luma(fn.image)[on].mean() > _luma(fn.image)[off].mean()
+    assert len(ratios) >= 2 and max(ratios) < 0.75, ratios
 
 
 def test_sampler_rescales_to_image_size() -> None:
@@ -154,7 +211,7 @@ def test_sampler_statistics_match_real_cameras() -> None:
     real_f = np.median([r["x_focal_length"] for r in rows])
     real_h = np.median([-r["position_meters"][2] for r in rows])
     rng = np.random.default_rng(11)
-    cfg = CameraSamplerConfig(other_views_share=0.0, distortion_prob=0.0)
+    cfg = CameraSamplerConfig(other_views_share=0.0, high_wide_share=0.0, distortion_prob=0.0)
     cams = [sample_camera(rng, (960, 540), cfg)[0] for _ in range(300)]
     f = np.median([c.fx for c in cams])
     h = np.median([-c.position[2] for c in cams])
@@ -196,7 +253,8 @@ def test_write_split_workers_after_opencv_and_torch_threads_ran(tmp_path):
     import textwrap
 
     script = tmp_path / "run.py"
-    script.write_text(textwrap.dedent(f"""
+    script.write_text(
+        textwrap.dedent(f"""
         import cv2, numpy as np, torch
         from pathlib import Path
         from pitchcal.synth.writer import write_split
@@ -208,7 +266,8 @@ def test_write_split_workers_after_opencv_and_torch_threads_ran(tmp_path):
             torch.ones(500, 500) @ torch.ones(500, 500)
             write_split(Path({str(tmp_path / "split")!r}), 4, seed=5, workers=2)
             print("done")
-    """))
+    """)
+    )
     r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=180)
     assert r.returncode == 0 and "done" in r.stdout, r.stderr[-2000:]
     assert len(list((tmp_path / "split").glob("*.jpg"))) == 4

@@ -7,7 +7,8 @@ plus small independent jitter on each parameter, so the correlations between par
 down more, a far one zooms in more) are those of the real set; a random mirror ``x -> -x`` (pan and roll change
 sign) doubles the variety without changing the focal or height distribution.
 
-Other views (a configurable share): behind the goal, a high tactical camera, close-ups (a real pose zoomed in).
+Other views (a configurable share): behind the goal, a high tactical camera, close-ups (a real pose zoomed in);
+and, with its own share, high wide scouting-feed views (a wide lens high in the stand, most of the pitch in view).
 Optional mild radial distortion. A camera is kept only when enough of the pitch is in view.
 """
 
@@ -48,6 +49,7 @@ class ViewKind(str, Enum):
     BEHIND_GOAL = "behind_goal"
     TACTICAL = "tactical"
     CLOSE_UP = "close_up"
+    HIGH_WIDE = "high_wide"
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,10 @@ class CameraSamplerConfig:
     Attributes:
         other_views_share: probability of a non-broadcast view (split evenly between behind-goal, tactical and
             close-up); 0 gives the real broadcast distribution only.
+        high_wide_share: probability of a high, wide scouting-feed view (25-45 m up, 6-46 m behind the near touch
+            line, horizontal field of view 60-95 deg, half to all of the pitch in view), drawn before and
+            independently of ``other_views_share`` (the other kinds keep their relative shares); 0 and
+            ``other_views_share = 0`` give the real broadcast distribution only.
         distortion_prob: probability of mild radial distortion.
         distortion_max: largest relative radial displacement at the image corner (|k1| r_corner^2), e.g. 0.015.
         min_pitch_fraction: share of the image (coarse grid) whose ray must hit the pitch (+2 m margin).
@@ -66,6 +72,7 @@ class CameraSamplerConfig:
     """
 
     other_views_share: float = 0.15
+    high_wide_share: float = 0.12
     distortion_prob: float = 0.2
     distortion_max: float = 0.015
     min_pitch_fraction: float = 0.25
@@ -161,6 +168,17 @@ def _tactical(rng: np.random.Generator) -> Camera:
     return camera_from_look_at(pos, target, _hfov_focal(rng.uniform(45.0, 85.0)), rng.normal(0.0, 0.3))
 
 
+def _high_wide(rng: np.random.Generator) -> Camera:
+    """A scouting-feed camera high in the main stand with a wide lens: most of the pitch in view."""
+    hl, hw = SOCCERNET_PITCH.length / 2, SOCCERNET_PITCH.width / 2
+    pos = np.array([rng.normal(0.0, 6.0), rng.uniform(40.0, 80.0), -rng.uniform(25.0, 45.0)])
+    hfov = rng.uniform(60.0, 95.0)
+    # aim so the far touch line sits in the upper part of the image: the bottom edge then reaches about the
+    # near touch line (or, for narrow lenses and far cameras, one half is cut off at the side instead)
+    target = np.array([rng.normal(0.0, 0.12 * hl), rng.uniform(-0.35 * hw, 0.25 * hw), 0.0])
+    return camera_from_look_at(pos, target, _hfov_focal(hfov), rng.normal(0.0, 0.3))
+
+
 def _with_distortion(camera: Camera, rng: np.random.Generator, cfg: CameraSamplerConfig) -> Camera:
     """Mild radial distortion: relative displacement at the image corner in [-max, +max/2] (barrel likelier)."""
     r2_corner = (camera.cx / camera.fx) ** 2 + (camera.cy / camera.fy) ** 2
@@ -171,7 +189,11 @@ def _with_distortion(camera: Camera, rng: np.random.Generator, cfg: CameraSample
 
 
 def _draw(rng: np.random.Generator, cfg: CameraSamplerConfig) -> tuple[Camera, ViewKind]:
-    if rng.random() >= cfg.other_views_share:
+    u = rng.random()
+    if u < cfg.high_wide_share:
+        return _high_wide(rng), ViewKind.HIGH_WIDE
+    # the same draw, rescaled to [0, 1), decides between broadcast and the other views (one draw as before)
+    if (u - cfg.high_wide_share) / max(1.0 - cfg.high_wide_share, 1e-12) >= cfg.other_views_share:
         return _jittered_broadcast(rng, cfg), ViewKind.BROADCAST
     kind = (ViewKind.BEHIND_GOAL, ViewKind.TACTICAL, ViewKind.CLOSE_UP)[int(rng.integers(3))]
     if kind is ViewKind.BEHIND_GOAL:

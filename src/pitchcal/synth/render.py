@@ -784,10 +784,19 @@ def _ground_luminance(
         s = np.sin((hx + np.float32(pitch.length / 2)) * k)
     elif scene.stripe_axis == 1:
         s = np.sin((hy + np.float32(pitch.width / 2)) * k)
-    else:
+    elif scene.stripe_axis == 2:
         s = np.sin((hx + np.float32(pitch.length / 2)) * k) * np.sin((hy + np.float32(pitch.width / 2)) * k)
+    elif scene.stripe_axis == 3:  # rings around the centre spot
+        s = np.sin(np.sqrt(hx * hx + hy * hy) * k)
+    else:  # diagonal bands
+        s = np.sin((hx + hy) * (k * np.float32(math.sqrt(0.5))))
     np.clip(s * np.float32(4.0), -1.0, 1.0, out=s)
     lum = np.float32(1.0) + np.float32(scene.stripe_contrast) * s
+    if scene.light_falloff > 0:  # floodlights: brightest in the middle, dimmer towards the corners
+        r2 = (hx * np.float32(1.0 / (pitch.length / 2 + 10))) ** 2 + (
+            hy * np.float32(1.0 / (pitch.width / 2 + 10))
+        ) ** 2
+        lum *= np.float32(1.0) - np.float32(scene.light_falloff / 2) * np.minimum(r2, np.float32(3.0))
     fine = _sample(
         tex.grass_fine(),
         _wrap_coord((hx + ox) * np.float32(1.0 / 0.03), tex.NOISE_SIZE),
@@ -819,6 +828,47 @@ def _half_shadow(scene: Scene, x: FloatArray, y: FloatArray) -> FloatArray:
     a_, b_, c_ = scene.half_shadow
     val = x * np.float32(a_) + y * np.float32(b_) + np.float32(c_)
     return np.float32(1.0) - np.float32(scene.half_shadow_strength) * np.clip(val * 2.0 + 0.5, 0.0, 1.0)
+
+
+def _shadow_factor(scene: Scene, values: np.ndarray) -> FloatArray:
+    """Brightness factor of shadow-mask values (255 per light's full shadow; crossing shadows add up)."""
+    f = np.float32(1.0) - values.astype(np.float32) * np.float32(scene.shadow_strength / 255.0)
+    return np.maximum(f, np.float32(0.3))
+
+
+def _add_blob(img: np.ndarray, u: float, v: float, radius: float, colour: FloatArray) -> None:
+    """Add a soft Gaussian blob (``colour`` at its centre, BGR) to ``img`` in place, clipped to the image."""
+    h, w = img.shape[:2]
+    x0, x1 = max(0, int(u - 3 * radius)), min(w, int(u + 3 * radius) + 1)
+    y0, y1 = max(0, int(v - 3 * radius)), min(h, int(v + 3 * radius) + 1)
+    if x1 <= x0 or y1 <= y0:
+        return
+    gx = np.exp(-(((np.arange(x0, x1, dtype=np.float32) - u) / radius) ** 2) / 2)
+    gy = np.exp(-(((np.arange(y0, y1, dtype=np.float32) - v) / radius) ** 2) / 2)
+    g = gy[:, None, None] * gx[None, :, None] * colour.astype(np.float32)[None, None, :]
+    roi = img[y0:y1, x0:x1]
+    img[y0:y1, x0:x1] = cv2.convertScaleAbs(roi.astype(np.float32) + g)
+
+
+def _draw_flares(img: np.ndarray, camera: Camera, scene: Scene) -> None:
+    """Bloom around the floodlights in view and faint lens-flare ghosts mirrored through the image centre."""
+    h, w = img.shape[:2]
+    pts = np.asarray(scene.floodlights, np.float64)
+    depth = camera.world_to_camera(pts)[:, 2]
+    uv, _ = camera.project(pts)
+    k = w / 960.0
+    cx, cy = w / 2, h / 2
+    for (u, v), d in zip(uv, depth, strict=True):
+        if not (d > 1.0 and np.isfinite(u) and np.isfinite(v)):
+            continue
+        if not (-0.05 * w <= u <= 1.05 * w and -0.1 * h <= v <= 1.05 * h):
+            continue
+        a = scene.flare_strength
+        _add_blob(img, float(u), float(v), 22.0 * k, np.array([210.0, 225.0, 235.0]) * a)  # halo
+        _add_blob(img, float(u), float(v), 5.0 * k, np.array([255.0, 255.0, 255.0]) * a)  # lamp core
+        for t, r, col in ((0.5, 10.0, (60.0, 90.0, 40.0)), (1.3, 16.0, (90.0, 40.0, 60.0))):
+            gu, gv = cx + (cx - u) * t, cy + (cy - v) * t
+            _add_blob(img, float(gu), float(gv), r * k, np.asarray(col) * a)
 
 
 def _marking_coverage(camera: Camera, scene: Scene, pitch: Pitch, w: int, h: int, ss: int) -> np.ndarray:
@@ -879,15 +929,20 @@ def render_camera(
     # ---- grass: stripes, texture, patchiness and a stand's shadow, in ground coordinates
     lum = _ground_luminance(scene, gx, gy, t, camera.fx, pitch)
     # cast shadows of the figures, goal frames and ball (one mask for all lights)
-    shadow = np.zeros((h, w), np.uint8)
     figures = _figures_world(camera, scene)
-    _draw_shadows([shadow] * len(scene.lights), camera, scene, pitch, figures)
+    masks = [np.zeros((h, w), np.uint8) for _ in scene.lights]
+    _draw_shadows(masks, camera, scene, pitch, figures)
+    shadow: np.ndarray = masks[0]
+    if len(masks) > 1:
+        shadow = masks[0].astype(np.uint16)
+        for m in masks[1:]:
+            shadow += m
+    if scene.night and len(masks) > 1:  # floodlights: several soft shadows, darker where they cross
+        shadow = cv2.GaussianBlur(shadow, (0, 0), 1.2 * w / 960.0)
     sidx = np.flatnonzero(shadow)
     if sidx.size:
         lum_flat = lum.reshape(-1)
-        lum_flat[sidx] *= 1.0 - shadow.ravel()[sidx].astype(np.float32) * np.float32(
-            scene.shadow_strength / 255.0
-        )
+        lum_flat[sidx] *= _shadow_factor(scene, shadow.ravel()[sidx])
     img = lum[..., None] * np.asarray(scene.grass_bgr, np.float32)[None, None, :]
 
     # ---- markings: supersampled coverage of the projected 12 cm polygons, worn by a ground texture
@@ -904,7 +959,7 @@ def render_camera(
         )
         a *= 1.0 - np.float32(scene.line_wear) * worn
         light = _half_shadow(scene, wx, wy)
-        light *= 1.0 - shadow.ravel()[idx].astype(np.float32) * np.float32(scene.shadow_strength / 255.0)
+        light *= _shadow_factor(scene, shadow.ravel()[idx])
         flat = img.reshape(-1, 3)
         line = np.asarray(scene.line_bgr, np.float32)[None, :] * light[:, None]
         flat[idx] += a[:, None] * (line - flat[idx])
@@ -918,6 +973,8 @@ def render_camera(
     # ---- goals, people, ball (far to near), screen overlay, then the camera's image effects
     occ = np.zeros((h, w), np.uint8)
     _draw_objects(out, occ, camera, scene, pitch, figures)
+    if scene.floodlights:
+        _draw_flares(out, camera, scene)
     if scene.overlay is not None:
         _draw_overlay(out, occ, scene.overlay)
     out = _effects(out, scene, rng)

@@ -28,7 +28,9 @@ class SceneConfig:
         players: draw players, goalkeepers and referees.
         max_people: upper bound on people on the pitch (22 players + referees).
         half_shadow_prob: probability of a stand's shadow over part of the pitch.
-        night_prob: probability of a floodlit night match (dark sky, several faint shadows).
+        night_prob: probability of a floodlit night match: dark bluish sky and stands, a brighter pitch under
+            2-4 floodlights (one soft shadow per light, crossing), light falling off towards the pitch's edges,
+            stronger vignetting, bloom and lens-flare blobs from floodlights in view, stronger sensor noise.
         motion_blur_prob, blur_prob: probabilities of motion blur (camera pan) and of a soft (defocused) image.
         noise_sigma_max: largest sensor-noise standard deviation (8-bit levels).
         jpeg_prob, jpeg_quality: probability of JPEG artefacts and their quality range.
@@ -83,7 +85,7 @@ class Scene:
     # grass and markings
     grass_bgr: tuple[float, float, float]
     stripe_width_m: float
-    stripe_axis: int  # 0: stripes across x (bands of constant x), 1: across y, 2: checkerboard
+    stripe_axis: int  # 0: bands of constant x, 1: of constant y, 2: checkerboard, 3: rings, 4: diagonal
     stripe_contrast: float
     grass_texture: float
     grass_patchiness: float
@@ -135,6 +137,11 @@ class Scene:
     noise_sigma: float
     jpeg_quality: int | None
     overlay: tuple[int, int] | None = field(default=None)  # (corner 0..3, style seed)
+    # night: floodlights (world positions, metres) that bloom and flare when in view, the pitch's light falloff
+    night: bool = False
+    floodlights: tuple[tuple[float, float, float], ...] = ()
+    flare_strength: float = 0.0
+    light_falloff: float = 0.0  # relative darkening of the grass from the centre spot to the corners
 
 
 _SHIRTS: tuple[BGR, ...] = (
@@ -231,10 +238,16 @@ def sample_scene(rng: np.random.Generator, camera: Camera, cfg: SceneConfig | No
     """Draw a scene (stadium, grass, people near the camera's view, light, effects) from ``rng``."""
     cfg = cfg or SceneConfig()
     night = rng.random() < cfg.night_prob
-    # grass: green with a hue/brightness spread, darker at night
-    g = rng.uniform(0.75, 1.15) * (0.8 if night else 1.0)
+    # grass: green with a hue/brightness spread; a third of pitches from a wider range between yellowish
+    # (dry, sunlit) and dark blue-green (wet, shaded); brighter and more saturated under floodlights
+    g = rng.uniform(0.75, 1.15) * (rng.uniform(1.0, 1.2) if night else 1.0)
     grass = (rng.uniform(25, 70) * g, rng.uniform(110, 150) * g, rng.uniform(35, 85) * g)
-    stripe_axis = int(rng.choice([0, 0, 0, 1, 2]))
+    if rng.random() < 0.35:
+        yellow = np.array([rng.uniform(35, 60), rng.uniform(140, 170), rng.uniform(105, 140)])
+        blue = np.array([rng.uniform(70, 100), rng.uniform(90, 120), rng.uniform(15, 35)])
+        mix = rng.uniform(0.0, 1.0)
+        grass = tuple(float(v) for v in ((1 - mix) * yellow + mix * blue) * g)  # type: ignore[assignment]
+    stripe_axis = int(rng.choice([0, 0, 0, 0, 0, 1, 1, 2, 3, 4]))
     lines = 1.15 * np.array([236.0, 240.0, 238.0]) * rng.uniform(0.85, 1.0)
     lines = 0.9 * lines + 0.1 * np.array(grass)
     sky_day = (rng.uniform(200, 245), rng.uniform(170, 210), rng.uniform(120, 170))
@@ -251,6 +264,17 @@ def sample_scene(rng: np.random.Generator, camera: Camera, cfg: SceneConfig | No
         a = rng.uniform(0, 2 * math.pi)
         lights = (_unit([math.cos(a), math.sin(a), rng.uniform(0.5, 2.0)]),)
         shadow_strength = float(rng.uniform(0.3, 0.5))
+    floodlights: tuple[tuple[float, float, float], ...] = ()
+    if night:  # pylons at the corners and lamps along the roofs, high above the stands
+        hl, hw = SOCCERNET_PITCH.length / 2, SOCCERNET_PITCH.width / 2
+        spots = [
+            (sx * (hl + rng.uniform(5, 20)), sy * (hw + rng.uniform(5, 20)))
+            for sx in (-1, 1)
+            for sy in (-1, 1)
+        ]
+        spots += [(float(rng.uniform(-hl, hl)), float(rng.choice([-1, 1])) * (hw + rng.uniform(15, 35)))
+                  for _ in range(int(rng.integers(0, 4)))]  # fmt: skip
+        floodlights = tuple((float(x), float(y), -float(rng.uniform(25, 55))) for x, y in spots)
     half_shadow = None
     if not night and rng.random() < cfg.half_shadow_prob:
         # the shadow of a stand's roof: a line roughly along the pitch, shadow on one side
@@ -264,9 +288,14 @@ def sample_scene(rng: np.random.Generator, camera: Camera, cfg: SceneConfig | No
     if rng.random() < cfg.motion_blur_prob:
         motion = (int(rng.integers(3, 10)), float(rng.normal(0.0, 8.0)))
     grass_t = tuple(float(v) for v in grass)
+    # at night the stands and walls sit in the dark, bluish (BGR factors)
+    night_bg = np.array([0.6, 0.45, 0.4]) * rng.uniform(0.7, 1.0) if night else np.ones(3)
+    noise_sigma = float(rng.uniform(0.0, cfg.noise_sigma_max))
+    if night:
+        noise_sigma = noise_sigma * 1.5 + 0.3 * cfg.noise_sigma_max
     return Scene(
         grass_bgr=grass_t,  # type: ignore[arg-type]
-        stripe_width_m=float(rng.uniform(4.0, 7.5)),
+        stripe_width_m=float(math.exp(rng.uniform(math.log(2.5), math.log(11.0)))),
         stripe_axis=stripe_axis,
         stripe_contrast=float(rng.uniform(0.03, 0.12)),
         grass_texture=float(rng.uniform(0.03, 0.08)),
@@ -282,14 +311,14 @@ def sample_scene(rng: np.random.Generator, camera: Camera, cfg: SceneConfig | No
         board_offset_m=float(rng.uniform(0, 200)),
         stand_gap_m=float(rng.uniform(1.5, 6.0)),
         stand_front_m=float(rng.uniform(1.0, 2.5)),
-        stand_angle_deg=float(rng.uniform(25.0, 38.0)),
-        stand_top_m=float(rng.uniform(10.0, 35.0)),
+        stand_angle_deg=float(rng.uniform(25.0, 45.0)),
+        stand_top_m=float(rng.uniform(10.0, 45.0)),
         facade_m=float(rng.uniform(3.0, 10.0)),
         crowd_offset=(float(rng.uniform(0, 200)), float(rng.uniform(0, 50))),
-        crowd_tint=tuple(float(v) for v in rng.uniform(0.45, 0.8, 3) * (0.7 if night else 1.0)),  # type: ignore[arg-type]
+        crowd_tint=tuple(float(v) for v in rng.uniform(0.45, 0.8, 3) * (night_bg if night else 1.0)),  # type: ignore[arg-type]
         surround_bgr=(float(rng.uniform(30, 90)), float(rng.uniform(60, 110)), float(rng.uniform(30, 90))),
-        wall_bgr=tuple(float(v) for v in rng.uniform(30, 90, 3)),  # type: ignore[arg-type]
-        facade_bgr=tuple(float(v) for v in rng.uniform(20, 80, 3)),  # type: ignore[arg-type]
+        wall_bgr=tuple(float(v) for v in rng.uniform(30, 90, 3) * night_bg),  # type: ignore[arg-type]
+        facade_bgr=tuple(float(v) for v in rng.uniform(20, 80, 3) * night_bg),  # type: ignore[arg-type]
         sky_horizon_bgr=tuple(float(v) for v in horizon),  # type: ignore[arg-type]
         sky_zenith_bgr=tuple(float(v) for v in zenith),  # type: ignore[arg-type]
         net_depth_top_m=float(rng.uniform(0.8, 1.6)),
@@ -308,12 +337,16 @@ def sample_scene(rng: np.random.Generator, camera: Camera, cfg: SceneConfig | No
         gain_bgr=tuple(float(v) for v in gain),  # type: ignore[arg-type]
         gamma=float(rng.uniform(0.85, 1.15)),
         contrast=float(rng.uniform(0.9, 1.15)),
-        vignette=int(rng.integers(0, 5)),
+        vignette=int(rng.integers(2, 5)) if night else int(rng.integers(0, 5)),
         blur_sigma=float(rng.uniform(0.4, 1.1)) if rng.random() < cfg.blur_prob else 0.0,
         motion_blur=motion,
-        noise_sigma=float(rng.uniform(0.0, cfg.noise_sigma_max)),
+        noise_sigma=noise_sigma,
         jpeg_quality=int(rng.integers(cfg.jpeg_quality[0], cfg.jpeg_quality[1] + 1))
         if rng.random() < cfg.jpeg_prob
         else None,
         overlay=(int(rng.integers(2)), int(rng.integers(1000))) if rng.random() < cfg.overlay_prob else None,
+        night=night,
+        floodlights=floodlights,
+        flare_strength=float(rng.uniform(0.3, 1.0)) if night else 0.0,
+        light_falloff=float(rng.uniform(0.05, 0.2)) if night else 0.0,
     )

@@ -140,7 +140,9 @@ def _shot_cameras(
 def sequence_cameras(seed: int, config: SequenceConfig = SequenceConfig()) -> list[SequenceShot]:  # noqa: B008
     """The shots (true cameras and scenes) of sequence ``seed``, without rendering anything."""
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 8]))
-    cams_cfg = CameraSamplerConfig(other_views_share=0.0, distortion_prob=config.distortion_prob)
+    cams_cfg = CameraSamplerConfig(
+        other_views_share=0.0, high_wide_share=0.0, distortion_prob=config.distortion_prob
+    )
     shots: list[SequenceShot] = []
     start = 0
     for s in range(config.shots):
