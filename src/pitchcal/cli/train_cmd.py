@@ -55,6 +55,14 @@ def train_command(
             "wheel's weights). Overrides the config's backbone_weights."
         ),
     ),
+    init: str = typer.Option(
+        None,
+        "--init",
+        help=(
+            "Start a new run from a whole model's weights (a pitchcal .safetensors, or 'default' = the "
+            "embedded default model), e.g. to fine-tune on real frames. Overrides the config's init_weights."
+        ),
+    ),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
 ) -> None:
     """Train a keypoint or line heatmap model; every run writes its resolved config to RUN_DIR/config.yaml."""
@@ -84,6 +92,7 @@ def train_command(
             resume=resume,
             device=device,
             backbone_weights=backbone_weights,
+            init_weights=init,
             progress=progress,
         )
     except (FileNotFoundError, ValueError) as exc:

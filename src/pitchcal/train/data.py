@@ -38,6 +38,7 @@ from pitchcal.pitch import (
     SOCCERNET_PITCH,
     Plane,
 )
+from pitchcal.train import augment_real
 
 logger = logging.getLogger(__name__)
 
@@ -54,6 +55,7 @@ __all__ = [
     "make_source",
     "make_train_dataset",
     "resolve_folder",
+    "warp_record",
 ]
 
 FLIP_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0)
@@ -71,6 +73,13 @@ class AugmentConfig:
         p_flip: horizontal flip with the left/right relabelling of keypoints and lines, then the L/R remap.
         p_noise: additive Gaussian noise of std U(0, noise_std_max) (0-255 scale).
         p_color: brightness U(1±r) x per-channel colour U(1±r), then contrast U(1±r) about the channel mean.
+
+    The real-footage augmentations (:mod:`pitchcal.train.augment_real`) are off by default (probability 0, so
+    older configs train as before): ``p_geometric`` (zoom in ``scale_range``, aspect ``exp(±aspect_jitter)``,
+    rotation ``±rotation_deg``, corners moved up to ``perspective`` of the frame; labels move with the image),
+    ``p_hsv`` (hue, saturation, white balance), ``p_cutout`` (up to ``cutout_max`` occluders), ``p_overlay``
+    (score bug, logo or banner), ``p_blur`` (defocus or motion, sigma up to ``blur_sigma_max`` px) and
+    ``p_jpeg`` (re-encoding at a quality in ``jpeg_quality``).
     """
 
     p_flip: float = 0.5
@@ -78,6 +87,22 @@ class AugmentConfig:
     noise_std_max: float = 30.0
     p_color: float = 0.5
     color_range: float = 0.2
+    p_geometric: float = 0.0
+    scale_range: tuple[float, float] = (0.9, 1.4)
+    aspect_jitter: float = 0.08
+    rotation_deg: float = 3.0
+    perspective: float = 0.03
+    p_hsv: float = 0.0
+    hue_deg: float = 10.0
+    saturation: float = 0.35
+    white_balance: float = 0.1
+    p_cutout: float = 0.0
+    cutout_max: int = 4
+    p_overlay: float = 0.0
+    p_blur: float = 0.0
+    blur_sigma_max: float = 1.5
+    p_jpeg: float = 0.0
+    jpeg_quality: tuple[int, int] = (25, 90)
 
 
 @dataclass(frozen=True)
@@ -193,13 +218,48 @@ def flip_record(rec: Record) -> Record:
     )
 
 
+def warp_record(rec: Record, h: np.ndarray, rng: np.random.Generator) -> Record:
+    """The record through a source -> output homography: image warped, keypoints moved, segments clipped."""
+    wh = (rec.image_bgr.shape[1], rec.image_bgr.shape[0])
+    lines = augment_real.clip_segments(augment_real.apply_homography(h, rec.lines), wh)
+    return Record(
+        augment_real.warp_image(rec.image_bgr, h, rng),
+        augment_real.apply_homography(h, rec.keypoints),
+        rec.keypoints_known,
+        lines,
+        rec.lines_known,
+        rec.image_wh,
+        None,
+    )
+
+
+def _real_footage(img: np.ndarray, config: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
+    """The photometric real-footage augmentations (each with its probability) on a uint8 image."""
+    if rng.random() < config.p_hsv:
+        img = augment_real.hsv_jitter(img, rng, config.hue_deg, config.saturation, config.white_balance)
+    if rng.random() < config.p_cutout:
+        img = augment_real.cutouts(img, rng, config.cutout_max)
+    if rng.random() < config.p_overlay:
+        img = augment_real.add_overlay(img, rng)
+    if rng.random() < config.p_blur:
+        img = augment_real.blur(img, rng, config.blur_sigma_max)
+    return img
+
+
 def augment(rec: Record, config: AugmentConfig, rng: np.random.Generator) -> Record:
-    """Flip (+ relabel + remap), colour and noise, each with its probability. Returns a new record."""
+    """Flip (+ relabel + remap), geometry, colour, the real-footage effects, noise and JPEG, each with its
+    probability. Returns a new record."""
     if rng.random() < config.p_flip:
         rec = flip_record(rec)
         if _needs_remap(rec.annotation, rec.image_wh):
             rec = _rotate_labels(rec)
-    img = rec.image_bgr.astype(np.float32)
+    if rng.random() < config.p_geometric:
+        wh = (rec.image_bgr.shape[1], rec.image_bgr.shape[0])
+        h = augment_real.random_warp(
+            wh, rng, config.scale_range, config.aspect_jitter, config.rotation_deg, config.perspective
+        )
+        rec = warp_record(rec, h, rng)
+    img = _real_footage(rec.image_bgr, config, rng).astype(np.float32)
     if rng.random() < config.p_color:
         r = config.color_range
         gain = rng.uniform(1 - r, 1 + r) * rng.uniform(1 - r, 1 + r, size=3)
@@ -210,6 +270,8 @@ def augment(rec: Record, config: AugmentConfig, rng: np.random.Generator) -> Rec
         std = rng.uniform(0, config.noise_std_max)
         img = img + rng.normal(0.0, std, size=img.shape).astype(np.float32)
     img_u8 = np.clip(img, 0, 255).astype(np.uint8)
+    if rng.random() < config.p_jpeg:
+        img_u8 = augment_real.jpeg(img_u8, rng, config.jpeg_quality)
     return Record(
         img_u8, rec.keypoints, rec.keypoints_known, rec.lines, rec.lines_known, rec.image_wh, rec.annotation
     )
