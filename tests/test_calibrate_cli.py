@@ -183,8 +183,8 @@ def test_calibrate_annotations_config_file_rejects_unknown_keys(tmp_path: Path) 
         app,
         ["calibrate-annotations", "--annotations", str(ORACLE), "--out", str(tmp_path), "--config", str(cfg)],
     )
-    assert res.exit_code != 0
-    assert "max_rmse" in str(res.exception)
+    assert res.exit_code == 2
+    assert "max_rmse" in res.output and res.output.startswith("error: --config")  # one line, no traceback
 
 
 def test_calibrate_keypoints_cli(tmp_path: Path) -> None:

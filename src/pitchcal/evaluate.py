@@ -580,9 +580,13 @@ class DiscoveryError(ValueError):
     """The GT or prediction location cannot be used (absent, empty, or ambiguous split folders)."""
 
 
+NOT_FRAMES = ("per_match_info.json", "summary.json", "sequence.json")
+"""JSON files that are never frames: SoccerNet metadata (which the official local script wrongly counts as a
+frame) and the summaries pitchcal writes next to its cameras and sequences."""
+
+
 def _is_gt_name(name: str) -> bool:
-    # `per_match_info.json` is SoccerNet metadata that the official local script wrongly counts as a frame
-    return name.endswith(".json") and not name.startswith(("camera_", ".")) and name != "per_match_info.json"
+    return name.endswith(".json") and not name.startswith(("camera_", ".")) and name not in NOT_FRAMES
 
 
 def _is_pred_name(name: str) -> bool:
@@ -596,8 +600,12 @@ class Source:
     path: Path
     is_zip: bool
     prefix: str = ""
+    texts: Mapping[str, bytes] | None = field(default=None, compare=False, repr=False)
+    """In-memory camera JSONs by name (a ``cameras.jsonl`` of ``pitchcal video``), read instead of files."""
 
     def read(self, name: str) -> bytes:
+        if self.texts is not None:
+            return self.texts[name]
         if self.is_zip:
             return _zip_handle(self.path).read(self.prefix + name)
         with open(
@@ -606,6 +614,8 @@ class Source:
             return f.read()
 
     def describe(self) -> str:
+        if self.texts is not None:
+            return str(self.path)
         return f"{self.path}{'::' if self.is_zip else '/'}{self.prefix}"
 
 
@@ -668,6 +678,10 @@ def find_ground_truth(path: str | Path) -> tuple[Source, list[str]]:
     subs = {k: sorted(n for n in v if _is_gt_name(n)) for k, v in levels.items() if k}
     subs = {k: v for k, v in subs.items() if v}
     if not subs:
+        if any(_is_pred_name(n) for n in levels.get("", [])):
+            raise DiscoveryError(
+                f"{p} holds camera_<id>.json predictions, not <id>.json annotations: are --gt and --pred swapped?"
+            )
         raise DiscoveryError(f"no <id>.json annotation files in {p} or in a split folder of it")
     if len(subs) > 1:
         raise DiscoveryError(
@@ -678,11 +692,15 @@ def find_ground_truth(path: str | Path) -> tuple[Source, list[str]]:
     return Source(p, is_zip, prefix), [n[: -len(".json")] for n in names]
 
 
-def find_predictions(path: str | Path, split: str | None = None) -> tuple[Source, dict[str, str]]:
-    """The predicted cameras: ``camera_<id>.json``, flat or under one split folder, in a folder or a zip.
+def find_predictions(
+    path: str | Path, split: str | None = None, gt_ids: Sequence[str] | None = None
+) -> tuple[Source, dict[str, str]]:
+    """The predicted cameras: ``camera_<id>.json``, flat or under one split folder, in a folder or a zip; or
+    the per-frame cameras of a ``cameras.jsonl`` (``pitchcal video``).
 
     Args:
-        path: folder or zip. split: the GT's split folder name, preferred when several subfolders hold cameras.
+        path: folder, zip or ``.jsonl``. split: the GT's split folder name, preferred when several subfolders
+            hold cameras. gt_ids: the GT ids, to match a JSONL's frame indices (id ``000012`` = frame 12).
 
     Returns:
         ``(source, {id: file name})``.
@@ -691,6 +709,8 @@ def find_predictions(path: str | Path, split: str | None = None) -> tuple[Source
         DiscoveryError: the path does not exist or is ambiguous (several split folders, none named ``split``).
     """
     p = Path(path)
+    if p.suffix.lower() == ".jsonl" and p.is_file():
+        return cameras_jsonl_predictions(p, gt_ids)
     is_zip, levels = _levels(p)
     top = [n for n in levels.get("", []) if _is_pred_name(n)]
     if top:
@@ -709,6 +729,47 @@ def find_predictions(path: str | Path, split: str | None = None) -> tuple[Source
         subs = {want: subs[want]}
     ((prefix, names),) = subs.items()
     return Source(p, is_zip, prefix), {n[len("camera_") : -len(".json")]: n for n in names}
+
+
+def cameras_jsonl_predictions(
+    path: Path, gt_ids: Sequence[str] | None = None
+) -> tuple[Source, dict[str, str]]:
+    """A ``cameras.jsonl`` (one record per frame: ``index`` and ``camera`` or null) as predictions.
+
+    Frame ``index`` predicts the GT id that is that number (``12``, ``00012``, ``000012``); without ``gt_ids``
+    the ids are the indices. Frames without a camera are missing. Cameras are taken as given (in the video's
+    pixels: evaluate with ``--width/--height`` of the video).
+
+    Raises:
+        DiscoveryError: unreadable, or no line is a frame record.
+    """
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as e:
+        raise DiscoveryError(f"cannot read {path}: {e}") from None
+    texts: dict[str, bytes] = {}
+    frames = 0
+    for line in lines:
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+            index = int(rec["index"])
+        except (ValueError, TypeError, KeyError):
+            continue  # a line cut by an interruption
+        frames += 1
+        cam = rec.get("camera")
+        if cam is not None:
+            texts[f"frame_{index}"] = json.dumps(cam).encode()
+    if not frames:
+        raise DiscoveryError(
+            f"{path} holds no frame records (expected the cameras.jsonl of `pitchcal video`)"
+        )
+    if gt_ids is None:
+        preds = {name[len("frame_") :]: name for name in texts}
+    else:
+        preds = {g: f"frame_{int(g)}" for g in gt_ids if g.isdigit() and f"frame_{int(g)}" in texts}
+    return Source(path, False, "", texts), preds
 
 
 def evaluate_sources(

@@ -3,8 +3,23 @@
 from __future__ import annotations
 
 import logging
+from typing import NoReturn
 
 import typer
+
+try:  # boolean flags take no value: show no ``<bool>`` placeholder in the rich help (every command)
+    from typer.core import TyperOption as _TyperOption
+
+    _display_type_rich = _TyperOption.display_type_rich
+
+    def _flag_display_type(self: _TyperOption, ctx: object) -> str | None:
+        if getattr(self, "is_flag", False) and self.metavar is None:
+            return None
+        return _display_type_rich(self, ctx)  # type: ignore[arg-type]
+
+    _TyperOption.display_type_rich = _flag_display_type  # type: ignore[method-assign,assignment]
+except (ImportError, AttributeError):  # another typer: its own rendering
+    pass
 
 app = typer.Typer(
     name="pitchcal",
@@ -20,6 +35,12 @@ def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log debug
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )
+
+
+def fail(message: str, code: int = 2) -> NoReturn:
+    """End the command with one line on stderr (``error: ...``) and a non-zero exit code."""
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
 
 
 def parse_wh(text: str | None) -> tuple[int, int] | None:

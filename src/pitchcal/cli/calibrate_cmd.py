@@ -12,7 +12,7 @@ from typing import Any, TypeVar
 
 import typer
 
-from pitchcal.cli.app import app
+from pitchcal.cli.app import app, fail
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -34,10 +34,20 @@ class Distortion(str, Enum):
 def _solver_config(
     config_file: Path | None, algorithm: Algorithm | None, refine: bool | None, distortion: Distortion | None
 ) -> Any:
-    """The SolverConfig: defaults, then the config file, then the flags that were given."""
+    """The SolverConfig: defaults, then the config file, then the flags that were given.
+
+    A missing, unreadable or invalid config file ends the command with one line (exit 2)."""
+    import yaml
+
     from pitchcal.calibrate import SolverConfig, load_solver_config
 
-    cfg = load_solver_config(config_file) if config_file is not None else SolverConfig()
+    if config_file is not None and not config_file.is_file():
+        fail(f"--config {config_file}: no such file")
+    try:
+        cfg = load_solver_config(config_file) if config_file is not None else SolverConfig()
+    except (OSError, UnicodeDecodeError, ValueError, TypeError, yaml.YAMLError) as e:
+        detail = " ".join(str(e).split())
+        fail(f"--config {config_file}: not a valid SolverConfig file: {detail}")
     overrides: dict[str, Any] = {}
     if algorithm is not None:
         overrides["algorithm"] = algorithm.value
@@ -89,6 +99,21 @@ def _print_summary(summary: dict[str, Any], out: Path) -> None:
     c.print(f"wrote {out}/camera_<id>.json, {out}/summary.json and {out}/frames.jsonl")
 
 
+def _annotation_files(annotations: Path) -> list[Path]:
+    """The ``<id>.json`` annotations of a folder; a missing folder or one without any ends the command (exit 2)."""
+    if not annotations.is_dir():
+        fail(
+            f"--annotations {annotations}: no such folder (expected a folder of SoccerNet <id>.json annotations)"
+        )
+    files = sorted(
+        p for p in annotations.glob("*.json")
+        if not p.name.startswith(("camera_", ".")) and p.name not in ("summary.json", "per_match_info.json")
+    )  # fmt: skip
+    if not files:
+        fail(f"--annotations {annotations}: no <id>.json annotation files in this folder")
+    return files
+
+
 _ALGO_HELP = "Calibration strategy (default: the config's, iterative_voter)."
 _REFINE_HELP = "Joint least-squares refinement over keypoints, lines and conics (default: on)."
 _DIST_HELP = "Radial distortion estimated by the refinement (default: k1)."
@@ -103,12 +128,14 @@ def calibrate_annotations(
     refine: bool | None = typer.Option(None, "--refine/--no-refine", help=_REFINE_HELP),
     distortion: Distortion | None = typer.Option(None, "--distortion", help=_DIST_HELP),
     lines: bool = typer.Option(False, "--lines", help="Also feed the annotated line and conic points."),
-    noise: float = typer.Option(0.0, "--noise", help="Detector simulation: Gaussian noise sigma (px)."),
+    noise: float = typer.Option(
+        0.0, "--noise", min=0.0, help="Detector simulation: Gaussian noise sigma (px)."
+    ),
     dropout: float = typer.Option(
-        0.0, "--dropout", help="Detector simulation: keypoint dropout probability."
+        0.0, "--dropout", min=0.0, max=1.0, help="Detector simulation: keypoint dropout probability."
     ),
     outliers: float = typer.Option(
-        0.0, "--outliers", help="Detector simulation: keypoint outlier probability."
+        0.0, "--outliers", min=0.0, max=1.0, help="Detector simulation: keypoint outlier probability."
     ),
     seed: int = typer.Option(0, "--seed", help="Seed of the detector simulation."),
     workers: int = typer.Option(1, "--workers", min=1, help="Worker processes."),
@@ -120,12 +147,10 @@ def calibrate_annotations(
     lines and conics, optionally perturbed like a detector. A bad file never stops the batch."""
     from pitchcal.calibrate.batch import OracleTask, Perturbation, run_oracle_task, summarise, write_summary
 
-    if not annotations.is_dir():
-        raise typer.BadParameter(f"{annotations} is not a folder", param_hint="--annotations")
+    files = _annotation_files(annotations)
     cfg = _solver_config(config_file, algorithm, refine, distortion)
     out.mkdir(parents=True, exist_ok=True)
     pert = Perturbation(noise, dropout, outliers, seed)
-    files = sorted(p for p in annotations.glob("*.json") if not p.name.startswith("camera_"))
     tasks = [OracleTask(p, (width, height), lines, cfg, pert, out) for p in files]
     outcomes = _map_with_progress(run_oracle_task, tasks, workers, "calibrating")
     options = {
@@ -156,10 +181,15 @@ def calibrate_keypoints(
     from pitchcal.calibrate.batch import KeypointTask, run_keypoint_task, summarise, write_summary
 
     if not keypoints.is_file():
-        raise typer.BadParameter(f"{keypoints} is not a file", param_hint="--keypoints")
+        fail(f"--keypoints {keypoints}: no such file (expected a keypoints JSONL, one record per frame)")
+    try:
+        text_lines = keypoints.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as e:
+        fail(f"--keypoints {keypoints}: cannot read it: {e}")
+    if not any(line.strip() for line in text_lines):
+        fail(f"--keypoints {keypoints} is empty (expected a keypoints JSONL, one record per frame)")
     cfg = _solver_config(config_file, algorithm, refine, distortion)
     out.mkdir(parents=True, exist_ok=True)
-    text_lines = keypoints.read_text().splitlines()
     tasks = [
         KeypointTask(line, i + 1, (width, height), lines, cfg, out) for i, line in enumerate(text_lines) if line.strip()
     ]  # fmt: skip
@@ -185,8 +215,8 @@ def tune(
     seed: int = typer.Option(123, "--seed", help="Seed of the TPE sampler (the paper: 123)."),
     config_file: Path | None = typer.Option(None, "--config", help=_CONFIG_HELP),
 ) -> None:
-    """Tune SolverConfig thresholds with Optuna (TPE) on the oracle Score of a validation set (needs the
-    optional dependency: ``pip install optuna`` or ``pitchcal[tune]``)."""
+    r"""Tune SolverConfig thresholds with Optuna (TPE) on the oracle Score of a validation set (needs the
+    optional dependency: pip install optuna, or pip install 'pitchcal\[tune]')."""
     try:
         import optuna
     except ImportError:
@@ -198,7 +228,7 @@ def tune(
     from pitchcal.calibrate.batch import oracle_input, oracle_score
 
     base = _solver_config(config_file, None, None, None)
-    files = sorted(annotations.glob("*.json"))
+    files = _annotation_files(annotations)
     if limit:
         files = files[:limit]
     frames = []

@@ -91,8 +91,9 @@ def _fmt(x: float | None, pct: bool = True) -> str:
     return f"{100 * x:.2f}%" if pct else f"{x:.4f}"
 
 
-def print_summary(summary: Summary, title: str) -> None:
-    """The results table (what the official script prints), then the errors."""
+def print_summary(summary: Summary, title: str, errors_in: str | None = "--json") -> None:
+    """The results table (what the official script prints), then the errors (``errors_in``: the option whose
+    file lists them all, None when no such file is written)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -116,7 +117,8 @@ def print_summary(summary: Summary, title: str) -> None:
         f"[bold]Score {_fmt(summary.score, pct=False)}[/bold] (completeness x Acc@5)"
     )
     if summary.errors:
-        console.print(f"[yellow]{len(summary.errors)} frame(s) with errors[/yellow] (listed in --json):")
+        where = f" (all listed in {errors_in})" if errors_in else ""
+        console.print(f"[yellow]{len(summary.errors)} frame(s) with errors[/yellow]{where}:")
         for e in summary.errors[:10]:
             console.print(f"  {e['id']}: {e['error']}", markup=False)
         if len(summary.errors) > 10:
@@ -137,7 +139,8 @@ def evaluate(
     pred: Path = typer.Option(
         ...,
         "--pred",
-        help="Predictions: a folder or zip of camera_<id>.json, flat or under one split folder.",
+        help="Predictions: a folder or zip of camera_<id>.json, flat or under one split folder, or the "
+        "cameras.jsonl of `pitchcal video` (frame N predicts the annotation <N>.json, e.g. 000012.json).",
     ),
     width: int = typer.Option(
         960, "--width", help="Evaluation image width (px); cameras are taken as given."
@@ -170,17 +173,22 @@ def evaluate(
         raise typer.BadParameter(str(e)) from None
     try:
         gt_src, ids = find_ground_truth(gt)
-        pred_src, preds = find_predictions(pred, gt_src.prefix.rstrip("/") or None)
+        pred_src, preds = find_predictions(pred, gt_src.prefix.rstrip("/") or None, ids)
     except DiscoveryError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(code=2) from None
     if not preds:
-        typer.echo(f"warning: no camera_<id>.json found in {pred}: every frame counts as missing", err=True)
+        what = "camera matching a GT frame" if pred_src.texts is not None else "camera_<id>.json"
+        typer.echo(f"warning: no {what} found in {pred}: every frame counts as missing", err=True)
     n_workers = workers if workers > 0 else default_workers()
     image_wh = (width, height)
     records = run_evaluation(gt_src, ids, pred_src, preds, image_wh, thresholds, n_workers, progress)
     summary = aggregate(records, thresholds, image_wh)
-    print_summary(summary, f"SoccerNet camera calibration, {gt_src.describe()} vs {pred_src.describe()}")
+    print_summary(
+        summary,
+        f"SoccerNet camera calibration, {gt_src.describe()} vs {pred_src.describe()}",
+        errors_in="--json" if json_out is not None else ("--per-image" if per_image is not None else None),
+    )
     if json_out is not None:
         atomic_write_text(json_out, json.dumps(summary.to_dict(), indent=1) + "\n")
     if per_image is not None:

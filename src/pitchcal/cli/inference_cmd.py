@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app, parse_wh
+from pitchcal.cli.app import app, fail, parse_wh
 
 log = logging.getLogger(__name__)
 
@@ -24,9 +24,11 @@ def collect_inputs(inputs: list[Path]) -> dict[str, Path]:
 
     A folder contributes the images at its top level; when it holds none but exactly one subfolder with images
     (a SoccerNet split folder such as ``DATA/valid``), that subfolder's. An explicit file is taken whatever its
-    extension (a non-image is then reported per item). Two inputs with the same id are an error.
+    extension (a non-image is then reported per item). Two inputs with the same id are an error; a folder without
+    images is a warning when other inputs have some.
     """
     out: dict[str, Path] = {}
+    empty: list[Path] = []
 
     def add(p: Path) -> None:
         if p.stem in out and out[p.stem] != p:
@@ -44,13 +46,16 @@ def collect_inputs(inputs: list[Path]) -> dict[str, Path]:
                 if len(subs) == 1:
                     imgs = sorted(f for f in subs[0].iterdir() if f.suffix.lower() in IMAGE_EXTENSIONS)
             if not imgs:
-                typer.echo(f"warning: no images in {item}", err=True)
+                empty.append(item)
             for f in imgs:
                 add(f)
         elif item.exists():
             add(item)
         else:
             raise typer.BadParameter(f"no such file or folder: {item}")
+    if out:  # with no image at all the caller ends the command with one error line
+        for item in empty:
+            typer.echo(f"warning: no images in {item}", err=True)
     return out
 
 
@@ -122,8 +127,14 @@ def run_calibrate(
     size: tuple[int, int] | None = None,
     overlay: bool = False,
     quiet: bool = False,
+    keypoints_out: Path | None = None,
 ) -> dict[str, Any]:
-    """Calibrate every input into ``out`` (resumable), returning the summary that is also written."""
+    """Calibrate every input into ``out`` (resumable), returning the summary that is also written.
+
+    With ``keypoints_out``, each image's detected keypoints (and their confidences) are kept in its
+    results.jsonl record and written to that JSONL file in the ``pitchcal keypoints`` schema plus
+    ``"confidence"`` (the input of ``pitchcal evaluate-keypoints`` and ``calibrate-keypoints``), in the pixels
+    of the written cameras; an earlier result without them is computed again."""
     import cv2
 
     from pitchcal.camera import atomic_write_text
@@ -135,6 +146,8 @@ def run_calibrate(
     done = _load_done(out, signature)
     if overlay:  # a camera of a run without --overlay gets its pictures now
         done = {k: r for k, r in done.items() if not r.get("found") or (out / f"{k}_overlay.png").exists()}
+    if keypoints_out is not None:  # results of a run without --keypoints-out lack the points
+        done = {k: r for k, r in done.items() if "keypoints" in r or r.get("image_wh") is None}
     todo = [(fid, p) for fid, p in inputs.items() if fid not in done]
     stale = [fid for fid in _load_done(out) if fid in inputs and fid not in done]
     if stale and not quiet:
@@ -180,6 +193,8 @@ def run_calibrate(
                                        "reason": r.reason, "confidence": round(float(r.confidence), 4),
                                        "image_wh": list(r.image_wh) if r.image_wh else None,
                                        "timings": {k2: round(v, 5) for k2, v in r.timings.items()}}  # fmt: skip
+                if keypoints_out is not None and r.keypoints is not None and r.image_wh is not None:
+                    rec.update(_keypoint_fields(r.keypoints, r.image_wh, size))
                 try:
                     if r.camera is None:  # no camera file of an earlier run may outlive this result
                         for stale_file in (f"camera_{fid}.json", f"{fid}_overlay.png", f"{fid}_minimap.png"):
@@ -230,7 +245,33 @@ def run_calibrate(
         "not_found_items": [{"id": r["id"], "reason": r.get("reason")} for r in recs if not r.get("found")],
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    if keypoints_out is not None:
+        kp_lines = []
+        for r in recs:
+            if "keypoints" in r:
+                kp_lines.append(
+                    {"id": r["id"], "keypoints": r["keypoints"], "confidence": r["confidence_kp"]}
+                )
+            else:
+                kp_lines.append({"id": r["id"], "error": r.get("reason") or "no keypoints"})
+        atomic_write_text(keypoints_out, "".join(json.dumps(k) + "\n" for k in kp_lines))
     return summary
+
+
+def _keypoint_fields(kp: Any, image_wh: tuple[int, int], size: tuple[int, int] | None) -> dict[str, Any]:
+    """(57, 3) detected keypoints in image pixels -> ``keypoints`` (57 x [x, y] or null, in the pixels of the
+    written cameras) and ``confidence_kp`` (57 peak confidences, 0 for points below the detection threshold)."""
+    import numpy as np
+
+    pts = np.asarray(kp, dtype=np.float64)
+    sx, sy = (1.0, 1.0) if size is None else (size[0] / image_wh[0], size[1] / image_wh[1])
+    xy: list[list[float] | None] = []
+    conf: list[float] = []
+    for x, y, c in pts:
+        ok = bool(np.isfinite(x) and np.isfinite(y))
+        xy.append([round(float(x) * sx, 3) + 0.0, round(float(y) * sy, 3) + 0.0] if ok else None)
+        conf.append(round(float(c), 4) if ok and np.isfinite(c) else 0.0)
+    return {"keypoints": xy, "confidence_kp": conf}
 
 
 FLIP_TEST_HELP = "Average the models' output with the mirrored image's (2x model time, more accurate)."
@@ -248,7 +289,10 @@ def _calibrator(
         raise typer.Exit(1) from None
     try:
         return Calibrator(
-            weights_keypoints=weights_keypoints, weights_lines=weights_lines, device=device, flip_test=flip_test
+            weights_keypoints=weights_keypoints,
+            weights_lines=weights_lines,
+            device=device,
+            flip_test=flip_test,
         )
     except WeightsError as e:
         typer.echo(f"error: {e}", err=True)
@@ -279,6 +323,12 @@ def calibrate_cmd(
     ),
     list_results: bool = typer.Option(False, "--list", help="Print one line per image (camera or reason)."),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
+    keypoints_out: Path | None = typer.Option(
+        None,
+        "--keypoints-out",
+        help="Also write the detected keypoints with their confidences to this JSONL (the input of "
+        "`pitchcal evaluate-keypoints`), in the pixels of the written cameras.",
+    ),
 ) -> None:
     """Calibrate images with the keypoint (+ line) model: one camera_<id>.json per image with a camera.
 
@@ -289,8 +339,10 @@ def calibrate_cmd(
     """
     wh = parse_wh(size)
     items = collect_inputs(inputs)
+    if not items:
+        fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
     cal = _calibrator(weights_keypoints, weights_lines, device, flip_test)
-    s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay)
+    s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay, keypoints_out=keypoints_out)
     if list_results:
         for rec in _load_done(out, s["signature"]).values():
             if rec["id"] not in items:
@@ -325,8 +377,10 @@ def submit_cmd(
 ) -> None:
     """The SoccerNet 2023 camera-calibration submission: cameras at 960x540, zipped flat."""
     if not images.is_dir():
-        raise typer.BadParameter(f"--images must be a folder: {images}")
+        fail(f"--images {images}: no such folder (expected a folder of challenge images)")
     items = collect_inputs([images])
+    if not items:
+        fail(f"--images {images}: no images in this folder; no submission written")
     work_dir = work or out.with_name(out.stem + "_cameras")
     cal = _calibrator(weights_keypoints, weights_lines, device, flip_test)
     s = run_calibrate(items, work_dir, cal, batch=batch, size=(960, 540))

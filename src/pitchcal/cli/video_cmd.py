@@ -14,7 +14,7 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app, parse_wh
+from pitchcal.cli.app import app, fail, parse_wh
 
 log = logging.getLogger(__name__)
 
@@ -200,6 +200,10 @@ def minimap_cmd(
         raise typer.BadParameter("give at most one of --camera and --cameras")
     if points is None and camera is None and cameras is None:
         raise typer.BadParameter("nothing to draw: give --points and/or --camera/--cameras")
+    if pixels and camera is None and cameras is None:
+        fail("--pixels needs --camera or --cameras to project the pixels onto the pitch")
+    if out.suffix and out.suffix.lower() not in (".png", ".mp4") and not out.is_dir():
+        fail(f"--out {out}: expected a .png, a .mp4 or a folder (a name without an extension)")
     cam_by_frame = _load_cameras(cameras, None) if cameras is not None else None
     single = _load_camera(camera, None) if camera is not None else None
     per_frame: dict[int, list[dict[str, str]]] = {}
