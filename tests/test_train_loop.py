@@ -184,6 +184,9 @@ def test_ddp_two_cpu_processes_gloo(tmp_path: Path) -> None:
     # 4 frames per epoch, 2 processes, batch 2: one step each
     assert summary["steps"] == 1 and summary["frames_seen"] == 4
     assert len((out / "history.jsonl").read_text().splitlines()) == 1
+    # only rank 0 reports: one summary line, never the other process's empty "0 steps ... best epoch None"
+    summaries = [line for line in proc.stdout.splitlines() if " steps, " in line]
+    assert len(summaries) == 1 and summaries[0].startswith("1 steps"), proc.stdout
 
 
 @pytest.mark.slow

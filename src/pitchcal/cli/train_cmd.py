@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import os
 from enum import Enum
 from pathlib import Path
 
 import typer
 
-from pitchcal.cli.app import app
+from pitchcal.cli.app import app, fail
+
+RUN_FILES = ("state.pt", "last.safetensors", "best.safetensors", "history.jsonl", "summary.json")
+"""The files of a run that a new run in the same folder would overwrite or append to."""
 
 
 class Task(str, Enum):
@@ -63,26 +68,80 @@ def train_command(
             "embedded default model), e.g. to fine-tune on real frames. Overrides the config's init_weights."
         ),
     ),
-    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="Start a new run in an --out that holds one, replacing its files."
+    ),
+    max_steps: int = typer.Option(
+        None,
+        "--max-steps",
+        min=1,
+        help="Stop after this many steps in all (a smoke run; overrides max_steps).",
+    ),
+    epochs: int = typer.Option(
+        None,
+        "--epochs",
+        min=1,
+        help="Stop after this many epochs in all stages (overrides the config's epochs).",
+    ),
+    progress: bool = typer.Option(
+        True,
+        "--progress/--no-progress",
+        help="Show a progress bar (without it: progress lines on stderr every log_every steps or 30 s).",
+    ),
 ) -> None:
-    """Train a keypoint or line heatmap model; every run writes its resolved config to RUN_DIR/config.yaml."""
+    """Train a keypoint or line heatmap model; every run writes its resolved config to RUN_DIR/config.yaml.
+
+    An --out that already holds a run is refused unless --resume (continue it) or --overwrite (start over)."""
+    import yaml
+
     from pitchcal.train.loop import load_config, train
 
+    rank = int(os.environ.get("RANK", "0") or 0)  # torchrun: only rank 0 prints
     if device not in ("cpu", "cuda"):
         raise typer.BadParameter("--device must be cpu or cuda")
+    if resume and overwrite:
+        fail("give at most one of --resume and --overwrite")
+    if config is not None and not config.is_file():
+        fail(f"--config {config}: no such file")
     try:
         cfg = load_config(config, task.value)
-    except (OSError, ValueError) as exc:
-        typer.echo(f"error: bad config: {exc}", err=True)
-        raise typer.Exit(2) from exc
-    if resume and not (out / "state.pt").is_file():
+        if max_steps is not None or epochs is not None:
+            cfg = dataclasses.replace(
+                cfg,
+                max_steps=max_steps if max_steps is not None else cfg.max_steps,
+                epochs=epochs if epochs is not None else cfg.epochs,
+            )
+    except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
+        fail(f"bad config: {' '.join(str(exc).split())}")
+    existing = [f for f in RUN_FILES if (out / f).is_file()]
+    if existing and not resume and not overwrite:
+        fail(
+            f"{out} already holds a run ({', '.join(existing)}): pass --resume to continue it "
+            "or --overwrite to start a new one there"
+        )
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            if rank == 0:
+                typer.echo("warning: CUDA is not available to this torch; training on the CPU", err=True)
+            device = "cpu"
+    if resume and not (out / "state.pt").is_file() and rank == 0:
         typer.echo(f"note: nothing to resume in {out}; starting a new run", err=True)
+    if overwrite and rank == 0:
+        for f in existing:
+            (out / f).unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     log = logging.getLogger("pitchcal.train")
     log.setLevel(logging.INFO)
-    handler = logging.FileHandler(out / "train.log")
+    handler: logging.Handler = logging.FileHandler(out / "train.log") if rank == 0 else logging.NullHandler()
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     log.addHandler(handler)
+    console: logging.Handler | None = None
+    if not progress and rank == 0 and not _has_stream_handler():  # progress lines instead of the bar
+        console = logging.StreamHandler()
+        console.setFormatter(logging.Formatter("%(message)s"))
+        log.addHandler(console)
     try:
         summary = train(
             cfg,
@@ -101,11 +160,22 @@ def train_command(
     finally:
         log.removeHandler(handler)
         handler.close()
-    best = summary.get("best", {})
+        if console is not None:
+            log.removeHandler(console)
+    if rank != 0:
+        return
+    best = summary.get("best") or {}
     typer.echo(
         f"{summary.get('steps', 0)} steps, {summary.get('elapsed_s', 0.0):.0f} s; best epoch {best.get('epoch')}: "
         f"val L2 mean {best.get('l2_mean', float('nan')):.2f} px, median {best.get('l2_median', float('nan')):.2f} px, "
         f"precision {best.get('precision', float('nan')):.3f}, recall {best.get('recall', float('nan')):.3f}"
+    )
+
+
+def _has_stream_handler() -> bool:
+    """Whether the root logger already prints to a terminal stream (then the INFO lines reach it)."""
+    return any(
+        type(h) is logging.StreamHandler and h.level <= logging.INFO for h in logging.getLogger().handlers
     )
 
 
@@ -120,7 +190,10 @@ def export_weights_command(
     if not src.is_file():
         typer.echo(f"error: {src} does not exist", err=True)
         raise typer.Exit(2)
-    meta = read_metadata(src)
+    try:
+        meta = read_metadata(src)
+    except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types on a foreign file
+        fail(f"{src} is not a safetensors weights file ({type(exc).__name__}: {exc})")
     if "model" not in meta:
         typer.echo(f"error: {src} has no pitchcal model metadata", err=True)
         raise typer.Exit(2)
