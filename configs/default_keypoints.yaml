@@ -10,7 +10,8 @@
 # times as the time limits were raised to the values below; stopped by hand after epoch 94. Shipped: epoch 93
 # (4,700 steps of batch 8, 37,600 frames, 213 minutes of training), the best of epochs 79/85/93/94 by the camera
 # Score on 200 frames of seed 2000003 (0.812; epoch 38, shipped before: 0.769).
-# On 200 held-out frames of seed 990001: Score 0.788, keypoint L2 median 2.06 px (bench/results/pipeline.md).
+# On 200 held-out frames of seed 990001: Score 0.794, keypoint L2 median 2.06 px (bench/results/pipeline.md; 0.788
+# before calibrate() learnt to split the detector's symmetric double labels).
 model:
   backbone: w18_small
   head_channels: 64

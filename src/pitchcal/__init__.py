@@ -1,10 +1,14 @@
 """pitchcal: soccer broadcast camera calibration from single frames and video.
 
 Pure geometry, the metric and calibration use numpy/scipy/OpenCV only; torch is imported only by the model,
-training and inference modules (the ``pitchcal[models]`` extra).
+training and inference modules (the ``pitchcal[models]`` extra). ``pitchcal.Calibrator`` (images -> cameras,
+:class:`pitchcal.inference.Calibrator`) and ``pitchcal.ImageResult`` are loaded on first use, so
+``import pitchcal`` does not import torch.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
 
 from pitchcal.camera import Camera
 from pitchcal.pitch import (
@@ -19,14 +23,37 @@ from pitchcal.pitch import (
     Plane,
 )
 
+if TYPE_CHECKING:
+    from pitchcal.inference import Calibrator, ImageResult
+
 __version__ = "0.1.0"
+
+_LAZY = {"Calibrator": "pitchcal.inference", "ImageResult": "pitchcal.inference"}
+"""Attributes imported on first access (they need torch)."""
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'pitchcal' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])
+
 
 __all__ = [
     "CLASS_NAMES",
     "LINE_MODEL_CLASSES",
     "MIRROR",
     "SOCCERNET_PITCH",
+    "Calibrator",
     "Camera",
+    "ImageResult",
     "Keypoint",
     "KeypointGroup",
     "Marking",

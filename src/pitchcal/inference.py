@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import cv2
 import numpy as np
@@ -228,7 +228,27 @@ class Calibrator:
         """One image (array or path) -> :class:`ImageResult`."""
         return self.calibrate_batch([image], color_order, [id] if id is not None else None)[0]
 
-    __call__ = calibrate
+    @overload
+    def __call__(self, images: ImageInput, color_order: str = "bgr") -> ImageResult: ...
+
+    @overload
+    def __call__(
+        self, images: list[ImageInput] | tuple[ImageInput, ...], color_order: str = "bgr"
+    ) -> list[ImageResult]: ...
+
+    def __call__(
+        self, images: ImageInput | list[ImageInput] | tuple[ImageInput, ...], color_order: str = "bgr"
+    ) -> ImageResult | list[ImageResult]:
+        """``cal(image)`` -> one :class:`ImageResult`; ``cal([image, ...])`` -> a list of them, in order.
+
+        An image is an (H, W, 3) array or a file path; a list or tuple is a batch (run through the model
+        together, :meth:`calibrate_batch`). A stack of arrays (an (N, H, W, 3) array) is a batch too.
+        """
+        if isinstance(images, (list, tuple)):
+            return self.calibrate_batch(list(images), color_order)
+        if isinstance(images, np.ndarray) and images.ndim == 4:
+            return self.calibrate_batch(list(images), color_order)
+        return self.calibrate(images, color_order)
 
     def calibrate_batch(
         self, images: Sequence[ImageInput], color_order: str = "bgr", ids: Sequence[str] | None = None

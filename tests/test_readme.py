@@ -1,0 +1,82 @@
+"""The README runs as written: every ```python block executes, and the command table matches the CLI."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+
+
+def python_blocks(text: str) -> list[str]:
+    """The code of every fenced ```python block, in order."""
+    return re.findall(r"^```python[^\n]*\n(.*?)^```", text, flags=re.S | re.M)
+
+
+def table_rows(text: str) -> list[str]:
+    """The first cell of each row of the README's command table (`pitchcal CMD ...`)."""
+    return re.findall(r"^\| `(pitchcal [^|]*?(?:\\\|[^|]*?)*)` \|", text, flags=re.M)
+
+
+def test_python_blocks_are_found() -> None:
+    blocks = python_blocks(README.read_text())
+    assert blocks, "the README has no python block"
+    assert any("pitchcal.Calibrator()" in b for b in blocks)
+    assert python_blocks("text\n```python\nx = 1\n```\nmore\n```bash\nls\n```\n") == ["x = 1\n"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("index", range(len(python_blocks(README.read_text()))))
+def test_readme_python_block_runs(index: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each block runs from the repository root on the files the repo ships (no NameError, no wrong call)."""
+    pytest.importorskip("torch")
+    code = python_blocks(README.read_text())[index]
+    monkeypatch.chdir(ROOT)
+    ns: dict[str, Any] = {"__name__": f"readme_block_{index}"}
+    exec(compile(code, f"README.md python block {index + 1}", "exec"), ns)  # noqa: S102 - the docs under test
+    if "cal" in ns and "many" in ns:  # the Python API block: one image -> one result, a list -> a list
+        from pitchcal.inference import ImageResult
+
+        assert isinstance(ns["one"], ImageResult) and not str(ns["one"].reason or "").startswith(
+            "INVALID_INPUT"
+        )
+        assert isinstance(ns["many"], list) and len(ns["many"]) == 2
+        assert all(isinstance(r, ImageResult) and r.keypoints is not None for r in ns["many"])
+
+
+def _command(name: str) -> Any:
+    import typer
+
+    from pitchcal.cli import app
+
+    group = typer.main.get_command(app)
+    return group.commands[name]  # type: ignore[attr-defined]
+
+
+def test_command_table_names_every_required_option_and_no_unknown_flag() -> None:
+    rows = table_rows(README.read_text())
+    assert len(rows) >= 10, rows
+    for row in rows:
+        name = row.split()[1]
+        cmd = _command(name)
+        opts = {o for p in cmd.params for o in (*p.opts, *p.secondary_opts)}
+        flags = set(re.findall(r"(?<![\w-])(--?[a-zA-Z][\w-]*)", row))
+        for p in cmd.params:
+            if p.required and p.param_type_name == "option":
+                assert flags & set(p.opts), f"README row {row!r} lacks the required {p.opts[0]}"
+        for flag in flags:
+            assert flag in opts, f"README row {row!r}: {name} has no option {flag}"
+
+
+def test_default_config_quotes_the_readme_score() -> None:
+    """The embedded model's config quotes the held-out Score the README gives."""
+    readme = README.read_text()
+    m = re.search(r"\*\*Score (0\.\d+)\*\*, Acc@5", readme)
+    assert m, "the README's embedded-model Score is not found"
+    config = (ROOT / "configs" / "default_keypoints.yaml").read_text()
+    quoted = re.findall(r"Score (0\.\d{3})", config)
+    assert quoted and quoted[0] == m.group(1), (quoted, m.group(1))
