@@ -19,7 +19,7 @@ data:
   val_seed: 1000003
   val_frames: 48
   batch_size: 8
-  synthetic_fraction: 0.5  # half of every batch real, half synthetic (keeps the synthetic skills)
+  synthetic_fraction: 0.4  # 60% of every batch real, 40% synthetic (keeps the synthetic skills)
 augment:
   p_flip: 0.5
   p_noise: 0.3
@@ -37,13 +37,13 @@ augment:
   p_blur: 0.3
   p_jpeg: 0.4
 stages:
-  - {loss: wce, lr: 2.0e-4, max_epochs: 200, max_minutes: 40, plateau_patience: 6, plateau_factor: 0.5, early_stop: 40}
-  - {loss: wce, lr: 6.0e-5, max_epochs: 200, max_minutes: 25, plateau_patience: 6, plateau_factor: 0.5, early_stop: 40}
+  - {loss: wce, lr: 2.0e-4, max_epochs: 200, max_minutes: 60, plateau_patience: 6, plateau_factor: 0.5, early_stop: 40}
+  - {loss: wce, lr: 6.0e-5, max_epochs: 200, max_minutes: 50, plateau_patience: 6, plateau_factor: 0.5, early_stop: 40}
 select: score
 val_conf_threshold: 0.5
 val_score_every: 2
-threads: 2
-amp: auto
+threads: 1                 # measured: 2 threads on the shared 2-core machine ran 17.6 s/step in the first steps
+amp: auto                  # fp32 here: this CPU has no bf16 instructions (bf16 autocast measured 25% slower)
 channels_last: true
-time_limit_minutes: 66
+time_limit_minutes: 112
 log_every: 10

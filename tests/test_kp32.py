@@ -255,3 +255,20 @@ def test_evaluate_points_errors(tmp_path: Path) -> None:
     (tmp_path / "camera_a.json").write_text("{broken")
     res = runner.invoke(app, ["evaluate-points", "--labels", str(good), "--pred", str(tmp_path)])
     assert res.exit_code == 0 and "camera_a.json" in res.output
+
+
+@pytest.mark.slow
+def test_demo_real_frames_step(tmp_path: Path) -> None:
+    """The demo's real-frame step: the shipped frames are imported, calibrated and scored against their labels."""
+    import io
+
+    from rich.console import Console
+
+    from pitchcal import demo
+
+    buf = io.StringIO()
+    assert demo._real_step(Console(file=buf, width=200), tmp_path)
+    text = buf.getvalue()
+    assert "hand-labelled points" in text and "CC BY 4.0" in text
+    assert len(list(tmp_path.glob("camera_*.json"))) >= 3
+    assert len(list(tmp_path.glob("*_overlay.png"))) >= 3

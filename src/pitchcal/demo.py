@@ -7,6 +7,9 @@
 3. Images to cameras: render a few synthetic broadcast frames (a seed never used in training), calibrate them with
    the embedded default model, print each frame's result and the Score against their ground truth, and write the
    overlays and minimaps to ``out/demo/``.
+4. Real frames: import the six shipped real broadcast frames with hand-labelled keypoints
+   (``tests/data/real_kp32``, CC BY 4.0, from clips held out from training), calibrate them with the default model
+   as ``pitchcal calibrate`` does, and print each frame's labelled-point errors (overlays in ``out/demo/real``).
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 FIXTURE = REPO / "tests" / "data" / "sn22"
 ORACLE_FIXTURE = REPO / "tests" / "data" / "oracle"
+REAL_FIXTURE = REPO / "tests" / "data" / "real_kp32"
+"""Six real frames (held-out clips) of "soccer-field-localization" v9 by adzuki on Roboflow Universe, CC BY 4.0."""
 OUT = REPO / "out" / "demo"
 DEMO_SEED = 20261213
 """Synthetic frames of the demo: a seed never used in training."""
@@ -67,6 +72,7 @@ def main() -> int:
     ok = agree == len(records)
     ok &= _oracle_step(console)
     ok &= _images_step(console)
+    ok &= _real_step(console)
     return 0 if ok else 1
 
 
@@ -147,6 +153,45 @@ def _images_step(console: object) -> bool:
         + f", in {time.perf_counter() - t0:.1f} s."
     )
     return True
+
+
+def _real_step(console: object, out: Path = OUT / "real") -> bool:
+    from rich.console import Console
+    from rich.table import Table
+
+    from pitchcal.inference import default_weights
+    from pitchcal.kp32 import read_labels
+    from pitchcal.point_metric import evaluate_points
+
+    assert isinstance(console, Console)
+    if default_weights("keypoints") is None:
+        return True
+    frames, cams = out / "frames", out
+    t0 = time.perf_counter()
+    _run_cli(["import-keypoints", str(REAL_FIXTURE), "--out", str(frames), "--no-progress"])
+    labels = read_labels(frames / "labels.jsonl")
+    _run_cli(["calibrate", str(frames), "--out", str(cams), "--overlay"])
+    summary, rows = evaluate_points(labels, cams)
+    table = Table(title="pitchcal demo: real broadcast frames -> cameras, against hand-labelled points")
+    for col in ("frame", "clip", "labels", "camera", "median px", "max px"):
+        table.add_column(col, justify="right")
+    for rec, row in zip(labels, rows, strict=True):
+        found = row["predicted"]
+        table.add_row(
+            row["id"][:24], str(rec.get("clip")), str(len(rec["points"])), "found" if found else "none",
+            f"{row['median_px']:.1f}" if found else "-", f"{row['max_px']:.1f}" if found else "-",
+        )  # fmt: skip
+    console.print(table)
+    console.print(
+        f"What it did: imported {len(labels)} real broadcast frames with hand-labelled pitch keypoints "
+        f"({REAL_FIXTURE}; CC BY 4.0, 'soccer-field-localization' v9 by adzuki on Roboflow Universe) to 960x540, "
+        f"calibrated them with the default model as `pitchcal calibrate` does, and projected every labelled "
+        f"point's pitch position with the found camera: completeness {summary['completeness']:.3f}, "
+        f"labelled points within 5 px {summary['pck@5']:.3f}, frames with every point within 10 px "
+        f"{summary['all@10']:.3f}, median {summary['median_px']:.2f} px, in {time.perf_counter() - t0:.1f} s. "
+        f"Overlays: {cams}. Held-out clips of the whole set: bench/real_frames.py (bench/results/real.md)."
+    )
+    return summary["predicted"] > 0
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, overload
@@ -31,6 +31,7 @@ import torch
 from pitchcal.calibrate import CalibrationResult, SolverConfig, calibrate
 from pitchcal.camera import Camera
 from pitchcal.heatmaps import KeypointCodec, LineCodec, resize_points
+from pitchcal.image_evidence import refine_with_image
 from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS, SOCCERNET_PITCH, Marking
 
 log = logging.getLogger(__name__)
@@ -86,7 +87,10 @@ class ImageResult:
             ``IMAGE_TOO_SMALL`` / ``INVALID_INPUT`` with a detail after a colon.
         image_wh: (W, H) of the input image (None when unreadable).
         calibration: the engine's full result (rmse, algorithm, timings, diagnostics), None before it ran.
-        timings: seconds: ``model`` (this image's share of the batch), ``calibrate``.
+        timings: seconds: ``model`` (this image's share of the batch), ``calibrate``, ``refine_image``.
+        image_refinement: the marking-pixel refinement's outcome (``accepted``, ``reason``, ``matches`` and the
+            alignment ``before`` / ``after``: share of projected marking samples on a marking, share of marking
+            pixels explained), None when it did not run.
     """
 
     id: str
@@ -99,6 +103,7 @@ class ImageResult:
     image_wh: tuple[int, int] | None = None
     calibration: CalibrationResult | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    image_refinement: dict[str, Any] | None = None
 
     def __bool__(self) -> bool:
         return self.camera is not None
@@ -178,6 +183,9 @@ class Calibrator:
         flip_test: also run the models on the mirrored image and average the heatmaps, relabelled left <->
             right (test-time augmentation as in mmpose's ``flip_test``): twice the model time, measured
             +0.02 Score and lower keypoint L2 on held-out synthetic frames.
+        refine_image: refine each camera against the image's own marking pixels
+            (:func:`pitchcal.image_evidence.refine_with_image`), kept only when the alignment improves, the
+            keypoints still agree and no marking jumps to a neighbouring line.
 
     Raises:
         WeightsError: a weights file is missing or malformed (also when no default model is shipped).
@@ -194,6 +202,7 @@ class Calibrator:
         min_line_confidence: float = 0.5,
         use_lines: bool = True,
         flip_test: bool = True,
+        refine_image: bool = True,
     ) -> None:
         if device.startswith("cuda") and not torch.cuda.is_available():
             log.warning("CUDA is not available; running on the CPU")
@@ -201,6 +210,7 @@ class Calibrator:
         self.device = torch.device(device)
         self.solver = solver or DETECTOR_SOLVER
         self.flip_test = bool(flip_test)
+        self.refine_image = bool(refine_image)
         self.min_keypoint_confidence = float(min_keypoint_confidence)
         self.min_line_confidence = float(min_line_confidence)
         kp_path = Path(weights_keypoints) if weights_keypoints is not None else default_weights("keypoints")
@@ -389,6 +399,16 @@ class Calibrator:
                 id, None, 0.0, kp, None, used_lines, f"UNEXPECTED: {type(e).__name__}: {e}", src
             )
         t_cal = time.perf_counter() - t0
+        refinement = None
+        t_img = 0.0
+        if self.refine_image and res.camera is not None:
+            t1 = time.perf_counter()
+            calib_img = img if src == calib_wh else cv2.resize(img, calib_wh, interpolation=cv2.INTER_AREA)
+            outcome = refine_with_image(res.camera, kp_c, calib_img)
+            refinement = outcome.to_dict()
+            if outcome.accepted:
+                res = replace(res, camera=outcome.camera)
+            t_img = time.perf_counter() - t1
         cam = res.camera.rescaled(src, from_wh=calib_wh) if res.camera is not None else None
         return ImageResult(
             id=id,
@@ -400,7 +420,8 @@ class Calibrator:
             reason=None if cam is not None else (res.reason.name if res.reason is not None else "UNEXPECTED"),
             image_wh=src,
             calibration=res,
-            timings={"calibrate": t_cal},
+            timings={"calibrate": t_cal, "refine_image": t_img},
+            image_refinement=refinement,
         )
 
 

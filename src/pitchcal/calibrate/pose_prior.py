@@ -26,7 +26,7 @@ from scipy.optimize import least_squares
 from pitchcal.calibrate._points import PointSet
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.planar import Fit, mean_error
-from pitchcal.calibrate.refine import _camera, _project, _rotations
+from pitchcal.calibrate.refine import camera_from_params, project_params, rotations_from_rvecs
 from pitchcal.calibrate.result import FailReason
 from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera
@@ -148,7 +148,7 @@ def _grid_search(
 
 
 def _rotation_vector(r: FloatArray) -> FloatArray:
-    """Rodrigues vector of a rotation matrix (the inverse of the refinement's ``_rotations``)."""
+    """Rodrigues vector of a rotation matrix (the inverse of the refinement's ``rotations_from_rvecs``)."""
     rvec, _ = cv2.Rodrigues(np.asarray(r, dtype=np.float64))
     return rvec.ravel()
 
@@ -169,7 +169,7 @@ def _refine(
     """Least squares over [f, rvec, C] with the table position as a Gaussian prior, on the points the start
     explains within 3 ``rescue_inlier_px`` (a soft loss still follows far outliers); (total cost, x)."""
     pp = np.array([image_wh[0] / 2, image_wh[1] / 2])
-    err0 = np.nan_to_num(np.linalg.norm(_project(x0[None], 0, pp, world)[0] - pixels, axis=1), nan=np.inf)
+    err0 = np.nan_to_num(np.linalg.norm(project_params(x0[None], 0, pp, world)[0] - pixels, axis=1), nan=np.inf)
     keep = err0 < 3 * config.rescue_inlier_px
     if keep.sum() < 3:
         return float("inf"), x0
@@ -180,9 +180,9 @@ def _refine(
     sw = np.sqrt(weights)
 
     def residuals_batch(xb: FloatArray) -> FloatArray:
-        uv = _project(xb, 0, pp, world)
+        uv = project_params(xb, 0, pp, world)
         r = (np.nan_to_num(uv - pixels, nan=1e3) * sw[:, None]).reshape(len(xb), -1)
-        roll = _rotations(xb[:, 1:4])[:, 0, 2:3] / roll_sigma
+        roll = rotations_from_rvecs(xb[:, 1:4])[:, 0, 2:3] / roll_sigma
         return np.concatenate([_robust(r, config.refine_loss_scale_px), (xb[:, 4:7] - c0) / sigma_c, roll], axis=1)
 
     fun, jac, _ = fd_problem(residuals_batch)  # forward differences in one batched evaluation
@@ -230,7 +230,7 @@ def fit_camera_pose_prior(points: PointSet, image_wh: tuple[int, int], config: S
         cost, x = _refine(x0, world, pixels, weights, image_wh, config)
         if not np.isfinite(cost) or (best is not None and cost >= best[0]):
             continue
-        cam = _camera(x, 0, np.array([image_wh[0] / 2, image_wh[1] / 2]))
+        cam = camera_from_params(x, 0, np.array([image_wh[0] / 2, image_wh[1] / 2]))
         if camera_problem(cam, config) is not None:
             continue
         err = np.nan_to_num(cam.reprojection_errors(world, pixels), nan=np.inf)

@@ -73,7 +73,7 @@ def _build_group(observations: Mapping[Marking, FloatArray], n_line: int, n_circ
     return _Group(padded, np.concatenate(obs), np.concatenate(cls))
 
 
-def _rotations(rvecs: FloatArray) -> FloatArray:
+def rotations_from_rvecs(rvecs: FloatArray) -> FloatArray:
     """(B, 3) Rodrigues vectors -> (B, 3, 3) rotation matrices (vectorised Rodrigues formula)."""
     theta = np.linalg.norm(rvecs, axis=1)
     small = theta < 1e-12
@@ -87,7 +87,7 @@ def _rotations(rvecs: FloatArray) -> FloatArray:
     return np.eye(3)[None] + s * kk + c * (kk @ kk)
 
 
-def _project(x: FloatArray, n_dist: int, pp: FloatArray, pts: FloatArray) -> FloatArray:
+def project_params(x: FloatArray, n_dist: int, pp: FloatArray, pts: FloatArray) -> FloatArray:
     """Batched projection.
 
     Args:
@@ -97,7 +97,7 @@ def _project(x: FloatArray, n_dist: int, pp: FloatArray, pts: FloatArray) -> Flo
     Returns:
         (B, P, 2) pixels with radial k1, k2; NaN behind the camera (depth <= 1e-3).
     """
-    r = _rotations(x[:, 1:4])
+    r = rotations_from_rvecs(x[:, 1:4])
     pc = np.einsum("bij,bpj->bpi", r, pts[None] - x[:, None, 4:7])
     z = pc[..., 2:3]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -170,7 +170,7 @@ class _Problem:
     ) -> tuple[FloatArray, list[np.ndarray]]:
         """(B, D) parameters -> (B, R) residuals (one vectorised projection of every point) and, per marking
         group, the nearest segment of each observation under ``xb[0]``."""
-        proj = _project(xb, self.n_dist, self.pp, self._pts)
+        proj = project_params(xb, self.n_dist, self.pp, self._pts)
         n = len(self.world)
         kp = np.nan_to_num(proj[:, :n] - self.pixels, nan=_CAP_PX).reshape(len(xb), -1)
         parts = [self._kp_w * kp]
@@ -188,7 +188,7 @@ class _Problem:
             parts.append(xb[:, 7 : 7 + self.n_dist] / self.prior_sigma)
         if self.roll_sigma > 0:
             # z component of the image x axis in the world: sin(roll)·sin(tilt), ~0 for levelled cameras
-            parts.append(_rotations(xb[:, 1:4])[:, 0, 2:3] / self.roll_sigma)
+            parts.append(rotations_from_rvecs(xb[:, 1:4])[:, 0, 2:3] / self.roll_sigma)
         return np.concatenate(parts, axis=1), nearest
 
     def residuals(self, x: FloatArray) -> FloatArray:
@@ -204,12 +204,12 @@ class _Problem:
         return ((r - r0) / steps[:, None]).T
 
     def keypoint_errors(self, x: FloatArray) -> FloatArray:
-        err = np.linalg.norm(_project(x[None], self.n_dist, self.pp, self.world)[0] - self.pixels, axis=1)
+        err = np.linalg.norm(project_params(x[None], self.n_dist, self.pp, self.world)[0] - self.pixels, axis=1)
         return np.nan_to_num(err, nan=np.inf)
 
     def marking_distances(self, x: FloatArray) -> list[FloatArray]:
         return [
-            _polyline_distances(_project(x[None], self.n_dist, self.pp, g.samples.reshape(-1, 3)), g)[0][0]
+            _polyline_distances(project_params(x[None], self.n_dist, self.pp, g.samples.reshape(-1, 3)), g)[0][0]
             for g in self.groups
         ]
 
@@ -259,18 +259,18 @@ def _confidence_weights(confidence: FloatArray | None, keep: np.ndarray, power: 
     return c**power
 
 
-def _x0(camera: Camera, n_dist: int) -> FloatArray:
+def params_from_camera(camera: Camera, n_dist: int) -> FloatArray:
     rvec, _ = cv2.Rodrigues(camera.rotation)
     k = [camera.distortion[0], camera.distortion[1]][:n_dist]
     return np.concatenate([[camera.fx], rvec.ravel(), camera.position, k])
 
 
-def _x_scale(x0: FloatArray, n_dist: int) -> FloatArray:
+def param_scale(x0: FloatArray, n_dist: int) -> FloatArray:
     """Typical parameter changes: 1% of f, ~0.6 deg, 0.5 m, 0.01 of k (instead of the costlier 'jac')."""
     return np.concatenate([[0.01 * max(x0[0], 1.0)], [0.01] * 3, [0.5] * 3, [0.01] * n_dist])
 
 
-def _camera(x: FloatArray, n_dist: int, pp: FloatArray) -> Camera:
+def camera_from_params(x: FloatArray, n_dist: int, pp: FloatArray) -> Camera:
     dist = np.zeros(12)
     dist[:n_dist] = x[7 : 7 + n_dist]
     r, _ = cv2.Rodrigues(np.asarray(x[1:4], dtype=np.float64).reshape(3, 1))
@@ -314,7 +314,7 @@ def refine_camera(
         position=camera.position,
         distortion=camera.distortion,
     )
-    x0 = _x0(start, n_dist)
+    x0 = params_from_camera(start, n_dist)
     n_line = config.refine_line_samples if n_dist else 2
     full = _Problem(world, pixels, [], pp, n_dist, config.refine_line_weight, config.distortion_prior_sigma)
     kp_err = full.keypoint_errors(x0)
@@ -353,11 +353,11 @@ def refine_camera(
         return RefineOutcome(start, False, cost0, cost0, 0, kp_err < config.refine_inlier_px, n_mark)
     sol = least_squares(
         problem.residuals, x0, jac=problem.jacobian, ftol=1e-5, xtol=1e-7, loss=config.refine_loss,
-        f_scale=scale, x_scale=_x_scale(x0, n_dist), max_nfev=config.refine_max_nfev, method="trf",
+        f_scale=scale, x_scale=param_scale(x0, n_dist), max_nfev=config.refine_max_nfev, method="trf",
     )  # fmt: skip
     bounded = bool(np.all(np.abs(sol.x[7:]) <= config.max_abs_distortion))
     cost1 = robust_cost(problem.residuals(sol.x), config.refine_loss, scale)
-    refined = _camera(sol.x, n_dist, pp)
+    refined = camera_from_params(sol.x, n_dist, pp)
     accepted = bool(
         bounded and np.isfinite(cost1) and cost1 < cost0 and camera_problem(refined, config) is None
     )

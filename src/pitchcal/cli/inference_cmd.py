@@ -78,7 +78,8 @@ def run_signature(calibrator: Any, size: tuple[int, int] | None) -> str:
         h.update(attr.encode())
         if w and Path(w).is_file():
             h.update(hashlib.sha256(Path(w).read_bytes()).digest())
-    for attr in ("flip_test", "solver", "input_wh", "min_keypoint_confidence", "min_line_confidence"):
+    for attr in ("flip_test", "solver", "input_wh", "min_keypoint_confidence", "min_line_confidence",
+                 "refine_image"):  # fmt: skip
         h.update(f"{attr}={getattr(calibrator, attr, None)!r}".encode())
     h.update(f"size={size!r}".encode())
     return h.hexdigest()[:16]
@@ -193,6 +194,8 @@ def run_calibrate(
                                        "reason": r.reason, "confidence": round(float(r.confidence), 4),
                                        "image_wh": list(r.image_wh) if r.image_wh else None,
                                        "timings": {k2: round(v, 5) for k2, v in r.timings.items()}}  # fmt: skip
+                if r.image_refinement is not None:
+                    rec["image_refinement"] = r.image_refinement
                 if keypoints_out is not None and r.keypoints is not None and r.image_wh is not None:
                     rec.update(_keypoint_fields(r.keypoints, r.image_wh, size))
                 try:
@@ -275,10 +278,18 @@ def _keypoint_fields(kp: Any, image_wh: tuple[int, int], size: tuple[int, int] |
 
 
 FLIP_TEST_HELP = "Average the models' output with the mirrored image's (2x model time, more accurate)."
+REFINE_IMAGE_HELP = (
+    "Refine each camera against the image's own marking pixels (kept only when the alignment improves and the "
+    "keypoints still agree; before/after alignment in results.jsonl)."
+)
 
 
 def _calibrator(
-    weights_keypoints: Path | None, weights_lines: Path | None, device: str, flip_test: bool = True
+    weights_keypoints: Path | None,
+    weights_lines: Path | None,
+    device: str,
+    flip_test: bool = True,
+    refine_image: bool = True,
 ) -> Any:
     try:
         from pitchcal.inference import Calibrator, WeightsError
@@ -293,6 +304,7 @@ def _calibrator(
             weights_lines=weights_lines,
             device=device,
             flip_test=flip_test,
+            refine_image=refine_image,
         )
     except WeightsError as e:
         typer.echo(f"error: {e}", err=True)
@@ -323,6 +335,7 @@ def calibrate_cmd(
     ),
     list_results: bool = typer.Option(False, "--list", help="Print one line per image (camera or reason)."),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
+    refine_image: bool = typer.Option(True, "--refine-image/--no-refine-image", help=REFINE_IMAGE_HELP),
     keypoints_out: Path | None = typer.Option(
         None,
         "--keypoints-out",
@@ -341,7 +354,7 @@ def calibrate_cmd(
     items = collect_inputs(inputs)
     if not items:
         fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
-    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test)
+    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image)
     s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay, keypoints_out=keypoints_out)
     if list_results:
         for rec in _load_done(out, s["signature"]).values():
@@ -374,6 +387,7 @@ def submit_cmd(
     batch: int = typer.Option(4, "--batch", min=1, help="Images per model batch."),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
+    refine_image: bool = typer.Option(True, "--refine-image/--no-refine-image", help=REFINE_IMAGE_HELP),
 ) -> None:
     """The SoccerNet 2023 camera-calibration submission: cameras at 960x540, zipped flat."""
     if not images.is_dir():
@@ -382,7 +396,7 @@ def submit_cmd(
     if not items:
         fail(f"--images {images}: no images in this folder; no submission written")
     work_dir = work or out.with_name(out.stem + "_cameras")
-    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test)
+    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image)
     s = run_calibrate(items, work_dir, cal, batch=batch, size=(960, 540))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")

@@ -1,0 +1,478 @@
+"""The image as the final judge: marking pixels, a camera's alignment with them, and refinement against them.
+
+Pitch markings are white, thin and on grass in every broadcast, whatever the renderer or the broadcaster, so
+their pixels need no trained model: :func:`marking_evidence` is a white top-hat of the darkest channel
+(``min(R, G, B)``: bright only where every channel is, so green grass and coloured kits stay dark) with a threshold
+taken from the frame's own response statistics, and a structure-tensor direction per pixel.
+
+:func:`refine_with_image` aligns a camera with that evidence: every projected ground marking (lines, circles,
+arcs) is sampled every few pixels inside the image, each sample searches along its normal for the nearest
+marking pixel of the same direction, and a point-to-line least squares (each sample's projection moves along its
+normal onto its match; the keypoints as the prior; k1 held near the start's) refines focal length, rotation,
+position and k1; a few rounds with a shrinking search window, like an ICP. The refined camera is kept only when its alignment improves, the
+keypoints still agree and no projected marking moved by more than a fraction of the nearest marking spacing
+(so a camera never snaps to a neighbouring line).
+
+Pure numpy / OpenCV; pixels are those of the image given (the Calibrator's 960-wide calibration frame).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from pitchcal.calibrate.config import SolverConfig
+from pitchcal.calibrate.refine import camera_from_params, param_scale, params_from_camera, project_params
+from pitchcal.calibrate.sanity import camera_problem
+from pitchcal.camera import Camera
+from pitchcal.pitch import SOCCERNET_PITCH, Marking
+
+__all__ = [
+    "Alignment",
+    "ImageRefineConfig",
+    "ImageRefineOutcome",
+    "MarkingEvidence",
+    "alignment",
+    "marking_evidence",
+    "match_markings",
+    "projected_samples",
+    "refine_with_image",
+]
+
+GROUND_MARKINGS: tuple[Marking, ...] = tuple(m for m in Marking if not m.is_goal)
+
+
+@dataclass(frozen=True)
+class ImageRefineConfig:
+    """Settings of the marking detector, the matching and the acceptance (pixels of a 960-wide frame).
+
+    Attributes:
+        tophat_px: side of the top-hat's structuring element (wider than the widest marking, narrower than
+            players' bodies).
+        min_response: grey levels a marking pixel's top-hat exceeds at least.
+        relative: ... and at least this many robust standard deviations (MAD) above the frame's median response.
+        sample_px: spacing of the samples along each projected marking.
+        windows_px: the normal search half-widths of the rounds (shrinking).
+        reach_px: a match's marking must continue this far along the sample's tangent on both sides.
+        min_matches: fewer matched samples than this in a round stop the refinement.
+        align_px, align_window_px: a projected sample is "on a marking" when the centre line of the marking found
+            along its normal (searched within ``align_window_px``) lies within ``align_px`` (the alignment share).
+        min_gain: the alignment share must grow by at least this for the refined camera to be kept.
+        max_keypoint_growth_px: the keypoints' median error may grow by at most this.
+        max_shift_px: the projected markings may move by at most this, median over the in-image samples (a
+            neighbouring line is further away).
+        keypoint_weight: weight of a keypoint's squared residual (x its confidence) against a marking sample's.
+        loss_scale_px: soft-L1 scale of the residuals. k1_prior_sigma: prior of k1 around the start's value.
+        max_iterations: Levenberg-Marquardt iterations per round. max_samples: matched samples used per round at most
+            (evenly thinned). keypoint_inlier_px: keypoints further than this from the start
+            camera are left out. limits: the sanity limits a refined camera must pass.
+    """
+
+    tophat_px: int = 11
+    min_response: float = 10.0
+    relative: float = 3.0
+    sample_px: float = 6.0
+    windows_px: tuple[float, ...] = (10.0, 4.0)
+    reach_px: float = 3.0
+    min_matches: int = 20
+    align_px: float = 1.5
+    align_window_px: float = 6.0
+    min_gain: float = 0.005
+    max_keypoint_growth_px: float = 1.5
+    max_shift_px: float = 8.0
+    keypoint_weight: float = 0.5
+    loss_scale_px: float = 2.0
+    k1_prior_sigma: float = 0.05
+    max_iterations: int = 10
+    max_samples: int = 200
+    keypoint_inlier_px: float = 10.0
+    limits: SolverConfig = field(default_factory=SolverConfig)
+
+
+@dataclass(frozen=True)
+class MarkingEvidence:
+    """Per-pixel marking evidence of one image.
+
+    Attributes:
+        strength: (H, W) float32 top-hat response (grey levels), 0 where below the threshold.
+        threshold: the response threshold used for this frame.
+
+    :meth:`direction` gives each pixel's ridge direction (structure tensor, computed on demand: the matching
+    checks direction more cheaply, by the marking continuing along the sample's tangent).
+    """
+
+    strength: np.ndarray
+    threshold: float
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.strength > 0
+
+    def direction(self) -> np.ndarray:
+        """(H, W) float32 ridge direction in radians (the line's tangent, modulo pi)."""
+        gx = cv2.Sobel(self.strength, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(self.strength, cv2.CV_32F, 0, 1, ksize=3)
+        jxx = cv2.GaussianBlur(gx * gx, (0, 0), 1.5)
+        jyy = cv2.GaussianBlur(gy * gy, (0, 0), 1.5)
+        jxy = cv2.GaussianBlur(gx * gy, (0, 0), 1.5)
+        return (0.5 * np.arctan2(2 * jxy, jxx - jyy) + np.pi / 2).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """How well a camera's projected ground markings sit on marking pixels.
+
+    Attributes:
+        samples: projected samples inside the image.
+        on_marking: share of them with a marking pixel of the same direction within ``align_px``.
+        explained: share of the frame's marking pixels within ``align_px`` of a projected marking.
+    """
+
+    samples: int
+    on_marking: float
+    explained: float
+
+    def to_dict(self) -> dict[str, float]:
+        return {"samples": self.samples, "on_marking": round(self.on_marking, 4), "explained": round(self.explained, 4)}
+
+
+@dataclass(frozen=True)
+class ImageRefineOutcome:
+    """Result of :func:`refine_with_image`: the camera (refined, or the start when not accepted), whether the
+    refinement was kept and why not, and the alignment before and after."""
+
+    camera: Camera
+    accepted: bool
+    before: Alignment
+    after: Alignment
+    reason: str = ""
+    matches: int = 0
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "accepted": self.accepted,
+            "reason": self.reason,
+            "matches": self.matches,
+            "before": self.before.to_dict(),
+            "after": self.after.to_dict(),
+        }
+
+
+def marking_evidence(image_bgr: np.ndarray, config: ImageRefineConfig = ImageRefineConfig()) -> MarkingEvidence:
+    """Marking pixels of an image: white top-hat of ``min(R, G, B)``, thresholded by the frame's own statistics.
+
+    Args:
+        image_bgr: (H, W, 3) uint8 BGR.
+
+    Returns:
+        :class:`MarkingEvidence` in the image's pixels.
+    """
+    if image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
+        raise ValueError(f"image must be (H, W, 3), got {image_bgr.shape}")
+    b, g, r = cv2.split(image_bgr)
+    lum = cv2.min(cv2.min(b, g), r)
+    k = max(3, int(round(config.tophat_px * image_bgr.shape[1] / 960)) | 1)
+    tophat = cv2.morphologyEx(lum, cv2.MORPH_TOPHAT, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+    sub = tophat[::8, ::8].astype(np.float32)
+    med = float(np.median(sub))
+    mad = float(np.median(np.abs(sub - med))) * 1.4826
+    thr = max(config.min_response, med + config.relative * max(mad, 1.0))
+    strength = cv2.threshold(tophat.astype(np.float32), thr, 0, cv2.THRESH_TOZERO)[1]
+    return MarkingEvidence(strength, thr)
+
+
+@lru_cache(maxsize=1)
+def _world_polylines(step_m: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Dense world polylines of the ground markings, concatenated: ((P, 3) points, (P,) marking index)."""
+    polys = [(k, p) for k, (m, p) in enumerate(
+        (m, p) for m, p in SOCCERNET_PITCH.dense_polylines(step_m).items() if m in GROUND_MARKINGS
+    )]  # fmt: skip
+    pts = np.concatenate([p for _, p in polys])
+    idx = np.concatenate([np.full(len(p), k) for k, p in polys])
+    pts.setflags(write=False)
+    idx.setflags(write=False)
+    return pts, idx
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Projected marking samples of one camera: world points, pixels, unit tangents and their marking."""
+
+    world: np.ndarray  # (N, 3)
+    pixels: np.ndarray  # (N, 2)
+    tangents: np.ndarray  # (N, 2)
+    marking: np.ndarray  # (N,) int index into GROUND_MARKINGS
+
+    def __len__(self) -> int:
+        return len(self.pixels)
+
+
+def projected_samples(camera: Camera, image_wh: tuple[int, int], step_px: float) -> Samples:
+    """The camera's in-image ground markings sampled every ``step_px`` px along each projected marking, with
+    the world point each sample comes from (behind-the-camera and outside points are left out)."""
+    w, h = image_wh
+    world, mark = _world_polylines()
+    uv = camera.pitch_to_image(world)
+    ok = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0)
+    ok &= uv[:, 1] <= h - 1
+    # runs of consecutive visible samples of one marking
+    brk = np.concatenate([[True], mark[1:] != mark[:-1]])
+    start = ok & (brk | ~np.concatenate([[False], ok[:-1]]))
+    run_id = np.cumsum(start) - 1
+    sel = np.flatnonzero(ok)
+    if len(sel) < 2:
+        return Samples(np.zeros((0, 3)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=int))
+    rid = run_id[sel]
+    p = uv[sel]
+    step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    same = rid[1:] == rid[:-1]
+    step = np.where(same, step, 0.0)
+    cum = np.concatenate([[0.0], np.cumsum(step)])
+    # tangents: central differences inside a run, one-sided at its ends
+    nxt = np.concatenate([p[1:], p[-1:]])
+    prv = np.concatenate([p[:1], p[:-1]])
+    has_next = np.concatenate([same, [False]])
+    has_prev = np.concatenate([[False], same])
+    tan = np.where(has_next[:, None], nxt, p) - np.where(has_prev[:, None], prv, p)
+    norm = np.linalg.norm(tan, axis=1)
+    # thin to one sample per step_px of arc length (per run)
+    bucket = np.floor(cum / step_px).astype(np.int64)
+    first = np.concatenate([[True], (bucket[1:] != bucket[:-1]) | ~same])
+    keep = first & (norm > 1e-9)
+    t = tan[keep] / norm[keep, None]
+    return Samples(world[sel][keep], p[keep], t, mark[sel][keep])
+
+
+def _search(
+    ev: MarkingEvidence, pts: np.ndarray, tan: np.ndarray, window: float, reach_px: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each sample the matched marking pixel along its normal: the strongest response within ``window``
+    (weighted towards the sample) whose marking also continues ``reach_px`` along the sample's tangent on both
+    sides (a marking of the same direction; a player's limb or a crossing line does not) -> ((N, 2) matched
+    pixels, (N,) bool found)."""
+    normal = np.column_stack([-tan[:, 1], tan[:, 0]])
+    offsets = np.arange(-window, window + 0.5, 1.0)
+    cand = pts[:, None, :] + offsets[None, :, None] * normal[:, None, :]  # (N, T, 2)
+
+    def sample(xy: np.ndarray) -> np.ndarray:
+        return cv2.remap(
+            ev.strength, xy[..., 0].astype(np.float32), xy[..., 1].astype(np.float32), cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT, borderValue=0,
+        )  # fmt: skip
+
+    strength = sample(cand)
+    along = reach_px * tan[:, None, :]
+    ok = (strength > 0) & (sample(cand + along) > 0) & (sample(cand - along) > 0)
+    score = np.where(ok, strength * np.exp(-0.5 * (offsets[None, :] / max(window / 2, 1.0)) ** 2), 0.0)
+    best = np.argmax(score, axis=1)
+    rows = np.arange(len(pts))
+    found = score[rows, best] > 0
+    # sub-pixel: the response-weighted centroid of the ridge around the best offset (a thick, near marking is a
+    # plateau several pixels wide; its centre is the marking's centre line)
+    k = np.arange(-3, 4)
+    cols = np.clip(best[:, None] + k[None, :], 0, len(offsets) - 1)
+    valid = (best[:, None] + k[None, :] >= 0) & (best[:, None] + k[None, :] < len(offsets))
+    wts = np.where(valid, strength[rows[:, None], cols], 0.0)
+    total = wts.sum(axis=1)
+    t = np.where(total > 0, (wts * offsets[cols]).sum(axis=1) / np.maximum(total, 1e-6), offsets[best])
+    return pts + t[:, None] * normal, found
+
+
+def match_markings(
+    camera: Camera, ev: MarkingEvidence, window: float, config: ImageRefineConfig = ImageRefineConfig()
+) -> tuple[Samples, np.ndarray]:
+    """The camera's projected samples matched to marking pixels -> (the matched samples, (N, 2) their pixels)."""
+    h, w = ev.strength.shape
+    smp = projected_samples(camera, (w, h), config.sample_px)
+    if len(smp) == 0:
+        return smp, np.zeros((0, 2))
+    matched, found = _search(ev, smp.pixels, smp.tangents, window, config.reach_px)
+    sel = Samples(smp.world[found], smp.pixels[found], smp.tangents[found], smp.marking[found])
+    return sel, matched[found]
+
+
+def alignment(camera: Camera, ev: MarkingEvidence, config: ImageRefineConfig = ImageRefineConfig()) -> Alignment:
+    """The :class:`Alignment` of a camera with the evidence."""
+    h, w = ev.strength.shape
+    smp = projected_samples(camera, (w, h), config.sample_px)
+    if len(smp) == 0:
+        return Alignment(0, 0.0, 0.0)
+    matched, found = _search(ev, smp.pixels, smp.tangents, config.align_window_px, config.reach_px)
+    dist = np.linalg.norm(matched - smp.pixels, axis=1)
+    on = found & (dist <= config.align_px)
+    drawn = np.zeros((h, w), dtype=np.uint8)
+    xy = np.clip(np.rint(smp.pixels).astype(int), 0, [w - 1, h - 1])
+    drawn[xy[:, 1], xy[:, 0]] = 255
+    reach = int(2 * (config.align_px + config.sample_px / 2) + 1)
+    near = cv2.dilate(drawn, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (reach, reach))) > 0
+    mask = ev.mask
+    total = int(mask.sum())
+    explained = float((mask & near).sum() / total) if total else 0.0
+    return Alignment(len(smp), float(on.mean()), explained)
+
+
+def _soft_l1(r: np.ndarray, f: float) -> tuple[float, np.ndarray]:
+    """Soft-L1 cost ``sum 2 f^2 (sqrt(1 + (r/f)^2) - 1)`` and its IRLS weights ``1 / sqrt(1 + (r/f)^2)``."""
+    q = np.sqrt(1.0 + (r / f) ** 2)
+    return float(np.sum(2.0 * f * f * (q - 1.0))), 1.0 / q
+
+
+def _levenberg_marquardt(
+    fun_batch: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, scale: np.ndarray, f: float, iterations: int
+) -> np.ndarray:
+    """A small robust Levenberg-Marquardt (IRLS soft-L1) for a handful of parameters: the Jacobian is one
+    batched forward difference (``fun_batch`` takes (B, n) parameter vectors), far cheaper here than scipy's
+    general solver, whose overhead dominated this 8-parameter problem."""
+    x = x0.copy()
+    r = fun_batch(x[None])[0]
+    cost, w = _soft_l1(r, f)
+    lam = 1e-3
+    steps = 1e-4 * scale
+    for _ in range(iterations):
+        jac = ((fun_batch(x[None] + np.diag(steps)) - r[None]) / steps[:, None]).T  # (R, n)
+        jw = jac * w[:, None]
+        a = jw.T @ jac
+        g = jw.T @ r
+        d = np.diag(a).copy()
+        improved = False
+        for _ in range(6):
+            try:
+                dx = -np.linalg.solve(a + lam * np.diag(np.maximum(d, 1e-12)), g)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            r_new = fun_batch((x + dx)[None])[0]
+            cost_new, w_new = _soft_l1(r_new, f)
+            if cost_new < cost:
+                x, r, w = x + dx, r_new, w_new
+                done = cost - cost_new < 1e-6 * cost or bool(np.all(np.abs(dx) < 1e-6 * scale))
+                cost = cost_new
+                lam = max(lam / 3, 1e-9)
+                improved = True
+                break
+            lam *= 4
+        if not improved or done:
+            break
+    return x
+
+
+def _solve(
+    camera: Camera,
+    smp: Samples,
+    matched: np.ndarray,
+    world_kp: np.ndarray,
+    pixels_kp: np.ndarray,
+    weight_kp: np.ndarray,
+    image_wh: tuple[int, int],
+    config: ImageRefineConfig,
+) -> Camera:
+    """Point-to-line refinement: each matched sample's projection moves along its (fixed) normal onto its
+    marking pixel; keypoints pull with their confidence; k1 with a prior towards the start's."""
+    pp = np.array([image_wh[0] / 2, image_wh[1] / 2])
+    x0 = params_from_camera(camera, 1)
+    normals = np.column_stack([-smp.tangents[:, 1], smp.tangents[:, 0]])
+    world = np.concatenate([smp.world, world_kp])
+    n_m = len(smp)
+    wk = np.sqrt(config.keypoint_weight * weight_kp)[:, None]
+
+    def fun_batch(xb: np.ndarray) -> np.ndarray:
+        uv = project_params(xb, 1, pp, world)  # (B, P, 2)
+        rm = np.einsum("bpi,pi->bp", uv[:, :n_m] - matched[None], normals)
+        rk = ((uv[:, n_m:] - pixels_kp[None]) * wk[None]).reshape(len(xb), -1)
+        rd = (xb[:, 7:8] - x0[7]) / config.k1_prior_sigma
+        r = np.concatenate([rm, rk, rd], axis=1)
+        return np.nan_to_num(r, nan=1e3, posinf=1e3, neginf=-1e3)
+
+    x = _levenberg_marquardt(fun_batch, x0, param_scale(x0, 1), config.loss_scale_px, config.max_iterations)
+    return camera_from_params(x, 1, pp)
+
+
+def _keypoint_errors(camera: Camera, world: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    if len(world) == 0:
+        return np.zeros(0)
+    d = np.linalg.norm(camera.pitch_to_image(world) - pixels, axis=1)
+    return np.where(np.isfinite(d), d, np.inf)
+
+
+def _median_shift(a: Camera, b: Camera, image_wh: tuple[int, int]) -> float:
+    """The median movement (px) of the in-image projected marking samples between two cameras (the far,
+    extrapolated parts of a view move more, so the median, not the maximum, tells a snap to another line)."""
+    world = np.concatenate([p for m, p in SOCCERNET_PITCH.dense_polylines(2.0).items() if m in GROUND_MARKINGS])
+    ua, ub = a.pitch_to_image(world), b.pitch_to_image(world)
+    w, h = image_wh
+    vis = np.isfinite(ua).all(1) & (ua[:, 0] >= 0) & (ua[:, 0] < w) & (ua[:, 1] >= 0) & (ua[:, 1] < h)
+    if not vis.any():
+        return 0.0
+    d = np.linalg.norm(ua[vis] - ub[vis], axis=1)
+    return float(np.median(np.where(np.isfinite(d), d, np.inf)))
+
+
+def refine_with_image(
+    camera: Camera,
+    keypoints: np.ndarray,
+    image_bgr: np.ndarray | None = None,
+    config: ImageRefineConfig = ImageRefineConfig(),
+    evidence: MarkingEvidence | None = None,
+    keypoint_confidence_min: float = 0.2,
+) -> ImageRefineOutcome:
+    """Refine a camera against the image's marking pixels, keypoints as the prior (module docstring).
+
+    Args:
+        camera: the start, in pixels of the image.
+        keypoints: (57, 3) x, y, confidence of the detected keypoints (NaN = missing), same pixels.
+        image_bgr: (H, W, 3) uint8; or give ``evidence`` computed before.
+
+    Returns:
+        :class:`ImageRefineOutcome`; the start camera when the refinement is not kept.
+    """
+    if evidence is None:
+        if image_bgr is None:
+            raise ValueError("give image_bgr or evidence")
+        evidence = marking_evidence(image_bgr, config)
+    h, w = evidence.strength.shape
+    image_wh = (w, h)
+    kp = np.asarray(keypoints, dtype=np.float64)
+    use = np.all(np.isfinite(kp[:, :2]), axis=1) & (np.nan_to_num(kp[:, 2]) >= keypoint_confidence_min)
+    world, pixels, conf = SOCCERNET_PITCH.keypoints[use], kp[use, :2], kp[use, 2]
+    kp_err0 = _keypoint_errors(camera, world, pixels)
+    inl = kp_err0 < config.keypoint_inlier_px
+    before = alignment(camera, evidence, config)
+    if before.samples == 0:
+        return ImageRefineOutcome(camera, False, before, before, "no marking in view")
+    cam = camera
+    n_matches = 0
+    for window in config.windows_px:
+        smp, matched = match_markings(cam, evidence, window, config)
+        n_matches = len(smp)
+        if n_matches < config.min_matches:
+            break
+        if n_matches > config.max_samples:
+            pick = np.linspace(0, n_matches - 1, config.max_samples).astype(int)
+            smp = Samples(smp.world[pick], smp.pixels[pick], smp.tangents[pick], smp.marking[pick])
+            matched = matched[pick]
+        cam = _solve(cam, smp, matched, world[inl], pixels[inl], conf[inl], image_wh, config)
+        if camera_problem(cam, config.limits) is not None:
+            return ImageRefineOutcome(camera, False, before, before, "implausible camera", n_matches)
+    if cam is camera:
+        return ImageRefineOutcome(camera, False, before, before, f"too few matches ({n_matches})", n_matches)
+    after = alignment(cam, evidence, config)
+    kp_err1 = _keypoint_errors(cam, world, pixels)
+    med0 = float(np.median(kp_err0[inl])) if inl.any() else 0.0
+    med1 = float(np.median(kp_err1[inl])) if inl.any() else 0.0
+    reason = ""
+    if after.on_marking < before.on_marking + config.min_gain:
+        reason = f"alignment {before.on_marking:.3f} -> {after.on_marking:.3f}"
+    elif med1 > med0 + config.max_keypoint_growth_px:
+        reason = f"keypoints {med0:.2f} -> {med1:.2f} px"
+    else:
+        shift = _median_shift(camera, cam, image_wh)
+        if shift > config.max_shift_px:
+            reason = f"moved {shift:.1f} px"
+    if reason:
+        return ImageRefineOutcome(camera, False, before, after, reason, n_matches)
+    return ImageRefineOutcome(cam, True, before, after, "", n_matches)
+

@@ -1,0 +1,148 @@
+"""Marking pixels and refinement against them, on synthetic frames whose cameras and markings are known."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from pitchcal.camera import Camera
+from pitchcal.image_evidence import (
+    GROUND_MARKINGS,
+    alignment,
+    marking_evidence,
+    projected_samples,
+    refine_with_image,
+)
+from pitchcal.pitch import NUM_KEYPOINTS, SOCCERNET_PITCH
+from pitchcal.synth import render_frame
+
+SEED = 990001  # never used in training
+
+
+def _marking_mask(camera: Camera, image_wh: tuple[int, int], thickness: int) -> np.ndarray:
+    w, h = image_wh
+    mask = np.zeros((h, w), np.uint8)
+    for m, pts in SOCCERNET_PITCH.dense_polylines(0.1).items():
+        if m not in GROUND_MARKINGS:
+            continue
+        uv = camera.pitch_to_image(pts)
+        ok = np.isfinite(uv).all(axis=1) & (np.abs(uv) < 1e5).all(axis=1)
+        for run in np.split(uv, np.flatnonzero(~ok)):
+            run = run[np.isfinite(run).all(axis=1) & (np.abs(run) < 1e5).all(axis=1)]
+            if len(run) > 1:
+                cv2.polylines(mask, [np.round(run * 4).astype(np.int32).reshape(-1, 1, 2)], False, 255, thickness, shift=2)
+    return mask > 0
+
+
+def _pitch_area(camera: Camera, image_wh: tuple[int, int]) -> np.ndarray:
+    c = np.array([[-52.5, -34, 0], [52.5, -34, 0], [52.5, 34, 0], [-52.5, 34, 0]], float)
+    border = np.concatenate([np.linspace(c[i], c[(i + 1) % 4], 400) for i in range(4)])
+    uv = camera.pitch_to_image(border)
+    uv = uv[np.isfinite(uv).all(axis=1) & (np.abs(uv) < 1e5).all(axis=1)]
+    area = np.zeros((image_wh[1], image_wh[0]), np.uint8)
+    cv2.fillPoly(area, [np.round(uv).astype(np.int32)], 255)
+    return area > 0
+
+
+def test_marking_pixels_precision_and_recall_on_synthetic_frames() -> None:
+    precision, recall = [], []
+    for i in range(6):
+        f = render_frame(SEED, i)
+        wh = (f.image.shape[1], f.image.shape[0])
+        ev = marking_evidence(f.image)
+        occluded = f.occlusion if f.occlusion is not None else np.zeros(f.image.shape[:2], bool)
+        core = _marking_mask(f.camera, wh, 1) & ~occluded
+        near_truth = _marking_mask(f.camera, wh, 7)
+        detected = ev.mask
+        near_detected = cv2.dilate(detected.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        on_pitch = detected & _pitch_area(f.camera, wh)
+        recall.append(near_detected[core].mean())
+        precision.append(near_truth[on_pitch].mean())
+    # measured: recall 0.998, precision 0.61 (players' limbs are thin white structures too)
+    assert np.mean(recall) > 0.95
+    assert np.mean(precision) > 0.5
+    assert ev.direction().shape == ev.strength.shape
+
+
+def _perturbed(camera: Camera, px: float) -> Camera:
+    """The camera panned and tilted by about ``px`` pixels and zoomed by ``px`` pixels at the image border."""
+    pan, tilt, roll = camera.pan_tilt_roll
+    step = np.degrees(px / camera.fx)
+    return Camera.from_pan_tilt_roll(
+        pan + step, tilt + 0.5 * step, roll, camera.position, camera.fx * (1 + px / 480), camera.image_wh,
+        distortion=camera.distortion,
+    )  # fmt: skip
+
+
+def _sample_error(a: Camera, b: Camera) -> float:
+    """Median distance (px) between two cameras' in-image projected marking samples."""
+    smp = projected_samples(a, a.image_wh, 6.0)
+    return float(np.median(np.linalg.norm(b.pitch_to_image(smp.world) - smp.pixels, axis=1)))
+
+
+def _frames_with_markings(n: int) -> list:
+    out = []
+    for i in range(40):
+        f = render_frame(SEED, i)
+        if f.view == "broadcast" and len(projected_samples(f.camera, (960, 540), 6.0)) > 150:
+            out.append(f)
+        if len(out) == n:
+            break
+    return out
+
+
+NO_KEYPOINTS = np.full((NUM_KEYPOINTS, 3), np.nan)
+
+
+def test_refinement_brings_a_perturbed_camera_back() -> None:
+    for f in _frames_with_markings(3):
+        start = _perturbed(f.camera, 4.0)
+        assert _sample_error(f.camera, start) > 2.5
+        out = refine_with_image(start, NO_KEYPOINTS, f.image)
+        assert out.accepted, out.reason
+        assert out.after.on_marking > out.before.on_marking
+        assert _sample_error(f.camera, out.camera) < 1.0
+
+
+def test_a_camera_snapped_to_the_neighbouring_line_is_not_accepted() -> None:
+    """Start one goal-area depth (5.5 m) along the pitch: every line sits where its neighbour should be; the
+    keypoints agree with that wrong camera (a detector that mislabelled them all)."""
+    checked = 0
+    for f in _frames_with_markings(3):
+        wrong = Camera(
+            fx=f.camera.fx, fy=f.camera.fy, cx=f.camera.cx, cy=f.camera.cy, rotation=f.camera.rotation,
+            position=f.camera.position + np.array([5.5, 0.0, 0.0]), distortion=f.camera.distortion,
+        )  # fmt: skip
+        kp = np.full((NUM_KEYPOINTS, 3), np.nan)
+        uv = wrong.pitch_to_image(SOCCERNET_PITCH.keypoints)
+        vis = np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < 960) & (uv[:, 1] >= 0) & (uv[:, 1] < 540)
+        kp[vis, :2], kp[vis, 2] = uv[vis], 1.0
+        out = refine_with_image(wrong, kp, f.image)
+        if out.accepted:  # whatever it kept must still be the wrong camera, not a jump to another line
+            assert _sample_error(wrong, out.camera) < 3.0
+        assert _sample_error(f.camera, out.camera) > 10.0
+        checked += 1
+    assert checked == 3
+
+
+@pytest.mark.parametrize("kind", ["grass", "crowd"])
+def test_a_frame_without_markings_leaves_the_camera_unchanged(kind: str) -> None:
+    rng = np.random.default_rng(0)
+    if kind == "grass":
+        img = np.zeros((540, 960, 3), np.uint8)
+        img[:] = (40, 140, 50)
+        img = np.clip(img + rng.normal(0, 6, img.shape), 0, 255).astype(np.uint8)
+    else:
+        img = rng.integers(0, 256, (540, 960, 3), dtype=np.uint8)
+        img = cv2.GaussianBlur(img, (0, 0), 1.0)
+    f = _frames_with_markings(1)[0]
+    out = refine_with_image(f.camera, NO_KEYPOINTS, img)
+    assert not out.accepted
+    assert out.camera is f.camera
+    assert alignment(f.camera, marking_evidence(img)).on_marking < 0.3
+
+
+def test_evidence_rejects_wrong_shapes() -> None:
+    with pytest.raises(ValueError, match="H, W, 3"):
+        marking_evidence(np.zeros((10, 10), np.uint8))
