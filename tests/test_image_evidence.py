@@ -146,3 +146,51 @@ def test_a_frame_without_markings_leaves_the_camera_unchanged(kind: str) -> None
 def test_evidence_rejects_wrong_shapes() -> None:
     with pytest.raises(ValueError, match="H, W, 3"):
         marking_evidence(np.zeros((10, 10), np.uint8))
+
+
+def test_confidence_is_high_for_the_true_camera_and_low_without_markings() -> None:
+    from pitchcal.image_evidence import confidence_features, image_confidence
+
+    f = _frames_with_markings(1)[0]
+    kp = np.full((NUM_KEYPOINTS, 3), np.nan)
+    uv = f.camera.pitch_to_image(SOCCERNET_PITCH.keypoints)
+    vis = np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < 960) & (uv[:, 1] >= 0) & (uv[:, 1] < 540)
+    kp[vis, :2], kp[vis, 2] = uv[vis], 1.0
+    good = refine_with_image(f.camera, kp, f.image)
+    grass = np.full((540, 960, 3), (40, 140, 50), np.uint8)
+    bad = refine_with_image(f.camera, kp, grass)  # keypoints that agree, but no marking in the image
+    empty = refine_with_image(f.camera, NO_KEYPOINTS, grass)  # what a detector finds on grass: nothing
+    p_good = image_confidence(confidence_features(good.features, 0.9))
+    p_bad = image_confidence(confidence_features(bad.features, 0.9))
+    p_empty = image_confidence(confidence_features(empty.features, 0.3))
+    assert p_good > 0.8
+    assert p_bad < p_good - 0.4
+    assert p_empty < 0.05
+    assert bad.camera is f.camera and empty.camera is f.camera
+
+
+@pytest.mark.slow
+def test_min_confidence_drops_cameras_with_the_reason(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import json
+
+    from typer.testing import CliRunner
+
+    from pitchcal.cli import app
+    from tests_paths import REAL_FRAMES
+
+    runner = CliRunner()
+    frames = tmp_path / "frames"
+    assert runner.invoke(app, ["import-keypoints", str(REAL_FRAMES), "--out", str(frames), "--no-progress"]).exit_code == 0
+    out = tmp_path / "cams"
+    res = runner.invoke(app, ["calibrate", str(frames), "--out", str(out), "--min-confidence", "0.95"])
+    assert res.exit_code == 0, res.output
+    records = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    low = [r for r in records if str(r["reason"]).startswith("LOW_CONFIDENCE")]
+    assert low, "the fixture has frames below 0.95"
+    for r in records:
+        has_file = (out / f"camera_{r['id']}.json").exists()
+        assert has_file == r["found"]
+        if r["found"]:
+            assert r["confidence"] >= 0.95 and r["image_refinement"]["final"]["on_marking"] > 0
+    for r in low:
+        assert not r["found"] and r["confidence"] < 0.95

@@ -32,11 +32,15 @@ from pitchcal.camera import Camera
 from pitchcal.pitch import SOCCERNET_PITCH, Marking
 
 __all__ = [
+    "CONFIDENCE_COEFFICIENTS",
+    "CONFIDENCE_FEATURES",
     "Alignment",
     "ImageRefineConfig",
     "ImageRefineOutcome",
     "MarkingEvidence",
     "alignment",
+    "confidence_features",
+    "image_confidence",
     "marking_evidence",
     "match_markings",
     "projected_samples",
@@ -49,6 +53,9 @@ GROUND_MARKINGS: tuple[Marking, ...] = tuple(m for m in Marking if not m.is_goal
 @dataclass(frozen=True)
 class ImageRefineConfig:
     """Settings of the marking detector, the matching and the acceptance (pixels of a 960-wide frame).
+
+    The acceptance limits were chosen on the real frames of the training clips (detections of the synthetic-only
+    model, which never saw them), never on the held-out clips the README reports.
 
     Attributes:
         tophat_px: side of the top-hat's structuring element (wider than the widest marking, narrower than
@@ -69,7 +76,8 @@ class ImageRefineConfig:
         loss_scale_px: soft-L1 scale of the residuals. k1_prior_sigma: prior of k1 around the start's value.
         max_iterations: Levenberg-Marquardt iterations per round. max_samples: matched samples used per round at most
             (evenly thinned). keypoint_inlier_px: keypoints further than this from the start
-            camera are left out. limits: the sanity limits a refined camera must pass.
+            camera are left out. limits: the sanity limits a refined camera must pass. agree_px: a keypoint
+            agrees with the returned camera within this distance (a confidence feature).
     """
 
     tophat_px: int = 11
@@ -82,14 +90,15 @@ class ImageRefineConfig:
     align_px: float = 1.5
     align_window_px: float = 6.0
     min_gain: float = 0.005
-    max_keypoint_growth_px: float = 1.5
-    max_shift_px: float = 8.0
+    max_keypoint_growth_px: float = 5.0
+    max_shift_px: float = 12.0
     keypoint_weight: float = 0.5
     loss_scale_px: float = 2.0
     k1_prior_sigma: float = 0.05
-    max_iterations: int = 10
+    max_iterations: int = 6
     max_samples: int = 200
     keypoint_inlier_px: float = 10.0
+    agree_px: float = 5.0
     limits: SolverConfig = field(default_factory=SolverConfig)
 
 
@@ -98,7 +107,7 @@ class MarkingEvidence:
     """Per-pixel marking evidence of one image.
 
     Attributes:
-        strength: (H, W) float32 top-hat response (grey levels), 0 where below the threshold.
+        strength: (H, W) uint8 top-hat response (grey levels), 0 where below the threshold.
         threshold: the response threshold used for this frame.
 
     :meth:`direction` gives each pixel's ridge direction (structure tensor, computed on demand: the matching
@@ -115,7 +124,7 @@ class MarkingEvidence:
     def direction(self) -> np.ndarray:
         """(H, W) float32 ridge direction in radians (the line's tangent, modulo pi)."""
         gx = cv2.Sobel(self.strength, cv2.CV_32F, 1, 0, ksize=3)
-        gy = cv2.Sobel(self.strength, cv2.CV_32F, 0, 1, ksize=3)
+        gy = cv2.Sobel(self.strength, cv2.CV_32F, 0, 1, ksize=3)  # float32 gradients of the uint8 response
         jxx = cv2.GaussianBlur(gx * gx, (0, 0), 1.5)
         jyy = cv2.GaussianBlur(gy * gy, (0, 0), 1.5)
         jxy = cv2.GaussianBlur(gx * gy, (0, 0), 1.5)
@@ -136,14 +145,24 @@ class Alignment:
     on_marking: float
     explained: float
 
-    def to_dict(self) -> dict[str, float]:
-        return {"samples": self.samples, "on_marking": round(self.on_marking, 4), "explained": round(self.explained, 4)}
+    def to_dict(self) -> dict[str, float | None]:
+        explained = None if np.isnan(self.explained) else round(self.explained, 4)
+        return {"samples": self.samples, "on_marking": round(self.on_marking, 4), "explained": explained}
 
 
 @dataclass(frozen=True)
 class ImageRefineOutcome:
-    """Result of :func:`refine_with_image`: the camera (refined, or the start when not accepted), whether the
-    refinement was kept and why not, and the alignment before and after."""
+    """Result of :func:`refine_with_image`.
+
+    Attributes:
+        camera: the refined camera, or the start when the refinement was not kept (``accepted``; ``reason``).
+        before, after: the alignment of the start and of the refined camera (``explained`` not computed).
+        matches: matched marking samples of the last round.
+        final: the alignment of the returned camera, with ``explained``.
+        features: what the image says of the returned camera (:func:`image_confidence` reads them):
+            ``on_marking``, ``explained``, ``samples``, ``keypoints`` (detections used), ``keypoints_agree`` (their
+            share within ``agree_px``).
+    """
 
     camera: Camera
     accepted: bool
@@ -151,6 +170,8 @@ class ImageRefineOutcome:
     after: Alignment
     reason: str = ""
     matches: int = 0
+    final: Alignment | None = None
+    features: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -159,6 +180,7 @@ class ImageRefineOutcome:
             "matches": self.matches,
             "before": self.before.to_dict(),
             "after": self.after.to_dict(),
+            "final": None if self.final is None else self.final.to_dict(),
         }
 
 
@@ -181,7 +203,7 @@ def marking_evidence(image_bgr: np.ndarray, config: ImageRefineConfig = ImageRef
     med = float(np.median(sub))
     mad = float(np.median(np.abs(sub - med))) * 1.4826
     thr = max(config.min_response, med + config.relative * max(mad, 1.0))
-    strength = cv2.threshold(tophat.astype(np.float32), thr, 0, cv2.THRESH_TOZERO)[1]
+    strength = cv2.threshold(tophat, int(thr), 0, cv2.THRESH_TOZERO)[1]
     return MarkingEvidence(strength, thr)
 
 
@@ -264,7 +286,7 @@ def _search(
             borderMode=cv2.BORDER_CONSTANT, borderValue=0,
         )  # fmt: skip
 
-    strength = sample(cand)
+    strength = sample(cand).astype(np.float32)
     along = reach_px * tan[:, None, :]
     ok = (strength > 0) & (sample(cand + along) > 0) & (sample(cand - along) > 0)
     score = np.where(ok, strength * np.exp(-0.5 * (offsets[None, :] / max(window / 2, 1.0)) ** 2), 0.0)
@@ -283,11 +305,15 @@ def _search(
 
 
 def match_markings(
-    camera: Camera, ev: MarkingEvidence, window: float, config: ImageRefineConfig = ImageRefineConfig()
+    camera: Camera,
+    ev: MarkingEvidence,
+    window: float,
+    config: ImageRefineConfig = ImageRefineConfig(),
+    samples: Samples | None = None,
 ) -> tuple[Samples, np.ndarray]:
     """The camera's projected samples matched to marking pixels -> (the matched samples, (N, 2) their pixels)."""
     h, w = ev.strength.shape
-    smp = projected_samples(camera, (w, h), config.sample_px)
+    smp = projected_samples(camera, (w, h), config.sample_px) if samples is None else samples
     if len(smp) == 0:
         return smp, np.zeros((0, 2))
     matched, found = _search(ev, smp.pixels, smp.tangents, window, config.reach_px)
@@ -295,15 +321,28 @@ def match_markings(
     return sel, matched[found]
 
 
-def alignment(camera: Camera, ev: MarkingEvidence, config: ImageRefineConfig = ImageRefineConfig()) -> Alignment:
-    """The :class:`Alignment` of a camera with the evidence."""
+def alignment(
+    camera: Camera,
+    ev: MarkingEvidence,
+    config: ImageRefineConfig = ImageRefineConfig(),
+    explained: bool = True,
+    samples: Samples | None = None,
+) -> Alignment:
+    """The :class:`Alignment` of a camera with the evidence (``explained`` NaN when not asked for: it costs a
+    full-image dilation); ``samples``: the camera's :func:`projected_samples`, when already made."""
     h, w = ev.strength.shape
-    smp = projected_samples(camera, (w, h), config.sample_px)
+    smp = projected_samples(camera, (w, h), config.sample_px) if samples is None else samples
     if len(smp) == 0:
         return Alignment(0, 0.0, 0.0)
     matched, found = _search(ev, smp.pixels, smp.tangents, config.align_window_px, config.reach_px)
     dist = np.linalg.norm(matched - smp.pixels, axis=1)
     on = found & (dist <= config.align_px)
+    return Alignment(len(smp), float(on.mean()), _explained(smp, ev, config) if explained else float("nan"))
+
+
+def _explained(smp: Samples, ev: MarkingEvidence, config: ImageRefineConfig) -> float:
+    """Share of the frame's marking pixels within reach of a projected marking sample."""
+    h, w = ev.strength.shape
     drawn = np.zeros((h, w), dtype=np.uint8)
     xy = np.clip(np.rint(smp.pixels).astype(int), 0, [w - 1, h - 1])
     drawn[xy[:, 1], xy[:, 0]] = 255
@@ -311,8 +350,7 @@ def alignment(camera: Camera, ev: MarkingEvidence, config: ImageRefineConfig = I
     near = cv2.dilate(drawn, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (reach, reach))) > 0
     mask = ev.mask
     total = int(mask.sum())
-    explained = float((mask & near).sum() / total) if total else 0.0
-    return Alignment(len(smp), float(on.mean()), explained)
+    return float((mask & near).sum() / total) if total else 0.0
 
 
 def _soft_l1(r: np.ndarray, f: float) -> tuple[float, np.ndarray]:
@@ -440,13 +478,29 @@ def refine_with_image(
     world, pixels, conf = SOCCERNET_PITCH.keypoints[use], kp[use, :2], kp[use, 2]
     kp_err0 = _keypoint_errors(camera, world, pixels)
     inl = kp_err0 < config.keypoint_inlier_px
-    before = alignment(camera, evidence, config)
+
+    def finish(out_cam: Camera, accepted: bool, after: Alignment, reason: str, n: int) -> ImageRefineOutcome:
+        final = after if accepted else alignment(out_cam, evidence, config, samples=start_samples)
+        err = _keypoint_errors(out_cam, world, pixels)
+        features = {
+            "on_marking": final.on_marking,
+            "explained": final.explained,
+            "samples": float(final.samples),
+            "keypoints": float(len(err)),
+            "keypoints_agree": float(np.mean(err < config.agree_px)) if len(err) else 0.0,
+        }
+        return ImageRefineOutcome(out_cam, accepted, before, after, reason, n, final, features)
+
+    start_samples = projected_samples(camera, image_wh, config.sample_px)
+    before = alignment(camera, evidence, config, explained=False, samples=start_samples)
     if before.samples == 0:
-        return ImageRefineOutcome(camera, False, before, before, "no marking in view")
+        return finish(camera, False, before, "no marking in view", 0)
     cam = camera
     n_matches = 0
     for window in config.windows_px:
-        smp, matched = match_markings(cam, evidence, window, config)
+        smp, matched = match_markings(
+            cam, evidence, window, config, samples=start_samples if cam is camera else None
+        )
         n_matches = len(smp)
         if n_matches < config.min_matches:
             break
@@ -456,9 +510,9 @@ def refine_with_image(
             matched = matched[pick]
         cam = _solve(cam, smp, matched, world[inl], pixels[inl], conf[inl], image_wh, config)
         if camera_problem(cam, config.limits) is not None:
-            return ImageRefineOutcome(camera, False, before, before, "implausible camera", n_matches)
+            return finish(camera, False, before, "implausible camera", n_matches)
     if cam is camera:
-        return ImageRefineOutcome(camera, False, before, before, f"too few matches ({n_matches})", n_matches)
+        return finish(camera, False, before, f"too few matches ({n_matches})", n_matches)
     after = alignment(cam, evidence, config)
     kp_err1 = _keypoint_errors(cam, world, pixels)
     med0 = float(np.median(kp_err0[inl])) if inl.any() else 0.0
@@ -473,6 +527,38 @@ def refine_with_image(
         if shift > config.max_shift_px:
             reason = f"moved {shift:.1f} px"
     if reason:
-        return ImageRefineOutcome(camera, False, before, after, reason, n_matches)
-    return ImageRefineOutcome(cam, True, before, after, "", n_matches)
+        return finish(camera, False, after, reason, n_matches)
+    return finish(cam, True, after, "", n_matches)
 
+
+
+CONFIDENCE_FEATURES: tuple[str, ...] = (
+    "on_marking", "explained", "keypoints_agree", "log_keypoints", "log_samples", "engine_confidence",
+)  # fmt: skip
+"""The inputs of the image confidence, in the order of :data:`CONFIDENCE_COEFFICIENTS` (after the intercept)."""
+
+CONFIDENCE_COEFFICIENTS: tuple[float, ...] = (-10.1747, 4.7764, 0.0922, 1.6259, 1.4966, 0.4917, 0.6108)
+"""Logistic map (intercept first) from :func:`confidence_features` to the probability that the camera is right
+(every hand-labelled point within 10 px): fitted by ``bench/confidence.py`` on the 237 cameras the synthetic-only
+model found on the real training clips (frames it never saw), never on the held-out clips it is checked on."""
+
+
+def confidence_features(features: dict[str, float], engine_confidence: float) -> np.ndarray:
+    """(F,) the inputs of :func:`image_confidence` from an outcome's ``features`` and the engine's confidence."""
+    return np.array(
+        [
+            features.get("on_marking", 0.0),
+            np.nan_to_num(features.get("explained", 0.0)),
+            features.get("keypoints_agree", 0.0),
+            np.log1p(features.get("keypoints", 0.0)),
+            np.log1p(features.get("samples", 0.0)),
+            float(engine_confidence),
+        ]
+    )
+
+
+def image_confidence(x: np.ndarray, coefficients: np.ndarray | tuple[float, ...] | None = None) -> float:
+    """The probability that the camera is right, from :func:`confidence_features` (logistic map)."""
+    w = np.asarray(CONFIDENCE_COEFFICIENTS if coefficients is None else coefficients, dtype=np.float64)
+    z = float(w[0] + np.dot(w[1:], np.asarray(x, dtype=np.float64)))
+    return float(1.0 / (1.0 + np.exp(-np.clip(z, -50, 50))))

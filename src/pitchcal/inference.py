@@ -31,7 +31,7 @@ import torch
 from pitchcal.calibrate import CalibrationResult, SolverConfig, calibrate
 from pitchcal.camera import Camera
 from pitchcal.heatmaps import KeypointCodec, LineCodec, resize_points
-from pitchcal.image_evidence import refine_with_image
+from pitchcal.image_evidence import confidence_features, image_confidence, refine_with_image
 from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS, SOCCERNET_PITCH, Marking
 
 log = logging.getLogger(__name__)
@@ -78,7 +78,9 @@ class ImageResult:
     Attributes:
         id: the caller's id (file stem for paths, else the batch position as a string).
         camera: the camera in the input image's pixels, or None (then ``reason`` says why).
-        confidence: in [0, 1] (the calibration engine's), 0 without a camera.
+        confidence: in [0, 1]: with ``refine_image`` the calibrated probability that the camera is right (every
+            labelled point within 10 px on held-out real clips), else the calibration engine's score; 0 without a
+            camera (``LOW_CONFIDENCE`` results keep theirs).
         keypoints: (57, 3) float64 x, y (input pixels) and peak confidence of the detected keypoints (NaN below
             the detection threshold), or None when the image could not be read.
         inliers: (57,) bool, the keypoints the final camera explains.
@@ -185,7 +187,11 @@ class Calibrator:
             +0.02 Score and lower keypoint L2 on held-out synthetic frames.
         refine_image: refine each camera against the image's own marking pixels
             (:func:`pitchcal.image_evidence.refine_with_image`), kept only when the alignment improves, the
-            keypoints still agree and no marking jumps to a neighbouring line.
+            keypoints still agree and no marking jumps to a neighbouring line. The result's ``confidence`` is
+            then the image confidence (:func:`pitchcal.image_evidence.image_confidence`: the probability that
+            the camera is right, from its alignment with the markings and the keypoints' agreement); without it,
+            the engine's.
+        min_confidence: cameras with a lower confidence are not returned (reason ``LOW_CONFIDENCE``).
 
     Raises:
         WeightsError: a weights file is missing or malformed (also when no default model is shipped).
@@ -203,6 +209,7 @@ class Calibrator:
         use_lines: bool = True,
         flip_test: bool = True,
         refine_image: bool = True,
+        min_confidence: float = 0.0,
     ) -> None:
         if device.startswith("cuda") and not torch.cuda.is_available():
             log.warning("CUDA is not available; running on the CPU")
@@ -211,6 +218,7 @@ class Calibrator:
         self.solver = solver or DETECTOR_SOLVER
         self.flip_test = bool(flip_test)
         self.refine_image = bool(refine_image)
+        self.min_confidence = float(min_confidence)
         self.min_keypoint_confidence = float(min_keypoint_confidence)
         self.min_line_confidence = float(min_line_confidence)
         kp_path = Path(weights_keypoints) if weights_keypoints is not None else default_weights("keypoints")
@@ -406,14 +414,24 @@ class Calibrator:
             calib_img = img if src == calib_wh else cv2.resize(img, calib_wh, interpolation=cv2.INTER_AREA)
             outcome = refine_with_image(res.camera, kp_c, calib_img)
             refinement = outcome.to_dict()
+            confidence = image_confidence(confidence_features(outcome.features, res.confidence))
+            refinement["engine_confidence"] = round(float(res.confidence), 4)
             if outcome.accepted:
                 res = replace(res, camera=outcome.camera)
             t_img = time.perf_counter() - t1
+        else:
+            confidence = float(res.confidence)
+        if res.camera is not None and confidence < self.min_confidence:
+            return ImageResult(
+                id, None, float(confidence), kp, np.asarray(res.inliers, dtype=bool), used_lines,
+                f"LOW_CONFIDENCE: {confidence:.3f} < {self.min_confidence:g}", src, res,
+                {"calibrate": t_cal, "refine_image": t_img}, refinement,
+            )  # fmt: skip
         cam = res.camera.rescaled(src, from_wh=calib_wh) if res.camera is not None else None
         return ImageResult(
             id=id,
             camera=cam,
-            confidence=float(res.confidence) if cam is not None else 0.0,
+            confidence=float(confidence) if cam is not None else 0.0,
             keypoints=kp,
             inliers=np.asarray(res.inliers, dtype=bool),
             lines=used_lines,

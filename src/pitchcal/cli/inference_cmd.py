@@ -79,7 +79,7 @@ def run_signature(calibrator: Any, size: tuple[int, int] | None) -> str:
         if w and Path(w).is_file():
             h.update(hashlib.sha256(Path(w).read_bytes()).digest())
     for attr in ("flip_test", "solver", "input_wh", "min_keypoint_confidence", "min_line_confidence",
-                 "refine_image"):  # fmt: skip
+                 "refine_image", "min_confidence"):  # fmt: skip
         h.update(f"{attr}={getattr(calibrator, attr, None)!r}".encode())
     h.update(f"size={size!r}".encode())
     return h.hexdigest()[:16]
@@ -290,6 +290,7 @@ def _calibrator(
     device: str,
     flip_test: bool = True,
     refine_image: bool = True,
+    min_confidence: float = 0.0,
 ) -> Any:
     try:
         from pitchcal.inference import Calibrator, WeightsError
@@ -305,6 +306,7 @@ def _calibrator(
             device=device,
             flip_test=flip_test,
             refine_image=refine_image,
+            min_confidence=min_confidence,
         )
     except WeightsError as e:
         typer.echo(f"error: {e}", err=True)
@@ -336,6 +338,10 @@ def calibrate_cmd(
     list_results: bool = typer.Option(False, "--list", help="Print one line per image (camera or reason)."),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
     refine_image: bool = typer.Option(True, "--refine-image/--no-refine-image", help=REFINE_IMAGE_HELP),
+    min_confidence: float = typer.Option(
+        0.0, "--min-confidence", min=0.0, max=1.0,
+        help="Write no camera whose confidence is below this (reported as LOW_CONFIDENCE).",
+    ),
     keypoints_out: Path | None = typer.Option(
         None,
         "--keypoints-out",
@@ -354,7 +360,7 @@ def calibrate_cmd(
     items = collect_inputs(inputs)
     if not items:
         fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
-    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image)
+    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence)
     s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay, keypoints_out=keypoints_out)
     if list_results:
         for rec in _load_done(out, s["signature"]).values():
@@ -388,6 +394,10 @@ def submit_cmd(
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
     refine_image: bool = typer.Option(True, "--refine-image/--no-refine-image", help=REFINE_IMAGE_HELP),
+    min_confidence: float = typer.Option(
+        0.0, "--min-confidence", min=0.0, max=1.0,
+        help="Write no camera whose confidence is below this (reported as LOW_CONFIDENCE).",
+    ),
 ) -> None:
     """The SoccerNet 2023 camera-calibration submission: cameras at 960x540, zipped flat."""
     if not images.is_dir():
@@ -396,7 +406,7 @@ def submit_cmd(
     if not items:
         fail(f"--images {images}: no images in this folder; no submission written")
     work_dir = work or out.with_name(out.stem + "_cameras")
-    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image)
+    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence)
     s = run_calibrate(items, work_dir, cal, batch=batch, size=(960, 540))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")
