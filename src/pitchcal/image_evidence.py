@@ -18,7 +18,6 @@ Pure numpy / OpenCV; pixels are those of the image given (the Calibrator's 960-w
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -26,7 +25,6 @@ import cv2
 import numpy as np
 
 from pitchcal.calibrate.config import SolverConfig
-from pitchcal.calibrate.refine import camera_from_params, param_scale, params_from_camera, project_params
 from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera
 from pitchcal.pitch import SOCCERNET_PITCH, Marking
@@ -359,43 +357,61 @@ def _soft_l1(r: np.ndarray, f: float) -> tuple[float, np.ndarray]:
     return float(np.sum(2.0 * f * f * (q - 1.0))), 1.0 / q
 
 
-def _levenberg_marquardt(
-    fun_batch: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, scale: np.ndarray, f: float, iterations: int
-) -> np.ndarray:
-    """A small robust Levenberg-Marquardt (IRLS soft-L1) for a handful of parameters: the Jacobian is one
-    batched forward difference (``fun_batch`` takes (B, n) parameter vectors), far cheaper here than scipy's
-    general solver, whose overhead dominated this 8-parameter problem."""
-    x = x0.copy()
-    r = fun_batch(x[None])[0]
-    cost, w = _soft_l1(r, f)
-    lam = 1e-3
-    steps = 1e-4 * scale
-    for _ in range(iterations):
-        jac = ((fun_batch(x[None] + np.diag(steps)) - r[None]) / steps[:, None]).T  # (R, n)
-        jw = jac * w[:, None]
-        a = jw.T @ jac
-        g = jw.T @ r
-        d = np.diag(a).copy()
-        improved = False
-        for _ in range(6):
-            try:
-                dx = -np.linalg.solve(a + lam * np.diag(np.maximum(d, 1e-12)), g)
-            except np.linalg.LinAlgError:
-                lam *= 10
-                continue
-            r_new = fun_batch((x + dx)[None])[0]
-            cost_new, w_new = _soft_l1(r_new, f)
-            if cost_new < cost:
-                x, r, w = x + dx, r_new, w_new
-                done = cost - cost_new < 1e-6 * cost or bool(np.all(np.abs(dx) < 1e-6 * scale))
-                cost = cost_new
-                lam = max(lam / 3, 1e-9)
-                improved = True
-                break
-            lam *= 4
-        if not improved or done:
-            break
-    return x
+@dataclass(frozen=True)
+class _Pose:
+    """The refined parameters: focal length, rotation (world -> camera), centre and k1 (the solver's model)."""
+
+    f: float
+    rotation: np.ndarray
+    centre: np.ndarray
+    k1: float
+
+    def moved(self, step: np.ndarray) -> _Pose:
+        """Apply an update [df, dw (3), dC (3), dk1]; the rotation is updated on the left, ``exp([dw]x) R``."""
+        dr, _ = cv2.Rodrigues(np.asarray(step[1:4], dtype=np.float64).reshape(3, 1))
+        return _Pose(self.f + step[0], dr @ self.rotation, self.centre + step[4:7], self.k1 + step[7])
+
+
+def _project_with_jacobian(
+    pose: _Pose, world: np.ndarray, pp: np.ndarray, with_jac: bool = True
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """(P, 2) pixels, (P, 2, 8) their derivatives by [f, w (3), C (3), k1] and (P,) bool in front (depth > 1 mm).
+
+    Analytic: ``pc = R (X - C)``, ``x = pc / z``, ``u = f x (1 + k1 r^2) + c``; a left rotation update moves
+    ``pc`` by ``-[pc]x dw``."""
+    pc = (world - pose.centre) @ pose.rotation.T
+    z = pc[:, 2]
+    front = z > 1e-3
+    zs = np.where(front, z, 1.0)
+    x, y = pc[:, 0] / zs, pc[:, 1] / zs
+    r2 = x * x + y * y
+    d = 1.0 + pose.k1 * r2
+    f, k1 = pose.f, pose.k1
+    uv = np.column_stack([f * x * d, f * y * d]) + pp
+    if not with_jac:
+        return uv, None, front
+    n = len(world)
+    # d(u, v) / d(x, y)
+    a = np.empty((n, 2, 2))
+    a[:, 0, 0] = f * (d + 2 * k1 * x * x)
+    a[:, 0, 1] = a[:, 1, 0] = 2 * f * k1 * x * y
+    a[:, 1, 1] = f * (d + 2 * k1 * y * y)
+    # d(x, y) / d pc
+    b = np.zeros((n, 2, 3))
+    b[:, 0, 0] = b[:, 1, 1] = 1.0 / zs
+    b[:, 0, 2] = -x / zs
+    b[:, 1, 2] = -y / zs
+    duv_dpc = a @ b  # (n, 2, 3)
+    skew = np.zeros((n, 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2] = pc[:, 2], -pc[:, 1]
+    skew[:, 1, 0], skew[:, 1, 2] = -pc[:, 2], pc[:, 0]
+    skew[:, 2, 0], skew[:, 2, 1] = pc[:, 1], -pc[:, 0]  # = -[pc]x
+    jac = np.empty((n, 2, 8))
+    jac[:, :, 0] = np.column_stack([x * d, y * d])
+    jac[:, :, 1:4] = duv_dpc @ skew
+    jac[:, :, 4:7] = duv_dpc @ (-pose.rotation)
+    jac[:, :, 7] = np.column_stack([f * x * r2, f * y * r2])
+    return uv, jac, front
 
 
 def _solve(
@@ -408,25 +424,68 @@ def _solve(
     image_wh: tuple[int, int],
     config: ImageRefineConfig,
 ) -> Camera:
-    """Point-to-line refinement: each matched sample's projection moves along its (fixed) normal onto its
-    marking pixel; keypoints pull with their confidence; k1 with a prior towards the start's."""
+    """Point-to-line refinement by a robust (IRLS soft-L1) Levenberg-Marquardt with analytic derivatives: each
+    matched sample's projection moves along its (fixed) normal onto its marking pixel, keypoints pull with their
+    confidence, k1 has a prior towards the start's value."""
     pp = np.array([image_wh[0] / 2, image_wh[1] / 2])
-    x0 = params_from_camera(camera, 1)
     normals = np.column_stack([-smp.tangents[:, 1], smp.tangents[:, 0]])
     world = np.concatenate([smp.world, world_kp])
     n_m = len(smp)
-    wk = np.sqrt(config.keypoint_weight * weight_kp)[:, None]
+    wk = np.sqrt(config.keypoint_weight * weight_kp)
+    k1_0 = float(camera.distortion[0])
+    sigma = config.k1_prior_sigma
 
-    def fun_batch(xb: np.ndarray) -> np.ndarray:
-        uv = project_params(xb, 1, pp, world)  # (B, P, 2)
-        rm = np.einsum("bpi,pi->bp", uv[:, :n_m] - matched[None], normals)
-        rk = ((uv[:, n_m:] - pixels_kp[None]) * wk[None]).reshape(len(xb), -1)
-        rd = (xb[:, 7:8] - x0[7]) / config.k1_prior_sigma
-        r = np.concatenate([rm, rk, rd], axis=1)
-        return np.nan_to_num(r, nan=1e3, posinf=1e3, neginf=-1e3)
+    def residuals(pose: _Pose, with_jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        uv, jac, front = _project_with_jacobian(pose, world, pp, with_jac)
+        rm = np.einsum("pi,pi->p", uv[:n_m] - matched, normals)
+        rk = ((uv[n_m:] - pixels_kp) * wk[:, None]).ravel()
+        r = np.concatenate([rm, rk, [(pose.k1 - k1_0) / sigma]])
+        keep = np.concatenate([front[:n_m], np.repeat(front[n_m:], 2), [True]])
+        r = np.where(keep, r, 0.0)
+        if jac is None:
+            return r, None
+        jm = np.einsum("pi,pij->pj", normals, jac[:n_m])
+        jk = (jac[n_m:] * wk[:, None, None]).reshape(-1, 8)
+        jd = np.zeros((1, 8))
+        jd[0, 7] = 1.0 / sigma
+        j = np.concatenate([jm, jk, jd])
+        j[~keep] = 0.0
+        return r, j
 
-    x = _levenberg_marquardt(fun_batch, x0, param_scale(x0, 1), config.loss_scale_px, config.max_iterations)
-    return camera_from_params(x, 1, pp)
+    pose = _Pose(camera.fx, camera.rotation, camera.position.astype(np.float64), k1_0)
+    r, j = residuals(pose, True)
+    cost, w = _soft_l1(r, config.loss_scale_px)
+    lam = 1e-3
+    for _ in range(config.max_iterations):
+        assert j is not None
+        jw = j * w[:, None]
+        a = jw.T @ j
+        g = jw.T @ r
+        diag = np.maximum(np.diag(a), 1e-12)
+        improved = False
+        for _ in range(6):
+            try:
+                step = -np.linalg.solve(a + lam * np.diag(diag), g)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            trial = pose.moved(step)
+            r_new, _ = residuals(trial, False)
+            cost_new, w_new = _soft_l1(r_new, config.loss_scale_px)
+            if cost_new < cost:
+                converged = cost - cost_new < 1e-6 * cost
+                pose, cost, w = trial, cost_new, w_new
+                r, j = residuals(pose, True)
+                lam = max(lam / 3, 1e-9)
+                improved = True
+                break
+            lam *= 4
+        if not improved or converged:
+            break
+    dist = np.zeros(12)
+    dist[0] = pose.k1
+    return Camera(fx=pose.f, fy=pose.f, cx=pp[0], cy=pp[1], rotation=pose.rotation, position=pose.centre,
+                  distortion=dist)  # fmt: skip
 
 
 def _keypoint_errors(camera: Camera, world: np.ndarray, pixels: np.ndarray) -> np.ndarray:
@@ -439,7 +498,7 @@ def _keypoint_errors(camera: Camera, world: np.ndarray, pixels: np.ndarray) -> n
 def _median_shift(a: Camera, b: Camera, image_wh: tuple[int, int]) -> float:
     """The median movement (px) of the in-image projected marking samples between two cameras (the far,
     extrapolated parts of a view move more, so the median, not the maximum, tells a snap to another line)."""
-    world = np.concatenate([p for m, p in SOCCERNET_PITCH.dense_polylines(2.0).items() if m in GROUND_MARKINGS])
+    world = _world_polylines()[0][::4]
     ua, ub = a.pitch_to_image(world), b.pitch_to_image(world)
     w, h = image_wh
     vis = np.isfinite(ua).all(1) & (ua[:, 0] >= 0) & (ua[:, 0] < w) & (ua[:, 1] >= 0) & (ua[:, 1] < h)
