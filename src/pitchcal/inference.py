@@ -168,6 +168,25 @@ def _load(path: Path | None, task: str, device: str) -> tuple[Any, Any, tuple[in
     return model, codec_cfg, (int(wh[0]), int(wh[1]))
 
 
+BACKENDS = ("auto", "torch", "onnx")
+
+
+def _resolve_backend(backend: str, device: torch.device) -> str:
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend == "torch" or device.type != "cpu":
+        if backend == "onnx":
+            log.warning("the ONNX backend runs on the CPU only; using torch on %s", device)
+        return "torch"
+    from pitchcal.models.onnx_backend import onnx_available
+
+    if onnx_available():
+        return "onnx"
+    if backend == "onnx":
+        raise WeightsError("backend 'onnx' needs onnxruntime and onnx: pip install 'pitchcal[onnx]'")
+    return "torch"
+
+
 class Calibrator:
     """Single images or batches -> cameras.
 
@@ -192,6 +211,9 @@ class Calibrator:
             the camera is right, from its alignment with the markings and the keypoints' agreement); without it,
             the engine's.
         min_confidence: cameras with a lower confidence are not returned (reason ``LOW_CONFIDENCE``).
+        backend: ``torch``, ``onnx`` (ONNX Runtime's CPU provider on an export made once per weights file into the
+            user cache; outputs equal to torch's within 1e-5) or ``auto``: onnx on the CPU when the
+            ``pitchcal[onnx]`` extra is installed (measured faster here, ``bench/onnx_speed.py``), else torch.
 
     Raises:
         WeightsError: a weights file is missing or malformed (also when no default model is shipped).
@@ -210,6 +232,7 @@ class Calibrator:
         flip_test: bool = True,
         refine_image: bool = True,
         min_confidence: float = 0.0,
+        backend: str = "auto",
     ) -> None:
         if device.startswith("cuda") and not torch.cuda.is_available():
             log.warning("CUDA is not available; running on the CPU")
@@ -240,6 +263,23 @@ class Calibrator:
         self.line_input_wh: tuple[int, int] | None = None
         if lined is not None:
             self.line_input_wh = self.input_wh if input_wh is not None else lined[2]
+        self.backend = _resolve_backend(backend, self.device)
+        if self.backend == "onnx" and (self.input_wh != kwh or (lined is not None and self.line_input_wh != lined[2])):
+            log.warning("the ONNX export is made at the trained input size; running torch at %s", self.input_wh)
+            self.backend = "torch"
+        if self.backend == "onnx":
+            from pitchcal.models.onnx_backend import OnnxModel, cached_onnx
+
+            threads = torch.get_num_threads()
+            try:
+                self.keypoint_model = OnnxModel(cached_onnx(kp_path), threads)
+                if self.line_model is not None and ln_path is not None:
+                    self.line_model = OnnxModel(cached_onnx(ln_path), threads)
+            except Exception as e:  # noqa: BLE001 - an export/runtime failure falls back, never stops a run
+                log.warning("ONNX backend unavailable (%s: %s); running torch", type(e).__name__, e)
+                self.backend = "torch"
+                self.keypoint_model = loaded[0]
+                self.line_model = lined[0] if lined is not None else None
 
     # ------------------------------------------------------------------------------------------ running
     def calibrate(self, image: ImageInput, color_order: str = "bgr", id: str | None = None) -> ImageResult:

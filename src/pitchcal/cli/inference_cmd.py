@@ -79,7 +79,7 @@ def run_signature(calibrator: Any, size: tuple[int, int] | None) -> str:
         if w and Path(w).is_file():
             h.update(hashlib.sha256(Path(w).read_bytes()).digest())
     for attr in ("flip_test", "solver", "input_wh", "min_keypoint_confidence", "min_line_confidence",
-                 "refine_image", "min_confidence"):  # fmt: skip
+                 "refine_image", "min_confidence", "backend"):  # fmt: skip
         h.update(f"{attr}={getattr(calibrator, attr, None)!r}".encode())
     h.update(f"size={size!r}".encode())
     return h.hexdigest()[:16]
@@ -278,6 +278,10 @@ def _keypoint_fields(kp: Any, image_wh: tuple[int, int], size: tuple[int, int] |
 
 
 FLIP_TEST_HELP = "Average the models' output with the mirrored image's (2x model time, more accurate)."
+BACKEND_HELP = (
+    "Model runtime: torch, onnx (ONNX Runtime, CPU; needs pitchcal[onnx]) or auto (onnx on the CPU when "
+    "installed, else torch)."
+)
 REFINE_IMAGE_HELP = (
     "Refine each camera against the image's own marking pixels (kept only when the alignment improves and the "
     "keypoints still agree; before/after alignment in results.jsonl)."
@@ -291,6 +295,7 @@ def _calibrator(
     flip_test: bool = True,
     refine_image: bool = True,
     min_confidence: float = 0.0,
+    backend: str = "auto",
 ) -> Any:
     try:
         from pitchcal.inference import Calibrator, WeightsError
@@ -307,10 +312,14 @@ def _calibrator(
             flip_test=flip_test,
             refine_image=refine_image,
             min_confidence=min_confidence,
+            backend=backend,
         )
     except WeightsError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(1) from None
+    except ValueError as e:  # a bad --backend
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(2) from None
 
 
 @app.command("calibrate")
@@ -342,6 +351,7 @@ def calibrate_cmd(
         0.0, "--min-confidence", min=0.0, max=1.0,
         help="Write no camera whose confidence is below this (reported as LOW_CONFIDENCE).",
     ),
+    backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
     keypoints_out: Path | None = typer.Option(
         None,
         "--keypoints-out",
@@ -360,7 +370,7 @@ def calibrate_cmd(
     items = collect_inputs(inputs)
     if not items:
         fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
-    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence)
+    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend)
     s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay, keypoints_out=keypoints_out)
     if list_results:
         for rec in _load_done(out, s["signature"]).values():
@@ -398,6 +408,7 @@ def submit_cmd(
         0.0, "--min-confidence", min=0.0, max=1.0,
         help="Write no camera whose confidence is below this (reported as LOW_CONFIDENCE).",
     ),
+    backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
 ) -> None:
     """The SoccerNet 2023 camera-calibration submission: cameras at 960x540, zipped flat."""
     if not images.is_dir():
@@ -406,7 +417,7 @@ def submit_cmd(
     if not items:
         fail(f"--images {images}: no images in this folder; no submission written")
     work_dir = work or out.with_name(out.stem + "_cameras")
-    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence)
+    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend)
     s = run_calibrate(items, work_dir, cal, batch=batch, size=(960, 540))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.tmp")

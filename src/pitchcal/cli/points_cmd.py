@@ -11,12 +11,7 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app, parse_wh
-
-
-def _fail(message: str, code: int = 2) -> typer.Exit:
-    typer.echo(f"error: {message}", err=True)
-    return typer.Exit(code)
+from pitchcal.cli.app import app, fail, parse_wh
 
 
 def _json_number(x: float) -> float | None:
@@ -51,12 +46,12 @@ def import_keypoints(
     wh = parse_wh(size)
     assert wh is not None
     if fmt not in kp32.FORMATS:
-        raise _fail(f"unknown --format {fmt!r}; known: {', '.join(kp32.FORMATS)}")
+        fail(f"unknown --format {fmt!r}; known: {', '.join(kp32.FORMATS)}")
     if not dataset.is_dir():
-        raise _fail(f"dataset folder {dataset} does not exist")
+        fail(f"dataset folder {dataset} does not exist")
     pairs = list(kp32.find_frames(dataset))
     if not pairs:
-        raise _fail(f"no images in {dataset} (expected */images/*.jpg with */labels/*.txt)")
+        fail(f"no images in {dataset} (expected */images/*.jpg with */labels/*.txt)")
     out.mkdir(parents=True, exist_ok=True)
     labels: list[dict[str, Any]] = []
     skipped: list[dict[str, Any]] = []
@@ -139,15 +134,15 @@ def evaluate_points_cmd(
     from pitchcal.point_metric import evaluate_points, summarise
 
     if not labels.is_file():
-        raise _fail(f"labels file {labels} does not exist")
+        fail(f"labels file {labels} does not exist")
     if not pred.is_dir():
-        raise _fail(f"prediction folder {pred} does not exist")
+        fail(f"prediction folder {pred} does not exist")
     try:
         records = read_labels(labels)
     except LabelError as e:
-        raise _fail(str(e)) from None
+        fail(str(e))
     if not records:
-        raise _fail(f"{labels} has no labelled frames")
+        fail(f"{labels} has no labelled frames")
     summary, rows = evaluate_points(records, pred, thresholds)
     clips: dict[str, list[dict[str, Any]]] = {}
     for r in rows:

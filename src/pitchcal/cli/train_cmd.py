@@ -202,3 +202,31 @@ def export_weights_command(
         f"wrote {dst} ({size / 1e6:.2f} MB, {meta['model']['backbone']} {meta['model']['task']}, "
         f"epoch {meta.get('epoch')}, input {meta.get('input_wh')})"
     )
+
+
+@app.command("export-onnx")
+def export_onnx_command(
+    weights: Path = typer.Argument(..., help="A pitchcal weights file (.safetensors): a run's or an export."),
+    out: Path = typer.Option(..., "--out", help="Output .onnx (dynamic batch, float32, written atomically)."),
+    opset: int = typer.Option(17, "--opset", min=17, help="ONNX opset."),
+) -> None:
+    """Export a keypoint or line model to ONNX for ONNX Runtime (the codec, input size and model config go into the
+    file's metadata, key 'pitchcal'). Needs the pitchcal[onnx] extra."""
+    from pitchcal.models.checkpoint import read_metadata
+    from pitchcal.models.onnx_backend import export_onnx, onnx_available
+
+    if not weights.is_file():
+        fail(f"{weights} does not exist")
+    if not onnx_available():
+        fail("export-onnx needs onnx and onnxruntime: pip install 'pitchcal[onnx]'")
+    try:
+        meta = read_metadata(weights)
+    except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types on a foreign file
+        fail(f"{weights} is not a safetensors weights file ({type(exc).__name__}: {exc})")
+    if "model" not in meta:
+        fail(f"{weights} has no pitchcal model metadata")
+    export_onnx(weights, out, opset)
+    typer.echo(
+        f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB, {meta['model']['backbone']} {meta['model']['task']}, "
+        f"input {meta.get('input_wh')}, opset {opset})"
+    )

@@ -1,0 +1,132 @@
+"""The heatmap models on ONNX Runtime: export from pitchcal weights, and a runner the Calibrator calls like the
+torch model (``(B, 3, H, W)`` float tensor in, ``(B, C, h, w)`` tensor out).
+
+On this project's 2-core CPU ONNX Runtime runs the keypoint network faster than eager torch with identical outputs
+(``bench/onnx_speed.py``). An exported file carries the weights' pitchcal metadata (codec, input size, model
+config) and the SHA-256 of the weights it came from, in the ONNX ``metadata_props`` key ``pitchcal``.
+:func:`cached_onnx` exports a weights file once into the user cache (``$XDG_CACHE_HOME/pitchcal/onnx``), so
+``Calibrator(backend="onnx")`` needs no step by hand. Only the export needs torch; running needs onnxruntime.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+__all__ = ["OnnxModel", "cached_onnx", "export_onnx", "onnx_available", "onnx_metadata"]
+
+META_KEY = "pitchcal"
+OPSET = 17
+
+
+def onnx_available() -> bool:
+    """Whether onnxruntime and onnx are importable (the ``pitchcal[onnx]`` extra)."""
+    try:
+        import onnx  # noqa: F401
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def export_onnx(weights: str | Path, out: str | Path, opset: int = OPSET) -> Path:
+    """Export a pitchcal weights file (keypoint or line model) to ONNX: dynamic batch, float32, metadata kept.
+
+    The graph is traced at the weights' trained input size (``input_wh``), which is the only size it serves (the
+Calibrator runs torch at any other). The file is written atomically. Raises ValueError for a file without pitchcal
+metadata."""
+    import onnx
+
+    from pitchcal.models.checkpoint import load_model
+
+    src, dst = Path(weights), Path(out)
+    model, _, meta = load_model(src, "cpu")
+    wh = meta.get("input_wh") or (480, 270)
+    x = torch.zeros(1, 3, int(wh[1]), int(wh[0]))
+    names = ["heatmaps"] if model.config.task == "keypoints" else ["heatmaps", "presence"]
+    dyn = {n: {0: "batch"} for n in ["image", *names]}
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=dst.parent) as tmp:
+        raw = Path(tmp) / "raw.onnx"
+        with torch.inference_mode(), warnings.catch_warnings():
+            # the crop to the input's own size is traced as constants: an export serves its trained input size
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            torch.onnx.export(
+                model, (x,), str(raw), input_names=["image"], output_names=names, dynamic_axes=dyn,
+                opset_version=opset, dynamo=False,
+            )  # fmt: skip
+        proto = onnx.load(str(raw))
+        entry = proto.metadata_props.add()
+        entry.key = META_KEY
+        entry.value = json.dumps({**meta, "weights_sha256": _sha256(src), "outputs": names})
+        tmp_out = Path(tmp) / "out.onnx"
+        onnx.save(proto, str(tmp_out))
+        tmp_out.replace(dst)
+    return dst
+
+
+def onnx_metadata(path: str | Path) -> dict[str, Any]:
+    """The pitchcal metadata of an exported file (``{}`` when it has none)."""
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    props = sess.get_modelmeta().custom_metadata_map
+    return json.loads(props[META_KEY]) if META_KEY in props else {}
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "pitchcal" / "onnx"
+
+
+def cached_onnx(weights: str | Path) -> Path:
+    """The ONNX export of a weights file, made once per file content into :func:`cache_dir`."""
+    src = Path(weights)
+    dst = cache_dir() / f"{_sha256(src)[:20]}.onnx"
+    if not dst.is_file():
+        export_onnx(src, dst)
+    return dst
+
+
+class OnnxModel:
+    """An exported model on ONNX Runtime's CPU provider, called like the torch model.
+
+    Args:
+        path: the ``.onnx`` file. threads: intra-op threads (0 = ONNX Runtime's default: all cores).
+    """
+
+    def __init__(self, path: str | Path, threads: int = 0) -> None:
+        import onnxruntime as ort
+
+        opts = ort.SessionOptions()
+        if threads > 0:
+            opts.intra_op_num_threads = threads
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        self.path = Path(path)
+        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        self.meta = json.loads(self.session.get_modelmeta().custom_metadata_map.get(META_KEY, "{}"))
+        self.outputs = [o.name for o in self.session.get_outputs()]
+
+    def __call__(self, x: torch.Tensor) -> Any:
+        feed = {"image": np.ascontiguousarray(x.detach().cpu().numpy(), dtype=np.float32)}
+        out = [torch.from_numpy(o) for o in self.session.run(None, feed)]
+        if len(out) == 1:
+            return out[0]
+        from pitchcal.models.heads import LineOutput
+
+        return LineOutput(out[0], out[1])
+
+    def eval(self) -> OnnxModel:  # the torch model's interface, for code that calls it
+        return self
