@@ -37,6 +37,7 @@ from pitchcal.video import (
     projected_jitter_px,
     stabilise,
 )
+from pitchcal.video_check import check_with_images
 
 
 def oracle_results(cams, wh, seed: int) -> list[FrameResult]:
@@ -110,6 +111,7 @@ def main() -> int:
     )
     ap.add_argument("--weights-lines", default=None, help="model detector: line weights")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (the CPU is shared)")
+    ap.add_argument("--no-image-check", action="store_true", help="stabilise without judging by the images")
     ap.add_argument(
         "--no-cache",
         action="store_true",
@@ -136,6 +138,8 @@ def main() -> int:
         "n": [],
         "plaus_n": [],
         "plaus_c": [],
+        "shots_ok": [],
+        "shots_n": [],
     }
     for s in range(args.first_seed, args.first_seed + args.seeds):
         d = args.out / str(s)
@@ -158,6 +162,10 @@ def main() -> int:
                 d / "sequence.mp4", wh, args.weights_keypoints, args.weights_lines, cache
             )
         frames, shots = stabilise(res, sigs, wh, VideoConfig())
+        checked = None
+        if not args.no_image_check:
+            decoded = ((i, img) for i, _, img in iter_video(d / "sequence.mp4"))
+            frames, checked = check_with_images(frames, res, decoded, wh)
         shot_of = np.zeros(len(cams), int)
         for k, st in enumerate(meta["cuts"]):
             shot_of[st:] = k + 1
@@ -187,6 +195,18 @@ def main() -> int:
         low = sum(not sh.reliable for sh in shots)
         cuts = detect_cuts(sigs, raw, wh)
         p, r = cut_precision_recall(cuts, meta["cuts"], tolerance=1)
+        # per true shot: stabilised vs per-frame Acc@5 on the frames where both have a camera
+        shots_ok = shots_n = 0
+        for k in range(len(meta["cuts"]) + 1):
+            idx = [i for i in range(len(cams)) if shot_of[i] == k and raw[i] is not None and smooth[i] is not None]
+            if not idx:
+                continue
+            shots_n += 1
+            per = np.mean([acc5(raw[i], anns[i], wh) for i in idx])
+            stab = np.mean([acc5(smooth[i], anns[i], wh) for i in idx])
+            shots_ok += stab >= per - 1e-9
+        tot["shots_ok"].append(shots_ok)
+        tot["shots_n"].append(shots_n)
         comp_raw = np.mean([c is not None for c in raw])
         comp_smooth = np.mean([c is not None for c in smooth])
         print(
@@ -195,7 +215,9 @@ def main() -> int:
             f"Acc@5 per-frame {np.mean(a_raw):.3f} (completeness {comp_raw:.3f}) -> stabilised {np.mean(a_smooth):.3f} "
             f"(same frames {np.mean(a_same):.3f}, filled {np.mean(a_filled) if a_filled else float('nan'):.3f} "
             f"on {len(a_filled)}, completeness {comp_smooth:.3f}, {comp_plaus:.3f} in the shots with a plausible "
-            f"camera; low-agreement shots {low})"
+            f"camera; low-agreement shots {low}; stabilised >= per-frame on {shots_ok}/{shots_n} shots"
+            + (f"; image check {checked.to_dict()}" if checked is not None else "")
+            + ")"
             + (f"; model {fps:.1f} frames/s" if args.detector == "model" else ""),
             flush=True,
         )
@@ -219,7 +241,8 @@ def main() -> int:
         f"{np.mean(tot['a_smooth']):.3f} (same frames {np.mean(tot['a_same']):.3f}, filled frames "
         f"{np.mean(tot['a_filled']) if tot['a_filled'] else float('nan'):.3f} on {len(tot['a_filled'])}); "
         f"completeness {c_raw:.3f} -> {c_smooth:.3f} ({sum(tot['plaus_c']) / max(sum(tot['plaus_n']), 1):.3f} in the "
-        f"{sum(tot['plaus_n'])} frames of shots with a plausible camera); cuts precision {np.mean(tot['p']):.3f} recall {np.mean(tot['r']):.3f}"
+        f"{sum(tot['plaus_n'])} frames of shots with a plausible camera); cuts precision {np.mean(tot['p']):.3f} recall {np.mean(tot['r']):.3f}; "
+        f"stabilised Acc@5 >= per-frame on {sum(tot['shots_ok'])}/{sum(tot['shots_n'])} shots"
     )
     return 0
 

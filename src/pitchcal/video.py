@@ -52,6 +52,7 @@ from scipy.spatial.transform import Rotation
 
 from pitchcal.camera import Camera, atomic_write_text
 from pitchcal.pitch import SOCCERNET_PITCH
+from pitchcal.video_check import check_with_images
 
 log = logging.getLogger(__name__)
 
@@ -182,6 +183,9 @@ class VideoConfig:
         plausible_confidence: in a shot without a consensus, only per-frame cameras at least this confident fill
             the other frames (below 0.05 the default model's cameras were wrong 94 % of the time, from 0.1 right
             81 %); a shot with none is filled from the cameras it has.
+        check_images: after stabilising, judge every camera by the frame's own marking pixels
+            (:func:`pitchcal.video_check.check_with_images`): a stabilised camera that fits clearly worse than the
+            frame's per-frame camera gives way to it, a filled camera off the markings becomes null.
     """
 
     cut_distance: float = 0.25
@@ -208,6 +212,7 @@ class VideoConfig:
     consensus_candidates: int = 12
     plausible_confidence: float = 0.1
     extrapolate_frames: float = 16.0
+    check_images: bool = True
 
 
 @dataclass
@@ -1268,6 +1273,7 @@ class VideoSummary:
     frames_per_second: float = 0.0
     smoothed: bool = True
     config: dict[str, Any] = field(default_factory=dict)
+    image_check: dict[str, int] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
@@ -1420,9 +1426,13 @@ def process_video(
     summary.frames_processed = len(results)
     cfg = config
     frames, shots = stabilise(results, sig_arr, (info.width, info.height), cfg) if results else ([], [])
+    if cfg.check_images and cfg.smooth and frames:
+        decoded_again = ((idx, img) for idx, _, img in iter_video(input_path, every, info))
+        frames, checked = check_with_images(frames, results, decoded_again, (info.width, info.height))
+        summary.image_check = checked.to_dict()
     atomic_write_text(out / "cameras.jsonl", "".join(json.dumps(f.to_record()) + "\n" for f in frames))
     summary.with_camera_per_frame = sum(r.camera is not None for r in results)
-    summary.with_camera = sum(f.camera is not None for f in frames)
+    summary.with_camera = sum(f.camera is not None for f in frames)  # after the image check
     summary.filled = sum(f.source == "filled" for f in frames)
     summary.shots = [s.to_dict(order) for s in shots]
     reasons: dict[str, int] = {}

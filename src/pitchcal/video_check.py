@@ -1,0 +1,112 @@
+"""The image as the judge of stabilised video cameras.
+
+The stabiliser (:func:`pitchcal.video.stabilise`) smooths and fills cameras from their neighbours; it never
+looks at the pixels. This pass does, frame by frame, with the marking evidence of
+:mod:`pitchcal.image_evidence`: a stabilised camera whose projected markings sit clearly worse on the frame's
+marking pixels than the frame's own per-frame camera gives way to it (so stabilising never does worse than the
+frames it stabilises), and a filled camera whose markings land off the frame's markings (a centre circle drawn
+in the stands) is written as null instead of as a camera.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+
+from pitchcal.camera import Camera
+from pitchcal.image_evidence import MarkingEvidence, alignment, marking_evidence
+
+if TYPE_CHECKING:  # the video module runs this check, so this one must not import it at run time
+    from pitchcal.video import FrameResult, StableFrame
+
+__all__ = ["ImageCheckConfig", "ImageCheckSummary", "check_with_images"]
+
+CALIBRATION_WIDTH = 960
+
+
+@dataclass(frozen=True)
+class ImageCheckConfig:
+    """Thresholds of the check (shares of projected marking samples on marking pixels).
+
+    Attributes:
+        margin: a stabilised camera is replaced by the frame's own camera when its share is lower by more.
+        filled_min_on_marking: a filled camera with a lower share (and ``min_samples`` in view) becomes null.
+        min_samples: projected marking samples in view below which a frame shows too little pitch to judge.
+    """
+
+    margin: float = 0.05
+    filled_min_on_marking: float = 0.25
+    min_samples: int = 30
+
+
+@dataclass
+class ImageCheckSummary:
+    """What the check changed: frames checked, stabilised cameras replaced by the per-frame ones, fills dropped."""
+
+    checked: int = 0
+    replaced: int = 0
+    dropped: int = 0
+
+    def to_dict(self) -> dict[str, int]:
+        return {"checked": self.checked, "replaced": self.replaced, "dropped": self.dropped}
+
+
+def _share(
+    camera: Camera, image_wh: tuple[int, int], ev: MarkingEvidence, calib_wh: tuple[int, int]
+) -> tuple[float, int]:
+    a = alignment(camera.rescaled(calib_wh, from_wh=image_wh), ev, explained=False)
+    return a.on_marking, a.samples
+
+
+def check_with_images(
+    frames: Sequence[StableFrame],
+    results: Sequence[FrameResult],
+    images: Iterable[tuple[int, np.ndarray]],
+    image_wh: tuple[int, int],
+    config: ImageCheckConfig = ImageCheckConfig(),
+) -> tuple[list[StableFrame], ImageCheckSummary]:
+    """Check stabilised frames against their images (module docstring).
+
+    Args:
+        frames, results: the stabiliser's output and its per-frame input, in the same order.
+        images: (frame index, BGR image) pairs, in any order; frames without an image are kept as they are.
+        image_wh: (W, H) of the video (the cameras' pixels).
+
+    Returns:
+        (the checked frames, what changed).
+    """
+    out = list(frames)
+    pos = {f.index: k for k, f in enumerate(out)}
+    own = {r.index: r for r in results}
+    w, h = image_wh
+    calib_wh = (CALIBRATION_WIDTH, max(2, int(round(CALIBRATION_WIDTH * h / w))))
+    summary = ImageCheckSummary()
+    for index, image in images:
+        k = pos.get(index)
+        if k is None or out[k].camera is None:
+            continue
+        f = out[k]
+        same = (image.shape[1], image.shape[0]) == calib_wh
+        ev = marking_evidence(image if same else cv2.resize(image, calib_wh, interpolation=cv2.INTER_AREA))
+        assert f.camera is not None
+        share, samples = _share(f.camera, image_wh, ev, calib_wh)
+        summary.checked += 1
+        if samples < config.min_samples:
+            continue
+        mine = own.get(index)
+        if mine is not None and mine.camera is not None and mine.camera is not f.camera:
+            own_share, _ = _share(mine.camera, image_wh, ev, calib_wh)
+            if share < own_share - config.margin:
+                out[k] = replace(f, camera=mine.camera, confidence=mine.confidence, source="measured",
+                                 reason=f"image: own camera fits better ({own_share:.2f} vs {share:.2f} on markings)")  # fmt: skip
+                summary.replaced += 1
+                continue
+        if f.source == "filled" and share < config.filled_min_on_marking:
+            out[k] = replace(f, camera=None, confidence=0.0, source="none",
+                             reason=f"image: filled camera off the markings ({share:.2f} on markings)")  # fmt: skip
+            summary.dropped += 1
+    return out, summary
