@@ -529,3 +529,16 @@ def test_annotation_keypoints_never_look_symmetric() -> None:
     for f in files:
         kp = oracle_input(f.stem, load_annotation(f), WH, False).keypoints
         assert _symmetric_conflicts(PointSet.from_keypoints(kp), SolverConfig()) == [], f.name
+
+
+def test_solver_overrides_are_type_checked() -> None:
+    """Strings from a config file or a CLI are not numbers or bools (``"no"`` was truthy: refinement stayed on)."""
+    with pytest.raises(ValueError, match="max_rmse_px: expected a number"):
+        SolverConfig().with_overrides({"max_rmse_px": "55"})
+    with pytest.raises(ValueError, match="refine: expected true/false"):
+        SolverConfig().with_overrides({"refine": "no"})
+    with pytest.raises(ValueError, match="unknown key"):
+        SolverConfig().with_overrides({"no_such_field": 1})
+    cfg = SolverConfig().with_overrides({"max_rmse_px": 55, "refine": False, "conf_threshs": [0.5, 0.3]})
+    assert cfg.max_rmse_px == 55.0 and isinstance(cfg.max_rmse_px, float)
+    assert cfg.refine is False and cfg.conf_threshs == (0.5, 0.3)

@@ -217,6 +217,18 @@ def test_process_video_resumes(tmp_path, clip):
     assert len(lines) == len(cams)
 
 
+def test_process_video_does_not_resume_another_detectors_results(tmp_path, clip):
+    """A rerun with other weights or settings (another run signature) recomputes every frame."""
+    path, cams, sid, res = clip
+    process_video(path, tmp_path, OracleDetector(res), batch=8, detector="weights-a")
+    det = OracleDetector(res)
+    summary = process_video(path, tmp_path, det, batch=8, detector="weights-b")
+    assert summary.frames_resumed == 0 and sorted(det.seen) == list(range(len(cams)))
+    det = OracleDetector(res)
+    summary = process_video(path, tmp_path, det, batch=8, detector="weights-b")
+    assert summary.frames_resumed == len(cams) and det.seen == []
+
+
 def test_truncated_faststart_mp4_keeps_what_was_decoded(tmp_path, clip):
     from _video_helpers import read_stamp
     from pitchcal.mp4 import complete_video_frames, faststart

@@ -1320,6 +1320,7 @@ def process_video(
     batch: int = 8,
     overlay: bool = False,
     progress: Callable[[int, int | None], None] | None = None,
+    detector: str = "",
 ) -> VideoSummary:
     """Calibrate a video frame by frame, stabilise the cameras and write ``cameras.jsonl`` and ``summary.json``.
 
@@ -1331,7 +1332,10 @@ def process_video(
     Args:
         input_path: the video. out_dir: output folder. detect: the per-frame calibrator (a batch of BGR frames ->
             results). every: process every N-th frame. batch: frames per detector call. progress: called with
-            (frames processed, expected total or None) after each batch.
+            (frames processed, expected total or None) after each batch. detector: what the per-frame results
+            depend on (the weights, the Calibrator's settings, the version: ``pitchcal calibrate``'s run
+            signature); a resumed run reuses ``raw.jsonl`` only when it matches, with the input, its size and
+            ``every``.
 
     Returns:
         The summary (also written to ``summary.json``).
@@ -1354,7 +1358,7 @@ def process_video(
         (info.width, info.height),
     )
     st = os.stat(input_path)
-    meta = {"input": os.path.abspath(input_path), "size": st.st_size, "every": every}
+    meta = {"input": os.path.abspath(input_path), "size": st.st_size, "every": every, "detector": detector}
     raw_path = out / RAW_NAME
     done, sigs = _load_raw(raw_path, meta)
     summary.frames_resumed = len(done)

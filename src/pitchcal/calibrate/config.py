@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
+
+from pitchcal.typed_config import checked_fields
 
 ALGORITHMS = ("opencv", "multiplane", "voter", "iterative_voter")
 """The selectable strategies, in increasing sophistication (the ablation's rows)."""
@@ -189,20 +191,10 @@ class SolverConfig:
             raise ValueError("min_focal_px must be below max_focal_px")
 
     def with_overrides(self, overrides: Mapping[str, Any]) -> SolverConfig:
-        """A copy with some fields replaced; unknown keys raise ``ValueError`` naming them."""
-        return replace(self, **_checked(overrides))
-
-
-def _checked(overrides: Mapping[str, Any]) -> dict[str, Any]:
-    known = {f.name: f for f in fields(SolverConfig)}
-    unknown = sorted(set(overrides) - set(known))
-    if unknown:
-        raise ValueError(f"unknown SolverConfig key(s): {', '.join(unknown)}")
-    out: dict[str, Any] = {}
-    for key, value in overrides.items():
-        default = getattr(SolverConfig(), key)
-        out[key] = tuple(value) if isinstance(default, tuple) else value
-    return out
+        """A copy with some fields replaced, each value type-checked against its field (the strict loader of
+        :mod:`pitchcal.typed_config`: ``"55"`` is not a number, ``"no"`` not a bool); unknown keys and wrong types
+        raise ``ValueError`` naming them."""
+        return replace(self, **checked_fields(SolverConfig, overrides, "SolverConfig"))
 
 
 def load_solver_config(path: str | Path) -> SolverConfig:

@@ -24,6 +24,10 @@ def synth(
     other_views: float = typer.Option(
         0.15, "--other-views", min=0.0, max=1.0, help="Share of behind-goal, tactical and close-up cameras."
     ),
+    high_wide: float = typer.Option(
+        0.12, "--high-wide", min=0.0, max=1.0,
+        help="Share of high, wide scouting-feed cameras (0 with --other-views 0: broadcast cameras only).",
+    ),
     distortion: float = typer.Option(
         0.2, "--distortion", min=0.0, max=1.0, help="Share of cameras with mild radial distortion."
     ),
@@ -60,7 +64,9 @@ def synth(
     config = replace(
         base,
         image_wh=(width, height),
-        cameras=replace(base.cameras, other_views_share=other_views, distortion_prob=distortion),
+        cameras=replace(
+            base.cameras, other_views_share=other_views, high_wide_share=high_wide, distortion_prob=distortion
+        ),
         scene=replace(base.scene, players=players),
     )
     if preview is None and out is None:

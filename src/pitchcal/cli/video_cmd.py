@@ -316,7 +316,7 @@ def video_cmd(
 
     from pitchcal.video import VideoConfig, VideoError, process_video
 
-    detect = _make_detector(weights_keypoints, weights_lines, device)
+    detect, signature = _make_detector(weights_keypoints, weights_lines, device)
     cfg = VideoConfig(smooth=not no_smooth, window=window)
     with Progress(
         TextColumn("[bold]video"),
@@ -342,8 +342,9 @@ def video_cmd(
 
         try:
             summary = process_video(
-                input, out, detect, cfg, every=every, batch=batch, overlay=overlay, progress=progress
-            )
+                input, out, detect, cfg, every=every, batch=batch, overlay=overlay, progress=progress,
+                detector=signature,
+            )  # fmt: skip
         except VideoError as e:
             typer.echo(f"error: {e}", err=True)
             raise typer.Exit(1) from None
@@ -364,11 +365,13 @@ EXIT_TRUNCATED = 3
 """Exit code of ``pitchcal video`` for a truncated or corrupt video (what was decoded is written)."""
 
 
-def _make_detector(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> Any:
-    """A video detector around :class:`pitchcal.inference.Calibrator` (torch imported here, not at start-up)."""
+def _make_detector(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> tuple[Any, str]:
+    """A video detector around :class:`pitchcal.inference.Calibrator` (torch imported here, not at start-up) and
+    its run signature (what its results depend on: a resumed run reuses only results of the same one)."""
     from pitchcal.video import FrameResult
 
     try:
+        from pitchcal.cli.inference_cmd import run_signature
         from pitchcal.inference import Calibrator, WeightsError
     except ImportError as e:
         typer.echo(f"error: the inference module is not available ({e}); install pitchcal[models]", err=True)
@@ -393,4 +396,4 @@ def _make_detector(weights_keypoints: Path | None, weights_lines: Path | None, d
             )
         return out
 
-    return detect
+    return detect, run_signature(cal, None)

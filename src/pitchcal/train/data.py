@@ -312,7 +312,7 @@ class SyntheticSource:
         cache: bool = False,
     ):
         from pitchcal.synth import SynthConfig
-        from pitchcal.train.config import from_dict
+        from pitchcal.typed_config import from_dict
 
         self.seed = seed
         self.input_wh = (int(input_wh[0]), int(input_wh[1]))

@@ -34,9 +34,9 @@ import yaml
 from pitchcal.heatmaps import TARGETS, CodecConfig, KeypointCodec, LineCodec, resize_points
 from pitchcal.models.checkpoint import save_weights
 from pitchcal.models.heads import ModelConfig, build_model
-from pitchcal.train.config import from_dict as _from_dict
 from pitchcal.train.data import AugmentConfig, DataConfig, FrameDataset, make_source, make_train_dataset
 from pitchcal.train.losses import heatmap_loss, mse
+from pitchcal.typed_config import from_dict as _from_dict
 
 logger = logging.getLogger(__name__)
 

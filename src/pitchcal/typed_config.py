@@ -1,4 +1,6 @@
-"""Frozen-dataclass configs from nested mappings (YAML): types checked, unknown keys rejected."""
+"""One typed, strict loader for every config (solver, training, synthetic frames, video): frozen dataclasses from
+nested mappings (YAML, JSON, CLI overrides) with every value's type checked against the field's annotation and
+unknown keys rejected. A wrong type is a ``ValueError`` naming the key (``"refine": "no"`` is not a bool)."""
 
 from __future__ import annotations
 
@@ -8,7 +10,7 @@ import typing
 from collections.abc import Mapping
 from typing import Any
 
-__all__ = ["from_dict"]
+__all__ = ["checked_fields", "from_dict"]
 
 
 def _convert(tp: Any, value: Any, where: str) -> Any:
@@ -18,10 +20,10 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
             raise ValueError(f"{where}: expected a mapping, got {value!r}")
         return from_dict(tp, value, where)
     if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        members = [a for a in typing.get_args(tp) if a is not type(None)]
         if value is None:
             return None
-        return _convert(args[0], value, where)
+        return _convert(members[0], value, where)
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
@@ -58,9 +60,15 @@ def _convert(tp: Any, value: Any, where: str) -> Any:
 
 def from_dict(cls: type, d: Mapping[str, Any], where: str = "config") -> Any:
     """``cls(**d)`` with nested dataclasses, tuples and numbers converted; unknown keys are a ValueError."""
+    return cls(**checked_fields(cls, d, where))
+
+
+def checked_fields(cls: type, d: Mapping[str, Any], where: str = "config") -> dict[str, Any]:
+    """``d`` converted field by field to ``cls``'s annotations (for ``dataclasses.replace``); unknown keys and
+    wrong types are a ValueError naming them."""
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(d) - names)
     if unknown:
         raise ValueError(f"{where}: unknown key(s) {unknown}; allowed: {sorted(names)}")
-    return cls(**{k: _convert(hints[k], v, f"{where}.{k}") for k, v in d.items()})
+    return {k: _convert(hints[k], v, f"{where}.{k}") for k, v in d.items()}

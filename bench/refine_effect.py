@@ -1,0 +1,103 @@
+"""What the marking-pixel refinement does, from one model pass per frame: real held-out clips and synthetic frames.
+
+    .venv/bin/python bench/refine_effect.py [--weights-keypoints F] [--data runs/data/real-kp32] [--split valid]
+        [--synthetic 200] [--seed 990001] [--threads 1] [--markdown F]
+
+Each frame goes through ``Calibrator(refine_image=False)`` (model, flip test, calibration); the camera is then
+refined against the frame's marking pixels (:func:`pitchcal.image_evidence.refine_with_image`, as the Calibrator
+does by default). Prints, without and with the refinement: on the real frames the labelled-point metric
+(completeness, pck@5, pck@10, all@10, median px), on the synthetic frames (a seed never used in training) the
+SoccerNet Score, Acc@5 and completeness; and the refinement's cost (ms per frame: marking evidence, refinement
+and confidence).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--weights-keypoints", default=None)
+    ap.add_argument("--data", type=Path, default=REPO / "runs" / "data" / "real-kp32")
+    ap.add_argument("--split", default="valid")
+    ap.add_argument("--synthetic", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=990001)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--markdown", type=Path, default=None)
+    args = ap.parse_args()
+
+    import cv2
+    import torch
+
+    from pitchcal.evaluate import evaluate_camera
+    from pitchcal.image_evidence import confidence_features, image_confidence, refine_with_image
+    from pitchcal.inference import Calibrator
+    from pitchcal.kp32 import read_labels
+    from pitchcal.point_metric import frame_distances, summarise
+    from pitchcal.synth import render_frame
+
+    torch.set_num_threads(args.threads)
+    cal = Calibrator(args.weights_keypoints, refine_image=False)
+    costs: list[float] = []
+
+    def refined(r, img):  # type: ignore[no-untyped-def]
+        t = time.perf_counter()
+        out = refine_with_image(r.camera, r.keypoints, img)
+        image_confidence(confidence_features(out.features, r.confidence))
+        costs.append(time.perf_counter() - t)
+        return out.camera
+
+    lines = [f"weights: {cal.weights_keypoints}", ""]
+    if (args.data / args.split / "labels.jsonl").is_file():
+        labels = read_labels(args.data / args.split / "labels.jsonl")
+        rows0, rows1 = [], []
+        for rec in labels:
+            img = cv2.imread(str(args.data / args.split / f"{rec['id']}.jpg"))
+            r = cal.calibrate(img)
+            if r.camera is None:
+                rows0.append({"predicted": False, "distances": []})
+                rows1.append({"predicted": False, "distances": []})
+                continue
+            rows0.append({"predicted": True, "distances": frame_distances(r.camera, rec)})
+            rows1.append({"predicted": True, "distances": frame_distances(refined(r, img), rec)})
+        keys = ("completeness", "pck@5", "pck@10", "all@10", "median_px")
+        lines += [f"real frames ({args.split}, {len(labels)}): | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
+        for name, rows in (("keypoint camera", rows0), ("+ image refinement", rows1)):
+            s = summarise(rows, (5, 10))
+            lines.append(f"| {name} | " + " | ".join(f"{s[k]:.3f}" for k in keys) + " |")
+        lines.append("")
+    if args.synthetic:
+        acc0, acc1, n_cam = [], [], 0
+        for i in range(args.synthetic):
+            f = render_frame(args.seed, i)
+            r = cal.calibrate(f.image)
+            if r.camera is None:
+                continue
+            n_cam += 1
+            acc0.append(float(evaluate_camera(r.camera, f.annotation, (960, 540), (5.0,)).accuracy[0]))
+            acc1.append(float(evaluate_camera(refined(r, f.image), f.annotation, (960, 540), (5.0,)).accuracy[0]))
+        comp = n_cam / args.synthetic
+        lines += [f"synthetic frames (seed {args.seed}, {args.synthetic}): | Score | Acc@5 | completeness |", "|---|---|---|---|"]
+        for name, acc in (("keypoint camera", acc0), ("+ image refinement", acc1)):
+            lines.append(f"| {name} | {comp * np.mean(acc):.4f} | {np.mean(acc):.4f} | {comp:.3f} |")
+        lines.append("")
+    lines.append(
+        f"refinement + confidence: {1e3 * np.median(costs):.1f} ms median, {1e3 * np.percentile(costs, 90):.1f} ms p90 "
+        f"per frame ({len(costs)} frames, marking evidence included)"
+    )
+    print("\n".join(lines))
+    if args.markdown is not None:
+        args.markdown.write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
