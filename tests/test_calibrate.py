@@ -268,9 +268,9 @@ def test_reflected_point_set() -> None:
     assert r, r.reason
     assert r.diagnostics["relabelled"] == "top-bottom"
     assert_close(r.camera, cam, 1e-4, 0.05, 0.01)
-    # without the orientation check, no implausible camera comes out either
+    # without the orientation check the mirror image fits only a camera under the pitch, which the limits refuse
     r = calibrate(swapped, config=SolverConfig(check_orientation=False, repair_reflected=False))
-    assert r.camera is None or camera_problem(r.camera, SolverConfig()) is None
+    _assert_failure(r, FailReason.CAMERA_BELOW_PITCH)
 
 
 def _symmetric_error_px(camera: Camera, kp: np.ndarray) -> float:
@@ -331,8 +331,12 @@ def test_camera_below_pitch() -> None:
     cfg = SolverConfig(check_orientation=False, algorithm="opencv")
     _assert_failure(calibrate(kp, config=cfg), FailReason.CAMERA_BELOW_PITCH)
     _assert_failure(calibrate(kp, config=SolverConfig(repair_reflected=False)), FailReason.REFLECTED)
+    # by default the orientation check relabels top/bottom and the points fit a camera above the pitch exactly
     repaired = calibrate(kp)
-    assert repaired.camera is None or camera_problem(repaired.camera, SolverConfig()) is None
+    assert repaired, repaired.reason
+    assert repaired.diagnostics["relabelled"] == "top-bottom"
+    assert camera_problem(repaired.camera, SolverConfig()) is None and repaired.camera.position[2] < 0
+    assert repaired.rmse < 0.01
 
 
 @pytest.mark.parametrize(

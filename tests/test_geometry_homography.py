@@ -79,10 +79,7 @@ def test_each_check_fails_for_its_reason() -> None:
     line_src = np.column_stack([np.linspace(-20, 20, 7), np.full(7, 3.0)])
     line_src = np.vstack([line_src, [[0.0, 15.0]]])
     line_dst, _ = apply(H_TRUE, line_src)
-    fit = fit_trusted_homography(line_src, line_dst)
-    assert fit is None or not fit.trusted
-    if fit is not None:
-        assert any("collinear" in r or "determine" in r for r in fit.reasons)
+    assert fit_trusted_homography(line_src, line_dst) is None  # no homography is made at all
     # reflected labelling: world y mirrored
     fit = fit_trusted_homography(src * [1, -1], dst)
     assert fit is not None and not fit.trusted and any("reflected" in r for r in fit.reasons)
