@@ -28,6 +28,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "bench"))
 
+from _report import emit  # noqa: E402
 from real_frames import _weights  # noqa: E402
 
 SYNTHETIC_ONLY_REV = "a7dd28b"
@@ -137,9 +138,7 @@ def main() -> int:
             if m.any():
                 lines.append(f"| {b / 10:.1f}-{(b + 1) / 10:.1f} | {m.sum()} | {p[m].mean():.3f} | {ye[m].mean():.3f} |")
         lines.append("")
-    print("\n".join(lines))
-    if args.markdown is not None:
-        args.markdown.write_text("\n".join(lines) + "\n")
+    emit(lines, args.markdown)
     return 0
 
 

@@ -26,6 +26,10 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "bench"))
+
+from _report import emit  # noqa: E402
+
 SHARED = REPO.parent / "shared" / "data" / "real-kp32"
 METRICS = ("completeness", "pck@5", "pck@10", "all@5", "all@10", "all@20", "median_px")
 
@@ -125,9 +129,7 @@ def main() -> int:
             runs.append(r)
     clips = sorted(runs[0]["per_clip"])
     lines = _table(runs, clips)
-    print("\n".join(lines))
-    if args.markdown is not None:
-        args.markdown.write_text("\n".join(lines) + "\n")
+    emit(lines, args.markdown)
     return 0
 
 

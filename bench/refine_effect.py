@@ -21,6 +21,9 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "bench"))
+
+from _report import emit  # noqa: E402
 
 
 def main() -> int:
@@ -93,9 +96,7 @@ def main() -> int:
         f"refinement + confidence: {1e3 * np.median(costs):.1f} ms median, {1e3 * np.percentile(costs, 90):.1f} ms p90 "
         f"per frame ({len(costs)} frames, marking evidence included)"
     )
-    print("\n".join(lines))
-    if args.markdown is not None:
-        args.markdown.write_text("\n".join(lines) + "\n")
+    emit(lines, args.markdown)
     return 0
 
 

@@ -33,3 +33,19 @@ def require_shared(path: Path = SHARED_DATA) -> Path:
 
 def random_ground_points(rng: np.random.Generator, n: int) -> np.ndarray:
     return np.column_stack([rng.uniform(-52.5, 52.5, n), rng.uniform(-34, 34, n), np.zeros(n)])
+
+
+TINY_TRAIN: dict = {
+    "data": {
+        "input_wh": [128, 72],
+        "frames_per_epoch": 4,
+        "val_frames": 2,
+        "batch_size": 2,
+        "synth": {"image_wh": [128, 72], "supersample": 1},
+    },
+    "model": {"head_channels": 8},
+    "stages": [{"loss": "ce", "max_epochs": 1}],
+    "threads": 1,
+    "log_every": 1,
+}
+"""A training config a CPU runs in seconds: 128x72 synthetic frames, 2 steps per epoch, 1 epoch."""

@@ -11,22 +11,10 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from factories import TINY_TRAIN
 from pitchcal.cli import app
 
-TINY = {
-    "data": {
-        "input_wh": [128, 72],
-        "frames_per_epoch": 4,
-        "val_frames": 2,
-        "batch_size": 2,
-        "synth": {"image_wh": [128, 72], "supersample": 1},
-    },
-    "model": {"head_channels": 8},
-    "stages": [{"loss": "ce", "max_epochs": 5}],
-    "threads": 1,
-    "val_score_every": 0,
-    "log_every": 100,
-}
+TINY = dict(TINY_TRAIN, stages=[{"loss": "ce", "max_epochs": 5}], val_score_every=0, log_every=100)
 """2 steps per epoch, 5 epochs unless capped."""
 
 

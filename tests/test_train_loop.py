@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from factories import TINY_TRAIN
 from pitchcal.heatmaps import KeypointCodec
 from pitchcal.models.checkpoint import load_model
 from pitchcal.models.heads import KeypointModel, ModelConfig
@@ -19,19 +20,7 @@ from pitchcal.train.data import SyntheticSource, to_sample
 from pitchcal.train.loop import _collate, config_from_dict, train
 from pitchcal.train.losses import heatmap_loss
 
-TINY = {
-    "data": {
-        "input_wh": [128, 72],
-        "frames_per_epoch": 4,
-        "val_frames": 2,
-        "batch_size": 2,
-        "synth": {"image_wh": [128, 72], "supersample": 1},
-    },
-    "model": {"head_channels": 8},
-    "stages": [{"loss": "ce", "max_epochs": 1}],
-    "threads": 1,
-    "log_every": 1,
-}
+TINY = TINY_TRAIN
 
 
 @pytest.mark.slow
