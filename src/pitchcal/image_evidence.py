@@ -58,6 +58,10 @@ class ImageRefineConfig:
     Attributes:
         tophat_px: side of the top-hat's structuring element (wider than the widest marking, narrower than
             players' bodies).
+        grass_only, grass_margin: keep only responses with grass (green above red and blue by ``grass_margin``
+            grey levels, or by half the frame's typical greenness when that is less) within the structuring
+            element: markings lie on grass, crowds and boards do not. The margin was chosen on the real frames of
+            the training clips.
         min_response: grey levels a marking pixel's top-hat exceeds at least.
         relative: ... and at least this many robust standard deviations (MAD) above the frame's median response.
         sample_px: spacing of the samples along each projected marking.
@@ -79,6 +83,8 @@ class ImageRefineConfig:
     """
 
     tophat_px: int = 11
+    grass_only: bool = True
+    grass_margin: int = 20
     min_response: float = 10.0
     relative: float = 3.0
     sample_px: float = 6.0
@@ -196,7 +202,18 @@ def marking_evidence(image_bgr: np.ndarray, config: ImageRefineConfig = ImageRef
     b, g, r = cv2.split(image_bgr)
     lum = cv2.min(cv2.min(b, g), r)
     k = max(3, int(round(config.tophat_px * image_bgr.shape[1] / 960)) | 1)
-    tophat = cv2.morphologyEx(lum, cv2.MORPH_TOPHAT, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+    kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+    tophat = cv2.morphologyEx(lum, cv2.MORPH_TOPHAT, kernel)
+    if config.grass_only:
+        # grass: green above red and blue; a marking pixel has grass within the kernel (stands, boards do not)
+        greenness = cv2.min(cv2.subtract(g, r), cv2.subtract(g, b))
+        # the pitch fills most of a broadcast frame's lower part: half its typical greenness is this frame's
+        # grass margin (pale, yellowish or bluish grass is less green than the default margin)
+        typical = float(np.median(greenness[greenness.shape[0] // 3 :: 4, ::4]))
+        grass = greenness > max(3.0, min(float(config.grass_margin), 0.5 * typical))
+        near_grass = cv2.dilate(grass.view(np.uint8), kernel)
+        if cv2.countNonZero(near_grass) > 0.05 * near_grass.size:  # hardly any grass: keep the whole frame
+            tophat = cv2.bitwise_and(tophat, tophat, mask=near_grass)
     sub = tophat[::8, ::8].astype(np.float32)
     med = float(np.median(sub))
     mad = float(np.median(np.abs(sub - med))) * 1.4826
@@ -596,7 +613,7 @@ CONFIDENCE_FEATURES: tuple[str, ...] = (
 )  # fmt: skip
 """The inputs of the image confidence, in the order of :data:`CONFIDENCE_COEFFICIENTS` (after the intercept)."""
 
-CONFIDENCE_COEFFICIENTS: tuple[float, ...] = (-10.1747, 4.7764, 0.0922, 1.6259, 1.4966, 0.4917, 0.6108)
+CONFIDENCE_COEFFICIENTS: tuple[float, ...] = (-9.0704, 4.5074, 1.6481, 2.1650, 1.6949, 0.1444, 0.7936)
 """Logistic map (intercept first) from :func:`confidence_features` to the probability that the camera is right
 (every hand-labelled point within 10 px): fitted by ``bench/confidence.py`` on the 237 cameras the synthetic-only
 model found on the real training clips (frames it never saw), never on the held-out clips it is checked on."""
