@@ -9,7 +9,8 @@ hash of the clip name in ``tools/split_by_clip.py``), then ``pitchcal evaluate-p
 pck@5/10/20 (labelled points within t px), all@t (frames whose every labelled point is within t px, over all
 frames) and the median of the per-frame median errors. ``--baseline`` adds other models beside the default: a
 weights file, or a git revision whose embedded ``default_keypoints.safetensors`` is taken (e.g. the
-synthetic-only model of an earlier commit). When ``--data`` does not exist it is made from
+synthetic-only model of an earlier commit); ``+norefine`` after it runs that model without the marking-pixel
+refinement (``--no-refine-image``). When ``--data`` does not exist it is made from
 ``../shared/data/real-kp32`` (import + clip split), as ``configs/real_keypoints.yaml`` describes.
 
 Data: ``real-kp32``, "soccer-field-localization" v9 by adzuki on Roboflow Universe, CC BY 4.0.
@@ -58,13 +59,15 @@ def _weights(spec: str, tmp: Path) -> Path:
     return out
 
 
-def _run(name: str, weights: Path | None, frames: Path, labels: list, out: Path) -> dict:
+def _run(name: str, weights: Path | None, frames: Path, labels: list, out: Path, refine: bool = True) -> dict:
     from pitchcal.cli import app
     from pitchcal.point_metric import evaluate_points, summarise
 
     args = ["calibrate", str(frames), "--out", str(out)]
     if weights is not None:
         args += ["--weights-keypoints", str(weights)]
+    if not refine:
+        args.append("--no-refine-image")
     t0 = time.perf_counter()
     app(args, standalone_mode=False)
     wall = time.perf_counter() - t0
@@ -95,7 +98,10 @@ def main() -> int:
     ap.add_argument("--data", type=Path, default=REPO / "runs" / "data" / "real-kp32")
     ap.add_argument("--split", default="valid")
     ap.add_argument("--weights-keypoints", default=None, help="the model to measure (default: the embedded one)")
-    ap.add_argument("--baseline", action="append", default=[], help="NAME=REV_OR_FILE to run beside it")
+    ap.add_argument(
+        "--baseline", action="append", default=[],
+        help="NAME=REV_OR_FILE to run beside it (REV_OR_FILE+norefine: without the image refinement)",
+    )  # fmt: skip
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--markdown", type=Path, default=None, help="also write the tables here")
     args = ap.parse_args()
@@ -118,8 +124,10 @@ def main() -> int:
         tmp = Path(tmp_s)
         specs = [("default", args.weights_keypoints)] + [tuple(b.split("=", 1)) for b in args.baseline]
         for name, spec in specs:
+            refine = not (spec or "").endswith("+norefine")
+            spec = None if spec is None else spec.removesuffix("+norefine")
             weights = None if spec is None else _weights(spec, tmp)
-            r = _run(name, weights, frames, labels, tmp / f"cams_{name}")
+            r = _run(name, weights, frames, labels, tmp / f"cams_{name}", refine)
             s = r["summary"]
             print(
                 f"{name}: {s['frames']} frames, completeness {s['completeness']:.3f}, pck@5 {s['pck@5']:.3f}, "
