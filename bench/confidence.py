@@ -29,7 +29,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "bench"))
 
 from _report import emit  # noqa: E402
-from real_frames import _weights  # noqa: E402
+from real_frames import weights_from_spec  # noqa: E402
 
 SYNTHETIC_ONLY_REV = "a7dd28b"
 """A commit whose embedded default model is the synthetic-only one (trained before any real frame was used)."""
@@ -112,7 +112,7 @@ def main() -> int:
         tmp = Path(tmp_s)
         fit_frames = args.data / args.fit_split
         fit_labels = read_labels(fit_frames / "labels.jsonl")
-        fw = _weights(args.fit_weights, tmp)
+        fw = weights_from_spec(args.fit_weights, tmp)
         x, y = _rows(_detections(fw, fit_frames, fit_labels), fit_frames, fit_labels)
         w = _fit(x, y)
         print(f"fitted on {len(y)} cameras of {args.fit_split} ({y.mean():.3f} right) with {args.fit_weights}:")
@@ -120,7 +120,7 @@ def main() -> int:
         print(f"  intercept {w[0]:+.4f}; {slopes}")
         ev_frames = args.data / args.eval_split
         ev_labels = read_labels(ev_frames / "labels.jsonl")
-        ew = None if args.eval_weights is None else _weights(args.eval_weights, tmp)
+        ew = None if args.eval_weights is None else weights_from_spec(args.eval_weights, tmp)
         xe, ye = _rows(_detections(ew, ev_frames, ev_labels), ev_frames, ev_labels)
     lines = [f"Fitted coefficients (intercept, {', '.join(CONFIDENCE_FEATURES)}): {np.round(w, 4).tolist()}", ""]
     for name, coef in (("shipped", None), ("refitted", w)):

@@ -45,7 +45,7 @@ def _prepare(data: Path) -> None:
     split_by_clip(imported, data)
 
 
-def _weights(spec: str, tmp: Path) -> Path:
+def weights_from_spec(spec: str, tmp: Path) -> Path:
     """A weights file, or ``REV`` = the embedded default model at git revision REV."""
     p = Path(spec)
     if p.is_file():
@@ -126,7 +126,7 @@ def main() -> int:
         for name, spec in specs:
             refine = not (spec or "").endswith("+norefine")
             spec = None if spec is None else spec.removesuffix("+norefine")
-            weights = None if spec is None else _weights(spec, tmp)
+            weights = None if spec is None else weights_from_spec(spec, tmp)
             r = _run(name, weights, frames, labels, tmp / f"cams_{name}", refine)
             s = r["summary"]
             print(

@@ -18,7 +18,7 @@ Pure numpy / OpenCV; pixels are those of the image given (the Calibrator's 960-w
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
 import cv2
@@ -237,15 +237,18 @@ def _world_polylines(step_m: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class Samples:
-    """Projected marking samples of one camera: world points, pixels, unit tangents and their marking."""
+    """Projected marking samples of one camera: world points, pixels and unit tangents."""
 
     world: np.ndarray  # (N, 3)
     pixels: np.ndarray  # (N, 2)
     tangents: np.ndarray  # (N, 2)
-    marking: np.ndarray  # (N,) int index into GROUND_MARKINGS
 
     def __len__(self) -> int:
         return len(self.pixels)
+
+    def take(self, index: np.ndarray) -> Samples:
+        """The samples at ``index`` (a bool mask or integer positions)."""
+        return Samples(self.world[index], self.pixels[index], self.tangents[index])
 
 
 def projected_samples(camera: Camera, image_wh: tuple[int, int], step_px: float) -> Samples:
@@ -262,7 +265,7 @@ def projected_samples(camera: Camera, image_wh: tuple[int, int], step_px: float)
     run_id = np.cumsum(start) - 1
     sel = np.flatnonzero(ok)
     if len(sel) < 2:
-        return Samples(np.zeros((0, 3)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=int))
+        return Samples(np.zeros((0, 3)), np.zeros((0, 2)), np.zeros((0, 2)))
     rid = run_id[sel]
     p = uv[sel]
     step = np.linalg.norm(np.diff(p, axis=0), axis=1)
@@ -281,7 +284,7 @@ def projected_samples(camera: Camera, image_wh: tuple[int, int], step_px: float)
     first = np.concatenate([[True], (bucket[1:] != bucket[:-1]) | ~same])
     keep = first & (norm > 1e-9)
     t = tan[keep] / norm[keep, None]
-    return Samples(world[sel][keep], p[keep], t, mark[sel][keep])
+    return Samples(world[sel][keep], p[keep], t)
 
 
 def _search(
@@ -332,8 +335,7 @@ def match_markings(
     if len(smp) == 0:
         return smp, np.zeros((0, 2))
     matched, found = _search(ev, smp.pixels, smp.tangents, window, config.reach_px)
-    sel = Samples(smp.world[found], smp.pixels[found], smp.tangents[found], smp.marking[found])
-    return sel, matched[found]
+    return smp.take(found), matched[found]
 
 
 def alignment(
@@ -505,13 +507,6 @@ def _solve(
                   distortion=dist)  # fmt: skip
 
 
-def _keypoint_errors(camera: Camera, world: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-    if len(world) == 0:
-        return np.zeros(0)
-    d = np.linalg.norm(camera.pitch_to_image(world) - pixels, axis=1)
-    return np.where(np.isfinite(d), d, np.inf)
-
-
 def _median_shift(a: Camera, b: Camera, image_wh: tuple[int, int]) -> float:
     """The median movement (px) of the in-image projected marking samples between two cameras (the far,
     extrapolated parts of a view move more, so the median, not the maximum, tells a snap to another line)."""
@@ -552,12 +547,17 @@ def refine_with_image(
     kp = np.asarray(keypoints, dtype=np.float64)
     use = np.all(np.isfinite(kp[:, :2]), axis=1) & (np.nan_to_num(kp[:, 2]) >= keypoint_confidence_min)
     world, pixels, conf = SOCCERNET_PITCH.keypoints[use], kp[use, :2], kp[use, 2]
-    kp_err0 = _keypoint_errors(camera, world, pixels)
+    kp_err0 = camera.reprojection_errors(world, pixels)
     inl = kp_err0 < config.keypoint_inlier_px
 
     def finish(out_cam: Camera, accepted: bool, after: Alignment, reason: str, n: int) -> ImageRefineOutcome:
-        final = after if accepted else alignment(out_cam, evidence, config, samples=start_samples)
-        err = _keypoint_errors(out_cam, world, pixels)
+        # the returned camera is the refined one (its alignment is ``after``) or the start (``before``, whose
+        # search is done: only the share of marking pixels it explains is still missing)
+        if accepted:
+            final, err = after, out_cam.reprojection_errors(world, pixels)
+        else:
+            final = replace(before, explained=_explained(start_samples, evidence, config))
+            err = kp_err0
         features = {
             "on_marking": final.on_marking,
             "explained": final.explained,
@@ -582,7 +582,7 @@ def refine_with_image(
             break
         if n_matches > config.max_samples:
             pick = np.linspace(0, n_matches - 1, config.max_samples).astype(int)
-            smp = Samples(smp.world[pick], smp.pixels[pick], smp.tangents[pick], smp.marking[pick])
+            smp = smp.take(pick)
             matched = matched[pick]
         cam = _solve(cam, smp, matched, world[inl], pixels[inl], conf[inl], image_wh, config)
         if camera_problem(cam, config.limits) is not None:
@@ -590,7 +590,7 @@ def refine_with_image(
     if cam is camera:
         return finish(camera, False, before, f"too few matches ({n_matches})", n_matches)
     after = alignment(cam, evidence, config)
-    kp_err1 = _keypoint_errors(cam, world, pixels)
+    kp_err1 = cam.reprojection_errors(world, pixels)
     med0 = float(np.median(kp_err0[inl])) if inl.any() else 0.0
     med1 = float(np.median(kp_err1[inl])) if inl.any() else 0.0
     reason = ""

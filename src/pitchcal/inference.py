@@ -461,21 +461,22 @@ class Calibrator:
             t_img = time.perf_counter() - t1
         else:
             confidence = float(res.confidence)
-        if res.camera is not None and confidence < self.min_confidence:
-            return ImageResult(
-                id, None, float(confidence), kp, np.asarray(res.inliers, dtype=bool), used_lines,
-                f"LOW_CONFIDENCE: {confidence:.3f} < {self.min_confidence:g}", src, res,
-                {"calibrate": t_cal, "refine_image": t_img}, refinement,
-            )  # fmt: skip
-        cam = res.camera.rescaled(src, from_wh=calib_wh) if res.camera is not None else None
+        low = res.camera is not None and confidence < self.min_confidence
+        cam = res.camera.rescaled(src, from_wh=calib_wh) if res.camera is not None and not low else None
+        if low:
+            reason: str | None = f"LOW_CONFIDENCE: {confidence:.3f} < {self.min_confidence:g}"
+        elif cam is None:
+            reason = res.reason.name if res.reason is not None else "UNEXPECTED"
+        else:
+            reason = None
         return ImageResult(
             id=id,
             camera=cam,
-            confidence=float(confidence) if cam is not None else 0.0,
+            confidence=float(confidence) if cam is not None or low else 0.0,
             keypoints=kp,
             inliers=np.asarray(res.inliers, dtype=bool),
             lines=used_lines,
-            reason=None if cam is not None else (res.reason.name if res.reason is not None else "UNEXPECTED"),
+            reason=reason,
             image_wh=src,
             calibration=res,
             timings={"calibrate": t_cal, "refine_image": t_img},

@@ -35,7 +35,7 @@ import numpy as np
 
 from pitchcal.annotator import simulate_annotation
 from pitchcal.calibrate import SolverConfig, calibrate
-from pitchcal.camera import Camera, atomic_write_text
+from pitchcal.camera import Camera, atomic_write_bytes, atomic_write_text
 from pitchcal.pitch import NUM_KEYPOINTS, SOCCERNET_PITCH, Keypoint
 
 log = logging.getLogger(__name__)
@@ -241,10 +241,7 @@ def reprojection_errors(
     """(N,) px distances between labels and the camera's projection of their pitch points (inf behind it)."""
     pts = list(points)
     world = pitch_points(fmt)[[k for k, _, _ in pts]]
-    pix = np.array([(x, y) for _, x, y in pts], dtype=np.float64).reshape(-1, 2)
-    proj = camera.pitch_to_image(world)
-    d = np.linalg.norm(proj - pix, axis=1)
-    return np.where(np.isfinite(d), d, np.inf)
+    return camera.reprojection_errors(world, np.array([(x, y) for _, x, y in pts], dtype=np.float64).reshape(-1, 2))
 
 
 def find_frames(dataset: Path) -> Iterator[tuple[Path, Path]]:
@@ -314,10 +311,7 @@ def write_frame(out: Path, frame: ImportedFrame, image: np.ndarray) -> None:
     ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
     if not ok:
         raise RuntimeError(f"JPEG encoding failed for {frame.id}")
-    img_path = out / f"{frame.id}.jpg"
-    tmp = img_path.with_name(f".{img_path.name}.tmp")
-    tmp.write_bytes(buf.tobytes())
-    tmp.replace(img_path)
+    atomic_write_bytes(out / f"{frame.id}.jpg", buf.tobytes())
     frame.camera.to_json(out / "cameras" / f"camera_{frame.id}.json")
     annotation = simulate_annotation(frame.camera, frame.image_wh, np.random.default_rng(0))
     atomic_write_text(out / f"{frame.id}.json", json.dumps(annotation))

@@ -39,9 +39,7 @@ def frame_distances(camera: Camera, record: Mapping[str, Any]) -> np.ndarray:
     if wh != camera.image_wh:
         camera = camera.rescaled((wh[0], wh[1]))
     world = pitch_points(str(record.get("format", "yolo-pose-32")))[pts[:, 0].astype(int)]
-    proj = camera.pitch_to_image(world)
-    d = np.linalg.norm(proj - pts[:, 1:], axis=1)
-    return np.where(np.isfinite(d), d, np.inf)
+    return camera.reprojection_errors(world, pts[:, 1:])
 
 
 def _key(t: float) -> str:

@@ -282,6 +282,7 @@ BACKEND_HELP = (
     "Model runtime: torch, onnx (ONNX Runtime, CPU; needs pitchcal[onnx]) or auto (onnx on the CPU when "
     "installed, else torch)."
 )
+MIN_CONFIDENCE_HELP = "Write no camera whose confidence is below this (reported as LOW_CONFIDENCE)."
 REFINE_IMAGE_HELP = (
     "Refine each camera against the image's own marking pixels (kept only when the alignment improves and the "
     "keypoints still agree; before/after alignment in results.jsonl)."
@@ -347,10 +348,7 @@ def calibrate_cmd(
     list_results: bool = typer.Option(False, "--list", help="Print one line per image (camera or reason)."),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
     refine_image: bool = typer.Option(True, "--refine-image/--no-refine-image", help=REFINE_IMAGE_HELP),
-    min_confidence: float = typer.Option(
-        0.0, "--min-confidence", min=0.0, max=1.0,
-        help="Write no camera whose confidence is below this (reported as LOW_CONFIDENCE).",
-    ),
+    min_confidence: float = typer.Option(0.0, "--min-confidence", min=0.0, max=1.0, help=MIN_CONFIDENCE_HELP),
     backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
     keypoints_out: Path | None = typer.Option(
         None,
@@ -404,10 +402,7 @@ def submit_cmd(
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
     refine_image: bool = typer.Option(True, "--refine-image/--no-refine-image", help=REFINE_IMAGE_HELP),
-    min_confidence: float = typer.Option(
-        0.0, "--min-confidence", min=0.0, max=1.0,
-        help="Write no camera whose confidence is below this (reported as LOW_CONFIDENCE).",
-    ),
+    min_confidence: float = typer.Option(0.0, "--min-confidence", min=0.0, max=1.0, help=MIN_CONFIDENCE_HELP),
     backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
 ) -> None:
     """The SoccerNet 2023 camera-calibration submission: cameras at 960x540, zipped flat."""

@@ -27,7 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pitchcal.camera import atomic_write_text
+from pitchcal.camera import atomic_write_bytes, atomic_write_text
 from pitchcal.synth.frames import SynthConfig, SynthFrame, render_frame
 
 logger = logging.getLogger(__name__)
@@ -76,20 +76,13 @@ def truth_record(frame: SynthFrame, fid: str) -> dict:
     }
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
-
-
 def write_frame(out: Path, frame: SynthFrame, index: int) -> None:
     """Write one frame's four files atomically, the annotation last."""
     paths = frame_paths(out, index)
     ok, buf = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
     if not ok:
         raise RuntimeError(f"JPEG encoding failed for frame {index}")
-    _atomic_write_bytes(paths["image"], buf.tobytes())
+    atomic_write_bytes(paths["image"], buf.tobytes())
     frame.camera.to_json(paths["camera"])
     atomic_write_text(paths["truth"], json.dumps(truth_record(frame, frame_id(index))))
     atomic_write_text(paths["annotation"], json.dumps(frame.annotation))
