@@ -19,7 +19,7 @@ Pure numpy / OpenCV; pixels are those of the image given (the Calibrator's 960-w
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import cv2
 import numpy as np
@@ -125,6 +125,11 @@ class MarkingEvidence:
     def mask(self) -> np.ndarray:
         return self.strength > 0
 
+    @cached_property
+    def count(self) -> int:
+        """The number of marking pixels."""
+        return int(cv2.countNonZero(self.strength))
+
     def direction(self) -> np.ndarray:
         """(H, W) float32 ridge direction in radians (the line's tangent, modulo pi)."""
         gx = cv2.Sobel(self.strength, cv2.CV_32F, 1, 0, ksize=3)
@@ -199,7 +204,7 @@ def marking_evidence(image_bgr: np.ndarray, config: ImageRefineConfig = ImageRef
     """
     if image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
         raise ValueError(f"image must be (H, W, 3), got {image_bgr.shape}")
-    b, g, r = cv2.split(image_bgr)
+    b, g, r = (cv2.extractChannel(image_bgr, i) for i in range(3))  # cheaper than cv2.split here
     lum = cv2.min(cv2.min(b, g), r)
     k = max(3, int(round(config.tophat_px * image_bgr.shape[1] / 960)) | 1)
     kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
@@ -305,8 +310,12 @@ def _search(
         )  # fmt: skip
 
     strength = sample(cand).astype(np.float32)
-    along = reach_px * tan[:, None, :]
-    ok = (strength > 0) & (sample(cand + along) > 0) & (sample(cand - along) > 0)
+    # the marking must continue along the tangent: checked only where there is a response (most offsets have none)
+    ok = strength > 0
+    hit = np.nonzero(ok)
+    if len(hit[0]):
+        at, along = cand[hit][:, None, :], reach_px * tan[hit[0]][:, None, :]
+        ok[hit] = ((sample(at + along) > 0) & (sample(at - along) > 0)).ravel()
     score = np.where(ok, strength * np.exp(-0.5 * (offsets[None, :] / max(window / 2, 1.0)) ** 2), 0.0)
     best = np.argmax(score, axis=1)
     rows = np.arange(len(pts))
@@ -359,15 +368,20 @@ def alignment(
 
 def _explained(smp: Samples, ev: MarkingEvidence, config: ImageRefineConfig) -> float:
     """Share of the frame's marking pixels within reach of a projected marking sample."""
+    total = ev.count
+    if not total:
+        return 0.0
     h, w = ev.strength.shape
     drawn = np.zeros((h, w), dtype=np.uint8)
     xy = np.clip(np.rint(smp.pixels).astype(int), 0, [w - 1, h - 1])
     drawn[xy[:, 1], xy[:, 0]] = 255
-    reach = int(2 * (config.align_px + config.sample_px / 2) + 1)
-    near = cv2.dilate(drawn, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (reach, reach))) > 0
-    mask = ev.mask
-    total = int(mask.sum())
-    return float((mask & near).sum() / total) if total else 0.0
+    near = cv2.dilate(drawn, _reach_kernel(int(2 * (config.align_px + config.sample_px / 2) + 1)))
+    return cv2.countNonZero(cv2.bitwise_and(near, ev.strength)) / total
+
+
+@lru_cache(maxsize=4)
+def _reach_kernel(size: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
 
 
 def _soft_l1(r: np.ndarray, f: float) -> tuple[float, np.ndarray]:
@@ -409,27 +423,26 @@ def _project_with_jacobian(
     uv = np.column_stack([f * x * d, f * y * d]) + pp
     if not with_jac:
         return uv, None, front
-    n = len(world)
-    # d(u, v) / d(x, y)
-    a = np.empty((n, 2, 2))
-    a[:, 0, 0] = f * (d + 2 * k1 * x * x)
-    a[:, 0, 1] = a[:, 1, 0] = 2 * f * k1 * x * y
-    a[:, 1, 1] = f * (d + 2 * k1 * y * y)
-    # d(x, y) / d pc
-    b = np.zeros((n, 2, 3))
-    b[:, 0, 0] = b[:, 1, 1] = 1.0 / zs
-    b[:, 0, 2] = -x / zs
-    b[:, 1, 2] = -y / zs
-    duv_dpc = a @ b  # (n, 2, 3)
-    skew = np.zeros((n, 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2] = pc[:, 2], -pc[:, 1]
-    skew[:, 1, 0], skew[:, 1, 2] = -pc[:, 2], pc[:, 0]
-    skew[:, 2, 0], skew[:, 2, 1] = pc[:, 1], -pc[:, 0]  # = -[pc]x
-    jac = np.empty((n, 2, 8))
-    jac[:, :, 0] = np.column_stack([x * d, y * d])
-    jac[:, :, 1:4] = duv_dpc @ skew
-    jac[:, :, 4:7] = duv_dpc @ (-pose.rotation)
-    jac[:, :, 7] = np.column_stack([f * x * r2, f * y * r2])
+    # d(u, v) / d(x, y), then through x = X / Z, y = Y / Z: row i of d(u, v) / d pc is
+    # [a_i0 / Z, a_i1 / Z, -(a_i0 x + a_i1 y) / Z]; a left rotation update gives d/dw = pc x (d/d pc) and the
+    # centre d/dC = -(d/d pc) R (closed form: the batched 3 x 3 products cost twice as much)
+    a00 = f * (d + 2 * k1 * x * x)
+    a01 = 2 * f * k1 * x * y
+    a11 = f * (d + 2 * k1 * y * y)
+    inv_z = 1.0 / zs
+    px, py, pz = pc[:, 0], pc[:, 1], pc[:, 2]
+    jac = np.empty((len(world), 2, 8))
+    jac[:, 0, 0], jac[:, 1, 0] = x * d, y * d
+    jac[:, 0, 7], jac[:, 1, 7] = f * x * r2, f * y * r2
+    rot = pose.rotation
+    for i, (ax, ay) in enumerate(((a00, a01), (a01, a11))):
+        gx, gy = ax * inv_z, ay * inv_z  # d(u or v) / d pc = [gx, gy, gz]
+        gz = -(gx * x + gy * y)
+        row = jac[:, i]
+        row[:, 1], row[:, 2], row[:, 3] = py * gz - pz * gy, pz * gx - px * gz, px * gy - py * gx
+        row[:, 4] = -(gx * rot[0, 0] + gy * rot[1, 0] + gz * rot[2, 0])
+        row[:, 5] = -(gx * rot[0, 1] + gy * rot[1, 1] + gz * rot[2, 1])
+        row[:, 6] = -(gx * rot[0, 2] + gy * rot[1, 2] + gz * rot[2, 2])
     return uv, jac, front
 
 
