@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --upgrade pip
 	# torch first, pinned: a looser spec pulls a multi-GB CUDA build on these machines
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[dev,models,onnx]'
+	$(BIN)/python -m pip install -q -e '.[dev,models,onnx,ray]'
 	touch $(STAMP)
 
 venv: $(STAMP)

@@ -16,7 +16,9 @@ never exceptions; a missing or malformed weights file raises :class:`WeightsErro
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -31,7 +33,7 @@ import torch
 from pitchcal.calibrate import CalibrationResult, SolverConfig, calibrate
 from pitchcal.camera import Camera
 from pitchcal.heatmaps import KeypointCodec, LineCodec, resize_points
-from pitchcal.image_evidence import confidence_features, image_confidence, refine_with_image
+from pitchcal.image_evidence import ImageJudge, confidence_features, image_confidence
 from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS, SOCCERNET_PITCH, Marking
 
 log = logging.getLogger(__name__)
@@ -214,6 +216,10 @@ class Calibrator:
         backend: ``torch``, ``onnx`` (ONNX Runtime's CPU provider on an export made once per weights file into the
             user cache; outputs equal to torch's within 1e-5) or ``auto``: onnx on the CPU when the
             ``pitchcal[onnx]`` extra is installed (measured faster here, ``bench/onnx_speed.py``), else torch.
+        batch_size: at most this many images per model pass (a larger :meth:`calibrate_batch` goes through the
+            model in slices of it; None: the whole batch at once). 32-128 suits a GPU.
+        precision: ``fp32``, ``fp16`` (torch autocast on CUDA; ignored with a warning on the CPU) or ``auto``:
+            fp16 on CUDA, fp32 on the CPU. The heatmaps are decoded in fp32 either way.
 
     Raises:
         WeightsError: a weights file is missing or malformed (also when no default model is shipped).
@@ -233,11 +239,22 @@ class Calibrator:
         refine_image: bool = True,
         min_confidence: float = 0.0,
         backend: str = "auto",
+        batch_size: int | None = None,
+        precision: str = "auto",
     ) -> None:
         if device.startswith("cuda") and not torch.cuda.is_available():
             log.warning("CUDA is not available; running on the CPU")
             device = "cpu"
         self.device = torch.device(device)
+        if batch_size is not None and int(batch_size) < 1:
+            raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        self.batch_size = int(batch_size) if batch_size is not None else None
+        if precision not in ("auto", "fp32", "fp16"):
+            raise ValueError(f"precision must be 'auto', 'fp32' or 'fp16', got {precision!r}")
+        if precision == "fp16" and self.device.type != "cuda":
+            log.warning("fp16 runs on CUDA only; running fp32 on %s", self.device)
+        self.precision = "fp16" if precision != "fp32" and self.device.type == "cuda" else "fp32"
+        self._model_lock = threading.Lock()  # one model pass at a time when pipelined batches share a Calibrator
         self.solver = solver or DETECTOR_SOLVER
         self.flip_test = bool(flip_test)
         self.refine_image = bool(refine_image)
@@ -309,11 +326,18 @@ class Calibrator:
         return self.calibrate(images, color_order)
 
     def calibrate_batch(
-        self, images: Sequence[ImageInput], color_order: str = "bgr", ids: Sequence[str] | None = None
+        self,
+        images: Sequence[ImageInput],
+        color_order: str = "bgr",
+        ids: Sequence[str] | None = None,
+        solve_pool: Any = None,
     ) -> list[ImageResult]:
         """A batch of images (arrays and/or paths, any sizes) -> one :class:`ImageResult` each, in order.
 
-        Unreadable or too small images get a result with a reason; the others go through the model together.
+        Unreadable or too small images get a result with a reason; the others go through the model together
+        (in slices of ``batch_size``). ``solve_pool`` (a :class:`pitchcal.run.SolvePool`) runs the per-image
+        calibration in worker processes, with the same results; several threads may call this method on one
+        Calibrator at once (the model passes take turns), which is how :mod:`pitchcal.run` pipelines batches.
         """
         n = len(images)
         names = list(ids) if ids is not None else [_default_id(im, i) for i, im in enumerate(images)]
@@ -342,8 +366,9 @@ class Calibrator:
             t0 = time.perf_counter()
             kps, lines = self._detect(imgs)
             t_model = (time.perf_counter() - t0) / len(imgs)
-            for k, i in enumerate(good):
-                res = self._solve(names[i], imgs[k], kps[k], lines[k] if lines is not None else None)
+            calls = [(names[i], imgs[k], kps[k], lines[k] if lines is not None else None) for k, i in enumerate(good)]
+            solved = solve_pool.solve(calls) if solve_pool is not None else [self._solve(*c) for c in calls]
+            for i, res in zip(good, solved, strict=True):
                 res.timings["model"] = t_model
                 out[i] = res
         return [r for r in out if r is not None]
@@ -359,9 +384,26 @@ class Calibrator:
         """Models + decoding: ((B, 57, 3) x, y, conf in model-input pixels of each model, (B, 23, 2, 3) or None).
 
         Points are returned in *input image* pixels (mapped back from the model input with the resize rule).
+        More than ``batch_size`` images go through the models in slices of ``batch_size``.
         """
+        step = self.batch_size or max(1, len(imgs))
+        if len(imgs) > step:
+            parts = [self._detect(imgs[k : k + step]) for k in range(0, len(imgs), step)]
+            kp_all = np.concatenate([p[0] for p in parts])
+            ln_parts = [p[1] for p in parts if p[1] is not None]
+            return kp_all, np.concatenate(ln_parts) if ln_parts else None
         wh = self.input_wh
-        heat = self._forward_keypoints(self._tensor(imgs, wh))
+        x = self._tensor(imgs, wh)  # resizing (cv2, GIL released) overlaps another thread's model pass
+        has_lines = self.line_model is not None and self.line_codec is not None and self.line_input_wh is not None
+        lx = self._tensor(imgs, self.line_input_wh) if has_lines and self.line_input_wh is not None else None
+        amp = (
+            torch.autocast("cuda", dtype=torch.float16)
+            if self.precision == "fp16" and self.backend == "torch"
+            else contextlib.nullcontext()
+        )
+        with self._model_lock, amp:
+            heat = self._forward_keypoints(x).float()
+            line_out = self._forward_lines(lx) if lx is not None else None
         pts, conf = self.keypoint_codec.decode(heat)
         pts_np, conf_np = pts.cpu().numpy().astype(np.float64), conf.cpu().numpy().astype(np.float64)
         kps = np.empty((len(imgs), NUM_KEYPOINTS, 3))
@@ -369,10 +411,10 @@ class Calibrator:
             src = (im.shape[1], im.shape[0])
             kps[b, :, :2] = resize_points(pts_np[b], wh, src)
             kps[b, :, 2] = conf_np[b]
-        if self.line_model is None or self.line_codec is None or self.line_input_wh is None:
+        if line_out is None or self.line_codec is None or self.line_input_wh is None:
             return kps, None
         lwh = self.line_input_wh
-        line_heat, presence = self._forward_lines(self._tensor(imgs, lwh))
+        line_heat, presence = line_out[0].float(), line_out[1].float() if line_out[1] is not None else None
         dec = self.line_codec.decode(line_heat, presence)
         ends = dec["endpoints"].cpu().numpy().astype(np.float64)
         lconf = dec["confidence"].cpu().numpy().astype(np.float64)
@@ -439,26 +481,31 @@ class Calibrator:
                     used_lines[m] = seg[:, :2].copy()
                     line_obs[m] = resize_points(seg[:, :2], src, calib_wh)
         t0 = time.perf_counter()
+        judge = None
+        if self.refine_image:
+            calib_img = img if src == calib_wh else cv2.resize(img, calib_wh, interpolation=cv2.INTER_AREA)
+            judge = ImageJudge(kp_c, calib_img)
+        t_evidence = time.perf_counter() - t0
         try:
-            res = calibrate(kp_c, line_obs or None, None, calib_wh, self.solver)
+            res = calibrate(kp_c, line_obs or None, None, calib_wh, self.solver, judge)
         except Exception as e:  # noqa: BLE001 - the per-image boundary: a solver bug must not stop a batch
             log.exception("calibration of %s failed", id)
             return ImageResult(
                 id, None, 0.0, kp, None, used_lines, f"UNEXPECTED: {type(e).__name__}: {e}", src
             )
-        t_cal = time.perf_counter() - t0
+        t_cal = time.perf_counter() - t0 - t_evidence
         refinement = None
-        t_img = 0.0
-        if self.refine_image and res.camera is not None:
+        t_img = t_evidence
+        if judge is not None and res.camera is not None:
             t1 = time.perf_counter()
-            calib_img = img if src == calib_wh else cv2.resize(img, calib_wh, interpolation=cv2.INTER_AREA)
-            outcome = refine_with_image(res.camera, kp_c, calib_img)
+            outcome = judge.refine(res.camera)
             refinement = outcome.to_dict()
             confidence = image_confidence(confidence_features(outcome.features, res.confidence))
             refinement["engine_confidence"] = round(float(res.confidence), 4)
+            refinement["judged_candidates"] = judge.calls
             if outcome.accepted:
                 res = replace(res, camera=outcome.camera)
-            t_img = time.perf_counter() - t1
+            t_img += time.perf_counter() - t1
         else:
             confidence = float(res.confidence)
         low = res.camera is not None and confidence < self.min_confidence

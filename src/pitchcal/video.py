@@ -1321,6 +1321,7 @@ def process_video(
     overlay: bool = False,
     progress: Callable[[int, int | None], None] | None = None,
     detector: str = "",
+    workers: int = 1,
 ) -> VideoSummary:
     """Calibrate a video frame by frame, stabilise the cameras and write ``cameras.jsonl`` and ``summary.json``.
 
@@ -1335,7 +1336,9 @@ def process_video(
             (frames processed, expected total or None) after each batch. detector: what the per-frame results
             depend on (the weights, the Calibrator's settings, the version: ``pitchcal calibrate``'s run
             signature); a resumed run reuses ``raw.jsonl`` only when it matches, with the input, its size and
-            ``every``.
+            ``every``. workers: batches in flight (:func:`pitchcal.run.ordered_map`): above 1, ``detect`` runs in
+            that many threads (it must allow it, as :class:`pitchcal.inference.Calibrator` does) while this
+            thread decodes the next frames and writes the results in frame order; the files are the same.
 
     Returns:
         The summary (also written to ``summary.json``).
@@ -1367,36 +1370,11 @@ def process_video(
     expected = (info.frame_count + every - 1) // every if info.frame_count > 0 else None
     order: list[int] = []
     timestamps: dict[int, float] = {}
-    pending: list[tuple[int, float, np.ndarray]] = []
     decoded = 0
 
-    def flush(raw: Any) -> None:
-        if not pending:
-            return
-        imgs = [p[2] for p in pending]
-        try:
-            res = detect(imgs)
-        except Exception as e:  # noqa: BLE001 - one failing batch must not lose the video
-            log.exception("detector failed on frames %d..%d", pending[0][0], pending[-1][0])
-            res = [
-                FrameResult(p[0], None, 0.0, None, f"UNEXPECTED: {type(e).__name__}: {e}") for p in pending
-            ]
-        if len(res) != len(pending):
-            log.error("detector returned %d results for %d frames", len(res), len(pending))
-            res = [FrameResult(p[0], None, 0.0, None, "UNEXPECTED: detector result count") for p in pending]
-        for (idx, ts, img), r in zip(pending, res, strict=True):
-            r = replace(r, index=idx, timestamp=ts)
-            done[idx] = r
-            sig = frame_signature(img)
-            sigs[idx] = [round(float(v), 5) for v in sig]
-            raw.write(json.dumps({**r.to_record(), "signature": sigs[idx]}) + "\n")
-        raw.flush()
-        os.fsync(raw.fileno())
-        pending.clear()
-        if progress is not None:
-            progress(len(done), expected)
-
-    with open(raw_path, "a") as raw:
+    def batches() -> Iterator[list[tuple[int, float, np.ndarray]]]:
+        nonlocal decoded
+        pending: list[tuple[int, float, np.ndarray]] = []
         for idx, ts, img in iter_video(input_path, every, info):
             decoded = idx + 1
             order.append(idx)
@@ -1405,8 +1383,40 @@ def process_video(
                 continue
             pending.append((idx, ts, img))
             if len(pending) >= batch:
-                flush(raw)
-        flush(raw)
+                yield pending
+                pending = []
+        if pending:
+            yield pending
+
+    def run(
+        pending: list[tuple[int, float, np.ndarray]],
+    ) -> tuple[list[tuple[int, float, np.ndarray]], list[FrameResult]]:
+        try:
+            res = detect([p[2] for p in pending])
+        except Exception as e:  # noqa: BLE001 - one failing batch must not lose the video
+            log.exception("detector failed on frames %d..%d", pending[0][0], pending[-1][0])
+            res = [
+                FrameResult(p[0], None, 0.0, None, f"UNEXPECTED: {type(e).__name__}: {e}") for p in pending
+            ]
+        if len(res) != len(pending):
+            log.error("detector returned %d results for %d frames", len(res), len(pending))
+            res = [FrameResult(p[0], None, 0.0, None, "UNEXPECTED: detector result count") for p in pending]
+        return pending, res
+
+    from pitchcal.run import ordered_map
+
+    with open(raw_path, "a") as raw:
+        for pending, res in ordered_map(run, batches(), workers):
+            for (idx, ts, img), r in zip(pending, res, strict=True):
+                r = replace(r, index=idx, timestamp=ts)
+                done[idx] = r
+                sig = frame_signature(img)
+                sigs[idx] = [round(float(v), 5) for v in sig]
+                raw.write(json.dumps({**r.to_record(), "signature": sigs[idx]}) + "\n")
+            raw.flush()
+            os.fsync(raw.fileno())
+            if progress is not None:
+                progress(len(done), expected)
     summary.frames_decoded = decoded
     # ``decoded`` counts frames up to the last one read (with --every, up to the last sampled one)
     seen = decoded

@@ -4,18 +4,14 @@
 from __future__ import annotations
 
 import json
-import sys
-from collections.abc import Callable, Iterable, Sequence
 from enum import Enum
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import typer
 
 from pitchcal.cli.app import app, fail
-
-T = TypeVar("T")
-R = TypeVar("R")
+from pitchcal.run import map_with_progress
 
 
 class Algorithm(str, Enum):
@@ -56,30 +52,6 @@ def _solver_config(
     if distortion is not None:
         overrides["distortion"] = distortion.value
     return cfg.with_overrides(overrides)
-
-
-def _map_with_progress(fn: Callable[[T], R], tasks: Sequence[T], workers: int, label: str) -> list[R]:
-    """Run ``fn`` over ``tasks`` in order (a process pool when ``workers > 1``), with a rich progress bar."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    out: list[R] = []
-    columns = (TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
-    with Progress(*columns, transient=True, disable=not sys.stderr.isatty()) as progress:
-        bar = progress.add_task(label, total=len(tasks))
-        results: Iterable[R]
-        if workers > 1:
-            import multiprocessing as mp
-
-            with mp.get_context("spawn").Pool(workers) as pool:
-                for r in pool.imap(fn, tasks, chunksize=4):
-                    out.append(r)
-                    progress.advance(bar)
-        else:
-            results = map(fn, tasks)
-            for r in results:
-                out.append(r)
-                progress.advance(bar)
-    return out
 
 
 def _print_summary(summary: dict[str, Any], out: Path) -> None:
@@ -152,7 +124,7 @@ def calibrate_annotations(
     out.mkdir(parents=True, exist_ok=True)
     pert = Perturbation(noise, dropout, outliers, seed)
     tasks = [OracleTask(p, (width, height), lines, cfg, pert, out) for p in files]
-    outcomes = _map_with_progress(run_oracle_task, tasks, workers, "calibrating")
+    outcomes = map_with_progress(run_oracle_task, tasks, workers, "calibrating")
     options = {
         "annotations": str(annotations), "algorithm": cfg.algorithm, "refine": cfg.refine,
         "distortion": cfg.distortion, "lines": lines, "noise": noise, "dropout": dropout, "outliers": outliers,
@@ -193,7 +165,7 @@ def calibrate_keypoints(
     tasks = [
         KeypointTask(line, i + 1, (width, height), lines, cfg, out) for i, line in enumerate(text_lines) if line.strip()
     ]  # fmt: skip
-    outcomes = _map_with_progress(run_keypoint_task, tasks, workers, "calibrating")
+    outcomes = map_with_progress(run_keypoint_task, tasks, workers, "calibrating")
     options = {
         "keypoints": str(keypoints), "algorithm": cfg.algorithm, "refine": cfg.refine,
         "distortion": cfg.distortion, "lines": lines, "workers": workers, "image_wh": [width, height],

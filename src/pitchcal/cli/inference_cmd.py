@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import time
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import typer
 
 from pitchcal.cli.app import app, fail, parse_wh
+from pitchcal.run import EngineError
 
 log = logging.getLogger(__name__)
 
@@ -129,13 +132,20 @@ def run_calibrate(
     overlay: bool = False,
     quiet: bool = False,
     keypoints_out: Path | None = None,
+    workers: int | None = None,
+    engine: str = "local",
+    address: str | None = None,
 ) -> dict[str, Any]:
     """Calibrate every input into ``out`` (resumable), returning the summary that is also written.
 
     With ``keypoints_out``, each image's detected keypoints (and their confidences) are kept in its
     results.jsonl record and written to that JSONL file in the ``pitchcal keypoints`` schema plus
     ``"confidence"`` (the input of ``pitchcal evaluate-keypoints`` and ``calibrate-keypoints``), in the pixels
-    of the written cameras; an earlier result without them is computed again."""
+    of the written cameras; an earlier result without them is computed again.
+
+    ``workers`` > 1 pipelines the run (:func:`calibrate_chunks`; None: 1); ``engine="ray"`` runs one task per
+    batch on Ray workers (``workers`` of them, None: one per CPU of the cluster; ``address`` None: a local Ray). The files
+    written are the same either way (only the ``timings`` of results.jsonl differ)."""
     import cv2
 
     from pitchcal.camera import atomic_write_text
@@ -178,16 +188,15 @@ def run_calibrate(
         open(out / RESULTS_NAME, "a") as results,
     ):  # fmt: skip
         task = bar.add_task("calibrate", total=len(todo), fps=0.0)
-        for k in range(0, len(todo), batch):
-            chunk = todo[k : k + batch]
-            ids = [fid for fid, _ in chunk]
-            try:
-                res = calibrator.calibrate_batch([p for _, p in chunk], ids=ids)
-            except Exception as e:  # noqa: BLE001 - the batch boundary: record and go on
-                log.exception("batch %s failed", ids)
-                from pitchcal.inference import ImageResult
+        chunks = [todo[k : k + batch] for k in range(0, len(todo), batch)]
+        if engine == "ray":
+            from pitchcal.run import ray_map
 
-                res = [ImageResult(fid, None, reason=f"UNEXPECTED: {type(e).__name__}: {e}") for fid in ids]
+            setup = functools.partial(_build_calibrator, calibrator_spec(calibrator))
+            produced = ray_map(_calibrate_chunk, chunks, setup, workers=workers, address=address)
+        else:
+            produced = calibrate_chunks(calibrator, chunks, workers or 1)
+        for chunk, res in zip(chunks, produced, strict=True):
             for (fid, path), r in zip(chunk, res, strict=True):
                 rec: dict[str, Any] = {"id": fid, "signature": signature, "input": str(path),
                                        "found": r.camera is not None,
@@ -224,7 +233,7 @@ def run_calibrate(
                 n_new += 1
             results.flush()
             el = time.perf_counter() - t0
-            bar.update(task, completed=min(len(todo), k + len(chunk)), fps=n_new / el if el > 0 else 0.0)
+            bar.update(task, completed=n_new, fps=n_new / el if el > 0 else 0.0)
     seconds = time.perf_counter() - t0
     recs = [done[fid] for fid in inputs if fid in done]
     reasons: dict[str, int] = {}
@@ -261,6 +270,55 @@ def run_calibrate(
     return summary
 
 
+def _calibrate_chunk(calibrator: Any, chunk: list[tuple[str, Path]], solve_pool: Any = None) -> list[Any]:
+    """One model batch of (id, path) -> its ImageResults; an unexpected failure is every image's result."""
+    ids = [fid for fid, _ in chunk]
+    try:
+        return list(calibrator.calibrate_batch([p for _, p in chunk], ids=ids, solve_pool=solve_pool))
+    except Exception as e:  # noqa: BLE001 - the batch boundary: record and go on
+        log.exception("batch %s failed", ids)
+        from pitchcal.inference import ImageResult
+
+        return [ImageResult(fid, None, reason=f"UNEXPECTED: {type(e).__name__}: {e}") for fid in ids]
+
+
+def calibrate_chunks(calibrator: Any, chunks: list[list[tuple[str, Path]]], workers: int = 1) -> Iterator[list[Any]]:
+    """The ImageResults of each chunk (one model batch of (id, path)), in order.
+
+    ``workers`` 1: one chunk after the other in this thread. More: a pipeline (:func:`pitchcal.run.ordered_map`)
+    in which the next chunks' images are decoded and resized while the model runs on one chunk and ``workers``
+    processes (:class:`pitchcal.run.SolvePool`) calibrate the images of the chunks before; the results are the
+    same as with one worker."""
+    if workers <= 1:
+        yield from (_calibrate_chunk(calibrator, c) for c in chunks)
+        return
+    from pitchcal.run import SolvePool, ordered_map
+
+    size = max((len(c) for c in chunks), default=1)
+    threads = 2 + -(-workers // size)  # decoding ahead, the model, and enough chunks in calibration
+    with SolvePool(calibrator, workers) as pool:
+        yield from ordered_map(functools.partial(_calibrate_chunk, calibrator, solve_pool=pool), chunks, threads)
+
+
+CALIBRATOR_SETTINGS = ("weights_keypoints", "weights_lines", "solver", "input_wh", "min_keypoint_confidence",
+                       "min_line_confidence", "flip_test", "refine_image", "min_confidence", "backend",
+                       "batch_size", "precision")  # fmt: skip
+
+
+def calibrator_spec(calibrator: Any) -> dict[str, Any]:
+    """The keyword arguments that build the same Calibrator elsewhere (a Ray worker): weights and settings."""
+    spec = {k: getattr(calibrator, k) for k in CALIBRATOR_SETTINGS if hasattr(calibrator, k)}
+    spec["device"] = str(getattr(calibrator, "device", "cpu"))
+    spec["use_lines"] = spec.get("weights_lines") is not None
+    return spec
+
+
+def _build_calibrator(spec: dict[str, Any]) -> Any:
+    from pitchcal.inference import Calibrator
+
+    return Calibrator(**spec)
+
+
 def _keypoint_fields(kp: Any, image_wh: tuple[int, int], size: tuple[int, int] | None) -> dict[str, Any]:
     """(57, 3) detected keypoints in image pixels -> ``keypoints`` (57 x [x, y] or null, in the pixels of the
     written cameras) and ``confidence_kp`` (57 peak confidences, 0 for points below the detection threshold)."""
@@ -282,11 +340,33 @@ BACKEND_HELP = (
     "Model runtime: torch, onnx (ONNX Runtime, CPU; needs pitchcal[onnx]) or auto (onnx on the CPU when "
     "installed, else torch)."
 )
+BATCH_HELP = "Images per model batch (32-128 on a GPU)."
+WORKERS_HELP = (
+    "Local: calibration processes, with image decoding and the model of the next batches overlapping them "
+    "(default 1: one step after the other; the same files either way). Ray: workers (default: one per CPU)."
+)
+ENGINE_HELP = "local (this process) or ray (one task per batch on Ray workers; needs pitchcal[ray])."
+ADDRESS_HELP = "The Ray cluster (ray://HOST:10001 or HOST:6379; default: start a local Ray on this machine)."
 MIN_CONFIDENCE_HELP = "Write no camera whose confidence is below this (reported as LOW_CONFIDENCE)."
 REFINE_IMAGE_HELP = (
     "Refine each camera against the image's own marking pixels (kept only when the alignment improves and the "
     "keypoints still agree; before/after alignment in results.jsonl)."
 )
+
+
+def check_engine(engine: str, address: str | None) -> None:
+    """A bad ``--engine``, ``--address`` without Ray, or Ray not installed: one ``error:`` line, exit 2."""
+    from pitchcal.run import ENGINES, require_ray
+
+    if engine not in ENGINES:
+        fail(f"--engine {engine}: expected one of {', '.join(ENGINES)}")
+    if address and engine != "ray":
+        fail("--address is the Ray cluster's: it needs --engine ray")
+    if engine == "ray":
+        try:
+            require_ray()
+        except EngineError as e:
+            fail(str(e))
 
 
 def _calibrator(
@@ -297,6 +377,7 @@ def _calibrator(
     refine_image: bool = True,
     min_confidence: float = 0.0,
     backend: str = "auto",
+    batch_size: int | None = None,
 ) -> Any:
     try:
         from pitchcal.inference import Calibrator, WeightsError
@@ -314,6 +395,7 @@ def _calibrator(
             refine_image=refine_image,
             min_confidence=min_confidence,
             backend=backend,
+            batch_size=batch_size,
         )
     except WeightsError as e:
         typer.echo(f"error: {e}", err=True)
@@ -335,8 +417,8 @@ def calibrate_cmd(
     weights_lines: Path | None = typer.Option(
         None, "--weights-lines", help="Line model safetensors (default: the embedded one when shipped)."
     ),
-    batch: int = typer.Option(4, "--batch", min=1, help="Images per model batch."),
-    device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+    batch: int = typer.Option(4, "--batch", "--batch-size", min=1, help=BATCH_HELP),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda (fp16 on CUDA)."),
     size: str | None = typer.Option(
         None,
         "--size",
@@ -356,6 +438,9 @@ def calibrate_cmd(
         help="Also write the detected keypoints with their confidences to this JSONL (the input of "
         "`pitchcal evaluate-keypoints`), in the pixels of the written cameras.",
     ),
+    workers: int | None = typer.Option(None, "--workers", min=1, help=WORKERS_HELP),
+    engine: str = typer.Option("local", "--engine", help=ENGINE_HELP),
+    address: str | None = typer.Option(None, "--address", help=ADDRESS_HELP),
 ) -> None:
     """Calibrate images with the keypoint (+ line) model: one camera_<id>.json per image with a camera.
 
@@ -368,8 +453,14 @@ def calibrate_cmd(
     items = collect_inputs(inputs)
     if not items:
         fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
-    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend)
-    s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay, keypoints_out=keypoints_out)
+    check_engine(engine, address)
+    cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend,
+                      batch_size=batch)  # fmt: skip
+    try:
+        s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay, keypoints_out=keypoints_out,
+                          workers=workers, engine=engine, address=address)  # fmt: skip
+    except EngineError as e:
+        fail(str(e))
     if list_results:
         for rec in _load_done(out, s["signature"]).values():
             if rec["id"] not in items:

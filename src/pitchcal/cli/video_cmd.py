@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import functools
 import io
 import json
 import logging
 import math
 import sys
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -274,12 +276,15 @@ def _write_png(path: Path, img: Any) -> None:
 # ---------------------------------------------------------------------------------------------- video
 @app.command("video")
 def video_cmd(
-    input: Path = typer.Argument(..., help="The video file (anything OpenCV/FFmpeg decodes, e.g. mp4)."),
+    inputs: list[Path] = typer.Argument(
+        ..., help="The video file(s) (anything OpenCV/FFmpeg decodes, e.g. mp4)."
+    ),
     out: Path = typer.Option(
-        ..., "--out", help="Output folder: cameras.jsonl, summary.json, overlay.mp4, raw.jsonl."
+        ..., "--out", help="Output folder: cameras.jsonl, summary.json, overlay.mp4, raw.jsonl (several "
+        "videos: one subfolder per video, named by its file stem)."
     ),
     every: int = typer.Option(1, "--every", min=1, help="Calibrate every N-th frame."),
-    batch: int = typer.Option(8, "--batch", min=1, help="Frames per model batch."),
+    batch: int = typer.Option(8, "--batch", "--batch-size", min=1, help="Frames per model batch (32-128 on a GPU)."),
     overlay: bool = typer.Option(
         False, "--overlay", help="Also write overlay.mp4 (the stabilised pitch on the frames)."
     ),
@@ -295,16 +300,71 @@ def video_cmd(
     weights_lines: Path | None = typer.Option(
         None, "--weights-lines", help="Line model safetensors (optional)."
     ),
-    device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
+    device: str = typer.Option("cpu", "--device", help="cpu or cuda (fp16 on CUDA)."),
+    workers: int | None = typer.Option(
+        None, "--workers", min=1, help="Local: calibration processes, decoding and the model overlapping them "
+        "(default 1: one step after the other; the same files either way). Ray: workers, one video each "
+        "(default: one per CPU)."
+    ),
+    engine: str = typer.Option("local", "--engine", help="local or ray (one task per video; needs pitchcal[ray])."),
+    address: str | None = typer.Option(
+        None, "--address", help="The Ray cluster (default: start a local Ray on this machine)."
+    ),
 ) -> None:
-    """Calibrate a broadcast video: per-frame cameras, shot cuts, one centre per shot, smoothing, gap filling.
+    """Calibrate broadcast videos: per-frame cameras, shot cuts, one centre per shot, smoothing, gap filling.
 
     Writes cameras.jsonl (one line per processed frame: index, timestamp, camera or null, confidence, shot, source) and summary.json. Interrupted runs resume from raw.jsonl in the output folder.
 
-    Exit codes: 0 done; 1 the video cannot be opened at all, or bad weights (summary.json holds the error); 3 the video is truncated or corrupt: the frames decoded before the damage are calibrated and written, and summary.json has "truncated": true and the "error".
+    Exit codes: 0 done; 1 a video cannot be opened at all, or bad weights (summary.json holds the error); 3 a video is truncated or corrupt: the frames decoded before the damage are calibrated and written, and summary.json has "truncated": true and the "error". With several videos, each is done whatever happens to the others, and the exit code is the worst one.
 
     An mp4 cut short can be decoded only when it was written fast-start (its index first), as pitchcal's own mp4s are.
     """  # one line per paragraph: typer keeps the line breaks of help text
+    from pitchcal.cli.inference_cmd import check_engine
+    from pitchcal.video import VideoConfig
+
+    check_engine(engine, address)
+    stems = [p.stem for p in inputs]
+    if len(set(stems)) != len(stems):
+        fail("two videos have the same file name; their output folders would clash")
+    outs = [out] if len(inputs) == 1 else [out / s for s in stems]
+    detect, signature = _make_detector(weights_keypoints, weights_lines, device, workers if engine == "local" else 1)
+    cfg = VideoConfig(smooth=not no_smooth, window=window)
+    opts = {"every": every, "batch": batch, "overlay": overlay, "config": cfg}
+    jobs = list(zip(inputs, outs, strict=True))
+    if engine == "ray":
+        from pitchcal.run import EngineError, ray_map
+
+        setup = functools.partial(_detector_state, weights_keypoints, weights_lines, device)
+        tasks = [(str(i), str(o), opts) for i, o in jobs]
+        done: list[tuple[str, dict[str, Any] | None, str | None]] = []
+        try:
+            with _progress("videos", len(jobs)) as tick:
+                for r in ray_map(_video_task, tasks, setup, workers=workers, address=address):
+                    done.append(r)
+                    tick(len(done), len(jobs))
+        except EngineError as e:
+            fail(str(e))
+        results = done
+    else:
+        results = []
+        for i, o in jobs:
+            label = "video" if len(jobs) == 1 else f"video {len(results) + 1}/{len(jobs)}"
+            with _progress(label, None) as tick:
+                results.append(_run_video(i, o, detect, signature, opts, tick, workers or 1))
+    codes = [_report_video(inp, summ, err, o, many=len(jobs) > 1) for (inp, summ, err), (_, o) in zip(results, jobs, strict=True)]
+    if len(jobs) == 1 and results[0][1] is not None:
+        typer.echo(json.dumps({"cameras": str(out / "cameras.jsonl"), "summary": str(out / "summary.json")}))
+    if 1 in codes:
+        raise typer.Exit(1)
+    if EXIT_TRUNCATED in codes:
+        raise typer.Exit(EXIT_TRUNCATED)
+
+
+@contextlib.contextmanager
+def _progress(label: str, total: int | None) -> Iterator[Callable[[int, int | None], None]]:
+    """A rich progress bar with frames (or videos) per second; yields its update(done, total)."""
+    import time
+
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -314,24 +374,18 @@ def video_cmd(
         TimeRemainingColumn,
     )
 
-    from pitchcal.video import VideoConfig, VideoError, process_video
-
-    detect, signature = _make_detector(weights_keypoints, weights_lines, device)
-    cfg = VideoConfig(smooth=not no_smooth, window=window)
     with Progress(
-        TextColumn("[bold]video"),
+        TextColumn(f"[bold]{label}"),
         BarColumn(),
         MofNCompleteColumn(),
-        TextColumn("{task.fields[fps]:.1f} frames/s"),
+        TextColumn("{task.fields[fps]:.1f}/s"),
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     ) as bar:
-        task = bar.add_task("video", total=None, fps=0.0)
-        state: dict[str, float] = {"n0": 0.0}
+        task = bar.add_task(label, total=total, fps=0.0)
+        state: dict[str, float] = {}
 
-        def progress(done: int, total: int | None) -> None:
-            import time
-
+        def update(done: int, total: int | None) -> None:
             now = time.perf_counter()
             if "t0" not in state:
                 state["t0"], state["n0"] = now, float(done)
@@ -340,34 +394,67 @@ def video_cmd(
                 fps = (done - state["n0"]) / max(now - state["t0"], 1e-9)
             bar.update(task, completed=done, total=total, fps=fps)
 
-        try:
-            summary = process_video(
-                input, out, detect, cfg, every=every, batch=batch, overlay=overlay, progress=progress,
-                detector=signature,
-            )  # fmt: skip
-        except VideoError as e:
-            typer.echo(f"error: {e}", err=True)
-            raise typer.Exit(1) from None
-    msg = (
-        f"{summary.frames_processed} frames: {summary.with_camera_per_frame} calibrated per frame, "
-        f"{summary.with_camera} with a camera after stabilising ({summary.filled} filled), {len(summary.shots)} shots, "
-        f"{summary.frames_per_second:.1f} frames/s"
+        yield update
+
+
+def _run_video(
+    input: Path, out: Path, detect: Any, signature: str, opts: dict[str, Any],
+    progress: Callable[[int, int | None], None] | None, workers: int = 1,
+) -> tuple[str, dict[str, Any] | None, str | None]:  # fmt: skip
+    """One video -> (input, its summary as a dict or None, the error of a video that cannot be opened)."""
+    from pitchcal.video import VideoError, process_video
+
+    size = max(1, int(opts["batch"]))
+    threads = 1 if workers <= 1 else 2 + -(-workers // size)  # decoding ahead, the model, the calibrations
+    try:
+        s = process_video(input, out, detect, opts["config"], every=opts["every"], batch=opts["batch"],
+                          overlay=opts["overlay"], progress=progress, detector=signature, workers=threads)  # fmt: skip
+    except VideoError as e:
+        return str(input), None, str(e)
+    return str(input), s.to_dict(), None
+
+
+def _detector_state(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> tuple[Any, str]:
+    return _make_detector(weights_keypoints, weights_lines, device)
+
+
+def _video_task(
+    state: tuple[Any, str], task: tuple[str, str, dict[str, Any]]
+) -> tuple[str, dict[str, Any] | None, str | None]:
+    """A Ray task: one video with the worker's detector (no progress bar: the driver counts videos)."""
+    input, out, opts = task
+    return _run_video(Path(input), Path(out), state[0], state[1], opts, None)
+
+
+def _report_video(input: str, summary: dict[str, Any] | None, error: str | None, out: Path, many: bool) -> int:
+    """Print what a video run did; its exit code (0, 1 not opened, 3 truncated)."""
+    name = f"{input}: " if many else ""
+    if summary is None:
+        typer.echo(f"error: {name}{error}", err=True)
+        return 1
+    typer.echo(
+        f"{name}{summary['frames_processed']} frames: {summary['with_camera_per_frame']} calibrated per frame, "
+        f"{summary['with_camera']} with a camera after stabilising ({summary['filled']} filled), "
+        f"{len(summary['shots'])} shots, {summary['frames_per_second']:.1f} frames/s"
+        + (f" -> {out}" if many else "")
     )
-    typer.echo(msg)
-    if summary.error:
-        typer.echo(f"warning: {summary.error}", err=True)
-    typer.echo(json.dumps({"cameras": str(out / "cameras.jsonl"), "summary": str(out / "summary.json")}))
-    if summary.truncated:
-        raise typer.Exit(EXIT_TRUNCATED)
+    if summary.get("error"):
+        typer.echo(f"warning: {name}{summary['error']}", err=True)
+    return EXIT_TRUNCATED if summary.get("truncated") else 0
 
 
 EXIT_TRUNCATED = 3
 """Exit code of ``pitchcal video`` for a truncated or corrupt video (what was decoded is written)."""
 
 
-def _make_detector(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> tuple[Any, str]:
+def _make_detector(
+    weights_keypoints: Path | None, weights_lines: Path | None, device: str, workers: int | None = 1
+) -> tuple[Any, str]:
     """A video detector around :class:`pitchcal.inference.Calibrator` (torch imported here, not at start-up) and
-    its run signature (what its results depend on: a resumed run reuses only results of the same one)."""
+    its run signature (what its results depend on: a resumed run reuses only results of the same one).
+
+    With ``workers`` > 1 its per-frame calibrations run in that many processes (:class:`pitchcal.run.SolvePool`);
+    the detector may then be called from several threads at once."""
     from pitchcal.video import FrameResult
 
     try:
@@ -382,9 +469,15 @@ def _make_detector(weights_keypoints: Path | None, weights_lines: Path | None, d
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(1) from None
 
+    pool = None
+    if workers is not None and workers > 1:
+        from pitchcal.run import SolvePool
+
+        pool = SolvePool(cal, workers)
+
     def detect(frames: list[Any]) -> list[FrameResult]:
         out = []
-        for r in cal.calibrate_batch(frames):
+        for r in cal.calibrate_batch(frames, solve_pool=pool):
             out.append(
                 FrameResult(
                     index=-1,

@@ -1,0 +1,226 @@
+"""The run layer: worker pools, ordered pipelines, progress and the Ray engine, shared by the batch commands.
+
+Three ways to spread work, all handing results back **in input order** (so the files a run writes do not depend
+on how it ran):
+
+- :func:`map_with_progress`: a function over a list of tasks, in a process pool when ``workers > 1``.
+- :func:`ordered_map`: a function over an iterable in a few threads with a bounded lookahead; the image and video
+  pipelines run one model batch per call, so decoding the next batch, the model and the calibration of the
+  previous batch overlap (``--workers``). :class:`SolvePool` runs the per-image calibration
+  (:meth:`pitchcal.inference.Calibrator._solve`, pure numpy/OpenCV/scipy) in worker processes.
+- :func:`ray_map`: a function over a list of tasks on Ray workers (``--engine ray``), one actor per worker.
+
+Every process pool uses one start method, :data:`START_METHOD`: ``forkserver`` where the platform has it (a forked
+child of a process whose OpenCV or torch threads have run can deadlock), else ``spawn``.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import sys
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, TypeVar
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+START_METHOD = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+ENGINES = ("local", "ray")
+
+
+def mp_context() -> Any:
+    """The multiprocessing context of every pitchcal process pool (:data:`START_METHOD`)."""
+    return mp.get_context(START_METHOD)
+
+
+def map_with_progress(fn: Callable[[T], R], tasks: Sequence[T], workers: int, label: str) -> list[R]:
+    """Run ``fn`` over ``tasks`` in order (a process pool when ``workers > 1``), with a rich progress bar."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    out: list[R] = []
+    columns = (TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    with Progress(*columns, transient=True, disable=not sys.stderr.isatty()) as progress:
+        bar = progress.add_task(label, total=len(tasks))
+        results: Iterable[R]
+        if workers > 1:
+            with mp_context().Pool(workers) as pool:
+                results = pool.imap(fn, tasks, chunksize=4)
+                for r in results:
+                    out.append(r)
+                    progress.advance(bar)
+        else:
+            for r in map(fn, tasks):
+                out.append(r)
+                progress.advance(bar)
+    return out
+
+
+def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int) -> Iterator[R]:
+    """``map(fn, items)`` with up to ``threads`` calls in flight in a thread pool, yielding results in order.
+
+    ``items`` is pulled lazily (at most ``threads`` ahead of the consumer), so a generator that decodes frames
+    keeps only a few batches in memory. With ``threads <= 1`` it is the plain ``map`` in the calling thread. An
+    exception of ``fn`` is raised where its result would have been yielded."""
+    if threads <= 1:
+        yield from map(fn, items)
+        return
+    window: deque[Future[R]] = deque()
+    with ThreadPoolExecutor(threads, thread_name_prefix="pitchcal-stage") as ex:
+        try:
+            for item in items:
+                window.append(ex.submit(fn, item))
+                if len(window) >= threads:
+                    yield window.popleft().result()
+            while window:
+                yield window.popleft().result()
+        finally:
+            for f in window:
+                f.cancel()
+
+
+# ---------------------------------------------------------------------------------------- calibration pool
+_SOLVER: Any = None
+_MODEL_ATTRS = ("keypoint_model", "line_model", "_model_lock")
+
+
+def _solver_state(calibrator: Any) -> dict[str, Any]:
+    """Everything of a Calibrator but its models: what ``_solve`` reads (settings, codecs, solver config)."""
+    return {k: v for k, v in vars(calibrator).items() if k not in _MODEL_ATTRS}
+
+
+def _init_solver(cls: type, state: dict[str, Any]) -> None:
+    global _SOLVER
+    obj: Any = object.__new__(cls)
+    obj.__dict__.update(state)
+    _SOLVER = obj
+
+
+def _solve_in_worker(args: tuple[Any, ...]) -> Any:
+    return _SOLVER._solve(*args)
+
+
+class SolvePool:
+    """Worker processes that run :meth:`Calibrator._solve` of a model-free copy of one Calibrator.
+
+    ``solve([(id, image, keypoints, lines), ...])`` returns the :class:`~pitchcal.inference.ImageResult` of each,
+    in order, exactly what the Calibrator's own ``_solve`` returns (the same code on the same inputs). A worker
+    that dies (out of memory) breaks the pool: that call raises, and the next call starts a new pool."""
+
+    def __init__(self, calibrator: Any, processes: int) -> None:
+        self.processes = max(1, int(processes))
+        self._initargs = (type(calibrator), _solver_state(calibrator))
+        self._ex: ProcessPoolExecutor | None = None
+
+    def _executor(self) -> ProcessPoolExecutor:
+        if self._ex is None:
+            self._ex = ProcessPoolExecutor(
+                self.processes, mp_context=mp_context(), initializer=_init_solver, initargs=self._initargs
+            )
+        return self._ex
+
+    def solve(self, calls: Sequence[tuple[Any, ...]]) -> list[Any]:
+        ex = self._executor()
+        futures = [ex.submit(_solve_in_worker, c) for c in calls]
+        try:
+            return [f.result() for f in futures]
+        except BrokenProcessPool:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        if self._ex is not None:
+            self._ex.shutdown(wait=True, cancel_futures=True)
+            self._ex = None
+
+    def __enter__(self) -> SolvePool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------------------- Ray
+class EngineError(RuntimeError):
+    """The engine asked for cannot run (Ray not installed, no cluster at the address)."""
+
+
+def require_ray() -> Any:
+    """The ``ray`` module, or :class:`EngineError` with the one line that says how to get it."""
+    try:
+        import ray
+    except ImportError:
+        raise EngineError(
+            "--engine ray needs Ray, which is not installed: pip install 'pitchcal[ray]'"
+        ) from None
+    return ray
+
+
+def ray_init(address: str | None, num_cpus: int | None = None) -> Any:
+    """Connect to the Ray cluster at ``address`` (None: start a local one on this machine, ``num_cpus`` of it)."""
+    ray = require_ray()
+    if ray.is_initialized():
+        return ray
+    kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "logging_level": logging.WARNING}
+    try:
+        if address:
+            ray.init(address=address, **kwargs)
+        else:
+            ray.init(num_cpus=num_cpus, **kwargs)
+    except (ConnectionError, RuntimeError, ValueError) as e:
+        raise EngineError(f"cannot start or reach Ray at {address or 'a local cluster'}: {e}") from None
+    return ray
+
+
+class _Worker:
+    """A Ray actor: builds its state once (``setup()``), then runs ``fn(state, task)`` per task."""
+
+    def __init__(self, setup: Callable[[], Any], threads: int) -> None:
+        if threads > 0:
+            try:
+                import torch
+
+                torch.set_num_threads(threads)
+            except ImportError:
+                pass
+        self.state = setup()
+
+    def run(self, fn: Callable[[Any, Any], Any], task: Any) -> Any:
+        return fn(self.state, task)
+
+
+def ray_map(
+    fn: Callable[[Any, T], R],
+    tasks: Sequence[T],
+    setup: Callable[[], Any],
+    workers: int | None = None,
+    address: str | None = None,
+    cpus_per_worker: int = 1,
+) -> Iterator[R]:
+    """``fn(state, task)`` for every task on Ray actors, yielding the results in task order.
+
+    Each of ``workers`` actors (default: as many as the cluster's CPUs allow, at most one per task) calls
+    ``setup()`` once (load the models) and then runs tasks; ``fn``, ``setup`` and the tasks must pickle (module
+    level functions, paths, settings). ``address`` None starts a local Ray on this machine. The actors are
+    killed at the end, also when the consumer stops early."""
+    ray = ray_init(address, num_cpus=None if address else (workers * cpus_per_worker if workers else None))
+    if not tasks:
+        return
+    if workers is None:
+        workers = max(1, int(ray.cluster_resources().get("CPU", 1)) // cpus_per_worker)
+    workers = max(1, min(workers, len(tasks)))
+    remote = ray.remote(num_cpus=cpus_per_worker)(_Worker)
+    actors = [remote.remote(setup, cpus_per_worker) for _ in range(workers)]
+    try:
+        from ray.util import ActorPool
+
+        pool = ActorPool(actors)
+        yield from pool.map(lambda a, t: a.run.remote(fn, t), list(tasks))
+    finally:
+        for a in actors:
+            ray.kill(a)

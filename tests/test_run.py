@@ -1,0 +1,261 @@
+"""The run layer: ordered pipelines, the calibration pool, --workers and --engine ray give the files of a plain run."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from pitchcal.run import EngineError, ordered_map
+
+runner = CliRunner()
+
+
+def test_ordered_map_keeps_the_order_and_overlaps() -> None:
+    seen: list[int] = []
+
+    def slow(i: int) -> int:
+        time.sleep(0.05 if i % 2 == 0 else 0.0)  # later items finish first
+        seen.append(threading.get_ident())
+        return i * i
+
+    assert list(ordered_map(slow, range(8), 3)) == [i * i for i in range(8)]
+    assert len(set(seen)) > 1
+    main = threading.get_ident()
+    seen.clear()
+    assert list(ordered_map(slow, range(3), 1)) == [0, 1, 4] and set(seen) == {main}  # 1: the plain map
+
+
+def test_ordered_map_pulls_its_input_lazily_and_raises_in_order() -> None:
+    pulled: list[int] = []
+
+    def items():
+        for i in range(100):
+            pulled.append(i)
+            yield i
+
+    it = ordered_map(lambda i: i, items(), 2)
+    assert next(it) == 0 and len(pulled) <= 3
+    it.close()
+
+    def boom(i: int) -> int:
+        if i == 2:
+            raise ValueError("two")
+        return i
+
+    got = []
+    with pytest.raises(ValueError, match="two"):
+        for r in ordered_map(boom, range(5), 3):
+            got.append(r)
+    assert got == [0, 1]
+
+
+torch = pytest.importorskip("torch")
+
+from pitchcal.annotator import true_keypoints  # noqa: E402
+from pitchcal.cli import app  # noqa: E402
+from pitchcal.inference import Calibrator  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def tiny_kp(tmp_path_factory) -> Path:
+    from pitchcal.heatmaps import CodecConfig
+    from pitchcal.models.checkpoint import save_weights
+    from pitchcal.models.heads import ModelConfig, build_model
+
+    torch.manual_seed(0)
+    kp = build_model(ModelConfig(task="keypoints", backbone="w18_small", head_channels=8))
+    path = tmp_path_factory.mktemp("w") / "kp.safetensors"
+    meta = {"model": kp.config.to_dict(), "codec": CodecConfig().to_dict(), "input_wh": [96, 54]}
+    save_weights(path, kp, meta, dtype=torch.float16)
+    return path
+
+
+@pytest.fixture(scope="module")
+def frames(tmp_path_factory) -> tuple[Path, dict]:
+    """Six synthetic frames on disk (one unreadable file among them) and their true cameras by pixels."""
+    from pitchcal.synth import render_frame
+
+    d = tmp_path_factory.mktemp("frames")
+    truth = {}
+    for i in range(6):
+        f = render_frame(31337, i)
+        cv2.imwrite(str(d / f"f{i}.png"), f.image)
+        truth[f"f{i}"] = (cv2.imread(str(d / f"f{i}.png")), f.camera)
+    (d / "broken.jpg").write_bytes(b"\xff\xd8 not a jpeg")
+    return d, truth
+
+
+@pytest.fixture
+def oracle(frames):
+    """Every Calibrator detects the true keypoints of each frame (found by its pixels), in the model's thread."""
+    import pitchcal.inference as inf
+
+    truth = frames[1]
+    orig = inf.Calibrator._detect
+
+    def detect(self, imgs):
+        out = []
+        for im in imgs:
+            cam = next(c for a, c in truth.values() if a.shape == im.shape and np.array_equal(a, im))
+            kp = true_keypoints(cam, (im.shape[1], im.shape[0]))
+            out.append(np.column_stack([kp, np.where(np.isfinite(kp[:, 0]), 0.9, 0.0)]))
+        return np.array(out), None
+
+    inf.Calibrator._detect = detect  # type: ignore[method-assign]
+    yield
+    inf.Calibrator._detect = orig  # type: ignore[method-assign]
+
+
+def _outputs(out: Path) -> tuple[list[dict], dict[str, str]]:
+    """results.jsonl without the timings, and every other file but summary.json, by name."""
+    recs = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines()]
+    for r in recs:
+        r.pop("timings")
+    files = {p.name: p.read_bytes().hex() for p in sorted(out.iterdir()) if p.name not in ("results.jsonl", "summary.json")}
+    return recs, files
+
+
+def test_calibrate_workers_write_the_files_of_one_worker(tmp_path, tiny_kp, frames, oracle):
+    d, _ = frames
+    base = ["calibrate", str(d), "--weights-keypoints", str(tiny_kp), "--batch", "2", "--size", "960x540"]
+    r1 = runner.invoke(app, [*base, "--out", str(tmp_path / "w1")])
+    assert r1.exit_code == 0, r1.output
+    r3 = runner.invoke(app, [*base, "--out", str(tmp_path / "w3"), "--workers", "3"])
+    assert r3.exit_code == 0, r3.output
+    one, three = _outputs(tmp_path / "w1"), _outputs(tmp_path / "w3")
+    assert sum(r["found"] for r in one[0]) >= 5  # real cameras, refined against the frames' markings
+    assert any(r.get("image_refinement") for r in one[0])
+    assert one == three
+    s = json.loads((tmp_path / "w3" / "summary.json").read_text())
+    assert s["inputs"] == 7 and s["reasons"] == {"UNREADABLE_IMAGE": 1}
+
+
+def test_solve_pool_equals_the_calibrators_own_solve(tiny_kp, frames, oracle):
+    from pitchcal.run import SolvePool
+
+    cal = Calibrator(tiny_kp)
+    paths = sorted(frames[0].glob("f*.png"))[:3]
+    plain = cal.calibrate_batch(paths)
+    with SolvePool(cal, 2) as pool:
+        pooled = cal.calibrate_batch(paths, solve_pool=pool)
+    for a, b in zip(plain, pooled, strict=True):
+        assert a.id == b.id and a.reason == b.reason and a.confidence == b.confidence
+        assert a.camera is not None and b.camera is not None
+        assert a.camera.to_dict() == b.camera.to_dict()
+
+
+def test_model_batches_are_sliced_to_batch_size(tiny_kp):
+    rng = np.random.default_rng(0)
+    imgs = [rng.integers(0, 255, (54, 96, 3), dtype=np.uint8) for _ in range(5)]
+    whole = Calibrator(tiny_kp, flip_test=False, backend="torch")
+    sliced = Calibrator(tiny_kp, flip_test=False, backend="torch", batch_size=2)
+    calls = []
+    model = sliced.keypoint_model
+
+    def counting(x):
+        calls.append(len(x))
+        return model(x)
+
+    sliced.keypoint_model = counting
+    a, _ = whole._detect(imgs)
+    b, _ = sliced._detect(imgs)
+    assert calls == [2, 2, 1]
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-4)
+    with pytest.raises(ValueError, match="batch_size"):
+        Calibrator(tiny_kp, batch_size=0)
+
+
+def test_precision_is_fp16_on_cuda_only(tiny_kp, caplog):
+    assert Calibrator(tiny_kp).precision == "fp32"
+    assert Calibrator(tiny_kp, precision="fp16").precision == "fp32"  # no CUDA here: fp32 with a warning
+    assert "fp16 runs on CUDA only" in caplog.text or torch.cuda.is_available()
+    with pytest.raises(ValueError, match="precision"):
+        Calibrator(tiny_kp, precision="int8")
+
+
+def test_engine_errors_are_one_line(tmp_path, tiny_kp, frames, monkeypatch):
+    import pitchcal.run as run
+
+    d, _ = frames
+    base = ["calibrate", str(d), "--out", str(tmp_path / "o"), "--weights-keypoints", str(tiny_kp)]
+    r = runner.invoke(app, [*base, "--engine", "spark"])
+    assert r.exit_code == 2 and "expected one of local, ray" in r.output
+    r = runner.invoke(app, [*base, "--address", "10.0.0.1:6379"])
+    assert r.exit_code == 2 and "needs --engine ray" in r.output
+
+    def no_ray():
+        raise EngineError("--engine ray needs Ray, which is not installed: pip install 'pitchcal[ray]'")
+
+    monkeypatch.setattr(run, "require_ray", no_ray)
+    r = runner.invoke(app, [*base, "--engine", "ray"])
+    assert r.exit_code == 2 and "pip install 'pitchcal[ray]'" in r.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_video_workers_write_the_files_of_one_worker(tmp_path):
+    from _video_helpers import OracleDetector, gt_sequence, per_frame_results, write_video
+    from pitchcal.video import process_video
+
+    cams, _ = gt_sequence(12)
+    video = write_video(tmp_path / "v.mp4", cams)
+    res = per_frame_results(cams)
+
+    class Slow(OracleDetector):  # batches finish out of order when they overlap
+        def __call__(self, frames):
+            time.sleep(0.02 * (len(self.seen) % 3 == 0))
+            return super().__call__(frames)
+
+    s1 = process_video(video, tmp_path / "a", OracleDetector(res), batch=5)
+    s2 = process_video(video, tmp_path / "b", Slow(res), batch=5, workers=3)
+    assert s1.frames_processed == s2.frames_processed == len(cams)
+    assert s1.with_camera_per_frame > 0
+    for name in ("cameras.jsonl", "raw.jsonl"):
+        a = (tmp_path / "a" / name).read_text()
+        b = (tmp_path / "b" / name).read_text()
+        assert a == b, name
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray = pytest.importorskip("ray")
+    yield ray
+    ray.shutdown()
+
+
+@pytest.mark.slow
+def test_ray_engine_writes_the_files_of_a_local_run(tmp_path, frames, local_ray):
+    """A local Ray of 2 workers: the same results.jsonl and cameras as the local run; videos one task each."""
+    from _video_helpers import write_video
+
+    d, _ = frames
+    base = ["calibrate", str(d), "--batch", "2", "--size", "960x540", "--no-flip-test"]  # the default model
+    r1 = runner.invoke(app, [*base, "--out", str(tmp_path / "local")])
+    assert r1.exit_code == 0, r1.output
+    r2 = runner.invoke(app, [*base, "--out", str(tmp_path / "ray"), "--engine", "ray", "--workers", "2"])
+    assert r2.exit_code == 0, r2.output
+    local, remote = _outputs(tmp_path / "local"), _outputs(tmp_path / "ray")
+    assert sum(r["found"] for r in local[0]) >= 3
+    assert [r["id"] for r in local[0]] == [r["id"] for r in remote[0]]
+    assert local == remote
+    s = json.loads((tmp_path / "ray" / "summary.json").read_text())
+    assert s["reasons"] == {"UNREADABLE_IMAGE": 1}
+    r3 = runner.invoke(app, [*base, "--out", str(tmp_path / "ray"), "--engine", "ray", "--workers", "2"])
+    assert r3.exit_code == 0 and json.loads((tmp_path / "ray" / "summary.json").read_text())["processed_now"] == 1
+    # videos: one task each; a file that is no video is reported and the others are done
+    vids = [write_video(tmp_path / f"v{i}.mp4", [None] * 6) for i in range(2)]
+    (tmp_path / "junk.mp4").write_bytes(b"not a video")
+    r4 = runner.invoke(app, ["video", *map(str, vids), str(tmp_path / "junk.mp4"), "--out", str(tmp_path / "vids"),
+                             "--engine", "ray", "--workers", "2", "--batch", "4"])  # fmt: skip
+    assert r4.exit_code == 1, r4.output
+    assert "junk.mp4" in r4.output
+    for v in ("v0", "v1"):
+        lines = (tmp_path / "vids" / v / "cameras.jsonl").read_text().splitlines()
+        assert len(lines) == 6
+    assert json.loads((tmp_path / "vids" / "junk" / "summary.json").read_text())["error"]
