@@ -16,6 +16,7 @@ child of a process whose OpenCV or torch threads have run can deadlock), else ``
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing as mp
 import sys
@@ -59,6 +60,37 @@ def map_with_progress(fn: Callable[[T], R], tasks: Sequence[T], workers: int, la
                 out.append(r)
                 progress.advance(bar)
     return out
+
+
+@contextlib.contextmanager
+def rate_progress(label: str, unit: str = "frames", quiet: bool = False) -> Iterator[Callable[[int, int | None], None]]:
+    """A rich progress bar with a rate; yields ``update(done, total)``. The rate counts from the first update
+    (a resumed run's earlier items are not in it)."""
+    import time
+
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    columns = (TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn(f"{{task.fields[rate]:.2f}} {unit}/s"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
+    with Progress(*columns, disable=quiet) as bar:
+        task = bar.add_task(label, total=None, rate=0.0)
+        origin: list[float] = []
+
+        def update(done: int, total: int | None) -> None:
+            now = time.perf_counter()
+            if not origin:
+                origin.extend((now, float(done)))
+            rate = (done - origin[1]) / (now - origin[0]) if now > origin[0] else 0.0
+            bar.update(task, completed=done, total=total, rate=rate)
+
+        yield update
 
 
 def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int) -> Iterator[R]:

@@ -170,24 +170,13 @@ def run_calibrate(
     minimap = Minimap() if overlay else None
     t0 = time.perf_counter()
     n_new = 0
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
+    from pitchcal.run import rate_progress
 
     with (
-        Progress(
-            TextColumn("[bold]calibrate"), BarColumn(), MofNCompleteColumn(),
-            TextColumn("{task.fields[fps]:.2f} frames/s"), TimeElapsedColumn(), TimeRemainingColumn(),
-            disable=quiet,
-        ) as bar,
+        rate_progress("calibrate", "frames", quiet) as tick,
         open(out / RESULTS_NAME, "a") as results,
-    ):  # fmt: skip
-        task = bar.add_task("calibrate", total=len(todo), fps=0.0)
+    ):
+        tick(0, len(todo))
         chunks = [todo[k : k + batch] for k in range(0, len(todo), batch)]
         if engine == "ray":
             from pitchcal.run import ray_map
@@ -232,8 +221,7 @@ def run_calibrate(
                 done[fid] = rec
                 n_new += 1
             results.flush()
-            el = time.perf_counter() - t0
-            bar.update(task, completed=n_new, fps=n_new / el if el > 0 else 0.0)
+            tick(n_new, len(todo))
     seconds = time.perf_counter() - t0
     recs = [done[fid] for fid in inputs if fid in done]
     reasons: dict[str, int] = {}

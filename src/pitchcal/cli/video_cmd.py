@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import functools
 import io
@@ -10,7 +9,7 @@ import json
 import logging
 import math
 import sys
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -320,6 +319,7 @@ def video_cmd(
     An mp4 cut short can be decoded only when it was written fast-start (its index first), as pitchcal's own mp4s are.
     """  # one line per paragraph: typer keeps the line breaks of help text
     from pitchcal.cli.inference_cmd import check_engine
+    from pitchcal.run import rate_progress
     from pitchcal.video import VideoConfig
 
     check_engine(engine, address)
@@ -338,7 +338,7 @@ def video_cmd(
         tasks = [(str(i), str(o), opts) for i, o in jobs]
         done: list[tuple[str, dict[str, Any] | None, str | None]] = []
         try:
-            with _progress("videos", len(jobs)) as tick:
+            with rate_progress("videos", "videos") as tick:
                 for r in ray_map(_video_task, tasks, setup, workers=workers, address=address):
                     done.append(r)
                     tick(len(done), len(jobs))
@@ -349,7 +349,7 @@ def video_cmd(
         results = []
         for i, o in jobs:
             label = "video" if len(jobs) == 1 else f"video {len(results) + 1}/{len(jobs)}"
-            with _progress(label, None) as tick:
+            with rate_progress(label, "frames") as tick:
                 results.append(_run_video(i, o, detect, signature, opts, tick, workers or 1))
     codes = [_report_video(inp, summ, err, o, many=len(jobs) > 1) for (inp, summ, err), (_, o) in zip(results, jobs, strict=True)]
     if len(jobs) == 1 and results[0][1] is not None:
@@ -358,43 +358,6 @@ def video_cmd(
         raise typer.Exit(1)
     if EXIT_TRUNCATED in codes:
         raise typer.Exit(EXIT_TRUNCATED)
-
-
-@contextlib.contextmanager
-def _progress(label: str, total: int | None) -> Iterator[Callable[[int, int | None], None]]:
-    """A rich progress bar with frames (or videos) per second; yields its update(done, total)."""
-    import time
-
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
-    with Progress(
-        TextColumn(f"[bold]{label}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[fps]:.1f}/s"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    ) as bar:
-        task = bar.add_task(label, total=total, fps=0.0)
-        state: dict[str, float] = {}
-
-        def update(done: int, total: int | None) -> None:
-            now = time.perf_counter()
-            if "t0" not in state:
-                state["t0"], state["n0"] = now, float(done)
-                fps = 0.0
-            else:
-                fps = (done - state["n0"]) / max(now - state["t0"], 1e-9)
-            bar.update(task, completed=done, total=total, fps=fps)
-
-        yield update
 
 
 def _run_video(

@@ -1,0 +1,97 @@
+"""Keypoint model on a GPU: images/s at batch 1 and 128, model only and end to end (fp16 autocast).
+
+    .venv/bin/python bench/gpu_speed.py [--batches 1 128] [--frames 256] [--workers N] [--no-flip-test]
+        [--weights-keypoints F] [--markdown F]
+
+Needs CUDA; on a machine without it this prints that no GPU is present and exits 0 (no figure is made up).
+
+- model only: ``Calibrator._forward_keypoints`` (the keypoint model, with the flip test unless
+  ``--no-flip-test``) on a resident random (B, 3, H, W) batch at the model's input size, fp16 autocast, CUDA
+  synchronised; 3 warm-up passes, then the median of 10 timed passes.
+- end to end: ``--frames`` synthetic 960x540 frames (seed 990001, rendered before timing, held in memory) through
+  ``Calibrator(device="cuda", batch_size=B)`` and the pipelined run of ``pitchcal calibrate --workers N``
+  (decoding ahead, the GPU model, the per-image calibration in N CPU processes; default: all cores but one),
+  timed after a warm-up batch (cuDNN autotuning, the workers' start).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "bench"))
+
+from _report import emit  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 128])
+    ap.add_argument("--frames", type=int, default=256)
+    ap.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2) - 1))
+    ap.add_argument("--no-flip-test", action="store_true")
+    ap.add_argument("--weights-keypoints", default=None)
+    ap.add_argument("--markdown", type=Path, default=None)
+    args = ap.parse_args()
+
+    import torch
+
+    if not torch.cuda.is_available():
+        print("no GPU present (torch.cuda.is_available() is False): nothing measured")
+        return 0
+    import numpy as np
+
+    from pitchcal.inference import Calibrator
+    from pitchcal.run import SolvePool, ordered_map
+    from pitchcal.synth import render_frame
+
+    name = torch.cuda.get_device_name(0)
+    lines = [
+        f"# Keypoint model on {name} (`bench/gpu_speed.py`)",
+        "",
+        f"torch {torch.__version__}, fp16 autocast, flip test {not args.no_flip_test}; end to end: {args.frames} "
+        f"frames 960x540 in memory, per-image calibration in {args.workers} CPU processes "
+        f"({os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}).",
+        "",
+        "| batch | model only images/s | model ms/batch | end to end images/s |",
+        "|---|---|---|---|",
+    ]
+    frames = [render_frame(990001, i % 64).image for i in range(args.frames)]
+    for b in args.batches:
+        cal = Calibrator(args.weights_keypoints, device="cuda", batch_size=b, flip_test=not args.no_flip_test)
+        w, h = cal.input_wh
+        x = torch.rand(b, 3, h, w, device="cuda")
+        with torch.inference_mode(), torch.autocast("cuda", dtype=torch.float16):
+            for _ in range(3):
+                cal._forward_keypoints(x)
+            torch.cuda.synchronize()
+            times = []
+            for _ in range(10):
+                t0 = time.perf_counter()
+                cal._forward_keypoints(x)
+                torch.cuda.synchronize()
+                times.append(time.perf_counter() - t0)
+        model_s = float(np.median(times))
+        chunks = [frames[k : k + b] for k in range(0, len(frames), b)]
+        with SolvePool(cal, args.workers) as pool:
+            cal.calibrate_batch(frames[:b], solve_pool=pool)  # warm-up: cuDNN autotuning, the workers' start
+            threads = 2 + -(-args.workers // b)
+            t0 = time.perf_counter()
+            n = 0
+            for res in ordered_map(functools.partial(cal.calibrate_batch, solve_pool=pool), chunks, threads):
+                n += len(res)
+        e2e = n / (time.perf_counter() - t0)
+        lines.append(f"| {b} | {b / model_s:.1f} | {1000 * model_s:.2f} | {e2e:.1f} |")
+        del cal
+        torch.cuda.empty_cache()
+    emit(lines, args.markdown)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
