@@ -4,8 +4,9 @@
         [--synthetic 200] [--seed 990001] [--threads 1] [--markdown F]
 
 Each frame goes through ``Calibrator(refine_image=False)`` (model, flip test, calibration); the camera is then
-refined against the frame's marking pixels (:func:`pitchcal.image_evidence.refine_with_image`, as the Calibrator
-does by default). Prints, without and with the refinement: on the real frames the labelled-point metric
+refined against the frame's marking pixels (:func:`pitchcal.image_evidence.refine_with_image`), and, from the same
+keypoints, the default path runs (``Calibrator.calibrate_keypoints``: the refinement, and the image judging the
+engine's candidate cameras). Prints, without and with the refinement: on the real frames the labelled-point metric
 (completeness, pck@5, pck@10, all@10, median px), on the synthetic frames (a seed never used in training) the
 SoccerNet Score, Acc@5 and completeness; and the refinement's cost (ms per frame: marking evidence, refinement
 and confidence).
@@ -49,7 +50,14 @@ def main() -> int:
 
     torch.set_num_threads(args.threads)
     cal = Calibrator(args.weights_keypoints, refine_image=False)
+    default = Calibrator(args.weights_keypoints)
     costs: list[float] = []
+    default_costs: list[float] = []
+
+    def judged(r, img):  # type: ignore[no-untyped-def]
+        out = default.calibrate_keypoints(img, r.keypoints)
+        default_costs.append(out.timings["refine_image"])
+        return out.camera
 
     def refined(r, img):  # type: ignore[no-untyped-def]
         t = time.perf_counter()
@@ -61,40 +69,51 @@ def main() -> int:
     lines = [f"weights: {cal.weights_keypoints}", ""]
     if (args.data / args.split / "labels.jsonl").is_file():
         labels = read_labels(args.data / args.split / "labels.jsonl")
-        rows0, rows1 = [], []
+        rows0, rows1, rows2 = [], [], []
+
+        def row(camera):  # type: ignore[no-untyped-def]
+            if camera is None:
+                return {"predicted": False, "distances": []}
+            return {"predicted": True, "distances": frame_distances(camera, rec)}
+
         for rec in labels:
             img = cv2.imread(str(args.data / args.split / f"{rec['id']}.jpg"))
             r = cal.calibrate(img)
-            if r.camera is None:
-                rows0.append({"predicted": False, "distances": []})
-                rows1.append({"predicted": False, "distances": []})
-                continue
-            rows0.append({"predicted": True, "distances": frame_distances(r.camera, rec)})
-            rows1.append({"predicted": True, "distances": frame_distances(refined(r, img), rec)})
+            rows0.append(row(r.camera))
+            rows1.append(row(refined(r, img) if r.camera is not None else None))
+            rows2.append(row(judged(r, img)))
         keys = ("completeness", "pck@5", "pck@10", "all@10", "median_px")
         lines += [f"real frames ({args.split}, {len(labels)}): | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
-        for name, rows in (("keypoint camera", rows0), ("+ image refinement", rows1)):
+        for name, rows in (("keypoint camera", rows0), ("+ image refinement", rows1), ("+ image judge (default)", rows2)):
             s = summarise(rows, (5, 10))
             lines.append(f"| {name} | " + " | ".join(f"{s[k]:.3f}" for k in keys) + " |")
         lines.append("")
     if args.synthetic:
-        acc0, acc1, n_cam = [], [], 0
+        acc: dict[str, list[float]] = {"keypoint camera": [], "+ image refinement": [], "+ image judge (default)": []}
+
+        def acc5(camera, f):  # type: ignore[no-untyped-def]
+            if camera is None:  # a missed frame counts against completeness, not accuracy
+                return None
+            return float(evaluate_camera(camera, f.annotation, (960, 540), (5.0,)).accuracy[0])
+
         for i in range(args.synthetic):
             f = render_frame(args.seed, i)
             r = cal.calibrate(f.image)
-            if r.camera is None:
-                continue
-            n_cam += 1
-            acc0.append(float(evaluate_camera(r.camera, f.annotation, (960, 540), (5.0,)).accuracy[0]))
-            acc1.append(float(evaluate_camera(refined(r, f.image), f.annotation, (960, 540), (5.0,)).accuracy[0]))
-        comp = n_cam / args.synthetic
+            cams = (r.camera, refined(r, f.image) if r.camera is not None else None, judged(r, f.image))
+            for name, cam in zip(acc, cams, strict=True):
+                a = acc5(cam, f)
+                if a is not None:
+                    acc[name].append(a)
         lines += [f"synthetic frames (seed {args.seed}, {args.synthetic}): | Score | Acc@5 | completeness |", "|---|---|---|---|"]
-        for name, acc in (("keypoint camera", acc0), ("+ image refinement", acc1)):
-            lines.append(f"| {name} | {comp * np.mean(acc):.4f} | {np.mean(acc):.4f} | {comp:.3f} |")
+        for name, a in acc.items():
+            comp = len(a) / args.synthetic
+            lines.append(f"| {name} | {comp * np.mean(a):.4f} | {np.mean(a):.4f} | {comp:.3f} |")
         lines.append("")
     lines.append(
         f"refinement + confidence: {1e3 * np.median(costs):.1f} ms median, {1e3 * np.percentile(costs, 90):.1f} ms p90 "
-        f"per frame ({len(costs)} frames, marking evidence included)"
+        f"per frame ({len(costs)} frames, marking evidence included); the default path (refinement, confidence and "
+        f"the judged candidates): {1e3 * np.median(default_costs):.1f} ms median, "
+        f"{1e3 * np.percentile(default_costs, 90):.1f} ms p90"
     )
     emit(lines, args.markdown)
     return 0

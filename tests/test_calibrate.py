@@ -546,3 +546,48 @@ def test_solver_overrides_are_type_checked() -> None:
     cfg = SolverConfig().with_overrides({"max_rmse_px": 55, "refine": False, "conf_threshs": [0.5, 0.3]})
     assert cfg.max_rmse_px == 55.0 and isinstance(cfg.max_rmse_px, float)
     assert cfg.refine is False and cfg.conf_threshs == (0.5, 0.3)
+
+
+def _judge_towards(sign: float, asked: list[Camera]):  # type: ignore[no-untyped-def]
+    """A judge preferring cameras on one side of the pitch (the sign of y), noting what it was asked."""
+
+    def judge(c: Camera) -> float:
+        asked.append(c)
+        return float(np.sign(c.position[1]) == sign)
+
+    return judge
+
+
+def test_judge_picks_among_symmetric_candidates() -> None:
+    """A one-sided view whose detector fired both labels of its pairs: the left-only and right-only cameras
+    (the view and its 180° rotation) explain the keypoints equally well; a judge (in the Calibrator: the image)
+    decides between them, each way; without conflicts the judge is never asked."""
+    rng = np.random.default_rng(1)
+    rot = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
+    left_half = SOCCERNET_PITCH.keypoints[:, 0] < 0
+    checked = 0
+    for cam in broadcast_cameras():
+        kp = project_keypoints(cam)
+        vis = np.isfinite(kp[:, 0])
+        if vis.sum() < 8 or len(set(left_half[vis])) > 1:
+            continue
+        det = kp.copy()
+        det[vis, :2] += rng.normal(0.0, 0.5, (int(vis.sum()), 2))
+        det[vis, 2] = 0.8
+        for i in np.flatnonzero(vis):
+            det[rot[i], :2] = det[i, :2] + rng.normal(0.0, 1.0, 2)
+            det[rot[i], 2] = 0.8
+        asked: list[Camera] = []
+        picked = [calibrate(det, judge=_judge_towards(s, asked)) for s in (1.0, -1.0)]
+        for s, r in zip((1.0, -1.0), picked, strict=True):
+            assert r.camera is not None, r.reason
+            assert np.sign(r.camera.position[1]) == s
+            assert _symmetric_error_px(r.camera, kp) < 1.5
+        assert all(r.diagnostics["symmetric_conflicts"] for r in picked)
+        asked.clear()
+        plain = calibrate(kp, judge=_judge_towards(1.0, asked))
+        assert plain.camera is not None and not asked
+        checked += 1
+        if checked == 5:
+            break
+    assert checked == 5

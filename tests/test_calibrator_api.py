@@ -55,6 +55,23 @@ def test_one_image_gives_one_result_and_a_list_gives_a_list(cal) -> None:  # typ
 
 
 @pytest.mark.slow
+def test_keypoints_from_elsewhere_give_the_same_camera(cal) -> None:  # type: ignore[no-untyped-def]
+    """``calibrate_keypoints`` (keypoints of another detector, or a cached model pass) runs the same engine,
+    image refinement and confidence as ``calibrate``; a wrong shape is a clear error, a bad image a reason."""
+    r = cal(FRAMES[0])
+    assert r.camera is not None and r.keypoints is not None
+    again = cal.calibrate_keypoints(FRAMES[0], r.keypoints, id="x")
+    assert again.id == "x" and again.camera is not None
+    np.testing.assert_allclose(again.camera.homography(), r.camera.homography(), rtol=1e-9)
+    assert again.confidence == pytest.approx(r.confidence)
+    assert again.image_refinement is not None and again.image_refinement["judged_candidates"] >= 0
+    with pytest.raises(ValueError, match="57, 3"):
+        cal.calibrate_keypoints(FRAMES[0], r.keypoints[:10])
+    bad = cal.calibrate_keypoints(FRAMES[0].with_suffix(".missing"), r.keypoints)
+    assert bad.camera is None and bad.reason is not None and bad.reason.startswith("UNREADABLE_IMAGE")
+
+
+@pytest.mark.slow
 def test_calibrate_keypoints_out_feeds_evaluate_keypoints(tmp_path: Path) -> None:
     pytest.importorskip("torch")
     from pitchcal.cli import app

@@ -126,6 +126,36 @@ def test_a_camera_snapped_to_the_neighbouring_line_is_not_accepted() -> None:
     assert checked == 3
 
 
+def test_the_image_judge_prefers_the_camera_the_markings_show() -> None:
+    """Two candidates the keypoints cannot tell apart (each explains them equally: the keypoints are those of
+    a camera half-way between them): the judge scores the true camera far above one shifted a goal-area depth
+    along the pitch (measured 0.78 / 0.21 and 0.82 / 0.21), refines each candidate once, and the final
+    refinement reuses its outcome."""
+    from pitchcal.image_evidence import ImageJudge
+
+    for f in _frames_with_markings(2):
+        shifted = Camera(
+            fx=f.camera.fx, fy=f.camera.fy, cx=f.camera.cx, cy=f.camera.cy, rotation=f.camera.rotation,
+            position=f.camera.position + np.array([5.5, 0.0, 0.0]), distortion=f.camera.distortion,
+        )  # fmt: skip
+        between = Camera(
+            fx=f.camera.fx, fy=f.camera.fy, cx=f.camera.cx, cy=f.camera.cy, rotation=f.camera.rotation,
+            position=f.camera.position + np.array([2.75, 0.0, 0.0]), distortion=f.camera.distortion,
+        )  # fmt: skip
+        kp = np.full((NUM_KEYPOINTS, 3), np.nan)
+        uv = between.pitch_to_image(SOCCERNET_PITCH.keypoints)
+        vis = np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < 960) & (uv[:, 1] >= 0) & (uv[:, 1] < 540)
+        kp[vis, :2], kp[vis, 2] = uv[vis], 0.8
+        judge = ImageJudge(kp, f.image)
+        right, wrong = judge(f.camera), judge(shifted)
+        assert right > wrong + 0.3
+        assert judge.calls == 2 and judge.seconds > 0
+        first = judge.refine(f.camera)
+        assert judge.refine(f.camera) is first and judge.seconds == pytest.approx(judge.seconds)
+    with pytest.raises(ValueError, match="image_bgr or evidence"):
+        ImageJudge(NO_KEYPOINTS)
+
+
 @pytest.mark.parametrize("kind", ["grass", "crowd"])
 def test_a_frame_without_markings_leaves_the_camera_unchanged(kind: str) -> None:
     rng = np.random.default_rng(0)

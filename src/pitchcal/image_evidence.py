@@ -18,6 +18,7 @@ Pure numpy / OpenCV; pixels are those of the image given (the Calibrator's 960-w
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field, replace
 from functools import cached_property, lru_cache
 
@@ -619,6 +620,53 @@ def refine_with_image(
         return finish(camera, False, after, reason, n_matches)
     return finish(cam, True, after, "", n_matches)
 
+
+
+class ImageJudge:
+    """Candidate cameras judged by the image, for ``calibrate(judge=...)``: the calibrated probability that a
+    camera is right once refined against the marking pixels (:func:`refine_with_image`, the engine's own
+    confidence left out: the candidates are compared on the image alone). Outcomes are kept, so the camera the
+    engine finally returns is not refined twice (:meth:`refine`).
+
+    Args:
+        keypoints: (57, 3) the detected keypoints, in the image's pixels.
+        image_bgr: (H, W, 3) uint8; or give ``evidence`` computed before.
+    """
+
+    def __init__(
+        self,
+        keypoints: np.ndarray,
+        image_bgr: np.ndarray | None = None,
+        config: ImageRefineConfig = ImageRefineConfig(),
+        evidence: MarkingEvidence | None = None,
+    ) -> None:
+        if evidence is None:
+            if image_bgr is None:
+                raise ValueError("give image_bgr or evidence")
+            evidence = marking_evidence(image_bgr, config)
+        self.evidence = evidence
+        self.keypoints = keypoints
+        self.config = config
+        self.calls = 0
+        self.seconds = 0.0
+        """Time spent refining candidates (the caller's cost accounting)."""
+        self._outcomes: dict[bytes, ImageRefineOutcome] = {}
+
+    def refine(self, camera: Camera) -> ImageRefineOutcome:
+        """:func:`refine_with_image` of ``camera`` (computed once per camera)."""
+        key = np.concatenate(
+            [[camera.fx, camera.fy, camera.cx, camera.cy], camera.rotation.ravel(), camera.position,
+             camera.distortion]
+        ).tobytes()  # fmt: skip
+        if key not in self._outcomes:
+            t = time.perf_counter()
+            self._outcomes[key] = refine_with_image(camera, self.keypoints, None, self.config, self.evidence)
+            self.seconds += time.perf_counter() - t
+        return self._outcomes[key]
+
+    def __call__(self, camera: Camera) -> float:
+        self.calls += 1
+        return image_confidence(confidence_features(self.refine(camera).features, 0.0))
 
 
 CONFIDENCE_FEATURES: tuple[str, ...] = (

@@ -211,7 +211,8 @@ class Calibrator:
             keypoints still agree and no marking jumps to a neighbouring line. The result's ``confidence`` is
             then the image confidence (:func:`pitchcal.image_evidence.image_confidence`: the probability that
             the camera is right, from its alignment with the markings and the keypoints' agreement); without it,
-            the engine's.
+            the engine's. The same score judges the engine's candidate cameras where the keypoints cannot tell
+            them apart (:class:`pitchcal.image_evidence.ImageJudge`: symmetric label splits, rescue starts).
         min_confidence: cameras with a lower confidence are not returned (reason ``LOW_CONFIDENCE``).
         backend: ``torch``, ``onnx`` (ONNX Runtime's CPU provider on an export made once per weights file into the
             user cache; outputs equal to torch's within 1e-5) or ``auto``: onnx on the CPU when the
@@ -461,6 +462,26 @@ class Calibrator:
             pres = 0.5 * (pres[:n] + pres[n:][:, _FLIP_LINES])
         return heat, pres
 
+    def calibrate_keypoints(
+        self, image: ImageInput, keypoints: np.ndarray, color_order: str = "bgr", id: str = "0"
+    ) -> ImageResult:
+        """An image and keypoints detected elsewhere (another detector, or a cached model pass: an earlier
+        result's ``keypoints``) -> :class:`ImageResult`: no model runs; the same thresholds, engine, image
+        refinement and confidence as :meth:`calibrate`.
+
+        Args:
+            keypoints: (57, 3) x, y in the image's pixels and confidence (NaN x, y = not detected).
+        """
+        kp = np.asarray(keypoints, dtype=np.float64)
+        if kp.shape != (NUM_KEYPOINTS, 3):
+            raise ValueError(f"keypoints must have shape ({NUM_KEYPOINTS}, 3), got {kp.shape}")
+        try:
+            img = load_image(image, color_order)
+        except ValueError as e:
+            reason = "UNREADABLE_IMAGE" if isinstance(image, (str, Path)) else "INVALID_INPUT"
+            return ImageResult(id, None, reason=f"{reason}: {e}")
+        return self._solve(id, img, kp, None)
+
     def _solve(self, id: str, img: np.ndarray, kp: np.ndarray, lines: np.ndarray | None) -> ImageResult:
         """Threshold, map to the calibration frame, calibrate, and bring the camera back to the image's pixels."""
         h, w = img.shape[:2]
@@ -493,9 +514,10 @@ class Calibrator:
             return ImageResult(
                 id, None, 0.0, kp, None, used_lines, f"UNEXPECTED: {type(e).__name__}: {e}", src
             )
-        t_cal = time.perf_counter() - t0 - t_evidence
+        judged = judge.seconds if judge is not None else 0.0
+        t_cal = time.perf_counter() - t0 - t_evidence - judged
         refinement = None
-        t_img = t_evidence
+        t_img = t_evidence + judged
         if judge is not None and res.camera is not None:
             t1 = time.perf_counter()
             outcome = judge.refine(res.camera)

@@ -164,6 +164,11 @@ class SolverConfig:
     """A few-point camera that leaves this many keypoints beyond ``rescue_inlier_px`` is rechecked."""
     recheck_rmse_px: float = 4.0
     """RMS error of the explained keypoints above which a few-point camera is rechecked."""
+    judge_slack_points: float = 2.0
+    """With a judge (``calibrate(judge=...)``: evidence beyond the keypoints, such as the image's marking
+    pixels), candidate cameras (the symmetric splits, the rescue starts, a rechecked camera and the pose prior's)
+    whose truncated keypoint error is within this many unexplained points (x ``rescue_inlier_px``²) of the best
+    one's are ones the keypoints cannot tell apart: the judge picks among them (pitchcal)."""
     min_points_for_refinement: int = 6
     """Fewer keypoint + line observations than this: the refinement is skipped (paper: 6)."""
 

@@ -3,13 +3,17 @@
 validate -> select keypoint groups -> drop duplicates -> fill from lines -> orientation check (repair)
 -> strategy (opencv | multiplane | voter | iterative_voter) -> joint refinement -> recheck of few-point
 cameras against the pose prior -> gates -> confidence
+
+Where the keypoints leave several candidate cameras about equally good (label conflicts of the symmetric
+pitch, the rescue starts, a recheck), an optional *judge* (a camera -> score from other evidence, e.g.
+:class:`pitchcal.image_evidence.ImageJudge`) picks among them; without one the lowest keypoint error wins.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -35,6 +39,10 @@ from pitchcal.pitch import NUM_KEYPOINTS, SOCCERNET_PITCH, Marking, Plane
 
 log = logging.getLogger(__name__)
 FloatArray = np.ndarray
+
+Judge = Callable[[Camera], float]
+"""A camera (in the calibration's pixels) -> a score, higher meaning more likely right, from evidence the
+keypoints do not carry."""
 
 _TB_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(1.0, -1.0)
 _ROT_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
@@ -170,6 +178,7 @@ def calibrate(
     conics: Mapping[Marking, FloatArray] | None = None,
     image_size: tuple[int, int] = (960, 540),
     config: SolverConfig = SolverConfig(),
+    judge: Judge | None = None,
 ) -> CalibrationResult:
     """Calibrate one frame from keypoints and, optionally, line and conic points.
 
@@ -179,6 +188,8 @@ def calibrate(
         conics: conic class -> (N, 2) pixels on the circle/arc.
         image_size: (W, H); the principal point is fixed at (W/2, H/2).
         config: thresholds and the strategy (``config.algorithm``).
+        judge: picks among candidate cameras the keypoints cannot tell apart (within
+            ``config.judge_slack_points``); None: the lowest keypoint error.
 
     Returns:
         A :class:`CalibrationResult`: the camera, or None with the :class:`FailReason`. Never raises for data
@@ -201,7 +212,7 @@ def calibrate(
         offered = _usable(PointSet.from_keypoints(kp), config)
         pairs = _symmetric_conflicts(offered, config)
         if pairs:
-            return _resolve_symmetric(kp, offered, pairs, lines, conics, image_wh, config, t0)
+            return _resolve_symmetric(kp, offered, pairs, lines, conics, image_wh, config, t0, judge)
     line_obs = {m: p for m, p in line_obs.items() if not m.is_conic}
     conic_obs = {m: p for m, p in conic_obs.items() if m.is_conic}
     diag: dict[str, Any] = {}
@@ -222,7 +233,7 @@ def calibrate(
     usable = _usable(points, config)
     early = _point_set_problem(usable, config)
     if early is not None:
-        return _rescue_or_fail(early, usable, line_obs, markings, image_wh, config, diag, t0)
+        return _rescue_or_fail(early, usable, line_obs, markings, image_wh, config, diag, t0, judge)
     if config.check_orientation and is_reflected(usable, config):
         if not config.repair_reflected:
             return _fail(FailReason.REFLECTED, algo, diag, t0)
@@ -235,13 +246,13 @@ def calibrate(
         diag["relabelled"] = "top-bottom"
         usable = _usable(points, config)
         if is_reflected(usable, config):  # a mix, not a swap: the camera RANSAC may find a consistent subset
-            return _rescue_or_fail(FailReason.REFLECTED, *given, image_wh, config, diag, t0)
+            return _rescue_or_fail(FailReason.REFLECTED, *given, image_wh, config, diag, t0, judge)
 
     cache: Cache = {}
     outcome = STRATEGIES[algo](points, image_wh, config, cache)
     t_solve = time.perf_counter()
     if isinstance(outcome, FailReason):
-        return _rescue_or_fail(outcome, usable, line_obs, markings, image_wh, config, diag, t0)
+        return _rescue_or_fail(outcome, usable, line_obs, markings, image_wh, config, diag, t0, judge)
     fit: Fit = outcome
     camera = fit.camera
     name = fit.name
@@ -262,7 +273,7 @@ def calibrate(
         timings["refine"] = time.perf_counter() - t_solve
     if _needs_recheck(camera, pool, config):
         t_check = time.perf_counter()
-        better = _recheck(camera, pool, markings, image_wh, config)
+        better = _recheck(camera, pool, markings, image_wh, config, judge)
         timings["recheck"] = time.perf_counter() - t_check
         if better is not None:
             diag["rechecked_from"] = name
@@ -292,29 +303,43 @@ def _resolve_symmetric(
     image_wh: tuple[int, int],
     config: SolverConfig,
     t0: float,
+    judge: Judge | None = None,
 ) -> CalibrationResult:
     """Calibrate with both labels of each conflicting pair, with only the left ones and with only the right
     ones; keep the camera with the lowest truncated error over ``everything`` (the usable points; each camera
-    can explain at most one label of a pair, so the comparison is fair). Ties keep the unchanged input."""
+    can explain at most one label of a pair, so the comparison is fair), or the judge's choice among those the
+    error cannot tell apart. Ties keep the unchanged input."""
     inner = replace(config, symmetric_conflict_px=0.0)
     left = [i for i, _ in pairs]
     right = [j for _, j in pairs]
-    candidates = []
+    results = []
     for kept, drop in (("both", []), ("left", right), ("right", left)):
         variant = kp.copy()
         variant[drop] = np.nan
-        candidates.append((kept, calibrate(variant, lines, conics, image_wh, inner)))
-    best_cost, best_kept, best = np.inf, "both", candidates[0][1]
-    for kept, res in candidates:
-        if res.camera is None:
-            continue
-        cost = _truncated_cost(res.camera, everything, config.rescue_inlier_px)
-        if cost < best_cost:
-            best_cost, best_kept, best = cost, kept, res
+        results.append((kept, calibrate(variant, lines, conics, image_wh, inner, judge)))
+    found = [(kept, res, res.camera) for kept, res in results if res.camera is not None]
+    best_kept, best = results[0]  # no camera at all: the unchanged input's failure
+    if found:
+        costs = [_truncated_cost(cam, everything, config.rescue_inlier_px) for _, _, cam in found]
+        best_kept, best, _ = found[_choose([cam for _, _, cam in found], costs, judge, config)]
     best.diagnostics["symmetric_conflicts"] = pairs
     best.diagnostics["kept_labels"] = best_kept
     best.timings["total"] = time.perf_counter() - t0
     return best
+
+
+def _choose(cameras: Sequence[Camera], costs: Sequence[float], judge: Judge | None, config: SolverConfig) -> int:
+    """The candidate to keep: the lowest keypoint cost; with a judge, its best among the candidates within
+    ``judge_slack_points`` unexplained points of that cost (a tie keeps the earlier candidate)."""
+    order = int(np.argmin(costs))
+    if judge is None or len(cameras) < 2:
+        return order
+    slack = config.judge_slack_points * config.rescue_inlier_px**2
+    close = [i for i, c in enumerate(costs) if c <= costs[order] + slack]
+    if len(close) < 2:
+        return order
+    scores = [judge(cameras[i]) for i in close]
+    return close[int(np.argmax(scores))]
 
 
 def _usable(points: PointSet, config: SolverConfig) -> PointSet:
@@ -352,11 +377,13 @@ def _rescue_or_fail(
     config: SolverConfig,
     diag: dict[str, Any],
     t0: float,
+    judge: Judge | None = None,
 ) -> CalibrationResult:
     """When the strategy fails: multiplane with planar views of only 4 points, then (with lines) a joint
     point + line homography, then (unless points are simply too few) a camera RANSAC over all points with the
     sanity limits inside its loop, and last a camera from the real broadcast camera positions (4 points
-    suffice); the first start the refinement can make plausible wins. Otherwise the failure ``reason``."""
+    suffice); the first start the refinement can make plausible wins, or with a judge its choice among the
+    plausible starts the keypoints cannot tell apart. Otherwise the failure ``reason``."""
     if not config.rescue or not config.refine or reason is FailReason.INVALID_INPUT:
         return _fail(reason, config.algorithm, diag, t0)
     t_solve = time.perf_counter()
@@ -376,20 +403,26 @@ def _rescue_or_fail(
         ransac = fit_camera_ransac(usable, image_wh, config)
         if isinstance(ransac, Fit):
             starts.append(ransac)
+    rescued: list[tuple[Fit, PointSet, RefineOutcome]] = []
     for start in _rescue_starts(starts, usable, image_wh, config):
         # the outliers of the RANSAC and the pose prior must not enter their refinement; the other starts
         # refine on every usable point
         pool = usable.with_mask(start.used) if start.name in _INLIER_STARTS else usable
         refined = _refined_plausible(start.camera, pool, markings, image_wh, config)
-        if refined is None:
-            continue
-        camera = refined.camera  # the start itself when the refinement could not improve it
-        diag["rescued_from"] = reason.value
-        diag["refine"] = _refine_diagnostics(refined)
-        timings = {"refine": time.perf_counter() - t_solve}
-        name = f"{start.name}+refine" if refined.accepted else start.name
-        return _finish(camera, name, pool, pool, markings, image_wh, config, diag, timings, t0)
-    return _fail(reason, config.algorithm, diag, t0)
+        if refined is not None:
+            rescued.append((start, pool, refined))
+            if judge is None:
+                break
+    if not rescued:
+        return _fail(reason, config.algorithm, diag, t0)
+    costs = [_truncated_cost(r.camera, usable, config.rescue_inlier_px) for _, _, r in rescued]
+    start, pool, refined = rescued[_choose([r.camera for _, _, r in rescued], costs, judge, config)]
+    camera = refined.camera  # the start itself when the refinement could not improve it
+    diag["rescued_from"] = reason.value
+    diag["refine"] = _refine_diagnostics(refined)
+    timings = {"refine": time.perf_counter() - t_solve}
+    name = f"{start.name}+refine" if refined.accepted else start.name
+    return _finish(camera, name, pool, pool, markings, image_wh, config, diag, timings, t0)
 
 
 def _refined_plausible(
@@ -416,7 +449,8 @@ _INLIER_STARTS = ("ransac", "pose-prior")
 def _rescue_starts(
     starts: list[Fit], usable: PointSet, image_wh: tuple[int, int], config: SolverConfig
 ) -> Iterator[Fit]:
-    """The rescue's starts in order, then (only when all of those failed: it costs ~20 ms) the pose prior's."""
+    """The rescue's starts in order, then the pose prior's (lazily: it costs ~20 ms, and without a judge the
+    first plausible start ends the loop)."""
     yield from starts
     if config.pose_prior_min_points > 0 and usable.count >= config.pose_prior_min_points:
         prior = fit_camera_pose_prior(usable, image_wh, config)
@@ -453,10 +487,12 @@ def _recheck(
     markings: Mapping[Marking, FloatArray],
     image_wh: tuple[int, int],
     config: SolverConfig,
+    judge: Judge | None = None,
 ) -> tuple[Camera, str, PointSet] | None:
     """The pose prior's camera, refined on the points it explains, with those points, when its truncated
-    error over all of ``pool`` is below ``_RECHECK_MARGIN`` times the given camera's; else None. (The camera
-    RANSAC as a second candidate changed no dev-set score and cost ~30 ms per rechecked frame.)"""
+    error over all of ``pool`` is below ``_RECHECK_MARGIN`` times the given camera's (or, with a judge, when
+    the two errors are within its slack and the judge prefers it); else None. (The camera RANSAC as a second
+    candidate changed no dev-set score and cost ~30 ms per rechecked frame.)"""
     if config.pose_prior_min_points <= 0 or pool.count < config.pose_prior_min_points:
         return None
     prior = fit_camera_pose_prior(pool, image_wh, config)
@@ -467,7 +503,11 @@ def _recheck(
         return None
     cam = refined.camera
     tau = config.rescue_inlier_px
-    if _truncated_cost(cam, pool, tau) >= _RECHECK_MARGIN * _truncated_cost(camera, pool, tau):
+    costs = [_truncated_cost(camera, pool, tau), _truncated_cost(cam, pool, tau)]
+    if judge is not None and abs(costs[1] - costs[0]) <= config.judge_slack_points * tau**2:
+        if _choose([camera, cam], costs, judge, config) == 0:
+            return None
+    elif costs[1] >= _RECHECK_MARGIN * costs[0]:
         return None
     err = np.nan_to_num(cam.reprojection_errors(pool.world, pool.image), nan=np.inf)
     explained = np.zeros(NUM_KEYPOINTS, dtype=bool)
