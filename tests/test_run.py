@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import cv2
@@ -178,6 +179,16 @@ def test_precision_is_fp16_on_cuda_only(tiny_kp, caplog):
     assert "fp16 runs on CUDA only" in caplog.text or torch.cuda.is_available()
     with pytest.raises(ValueError, match="precision"):
         Calibrator(tiny_kp, precision="int8")
+    # the fp16 path itself (autocast around the model passes, heatmaps decoded in fp32) runs where CUDA is absent:
+    # torch then disables the CUDA autocast, so the points equal fp32's
+    cal = Calibrator(tiny_kp, backend="torch", batch_size=2)
+    imgs = [np.random.default_rng(i).integers(0, 255, (54, 96, 3), dtype=np.uint8) for i in range(3)]
+    ref, _ = cal._detect(imgs)
+    cal.precision = "fp16"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "CUDA is not available": autocast disabled
+        got, _ = cal._detect(imgs)
+    np.testing.assert_array_equal(ref, got)
 
 
 def test_engine_errors_are_one_line(tmp_path, tiny_kp, frames, monkeypatch):

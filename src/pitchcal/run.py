@@ -240,9 +240,9 @@ def ray_map(
     ``setup()`` once (load the models) and then runs tasks; ``fn``, ``setup`` and the tasks must pickle (module
     level functions, paths, settings). ``address`` None starts a local Ray on this machine. The actors are
     killed at the end, also when the consumer stops early."""
-    ray = ray_init(address, num_cpus=None if address else (workers * cpus_per_worker if workers else None))
-    if not tasks:
+    if not tasks:  # nothing to do (a resumed run): no Ray to start
         return
+    ray = ray_init(address, num_cpus=None if address else (workers * cpus_per_worker if workers else None))
     if workers is None:
         workers = max(1, int(ray.cluster_resources().get("CPU", 1)) // cpus_per_worker)
     workers = max(1, min(workers, len(tasks)))

@@ -339,6 +339,7 @@ def video_cmd(
         done: list[tuple[str, dict[str, Any] | None, str | None]] = []
         try:
             with rate_progress("videos", "videos") as tick:
+                tick(0, len(jobs))
                 for r in ray_map(_video_task, tasks, setup, workers=workers, address=address):
                     done.append(r)
                     tick(len(done), len(jobs))
