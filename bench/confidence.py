@@ -4,7 +4,8 @@
         [--eval-split valid --eval-weights FILE_OR_REV] [--markdown F]
 
 A camera is *right* when every labelled point of its frame is within 10 px. Each frame is calibrated as
-``pitchcal calibrate`` does (the keypoint camera, then the marking-pixel refinement); the features of the returned
+``pitchcal calibrate`` does (the engine with the image judging its candidate cameras, then the marking-pixel
+refinement); the features of the returned
 camera (:attr:`pitchcal.image_evidence.ImageRefineOutcome.features` and the engine's confidence) are mapped to a
 probability by a logistic regression fitted on ``--fit-split`` with the ``--fit-weights`` model (default: the
 synthetic-only model of an earlier commit, which never saw those frames, so its mistakes are real ones). The
@@ -56,19 +57,27 @@ def _detections(weights: Path | None, frames: Path, labels: list) -> dict:
 
 
 def _rows(det: dict, frames: Path, labels: list) -> tuple[np.ndarray, np.ndarray]:
-    """(N, F) confidence features of the refined cameras and (N,) whether each is right (all points <= 10 px)."""
+    """(N, F) confidence features of the returned cameras and (N,) whether each is right (all points <= 10 px).
+
+    From the cached keypoints, each frame is calibrated as the Calibrator does by default: the engine with the
+    image judging its candidates, then the marking-pixel refinement of the camera it returns."""
     import cv2
 
-    from pitchcal.image_evidence import confidence_features, refine_with_image
+    from pitchcal.calibrate import calibrate
+    from pitchcal.image_evidence import ImageJudge, confidence_features
+    from pitchcal.inference import DETECTOR_SOLVER
     from pitchcal.point_metric import frame_distances
 
     feats, right = [], []
     for rec in labels:
-        cam, kp, engine = det[rec["id"]]
-        if cam is None:
+        _, kp, _ = det[rec["id"]]
+        img = cv2.imread(str(frames / f"{rec['id']}.jpg"))
+        judge = ImageJudge(kp, img)
+        res = calibrate(kp, None, None, (img.shape[1], img.shape[0]), DETECTOR_SOLVER, judge)
+        if res.camera is None:
             continue
-        out = refine_with_image(cam, kp, cv2.imread(str(frames / f"{rec['id']}.jpg")))
-        feats.append(confidence_features(out.features, engine))
+        out = judge.refine(res.camera)
+        feats.append(confidence_features(out.features, res.confidence))
         right.append(bool(np.all(frame_distances(out.camera, rec) <= 10.0)))
     return np.array(feats), np.array(right)
 

@@ -352,7 +352,7 @@ def refine_camera(
     if n_obs < max(config.min_points_for_refinement, 7 + n_dist):
         return RefineOutcome(start, False, cost0, cost0, 0, kp_err < config.refine_inlier_px, n_mark)
     sol = least_squares(
-        problem.residuals, x0, jac=problem.jacobian, ftol=1e-5, xtol=1e-7, loss=config.refine_loss,
+        problem.residuals, x0, jac=problem.jacobian, ftol=config.refine_ftol, xtol=1e-7, loss=config.refine_loss,
         f_scale=scale, x_scale=param_scale(x0, n_dist), max_nfev=config.refine_max_nfev, method="trf",
     )  # fmt: skip
     bounded = bool(np.all(np.abs(sol.x[7:]) <= config.max_abs_distortion))
