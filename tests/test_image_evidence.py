@@ -95,6 +95,23 @@ def _frames_with_markings(n: int) -> list:
 NO_KEYPOINTS = np.full((NUM_KEYPOINTS, 3), np.nan)
 
 
+def _moved_along(camera: Camera, dx_m: float) -> Camera:
+    """The camera moved ``dx_m`` metres along the pitch's length, looking the same way."""
+    return Camera(
+        fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy, rotation=camera.rotation,
+        position=camera.position + np.array([dx_m, 0.0, 0.0]), distortion=camera.distortion,
+    )  # fmt: skip
+
+
+def _keypoints_of(camera: Camera, confidence: float = 1.0) -> np.ndarray:
+    """(57, 3) the camera's in-image keypoints (960 x 540) with one confidence, NaN elsewhere."""
+    kp = np.full((NUM_KEYPOINTS, 3), np.nan)
+    uv = camera.pitch_to_image(SOCCERNET_PITCH.keypoints)
+    vis = np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < 960) & (uv[:, 1] >= 0) & (uv[:, 1] < 540)
+    kp[vis, :2], kp[vis, 2] = uv[vis], confidence
+    return kp
+
+
 def test_refinement_brings_a_perturbed_camera_back() -> None:
     for f in _frames_with_markings(3):
         start = _perturbed(f.camera, 4.0)
@@ -110,15 +127,8 @@ def test_a_camera_snapped_to_the_neighbouring_line_is_not_accepted() -> None:
     keypoints agree with that wrong camera (a detector that mislabelled them all)."""
     checked = 0
     for f in _frames_with_markings(3):
-        wrong = Camera(
-            fx=f.camera.fx, fy=f.camera.fy, cx=f.camera.cx, cy=f.camera.cy, rotation=f.camera.rotation,
-            position=f.camera.position + np.array([5.5, 0.0, 0.0]), distortion=f.camera.distortion,
-        )  # fmt: skip
-        kp = np.full((NUM_KEYPOINTS, 3), np.nan)
-        uv = wrong.pitch_to_image(SOCCERNET_PITCH.keypoints)
-        vis = np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < 960) & (uv[:, 1] >= 0) & (uv[:, 1] < 540)
-        kp[vis, :2], kp[vis, 2] = uv[vis], 1.0
-        out = refine_with_image(wrong, kp, f.image)
+        wrong = _moved_along(f.camera, 5.5)
+        out = refine_with_image(wrong, _keypoints_of(wrong), f.image)
         if out.accepted:  # whatever it kept must still be the wrong camera, not a jump to another line
             assert _sample_error(wrong, out.camera) < 3.0
         assert _sample_error(f.camera, out.camera) > 10.0
@@ -134,20 +144,8 @@ def test_the_image_judge_prefers_the_camera_the_markings_show() -> None:
     from pitchcal.image_evidence import ImageJudge
 
     for f in _frames_with_markings(2):
-        shifted = Camera(
-            fx=f.camera.fx, fy=f.camera.fy, cx=f.camera.cx, cy=f.camera.cy, rotation=f.camera.rotation,
-            position=f.camera.position + np.array([5.5, 0.0, 0.0]), distortion=f.camera.distortion,
-        )  # fmt: skip
-        between = Camera(
-            fx=f.camera.fx, fy=f.camera.fy, cx=f.camera.cx, cy=f.camera.cy, rotation=f.camera.rotation,
-            position=f.camera.position + np.array([2.75, 0.0, 0.0]), distortion=f.camera.distortion,
-        )  # fmt: skip
-        kp = np.full((NUM_KEYPOINTS, 3), np.nan)
-        uv = between.pitch_to_image(SOCCERNET_PITCH.keypoints)
-        vis = np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < 960) & (uv[:, 1] >= 0) & (uv[:, 1] < 540)
-        kp[vis, :2], kp[vis, 2] = uv[vis], 0.8
-        judge = ImageJudge(kp, f.image)
-        right, wrong = judge(f.camera), judge(shifted)
+        judge = ImageJudge(_keypoints_of(_moved_along(f.camera, 2.75), 0.8), f.image)
+        right, wrong = judge(f.camera), judge(_moved_along(f.camera, 5.5))
         assert right > wrong + 0.3
         assert judge.calls == 2 and judge.seconds > 0
         first = judge.refine(f.camera)
@@ -182,10 +180,7 @@ def test_confidence_is_high_for_the_true_camera_and_low_without_markings() -> No
     from pitchcal.image_evidence import confidence_features, image_confidence
 
     f = _frames_with_markings(1)[0]
-    kp = np.full((NUM_KEYPOINTS, 3), np.nan)
-    uv = f.camera.pitch_to_image(SOCCERNET_PITCH.keypoints)
-    vis = np.isfinite(uv).all(1) & (uv[:, 0] >= 0) & (uv[:, 0] < 960) & (uv[:, 1] >= 0) & (uv[:, 1] < 540)
-    kp[vis, :2], kp[vis, 2] = uv[vis], 1.0
+    kp = _keypoints_of(f.camera)
     good = refine_with_image(f.camera, kp, f.image)
     grass = np.full((540, 960, 3), (40, 140, 50), np.uint8)
     bad = refine_with_image(f.camera, kp, grass)  # keypoints that agree, but no marking in the image
