@@ -47,7 +47,7 @@ def main() -> int:
     import numpy as np
 
     from pitchcal.inference import Calibrator
-    from pitchcal.run import SolvePool, ordered_map
+    from pitchcal.run import SolvePool, ordered_map, pipeline_threads
     from pitchcal.synth import render_frame
 
     name = torch.cuda.get_device_name(0)
@@ -80,7 +80,7 @@ def main() -> int:
         chunks = [frames[k : k + b] for k in range(0, len(frames), b)]
         with SolvePool(cal, args.workers) as pool:
             cal.calibrate_batch(frames[:b], solve_pool=pool)  # warm-up: cuDNN autotuning, the workers' start
-            threads = 2 + -(-args.workers // b)
+            threads = pipeline_threads(args.workers, b)
             t0 = time.perf_counter()
             n = 0
             for res in ordered_map(functools.partial(cal.calibrate_batch, solve_pool=pool), chunks, threads):

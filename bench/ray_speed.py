@@ -27,6 +27,15 @@ sys.path.insert(0, str(REPO / "bench"))
 from _report import emit  # noqa: E402
 
 
+def _timed_task(state: object, task: tuple) -> tuple:
+    """A video task and the CPU seconds its worker spent on it (the CPU the machine granted it)."""
+    from pitchcal.cli.video_cmd import _video_task
+
+    t0 = time.process_time()
+    r = _video_task(state, task)  # type: ignore[arg-type]
+    return r, time.process_time() - t0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sequences", type=int, default=4)
@@ -40,7 +49,7 @@ def main() -> int:
     ap.add_argument("--markdown", type=Path, default=None, help="also write the results here")
     args = ap.parse_args()
 
-    from pitchcal.cli.video_cmd import _detector_state, _video_task
+    from pitchcal.cli.video_cmd import _detector_state
     from pitchcal.run import EngineError, ray_init, ray_map
     from pitchcal.synth.sequence import SequenceConfig, write_sequence
     from pitchcal.video import VideoConfig
@@ -59,7 +68,7 @@ def main() -> int:
         seqs.append(seq / "sequence.mp4")
     load = os.getloadavg()
     opts = {"every": args.every, "batch": args.batch, "overlay": False, "config": VideoConfig()}
-    runs_by_w: dict[int, list[tuple[int, float, int, tuple[float, ...]]]] = {w: [] for w in args.workers}
+    runs_by_w: dict[int, list[tuple[int, float, int, tuple[float, ...], float]]] = {w: [] for w in args.workers}
     for _ in range(args.rounds):  # worker counts interleaved, so a change of the machine's load hits both
         for w in args.workers:
             runs = args.out / f"run{w}"
@@ -68,17 +77,19 @@ def main() -> int:
             setup = functools.partial(_detector_state, None, None, "cpu")
             before = os.getloadavg()
             t0 = time.perf_counter()
-            results = list(ray_map(_video_task, tasks, setup, workers=w))
+            timed = list(ray_map(_timed_task, tasks, setup, workers=w))
             wall = time.perf_counter() - t0
+            results = [r for r, _ in timed]
             frames = sum(r[1]["frames_processed"] for r in results if r[1] is not None)
             cams = sum(r[1]["with_camera"] for r in results if r[1] is not None)
-            runs_by_w[w].append((frames, wall, cams, before))
+            runs_by_w[w].append((frames, wall, cams, before, sum(c for _, c in timed) / wall))
     rows = []
     for w, rs in runs_by_w.items():
-        fps = sorted(f / t for f, t, _, _ in rs)
-        frames, wall, cams, _ = rs[0]
-        med = fps[len(fps) // 2]
-        rows.append((w, frames, frames / med, cams, ", ".join(f"{x:.2f}" for x in fps), max(r[3][0] for r in rs)))
+        fps = sorted(r[0] / r[1] for r in rs)
+        frames, cams = rs[0][0], rs[0][2]
+        med = fps[(len(fps) - 1) // 2]  # the lower median: no run is favoured
+        cpu = ", ".join(f"{r[4]:.2f}" for r in rs)
+        rows.append((w, frames, frames / med, cams, ", ".join(f"{x:.2f}" for x in fps), max(r[3][0] for r in rs), cpu))
     base = rows[0][1] / rows[0][2]
     lines = [
         "# `pitchcal video --engine ray`: 1 vs 2 Ray workers (`bench/ray_speed.py`)",
@@ -89,14 +100,23 @@ def main() -> int:
         f"Machine: {os.cpu_count()} CPUs, load average {load[0]:.2f} / {load[1]:.2f} before the runs.",
         "",
         "| Ray workers | frames | seconds (median run) | frames/s (median) | ratio | each run's frames/s | "
-        "cameras after stabilising | load average before a run (max) |",
-        "|---|---|---|---|---|---|---|---|",
+        "cameras after stabilising | load average before a run (max) | CPUs the tasks got (CPU s / wall s) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for w, frames, wall, cams, each, ld in rows:
+    for w, frames, wall, cams, each, ld, cpu in rows:
         fps = frames / wall
-        lines.append(f"| {w} | {frames} | {wall:.1f} | {fps:.2f} | {fps / base:.2f}x | {each} | {cams} | {ld:.2f} |")
+        lines.append(
+            f"| {w} | {frames} | {wall:.1f} | {fps:.2f} | {fps / base:.2f}x | {each} | {cams} | {ld:.2f} | {cpu} |"
+        )
     lines.append("")
     lines.append(f"load average after the runs: {os.getloadavg()[0]:.2f}")
+    autogroup = Path("/proc/sys/kernel/sched_autogroup_enabled")
+    if autogroup.exists() and autogroup.read_text().strip() == "1":
+        lines.append(
+            "This kernel shares the CPUs between sessions, not processes (sched_autogroup_enabled = 1): while "
+            "other sessions keep the CPUs busy, more workers in this one get no more CPU in all (the last column), "
+            "so the ratio measures the machine's load as much as the engine."
+        )
     emit(lines, args.markdown)
     return 0
 

@@ -1,6 +1,6 @@
 """`pitchcal video` throughput: decode, models, calibration, stabilisation, on a synthetic sequence.
 
-    .venv/bin/python bench/video_speed.py [--seed 880101] [--shots 2] [--batch 8] [--every 1] [--threads N]
+    .venv/bin/python bench/video_speed.py [--seed 880101] [--shots 2] [--batch 8] [--every 1] [--threads N] [--workers 1]
         [--weights-keypoints F] [--device cpu] [--out /tmp/pitchcal-vspeed]
 
 Renders the sequence once (not timed), then runs :func:`pitchcal.video.process_video` with the default
@@ -28,6 +28,7 @@ def main() -> int:
     ap.add_argument("--weights-lines", default=None)
     ap.add_argument("--out", type=Path, default=Path("/tmp/pitchcal-vspeed"))
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--workers", type=int, default=1, help="as `pitchcal video --workers N`")
     args = ap.parse_args()
     if args.threads > 0:
         import torch
@@ -37,6 +38,7 @@ def main() -> int:
     import numpy as np
 
     from pitchcal.cli.video_cmd import _make_detector
+    from pitchcal.run import pipeline_threads
     from pitchcal.synth.sequence import SequenceConfig, write_sequence
     from pitchcal.video import FrameResult, process_video, stabilise
 
@@ -47,13 +49,16 @@ def main() -> int:
         )
     run = args.out / "run"
     shutil.rmtree(run, ignore_errors=True)
-    detect = _make_detector(
+    detect, signature = _make_detector(
         Path(args.weights_keypoints) if args.weights_keypoints else None,
         Path(args.weights_lines) if args.weights_lines else None,
         args.device,
+        args.workers,
     )
+    threads = pipeline_threads(args.workers, args.batch)  # as `pitchcal video --workers`
     t0 = time.perf_counter()
-    s = process_video(seq / "sequence.mp4", run, detect, every=args.every, batch=args.batch)
+    s = process_video(seq / "sequence.mp4", run, detect, every=args.every, batch=args.batch, detector=signature,
+                      workers=threads)  # fmt: skip
     wall = time.perf_counter() - t0
     # the stabiliser alone, on the raw results just written
     import json
@@ -68,7 +73,7 @@ def main() -> int:
 
     print(
         f"torch threads {torch.get_num_threads()}, load average {os.getloadavg()[0]:.1f}: "
-        f"{s.frames_processed} frames {s.image_wh[0]}x{s.image_wh[1]} (every {args.every}, batch {args.batch}): "
+        f"{s.frames_processed} frames {s.image_wh[0]}x{s.image_wh[1]} (every {args.every}, batch {args.batch}, workers {args.workers}): "
         f"{s.frames_processed / wall:.2f} frames/s end to end ({1000 * wall / s.frames_processed:.0f} ms/frame); "
         f"stabiliser {1000 * stab / s.frames_processed:.1f} ms/frame; per-frame cameras {s.with_camera_per_frame}, "
         f"after stabilising {s.with_camera} ({s.filled} filled), {len(s.shots)} shots"

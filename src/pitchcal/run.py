@@ -93,6 +93,12 @@ def rate_progress(label: str, unit: str = "frames", quiet: bool = False) -> Iter
         yield update
 
 
+def pipeline_threads(workers: int, batch: int) -> int:
+    """Batches in flight for ``workers`` calibration processes and ``batch`` images per batch: one being decoded,
+    one in the model, and enough in calibration to keep the processes busy (1: no pipeline)."""
+    return 1 if workers <= 1 else 2 + -(-workers // max(1, batch))
+
+
 def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int) -> Iterator[R]:
     """``map(fn, items)`` with up to ``threads`` calls in flight in a thread pool, yielding results in order.
 

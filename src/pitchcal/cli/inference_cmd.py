@@ -280,10 +280,10 @@ def calibrate_chunks(calibrator: Any, chunks: list[list[tuple[str, Path]]], work
     if workers <= 1:
         yield from (_calibrate_chunk(calibrator, c) for c in chunks)
         return
-    from pitchcal.run import SolvePool, ordered_map
+    from pitchcal.run import SolvePool, ordered_map, pipeline_threads
 
     size = max((len(c) for c in chunks), default=1)
-    threads = 2 + -(-workers // size)  # decoding ahead, the model, and enough chunks in calibration
+    threads = pipeline_threads(workers, size)
     with SolvePool(calibrator, workers) as pool:
         yield from ordered_map(functools.partial(_calibrate_chunk, calibrator, solve_pool=pool), chunks, threads)
 
@@ -477,7 +477,7 @@ def submit_cmd(
         None, "--weights-keypoints", help="Keypoint model safetensors."
     ),
     weights_lines: Path | None = typer.Option(None, "--weights-lines", help="Line model safetensors."),
-    batch: int = typer.Option(4, "--batch", min=1, help="Images per model batch."),
+    batch: int = typer.Option(4, "--batch", "--batch-size", min=1, help=BATCH_HELP),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda."),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
     refine_image: bool = typer.Option(True, "--refine-image/--no-refine-image", help=REFINE_IMAGE_HELP),

@@ -366,10 +366,10 @@ def _run_video(
     progress: Callable[[int, int | None], None] | None, workers: int = 1,
 ) -> tuple[str, dict[str, Any] | None, str | None]:  # fmt: skip
     """One video -> (input, its summary as a dict or None, the error of a video that cannot be opened)."""
+    from pitchcal.run import pipeline_threads
     from pitchcal.video import VideoError, process_video
 
-    size = max(1, int(opts["batch"]))
-    threads = 1 if workers <= 1 else 2 + -(-workers // size)  # decoding ahead, the model, the calibrations
+    threads = pipeline_threads(workers, int(opts["batch"]))
     try:
         s = process_video(input, out, detect, opts["config"], every=opts["every"], batch=opts["batch"],
                           overlay=opts["overlay"], progress=progress, detector=signature, workers=threads)  # fmt: skip
