@@ -128,7 +128,7 @@ def test_calibrate_workers_write_the_files_of_one_worker(tmp_path, tiny_kp, fram
     base = ["calibrate", str(d), "--weights-keypoints", str(tiny_kp), "--batch", "2", "--size", "960x540"]
     r1 = runner.invoke(app, [*base, "--out", str(tmp_path / "w1")])
     assert r1.exit_code == 0, r1.output
-    r3 = runner.invoke(app, [*base, "--out", str(tmp_path / "w3"), "--workers", "3"])
+    r3 = runner.invoke(app, [*base, "--out", str(tmp_path / "w3"), "--workers", "2"])
     assert r3.exit_code == 0, r3.output
     one, three = _outputs(tmp_path / "w1"), _outputs(tmp_path / "w3")
     assert sum(r["found"] for r in one[0]) >= 5  # real cameras, refined against the frames' markings

@@ -157,8 +157,11 @@ class SolvePool:
 
     def _executor(self) -> ProcessPoolExecutor:
         if self._ex is None:
+            ctx = mp_context()
+            if START_METHOD == "forkserver":  # the server imports the Calibrator's module (torch) once, not each worker
+                ctx.set_forkserver_preload([self._initargs[0].__module__])
             self._ex = ProcessPoolExecutor(
-                self.processes, mp_context=mp_context(), initializer=_init_solver, initargs=self._initargs
+                self.processes, mp_context=ctx, initializer=_init_solver, initargs=self._initargs
             )
         return self._ex
 
