@@ -1,6 +1,6 @@
 """`pitchcal calibrate --workers N` throughput: frames/s of the pipelined run against one worker, same files.
 
-    .venv/bin/python bench/workers_speed.py [--frames 32] [--batch 4] [--workers 1 2 3] [--threads N]
+    .venv/bin/python bench/workers_speed.py [--frames 32] [--batch 4] [--workers 1 2 3] [--rounds 1] [--threads N]
         [--out /tmp/pitchcal-workers] [--markdown bench/results/workers.md]
 
 Writes ``--frames`` synthetic 960x540 frames (seed 990001) as PNGs (not timed), then runs
@@ -40,6 +40,7 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=32)
     ap.add_argument("--batch", type=int, default=4)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--rounds", type=int, default=1, help="runs of each worker count, interleaved (median)")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--out", type=Path, default=Path("/tmp/pitchcal-workers"))
     ap.add_argument("--markdown", type=Path, default=None)
@@ -64,27 +65,36 @@ def main() -> int:
     cal = Calibrator()
     cal.calibrate_batch([next(iter(items.values()))])  # warm-up (the ONNX export, caches)
     load = os.getloadavg()
-    rows = []
     first = None
     stages = ""
-    for w in args.workers:
-        out = args.out / f"run{w}"
-        shutil.rmtree(out, ignore_errors=True)
-        t0 = time.perf_counter()
-        s = run_calibrate(items, out, cal, batch=args.batch, quiet=True, workers=w)
-        wall = time.perf_counter() - t0
-        files = _files(out)
-        same = "(reference)" if first is None else ("yes" if files == first else "**no**")
-        if first is None:
-            first = files
-            t = [json.loads(x)["timings"] for x in (out / "results.jsonl").read_text().splitlines()]
-            model = 1000 * float(np.mean([x.get("model", 0.0) for x in t]))
-            solve = 1000 * float(np.mean([x.get("calibrate", 0.0) + x.get("refine_image", 0.0) for x in t]))
-            stages = (
-                f"One worker's stages: model {model:.0f} ms/frame, calibration + image refinement {solve:.0f} "
-                f"ms/frame; the slowest stage alone allows {1000 / max(model, solve):.2f} frames/s."
-            )
-        rows.append((w, s["processed_now"], wall, s["found"], same))
+    runs: dict[int, list[tuple[int, float, int, str]]] = {w: [] for w in args.workers}
+    for _ in range(args.rounds):  # worker counts interleaved, so a change of the machine's load hits all
+        for w in args.workers:
+            out = args.out / f"run{w}"
+            shutil.rmtree(out, ignore_errors=True)
+            t0 = time.perf_counter()
+            s = run_calibrate(items, out, cal, batch=args.batch, quiet=True, workers=w)
+            wall = time.perf_counter() - t0
+            files = _files(out)
+            same = "(reference)" if first is None else ("yes" if files == first else "**no**")
+            if first is None:
+                first = files
+                t = [json.loads(x)["timings"] for x in (out / "results.jsonl").read_text().splitlines()]
+                model = 1000 * float(np.mean([x.get("model", 0.0) for x in t]))
+                solve = 1000 * float(np.mean([x.get("calibrate", 0.0) + x.get("refine_image", 0.0) for x in t]))
+                stages = (
+                    f"The first run's stages: model {model:.0f} ms/frame, calibration + image refinement "
+                    f"{solve:.0f} ms/frame; the slowest stage alone allows {1000 / max(model, solve):.2f} frames/s "
+                    "(at that run's load)."
+                )
+            runs[w].append((s["processed_now"], wall, s["found"], same))
+    rows = []
+    for w, rs in runs.items():
+        fps = sorted(n / wall for n, wall, _, _ in rs)
+        med = fps[(len(fps) - 1) // 2]  # the lower median
+        n, _, found, _ = rs[0]
+        same = "(reference)" if w == args.workers[0] else ("yes" if all(r[3] == "yes" for r in rs) else "**no**")
+        rows.append((w, n, n / med, found, same, ", ".join(f"{x:.2f}" for x in fps)))
     base = rows[0][1] / rows[0][2]
     lines = [
         "# `pitchcal calibrate --workers N` (`bench/workers_speed.py`)",
@@ -93,11 +103,14 @@ def main() -> int:
         f"settings (backend {cal.backend}, flip test, image refinement), torch threads {torch.get_num_threads()}; "
         f"machine: {os.cpu_count()} CPUs, load average {load[0]:.2f} / {load[1]:.2f} before the runs.",
         "",
-        "| workers | frames | seconds | frames/s | ratio | cameras | same files as 1 worker |",
-        "|---|---|---|---|---|---|---|",
+        "| workers | frames | seconds (median run) | frames/s (median) | ratio | each run's frames/s | cameras | "
+        "same files as the first |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    for w, n, wall, found, same in rows:
-        lines.append(f"| {w} | {n} | {wall:.1f} | {n / wall:.2f} | {n / wall / base:.2f}x | {found} | {same} |")
+    for w, n, wall, found, same, each in rows:
+        lines.append(
+            f"| {w} | {n} | {wall:.1f} | {n / wall:.2f} | {n / wall / base:.2f}x | {each} | {found} | {same} |"
+        )
     lines += ["", stages, f"load average after the runs: {os.getloadavg()[0]:.2f}"]
     emit(lines, args.markdown)
     return 0
