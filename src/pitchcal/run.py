@@ -154,6 +154,9 @@ class SolvePool:
         self.processes = max(1, int(processes))
         self._initargs = (type(calibrator), _solver_state(calibrator))
         self._ex: ProcessPoolExecutor | None = None
+        ex = self._executor()
+        for _ in range(self.processes):  # start the workers now: their start overlaps the first model pass
+            ex.submit(int)
 
     def _executor(self) -> ProcessPoolExecutor:
         if self._ex is None:
