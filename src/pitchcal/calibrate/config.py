@@ -129,10 +129,12 @@ class SolverConfig:
     keypoints have confidence 1, so only a detector's output is affected."""
     refine_max_nfev: int = 80
     """Evaluation budget of the refinement (per stage)."""
-    refine_ftol: float = 1e-4
+    refine_ftol: float = 1e-5
     """The refinement stops when an iteration lowers the robust cost by less than this fraction (scipy's
-    ``ftol``). Measured on the 400 sn22-dev annotations with lines, against 1e-5: 14.7 instead of 20.6
-    evaluations per refinement, 1.28x less CPU time, Score 0.9335 instead of 0.9333."""
+    ``ftol``): a speed/accuracy knob. Measured with 1e-4 instead: on the 400 sn22-dev annotations with lines 14.7
+    instead of 20.6 evaluations per refinement, 1.28x less CPU time, Score 0.9335 instead of 0.9333; keypoints
+    only Score 0.8224 instead of 0.8235; the shipped detector on synthetic held-out frames, refined against the
+    image, 0.874 instead of 0.876. The default keeps the numbers measured so far."""
     refine_line_samples: int = 9
     """Samples per straight marking in the refinement (2 suffice without distortion)."""
     refine_circle_samples: int = 64
