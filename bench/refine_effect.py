@@ -51,20 +51,29 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     cal = Calibrator(args.weights_keypoints, refine_image=False)
     default = Calibrator(args.weights_keypoints)
-    costs: list[float] = []
-    default_costs: list[float] = []
+    seen: list[tuple] = []  # (result, image) pairs, timed again after the model passes
 
     def judged(r, img):  # type: ignore[no-untyped-def]
-        out = default.calibrate_keypoints(img, r.keypoints)
-        default_costs.append(out.timings["refine_image"])
-        return out.camera
+        return default.calibrate_keypoints(img, r.keypoints).camera
 
     def refined(r, img):  # type: ignore[no-untyped-def]
-        t = time.perf_counter()
+        seen.append((r, img))
         out = refine_with_image(r.camera, r.keypoints, img)
         image_confidence(confidence_features(out.features, r.confidence))
-        costs.append(time.perf_counter() - t)
         return out.camera
+
+    def cost_pass() -> tuple[np.ndarray, np.ndarray]:
+        """Seconds per frame of refinement + confidence, and of the default path's image work (evidence, judged
+        candidates, refinement), timed after all model passes: the model's threads, still spinning just after a
+        pass, would otherwise be counted (README: 34 ms right after a pass, 29 ms with OMP_WAIT_POLICY=PASSIVE)."""
+        plain, full = [], []
+        for r, img in seen:
+            t = time.perf_counter()
+            out = refine_with_image(r.camera, r.keypoints, img)
+            image_confidence(confidence_features(out.features, r.confidence))
+            plain.append(time.perf_counter() - t)
+            full.append(default.calibrate_keypoints(img, r.keypoints).timings["refine_image"])
+        return np.array(plain), np.array(full)
 
     lines = [f"weights: {cal.weights_keypoints}", ""]
     if (args.data / args.split / "labels.jsonl").is_file():
@@ -109,10 +118,11 @@ def main() -> int:
             comp = len(a) / args.synthetic
             lines.append(f"| {name} | {comp * np.mean(a):.4f} | {np.mean(a):.4f} | {comp:.3f} |")
         lines.append("")
+    costs, default_costs = cost_pass()
     lines.append(
         f"refinement + confidence: {1e3 * np.median(costs):.1f} ms median, {1e3 * np.percentile(costs, 90):.1f} ms p90 "
-        f"per frame ({len(costs)} frames, marking evidence included); the default path (refinement, confidence and "
-        f"the judged candidates): {1e3 * np.median(default_costs):.1f} ms median, "
+        f"per frame ({len(costs)} frames, marking evidence included; timed after the model passes); the default path "
+        f"(refinement, confidence and the judged candidates): {1e3 * np.median(default_costs):.1f} ms median, "
         f"{1e3 * np.percentile(default_costs, 90):.1f} ms p90"
     )
     emit(lines, args.markdown)
