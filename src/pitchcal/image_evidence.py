@@ -49,6 +49,25 @@ __all__ = [
 GROUND_MARKINGS: tuple[Marking, ...] = tuple(m for m in Marking if not m.is_goal)
 
 
+CALIBRATION_WIDTH = 960
+"""The calibration frame: the image's aspect ratio at this width, where the engine's and the refinement's pixel
+thresholds were tuned (SoccerNet's 960 x 540)."""
+
+
+def calibration_size(image_wh: tuple[int, int]) -> tuple[int, int]:
+    """(W, H) of the calibration frame of an image of ``image_wh``."""
+    w, h = image_wh
+    return CALIBRATION_WIDTH, max(2, int(round(CALIBRATION_WIDTH * h / w)))
+
+
+def to_calibration_frame(image_bgr: np.ndarray) -> np.ndarray:
+    """The image resized to its calibration frame (itself when already there)."""
+    wh = calibration_size((image_bgr.shape[1], image_bgr.shape[0]))
+    if (image_bgr.shape[1], image_bgr.shape[0]) == wh:
+        return image_bgr
+    return cv2.resize(image_bgr, wh, interpolation=cv2.INTER_AREA)
+
+
 @dataclass(frozen=True)
 class ImageRefineConfig:
     """Settings of the marking detector, the matching and the acceptance (pixels of a 960-wide frame).
@@ -640,17 +659,26 @@ class ImageJudge:
         config: ImageRefineConfig = ImageRefineConfig(),
         evidence: MarkingEvidence | None = None,
     ) -> None:
-        if evidence is None:
-            if image_bgr is None:
-                raise ValueError("give image_bgr or evidence")
-            evidence = marking_evidence(image_bgr, config)
-        self.evidence = evidence
+        if evidence is None and image_bgr is None:
+            raise ValueError("give image_bgr or evidence")
+        self._image = image_bgr
+        self._evidence = evidence
         self.keypoints = keypoints
         self.config = config
         self.calls = 0
         self.seconds = 0.0
-        """Time spent refining candidates (the caller's cost accounting)."""
+        """Time spent on the image: the marking evidence and each candidate's refinement (for cost accounting)."""
         self._outcomes: dict[bytes, ImageRefineOutcome] = {}
+
+    @property
+    def evidence(self) -> MarkingEvidence:
+        """The image's marking evidence, made on first use (a frame the engine finds no camera for needs none)."""
+        if self._evidence is None:
+            assert self._image is not None
+            t = time.perf_counter()
+            self._evidence = marking_evidence(self._image, self.config)
+            self.seconds += time.perf_counter() - t
+        return self._evidence
 
     def refine(self, camera: Camera) -> ImageRefineOutcome:
         """:func:`refine_with_image` of ``camera`` (computed once per camera)."""
@@ -659,8 +687,9 @@ class ImageJudge:
              camera.distortion]
         ).tobytes()  # fmt: skip
         if key not in self._outcomes:
+            evidence = self.evidence
             t = time.perf_counter()
-            self._outcomes[key] = refine_with_image(camera, self.keypoints, None, self.config, self.evidence)
+            self._outcomes[key] = refine_with_image(camera, self.keypoints, None, self.config, evidence)
             self.seconds += time.perf_counter() - t
         return self._outcomes[key]
 

@@ -33,14 +33,19 @@ import torch
 from pitchcal.calibrate import CalibrationResult, SolverConfig, calibrate
 from pitchcal.camera import Camera
 from pitchcal.heatmaps import KeypointCodec, LineCodec, resize_points
-from pitchcal.image_evidence import ImageJudge, confidence_features, image_confidence
+from pitchcal.image_evidence import (
+    ImageJudge,
+    calibration_size,
+    confidence_features,
+    image_confidence,
+    to_calibration_frame,
+)
 from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS, SOCCERNET_PITCH, Marking
 
 log = logging.getLogger(__name__)
 
 __all__ = ["Calibrator", "ImageResult", "WeightsError", "default_weights", "load_image"]
 
-CALIBRATION_WIDTH = 960
 MIN_IMAGE_SIDE = 16
 """Images smaller than this (either side) cannot show a pitch the model could read: IMAGE_TOO_SMALL."""
 
@@ -348,18 +353,9 @@ class Calibrator:
         good: list[int] = []
         imgs: list[np.ndarray] = []
         for i, item in enumerate(images):
-            try:
-                img = load_image(item, color_order)
-            except ValueError as e:
-                reason = "UNREADABLE_IMAGE" if isinstance(item, (str, Path)) else "INVALID_INPUT"
-                out[i] = ImageResult(names[i], None, reason=f"{reason}: {e}")
-                continue
-            h, w = img.shape[:2]
-            if min(w, h) < MIN_IMAGE_SIDE:
-                out[i] = ImageResult(
-                    names[i], None, reason=f"IMAGE_TOO_SMALL: {w}x{h} (at least {MIN_IMAGE_SIDE} px a side)",
-                    image_wh=(w, h),
-                )  # fmt: skip
+            img = _usable_image(item, color_order, names[i])
+            if isinstance(img, ImageResult):
+                out[i] = img
                 continue
             good.append(i)
             imgs.append(img)
@@ -475,18 +471,14 @@ class Calibrator:
         kp = np.asarray(keypoints, dtype=np.float64)
         if kp.shape != (NUM_KEYPOINTS, 3):
             raise ValueError(f"keypoints must have shape ({NUM_KEYPOINTS}, 3), got {kp.shape}")
-        try:
-            img = load_image(image, color_order)
-        except ValueError as e:
-            reason = "UNREADABLE_IMAGE" if isinstance(image, (str, Path)) else "INVALID_INPUT"
-            return ImageResult(id, None, reason=f"{reason}: {e}")
-        return self._solve(id, img, kp, None)
+        img = _usable_image(image, color_order, id)
+        return img if isinstance(img, ImageResult) else self._solve(id, img, kp, None)
 
     def _solve(self, id: str, img: np.ndarray, kp: np.ndarray, lines: np.ndarray | None) -> ImageResult:
         """Threshold, map to the calibration frame, calibrate, and bring the camera back to the image's pixels."""
         h, w = img.shape[:2]
         src = (w, h)
-        calib_wh = (CALIBRATION_WIDTH, max(2, int(round(CALIBRATION_WIDTH * h / w))))
+        calib_wh = calibration_size(src)
         kp = kp.copy()
         kp[kp[:, 2] < self.min_keypoint_confidence] = np.nan
         kp_c = kp.copy()
@@ -502,11 +494,9 @@ class Calibrator:
                     used_lines[m] = seg[:, :2].copy()
                     line_obs[m] = resize_points(seg[:, :2], src, calib_wh)
         t0 = time.perf_counter()
-        judge = None
-        if self.refine_image:
-            calib_img = img if src == calib_wh else cv2.resize(img, calib_wh, interpolation=cv2.INTER_AREA)
-            judge = ImageJudge(kp_c, calib_img)
-        t_evidence = time.perf_counter() - t0
+        # the image is resized here; its marking evidence is made when the engine first asks the judge
+        judge = ImageJudge(kp_c, to_calibration_frame(img)) if self.refine_image else None
+        t_resize = time.perf_counter() - t0
         try:
             res = calibrate(kp_c, line_obs or None, None, calib_wh, self.solver, judge)
         except Exception as e:  # noqa: BLE001 - the per-image boundary: a solver bug must not stop a batch
@@ -514,12 +504,9 @@ class Calibrator:
             return ImageResult(
                 id, None, 0.0, kp, None, used_lines, f"UNEXPECTED: {type(e).__name__}: {e}", src
             )
-        judged = judge.seconds if judge is not None else 0.0
-        t_cal = time.perf_counter() - t0 - t_evidence - judged
+        t_cal = time.perf_counter() - t0 - t_resize - (judge.seconds if judge is not None else 0.0)
         refinement = None
-        t_img = t_evidence + judged
         if judge is not None and res.camera is not None:
-            t1 = time.perf_counter()
             outcome = judge.refine(res.camera)
             refinement = outcome.to_dict()
             confidence = image_confidence(confidence_features(outcome.features, res.confidence))
@@ -527,9 +514,9 @@ class Calibrator:
             refinement["judged_candidates"] = judge.calls
             if outcome.accepted:
                 res = replace(res, camera=outcome.camera)
-            t_img += time.perf_counter() - t1
         else:
             confidence = float(res.confidence)
+        t_img = t_resize + judge.seconds if judge is not None else 0.0
         low = res.camera is not None and confidence < self.min_confidence
         cam = res.camera.rescaled(src, from_wh=calib_wh) if res.camera is not None and not low else None
         if low:
@@ -551,6 +538,21 @@ class Calibrator:
             timings={"calibrate": t_cal, "refine_image": t_img},
             image_refinement=refinement,
         )
+
+
+def _usable_image(item: ImageInput, color_order: str, id: str) -> np.ndarray | ImageResult:
+    """The image as BGR, or the result that says why there is none (unreadable, not an image, too small)."""
+    try:
+        img = load_image(item, color_order)
+    except ValueError as e:
+        reason = "UNREADABLE_IMAGE" if isinstance(item, (str, Path)) else "INVALID_INPUT"
+        return ImageResult(id, None, reason=f"{reason}: {e}")
+    h, w = img.shape[:2]
+    if min(w, h) < MIN_IMAGE_SIDE:
+        return ImageResult(
+            id, None, reason=f"IMAGE_TOO_SMALL: {w}x{h} (at least {MIN_IMAGE_SIDE} px a side)", image_wh=(w, h)
+        )
+    return img
 
 
 def _default_id(item: ImageInput, i: int) -> str:

@@ -14,18 +14,21 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 
 from pitchcal.camera import Camera
-from pitchcal.image_evidence import MarkingEvidence, alignment, marking_evidence
+from pitchcal.image_evidence import (
+    MarkingEvidence,
+    alignment,
+    calibration_size,
+    marking_evidence,
+    to_calibration_frame,
+)
 
 if TYPE_CHECKING:  # the video module runs this check, so this one must not import it at run time
     from pitchcal.video import FrameResult, StableFrame
 
 __all__ = ["ImageCheckConfig", "ImageCheckSummary", "check_with_images"]
-
-CALIBRATION_WIDTH = 960
 
 
 @dataclass(frozen=True)
@@ -82,16 +85,14 @@ def check_with_images(
     out = list(frames)
     pos = {f.index: k for k, f in enumerate(out)}
     own = {r.index: r for r in results}
-    w, h = image_wh
-    calib_wh = (CALIBRATION_WIDTH, max(2, int(round(CALIBRATION_WIDTH * h / w))))
+    calib_wh = calibration_size(image_wh)
     summary = ImageCheckSummary()
     for index, image in images:
         k = pos.get(index)
         if k is None or out[k].camera is None:
             continue
         f = out[k]
-        same = (image.shape[1], image.shape[0]) == calib_wh
-        ev = marking_evidence(image if same else cv2.resize(image, calib_wh, interpolation=cv2.INTER_AREA))
+        ev = marking_evidence(to_calibration_frame(image))
         assert f.camera is not None
         share, samples = _share(f.camera, image_wh, ev, calib_wh)
         summary.checked += 1
