@@ -81,8 +81,7 @@ def run_signature(calibrator: Any, size: tuple[int, int] | None) -> str:
         h.update(attr.encode())
         if w and Path(w).is_file():
             h.update(hashlib.sha256(Path(w).read_bytes()).digest())
-    for attr in ("flip_test", "solver", "input_wh", "min_keypoint_confidence", "min_line_confidence",
-                 "refine_image", "min_confidence", "backend"):  # fmt: skip
+    for attr in RESULT_SETTINGS:
         h.update(f"{attr}={getattr(calibrator, attr, None)!r}".encode())
     h.update(f"size={size!r}".encode())
     return h.hexdigest()[:16]
@@ -291,6 +290,9 @@ def calibrate_chunks(calibrator: Any, chunks: list[list[tuple[str, Path]]], work
 CALIBRATOR_SETTINGS = ("weights_keypoints", "weights_lines", "solver", "input_wh", "min_keypoint_confidence",
                        "min_line_confidence", "flip_test", "refine_image", "min_confidence", "backend",
                        "batch_size", "precision")  # fmt: skip
+"""The Calibrator's arguments that are also its attributes: what rebuilds it elsewhere (a Ray worker)."""
+RESULT_SETTINGS = tuple(k for k in CALIBRATOR_SETTINGS if k not in ("weights_keypoints", "weights_lines", "batch_size"))
+"""Those a result depends on besides the weights' bytes (the model-batch size does not): the run signature's."""
 
 
 def calibrator_spec(calibrator: Any) -> dict[str, Any]:
