@@ -11,7 +11,8 @@ on how it ran):
 - :func:`ray_map`: a function over a list of tasks on Ray workers (``--engine ray``), one actor per worker.
 
 Every process pool uses one start method, :data:`START_METHOD`: ``forkserver`` where the platform has it (a forked
-child of a process whose OpenCV or torch threads have run can deadlock), else ``spawn``.
+child of a process whose OpenCV or torch threads have run can deadlock), else ``spawn``; the one exception is
+``pitchcal evaluate``'s pool, which forks on purpose (its workers run numpy only and skip the re-import).
 """
 
 from __future__ import annotations

@@ -79,11 +79,9 @@ def keypoints_cmd(
                 records.append(_derive_file(j))
                 progress.advance(task)
         else:
-            import multiprocessing
+            from pitchcal.run import mp_context
 
-            # forkserver: a forked child of a process whose OpenCV thread pool has run can deadlock in cv2
-            ctx = multiprocessing.get_context("forkserver")
-            with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx) as ex:
+            with ProcessPoolExecutor(max_workers=n_workers, mp_context=mp_context()) as ex:
                 for rec in ex.map(_derive_file, jobs, chunksize=16):
                     records.append(rec)
                     progress.advance(task)

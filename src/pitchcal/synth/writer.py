@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import multiprocessing
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -28,6 +27,7 @@ import cv2
 import numpy as np
 
 from pitchcal.camera import atomic_write_bytes, atomic_write_text
+from pitchcal.run import mp_context
 from pitchcal.synth.frames import SynthConfig, SynthFrame, render_frame
 
 logger = logging.getLogger(__name__)
@@ -154,10 +154,9 @@ def write_split(
                 on_result(r)
     else:
         chunk = max(1, min(8, math.ceil(len(jobs) / (4 * workers))))
-        # forkserver, not fork: a child forked from a process whose OpenCV (or torch) thread pool has run can
-        # deadlock in its first cv2 call (seen with pytest-xdist workers)
-        ctx = multiprocessing.get_context("forkserver")
-        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, mp_context=ctx) as pool:
+        # the run layer's start method (forkserver: a forked child of a process whose OpenCV or torch thread pool
+        # has run can deadlock in its first cv2 call, seen with pytest-xdist workers)
+        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, mp_context=mp_context()) as pool:
             for r in pool.map(_job, jobs, chunksize=chunk):
                 results[r.index] = r
                 if on_result is not None:
