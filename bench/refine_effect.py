@@ -42,7 +42,12 @@ def main() -> int:
     import torch
 
     from pitchcal.evaluate import evaluate_camera
-    from pitchcal.image_evidence import confidence_features, image_confidence, refine_with_image
+    from pitchcal.image_evidence import (
+        confidence_features,
+        image_confidence,
+        marking_evidence,
+        refine_with_image,
+    )
     from pitchcal.inference import Calibrator
     from pitchcal.kp32 import read_labels
     from pitchcal.point_metric import frame_distances, summarise
@@ -62,18 +67,26 @@ def main() -> int:
         image_confidence(confidence_features(out.features, r.confidence))
         return out.camera
 
-    def cost_pass() -> tuple[np.ndarray, np.ndarray]:
-        """Seconds per frame of refinement + confidence, and of the default path's image work (evidence, judged
-        candidates, refinement), timed after all model passes: the model's threads, still spinning just after a
-        pass, would otherwise be counted (README: 34 ms right after a pass, 29 ms with OMP_WAIT_POLICY=PASSIVE)."""
-        plain, full = [], []
+    def cost_pass() -> dict[str, np.ndarray]:
+        """Seconds per frame, timed after all model passes (the model's threads, still spinning just after a pass,
+        would otherwise be counted: README, 34 ms right after a pass, 29 ms with OMP_WAIT_POLICY=PASSIVE): the
+        marking evidence, the refinement + confidence from it, and the default path's image work (evidence,
+        judged candidates, refinement), each as wall time and as this process's CPU time (which other jobs on a
+        shared machine inflate less)."""
+        out: dict[str, list[float]] = {k: [] for k in ("evidence", "refine", "default", "evidence_cpu", "refine_cpu")}
         for r, img in seen:
-            t = time.perf_counter()
-            out = refine_with_image(r.camera, r.keypoints, img)
-            image_confidence(confidence_features(out.features, r.confidence))
-            plain.append(time.perf_counter() - t)
-            full.append(default.calibrate_keypoints(img, r.keypoints).timings["refine_image"])
-        return np.array(plain), np.array(full)
+            t, c = time.perf_counter(), time.process_time()
+            ev = marking_evidence(img)
+            t1, c1 = time.perf_counter(), time.process_time()
+            res = refine_with_image(r.camera, r.keypoints, None, evidence=ev)
+            image_confidence(confidence_features(res.features, r.confidence))
+            t2, c2 = time.perf_counter(), time.process_time()
+            out["evidence"].append(t1 - t)
+            out["refine"].append(t2 - t1)
+            out["evidence_cpu"].append(c1 - c)
+            out["refine_cpu"].append(c2 - c1)
+            out["default"].append(default.calibrate_keypoints(img, r.keypoints).timings["refine_image"])
+        return {k: 1e3 * np.array(v) for k, v in out.items()}
 
     lines = [f"weights: {cal.weights_keypoints}", ""]
     if (args.data / args.split / "labels.jsonl").is_file():
@@ -118,13 +131,24 @@ def main() -> int:
             comp = len(a) / args.synthetic
             lines.append(f"| {name} | {comp * np.mean(a):.4f} | {np.mean(a):.4f} | {comp:.3f} |")
         lines.append("")
-    costs, default_costs = cost_pass()
-    lines.append(
-        f"refinement + confidence: {1e3 * np.median(costs):.1f} ms median, {1e3 * np.percentile(costs, 90):.1f} ms p90 "
-        f"per frame ({len(costs)} frames, marking evidence included; timed after the model passes); the default path "
-        f"(refinement, confidence and the judged candidates): {1e3 * np.median(default_costs):.1f} ms median, "
-        f"{1e3 * np.percentile(default_costs, 90):.1f} ms p90"
-    )
+    ms = cost_pass()
+
+    def fig(key: str) -> str:
+        return f"{np.median(ms[key]):.1f} / {np.percentile(ms[key], 90):.1f}"
+
+    lines += [
+        f"cost per frame, ms median / p90 ({len(ms['refine'])} frames, timed after the model passes; wall, and this "
+        "process's CPU time):",
+        "",
+        "| step | wall | CPU |",
+        "|---|---|---|",
+        f"| marking evidence | {fig('evidence')} | {fig('evidence_cpu')} |",
+        f"| refinement + confidence (from the evidence) | {fig('refine')} | {fig('refine_cpu')} |",
+        f"| both | {np.median(ms['evidence'] + ms['refine']):.1f} / {np.percentile(ms['evidence'] + ms['refine'], 90):.1f}"
+        f" | {np.median(ms['evidence_cpu'] + ms['refine_cpu']):.1f} / "
+        f"{np.percentile(ms['evidence_cpu'] + ms['refine_cpu'], 90):.1f} |",
+        f"| default path (evidence, judged candidates, refinement) | {fig('default')} | |",
+    ]
     emit(lines, args.markdown)
     return 0
 

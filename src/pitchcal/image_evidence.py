@@ -225,18 +225,21 @@ def marking_evidence(image_bgr: np.ndarray, config: ImageRefineConfig = ImageRef
     if image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
         raise ValueError(f"image must be (H, W, 3), got {image_bgr.shape}")
     b, g, r = (cv2.extractChannel(image_bgr, i) for i in range(3))  # cheaper than cv2.split here
-    lum = cv2.min(cv2.min(b, g), r)
+    lo, hi = cv2.min(b, r), cv2.max(b, r)
+    lum = cv2.min(lo, g)
     k = max(3, int(round(config.tophat_px * image_bgr.shape[1] / 960)) | 1)
     kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
     tophat = cv2.morphologyEx(lum, cv2.MORPH_TOPHAT, kernel)
     if config.grass_only:
         # grass: green above red and blue; a marking pixel has grass within the kernel (stands, boards do not)
-        greenness = cv2.min(cv2.subtract(g, r), cv2.subtract(g, b))
+        greenness = cv2.subtract(g, hi)  # min(g - r, g - b), saturated at 0
         # the pitch fills most of a broadcast frame's lower part: half its typical greenness is this frame's
         # grass margin (pale, yellowish or bluish grass is less green than the default margin)
         typical = float(np.median(greenness[greenness.shape[0] // 3 :: 4, ::4]))
-        grass = greenness > max(3.0, min(float(config.grass_margin), 0.5 * typical))
-        near_grass = cv2.dilate(grass.view(np.uint8), kernel)
+        margin = max(3.0, min(float(config.grass_margin), 0.5 * typical))
+        # greenness > margin (uint8 against a float margin: above floor(margin))
+        grass = cv2.threshold(greenness, float(np.floor(margin)), 255, cv2.THRESH_BINARY)[1]
+        near_grass = cv2.dilate(grass, kernel)
         if cv2.countNonZero(near_grass) > 0.05 * near_grass.size:  # hardly any grass: keep the whole frame
             tophat = cv2.bitwise_and(tophat, tophat, mask=near_grass)
     sub = tophat[::8, ::8].astype(np.float32)
@@ -312,13 +315,24 @@ def projected_samples(camera: Camera, image_wh: tuple[int, int], step_px: float)
     return Samples(world[sel][keep], p[keep], t)
 
 
-def _search(
-    ev: MarkingEvidence, pts: np.ndarray, tan: np.ndarray, window: float, reach_px: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """For each sample the matched marking pixel along its normal: the strongest response within ``window``
-    (weighted towards the sample) whose marking also continues ``reach_px`` along the sample's tangent on both
-    sides (a marking of the same direction; a player's limb or a crossing line does not) -> ((N, 2) matched
-    pixels, (N,) bool found)."""
+@dataclass(frozen=True)
+class _SearchTable:
+    """The marking response along each sample's normal at whole-pixel offsets ``-window..window``: one table
+    serves every smaller window (the same candidate pixels), so the start camera's alignment and its first
+    matching round sample the image once."""
+
+    pixels: np.ndarray  # (N, 2) the samples
+    normal: np.ndarray  # (N, 2) their unit normals
+    offsets: np.ndarray  # (T,) px along the normal
+    strength: np.ndarray  # (N, T) float32 response
+    ok: np.ndarray  # (N, T) bool: a response whose marking continues along the sample's tangent
+
+
+def _search_table(ev: MarkingEvidence, smp: Samples, window: float, reach_px: float) -> _SearchTable:
+    """Sample the response along each sample's normal within ``window``; a candidate counts only where its
+    marking also continues ``reach_px`` along the sample's tangent on both sides (a marking of the same
+    direction; a player's limb or a crossing line does not)."""
+    pts, tan = smp.pixels, smp.tangents
     normal = np.column_stack([-tan[:, 1], tan[:, 0]])
     offsets = np.arange(-window, window + 0.5, 1.0)
     cand = pts[:, None, :] + offsets[None, :, None] * normal[:, None, :]  # (N, T, 2)
@@ -336,9 +350,29 @@ def _search(
     if len(hit[0]):
         at, along = cand[hit][:, None, :], reach_px * tan[hit[0]][:, None, :]
         ok[hit] = ((sample(at + along) > 0) & (sample(at - along) > 0)).ravel()
-    score = np.where(ok, strength * np.exp(-0.5 * (offsets[None, :] / max(window / 2, 1.0)) ** 2), 0.0)
+    return _SearchTable(pts, normal, offsets, strength, ok)
+
+
+def _within(table: _SearchTable, window: float) -> _SearchTable:
+    """The table cut to a smaller ``window`` (the offsets :func:`_search_table` would sample for it)."""
+    want = np.arange(-window, window + 0.5, 1.0)
+    if len(want) == len(table.offsets):
+        return table
+    first = int(np.searchsorted(table.offsets, want[0]))
+    cols = slice(first, first + len(want))
+    if first + len(want) > len(table.offsets) or not np.array_equal(table.offsets[cols], want):
+        raise ValueError(f"window {window} is not within the table's offsets")
+    return _SearchTable(table.pixels, table.normal, want, table.strength[:, cols], table.ok[:, cols])
+
+
+def _pick(table: _SearchTable, window: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each sample the matched marking pixel along its normal within ``window``: the strongest valid response
+    (weighted towards the sample), at the centre of its ridge -> ((N, 2) matched pixels, (N,) bool found)."""
+    t = _within(table, window)
+    offsets, strength = t.offsets, t.strength
+    score = np.where(t.ok, strength * np.exp(-0.5 * (offsets[None, :] / max(window / 2, 1.0)) ** 2), 0.0)
     best = np.argmax(score, axis=1)
-    rows = np.arange(len(pts))
+    rows = np.arange(len(t.pixels))
     found = score[rows, best] > 0
     # sub-pixel: the response-weighted centroid of the ridge around the best offset (a thick, near marking is a
     # plateau several pixels wide; its centre is the marking's centre line)
@@ -347,8 +381,13 @@ def _search(
     valid = (best[:, None] + k[None, :] >= 0) & (best[:, None] + k[None, :] < len(offsets))
     wts = np.where(valid, strength[rows[:, None], cols], 0.0)
     total = wts.sum(axis=1)
-    t = np.where(total > 0, (wts * offsets[cols]).sum(axis=1) / np.maximum(total, 1e-6), offsets[best])
-    return pts + t[:, None] * normal, found
+    shift = np.where(total > 0, (wts * offsets[cols]).sum(axis=1) / np.maximum(total, 1e-6), offsets[best])
+    return t.pixels + shift[:, None] * t.normal, found
+
+
+def _shares_table(a: float, b: float) -> bool:
+    """Whether one search table serves both windows (whole-pixel windows: the smaller's offsets are the larger's)."""
+    return float(a).is_integer() and float(b).is_integer()
 
 
 def match_markings(
@@ -363,7 +402,11 @@ def match_markings(
     smp = projected_samples(camera, (w, h), config.sample_px) if samples is None else samples
     if len(smp) == 0:
         return smp, np.zeros((0, 2))
-    matched, found = _search(ev, smp.pixels, smp.tangents, window, config.reach_px)
+    return _matched(smp, _search_table(ev, smp, window, config.reach_px), window)
+
+
+def _matched(smp: Samples, table: _SearchTable, window: float) -> tuple[Samples, np.ndarray]:
+    matched, found = _pick(table, window)
     return smp.take(found), matched[found]
 
 
@@ -380,7 +423,13 @@ def alignment(
     smp = projected_samples(camera, (w, h), config.sample_px) if samples is None else samples
     if len(smp) == 0:
         return Alignment(0, 0.0, 0.0)
-    matched, found = _search(ev, smp.pixels, smp.tangents, config.align_window_px, config.reach_px)
+    return _aligned(smp, ev, config, explained, _search_table(ev, smp, config.align_window_px, config.reach_px))
+
+
+def _aligned(
+    smp: Samples, ev: MarkingEvidence, config: ImageRefineConfig, explained: bool, table: _SearchTable
+) -> Alignment:
+    matched, found = _pick(table, config.align_window_px)
     dist = np.linalg.norm(matched - smp.pixels, axis=1)
     on = found & (dist <= config.align_px)
     return Alignment(len(smp), float(on.mean()), _explained(smp, ev, config) if explained else float("nan"))
@@ -425,45 +474,66 @@ class _Pose:
         return _Pose(self.f + step[0], dr @ self.rotation, self.centre + step[4:7], self.k1 + step[7])
 
 
-def _project_with_jacobian(
-    pose: _Pose, world: np.ndarray, pp: np.ndarray, with_jac: bool = True
-) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """(P, 2) pixels, (P, 2, 8) their derivatives by [f, w (3), C (3), k1] and (P,) bool in front (depth > 1 mm).
+@dataclass(frozen=True)
+class _Rows:
+    """The refinement's residual rows, each a fixed combination ``c . uv - target`` of one world point's
+    projection: a marking sample's along its normal (point to line), a keypoint's x and y (weighted by its
+    confidence). Kept per row, so a keypoint's point is projected twice and nothing is gathered per evaluation."""
 
-    Analytic: ``pc = R (X - C)``, ``x = pc / z``, ``u = f x (1 + k1 r^2) + c``; a left rotation update moves
-    ``pc`` by ``-[pc]x dw``."""
-    pc = (world - pose.centre) @ pose.rotation.T
+    world: np.ndarray  # (M, 3)
+    c: np.ndarray  # (M, 2)
+    offset: np.ndarray  # (M,) c . principal point - target
+
+
+def _rows(
+    smp: Samples, matched: np.ndarray, world_kp: np.ndarray, pixels_kp: np.ndarray, wk: np.ndarray, pp: np.ndarray
+) -> _Rows:
+    normals = np.column_stack([-smp.tangents[:, 1], smp.tangents[:, 0]])
+    n_k = len(world_kp)
+    ck = np.zeros((2 * n_k, 2))
+    ck[0::2, 0], ck[1::2, 1] = wk, wk  # x then y row of each keypoint
+    c = np.concatenate([normals, ck])
+    world = np.concatenate([smp.world, np.repeat(world_kp, 2, axis=0)])
+    target = np.concatenate([np.einsum("pi,pi->p", normals, matched), (pixels_kp * wk[:, None]).ravel()])
+    return _Rows(world, c, c @ pp - target)
+
+
+def _row_residuals(
+    pose: _Pose, rows: _Rows, with_jac: bool
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """(M,) residuals ``c . uv - target``, their (M, 8) derivatives by [f, w (3), C (3), k1] and (M,) bool in
+    front (depth > 1 mm).
+
+    Analytic: ``pc = R (X - C)``, ``x = pc / z``, ``uv = f x (1 + k1 r^2) + pp``; with ``s = c . x`` the residual
+    is ``f d s + offset``; a left rotation update moves ``pc`` by ``-[pc]x dw``, so d/dw = pc x (d/d pc) and the
+    centre d/dC = -(d/d pc) R."""
+    pc = (rows.world - pose.centre) @ pose.rotation.T
     z = pc[:, 2]
     front = z > 1e-3
-    zs = np.where(front, z, 1.0)
-    x, y = pc[:, 0] / zs, pc[:, 1] / zs
+    inv_z = 1.0 / np.where(front, z, 1.0)
+    x, y = pc[:, 0] * inv_z, pc[:, 1] * inv_z
+    cx, cy = rows.c[:, 0], rows.c[:, 1]
     r2 = x * x + y * y
-    d = 1.0 + pose.k1 * r2
     f, k1 = pose.f, pose.k1
-    uv = np.column_stack([f * x * d, f * y * d]) + pp
+    d = 1.0 + k1 * r2
+    s = cx * x + cy * y
+    r = f * d * s + rows.offset
     if not with_jac:
-        return uv, None, front
-    # d(u, v) / d(x, y), then through x = X / Z, y = Y / Z: row i of d(u, v) / d pc is
-    # [a_i0 / Z, a_i1 / Z, -(a_i0 x + a_i1 y) / Z]; a left rotation update gives d/dw = pc x (d/d pc) and the
-    # centre d/dC = -(d/d pc) R (closed form: the batched 3 x 3 products cost twice as much)
-    a00 = f * (d + 2 * k1 * x * x)
-    a01 = 2 * f * k1 * x * y
-    a11 = f * (d + 2 * k1 * y * y)
-    inv_z = 1.0 / zs
-    px, py, pz = pc[:, 0], pc[:, 1], pc[:, 2]
-    jac = np.empty((len(world), 2, 8))
-    jac[:, 0, 0], jac[:, 1, 0] = x * d, y * d
-    jac[:, 0, 7], jac[:, 1, 7] = f * x * r2, f * y * r2
-    rot = pose.rotation
-    for i, (ax, ay) in enumerate(((a00, a01), (a01, a11))):
-        gx, gy = ax * inv_z, ay * inv_z  # d(u or v) / d pc = [gx, gy, gz]
-        gz = -(gx * x + gy * y)
-        row = jac[:, i]
-        row[:, 1], row[:, 2], row[:, 3] = py * gz - pz * gy, pz * gx - px * gz, px * gy - py * gx
-        row[:, 4] = -(gx * rot[0, 0] + gy * rot[1, 0] + gz * rot[2, 0])
-        row[:, 5] = -(gx * rot[0, 1] + gy * rot[1, 1] + gz * rot[2, 1])
-        row[:, 6] = -(gx * rot[0, 2] + gy * rot[1, 2] + gz * rot[2, 2])
-    return uv, jac, front
+        return r, None, front
+    # c^T d(uv)/d(x, y), then through x = X / Z, y = Y / Z
+    bx = f * (cx * d + 2 * k1 * x * s)
+    by = f * (cy * d + 2 * k1 * y * s)
+    g = np.empty_like(pc)
+    g[:, 0], g[:, 1] = bx * inv_z, by * inv_z
+    g[:, 2] = -(g[:, 0] * x + g[:, 1] * y)
+    jac = np.empty((len(r), 8))
+    jac[:, 0] = d * s
+    px, py, pz = pc[:, 0], pc[:, 1], pc[:, 2]  # pc x g, by hand (np.cross costs more than the rest)
+    gx, gy, gz = g[:, 0], g[:, 1], g[:, 2]
+    jac[:, 1], jac[:, 2], jac[:, 3] = py * gz - pz * gy, pz * gx - px * gz, px * gy - py * gx
+    jac[:, 4:7] = -(g @ pose.rotation)
+    jac[:, 7] = f * r2 * s
+    return r, jac, front
 
 
 def _solve(
@@ -480,29 +550,19 @@ def _solve(
     matched sample's projection moves along its (fixed) normal onto its marking pixel, keypoints pull with their
     confidence, k1 has a prior towards the start's value."""
     pp = np.array([image_wh[0] / 2, image_wh[1] / 2])
-    normals = np.column_stack([-smp.tangents[:, 1], smp.tangents[:, 0]])
-    world = np.concatenate([smp.world, world_kp])
-    n_m = len(smp)
-    wk = np.sqrt(config.keypoint_weight * weight_kp)
+    rows = _rows(smp, matched, world_kp, pixels_kp, np.sqrt(config.keypoint_weight * weight_kp), pp)
     k1_0 = float(camera.distortion[0])
     sigma = config.k1_prior_sigma
+    prior_jac = np.zeros((1, 8))
+    prior_jac[0, 7] = 1.0 / sigma
 
     def residuals(pose: _Pose, with_jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
-        uv, jac, front = _project_with_jacobian(pose, world, pp, with_jac)
-        rm = np.einsum("pi,pi->p", uv[:n_m] - matched, normals)
-        rk = ((uv[n_m:] - pixels_kp) * wk[:, None]).ravel()
-        r = np.concatenate([rm, rk, [(pose.k1 - k1_0) / sigma]])
-        keep = np.concatenate([front[:n_m], np.repeat(front[n_m:], 2), [True]])
-        r = np.where(keep, r, 0.0)
+        r, jac, front = _row_residuals(pose, rows, with_jac)
+        r = np.append(np.where(front, r, 0.0), (pose.k1 - k1_0) / sigma)
         if jac is None:
             return r, None
-        jm = np.einsum("pi,pij->pj", normals, jac[:n_m])
-        jk = (jac[n_m:] * wk[:, None, None]).reshape(-1, 8)
-        jd = np.zeros((1, 8))
-        jd[0, 7] = 1.0 / sigma
-        j = np.concatenate([jm, jk, jd])
-        j[~keep] = 0.0
-        return r, j
+        jac[~front] = 0.0
+        return r, np.concatenate([jac, prior_jac])
 
     pose = _Pose(camera.fx, camera.rotation, camera.position.astype(np.float64), k1_0)
     r, j = residuals(pose, True)
@@ -517,7 +577,7 @@ def _solve(
         improved = False
         for _ in range(6):
             try:
-                step = -np.linalg.solve(a + lam * np.diag(diag), g)
+                step = -np.linalg.solve(a + np.diag(lam * diag), g)
             except np.linalg.LinAlgError:
                 lam *= 10
                 continue
@@ -601,15 +661,24 @@ def refine_with_image(
         return ImageRefineOutcome(out_cam, accepted, before, after, reason, n, final, features)
 
     start_samples = projected_samples(camera, image_wh, config.sample_px)
-    before = alignment(camera, evidence, config, explained=False, samples=start_samples)
-    if before.samples == 0:
+    if len(start_samples) == 0:
+        before = Alignment(0, 0.0, 0.0)
         return finish(camera, False, before, "no marking in view", 0)
+    # the start camera's alignment and first matching round read one table of the image
+    first = config.windows_px[0] if config.windows_px else config.align_window_px
+    shared = _shares_table(first, config.align_window_px)
+    start_table = _search_table(
+        evidence, start_samples, max(first, config.align_window_px) if shared else config.align_window_px,
+        config.reach_px,
+    )  # fmt: skip
+    before = _aligned(start_samples, evidence, config, False, start_table)
     cam = camera
     n_matches = 0
     for window in config.windows_px:
-        smp, matched = match_markings(
-            cam, evidence, window, config, samples=start_samples if cam is camera else None
-        )
+        if cam is camera and shared:
+            smp, matched = _matched(start_samples, start_table, window)
+        else:
+            smp, matched = match_markings(cam, evidence, window, config)
         n_matches = len(smp)
         if n_matches < config.min_matches:
             break
