@@ -1,4 +1,5 @@
-"""Heatmap codecs: keypoints and line extremities <-> Gaussian (or blurred-blob) heatmaps (batched, torch).
+"""Heatmap codecs: keypoints and line extremities <-> Gaussian (or blurred-blob) heatmaps, and lines <-> ridge
+maps (batched, torch).
 
 Dimension letters: N images, K keypoints (57), L lines (23); the model input is [w, h] pixels, the heatmap
 [W, H] cells with ``W = ceil(w / stride)``, ``H = ceil(h / stride)``.
@@ -20,6 +21,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from pitchcal.pitch import NUM_KEYPOINTS, NUM_LINES
 
@@ -27,13 +29,16 @@ __all__ = [
     "CodecConfig",
     "KeypointCodec",
     "LineCodec",
+    "LineRidgeCodec",
     "argmax_2d",
+    "line_codec",
     "refine_log_quadratic",
     "resize_points",
 ]
 
 REFINEMENTS = ("log_quadratic", "none")
 TARGETS = ("gaussian", "blob")
+LINE_SCHEMES = ("extremities", "ridge")
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,11 @@ class CodecConfig:
             sub-cell point, convolved with a Gaussian of ``blob_sigma`` cells and scaled to peak 1, so it keeps
             sub-cell information and its arg-max + refinement decodes to the point.
         blob_sigma: the blur of the ``blob`` target, in cells.
+        scheme: lines only: ``extremities`` (:class:`LineCodec`, the paper's: a peak at each end of a visible
+            segment) or ``ridge`` (:class:`LineRidgeCodec`: a Gaussian ridge of ``sigma`` cells along the whole
+            visible segment, decoded by a weighted line fit; what a head on a shared keypoint backbone learns).
+        ridge_threshold: ridge scheme: cells at or above this value are the line's support.
+        min_cells: ridge scheme: fewer support cells than this is no line.
     """
 
     stride: int = 2
@@ -64,8 +74,16 @@ class CodecConfig:
     suppress_sigma: float = 6.0
     target: str = "gaussian"
     blob_sigma: float = 1.0
+    scheme: str = "extremities"
+    ridge_threshold: float = 0.5
+    min_cells: int = 6
 
     def __post_init__(self) -> None:
+        if self.scheme not in LINE_SCHEMES:
+            raise ValueError(f"scheme must be one of {LINE_SCHEMES}, got {self.scheme!r}")
+        if not 0.0 < self.ridge_threshold < 1.0 or self.min_cells < 2:
+            raise ValueError(f"ridge_threshold must be in (0, 1) and min_cells >= 2, got {self.ridge_threshold}, "
+                             f"{self.min_cells}")
         if self.stride < 1 or self.sigma <= 0:
             raise ValueError(f"stride must be >= 1 and sigma > 0, got {self.stride}, {self.sigma}")
         if self.refine not in REFINEMENTS:
@@ -376,3 +394,111 @@ class LineCodec(_Codec):
         line = line / line[..., :2].norm(dim=-1, keepdim=True).clamp_min(1e-12)
         conf = torch.sigmoid(presence_logits.float()) if presence_logits is not None else scores.amin(dim=-1)
         return {"endpoints": ends, "peak_scores": scores, "confidence": conf, "lines": line}
+
+
+class LineRidgeCodec(_Codec):
+    """Line segments <-> one map per line holding a Gaussian ridge (``sigma`` cells) along its visible part.
+
+    A ridge needs no extremity to be seen: a head on features trained for keypoints learns "this marking passes
+    here", and the decoder's weighted total-least-squares fit over the whole support is sub-cell accurate and
+    extends to the line beyond the image (its intersections with other lines, outside the frame, come free).
+
+    Encoded (:meth:`encode`): ``heatmaps`` (N, L, H, W) float32 ``exp(-d^2 / 2 sigma^2)`` of each cell's distance
+    ``d`` (cells) to the segment, 0 for absent lines; ``presence`` (N, L); ``weights`` (N, L), 0 for unknown lines.
+
+    Decoded (:meth:`decode`): ``endpoints`` (N, L, 2, 2) px, the extreme support cells projected on the fitted
+    line (ordered by x, then y; NaN where no line), ``confidence`` (N, L) (the presence probability when given,
+    else the support's mean value; 0 where no line), ``lines`` (N, L, 3) ``a x + b y + c = 0`` with
+    ``a^2 + b^2 = 1`` and ``spread`` (N, L) the support's RMS distance to the line (px).
+    """
+
+    def __init__(self, config: CodecConfig | None = None, num_lines: int = NUM_LINES):
+        super().__init__(config or CodecConfig(stride=4, sigma=1.0, scheme="ridge"))
+        self.num_lines = num_lines
+
+    def encode(
+        self,
+        lines_px: np.ndarray | torch.Tensor,
+        input_wh: tuple[int, int],
+        known: np.ndarray | torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """Targets for a batch: ``lines_px`` (N, L, 2, 2) visible-segment extremities in input pixels, NaN =
+        absent."""
+        ln = _as_tensor(lines_px)
+        if ln.ndim != 4 or ln.shape[1:] != (self.num_lines, 2, 2):
+            raise ValueError(f"lines_px must be (N, {self.num_lines}, 2, 2), got {tuple(ln.shape)}")
+        n = ln.shape[0]
+        kn = torch.ones(n, self.num_lines, dtype=torch.bool) if known is None else torch.as_tensor(known)
+        kn = kn.to(torch.bool)
+        present = torch.isfinite(ln).all(dim=-1).all(dim=-1) & kn
+        w, h = self.heatmap_wh(input_wh)
+        cells = self.to_cells(torch.nan_to_num(ln))  # (N, L, 2, 2)
+        a, b = cells[..., 0, :], cells[..., 1, :]
+        gx = torch.arange(w, dtype=torch.float32).view(1, 1, 1, w)
+        gy = torch.arange(h, dtype=torch.float32).view(1, 1, h, 1)
+        ab = b - a
+        length2 = (ab**2).sum(-1).clamp_min(1e-9)[..., None, None]
+        t = (((gx - a[..., 0, None, None]) * ab[..., 0, None, None]) + ((gy - a[..., 1, None, None]) * ab[..., 1, None, None]))
+        t = (t / length2).clamp(0.0, 1.0)
+        dx = gx - (a[..., 0, None, None] + t * ab[..., 0, None, None])
+        dy = gy - (a[..., 1, None, None] + t * ab[..., 1, None, None])
+        heat = torch.exp(-(dx**2 + dy**2) / (2 * self.config.sigma**2)) * present[..., None, None].float()
+        return {"heatmaps": heat, "presence": present.float(), "weights": kn.float()}
+
+    def decode(
+        self, heatmaps: torch.Tensor, presence_logits: torch.Tensor | None = None
+    ) -> dict[str, torch.Tensor]:
+        """Weighted total-least-squares line through each map's support (cells >= ``ridge_threshold`` and their
+        neighbours within 2 cells, by value)."""
+        if heatmaps.ndim != 4 or heatmaps.shape[1] != self.num_lines:
+            raise ValueError(f"heatmaps must be (N, {self.num_lines}, H, W), got {tuple(heatmaps.shape)}")
+        heat = heatmaps.float()
+        n, c, h, w = heat.shape
+        dev = heat.device
+        support = heat >= self.config.ridge_threshold
+        # the fit weighs every cell within 2 of the support by its value: the thresholded cells alone are a
+        # truncated, sampled Gaussian whose centroid is biased by up to a fifth of a cell
+        band = F.max_pool2d(support.float(), 5, stride=1, padding=2) > 0
+        wts = torch.where(band, heat.clamp_min(0.0), torch.zeros((), device=dev))
+        total = wts.sum(dim=(2, 3))
+        count = support.sum(dim=(2, 3))
+        # cell centres in input pixels (the codec's convention)
+        xs = self.to_pixels(torch.arange(w, dtype=torch.float32, device=dev)).view(1, 1, 1, w)
+        ys = self.to_pixels(torch.arange(h, dtype=torch.float32, device=dev)).view(1, 1, h, 1)
+        safe = total.clamp_min(1e-9)
+        mx = (wts * xs).sum(dim=(2, 3)) / safe
+        my = (wts * ys).sum(dim=(2, 3)) / safe
+        ex, ey = xs - mx[..., None, None], ys - my[..., None, None]
+        sxx = (wts * ex * ex).sum(dim=(2, 3)) / safe
+        syy = (wts * ey * ey).sum(dim=(2, 3)) / safe
+        sxy = (wts * ex * ey).sum(dim=(2, 3)) / safe
+        # principal direction of the 2x2 scatter (closed form), the line's normal at right angles to it
+        theta = 0.5 * torch.atan2(2 * sxy, sxx - syy)
+        dx, dy = torch.cos(theta), torch.sin(theta)
+        half = 0.5 * (sxx + syy)
+        minor = (half - torch.sqrt((0.5 * (sxx - syy)) ** 2 + sxy**2)).clamp_min(0.0)
+        along = ex * dx[..., None, None] + ey * dy[..., None, None]
+        big = torch.tensor(float("inf"), device=dev)
+        t0 = torch.where(support, along, big).amin(dim=(2, 3))
+        t1 = torch.where(support, along, -big).amax(dim=(2, 3))
+        p0 = torch.stack([mx + t0 * dx, my + t0 * dy], dim=-1)
+        p1 = torch.stack([mx + t1 * dx, my + t1 * dy], dim=-1)
+        ends = torch.stack([p0, p1], dim=2)
+        swap = (p1[..., 0] < p0[..., 0]) | ((p1[..., 0] == p0[..., 0]) & (p1[..., 1] < p0[..., 1]))
+        ends = torch.where(swap[..., None, None], ends.flip(2), ends)
+        nx, ny = -dy, dx
+        line = torch.stack([nx, ny, -(nx * mx + ny * my)], dim=-1)
+        found = count >= self.config.min_cells
+        conf = torch.sigmoid(presence_logits.float()) if presence_logits is not None else total / count.clamp_min(1)
+        nan = torch.tensor(float("nan"), device=dev)
+        return {
+            "endpoints": torch.where(found[..., None, None], ends, nan),
+            "confidence": torch.where(found, conf, torch.zeros((), device=dev)),
+            "lines": torch.where(found[..., None], line, nan),
+            "spread": torch.where(found, torch.sqrt(minor), nan),
+        }
+
+
+def line_codec(config: CodecConfig) -> LineCodec | LineRidgeCodec:
+    """The line codec of ``config.scheme``."""
+    return LineRidgeCodec(config) if config.scheme == "ridge" else LineCodec(config)

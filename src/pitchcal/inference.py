@@ -32,7 +32,7 @@ import torch
 
 from pitchcal.calibrate import CalibrationResult, SolverConfig, calibrate
 from pitchcal.camera import Camera
-from pitchcal.heatmaps import KeypointCodec, LineCodec, resize_points
+from pitchcal.heatmaps import CodecConfig, KeypointCodec, LineCodec, LineRidgeCodec, line_codec, resize_points
 from pitchcal.image_evidence import (
     ImageJudge,
     calibration_size,
@@ -157,7 +157,7 @@ def load_image(item: ImageInput, color_order: str = "bgr") -> np.ndarray:
     return np.ascontiguousarray(img)
 
 
-def _load(path: Path | None, task: str, device: str) -> tuple[Any, Any, tuple[int, int]] | None:
+def _load(path: Path | None, task: str, device: str) -> tuple[Any, Any, tuple[int, int], dict[str, Any]] | None:
     from pitchcal.models.checkpoint import load_model
 
     if path is None:
@@ -172,7 +172,7 @@ def _load(path: Path | None, task: str, device: str) -> tuple[Any, Any, tuple[in
     if model.config.task != task:
         raise WeightsError(f"{p} holds a {model.config.task} model, expected {task}")
     wh = meta.get("input_wh") or (480, 270)
-    return model, codec_cfg, (int(wh[0]), int(wh[1]))
+    return model, codec_cfg, (int(wh[0]), int(wh[1])), meta
 
 
 BACKENDS = ("auto", "torch", "onnx")
@@ -199,8 +199,9 @@ class Calibrator:
 
     Args:
         weights_keypoints: keypoint model safetensors; None = the embedded default (``pitchcal/data``).
-        weights_lines: line model safetensors; None = the embedded default lines model when shipped (pass
-            ``use_lines=False`` to run without it).
+        weights_lines: a separate line model's safetensors; None = the keypoint model's own line head when it
+            has one (one backbone pass for both: the embedded default does), else the embedded default lines
+            model when shipped (pass ``use_lines=False`` to run without lines).
         device: ``cpu`` or ``cuda`` (``cuda`` falls back to cpu with a warning when unavailable).
         solver: the calibration engine's settings.
         input_wh: model input size; default the size the model was trained at (from its metadata).
@@ -272,20 +273,27 @@ class Calibrator:
             raise WeightsError("no keypoint weights given and no embedded default model is shipped")
         loaded = _load(kp_path, "keypoints", device)
         assert loaded is not None
-        self.keypoint_model, kcfg, kwh = loaded
+        self.keypoint_model, kcfg, kwh, kmeta = loaded
         self.keypoint_codec = KeypointCodec(kcfg)
         self.input_wh: tuple[int, int] = (int(input_wh[0]), int(input_wh[1])) if input_wh is not None else kwh
         self.weights_keypoints = kp_path
+        # lines: a separate line model when one is given, else the keypoint model's own head, else the default
+        self.shared_lines = (
+            use_lines and weights_lines is None and getattr(self.keypoint_model, "line_head", None) is not None
+        )
         ln_path = None
-        if use_lines:
+        if use_lines and not self.shared_lines:
             ln_path = Path(weights_lines) if weights_lines is not None else default_weights("lines")
         self.weights_lines = ln_path
         lined = _load(ln_path, "lines", device) if ln_path is not None else None
         self.line_model = lined[0] if lined is not None else None
-        self.line_codec = LineCodec(lined[1]) if lined is not None else None
+        self.line_codec: LineCodec | LineRidgeCodec | None = line_codec(lined[1]) if lined is not None else None
         self.line_input_wh: tuple[int, int] | None = None
         if lined is not None:
             self.line_input_wh = self.input_wh if input_wh is not None else lined[2]
+        if self.shared_lines:
+            self.line_codec = line_codec(CodecConfig(**kmeta["line_codec"]))
+            self.line_input_wh = self.input_wh
         self.backend = _resolve_backend(backend, self.device)
         if self.backend == "onnx" and (self.input_wh != kwh or (lined is not None and self.line_input_wh != lined[2])):
             log.warning("the ONNX export is made at the trained input size; running torch at %s", self.input_wh)
@@ -393,14 +401,18 @@ class Calibrator:
         x = self._tensor(imgs, wh)  # resizing (cv2, GIL released) overlaps another thread's model pass
         has_lines = self.line_model is not None and self.line_codec is not None and self.line_input_wh is not None
         lx = self._tensor(imgs, self.line_input_wh) if has_lines and self.line_input_wh is not None else None
+        line_out: tuple[torch.Tensor, torch.Tensor | None] | None
         amp = (
             torch.autocast("cuda", dtype=torch.float16)
             if self.precision == "fp16" and self.backend == "torch"
             else contextlib.nullcontext()
         )
         with self._model_lock, amp:
-            heat = self._forward_keypoints(x).float()
-            line_out = self._forward_lines(lx) if lx is not None else None
+            if self.shared_lines:
+                heat, line_out = self._forward_shared(x)
+            else:
+                heat = self._forward_keypoints(x).float()
+                line_out = self._forward_lines(lx) if lx is not None else None
         pts, conf = self.keypoint_codec.decode(heat)
         pts_np, conf_np = pts.cpu().numpy().astype(np.float64), conf.cpu().numpy().astype(np.float64)
         kps = np.empty((len(imgs), NUM_KEYPOINTS, 3))
@@ -431,8 +443,11 @@ class Calibrator:
         """
         if not self.flip_test:
             return self.keypoint_model(x)
-        n = len(x)
-        both = self.keypoint_model(torch.cat([x, x.flip(-1)]))
+        return self._merge_keypoint_flip(self.keypoint_model(torch.cat([x, x.flip(-1)])), len(x))
+
+    @staticmethod
+    def _merge_keypoint_flip(both: torch.Tensor, n: int) -> torch.Tensor:
+        """The direct (first ``n``) and mirrored (last ``n``) keypoint maps -> their average, relabelled."""
         direct, back = both[:n], both[n:].flip(-1)
         k = NUM_KEYPOINTS
         flipped = back.clone()
@@ -450,29 +465,52 @@ class Calibrator:
         if not self.flip_test:
             out = self.line_model(x)
             return out.heatmaps, out.presence_logits
-        n = len(x)
-        out = self.line_model(torch.cat([x, x.flip(-1)]))
+        return self._merge_line_flip(self.line_model(torch.cat([x, x.flip(-1)])), len(x))
+
+    @staticmethod
+    def _merge_line_flip(out: Any, n: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The direct (first ``n``) and mirrored (last ``n``) line outputs -> their average, relabelled."""
         heat = 0.5 * (out.heatmaps[:n] + out.heatmaps[n:].flip(-1)[:, _FLIP_LINES])
         pres = out.presence_logits
         if pres is not None:
             pres = 0.5 * (pres[:n] + pres[n:][:, _FLIP_LINES])
         return heat, pres
 
+    def _forward_shared(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor | None]]:
+        """One pass of a keypoint model with a line head -> (keypoint maps as :meth:`_forward_keypoints`, line
+        ridge maps and presence logits as :meth:`_forward_lines`)."""
+        if not self.flip_test:
+            probs, out = self.keypoint_model.forward_with_lines(x)
+            return probs.float(), (out.heatmaps, out.presence_logits)
+        n = len(x)
+        probs, out = self.keypoint_model.forward_with_lines(torch.cat([x, x.flip(-1)]))
+        return self._merge_keypoint_flip(probs, n).float(), self._merge_line_flip(out, n)
+
     def calibrate_keypoints(
-        self, image: ImageInput, keypoints: np.ndarray, color_order: str = "bgr", id: str = "0"
+        self,
+        image: ImageInput,
+        keypoints: np.ndarray,
+        color_order: str = "bgr",
+        id: str = "0",
+        lines: np.ndarray | None = None,
     ) -> ImageResult:
-        """An image and keypoints detected elsewhere (another detector, or a cached model pass: an earlier
-        result's ``keypoints``) -> :class:`ImageResult`: no model runs; the same thresholds, engine, image
-        refinement and confidence as :meth:`calibrate`.
+        """An image and keypoints (and lines) detected elsewhere (another detector, or a cached model pass: an
+        earlier result's ``keypoints``) -> :class:`ImageResult`: no model runs; the same thresholds, engine,
+        image refinement and confidence as :meth:`calibrate`.
 
         Args:
             keypoints: (57, 3) x, y in the image's pixels and confidence (NaN x, y = not detected).
+            lines: (23, 2, 3) two points on each line of :data:`pitchcal.pitch.LINE_MODEL_CLASSES` (x, y in the
+                image's pixels, and the line's confidence in both rows; NaN = not detected), or None.
         """
         kp = np.asarray(keypoints, dtype=np.float64)
         if kp.shape != (NUM_KEYPOINTS, 3):
             raise ValueError(f"keypoints must have shape ({NUM_KEYPOINTS}, 3), got {kp.shape}")
+        ln = None if lines is None else np.asarray(lines, dtype=np.float64)
+        if ln is not None and ln.shape != (len(LINE_MODEL_CLASSES), 2, 3):
+            raise ValueError(f"lines must have shape ({len(LINE_MODEL_CLASSES)}, 2, 3), got {ln.shape}")
         img = _usable_image(image, color_order, id)
-        return img if isinstance(img, ImageResult) else self._solve(id, img, kp, None)
+        return img if isinstance(img, ImageResult) else self._solve(id, img, kp, ln)
 
     def _solve(self, id: str, img: np.ndarray, kp: np.ndarray, lines: np.ndarray | None) -> ImageResult:
         """Threshold, map to the calibration frame, calibrate, and bring the camera back to the image's pixels."""

@@ -12,6 +12,7 @@ from pitchcal.cli import (
     calibrate_cmd,  # noqa: E402,F401  (calibrate-annotations, calibrate-keypoints, tune)
     evaluate_cmd,  # noqa: E402,F401  (issue: foundation / evaluator)
     inference_cmd,  # noqa: E402,F401  (calibrate, submit)
+    line_head_cmd,  # noqa: E402,F401  (train-line-head)
     points_cmd,  # noqa: E402,F401  (import-keypoints, evaluate-points)
     synth_cmd,  # noqa: E402,F401  (synth)
     train_cmd,  # noqa: E402,F401  (train)

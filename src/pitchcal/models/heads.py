@@ -18,8 +18,9 @@ from torch import nn
 
 from pitchcal.models.efficientnet import EfficientNetLite0
 from pitchcal.models.hrnet import STRIDE, HRNetBackbone, hrnet
+from pitchcal.pitch import NUM_LINES
 
-__all__ = ["KeypointModel", "LineModel", "LineOutput", "ModelConfig", "build_model"]
+__all__ = ["KeypointModel", "LineHead", "LineModel", "LineOutput", "ModelConfig", "build_model"]
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -36,16 +37,21 @@ class ModelConfig:
             ``efficientnet_lite0`` (same heads on its stride 2/4/8/16/32 features).
         head_channels: width of the hidden 1x1 conv; 0 = the concatenated width, as the paper.
         num_outputs: 57 keypoints or 23 lines (the background channel is added for keypoints).
+        line_head_channels: keypoints only: > 0 adds a :class:`LineHead` of this width on the same backbone
+            (one forward pass gives keypoints and line ridges, :meth:`KeypointModel.forward_with_lines`).
     """
 
     task: str = "keypoints"
     backbone: str = "w18_small"
     head_channels: int = 0
     num_outputs: int = 57
+    line_head_channels: int = 0
 
     def __post_init__(self) -> None:
         if self.task not in ("keypoints", "lines"):
             raise ValueError(f"task must be 'keypoints' or 'lines', got {self.task!r}")
+        if self.line_head_channels and self.task != "keypoints":
+            raise ValueError("line_head_channels is for a keypoint model (a line model is all line head)")
 
     @property
     def stride(self) -> int:
@@ -88,8 +94,57 @@ def _head(c_in: int, c_hidden: int, c_out: int) -> tuple[nn.Sequential, nn.Conv2
     return hidden, nn.Conv2d(c_hidden, c_out, 1)
 
 
+class LineOutput(NamedTuple):
+    """``heatmaps`` (B, L, ceil(H/4), ceil(W/4)) in [0, 1]; ``presence_logits`` (B, L)."""
+
+    heatmaps: torch.Tensor
+    presence_logits: torch.Tensor
+
+
+class LineHead(nn.Module):
+    """Line ridges (:class:`pitchcal.heatmaps.LineRidgeCodec`) from a backbone's branches at 1/4 resolution:
+    each branch reduced by a 1x1 convolution at its own resolution and the reductions upsampled and summed (the
+    same as reducing the upsampled concatenation, at a fraction of the cost), then two 3x3 convolutions (a
+    ridge is a local structure along the marking; the deep branches already say which marking it is) and a
+    sigmoid map per line, plus a presence logit per line from the pooled features. Light enough to ride on the
+    keypoint model's backbone (one pass for both) and to train on a CPU."""
+
+    def __init__(self, branch_channels: tuple[int, ...] | list[int], channels: int, num_lines: int):
+        super().__init__()
+        c = channels
+        self.reduce = nn.ModuleList(nn.Conv2d(ci, c, 1, bias=False) for ci in branch_channels)
+
+        def block(k: int) -> list[nn.Module]:
+            return [nn.Conv2d(c, c, k, padding=k // 2, bias=False), nn.BatchNorm2d(c), nn.ReLU(inplace=True)]
+
+        self.features = nn.Sequential(nn.BatchNorm2d(c), nn.ReLU(inplace=True), *block(3), *block(3))
+        self.out = nn.Conv2d(c, num_lines, 1)
+        self.presence = nn.Linear(2 * c, num_lines)
+
+    def logits(
+        self, branches: list[torch.Tensor], size: tuple[int, int], h: int, w: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``branches`` of the padded input, ``size`` the padded 1/4 grid, ``(h, w)`` the cells to keep ->
+        (ridge logits (B, L, h, w), presence logits (B, L))."""
+        y: torch.Tensor | None = None
+        for reduce, b in zip(self.reduce, branches, strict=True):
+            r = reduce(b)
+            if tuple(r.shape[-2:]) != size:
+                r = F.interpolate(r, size=size, mode="bilinear", align_corners=True)
+            y = r if y is None else y + r
+        assert y is not None
+        feat = self.features(y)[..., :h, :w]
+        pooled = torch.cat([feat.mean(dim=(2, 3)), feat.amax(dim=(2, 3))], dim=1)
+        return self.out(feat), self.presence(pooled)
+
+    def forward(self, branches: list[torch.Tensor], size: tuple[int, int], h: int, w: int) -> LineOutput:
+        ridge, presence = self.logits(branches, size, h, w)
+        return LineOutput(torch.sigmoid(ridge.float()), presence.float())
+
+
 class KeypointModel(_Base):
-    """The paper's keypoint model: all branches to 1/2 resolution + the stem's stride-2 features, 1x1 head.
+    """The paper's keypoint model: all branches to 1/2 resolution + the stem's stride-2 features, 1x1 head;
+    with ``config.line_head_channels`` also a :class:`LineHead` on the same backbone.
 
     Input: (B, 3, H, W) float RGB in [0, 1].
     Output: (B, K + 1, ceil(H/2), ceil(W/2)) float, softmax over the channels; channel K is the background.
@@ -99,21 +154,43 @@ class KeypointModel(_Base):
         super().__init__(config)
         c_in = sum(self.backbone.branch_channels) + self.backbone.stem_channels
         self.hidden, self.out = _head(c_in, config.head_channels or c_in, config.num_outputs + 1)
+        self.line_head = (
+            LineHead(self.backbone.branch_channels, config.line_head_channels, NUM_LINES)
+            if config.line_head_channels
+            else None
+        )
+
+    def _keypoint_logits(self, stem: torch.Tensor, branches: list[torch.Tensor], h: int, w: int) -> torch.Tensor:
+        size = stem.shape[-2:]
+        ups = [F.interpolate(b, size=size, mode="bilinear", align_corners=True) for b in branches]
+        return self.out(self.hidden(torch.cat([*ups, stem], dim=1)))[..., :h, :w]
+
+    def _backbone(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor], int, int]:
+        if x.ndim != 4 or x.shape[1] != 3:
+            raise ValueError(f"expected (B, 3, H, W) RGB input, got {tuple(x.shape)}")
+        xp, h, w = _pad_to_stride((x - self.mean) / self.std)
+        stem, branches = self.backbone(xp)
+        return stem, list(branches), h, w
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
-        stem, ups, h, w = self._features(x, 2)
-        y = self.out(self.hidden(torch.cat([ups, stem], dim=1)))
-        return y[..., :h, :w]
+        stem, branches, h, w = self._backbone(x)
+        return self._keypoint_logits(stem, branches, math.ceil(h / 2), math.ceil(w / 2))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.softmax(self.logits(x).float(), dim=1)
 
+    def forward_with_lines(self, x: torch.Tensor) -> tuple[torch.Tensor, LineOutput]:
+        """One backbone pass -> (keypoint probabilities as :meth:`forward`, the line head's :class:`LineOutput`)."""
+        if self.line_head is None:
+            raise ValueError("this keypoint model has no line head (config.line_head_channels = 0)")
+        stem, branches, h, w = self._backbone(x)
+        probs = torch.softmax(self._keypoint_logits(stem, branches, math.ceil(h / 2), math.ceil(w / 2)).float(), 1)
+        grid = (stem.shape[-2] // 2, stem.shape[-1] // 2)
+        return probs, self.line_head(branches, grid, math.ceil(h / 4), math.ceil(w / 4))
 
-class LineOutput(NamedTuple):
-    """``heatmaps`` (B, L, ceil(H/4), ceil(W/4)) in [0, 1], two peaks per line; ``presence_logits`` (B, L)."""
-
-    heatmaps: torch.Tensor
-    presence_logits: torch.Tensor
+    def line_features(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """The backbone's branches of ``x`` (what the line head reads; cached to train it on a frozen backbone)."""
+        return self._backbone(x)[1]
 
 
 class LineModel(_Base):

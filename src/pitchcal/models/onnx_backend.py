@@ -21,6 +21,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from pitchcal.models.heads import LineOutput
+
 __all__ = ["OnnxModel", "cached_onnx", "export_onnx", "onnx_available", "onnx_metadata"]
 
 META_KEY = "pitchcal"
@@ -56,6 +58,9 @@ metadata."""
     wh = meta.get("input_wh") or (480, 270)
     x = torch.zeros(1, 3, int(wh[1]), int(wh[0]))
     names = ["heatmaps"] if model.config.task == "keypoints" else ["heatmaps", "presence"]
+    graph: torch.nn.Module = model
+    if getattr(model, "line_head", None) is not None:
+        graph, names = _WithLines(model), ["heatmaps", "line_heatmaps", "presence"]
     dyn = {n: {0: "batch"} for n in ["image", *names]}
     dst.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=dst.parent) as tmp:
@@ -64,7 +69,7 @@ metadata."""
             # the crop to the input's own size is traced as constants: an export serves its trained input size
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
             torch.onnx.export(
-                model, (x,), str(raw), input_names=["image"], output_names=names, dynamic_axes=dyn,
+                graph, (x,), str(raw), input_names=["image"], output_names=names, dynamic_axes=dyn,
                 opset_version=opset, dynamo=False,
             )  # fmt: skip
         proto = onnx.load(str(raw))
@@ -75,6 +80,18 @@ metadata."""
         onnx.save(proto, str(tmp_out))
         tmp_out.replace(dst)
     return dst
+
+
+class _WithLines(torch.nn.Module):
+    """A keypoint model with a line head as one graph of three outputs (keypoint maps, line maps, presence)."""
+
+    def __init__(self, model: torch.nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        probs, lines = self.model.forward_with_lines(x)  # type: ignore[operator]
+        return probs, lines.heatmaps, lines.presence_logits
 
 
 def onnx_metadata(path: str | Path) -> dict[str, Any]:
@@ -119,14 +136,24 @@ class OnnxModel:
         self.meta = json.loads(self.session.get_modelmeta().custom_metadata_map.get(META_KEY, "{}"))
         self.outputs = [o.name for o in self.session.get_outputs()]
 
-    def __call__(self, x: torch.Tensor) -> Any:
+    def _run(self, x: torch.Tensor) -> list[torch.Tensor]:
         feed = {"image": np.ascontiguousarray(x.detach().cpu().numpy(), dtype=np.float32)}
-        out = [torch.from_numpy(o) for o in self.session.run(None, feed)]
-        if len(out) == 1:
-            return out[0]
-        from pitchcal.models.heads import LineOutput
+        return [torch.from_numpy(o) for o in self.session.run(None, feed)]
 
+    def __call__(self, x: torch.Tensor) -> Any:
+        """As the torch model's ``forward``: keypoint maps (a keypoint model with a line head: those only), or a
+        line model's :class:`~pitchcal.models.heads.LineOutput`."""
+        out = self._run(x)
+        if len(out) != 2:
+            return out[0]
         return LineOutput(out[0], out[1])
+
+    def forward_with_lines(self, x: torch.Tensor) -> tuple[torch.Tensor, LineOutput]:
+        """As :meth:`pitchcal.models.heads.KeypointModel.forward_with_lines` (an export with a line head)."""
+        out = self._run(x)
+        if len(out) != 3:
+            raise ValueError(f"{self.path} has no line head outputs")
+        return out[0], LineOutput(out[1], out[2])
 
     def eval(self) -> OnnxModel:  # the torch model's interface, for code that calls it
         return self
