@@ -189,3 +189,44 @@ def test_embedded_weights_size() -> None:
 
     files = [p for p in (default_weights("keypoints"), default_weights("lines")) if p is not None]
     assert files and sum(p.stat().st_size for p in files) <= 15 * 2**20
+
+
+def test_lines_are_a_second_opinion_only() -> None:
+    """Lines a marking's width off never replace a keypoint camera the image confirms: with the true
+    keypoints of a synthetic frame and every line shifted by 25 px, the camera is the keypoint-only one."""
+    from pitchcal.inference import Calibrator
+    from pitchcal.synth import render_frame
+
+    frame = next(f for f in (render_frame(5, i) for i in range(20)) if np.isfinite(f.lines[:, 0, 0]).sum() >= 4)
+    kp = np.column_stack([frame.keypoints, np.where(np.isfinite(frame.keypoints[:, 0]), 1.0, np.nan)])
+    lines = np.full((len(LINE_MODEL_CLASSES), 2, 3), np.nan)
+    lines[:, :, :2] = frame.lines + 25.0
+    lines[:, :, 2] = 1.0
+    cal = Calibrator(backend="torch")
+    plain = cal.calibrate_keypoints(frame.image, kp)
+    judged = cal.calibrate_keypoints(frame.image, kp, lines=lines)
+    assert plain.camera is not None and judged.camera is not None
+    assert np.array_equal(plain.camera.rotation, judged.camera.rotation) and plain.camera.fx == judged.camera.fx
+    assert judged.image_refinement is not None and judged.image_refinement["lines_used"] is False
+    assert judged.lines == {}
+
+
+@pytest.mark.slow
+def test_calibrate_cli_no_lines(shared_weights: Path, tmp_path: Path) -> None:
+    """``pitchcal calibrate --no-lines`` with a model that has a line head writes the keypoint-only cameras."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from pitchcal.cli import app
+    from tests_paths import TESTS_DATA
+
+    img = sorted((TESTS_DATA / "real_kp32" / "valid" / "images").glob("*.jpg"))[0]
+    runs = {}
+    for name, extra in (("plain", ["--weights-keypoints", str(shared_weights), "--no-lines"]),
+                        ("default", ["--no-lines"])):  # fmt: skip
+        out = tmp_path / name
+        r = CliRunner().invoke(app, ["calibrate", str(img), "--out", str(out), "--backend", "torch", *extra])
+        assert r.exit_code == 0, r.output
+        runs[name] = json.loads((out / f"camera_{img.stem}.json").read_text())
+    assert runs["plain"] == runs["default"]

@@ -208,7 +208,12 @@ class Calibrator:
         min_keypoint_confidence: decoded keypoints with a lower peak are dropped (the solver's iterative voter
             then works down from 0.5 to 0.2).
         min_line_confidence: lines with a lower presence are not given to the solver.
-        use_lines: run the line model when one is available.
+        use_lines: run the line model (or head) when one is available; False is the keypoint-only path exactly.
+        lines_below: with ``refine_image``, the detected lines are a second opinion: where the keypoint camera's
+            image confidence is below this (or there is none), the engine also runs with the lines and the
+            camera the image scores higher is kept (1.0: every frame; 0.0: only frames the keypoints give no
+            camera). Lines of a few pixels' error would otherwise pull cameras the keypoints got right. Without
+            ``refine_image`` (no image to judge) the lines are used only where the keypoints give no camera.
         flip_test: also run the models on the mirrored image and average the heatmaps, relabelled left <->
             right (test-time augmentation as in mmpose's ``flip_test``): twice the model time, measured
             +0.02 Score and lower keypoint L2 on held-out synthetic frames.
@@ -242,6 +247,7 @@ class Calibrator:
         min_keypoint_confidence: float = 0.1,
         min_line_confidence: float = 0.5,
         use_lines: bool = True,
+        lines_below: float = 0.9,
         flip_test: bool = True,
         refine_image: bool = True,
         min_confidence: float = 0.0,
@@ -268,6 +274,8 @@ class Calibrator:
         self.min_confidence = float(min_confidence)
         self.min_keypoint_confidence = float(min_keypoint_confidence)
         self.min_line_confidence = float(min_line_confidence)
+        self.use_lines = bool(use_lines)
+        self.lines_below = float(lines_below)
         kp_path = Path(weights_keypoints) if weights_keypoints is not None else default_weights("keypoints")
         if kp_path is None:
             raise WeightsError("no keypoint weights given and no embedded default model is shipped")
@@ -536,24 +544,25 @@ class Calibrator:
         judge = ImageJudge(kp_c, to_calibration_frame(img)) if self.refine_image else None
         t_resize = time.perf_counter() - t0
         try:
-            res = calibrate(kp_c, line_obs or None, None, calib_wh, self.solver, judge)
+            res, confidence, with_lines = self._calibrate_judged(kp_c, line_obs, calib_wh, judge)
         except Exception as e:  # noqa: BLE001 - the per-image boundary: a solver bug must not stop a batch
             log.exception("calibration of %s failed", id)
             return ImageResult(
                 id, None, 0.0, kp, None, used_lines, f"UNEXPECTED: {type(e).__name__}: {e}", src
             )
+        if not with_lines:
+            used_lines = {}
         t_cal = time.perf_counter() - t0 - t_resize - (judge.seconds if judge is not None else 0.0)
         refinement = None
         if judge is not None and res.camera is not None:
             outcome = judge.refine(res.camera)
             refinement = outcome.to_dict()
-            confidence = image_confidence(confidence_features(outcome.features, res.confidence))
             refinement["engine_confidence"] = round(float(res.confidence), 4)
             refinement["judged_candidates"] = judge.calls
+            if line_obs:
+                refinement["lines_used"] = with_lines
             if outcome.accepted:
                 res = replace(res, camera=outcome.camera)
-        else:
-            confidence = float(res.confidence)
         t_img = t_resize + judge.seconds if judge is not None else 0.0
         low = res.camera is not None and confidence < self.min_confidence
         cam = res.camera.rescaled(src, from_wh=calib_wh) if res.camera is not None and not low else None
@@ -576,6 +585,35 @@ class Calibrator:
             timings={"calibrate": t_cal, "refine_image": t_img},
             image_refinement=refinement,
         )
+
+
+    def _calibrate_judged(
+        self,
+        kp: np.ndarray,
+        line_obs: dict[Marking, np.ndarray],
+        calib_wh: tuple[int, int],
+        judge: ImageJudge | None,
+    ) -> tuple[CalibrationResult, float, bool]:
+        """The engine on the keypoints, and with the lines too where the image doubts that camera (module
+        docstring of :class:`Calibrator`, ``lines_below``) -> (result, its confidence, whether lines made it)."""
+
+        def scored(r: CalibrationResult) -> float:
+            if r.camera is None:
+                return -1.0
+            if judge is None:
+                return float(r.confidence)
+            return image_confidence(confidence_features(judge.refine(r.camera).features, r.confidence))
+
+        res = calibrate(kp, None, None, calib_wh, self.solver, judge)
+        conf = scored(res)
+        doubt = conf < self.lines_below if judge is not None else res.camera is None
+        if not line_obs or not doubt:
+            return res, max(conf, 0.0), False
+        res_l = calibrate(kp, line_obs, None, calib_wh, self.solver, judge)
+        conf_l = scored(res_l)
+        if conf_l > conf:
+            return res_l, conf_l, True
+        return res, max(conf, 0.0), False
 
 
 def _usable_image(item: ImageInput, color_order: str, id: str) -> np.ndarray | ImageResult:

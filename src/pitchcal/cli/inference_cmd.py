@@ -288,8 +288,8 @@ def calibrate_chunks(calibrator: Any, chunks: list[list[tuple[str, Path]]], work
 
 
 CALIBRATOR_SETTINGS = ("weights_keypoints", "weights_lines", "solver", "input_wh", "min_keypoint_confidence",
-                       "min_line_confidence", "flip_test", "refine_image", "min_confidence", "backend",
-                       "batch_size", "precision")  # fmt: skip
+                       "min_line_confidence", "use_lines", "lines_below", "flip_test", "refine_image",
+                       "min_confidence", "backend", "batch_size", "precision")  # fmt: skip
 """The Calibrator's arguments that are also its attributes: what rebuilds it elsewhere (a Ray worker)."""
 RESULT_SETTINGS = tuple(k for k in CALIBRATOR_SETTINGS if k not in ("weights_keypoints", "weights_lines", "batch_size"))
 """Those a result depends on besides the weights' bytes (the model-batch size does not): the run signature's."""
@@ -299,7 +299,6 @@ def calibrator_spec(calibrator: Any) -> dict[str, Any]:
     """The keyword arguments that build the same Calibrator elsewhere (a Ray worker): weights and settings."""
     spec = {k: getattr(calibrator, k) for k in CALIBRATOR_SETTINGS if hasattr(calibrator, k)}
     spec["device"] = str(getattr(calibrator, "device", "cpu"))
-    spec["use_lines"] = spec.get("weights_lines") is not None
     return spec
 
 
@@ -368,6 +367,7 @@ def _calibrator(
     min_confidence: float = 0.0,
     backend: str = "auto",
     batch_size: int | None = None,
+    use_lines: bool = True,
 ) -> Any:
     try:
         from pitchcal.inference import Calibrator, WeightsError
@@ -386,6 +386,7 @@ def _calibrator(
             min_confidence=min_confidence,
             backend=backend,
             batch_size=batch_size,
+            use_lines=use_lines,
         )
     except WeightsError as e:
         typer.echo(f"error: {e}", err=True)
@@ -405,7 +406,15 @@ def calibrate_cmd(
         None, "--weights-keypoints", help="Keypoint model safetensors (default: the embedded model)."
     ),
     weights_lines: Path | None = typer.Option(
-        None, "--weights-lines", help="Line model safetensors (default: the embedded one when shipped)."
+        None,
+        "--weights-lines",
+        help="A separate line model's safetensors (default: the keypoint model's own line head when it has one).",
+    ),
+    lines: bool = typer.Option(
+        True,
+        "--lines/--no-lines",
+        help="Use the detected lines as a second opinion where the image doubts the keypoint camera "
+        "(--no-lines: the keypoint-only path).",
     ),
     batch: int = typer.Option(4, "--batch", "--batch-size", min=1, help=BATCH_HELP),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (fp16 on CUDA)."),
@@ -445,7 +454,7 @@ def calibrate_cmd(
         fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
     check_engine(engine, address)
     cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend,
-                      batch_size=batch)  # fmt: skip
+                      batch_size=batch, use_lines=lines)  # fmt: skip
     try:
         s = run_calibrate(items, out, cal, batch=batch, size=wh, overlay=overlay, keypoints_out=keypoints_out,
                           workers=workers, engine=engine, address=address)  # fmt: skip
