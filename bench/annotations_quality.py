@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pitchcal._io import atomic_write
 from pitchcal.annotations import (
     CONIC_DERIVED_INDICES,
     SOURCE_LINE_CONIC,
@@ -426,9 +427,7 @@ def main(argv: list[str] | None = None) -> int:
     if 0 <= a < b:
         title, rest = text.split("\n", 1)
         text = f"{title}\n\n{old[a : b + len(ANALYSIS_END)]}\n{rest}"
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(text)
-    tmp.replace(args.out)
+    atomic_write(args.out, text)
     return 0
 
 

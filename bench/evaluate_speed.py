@@ -25,6 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from pitchcal._io import atomic_write
+
 ROOT = Path(__file__).resolve().parents[1]
 OFFICIAL_S_PER_FRAME = 0.1  # the figure for the official code (CPU seconds per frame)
 
@@ -149,10 +151,7 @@ def main() -> None:
     ]
     text = "\n".join(lines)
     print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_out = args.out.with_name(f".{args.out.name}.tmp")
-    tmp_out.write_text(text)
-    tmp_out.replace(args.out)
+    atomic_write(args.out, text)
 
 
 if __name__ == "__main__":

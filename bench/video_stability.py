@@ -89,9 +89,9 @@ def model_results(
             out.append(FrameResult(k + j, r.camera, r.confidence, r.keypoints_used, r.reason))
     fps = len(frames) / (time.perf_counter() - t0)
     if cache is not None:
-        from pitchcal.camera import atomic_write_text
+        from pitchcal._io import atomic_write
 
-        atomic_write_text(cache, "".join(json.dumps(r.to_record()) + "\n" for r in out))
+        atomic_write(cache, "".join(json.dumps(r.to_record()) + "\n" for r in out))
     return out, fps
 
 

@@ -23,6 +23,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from pitchcal._io import atomic_write
+
 FloatArray = np.ndarray  # float64; shapes are given in docstrings
 BoolArray = np.ndarray
 
@@ -223,7 +225,7 @@ class Camera:
         """Serialise; with ``path``, write it atomically (temp file + rename)."""
         text = json.dumps(self.to_dict(**extra))
         if path is not None:
-            atomic_write_text(Path(path), text)
+            atomic_write(path, text)
         return text
 
     @classmethod
@@ -571,16 +573,3 @@ def _as_points(points: npt.ArrayLike, dim: int) -> FloatArray:
     if p.ndim != 2 or p.shape[1] != dim:
         raise ValueError(f"expected points of shape (N, {dim}), got {p.shape}")
     return p
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write a file so that readers never see a partial one (temp file in the same folder, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """:func:`atomic_write_bytes` of ``text``, UTF-8."""
-    atomic_write_bytes(path, text.encode())

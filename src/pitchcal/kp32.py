@@ -33,9 +33,10 @@ from typing import Any
 import cv2
 import numpy as np
 
+from pitchcal._io import atomic_write
 from pitchcal.annotator import simulate_annotation
 from pitchcal.calibrate import SolverConfig, calibrate
-from pitchcal.camera import Camera, atomic_write_bytes, atomic_write_text
+from pitchcal.camera import Camera
 from pitchcal.pitch import NUM_KEYPOINTS, SOCCERNET_PITCH, Keypoint
 
 log = logging.getLogger(__name__)
@@ -311,10 +312,10 @@ def write_frame(out: Path, frame: ImportedFrame, image: np.ndarray) -> None:
     ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
     if not ok:
         raise RuntimeError(f"JPEG encoding failed for {frame.id}")
-    atomic_write_bytes(out / f"{frame.id}.jpg", buf.tobytes())
+    atomic_write(out / f"{frame.id}.jpg", buf.tobytes())
     frame.camera.to_json(out / "cameras" / f"camera_{frame.id}.json")
     annotation = simulate_annotation(frame.camera, frame.image_wh, np.random.default_rng(0))
-    atomic_write_text(out / f"{frame.id}.json", json.dumps(annotation))
+    atomic_write(out / f"{frame.id}.json", json.dumps(annotation))
 
 
 def read_labels(path: Path) -> list[dict[str, Any]]:
@@ -364,5 +365,5 @@ def split_by_clip(src: Path, dst: Path, every: int = 4) -> dict[str, list[str]]:
             _link(src / f"{fid}.jpg", out / f"{fid}.jpg")
             _link(src / "cameras" / f"camera_{fid}.json", out / "cameras" / f"camera_{fid}.json")
             _link(src / f"{fid}.json", out / f"{fid}.json")
-        atomic_write_text(out / "labels.jsonl", "".join(json.dumps(r) + "\n" for r in recs))
+        atomic_write(out / "labels.jsonl", "".join(json.dumps(r) + "\n" for r in recs))
     return {k: sorted({str(r.get("clip")) for r in v}) for k, v in splits.items()}

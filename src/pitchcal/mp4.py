@@ -14,11 +14,12 @@ are fine. Output is written to a temp file and renamed (atomic). Standard librar
 from __future__ import annotations
 
 import logging
-import os
 import shutil
 import struct
 from dataclasses import dataclass
 from pathlib import Path
+
+from pitchcal._io import atomic_path
 
 log = logging.getLogger(__name__)
 
@@ -356,21 +357,14 @@ def _atomic_copy(
     tail: list[tuple[int, int]] | None = None,
 ) -> None:
     """Write the ``head`` byte ranges of ``src``, then ``insert``, then the ``tail`` ranges, to ``dst`` atomically."""
-    tmp = dst.with_name(f".{dst.name}.faststart.tmp")
-    try:
+    with atomic_path(dst, suffix=".faststart.tmp") as tmp:
         with open(src, "rb") as fin, open(tmp, "wb") as fout:
             for off, size in head:
                 _copy_range(fin, fout, off, size)
             fout.write(insert)
             for off, size in tail or []:
                 _copy_range(fin, fout, off, size)
-            fout.flush()
-            os.fsync(fout.fileno())
         shutil.copymode(src, tmp)
-        tmp.replace(dst)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def _copy_range(fin: object, fout: object, off: int, size: int) -> None:

@@ -50,7 +50,8 @@ from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 from scipy.spatial.transform import Rotation
 
-from pitchcal.camera import Camera, atomic_write_text
+from pitchcal._io import atomic_write, commit, temp_beside
+from pitchcal.camera import Camera
 from pitchcal.pitch import SOCCERNET_PITCH
 from pitchcal.video_check import check_with_images
 
@@ -1208,16 +1209,17 @@ class VideoWriter:
     """An mp4 writer (``mp4v``) that writes to a temp file, makes it fast-start and renames it on :meth:`close`.
 
     Fast-start (the index before the media data, :func:`pitchcal.mp4.faststart`) keeps a copy that gets cut short
-    decodable up to where it ends; the rename makes the output atomic.
+    decodable up to where it ends; the rename makes the output atomic (:mod:`pitchcal._io`); :meth:`abort`
+    removes the temp file.
     """
 
     def __init__(self, path: str | Path, fps: float, size_wh: tuple[int, int]) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix}")
+        self.tmp = temp_beside(self.path, suffix=".tmp" + self.path.suffix)  # OpenCV picks the container by name
         self.size_wh = size_wh
         self._w = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter.fourcc(*"mp4v"), fps or 25.0, size_wh)
         if not self._w.isOpened():
+            self.tmp.unlink(missing_ok=True)
             raise VideoError(f"cannot write video {self.path}")
 
     def write(self, frame: np.ndarray) -> None:
@@ -1242,7 +1244,7 @@ def finish_mp4(tmp: Path, path: Path) -> None:
         faststart(tmp)
     except (Mp4Error, OSError) as e:
         log.warning("%s: not made fast-start (%s)", path, e)
-    tmp.replace(path)
+    commit(tmp, path)
 
 
 # ---------------------------------------------------------------------------------------------- pipeline
@@ -1353,7 +1355,7 @@ def process_video(
         info = probe_video(input_path)
     except VideoError as e:
         summary.error = str(e)
-        atomic_write_text(out / "summary.json", json.dumps(summary.to_dict(), indent=2))
+        atomic_write(out / "summary.json", json.dumps(summary.to_dict(), indent=2))
         raise
     summary.fps, summary.frames_header, summary.image_wh = (
         info.fps,
@@ -1366,7 +1368,7 @@ def process_video(
     done, sigs = _load_raw(raw_path, meta)
     summary.frames_resumed = len(done)
     if not done:
-        atomic_write_text(raw_path, json.dumps({"meta": meta}) + "\n")
+        atomic_write(raw_path, json.dumps({"meta": meta}) + "\n")
     expected = (info.frame_count + every - 1) // every if info.frame_count > 0 else None
     order: list[int] = []
     timestamps: dict[int, float] = {}
@@ -1444,7 +1446,7 @@ def process_video(
         decoded_again = ((idx, img) for idx, _, img in iter_video(input_path, every, info))
         frames, checked = check_with_images(frames, results, decoded_again, (info.width, info.height))
         summary.image_check = checked.to_dict()
-    atomic_write_text(out / "cameras.jsonl", "".join(json.dumps(f.to_record()) + "\n" for f in frames))
+    atomic_write(out / "cameras.jsonl", "".join(json.dumps(f.to_record()) + "\n" for f in frames))
     summary.with_camera_per_frame = sum(r.camera is not None for r in results)
     summary.with_camera = sum(f.camera is not None for f in frames)  # after the image check
     summary.filled = sum(f.source == "filled" for f in frames)
@@ -1462,7 +1464,7 @@ def process_video(
     summary.seconds = time.perf_counter() - t0
     new = summary.frames_processed - summary.frames_resumed
     summary.frames_per_second = new / summary.seconds if summary.seconds > 0 else 0.0
-    atomic_write_text(out / "summary.json", json.dumps(summary.to_dict(), indent=2))
+    atomic_write(out / "summary.json", json.dumps(summary.to_dict(), indent=2))
     return summary
 
 

@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from pitchcal._io import atomic_write
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.core import calibrate
 from pitchcal.calibrate.result import CalibrationResult, FailReason
-from pitchcal.camera import atomic_write_text
 from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS, Marking
 
 log = logging.getLogger(__name__)
@@ -273,9 +273,9 @@ def summarise(outcomes: Sequence[FrameOutcome], options: Mapping[str, Any]) -> d
 
 def write_summary(out_dir: Path, summary: Mapping[str, Any], outcomes: Sequence[FrameOutcome] = ()) -> None:
     """``summary.json`` and, per frame, ``frames.jsonl`` (found, reason, algorithm, rmse, confidence, times)."""
-    atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2))
+    atomic_write(out_dir / "summary.json", json.dumps(summary, indent=2))
     if outcomes:
-        atomic_write_text(
+        atomic_write(
             out_dir / "frames.jsonl", "".join(json.dumps(o.to_record()) + "\n" for o in outcomes)
         )
 

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import typer
 
-from pitchcal.cli.app import app
+from pitchcal.cli.app import app, write_png
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +57,7 @@ def keypoints_cmd(
     from rich.progress import Progress
     from rich.table import Table
 
-    from pitchcal.camera import atomic_write_text
+    from pitchcal._io import atomic_write
     from pitchcal.pitch import CONIC_MARKINGS, LINE_CONIC_SOURCES, LINE_LINE_SOURCES, TANGENT_SOURCES
 
     console = Console(stderr=True)
@@ -87,7 +87,7 @@ def keypoints_cmd(
                     progress.advance(task)
     records.sort(key=lambda r: str(r["id"]))
     reflections = Counter(r.pop("_reflection", None) for r in records)
-    atomic_write_text(out, "".join(json.dumps(r) + "\n" for r in records))
+    atomic_write(out, "".join(json.dumps(r) + "\n" for r in records))
 
     ok = [r for r in records if "error" not in r]
     groups = {
@@ -209,11 +209,9 @@ def show_annotations_cmd(
             raise typer.Exit(1)
     canvas = render_derived(d, img)
     out.parent.mkdir(parents=True, exist_ok=True)
-    ok, buf = cv2.imencode(".png", canvas)
-    if not ok:
+    try:
+        write_png(out, canvas)
+    except ValueError:
         typer.echo("error: PNG encoding failed", err=True)
-        raise typer.Exit(1)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_bytes(buf.tobytes())
-    tmp.replace(out)
+        raise typer.Exit(1) from None
     typer.echo(f"{out}: {d.n_keypoints} keypoints; warnings: {d.warnings}")

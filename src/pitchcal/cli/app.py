@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import logging
-from typing import NoReturn
+from pathlib import Path
+from typing import Any, NoReturn
 
 import typer
+
+from pitchcal._io import atomic_write
 
 try:  # boolean flags take no value: show no ``<bool>`` placeholder in the rich help (every command)
     from typer.core import TyperOption as _TyperOption
@@ -54,3 +57,13 @@ def parse_wh(text: str | None) -> tuple[int, int] | None:
     if w < 2 or h < 2:
         raise typer.BadParameter(f"image size must be at least 2x2, got {text!r}")
     return w, h
+
+
+def write_png(path: Path, image: Any) -> None:
+    """Encode a BGR image as PNG and write it atomically; ValueError when OpenCV cannot encode it."""
+    import cv2  # commands import OpenCV when they run, not when the CLI starts
+
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise ValueError(f"cannot encode {path.name}")
+    atomic_write(path, buf.tobytes())

@@ -229,7 +229,7 @@ def tune(
     best = dict(study.best_params)
     import yaml
 
-    from pitchcal.camera import atomic_write_text
+    from pitchcal._io import atomic_write
 
-    atomic_write_text(out, yaml.safe_dump(best))
+    atomic_write(out, yaml.safe_dump(best))
     typer.echo(f"best Score {study.best_value:.4f} with {json.dumps(best)}; wrote {out}")

@@ -161,7 +161,7 @@ def evaluate(
 ) -> None:
     """Score predicted cameras with the SoccerNet Camera Calibration metric (identical to the official
     evaluator): Acc@t, completeness, Score = completeness x Acc@5, precision, recall, per-class figures."""
-    from pitchcal.camera import atomic_write_text
+    from pitchcal._io import atomic_write
     from pitchcal.evaluate import DiscoveryError, aggregate, find_ground_truth, find_predictions
     from pitchcal.evaluate import normalise_thresholds as norm
 
@@ -190,10 +190,10 @@ def evaluate(
         errors_in="--json" if json_out is not None else ("--per-image" if per_image is not None else None),
     )
     if json_out is not None:
-        atomic_write_text(json_out, json.dumps(summary.to_dict(), indent=1) + "\n")
+        atomic_write(json_out, json.dumps(summary.to_dict(), indent=1) + "\n")
     if per_image is not None:
         lines = "".join(json.dumps(r.to_json()) + "\n" for r in records)
-        atomic_write_text(per_image, lines)
+        atomic_write(per_image, lines)
 
 
 @app.command("evaluate-keypoints")
@@ -214,7 +214,7 @@ def evaluate_keypoints_cmd(
     from rich.console import Console
     from rich.table import Table
 
-    from pitchcal.camera import atomic_write_text
+    from pitchcal._io import atomic_write
     from pitchcal.evaluate import evaluate_keypoints, keypoints_from_record
 
     errors: list[dict[str, str]] = []
@@ -281,4 +281,4 @@ def evaluate_keypoints_cmd(
     if json_out is not None:
         doc = m.to_dict()
         doc["errors"] = errors
-        atomic_write_text(json_out, json.dumps(doc, indent=1) + "\n")
+        atomic_write(json_out, json.dumps(doc, indent=1) + "\n")

@@ -13,7 +13,8 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app, fail, parse_wh
+from pitchcal._io import atomic_path, atomic_write
+from pitchcal.cli.app import app, fail, parse_wh, write_png
 from pitchcal.run import EngineError
 
 log = logging.getLogger(__name__)
@@ -111,17 +112,6 @@ def _load_done(out: Path, signature: str | None = None) -> dict[str, dict[str, A
     return done
 
 
-def _write_png(path: Path, img: Any) -> None:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise ValueError(f"cannot encode {path.name}")
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(buf.tobytes())
-    tmp.replace(path)
-
-
 def run_calibrate(
     inputs: dict[str, Path],
     out: Path,
@@ -147,7 +137,6 @@ def run_calibrate(
     written are the same either way (only the ``timings`` of results.jsonl differ)."""
     import cv2
 
-    from pitchcal.camera import atomic_write_text
     from pitchcal.draw import Minimap, draw_caption, draw_pitch_overlay
     from pitchcal.inference import load_image
 
@@ -206,8 +195,8 @@ def run_calibrate(
                             ov = draw_caption(
                                 draw_pitch_overlay(img, r.camera), f"{fid}  conf {r.confidence:.2f}"
                             )
-                            _write_png(out / f"{fid}_overlay.png", ov)
-                            _write_png(out / f"{fid}_minimap.png", minimap.draw(r.camera, caption=fid))
+                            write_png(out / f"{fid}_overlay.png", ov)
+                            write_png(out / f"{fid}_minimap.png", minimap.draw(r.camera, caption=fid))
                         cam.to_json(out / f"camera_{fid}.json", homography=cam.homography().tolist(),
                                     confidence=float(r.confidence))  # fmt: skip
                         if r.calibration is not None:
@@ -243,7 +232,7 @@ def run_calibrate(
         "weights_lines": str(getattr(calibrator, "weights_lines", "") or ""),
         "not_found_items": [{"id": r["id"], "reason": r.get("reason")} for r in recs if not r.get("found")],
     }
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    atomic_write(out / "summary.json", json.dumps(summary, indent=2))
     if keypoints_out is not None:
         kp_lines = []
         for r in recs:
@@ -253,7 +242,7 @@ def run_calibrate(
                 )
             else:
                 kp_lines.append({"id": r["id"], "error": r.get("reason") or "no keypoints"})
-        atomic_write_text(keypoints_out, "".join(json.dumps(k) + "\n" for k in kp_lines))
+        atomic_write(keypoints_out, "".join(json.dumps(k) + "\n" for k in kp_lines))
     return summary
 
 
@@ -496,13 +485,11 @@ def submit_cmd(
     cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend)
     s = run_calibrate(items, work_dir, cal, batch=batch, size=(960, 540))
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
     n = 0
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    with atomic_path(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         for fid in items:
             cam = work_dir / f"camera_{fid}.json"
             if cam.exists():
                 z.write(cam, arcname=cam.name)
                 n += 1
-    tmp.replace(out)
     typer.echo(f"wrote {out}: {n} cameras for {s['inputs']} images ({s['not_found']} without a camera)")

@@ -91,9 +91,9 @@ def import_keypoints(
         "fit_rmse_p95_px": _json_number(float(np.percentile(rmses, 95))) if rmses else None,
         "clips": dict(Counter(str(r["clip"]) for r in labels)),
     }
-    from pitchcal.camera import atomic_write_text
+    from pitchcal._io import atomic_write
 
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    atomic_write(out / "summary.json", json.dumps(summary, indent=2))
     typer.echo(
         f"wrote {len(labels)} of {len(pairs)} frames to {out} "
         f"(fit RMSE median {summary['fit_rmse_median_px']} px, p95 {summary['fit_rmse_p95_px']} px); "
@@ -104,9 +104,9 @@ def import_keypoints(
 
 
 def _write_jsonl(path: Path, rows: list[dict[str, Any]]) -> None:
-    from pitchcal.camera import atomic_write_text
+    from pitchcal._io import atomic_write
 
-    atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in rows))
+    atomic_write(path, "".join(json.dumps(r) + "\n" for r in rows))
 
 
 @app.command("evaluate-points")
@@ -129,7 +129,7 @@ def evaluate_points_cmd(
     from rich.console import Console
     from rich.table import Table
 
-    from pitchcal.camera import atomic_write_text
+    from pitchcal._io import atomic_write
     from pitchcal.kp32 import LabelError, read_labels
     from pitchcal.point_metric import evaluate_points, summarise
 
@@ -171,10 +171,10 @@ def evaluate_points_cmd(
             c: {k: (_json_number(v) if isinstance(v, float) else v) for k, v in s.items()} for c, s in per_clip.items()
         }
         clean["errors"] = [{"id": r["id"], "error": r["error"]} for r in errors]
-        atomic_write_text(json_out, json.dumps(clean, indent=2))
+        atomic_write(json_out, json.dumps(clean, indent=2))
     if per_image is not None:
         lines = []
         for r in rows:
             r = dict(r, distances=[_json_number(d) for d in r["distances"]])
             lines.append(json.dumps(r) + "\n")
-        atomic_write_text(per_image, "".join(lines))
+        atomic_write(per_image, "".join(lines))

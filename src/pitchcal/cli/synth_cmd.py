@@ -57,6 +57,7 @@ def synth(
     import cv2
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from pitchcal._io import atomic_path
     from pitchcal.synth.frames import SynthConfig
     from pitchcal.synth.writer import FrameResult, contact_sheet, write_split
 
@@ -78,11 +79,9 @@ def synth(
         return
     if preview is not None:
         sheet = contact_sheet(seed, config)
-        preview.parent.mkdir(parents=True, exist_ok=True)
-        tmp = preview.with_name(f".{preview.stem}.tmp{preview.suffix}")
-        if not cv2.imwrite(str(tmp), sheet):
-            raise typer.BadParameter(f"cannot write {preview}")
-        tmp.replace(preview)
+        with atomic_path(preview, suffix=".tmp" + preview.suffix) as tmp:  # imwrite picks the format by name
+            if not cv2.imwrite(str(tmp), sheet):
+                raise typer.BadParameter(f"cannot write {preview}")
         typer.echo(f"contact sheet of 16 frames (seed {seed}) -> {preview}")
         if out is None:
             return

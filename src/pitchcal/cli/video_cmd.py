@@ -15,7 +15,8 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app, fail, parse_wh
+from pitchcal._io import atomic_write
+from pitchcal.cli.app import app, fail, parse_wh, write_png
 
 log = logging.getLogger(__name__)
 
@@ -63,8 +64,6 @@ def _load_cameras(path: Path, image_wh: tuple[int, int] | None) -> dict[int, Any
 
 
 def _write_csv(rows: Iterable[dict[str, Any]], fields: list[str], out: Path | None) -> None:
-    from pitchcal.camera import atomic_write_text
-
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
     w.writeheader()
@@ -73,7 +72,7 @@ def _write_csv(rows: Iterable[dict[str, Any]], fields: list[str], out: Path | No
     if out is None:
         sys.stdout.write(buf.getvalue())
     else:
-        atomic_write_text(out, buf.getvalue())
+        atomic_write(out, buf.getvalue())
 
 
 def _fmt(v: float, nd: int = 4) -> str:
@@ -262,14 +261,10 @@ def minimap_cmd(
 
 
 def _write_png(path: Path, img: Any) -> None:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise typer.BadParameter(f"cannot encode {path}")
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(buf.tobytes())
-    tmp.replace(path)
+    try:
+        write_png(path, img)
+    except ValueError:
+        raise typer.BadParameter(f"cannot encode {path}") from None
 
 
 # ---------------------------------------------------------------------------------------------- video

@@ -20,10 +20,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-from pitchcal.camera import Camera, atomic_write_text
+from pitchcal._io import atomic_write
+from pitchcal.camera import Camera
 from pitchcal.synth.cameras import CameraSamplerConfig, ViewKind, camera_acceptable, sample_camera
 from pitchcal.synth.render import render_camera
 from pitchcal.synth.scene import Scene, SceneConfig, sample_scene
@@ -201,7 +201,7 @@ def write_sequence(
     """
     from pitchcal.annotator import simulate_annotation
     from pitchcal.synth.frames import occlusion_test
-    from pitchcal.video import finish_mp4
+    from pitchcal.video import VideoWriter
 
     out = Path(out_dir)
     (out / "cameras").mkdir(parents=True, exist_ok=True)
@@ -210,11 +210,7 @@ def write_sequence(
     shots = sequence_cameras(seed, config)
     total = shots[-1].stop
     wh = config.image_wh
-    video = out / "sequence.mp4"
-    tmp = out / ".sequence.tmp.mp4"
-    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter.fourcc(*"mp4v"), config.fps, wh)
-    if not writer.isOpened():
-        raise RuntimeError(f"cannot write {video}")
+    writer = VideoWriter(out / "sequence.mp4", config.fps, wh)  # fast-start: a copy cut short still decodes
     try:
         for shot in shots:
             srng = np.random.default_rng(np.random.SeedSequence([int(seed), 9, shot.id]))
@@ -229,15 +225,13 @@ def write_sequence(
                 cam.to_json(out / "cameras" / f"camera_{frame:06d}.json")
                 if config.annotations:
                     ann = simulate_annotation(cam, wh, frng, occluded=occlusion_test(rendered.occlusion, 1))
-                    atomic_write_text(out / "annotations" / f"{frame:06d}.json", json.dumps(ann))
+                    atomic_write(out / "annotations" / f"{frame:06d}.json", json.dumps(ann))
                 if progress is not None:
                     progress(frame + 1, total)
     except BaseException:
-        writer.release()
-        tmp.unlink(missing_ok=True)
+        writer.abort()
         raise
-    writer.release()
-    finish_mp4(tmp, video)  # fast-start: a copy cut short still decodes up to its end
+    writer.close()
     meta: dict[str, object] = {
         "seed": seed,
         "fps": config.fps,
@@ -246,7 +240,7 @@ def write_sequence(
         "cuts": [s.start for s in shots[1:]],
         "shots": [s.to_dict() for s in shots],
     }
-    atomic_write_text(out / "sequence.json", json.dumps(meta, indent=2))
+    atomic_write(out / "sequence.json", json.dumps(meta, indent=2))
     return meta
 
 

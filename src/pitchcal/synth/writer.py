@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pitchcal.camera import atomic_write_bytes, atomic_write_text
+from pitchcal._io import atomic_write
 from pitchcal.run import mp_context
 from pitchcal.synth.frames import SynthConfig, SynthFrame, render_frame
 
@@ -82,10 +82,10 @@ def write_frame(out: Path, frame: SynthFrame, index: int) -> None:
     ok, buf = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
     if not ok:
         raise RuntimeError(f"JPEG encoding failed for frame {index}")
-    atomic_write_bytes(paths["image"], buf.tobytes())
+    atomic_write(paths["image"], buf.tobytes())
     frame.camera.to_json(paths["camera"])
-    atomic_write_text(paths["truth"], json.dumps(truth_record(frame, frame_id(index))))
-    atomic_write_text(paths["annotation"], json.dumps(frame.annotation))
+    atomic_write(paths["truth"], json.dumps(truth_record(frame, frame_id(index))))
+    atomic_write(paths["annotation"], json.dumps(frame.annotation))
 
 
 def is_complete(out: Path, index: int) -> bool:

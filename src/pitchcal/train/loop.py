@@ -20,7 +20,6 @@ import json
 import logging
 import math
 import os
-import tempfile
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ import numpy as np
 import torch
 import yaml
 
+from pitchcal._io import atomic_write
 from pitchcal.heatmaps import TARGETS, CodecConfig, KeypointCodec, LineCodec, resize_points
 from pitchcal.models.checkpoint import save_weights
 from pitchcal.models.heads import ModelConfig, build_model
@@ -195,18 +195,6 @@ def config_to_dict(config: TrainConfig) -> dict[str, Any]:
     out = plain(config)
     out["codec"] = plain(config.resolved_codec)
     return out
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # ------------------------------------------------------------------------------------------------ helpers
@@ -477,7 +465,7 @@ def train(
     resolved = config_to_dict(config)
     if dist.main:
         out.mkdir(parents=True, exist_ok=True)
-        _atomic_write(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False).encode())
+        atomic_write(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False).encode())
         logger.info(
             "run %s: %s on %s, device %s, amp %s, %d process(es)",
             out,
@@ -683,7 +671,7 @@ def train(
                     save_weights(out / "best.safetensors", model, meta)
                     summary["best"] = {"epoch": epoch, "step": st["step"], **metrics}
                 buf = _state_bytes(optimizer, scheduler, st)
-                _atomic_write(state_path, buf)
+                atomic_write(state_path, buf)
             if stop_run:
                 st["stage"] = len(config.stages)
                 break
@@ -701,7 +689,7 @@ def train(
         )
         # state.pt keeps the last epoch's counters (not the finished-stage index), so --resume with larger
         # max_epochs / max_minutes / time_limit_minutes continues the last stage
-        _atomic_write(out / "summary.json", json.dumps(summary, indent=2).encode())
+        atomic_write(out / "summary.json", json.dumps(summary, indent=2).encode())
     if dist.world > 1:
         import torch.distributed as tdist
 
