@@ -30,6 +30,7 @@ from pitchcal.synth.sequence import SequenceConfig, read_sequence_truth, write_s
 from pitchcal.video import (
     FrameResult,
     VideoConfig,
+    check_with_images,
     cut_precision_recall,
     detect_cuts,
     frame_signature,
@@ -37,7 +38,6 @@ from pitchcal.video import (
     projected_jitter_px,
     stabilise,
 )
-from pitchcal.video_check import check_with_images
 
 
 def oracle_results(cams, wh, seed: int) -> list[FrameResult]:

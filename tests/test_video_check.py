@@ -7,8 +7,7 @@ import numpy as np
 from pitchcal.camera import Camera
 from pitchcal.image_evidence import projected_samples
 from pitchcal.synth import render_frame
-from pitchcal.video import FrameResult, StableFrame
-from pitchcal.video_check import check_with_images
+from pitchcal.video import FrameResult, StableFrame, check_with_images
 
 
 def _frames(n: int) -> list:

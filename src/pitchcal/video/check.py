@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,9 +23,7 @@ from pitchcal.image_evidence import (
     marking_evidence,
     to_calibration_frame,
 )
-
-if TYPE_CHECKING:  # the video module runs this check, so this one must not import it at run time
-    from pitchcal.video import FrameResult, StableFrame
+from pitchcal.video.records import FrameResult, StableFrame
 
 __all__ = ["ImageCheckConfig", "ImageCheckSummary", "check_with_images"]
 
