@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import os
@@ -9,18 +10,19 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from pitchcal._io import atomic_write
 from pitchcal.run import ordered_map
 from pitchcal.video.check import check_with_images
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature
-from pitchcal.video.io import VideoError, iter_video, probe_video
+from pitchcal.video.io import VideoError, VideoInfo, iter_video, probe_video
 from pitchcal.video.overlay import write_overlay_video
-from pitchcal.video.records import FrameResult
+from pitchcal.video.records import FrameResult, Shot, StableFrame
 from pitchcal.video.shots import stabilise
 
 log = logging.getLogger(__name__)
@@ -131,6 +133,33 @@ def process_video(
     summary = VideoSummary(
         input=str(input_path), every=every, smoothed=config.smooth, config=dict(config.__dict__)
     )
+    info = _probe(input_path, out, summary)
+    st = os.stat(input_path)
+    meta = {"input": os.path.abspath(input_path), "size": st.st_size, "every": every, "detector": detector}
+    raw = _RawLog.open(out / RAW_NAME, meta)
+    summary.frames_resumed = len(raw.results)
+    order, decoded = _calibrate_frames(input_path, info, every, batch, detect, raw, workers, progress)
+    summary.frames_decoded = decoded
+    _note_truncation(summary, info, decoded, every, len(order))
+    results = [raw.results[i] for i in order if i in raw.results]
+    sig_arr = np.array([raw.signatures[i] for i in order if i in raw.results], dtype=np.float64) if results else None
+    summary.frames_processed = len(results)
+    frames, shots = _stabilise_and_check(input_path, info, every, results, sig_arr, config, summary)
+    atomic_write(out / "cameras.jsonl", "".join(json.dumps(f.to_record()) + "\n" for f in frames))
+    _count(summary, results, frames, shots, order)
+    if overlay and frames:
+        write_overlay_video(
+            input_path, out / "overlay.mp4", frames, every, info.fps / every if info.fps else 25.0
+        )
+    summary.seconds = time.perf_counter() - t0
+    new = summary.frames_processed - summary.frames_resumed
+    summary.frames_per_second = new / summary.seconds if summary.seconds > 0 else 0.0
+    atomic_write(out / "summary.json", json.dumps(summary.to_dict(), indent=2))
+    return summary
+
+
+def _probe(input_path: str | Path, out: Path, summary: VideoSummary) -> VideoInfo:
+    """The video's header into ``summary``; a video OpenCV cannot open still gets a summary.json (its error)."""
     try:
         info = probe_video(input_path)
     except VideoError as e:
@@ -142,26 +171,67 @@ def process_video(
         info.frame_count,
         (info.width, info.height),
     )
-    st = os.stat(input_path)
-    meta = {"input": os.path.abspath(input_path), "size": st.st_size, "every": every, "detector": detector}
-    raw_path = out / RAW_NAME
-    done, sigs = _load_raw(raw_path, meta)
-    summary.frames_resumed = len(done)
-    if not done:
-        atomic_write(raw_path, json.dumps({"meta": meta}) + "\n")
+    return info
+
+
+@dataclass
+class _RawLog:
+    """``raw.jsonl``: a meta line (what the results depend on), then one line per calibrated frame (its result
+    and signature), appended and flushed to disk batch by batch, so that an interrupted run resumes."""
+
+    path: Path
+    results: dict[int, FrameResult]
+    signatures: dict[int, list[float]]
+
+    @classmethod
+    def open(cls, path: Path, meta: dict[str, Any]) -> _RawLog:
+        """The frames of an interrupted run with the same ``meta``; a new log (the meta line only) otherwise."""
+        results, sigs = _load_raw(path, meta)
+        if not results:
+            atomic_write(path, json.dumps({"meta": meta}) + "\n")
+        return cls(path, results, sigs)
+
+    def has(self, index: int) -> bool:
+        return index in self.results and self.signatures.get(index) is not None
+
+    def append(self, raw: IO[str], result: FrameResult, image: np.ndarray) -> None:
+        self.results[result.index] = result
+        sig = frame_signature(image)
+        self.signatures[result.index] = [round(float(v), 5) for v in sig]
+        raw.write(json.dumps({**result.to_record(), "signature": self.signatures[result.index]}) + "\n")
+
+
+Pending = list[tuple[int, float, np.ndarray]]
+"""A batch of decoded frames: (index, timestamp s, BGR image)."""
+
+
+def _calibrate_frames(
+    input_path: str | Path,
+    info: VideoInfo,
+    every: int,
+    batch: int,
+    detect: Detector,
+    raw: _RawLog,
+    workers: int,
+    progress: Callable[[int, int | None], None] | None,
+) -> tuple[list[int], int]:
+    """Decode every ``every``-th frame and calibrate those not in ``raw`` yet, ``batch`` at a time, ``workers``
+    batches in flight; the results go to ``raw.jsonl`` in frame order.
+
+    Returns:
+        (the indices of the decoded sampled frames, in order; the frames decoded up to the last one read).
+    """
     expected = (info.frame_count + every - 1) // every if info.frame_count > 0 else None
     order: list[int] = []
-    timestamps: dict[int, float] = {}
     decoded = 0
 
-    def batches() -> Iterator[list[tuple[int, float, np.ndarray]]]:
+    def batches() -> Iterator[Pending]:
         nonlocal decoded
-        pending: list[tuple[int, float, np.ndarray]] = []
+        pending: Pending = []
         for idx, ts, img in iter_video(input_path, every, info):
             decoded = idx + 1
             order.append(idx)
-            timestamps[idx] = ts
-            if idx in done and sigs.get(idx) is not None:
+            if raw.has(idx):
                 continue
             pending.append((idx, ts, img))
             if len(pending) >= batch:
@@ -170,42 +240,43 @@ def process_video(
         if pending:
             yield pending
 
-    def run(
-        pending: list[tuple[int, float, np.ndarray]],
-    ) -> tuple[list[tuple[int, float, np.ndarray]], list[FrameResult]]:
-        try:
-            res = detect([p[2] for p in pending])
-        except Exception as e:  # noqa: BLE001 - one failing batch must not lose the video
-            log.exception("detector failed on frames %d..%d", pending[0][0], pending[-1][0])
-            res = [
-                FrameResult(p[0], None, 0.0, None, f"UNEXPECTED: {type(e).__name__}: {e}") for p in pending
-            ]
-        if len(res) != len(pending):
-            log.error("detector returned %d results for %d frames", len(res), len(pending))
-            res = [FrameResult(p[0], None, 0.0, None, "UNEXPECTED: detector result count") for p in pending]
-        return pending, res
-
-    with open(raw_path, "a") as raw:
-        for pending, res in ordered_map(run, batches(), workers):
+    with open(raw.path, "a") as f:
+        for pending, res in ordered_map(functools.partial(_detect_batch, detect), batches(), workers):
             for (idx, ts, img), r in zip(pending, res, strict=True):
-                r = replace(r, index=idx, timestamp=ts)
-                done[idx] = r
-                sig = frame_signature(img)
-                sigs[idx] = [round(float(v), 5) for v in sig]
-                raw.write(json.dumps({**r.to_record(), "signature": sigs[idx]}) + "\n")
-            raw.flush()
-            os.fsync(raw.fileno())
+                raw.append(f, replace(r, index=idx, timestamp=ts), img)
+            f.flush()
+            os.fsync(f.fileno())
             if progress is not None:
-                progress(len(done), expected)
-    summary.frames_decoded = decoded
-    # ``decoded`` counts frames up to the last one read (with --every, up to the last sampled one)
-    seen = decoded
+                progress(len(raw.results), expected)
+    return order, decoded
+
+
+def _detect_batch(detect: Detector, pending: Pending) -> tuple[Pending, list[FrameResult]]:
+    """``detect`` on one batch; a batch it fails on (or answers with the wrong count) gets ``UNEXPECTED``
+    results instead of ending the video."""
+    try:
+        res = detect([p[2] for p in pending])
+    except Exception as e:  # noqa: BLE001 - one failing batch must not lose the video
+        log.exception("detector failed on frames %d..%d", pending[0][0], pending[-1][0])
+        res = [
+            FrameResult(p[0], None, 0.0, None, f"UNEXPECTED: {type(e).__name__}: {e}") for p in pending
+        ]
+    if len(res) != len(pending):
+        log.error("detector returned %d results for %d frames", len(res), len(pending))
+        res = [FrameResult(p[0], None, 0.0, None, "UNEXPECTED: detector result count") for p in pending]
+    return pending, res
+
+
+def _note_truncation(summary: VideoSummary, info: VideoInfo, decoded: int, every: int, n_frames: int) -> None:
+    """Mark ``summary`` truncated when the mp4's index lists fewer complete frames than its header, or when
+    decoding stopped before the header's count (``decoded``: frames up to the last one read)."""
+    seen = decoded  # with --every, up to the last sampled one
     complete = info.complete_frames
     if complete is not None and complete < info.frame_count:
         summary.truncated = True
         summary.error = (
             f"truncated video: the file holds the data of {complete} of its {info.frame_count} frames; "
-            f"decoded {len(order)} processed frames up to frame {max(seen - 1, 0)}, and kept them"
+            f"decoded {n_frames} processed frames up to frame {max(seen - 1, 0)}, and kept them"
         )
     elif info.frame_count > 0 and seen + every - 1 < info.frame_count:
         summary.truncated = True
@@ -214,17 +285,36 @@ def process_video(
             "the frames decoded before are kept"
         )
     if summary.truncated:
-        log.warning("%s: %s", input_path, summary.error)
-    results = [done[i] for i in order if i in done]
-    sig_arr = np.array([sigs[i] for i in order if i in done], dtype=np.float64) if results else None
-    summary.frames_processed = len(results)
-    cfg = config
-    frames, shots = stabilise(results, sig_arr, (info.width, info.height), cfg) if results else ([], [])
-    if cfg.check_images and cfg.smooth and frames:
+        log.warning("%s: %s", summary.input, summary.error)
+
+
+def _stabilise_and_check(
+    input_path: str | Path,
+    info: VideoInfo,
+    every: int,
+    results: list[FrameResult],
+    signatures: npt.NDArray[np.float64] | None,
+    config: VideoConfig,
+    summary: VideoSummary,
+) -> tuple[list[StableFrame], list[Shot]]:
+    """Stabilise the frames, then (``check_images``, when smoothing) judge them by the decoded images again."""
+    wh = (info.width, info.height)
+    frames, shots = stabilise(results, signatures, wh, config) if results else ([], [])
+    if config.check_images and config.smooth and frames:
         decoded_again = ((idx, img) for idx, _, img in iter_video(input_path, every, info))
-        frames, checked = check_with_images(frames, results, decoded_again, (info.width, info.height))
+        frames, checked = check_with_images(frames, results, decoded_again, wh)
         summary.image_check = checked.to_dict()
-    atomic_write(out / "cameras.jsonl", "".join(json.dumps(f.to_record()) + "\n" for f in frames))
+    return frames, shots
+
+
+def _count(
+    summary: VideoSummary,
+    results: list[FrameResult],
+    frames: list[StableFrame],
+    shots: list[Shot],
+    order: list[int],
+) -> None:
+    """The summary's counts: cameras per frame and after stabilising, fills, shots, reasons for no camera."""
     summary.with_camera_per_frame = sum(r.camera is not None for r in results)
     summary.with_camera = sum(f.camera is not None for f in frames)  # after the image check
     summary.filled = sum(f.source == "filled" for f in frames)
@@ -235,12 +325,3 @@ def process_video(
             key = (r.reason or "unknown").split(":")[0]
             reasons[key] = reasons.get(key, 0) + 1
     summary.reasons = reasons
-    if overlay and frames:
-        write_overlay_video(
-            input_path, out / "overlay.mp4", frames, every, info.fps / every if info.fps else 25.0
-        )
-    summary.seconds = time.perf_counter() - t0
-    new = summary.frames_processed - summary.frames_resumed
-    summary.frames_per_second = new / summary.seconds if summary.seconds > 0 else 0.0
-    atomic_write(out / "summary.json", json.dumps(summary.to_dict(), indent=2))
-    return summary

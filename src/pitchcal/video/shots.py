@@ -1,11 +1,17 @@
-"""Stable cameras over a broadcast: every shot stabilised on its own (see :mod:`pitchcal.video`)."""
+"""Stable cameras over a broadcast: every shot stabilised on its own (see :mod:`pitchcal.video`).
+
+:func:`stabilise_shot` is a composition of named steps: the poses to start from (:func:`_fit_centre`: one tripod
+centre by bundle adjustment, or the free per-frame poses), the track the smoother follows (:class:`_Track`), the
+robust weights that drop bad frames (:func:`_robust_weights`), the agreement test that sends a shot to its
+consensus (:func:`_stabilise_from_consensus`), and the stabilised frames (:func:`_stable_frames`).
+"""
 
 from __future__ import annotations
 
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -17,7 +23,7 @@ from pitchcal.video.config import VideoConfig
 from pitchcal.video.consensus import consensus_frames
 from pitchcal.video.cuts import detect_cuts, view_displacement_px
 from pitchcal.video.fill import fill_from_neighbours
-from pitchcal.video.records import FrameResult, Shot, StableFrame
+from pitchcal.video.records import FloatArray, FrameResult, Shot, StableFrame
 from pitchcal.video.smooth import extrapolate_ends, interp_fill, smooth_series
 
 log = logging.getLogger(__name__)
@@ -40,120 +46,20 @@ def stabilise_shot(
     share and the shot is marked ``reliable = False``. With ``fill_gaps`` off, such a shot keeps its per-frame
     cameras as they are.
     """
-    n = len(results)
-    shot = Shot(shot_id, 0, n)
+    shot = Shot(shot_id, 0, len(results))
     meas = [i for i, r in enumerate(results) if r.camera is not None]
-
-    def frame(i: int, cam: Camera | None, conf: float, source: str, reason: str | None) -> StableFrame:
-        r = results[i]
-        return StableFrame(r.index, r.timestamp, cam, conf, shot_id, source, reason)
-
     if not config.smooth or not meas:
-        out = [
-            frame(
-                i, r.camera, r.confidence if r.camera else 0.0, "measured" if r.camera else "none", r.reason
-            )
-            for i, r in enumerate(results)
-        ]
         shot.measured = len(meas)
-        return out, shot
+        return _as_measured(results, shot_id), shot
     cams0: list[Camera] = [results[i].camera for i in meas]  # type: ignore[misc]
     conf = np.array([max(results[i].confidence, 0.05) for i in meas])
+    fit = _fit_centre(results, meas, cams0, conf, image_wh, config, shot_id)
+    shot.residual_px, shot.centre, shot.fixed_centre = fit.residual_px, fit.centre, fit.centre is not None
+    track = _Track.of(meas, fit.cams, conf, fixed=shot.fixed_centre)
+    w, resid = _robust_weights(track, fit, conf, image_wh, config)
     scale = image_wh[0] / 960.0
-    dist = np.median(np.array([c.distortion for c in cams0]), axis=0)
-    cams = cams0
-    fixed = False
-    gated_out: list[int] = []
-    if config.fixed_centre and len(meas) >= 3:
-        obs = [shot_observations(results[i], c, image_wh, config) for i, c in zip(meas, cams0, strict=True)]
-        usable = [k for k, o in enumerate(obs) if len(o[0]) >= 4]
-        c0, near = robust_centre(cams0, conf, config.centre_gate_m)
-        gated = [k for k in range(len(meas)) if not near[k]]
-        usable = [k for k in usable if near[k]]
-        if len(usable) >= 3:
-            try:
-                k1 = config.refine_k1 and 2 * sum(
-                    results[meas[k]].keypoints is not None for k in usable
-                ) >= len(usable)
-                centre, ba, med = bundle_adjust_shot(
-                    [cams0[k] for k in usable], [obs[k] for k in usable], c0, dist, 2.0 * scale, k1
-                )
-                # drop frames the shared centre cannot explain, then adjust once more
-                good = med < config.outlier_px * scale
-                ba_dist = np.array(ba[0].distortion)
-                bad_ba = [usable[k] for k in np.flatnonzero(~good)]
-                if good.sum() >= 3 and not good.all():
-                    keep = [usable[k] for k in np.flatnonzero(good)]
-                    centre, ba2, med2 = bundle_adjust_shot(
-                        [cams0[k] for k in keep],
-                        [obs[k] for k in keep],
-                        centre,
-                        ba[0].distortion,
-                        2.0 * scale,
-                        k1,
-                    )
-                    ba_dist = np.array(ba2[0].distortion)
-                    ba = [ba2[list(keep).index(usable[k])] if good[k] else ba[k] for k in range(len(usable))]
-                    med = np.where(good, np.interp(np.arange(len(usable)), np.flatnonzero(good), med2), med)
-                own = np.array([own_residual(cams0[k], obs[k]) for k in usable])
-                fit = float(np.nanmedian(med))
-                shot.residual_px = fit
-                if fit > max(config.centre_fallback_px * scale, 2.0 * float(np.nanmedian(own))):
-                    log.info(
-                        "shot %d: not a fixed-centre shot (%.1f px vs %.1f px)",
-                        shot_id,
-                        fit,
-                        np.nanmedian(own),
-                    )
-                else:
-                    fixed = True
-                    shot.centre = centre
-                    dist = ba_dist
-                    gated_out = gated + bad_ba
-                    cams = list(cams0)
-                    for k, cam in zip(usable, ba, strict=True):
-                        cams[k] = cam
-                    # frames that could not enter the adjustment: keep their rotation/focal, move the centre
-                    for k in set(range(len(meas))) - set(usable) - set(gated):
-                        cams[k] = replace(cams0[k], position=centre, distortion=dist)
-            except (ValueError, np.linalg.LinAlgError) as e:  # degenerate data: keep free poses
-                log.warning("shot %d: bundle adjustment failed (%s)", shot_id, e)
-    shot.fixed_centre = fixed
-    # ---- robust smoothing of rotation (rotation vectors about the shot's mean) and log-focal
-    t = np.array(meas, dtype=np.float64)
-    rots = Rotation.from_matrix(np.array([c.rotation for c in cams]))
-    ref = rots.mean(weights=conf)
-    rv = (rots * ref.inv()).as_rotvec()
-    lf = np.log([0.5 * (c.fx + c.fy) for c in cams])
-    pos = np.array([c.position for c in cams])
-    y = np.column_stack([rv, lf] + ([] if fixed else [pos]))
-    f_med = float(np.exp(np.median(lf)))
-    half_diag = 0.5 * math.hypot(*image_wh)
-    w = conf.copy()
-    t_all = np.arange(n, dtype=np.float64)
-    for _ in range(3):
-        ys, _sup = smooth_series(t, y, w, t, config.window)
-        resid = np.linalg.norm(rv - ys[:, :3], axis=1) * f_med + np.abs(lf - ys[:, 3]) * half_diag
-        if not fixed:
-            # free poses: compare in the image (a centre moved along the view is mostly undone by the focal)
-            for k in range(len(meas)):
-                if np.all(np.isfinite(ys[k])):
-                    fk = float(np.exp(ys[k, 3]))
-                    sm = Camera(fk, fk, cams[0].cx, cams[0].cy, (Rotation.from_rotvec(ys[k, :3]) * ref).as_matrix(),
-                                ys[k, 4:7], cams[k].distortion)  # fmt: skip
-                    resid[k] = view_displacement_px(cams[k], sm, image_wh)
-        resid = np.where(np.isfinite(resid), resid, np.inf)
-        s = max(
-            6.0 * float(np.median(resid[np.isfinite(resid)])) if np.isfinite(resid).any() else 0.0,
-            3.0 * scale,
-        )
-        bis = np.clip(1 - (resid / s) ** 2, 0, None) ** 2
-        w = conf * bis
-        if (w > 0).sum() < 1:
-            w = conf.copy()
-            break
     outlier = resid > config.outlier_px * scale
-    outlier[gated_out] = True
+    outlier[fit.excluded] = True
     if _consensus and not (~outlier).any():
         outlier[:] = False  # the consensus itself is all there is to follow
     if not _consensus and (~outlier).sum() < max(
@@ -167,55 +73,254 @@ def stabilise_shot(
         )
         shot.reliable = False
         shot.measured = len(meas)
-        out = [
-            frame(
-                i, r.camera, r.confidence if r.camera else 0.0, "measured" if r.camera else "none", r.reason
-            )
-            for i, r in enumerate(results)
-        ]
-        return out, shot
-    w = np.where(outlier, 0.0, w)
-    ys_all, sup = smooth_series(t, y, w, t_all, config.window)
-    good = w > 0
-    t_good = t[good] if good.any() else t
-    rot_good = Rotation.from_rotvec(rv[good] if good.any() else rv)
-    r_int, lf_int = interp_fill(t_good, rot_good, (lf[good] if good.any() else lf), t_all)
-    pos_good = pos[good] if good.any() else pos
-    pos_int = np.column_stack(
-        [np.interp(np.clip(t_all, t_good[0], t_good[-1]), t_good, pos_good[:, k]) for k in range(3)]
-    )
-    extrapolate_ends(ys_all, sup, t_good, config.extrapolate_frames, rotation_only=3 + 1)
-    conf_meas = np.zeros(n)
-    conf_meas[meas] = [results[i].confidence for i in meas]
-    conf_int = np.interp(t_all, t, conf_meas[meas])
-    out = []
-    centre_fixed = shot.centre if fixed else None
-    meas_set = {i: k for k, i in enumerate(meas)}
-    for i in range(n):
-        mk = meas_set.get(i)
-        is_meas = mk is not None and not outlier[mk]
-        if not is_meas and not config.fill_gaps:
-            reason = "outlier" if mk is not None else results[i].reason
-            out.append(frame(i, None, 0.0, "none", reason))
-            continue
-        if sup[i] > 0 and np.all(np.isfinite(ys_all[i])):
-            rvi, lfi = ys_all[i, :3], ys_all[i, 3]
-            posi = centre_fixed if centre_fixed is not None else ys_all[i, 4:7]
-        else:
-            rvi, lfi = r_int[i].as_rotvec(), lf_int[i]
-            posi = centre_fixed if centre_fixed is not None else pos_int[i]
-        fi = float(np.exp(lfi))
-        cam = Camera(fx=fi, fy=fi, cx=cams[0].cx, cy=cams[0].cy,
-                     rotation=(Rotation.from_rotvec(rvi) * ref).as_matrix(), position=posi, distortion=dist)  # fmt: skip
-        if is_meas:
-            out.append(frame(i, cam, results[i].confidence, "measured", None))
-        else:
-            reason = "outlier" if mk is not None else results[i].reason
-            out.append(frame(i, cam, config.filled_confidence * float(conf_int[i]), "filled", reason))
+        return _as_measured(results, shot_id), shot
+    out = _stable_frames(results, track, np.where(outlier, 0.0, w), outlier, fit, config, shot_id)
     shot.measured = int(sum(1 for f in out if f.source == "measured"))
     shot.filled = int(sum(1 for f in out if f.source == "filled"))
     shot.outliers = int(outlier.sum())
     return out, shot
+
+
+def _frame(
+    r: FrameResult, shot_id: int, cam: Camera | None, conf: float, source: str, reason: str | None
+) -> StableFrame:
+    return StableFrame(r.index, r.timestamp, cam, conf, shot_id, source, reason)
+
+
+def _as_measured(results: Sequence[FrameResult], shot_id: int) -> list[StableFrame]:
+    """The per-frame cameras as they are (no smoothing, or a shot whose cameras do not agree)."""
+    return [
+        _frame(r, shot_id, r.camera, r.confidence if r.camera else 0.0, "measured" if r.camera else "none", r.reason)
+        for r in results
+    ]
+
+
+@dataclass
+class _CentreFit:
+    """The poses the smoother starts from, one per measured frame.
+
+    Attributes:
+        cams: the bundle adjustment's cameras (one centre) or the per-frame ones (free poses).
+        distortion: (12,) the shot's lens. centre: the shot's fixed centre (3,), None for free poses.
+        excluded: positions (in the measured frames) of wrong cameras: far from the median centre, or not
+            explained by the shared centre; they become outliers.
+        residual_px: the adjustment's median residual (NaN when it did not run).
+    """
+
+    cams: list[Camera]
+    distortion: FloatArray
+    centre: FloatArray | None = None
+    excluded: list[int] = field(default_factory=list)
+    residual_px: float = float("nan")
+
+
+def _fit_centre(
+    results: Sequence[FrameResult],
+    meas: list[int],
+    cams0: list[Camera],
+    conf: FloatArray,
+    image_wh: tuple[int, int],
+    config: VideoConfig,
+    shot_id: int,
+) -> _CentreFit:
+    """One centre for the shot (``fixed_centre``, three frames or more) when the frames fit it, else free poses.
+
+    A shot whose adjustment leaves a median residual above ``centre_fallback_px`` (and twice the frames' own)
+    is not a fixed-centre shot. Frames that could not enter the adjustment keep their rotation and focal and
+    move to the centre.
+    """
+    fit = _CentreFit(cams0, np.median(np.array([c.distortion for c in cams0]), axis=0))
+    if not (config.fixed_centre and len(meas) >= 3):
+        return fit
+    scale = image_wh[0] / 960.0
+    obs = [shot_observations(results[i], c, image_wh, config) for i, c in zip(meas, cams0, strict=True)]
+    c0, near = robust_centre(cams0, conf, config.centre_gate_m)
+    gated = [k for k in range(len(meas)) if not near[k]]
+    usable = [k for k, o in enumerate(obs) if len(o[0]) >= 4 and near[k]]
+    if len(usable) < 3:
+        return fit
+    try:
+        k1 = config.refine_k1 and 2 * sum(results[meas[k]].keypoints is not None for k in usable) >= len(usable)
+        centre, ba, med, ba_dist, bad_ba = _adjust_twice(
+            cams0, obs, usable, c0, fit.distortion, 2.0 * scale, k1, config.outlier_px * scale
+        )
+        own = np.array([own_residual(cams0[k], obs[k]) for k in usable])
+    except (ValueError, np.linalg.LinAlgError) as e:  # degenerate data: keep free poses
+        log.warning("shot %d: bundle adjustment failed (%s)", shot_id, e)
+        return fit
+    fit.residual_px = float(np.nanmedian(med))
+    if fit.residual_px > max(config.centre_fallback_px * scale, 2.0 * float(np.nanmedian(own))):
+        log.info("shot %d: not a fixed-centre shot (%.1f px vs %.1f px)", shot_id, fit.residual_px, np.nanmedian(own))
+        return fit
+    cams = list(cams0)
+    for k, cam in zip(usable, ba, strict=True):
+        cams[k] = cam
+    # frames that could not enter the adjustment: keep their rotation/focal, move the centre
+    for k in set(range(len(meas))) - set(usable) - set(gated):
+        cams[k] = replace(cams0[k], position=centre, distortion=ba_dist)
+    return _CentreFit(cams, ba_dist, centre, gated + bad_ba, fit.residual_px)
+
+
+def _adjust_twice(
+    cams0: list[Camera],
+    obs: list[tuple[FloatArray, FloatArray, FloatArray]],
+    usable: list[int],
+    c0: FloatArray,
+    distortion: FloatArray,
+    f_scale_px: float,
+    k1: bool,
+    outlier_px: float,
+) -> tuple[FloatArray, list[Camera], FloatArray, FloatArray, list[int]]:
+    """The shot's bundle adjustment over the ``usable`` frames, then once more without the frames the shared
+    centre cannot explain (median residual at or above ``outlier_px``), when three or more are left.
+
+    Returns:
+        (centre, a camera per usable frame, their median residuals px, the lens, the unexplained frames).
+    """
+    centre, ba, med = bundle_adjust_shot(
+        [cams0[k] for k in usable], [obs[k] for k in usable], c0, distortion, f_scale_px, k1
+    )
+    good = med < outlier_px
+    ba_dist = np.array(ba[0].distortion)
+    bad_ba = [usable[k] for k in np.flatnonzero(~good)]
+    if good.sum() >= 3 and not good.all():
+        keep = [usable[k] for k in np.flatnonzero(good)]
+        centre, ba2, med2 = bundle_adjust_shot(
+            [cams0[k] for k in keep], [obs[k] for k in keep], centre, ba[0].distortion, f_scale_px, k1
+        )
+        ba_dist = np.array(ba2[0].distortion)
+        ba = [ba2[list(keep).index(usable[k])] if good[k] else ba[k] for k in range(len(usable))]
+        med = np.where(good, np.interp(np.arange(len(usable)), np.flatnonzero(good), med2), med)
+    return centre, ba, med, ba_dist, bad_ba
+
+
+@dataclass
+class _Track:
+    """What the smoother follows, per measured frame: rotation vectors about the shot's mean rotation ``ref``,
+    log-focal and (free poses) the centre; ``y`` holds them side by side (N, 4 or 7)."""
+
+    t: FloatArray
+    ref: Rotation
+    rv: FloatArray
+    lf: FloatArray
+    pos: FloatArray
+    y: FloatArray
+
+    @classmethod
+    def of(cls, meas: list[int], cams: list[Camera], conf: FloatArray, fixed: bool) -> _Track:
+        rots = Rotation.from_matrix(np.array([c.rotation for c in cams]))
+        ref = rots.mean(weights=conf)
+        rv = (rots * ref.inv()).as_rotvec()
+        lf = np.log([0.5 * (c.fx + c.fy) for c in cams])
+        pos = np.array([c.position for c in cams])
+        y = np.column_stack([rv, lf] + ([] if fixed else [pos]))
+        return cls(np.array(meas, dtype=np.float64), ref, rv, lf, pos, y)
+
+
+def _robust_weights(
+    track: _Track, fit: _CentreFit, conf: FloatArray, image_wh: tuple[int, int], config: VideoConfig
+) -> tuple[FloatArray, FloatArray]:
+    """Three rounds of bisquare reweighting against the smoothed track, so that bad frames drop out.
+
+    Returns:
+        ((N,) weights, (N,) residual px of each measured frame against the last smoothed track).
+    """
+    scale = image_wh[0] / 960.0
+    f_med = float(np.exp(np.median(track.lf)))
+    half_diag = 0.5 * math.hypot(*image_wh)
+    w = conf.copy()
+    for _ in range(3):
+        ys, _sup = smooth_series(track.t, track.y, w, track.t, config.window)
+        resid = np.linalg.norm(track.rv - ys[:, :3], axis=1) * f_med + np.abs(track.lf - ys[:, 3]) * half_diag
+        if fit.centre is None:
+            _free_pose_residuals(ys, track.ref, fit.cams, image_wh, resid)
+        resid = np.where(np.isfinite(resid), resid, np.inf)
+        s = max(
+            6.0 * float(np.median(resid[np.isfinite(resid)])) if np.isfinite(resid).any() else 0.0,
+            3.0 * scale,
+        )
+        bis = np.clip(1 - (resid / s) ** 2, 0, None) ** 2
+        w = conf * bis
+        if (w > 0).sum() < 1:
+            w = conf.copy()
+            break
+    return w, resid
+
+
+def _free_pose_residuals(
+    ys: FloatArray, ref: Rotation, cams: list[Camera], image_wh: tuple[int, int], resid: FloatArray
+) -> None:
+    """Free poses: each frame's residual is its image motion to the smoothed camera (a centre moved along the
+    view is mostly undone by the focal, which a comparison of parameters would count twice); in place."""
+    for k in range(len(cams)):
+        if np.all(np.isfinite(ys[k])):
+            fk = float(np.exp(ys[k, 3]))
+            sm = Camera(fk, fk, cams[0].cx, cams[0].cy, (Rotation.from_rotvec(ys[k, :3]) * ref).as_matrix(),
+                        ys[k, 4:7], cams[k].distortion)  # fmt: skip
+            resid[k] = view_displacement_px(cams[k], sm, image_wh)
+
+
+def _stable_frames(
+    results: Sequence[FrameResult],
+    track: _Track,
+    w: FloatArray,
+    outlier: npt.NDArray[np.bool_],
+    fit: _CentreFit,
+    config: VideoConfig,
+    shot_id: int,
+) -> list[StableFrame]:
+    """Every frame of the shot from the track smoothed with weights ``w`` (0 for outliers): the smoother's value
+    where it has support, else the interpolation between the nearest inliers; outliers and frames without a
+    camera are ``filled`` (or none, without ``fill_gaps``)."""
+    n = len(results)
+    t_all = np.arange(n, dtype=np.float64)
+    ys_all, sup, r_int, lf_int, pos_int = _track_at(track, w, t_all, config)
+    meas = [int(i) for i in track.t]
+    conf_meas = np.zeros(n)
+    conf_meas[meas] = [results[i].confidence for i in meas]
+    conf_int = np.interp(t_all, track.t, conf_meas[meas])
+    out = []
+    meas_set = {i: k for k, i in enumerate(meas)}
+    for i in range(n):
+        mk = meas_set.get(i)
+        is_meas = mk is not None and not outlier[mk]
+        reason = "outlier" if mk is not None else results[i].reason
+        if not is_meas and not config.fill_gaps:
+            out.append(_frame(results[i], shot_id, None, 0.0, "none", reason))
+            continue
+        if sup[i] > 0 and np.all(np.isfinite(ys_all[i])):
+            rvi, lfi = ys_all[i, :3], ys_all[i, 3]
+            posi = fit.centre if fit.centre is not None else ys_all[i, 4:7]
+        else:
+            rvi, lfi = r_int[i].as_rotvec(), lf_int[i]
+            posi = fit.centre if fit.centre is not None else pos_int[i]
+        fi = float(np.exp(lfi))
+        cam = Camera(fx=fi, fy=fi, cx=fit.cams[0].cx, cy=fit.cams[0].cy,
+                     rotation=(Rotation.from_rotvec(rvi) * track.ref).as_matrix(), position=posi,
+                     distortion=fit.distortion)  # fmt: skip
+        if is_meas:
+            out.append(_frame(results[i], shot_id, cam, results[i].confidence, "measured", None))
+        else:
+            out.append(_frame(results[i], shot_id, cam, config.filled_confidence * float(conf_int[i]), "filled", reason))
+    return out
+
+
+def _track_at(
+    track: _Track, w: FloatArray, t_all: FloatArray, config: VideoConfig
+) -> tuple[FloatArray, FloatArray, Rotation, FloatArray, FloatArray]:
+    """The track at every frame time: (smoothed values (T, D) with their support (T,), extended past the ends
+    with the end velocity; and the interpolation between inliers: rotations, log-focals (T,), centres (T, 3))."""
+    ys_all, sup = smooth_series(track.t, track.y, w, t_all, config.window)
+    good = w > 0
+    t_good = track.t[good] if good.any() else track.t
+    rot_good = Rotation.from_rotvec(track.rv[good] if good.any() else track.rv)
+    r_int, lf_int = interp_fill(t_good, rot_good, (track.lf[good] if good.any() else track.lf), t_all)
+    pos_good = track.pos[good] if good.any() else track.pos
+    pos_int = np.column_stack(
+        [np.interp(np.clip(t_all, t_good[0], t_good[-1]), t_good, pos_good[:, k]) for k in range(3)]
+    )
+    extrapolate_ends(ys_all, sup, t_good, config.extrapolate_frames, rotation_only=3 + 1)
+    return ys_all, sup, r_int, lf_int, pos_int
 
 
 def _stabilise_from_consensus(
