@@ -12,6 +12,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 from scipy.spatial.transform import Rotation
@@ -124,27 +125,8 @@ def bundle_adjust_shot(
         uv = _project_batch(world, rv[owner], c, f[owner], cx, cy, d)
         return ((uv - pix) * wts[:, None]).ravel()
 
-    m = len(world)
-    sp = lil_matrix((2 * m, len(x0)), dtype=np.int8)
-    rows = np.arange(2 * m)
-    own2 = np.repeat(owner, 2)
-    sp[:, :ng] = 1
-    for k in range(3):
-        sp[rows, ng + 3 * own2 + k] = 1
-    sp[rows, ng + 3 * nf + own2] = 1
-    # bounds keep a frame with bad points from running away (focal within x0.5..x2, rotation within 0.5 rad)
-    span = np.concatenate(
-        [
-            np.full(3, 1e-9 if fix_centre else 15.0),
-            [0.05 if refine_k1 else 1e-9],
-            np.full(3 * nf, 0.5),
-            np.full(nf, math.log(2.0)),
-        ]
-    )
-    lo, hi = x0 - span, x0 + span
-    if x0[2] < 0:  # the centre stays above the ground (z down): at most halfway down to it
-        hi[2] = min(hi[2], 0.5 * x0[2])
-        lo[2] = min(lo[2], hi[2] - 1e-3)
+    sp = _jacobian_sparsity(owner, nf, ng, len(x0))
+    lo, hi = _bounds(x0, nf, fix_centre, refine_k1)
     sol = least_squares(
         fun, x0, jac_sparsity=sp, method="trf", loss="soft_l1", f_scale=f_scale_px, x_scale="jac",
         max_nfev=max_nfev, bounds=(lo, hi),
@@ -162,6 +144,38 @@ def bundle_adjust_shot(
     r = np.linalg.norm((sol.fun.reshape(-1, 2) / wts[:, None]), axis=1)
     med = np.array([np.median(r[owner == i]) if counts[i] else np.nan for i in range(nf)])
     return c, out, med
+
+
+def _jacobian_sparsity(owner: npt.NDArray[np.int_], nf: int, ng: int, n_params: int) -> lil_matrix:
+    """Which parameters each residual depends on: the ``ng`` global ones and its own frame's rotation and focal
+    (the parameters are ``ng`` globals, then 3 rotation-vector entries per frame, then one log-focal per frame)."""
+    m = len(owner)
+    sp = lil_matrix((2 * m, n_params), dtype=np.int8)
+    rows = np.arange(2 * m)
+    own2 = np.repeat(owner, 2)
+    sp[:, :ng] = 1
+    for k in range(3):
+        sp[rows, ng + 3 * own2 + k] = 1
+    sp[rows, ng + 3 * nf + own2] = 1
+    return sp
+
+
+def _bounds(x0: FloatArray, nf: int, fix_centre: bool, refine_k1: bool) -> tuple[FloatArray, FloatArray]:
+    """(lower, upper) bounds of the adjustment around its start ``x0``: they keep a frame with bad points from
+    running away (focal within x0.5..x2, rotation within 0.5 rad, centre within 15 m or fixed)."""
+    span = np.concatenate(
+        [
+            np.full(3, 1e-9 if fix_centre else 15.0),
+            [0.05 if refine_k1 else 1e-9],
+            np.full(3 * nf, 0.5),
+            np.full(nf, math.log(2.0)),
+        ]
+    )
+    lo, hi = x0 - span, x0 + span
+    if x0[2] < 0:  # the centre stays above the ground (z down): at most halfway down to it
+        hi[2] = min(hi[2], 0.5 * x0[2])
+        lo[2] = min(lo[2], hi[2] - 1e-3)
+    return lo, hi
 
 
 def robust_centre(

@@ -16,6 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from pitchcal.camera import Camera
 from pitchcal.video.config import VideoConfig
+from pitchcal.video.records import FloatArray
 
 __all__ = [
     "SIGNATURE_HIST",
@@ -100,23 +101,58 @@ def detect_cuts(
     n = len(cameras)
     if n < 2:
         return []
+    d, score = _signature_scores(signatures, n, config)
+    _score_camera_jumps(cameras, image_wh, d if signatures is not None else None, config, score)
+    cuts = [p for p in range(1, n) if score[p] >= 1.0]
+    # enforce a minimum shot length: keep the stronger of two close cuts
+    out: list[int] = []
+    for p in cuts:
+        if out and p - out[-1] < config.min_shot_frames:
+            if score[p] > score[out[-1]]:
+                out[-1] = p
+            continue
+        out.append(p)
+    return out
+
+
+def _local_median(d: FloatArray, p: int, k: int) -> float:
+    """Median of the distances of the ``k`` boundaries on each side of ``p`` (p itself and 0 left out)."""
+    ctx = np.concatenate([d[max(1, p - k) : p], d[p + 1 : p + 1 + k]])
+    return float(np.median(ctx)) if len(ctx) else 0.0
+
+
+def _signature_scores(
+    signatures: npt.ArrayLike | None, n: int, config: VideoConfig
+) -> tuple[FloatArray, FloatArray]:
+    """(signature distance of each boundary p-1 | p (N,), 0 at 0; how sure the images make a cut there (N,),
+    >= 1: certain): the distance relative to ``cut_distance`` and to ``cut_ratio`` x its local median, the
+    smaller of the two. Zeros without signatures."""
+    score = np.zeros(n)
+    if signatures is None:
+        return np.zeros(n), score
+    sig = np.asarray(signatures, dtype=np.float64)
+    if len(sig) != n:
+        raise ValueError(f"signatures has {len(sig)} rows, expected {n}")
+    d = np.array([0.0] + [signature_distance(sig[i - 1], sig[i]) for i in range(1, n)])
+    for p in range(1, n):
+        base = _local_median(d, p, config.cut_context)
+        rel = d[p] / max(base * config.cut_ratio, 1e-6)
+        ab = d[p] / config.cut_distance
+        score[p] = max(score[p], min(rel, ab))
+    return d, score
+
+
+def _score_camera_jumps(
+    cameras: Sequence[Camera | None],
+    image_wh: tuple[int, int],
+    d: FloatArray | None,
+    config: VideoConfig,
+    score: FloatArray,
+) -> None:
+    """Mark certain cuts (score 1, in place) where the view jumps by more than ``cut_jump_px`` between the
+    nearest cameras on each side of a boundary, consistently within each side (up to 2 cameras each), and, with
+    signature distances ``d``, the image changes there too."""
     scale = image_wh[0] / 960.0
-    score = np.zeros(n)  # how sure we are of a cut at p (>= 1: certain)
-    if signatures is not None:
-        sig = np.asarray(signatures, dtype=np.float64)
-        if len(sig) != n:
-            raise ValueError(f"signatures has {len(sig)} rows, expected {n}")
-        d = np.array([0.0] + [signature_distance(sig[i - 1], sig[i]) for i in range(1, n)])
-        k = config.cut_context
-        for p in range(1, n):
-            ctx = np.concatenate([d[max(1, p - k) : p], d[p + 1 : p + 1 + k]])
-            base = float(np.median(ctx)) if len(ctx) else 0.0
-            rel = d[p] / max(base * config.cut_ratio, 1e-6)
-            ab = d[p] / config.cut_distance
-            score[p] = max(score[p], min(rel, ab))
-    else:
-        d = np.zeros(n)
-    # camera jumps: nearest cameras on each side of the boundary (up to 2), consistent within each side
     valid = [i for i, c in enumerate(cameras) if c is not None]
     thr = config.cut_jump_px * scale
     for j in range(1, len(valid)):
@@ -142,23 +178,11 @@ def detect_cuts(
         if not consistent:
             continue
         # put the cut at the boundary with the largest image change between the two cameras
-        p = b_i if b_i - a_i == 1 else a_i + 1 + int(np.argmax(d[a_i + 1 : b_i + 1]))
-        if signatures is not None:
+        dd = d if d is not None else np.zeros(len(cameras))
+        p = b_i if b_i - a_i == 1 else a_i + 1 + int(np.argmax(dd[a_i + 1 : b_i + 1]))
+        if d is not None:
             # the image must change too: consistent pairs of wrong cameras (a detector failing on a view)
             # otherwise look like a jump
-            k = config.cut_context
-            ctx = np.concatenate([d[max(1, p - k) : p], d[p + 1 : p + 1 + k]])
-            base = float(np.median(ctx)) if len(ctx) else 0.0
-            if d[p] < max(config.cut_jump_distance, 3.0 * base):
+            if d[p] < max(config.cut_jump_distance, 3.0 * _local_median(d, p, config.cut_context)):
                 continue
         score[p] = max(score[p], 1.0)
-    cuts = [p for p in range(1, n) if score[p] >= 1.0]
-    # enforce a minimum shot length: keep the stronger of two close cuts
-    out: list[int] = []
-    for p in cuts:
-        if out and p - out[-1] < config.min_shot_frames:
-            if score[p] > score[out[-1]]:
-                out[-1] = p
-            continue
-        out.append(p)
-    return out
