@@ -37,10 +37,10 @@ def main() -> int:
 
     import numpy as np
 
-    from pitchcal.cli.video_cmd import _make_detector
+    from pitchcal.cli.video_cmd import make_detector
     from pitchcal.run import pipeline_threads
     from pitchcal.synth.sequence import SequenceConfig, write_sequence
-    from pitchcal.video import FrameResult, process_video, stabilise
+    from pitchcal.video import FrameCalibration, process_video, stabilise
 
     seq = args.out / f"seq{args.seed}_{args.shots}shots"
     if not (seq / "sequence.json").exists():
@@ -49,7 +49,7 @@ def main() -> int:
         )
     run = args.out / "run"
     shutil.rmtree(run, ignore_errors=True)
-    detect, signature = _make_detector(
+    detect, key = make_detector(
         Path(args.weights_keypoints) if args.weights_keypoints else None,
         Path(args.weights_lines) if args.weights_lines else None,
         args.device,
@@ -57,14 +57,14 @@ def main() -> int:
     )
     threads = pipeline_threads(args.workers, args.batch)  # as `pitchcal video --workers`
     t0 = time.perf_counter()
-    s = process_video(seq / "sequence.mp4", run, detect, every=args.every, batch=args.batch, detector=signature,
+    s = process_video(seq / "sequence.mp4", run, detect, every=args.every, batch=args.batch, run_key=key,
                       workers=threads)  # fmt: skip
     wall = time.perf_counter() - t0
     # the stabiliser alone, on the raw results just written
     import json
 
     recs = [json.loads(x) for x in (run / "raw.jsonl").read_text().splitlines()[1:]]
-    res = [FrameResult.from_record(r) for r in recs]
+    res = [FrameCalibration.from_record(r) for r in recs]
     sig = np.array([r["signature"] for r in recs])
     t1 = time.perf_counter()
     stabilise(res, sig, tuple(s.image_wh))

@@ -28,7 +28,7 @@ from pitchcal.calibrate.batch import Perturbation, perturb
 from pitchcal.evaluate import evaluate_camera
 from pitchcal.synth.sequence import SequenceConfig, read_sequence_truth, write_sequence
 from pitchcal.video import (
-    FrameResult,
+    FrameCalibration,
     VideoConfig,
     check_with_images,
     cut_precision_recall,
@@ -40,7 +40,7 @@ from pitchcal.video import (
 )
 
 
-def oracle_results(cams, wh, seed: int) -> list[FrameResult]:
+def oracle_results(cams, wh, seed: int) -> list[FrameCalibration]:
     p = Perturbation(noise_px=2.0, dropout=0.15, outliers=0.03, seed=seed)
     out = []
     for i, cam in enumerate(cams):
@@ -48,7 +48,7 @@ def oracle_results(cams, wh, seed: int) -> list[FrameResult]:
         kp = np.column_stack([kp2, np.where(np.isfinite(kp2[:, 0]), 1.0, np.nan)])
         kp, _ = perturb(kp, {}, wh, p, p.rng(str(i)))
         r = calibrate(kp, None, None, wh)
-        out.append(FrameResult(i, r.camera, float(r.confidence), kp, None if r else str(r.reason.name)))
+        out.append(FrameCalibration(i, r.camera, float(r.confidence), kp, None if r else str(r.reason.name)))
     return out
 
 
@@ -73,11 +73,11 @@ def _fingerprint(path) -> str:
 
 def model_results(
     video: Path, wh, weights_keypoints=None, weights_lines=None, cache: Path | None = None
-) -> tuple[list[FrameResult], float]:
+) -> tuple[list[FrameCalibration], float]:
     """The default (or given) Calibrator on every frame; cached per weights file in ``cache`` (JSONL)."""
     if cache is not None and cache.exists():
         recs = [json.loads(x) for x in cache.read_text().splitlines()]
-        return [FrameResult.from_record(r) for r in recs], float("nan")
+        return [FrameCalibration.from_record(r) for r in recs], float("nan")
     from pitchcal.inference import Calibrator
 
     cal = Calibrator(weights_keypoints, weights_lines)
@@ -86,7 +86,7 @@ def model_results(
     out = []
     for k in range(0, len(frames), 8):
         for j, r in enumerate(cal.calibrate_batch(frames[k : k + 8])):
-            out.append(FrameResult(k + j, r.camera, r.confidence, r.keypoints_used, r.reason))
+            out.append(FrameCalibration(k + j, r.camera, r.confidence, r.keypoints_used, r.reason))
     fps = len(frames) / (time.perf_counter() - t0)
     if cache is not None:
         from pitchcal._io import atomic_write

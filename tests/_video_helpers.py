@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from pitchcal.camera import Camera
 from pitchcal.draw import draw_pitch_overlay
 from pitchcal.pitch import SOCCERNET_PITCH
-from pitchcal.video import FrameResult
+from pitchcal.video import FrameCalibration
 
 WH = (960, 540)
 # two tripod positions: the main camera and one on the far side
@@ -59,7 +59,7 @@ def fit_frame(obs: np.ndarray, world: np.ndarray, init: Camera) -> Camera:
 
 def per_frame_results(
     cams: list[Camera], seed: int = 1, noise_px: float = 1.5, miss: float = 0.1, wrong: float = 0.0
-) -> list[FrameResult]:
+) -> list[FrameCalibration]:
     """What a single-frame calibrator gives: noisy keypoints, a free fit, some frames missed, some wrong."""
     rng = np.random.default_rng(seed)
     world = SOCCERNET_PITCH.keypoints
@@ -67,7 +67,7 @@ def per_frame_results(
     for i, c in enumerate(cams):
         uv, vis = visible_keypoints(c)
         if vis.sum() < 6 or rng.random() < miss:
-            out.append(FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS"))
+            out.append(FrameCalibration(i, None, 0.0, None, "TOO_FEW_POINTS"))
             continue
         obs = uv[vis] + rng.normal(0, noise_px, (int(vis.sum()), 2))
         init = Camera(c.fx * 1.05, c.fy * 1.05, c.cx, c.cy, c.rotation, c.position + rng.normal(0, 2, 3))
@@ -78,7 +78,7 @@ def per_frame_results(
         kp = np.full((57, 3), np.nan)
         kp[vis, :2] = obs
         kp[vis, 2] = 0.9
-        out.append(FrameResult(i, est, 0.8, kp))
+        out.append(FrameCalibration(i, est, 0.8, kp))
     return out
 
 
@@ -132,12 +132,12 @@ def write_video(path: Path, cams: list[Camera | None], grass_by_frame=None, fps:
 class OracleDetector:
     """A detector for videos written by :func:`write_video`: reads the frame's stamp, answers its prepared result."""
 
-    def __init__(self, results: list[FrameResult], fail_after: int | None = None) -> None:
+    def __init__(self, results: list[FrameCalibration], fail_after: int | None = None) -> None:
         self.results = results
         self.seen: list[int] = []
         self.fail_after = fail_after
 
-    def __call__(self, frames: list[np.ndarray]) -> list[FrameResult]:
+    def __call__(self, frames: list[np.ndarray]) -> list[FrameCalibration]:
         if self.fail_after is not None and len(self.seen) >= self.fail_after:
             raise KeyboardInterrupt  # simulates an interruption of the run
         out = []

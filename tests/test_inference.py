@@ -177,6 +177,12 @@ def test_calibrate_cli_batch_goes_on_and_resumes(tmp_path, tiny_weights, bad_inp
         assert r.exit_code == 0, r.output
         # resumed: only the two unreadable files are tried again (they may have been mid-copy)
         assert json.loads((out / "summary.json").read_text())["processed_now"] == 2
+        # a folder of an older version, whose records name the run key "signature", resumes the same way
+        res = out / "results.jsonl"
+        res.write_text(res.read_text().replace('"run_key":', '"signature":'))
+        r = runner.invoke(app, args)
+        assert r.exit_code == 0, r.output
+        assert json.loads((out / "summary.json").read_text())["processed_now"] == 2
         # other settings into the same folder: nothing of the first run is reused
         r = runner.invoke(app, [*args, "--no-flip-test"])
         assert r.exit_code == 0, r.output

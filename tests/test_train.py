@@ -270,7 +270,7 @@ def test_stage_target_selects_the_encoder() -> None:
     """A stage's ``target: blob`` changes the training targets, not the decoding codec."""
     import dataclasses as dc
 
-    from pitchcal.train.loop import StageConfig, _Runner
+    from pitchcal.train.loop import TrainStageConfig, _Runner
 
     cfg = config_from_dict({"data": {"input_wh": [128, 72]}}, "lines")
     runner = _Runner(cfg, torch.device("cpu"), amp=False)
@@ -284,4 +284,4 @@ def test_stage_target_selects_the_encoder() -> None:
     assert runner.codec.config.target == "gaussian" and runner.encoder("blob").config.target == "blob"
     assert dc.replace(runner.codec.config, target="blob") == runner.encoder("blob").config
     with pytest.raises(ValueError, match="stage target"):
-        StageConfig(target="box")
+        TrainStageConfig(target="box")

@@ -10,7 +10,7 @@ import pytest
 
 from _video_helpers import WH, OracleDetector, gt_sequence, per_frame_results, render, write_video
 from pitchcal.video import (
-    FrameResult,
+    FrameCalibration,
     VideoConfig,
     cut_precision_recall,
     detect_cuts,
@@ -65,7 +65,7 @@ def test_long_gap_and_shot_edges_are_filled():
     cams, _ = gt_sequence(40, shots=((0.0, 50.0, -14.0, 8.0),))
     res = per_frame_results(cams, seed=3, miss=0.0)
     for i in list(range(0, 4)) + list(range(15, 30)):  # the shot's start and a 15-frame hole
-        res[i] = FrameResult(i, None, 0.0, None, "RMSE_TOO_HIGH")
+        res[i] = FrameCalibration(i, None, 0.0, None, "RMSE_TOO_HIGH")
     frames, _ = stabilise(res, None, WH)
     assert all(f.camera is not None for f in frames)
     errs = [view_displacement_px(cams[i], frames[i].camera, WH) for i in range(15, 30)]
@@ -77,7 +77,7 @@ def test_shot_end_follows_the_motion():
     cams, _ = gt_sequence(60, shots=((0.0, 50.0, -14.0, 8.0),))
     res = per_frame_results(cams, seed=7, miss=0.0)
     for i in range(45, 60):
-        res[i] = FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS")
+        res[i] = FrameCalibration(i, None, 0.0, None, "TOO_FEW_POINTS")
     frames, _ = stabilise(res, None, WH)
     held, _ = stabilise(res, None, WH, VideoConfig(extrapolate_frames=0.0))
     moving = [view_displacement_px(cams[i], frames[i].camera, WH) for i in range(45, 60)]
@@ -218,14 +218,14 @@ def test_process_video_resumes(tmp_path, clip):
 
 
 def test_process_video_does_not_resume_another_detectors_results(tmp_path, clip):
-    """A rerun with other weights or settings (another run signature) recomputes every frame."""
+    """A rerun with other weights or settings (another run key) recomputes every frame."""
     path, cams, sid, res = clip
-    process_video(path, tmp_path, OracleDetector(res), batch=8, detector="weights-a")
+    process_video(path, tmp_path, OracleDetector(res), batch=8, run_key="weights-a")
     det = OracleDetector(res)
-    summary = process_video(path, tmp_path, det, batch=8, detector="weights-b")
+    summary = process_video(path, tmp_path, det, batch=8, run_key="weights-b")
     assert summary.frames_resumed == 0 and sorted(det.seen) == list(range(len(cams)))
     det = OracleDetector(res)
-    summary = process_video(path, tmp_path, det, batch=8, detector="weights-b")
+    summary = process_video(path, tmp_path, det, batch=8, run_key="weights-b")
     assert summary.frames_resumed == len(cams) and det.seen == []
 
 
@@ -295,7 +295,7 @@ def test_truncated_video_with_index_at_front(tmp_path, clip):
 
 def test_video_without_pitch(tmp_path):
     path = write_video(tmp_path / "crowd.mp4", [None] * 20)
-    res = [FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS") for i in range(20)]
+    res = [FrameCalibration(i, None, 0.0, None, "TOO_FEW_POINTS") for i in range(20)]
     summary = process_video(path, tmp_path / "out", OracleDetector(res))
     lines = [json.loads(x) for x in (tmp_path / "out" / "cameras.jsonl").read_text().splitlines()]
     assert len(lines) == 20
@@ -333,12 +333,12 @@ def _wild(c, rng):
                                      c.position + rng.normal(0, 15, 3), c.fx * np.exp(rng.normal(0, 0.5)))  # fmt: skip
 
 
-def _disagreeing_shot(confidence: float) -> list[FrameResult]:
+def _disagreeing_shot(confidence: float) -> list[FrameCalibration]:
     """One 30-frame tripod shot: every third frame without a camera, the others wildly wrong at ``confidence``."""
     cams, _ = gt_sequence(30, shots=((0.0, 50.0, -14.0, 8.0),))
     rng = np.random.default_rng(9)
     return [
-        FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS") if i % 3 == 0 else FrameResult(i, _wild(c, rng), confidence)
+        FrameCalibration(i, None, 0.0, None, "TOO_FEW_POINTS") if i % 3 == 0 else FrameCalibration(i, _wild(c, rng), confidence)
         for i, c in enumerate(cams)
     ]
 
@@ -386,7 +386,7 @@ def test_consensus_recovers_the_right_minority():
     good = per_frame_results(cams, seed=6, miss=0.0)
     rng = np.random.default_rng(3)
     right = set(rng.choice(50, 20, replace=False).tolist())
-    res = [good[i] if i in right else FrameResult(i, _wild(cams[i], rng), 0.8) for i in range(50)]
+    res = [good[i] if i in right else FrameCalibration(i, _wild(cams[i], rng), 0.8) for i in range(50)]
     assert np.median(_err([r.camera for r in res], cams)) > 50  # most per-frame cameras are badly wrong
     frames, shots = stabilise(res, None, WH)
     assert all(f.camera is not None for f in frames)
@@ -400,7 +400,7 @@ def test_consensus_recovers_the_right_minority():
 
 def test_one_camera_fills_its_shot():
     cams, _ = gt_sequence(20, shots=((0.0, 50.0, -14.0, 8.0),))
-    res = [FrameResult(i, None, 0.0, None, "TOO_FEW_POINTS") for i in range(20)]
+    res = [FrameCalibration(i, None, 0.0, None, "TOO_FEW_POINTS") for i in range(20)]
     res[7] = per_frame_results(cams[7:8], seed=2, miss=0.0)[0]
     res[7].index = 7
     frames, shots = stabilise(res, None, WH)
@@ -424,7 +424,7 @@ def test_consistent_wrong_cameras_without_image_change_are_not_a_cut():
         c.pan_tilt_roll[0] + 25, c.pan_tilt_roll[1], 0.0, c.position, c.fx * 1.5
     )
     for i in range(20, 30):  # the detector locks onto a wrong solution for 10 frames
-        res[i] = FrameResult(i, wrong, 0.5)
+        res[i] = FrameCalibration(i, wrong, 0.5)
     cams_only = detect_cuts(None, [r.camera for r in res], WH)
     assert cams_only  # from the cameras alone this looks like two cuts...
     assert detect_cuts(sig, [r.camera for r in res], WH) == []  # ...but the images did not change

@@ -7,7 +7,7 @@ import numpy as np
 from pitchcal.camera import Camera
 from pitchcal.image_evidence import projected_samples
 from pitchcal.synth import render_frame
-from pitchcal.video import FrameResult, StableFrame, check_with_images
+from pitchcal.video import FrameCalibration, StableFrame, check_with_images
 
 
 def _frames(n: int) -> list:
@@ -32,7 +32,7 @@ def test_filled_camera_off_the_markings_becomes_null_and_a_good_one_stays() -> N
         StableFrame(0, None, _turned(bad.camera, 12.0), 0.3, 0, "filled"),  # markings drawn beside the real ones
         StableFrame(1, None, good.camera, 0.4, 0, "filled"),
     ]
-    results = [FrameResult(0, None, 0.0, None, "TOO_FEW_POINTS"), FrameResult(1, None, 0.0, None, "TOO_FEW_POINTS")]
+    results = [FrameCalibration(0, None, 0.0, None, "TOO_FEW_POINTS"), FrameCalibration(1, None, 0.0, None, "TOO_FEW_POINTS")]
     out, summary = check_with_images(frames, results, [(0, bad.image), (1, good.image)], (960, 540))
     assert out[0].camera is None and out[0].source == "none" and "off the markings" in str(out[0].reason)
     assert out[1].camera is good.camera and out[1].source == "filled"
@@ -44,13 +44,13 @@ def test_a_stabilised_camera_worse_than_the_frames_own_gives_way() -> None:
     pan = np.degrees(8.0 / f.camera.fx)  # ~8 px off
     smoothed = _turned(f.camera, pan)
     frames = [StableFrame(0, None, smoothed, 0.8, 0, "measured")]
-    results = [FrameResult(0, f.camera, 0.9, None, None)]
+    results = [FrameCalibration(0, f.camera, 0.9, None, None)]
     out, summary = check_with_images(frames, results, [(0, f.image)], (960, 540))
     assert out[0].camera is f.camera and "own camera fits better" in str(out[0].reason)
     assert summary.replaced == 1
     # the other way round (the stabilised camera is the right one) nothing changes
     frames = [StableFrame(0, None, f.camera, 0.8, 0, "measured")]
-    results = [FrameResult(0, smoothed, 0.9, None, None)]
+    results = [FrameCalibration(0, smoothed, 0.9, None, None)]
     out, summary = check_with_images(frames, results, [(0, f.image)], (960, 540))
     assert out[0].camera is f.camera and summary.replaced == 0
 

@@ -56,7 +56,7 @@ def test_write_sequence_files(tmp_path):
     assert ann and all(isinstance(v, list) for v in ann.values())
     # the synthetic mp4 is fast-start: cut at 60 % it still decodes its complete frames, and the run says so
     from pitchcal.mp4 import complete_video_frames, is_faststart
-    from pitchcal.video import FrameResult, process_video
+    from pitchcal.video import FrameCalibration, process_video
 
     assert is_faststart(tmp_path / "sequence.mp4")
     data = (tmp_path / "sequence.mp4").read_bytes()
@@ -65,7 +65,7 @@ def test_write_sequence_files(tmp_path):
     k, total = complete_video_frames(cut)
     assert total == n and 0.3 * n < k < n
     summary = process_video(
-        cut, tmp_path / "run", lambda imgs: [FrameResult(-1, None, 0.0, None, "NONE")] * len(imgs)
+        cut, tmp_path / "run", lambda imgs: [FrameCalibration(-1, None, 0.0, None, "NONE")] * len(imgs)
     )
     assert summary.truncated and summary.frames_processed == k
     kept = [json.loads(x) for x in (tmp_path / "run" / "cameras.jsonl").read_text().splitlines()]

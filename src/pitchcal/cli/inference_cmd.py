@@ -67,10 +67,10 @@ RETRIED_REASONS = ("UNEXPECTED", "WRITE_FAILED", "UNREADABLE_IMAGE")
 """Failures a resumed run tries again (a bug, a full disk, a file being copied); calibration failures stay."""
 
 
-def run_signature(calibrator: Any, size: tuple[int, int] | None) -> str:
+def run_key(calibrator: Any, size: tuple[int, int] | None) -> str:
     """What a result depends on: the weights' bytes, the Calibrator's settings, the output size and the version.
 
-    A resumed run reuses only results with the same signature, so new weights or settings in the same --out
+    A resumed run reuses only results with the same run key, so new weights or settings in the same --out
     recompute every image instead of mixing two models' cameras."""
     import hashlib
 
@@ -88,8 +88,8 @@ def run_signature(calibrator: Any, size: tuple[int, int] | None) -> str:
     return h.hexdigest()[:16]
 
 
-def _load_done(out: Path, signature: str | None = None) -> dict[str, dict[str, Any]]:
-    """Records of an earlier run with this ``signature`` (any, when None): ids with a camera whose file exists,
+def _load_done(out: Path, key: str | None = None) -> dict[str, dict[str, Any]]:
+    """Records of an earlier run with this run ``key`` (any, when None): ids with a camera whose file exists,
     or with a recorded calibration failure (not one of :data:`RETRIED_REASONS`). The last record of an id wins."""
     done: dict[str, dict[str, Any]] = {}
     path = out / RESULTS_NAME
@@ -101,7 +101,7 @@ def _load_done(out: Path, signature: str | None = None) -> dict[str, dict[str, A
             fid = str(rec["id"])
         except (json.JSONDecodeError, KeyError, TypeError):
             continue  # a line cut by an interruption
-        if signature is not None and rec.get("signature") != signature:
+        if key is not None and rec.get("run_key", rec.get("signature")) != key:  # "signature": before 2026-12
             continue
         if rec.get("found") and not (out / f"camera_{fid}.json").exists():
             continue
@@ -141,8 +141,8 @@ def run_calibrate(
     from pitchcal.inference import load_image
 
     out.mkdir(parents=True, exist_ok=True)
-    signature = run_signature(calibrator, size)
-    done = _load_done(out, signature)
+    this_run = run_key(calibrator, size)
+    done = _load_done(out, this_run)
     if overlay:  # a camera of a run without --overlay gets its pictures now
         done = {k: r for k, r in done.items() if not r.get("found") or (out / f"{k}_overlay.png").exists()}
     if keypoints_out is not None:  # results of a run without --keypoints-out lack the points
@@ -175,7 +175,7 @@ def run_calibrate(
             produced = calibrate_chunks(calibrator, chunks, workers or 1)
         for chunk, res in zip(chunks, produced, strict=True):
             for (fid, path), r in zip(chunk, res, strict=True):
-                rec: dict[str, Any] = {"id": fid, "signature": signature, "input": str(path),
+                rec: dict[str, Any] = {"id": fid, "run_key": this_run, "input": str(path),
                                        "found": r.camera is not None,
                                        "reason": r.reason, "confidence": round(float(r.confidence), 4),
                                        "image_wh": list(r.image_wh) if r.image_wh else None,
@@ -227,7 +227,7 @@ def run_calibrate(
         "seconds": round(seconds, 3),
         "frames_per_second": round(n_new / seconds, 3) if seconds > 0 and n_new else None,
         "size": list(size) if size else None,
-        "signature": signature,
+        "run_key": this_run,
         "weights_keypoints": str(getattr(calibrator, "weights_keypoints", "")),
         "weights_lines": str(getattr(calibrator, "weights_lines", "") or ""),
         "not_found_items": [{"id": r["id"], "reason": r.get("reason")} for r in recs if not r.get("found")],
@@ -281,7 +281,7 @@ CALIBRATOR_SETTINGS = ("weights_keypoints", "weights_lines", "solver", "input_wh
                        "batch_size", "precision")  # fmt: skip
 """The Calibrator's arguments that are also its attributes: what rebuilds it elsewhere (a Ray worker)."""
 RESULT_SETTINGS = tuple(k for k in CALIBRATOR_SETTINGS if k not in ("weights_keypoints", "weights_lines", "batch_size"))
-"""Those a result depends on besides the weights' bytes (the model-batch size does not): the run signature's."""
+"""Those a result depends on besides the weights' bytes (the model-batch size does not): the run key's."""
 
 
 def calibrator_spec(calibrator: Any) -> dict[str, Any]:
@@ -441,7 +441,7 @@ def calibrate_cmd(
     except EngineError as e:
         fail(str(e))
     if list_results:
-        for rec in _load_done(out, s["signature"]).values():
+        for rec in _load_done(out, s["run_key"]).values():
             if rec["id"] not in items:
                 continue
             if rec.get("found"):

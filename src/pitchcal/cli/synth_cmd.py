@@ -59,7 +59,7 @@ def synth(
 
     from pitchcal._io import atomic_path
     from pitchcal.synth.frames import SynthConfig
-    from pitchcal.synth.writer import FrameResult, contact_sheet, write_split
+    from pitchcal.synth.writer import FrameOutcome, contact_sheet, write_split
 
     base = SynthConfig()
     config = replace(
@@ -86,14 +86,14 @@ def synth(
         if out is None:
             return
     assert out is not None
-    failures: list[FrameResult] = []
+    failures: list[FrameOutcome] = []
     skipped = 0
     with Progress(
         TextColumn("synth"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=False
     ) as bar:
         task = bar.add_task("frames", total=n)
 
-        def on_result(r: FrameResult) -> None:
+        def on_result(r: FrameOutcome) -> None:
             nonlocal skipped
             skipped += r.skipped
             if r.error is not None:

@@ -322,20 +322,20 @@ def video_cmd(
     if len(set(stems)) != len(stems):
         fail("two videos have the same file name; their output folders would clash")
     outs = [out] if len(inputs) == 1 else [out / s for s in stems]
-    detect, signature = _make_detector(weights_keypoints, weights_lines, device, workers if engine == "local" else 1)
+    detect, key = make_detector(weights_keypoints, weights_lines, device, workers if engine == "local" else 1)
     cfg = VideoConfig(smooth=not no_smooth, window=window)
     opts = {"every": every, "batch": batch, "overlay": overlay, "config": cfg}
     jobs = list(zip(inputs, outs, strict=True))
     if engine == "ray":
         from pitchcal.run import EngineError, ray_map
 
-        setup = functools.partial(_detector_state, weights_keypoints, weights_lines, device)
+        setup = functools.partial(detector_state, weights_keypoints, weights_lines, device)
         tasks = [(str(i), str(o), opts) for i, o in jobs]
         done: list[tuple[str, dict[str, Any] | None, str | None]] = []
         try:
             with rate_progress("videos", "videos") as tick:
                 tick(0, len(jobs))
-                for r in ray_map(_video_task, tasks, setup, workers=workers, address=address):
+                for r in ray_map(video_task, tasks, setup, workers=workers, address=address):
                     done.append(r)
                     tick(len(done), len(jobs))
         except EngineError as e:
@@ -346,7 +346,7 @@ def video_cmd(
         for i, o in jobs:
             label = "video" if len(jobs) == 1 else f"video {len(results) + 1}/{len(jobs)}"
             with rate_progress(label, "frames") as tick:
-                results.append(_run_video(i, o, detect, signature, opts, tick, workers or 1))
+                results.append(_run_video(i, o, detect, key, opts, tick, workers or 1))
     codes = [_report_video(inp, summ, err, o, many=len(jobs) > 1) for (inp, summ, err), (_, o) in zip(results, jobs, strict=True)]
     if len(jobs) == 1 and results[0][1] is not None:
         typer.echo(json.dumps({"cameras": str(out / "cameras.jsonl"), "summary": str(out / "summary.json")}))
@@ -357,7 +357,7 @@ def video_cmd(
 
 
 def _run_video(
-    input: Path, out: Path, detect: Any, signature: str, opts: dict[str, Any],
+    input: Path, out: Path, detect: Any, key: str, opts: dict[str, Any],
     progress: Callable[[int, int | None], None] | None, workers: int = 1,
 ) -> tuple[str, dict[str, Any] | None, str | None]:  # fmt: skip
     """One video -> (input, its summary as a dict or None, the error of a video that cannot be opened)."""
@@ -367,17 +367,18 @@ def _run_video(
     threads = pipeline_threads(workers, int(opts["batch"]))
     try:
         s = process_video(input, out, detect, opts["config"], every=opts["every"], batch=opts["batch"],
-                          overlay=opts["overlay"], progress=progress, detector=signature, workers=threads)  # fmt: skip
+                          overlay=opts["overlay"], progress=progress, run_key=key, workers=threads)  # fmt: skip
     except VideoError as e:
         return str(input), None, str(e)
     return str(input), s.to_dict(), None
 
 
-def _detector_state(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> tuple[Any, str]:
-    return _make_detector(weights_keypoints, weights_lines, device)
+def detector_state(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> tuple[Any, str]:
+    """A Ray worker's state: its detector and run key (built once per worker)."""
+    return make_detector(weights_keypoints, weights_lines, device)
 
 
-def _video_task(
+def video_task(
     state: tuple[Any, str], task: tuple[str, str, dict[str, Any]]
 ) -> tuple[str, dict[str, Any] | None, str | None]:
     """A Ray task: one video with the worker's detector (no progress bar: the driver counts videos)."""
@@ -406,18 +407,18 @@ EXIT_TRUNCATED = 3
 """Exit code of ``pitchcal video`` for a truncated or corrupt video (what was decoded is written)."""
 
 
-def _make_detector(
+def make_detector(
     weights_keypoints: Path | None, weights_lines: Path | None, device: str, workers: int | None = 1
 ) -> tuple[Any, str]:
     """A video detector around :class:`pitchcal.inference.Calibrator` (torch imported here, not at start-up) and
-    its run signature (what its results depend on: a resumed run reuses only results of the same one).
+    its run key (what its results depend on: a resumed run reuses only results of the same one).
 
     With ``workers`` > 1 its per-frame calibrations run in that many processes (:class:`pitchcal.run.SolvePool`);
     the detector may then be called from several threads at once."""
-    from pitchcal.video import FrameResult
+    from pitchcal.video import FrameCalibration
 
     try:
-        from pitchcal.cli.inference_cmd import run_signature
+        from pitchcal.cli.inference_cmd import run_key
         from pitchcal.inference import Calibrator, WeightsError
     except ImportError as e:
         typer.echo(f"error: the inference module is not available ({e}); install pitchcal[models]", err=True)
@@ -434,11 +435,11 @@ def _make_detector(
 
         pool = SolvePool(cal, workers)
 
-    def detect(frames: list[Any]) -> list[FrameResult]:
+    def detect(frames: list[Any]) -> list[FrameCalibration]:
         out = []
         for r in cal.calibrate_batch(frames, solve_pool=pool):
             out.append(
-                FrameResult(
+                FrameCalibration(
                     index=-1,
                     camera=r.camera,
                     confidence=r.confidence,
@@ -448,4 +449,4 @@ def _make_detector(
             )
         return out
 
-    return detect, run_signature(cal, None)
+    return detect, run_key(cal, None)

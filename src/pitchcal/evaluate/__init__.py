@@ -38,7 +38,7 @@ from pitchcal.evaluate.keypoint_metric import (
     keypoints_from_record,
 )
 from pitchcal.evaluate.metric import (
-    FrameResult,
+    FrameScore,
     evaluate_camera,
     evaluate_polylines,
     point_polyline_distances,
@@ -60,7 +60,7 @@ __all__ = [
     "SCORE_THRESHOLD",
     "DiscoveryError",
     "FrameRecord",
-    "FrameResult",
+    "FrameScore",
     "GroundTruth",
     "GroundTruthError",
     "KeypointMetrics",

@@ -34,7 +34,7 @@ _FP_POINTS_LIST: list[int] = _FP_POINTS.tolist()
 
 
 @dataclass
-class FrameResult:
+class FrameScore:
     """The metric of one frame at every threshold (index ``i`` of each array is ``thresholds[i]``).
 
     Attributes:
@@ -127,7 +127,7 @@ def point_polyline_distances(points: FloatArray, poly: PackedPolylines, which: I
 
 def evaluate_polylines(
     poly: PackedPolylines, gt: GroundTruth, thresholds: Sequence[float] = DEFAULT_THRESHOLDS
-) -> FrameResult:
+) -> FrameScore:
     """Score predicted metric polylines against a GT annotation at every threshold (official rules).
 
     The distances (the bulk of the work) are one vectorised pass; the per-class bookkeeping, a few dozen
@@ -151,7 +151,7 @@ def evaluate_polylines(
     res = [_labelling_counts(pk[lab], max_d[lab], th, len(pred_cls)) for lab in (0, 1)]
     kept = [0 if res[0][i][3] > res[1][i][3] else 1 for i in range(len(th))]  # mirrored unless strictly worse
     rows = [res[lab][i] for i, lab in enumerate(kept)]
-    return FrameResult(
+    return FrameScore(
         thresholds=th_arr,
         accuracy=np.array([r[3] for r in rows], dtype=np.float32),
         tp=np.array([r[0] for r in rows], dtype=np.int64),
@@ -246,7 +246,7 @@ def evaluate_camera(
     gt: GroundTruth | Mapping[str, Any],
     image_wh: tuple[int, int] = (960, 540),
     thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
-) -> FrameResult:
+) -> FrameScore:
     """Score one camera against one GT annotation (pixels, or the normalised SoccerNet dict).
 
     The camera is taken as given, in pixels of ``image_wh`` (the official code does not rescale it).

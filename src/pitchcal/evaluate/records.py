@@ -12,7 +12,7 @@ import numpy as np
 
 from pitchcal.camera import Camera, CameraFormatError
 from pitchcal.evaluate.ground_truth import GroundTruth, GroundTruthError, scale_annotation
-from pitchcal.evaluate.metric import FrameResult, evaluate_polylines
+from pitchcal.evaluate.metric import FrameScore, evaluate_polylines
 from pitchcal.evaluate.thresholds import DEFAULT_THRESHOLDS
 from pitchcal.polylines import PackedPolylines, project_polylines_batch, project_polylines_packed
 
@@ -28,7 +28,7 @@ class FrameRecord:
     """
 
     id: str
-    result: FrameResult | None = None
+    result: FrameScore | None = None
     error: str | None = None
     gt_error: bool = False
     warnings: list[str] = field(default_factory=list)

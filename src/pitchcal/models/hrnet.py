@@ -26,7 +26,7 @@ __all__ = [
     "HRNET_VARIANTS",
     "HRNetBackbone",
     "HRNetConfig",
-    "StageConfig",
+    "HRNetStageConfig",
     "hrnet",
     "load_backbone_weights",
 ]
@@ -37,7 +37,7 @@ STRIDE = 32
 
 
 @dataclass(frozen=True)
-class StageConfig:
+class HRNetStageConfig:
     """One HRNet stage: ``num_modules`` high-resolution modules of ``num_blocks[b]`` blocks per branch."""
 
     num_modules: int
@@ -51,10 +51,10 @@ class HRNetConfig:
     """A backbone variant, as timm's ``cfg_cls``."""
 
     stem_width: int
-    stage1: StageConfig
-    stage2: StageConfig
-    stage3: StageConfig
-    stage4: StageConfig
+    stage1: HRNetStageConfig
+    stage2: HRNetStageConfig
+    stage3: HRNetStageConfig
+    stage4: HRNetStageConfig
 
 
 def _variant(
@@ -63,10 +63,10 @@ def _variant(
     w = (width, 2 * width, 4 * width, 8 * width)
     return HRNetConfig(
         stem_width=64,
-        stage1=StageConfig(1, (l1_blocks,), (l1_ch,), bottleneck=True),
-        stage2=StageConfig(modules[0], (blocks,) * 2, w[:2]),
-        stage3=StageConfig(modules[1], (blocks,) * 3, w[:3]),
-        stage4=StageConfig(modules[2], (blocks,) * 4, w),
+        stage1=HRNetStageConfig(1, (l1_blocks,), (l1_ch,), bottleneck=True),
+        stage2=HRNetStageConfig(modules[0], (blocks,) * 2, w[:2]),
+        stage3=HRNetStageConfig(modules[1], (blocks,) * 3, w[:3]),
+        stage4=HRNetStageConfig(modules[2], (blocks,) * 4, w),
     )
 
 

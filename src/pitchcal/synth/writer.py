@@ -33,7 +33,7 @@ from pitchcal.synth.frames import SynthConfig, SynthFrame, render_frame
 logger = logging.getLogger(__name__)
 
 __all__ = [
-    "FrameResult",
+    "FrameOutcome",
     "contact_sheet",
     "frame_id",
     "frame_paths",
@@ -93,7 +93,7 @@ def is_complete(out: Path, index: int) -> bool:
 
 
 @dataclass(frozen=True)
-class FrameResult:
+class FrameOutcome:
     """Outcome of one frame: ``error`` is None on success, else the exception type and message."""
 
     index: int
@@ -101,14 +101,14 @@ class FrameResult:
     error: str | None = None
 
 
-def _job(args: tuple[str, int, int, SynthConfig]) -> FrameResult:
+def _job(args: tuple[str, int, int, SynthConfig]) -> FrameOutcome:
     out, seed, index, config = args
     try:
         write_frame(Path(out), render_frame(seed, index, config), index)
     except Exception as e:  # a per-frame failure is reported, never fatal for the batch
         logger.exception("frame %d failed", index)
-        return FrameResult(index, error=f"{type(e).__name__}: {e}")
-    return FrameResult(index)
+        return FrameOutcome(index, error=f"{type(e).__name__}: {e}")
+    return FrameOutcome(index)
 
 
 def _init_worker() -> None:
@@ -121,8 +121,8 @@ def write_split(
     seed: int = 0,
     config: SynthConfig = SynthConfig(),  # noqa: B008
     workers: int = 1,
-    on_result: Callable[[FrameResult], None] | None = None,
-) -> list[FrameResult]:
+    on_result: Callable[[FrameOutcome], None] | None = None,
+) -> list[FrameOutcome]:
     """Write frames ``0 .. n-1`` of set ``seed`` to ``out``, skipping complete ones.
 
     Args:
@@ -131,21 +131,21 @@ def write_split(
         on_result: called once per frame as it completes (e.g. to advance a progress bar).
 
     Returns:
-        one :class:`FrameResult` per frame, in index order.
+        one :class:`FrameOutcome` per frame, in index order.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    results: dict[int, FrameResult] = {}
+    results: dict[int, FrameOutcome] = {}
     todo = []
     for i in range(n):
         if is_complete(out, i):
-            results[i] = FrameResult(i, skipped=True)
+            results[i] = FrameOutcome(i, skipped=True)
             if on_result is not None:
                 on_result(results[i])
         else:
             todo.append(i)
     jobs = [(str(out), seed, i, config) for i in todo]
-    done: Iterable[FrameResult]
+    done: Iterable[FrameOutcome]
     if workers <= 1 or len(jobs) <= 1:
         done = map(_job, jobs)
         for r in done:

@@ -40,11 +40,11 @@ from pitchcal.typed_config import from_dict as _from_dict
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["StageConfig", "TrainConfig", "config_from_dict", "load_config", "train"]
+__all__ = ["TrainStageConfig", "TrainConfig", "config_from_dict", "load_config", "train"]
 
 
 @dataclass(frozen=True)
-class StageConfig:
+class TrainStageConfig:
     """One optimisation stage.
 
     Attributes:
@@ -73,8 +73,8 @@ class StageConfig:
             raise ValueError(f"stage target must be one of {TARGETS} or empty, got {self.target!r}")
 
 
-def _default_stages() -> tuple[StageConfig, ...]:
-    return (StageConfig("mse", 1e-3), StageConfig("awl", 5e-4))
+def _default_stages() -> tuple[TrainStageConfig, ...]:
+    return (TrainStageConfig("mse", 1e-3), TrainStageConfig("awl", 5e-4))
 
 
 @dataclass(frozen=True)
@@ -119,7 +119,7 @@ class TrainConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     codec: CodecConfig | None = None
-    stages: tuple[StageConfig, ...] = field(default_factory=_default_stages)
+    stages: tuple[TrainStageConfig, ...] = field(default_factory=_default_stages)
     presence_weight: float = 1.0
     val_conf_threshold: float = 0.5
     val_score_every: int = 1

@@ -37,7 +37,7 @@ bundle adjustment), :mod:`~pitchcal.video.consensus`, :mod:`~pitchcal.video.smoo
 :mod:`~pitchcal.video.shots` (one shot, then the video), :mod:`~pitchcal.video.check`, :mod:`~pitchcal.video.io`,
 :mod:`~pitchcal.video.overlay`, :mod:`~pitchcal.video.pipeline` and :mod:`~pitchcal.video.metrics` (bench figures).
 
-It works on :class:`FrameResult` lists from any detector (camera or None, keypoints used, confidence), and on
+It works on :class:`FrameCalibration` lists from any detector (camera or None, keypoints used, confidence), and on
 per-frame signatures from :func:`frame_signature`. Pure numpy/scipy; OpenCV only to decode and encode video.
 """
 
@@ -50,13 +50,13 @@ from pitchcal.video.io import VideoError, VideoInfo, VideoWriter, finish_mp4, it
 from pitchcal.video.metrics import cut_precision_recall, projected_jitter_px
 from pitchcal.video.overlay import write_overlay_video
 from pitchcal.video.pipeline import RAW_NAME, Detector, VideoSummary, process_video
-from pitchcal.video.records import FrameResult, Shot, StableFrame, read_cameras_jsonl
+from pitchcal.video.records import FrameCalibration, Shot, StableFrame, read_cameras_jsonl
 from pitchcal.video.shots import stabilise, stabilise_shot
 
 __all__ = [
     "RAW_NAME",
     "Detector",
-    "FrameResult",
+    "FrameCalibration",
     "ImageCheckConfig",
     "ImageCheckSummary",
     "Shot",

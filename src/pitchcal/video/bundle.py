@@ -20,13 +20,13 @@ from scipy.spatial.transform import Rotation
 from pitchcal.camera import Camera
 from pitchcal.pitch import SOCCERNET_PITCH
 from pitchcal.video.config import VideoConfig
-from pitchcal.video.records import FloatArray, FrameResult
+from pitchcal.video.records import FloatArray, FrameCalibration
 
 __all__ = ["bundle_adjust_shot", "own_residual", "robust_centre", "shot_observations"]
 
 
 def shot_observations(
-    res: FrameResult, cam: Camera, image_wh: tuple[int, int], config: VideoConfig
+    res: FrameCalibration, cam: Camera, image_wh: tuple[int, int], config: VideoConfig
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(world (M, 3), pixels (M, 2), weights (M,)) the bundle adjustment fits for one frame."""
     scale = image_wh[0] / 960.0

@@ -23,7 +23,7 @@ from pitchcal.image_evidence import (
     marking_evidence,
     to_calibration_frame,
 )
-from pitchcal.video.records import FrameResult, StableFrame
+from pitchcal.video.records import FrameCalibration, StableFrame
 
 __all__ = ["ImageCheckConfig", "ImageCheckSummary", "check_with_images"]
 
@@ -64,7 +64,7 @@ def _share(
 
 def check_with_images(
     frames: Sequence[StableFrame],
-    results: Sequence[FrameResult],
+    results: Sequence[FrameCalibration],
     images: Iterable[tuple[int, np.ndarray]],
     image_wh: tuple[int, int],
     config: ImageCheckConfig = ImageCheckConfig(),

@@ -9,13 +9,13 @@ import numpy as np
 from pitchcal.camera import Camera
 from pitchcal.video.bundle import shot_observations
 from pitchcal.video.config import VideoConfig
-from pitchcal.video.records import FloatArray, FrameResult
+from pitchcal.video.records import FloatArray, FrameCalibration
 
 __all__ = ["consensus_frames"]
 
 
 def consensus_frames(
-    results: Sequence[FrameResult], image_wh: tuple[int, int], config: VideoConfig = VideoConfig()
+    results: Sequence[FrameCalibration], image_wh: tuple[int, int], config: VideoConfig = VideoConfig()
 ) -> tuple[list[int], FloatArray | None]:
     """The largest set of a shot's per-frame cameras that fit one tripod centre (a RANSAC over centres).
 

@@ -11,13 +11,13 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import view_displacement_px
-from pitchcal.video.records import FrameResult, StableFrame
+from pitchcal.video.records import FrameCalibration, StableFrame
 
 __all__ = ["fill_from_neighbours"]
 
 
 def fill_from_neighbours(
-    results: Sequence[FrameResult], image_wh: tuple[int, int], config: VideoConfig, shot_id: int
+    results: Sequence[FrameCalibration], image_wh: tuple[int, int], config: VideoConfig, shot_id: int
 ) -> list[StableFrame]:
     """Per-frame cameras kept; a frame without one gets the interpolation of its previous and next plausible
     (``plausible_confidence``) measured frames when those two agree (view displacement under ``outlier_px``),

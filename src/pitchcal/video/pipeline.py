@@ -22,7 +22,7 @@ from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature
 from pitchcal.video.io import VideoError, VideoInfo, iter_video, probe_video
 from pitchcal.video.overlay import write_overlay_video
-from pitchcal.video.records import FrameResult, Shot, StableFrame
+from pitchcal.video.records import FrameCalibration, Shot, StableFrame
 from pitchcal.video.shots import stabilise
 
 log = logging.getLogger(__name__)
@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 __all__ = ["Detector", "RAW_NAME", "VideoSummary", "process_video"]
 
 
-Detector = Callable[[list[np.ndarray]], list[FrameResult]]
+Detector = Callable[[list[np.ndarray]], list[FrameCalibration]]
 """Calibrates a batch of BGR frames; returns one result per frame (index/timestamp are set by the caller)."""
 
 
@@ -68,9 +68,9 @@ class VideoSummary:
 RAW_NAME = "raw.jsonl"
 
 
-def _load_raw(path: Path, meta: dict[str, Any]) -> tuple[dict[int, FrameResult], dict[int, list[float]]]:
+def _load_raw(path: Path, meta: dict[str, Any]) -> tuple[dict[int, FrameCalibration], dict[int, list[float]]]:
     """Results and signatures of an interrupted run (only when its meta line matches ours)."""
-    results: dict[int, FrameResult] = {}
+    results: dict[int, FrameCalibration] = {}
     sigs: dict[int, list[float]] = {}
     if not path.exists():
         return results, sigs
@@ -87,7 +87,7 @@ def _load_raw(path: Path, meta: dict[str, Any]) -> tuple[dict[int, FrameResult],
     for line in lines[1:]:
         try:
             rec = json.loads(line)
-            r = FrameResult.from_record(rec)
+            r = FrameCalibration.from_record(rec)
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):
             continue  # a line cut by the interruption
         results[r.index] = r
@@ -104,7 +104,7 @@ def process_video(
     batch: int = 8,
     overlay: bool = False,
     progress: Callable[[int, int | None], None] | None = None,
-    detector: str = "",
+    run_key: str = "",
     workers: int = 1,
 ) -> VideoSummary:
     """Calibrate a video frame by frame, stabilise the cameras and write ``cameras.jsonl`` and ``summary.json``.
@@ -117,10 +117,10 @@ def process_video(
     Args:
         input_path: the video. out_dir: output folder. detect: the per-frame calibrator (a batch of BGR frames ->
             results). every: process every N-th frame. batch: frames per detector call. progress: called with
-            (frames processed, expected total or None) after each batch. detector: what the per-frame results
-            depend on (the weights, the Calibrator's settings, the version: ``pitchcal calibrate``'s run
-            signature); a resumed run reuses ``raw.jsonl`` only when it matches, with the input, its size and
-            ``every``. workers: batches in flight (:func:`pitchcal.run.ordered_map`): above 1, ``detect`` runs in
+            (frames processed, expected total or None) after each batch. run_key: what the per-frame results
+            depend on (the weights, the Calibrator's settings, the version: ``pitchcal calibrate``'s
+            :func:`~pitchcal.cli.inference_cmd.run_key`); a resumed run reuses ``raw.jsonl`` only when it
+            matches, with the input, its size and ``every``. workers: batches in flight (:func:`pitchcal.run.ordered_map`): above 1, ``detect`` runs in
             that many threads (it must allow it, as :class:`pitchcal.inference.Calibrator` does) while this
             thread decodes the next frames and writes the results in frame order; the files are the same.
 
@@ -135,7 +135,8 @@ def process_video(
     )
     info = _probe(input_path, out, summary)
     st = os.stat(input_path)
-    meta = {"input": os.path.abspath(input_path), "size": st.st_size, "every": every, "detector": detector}
+    # the run key is "detector" in raw.jsonl's meta line (its name since the first version: old runs resume)
+    meta = {"input": os.path.abspath(input_path), "size": st.st_size, "every": every, "detector": run_key}
     raw = _RawLog.open(out / RAW_NAME, meta)
     summary.frames_resumed = len(raw.results)
     order, decoded = _calibrate_frames(input_path, info, every, batch, detect, raw, workers, progress)
@@ -180,7 +181,7 @@ class _RawLog:
     and signature), appended and flushed to disk batch by batch, so that an interrupted run resumes."""
 
     path: Path
-    results: dict[int, FrameResult]
+    results: dict[int, FrameCalibration]
     signatures: dict[int, list[float]]
 
     @classmethod
@@ -194,7 +195,7 @@ class _RawLog:
     def has(self, index: int) -> bool:
         return index in self.results and self.signatures.get(index) is not None
 
-    def append(self, raw: IO[str], result: FrameResult, image: np.ndarray) -> None:
+    def append(self, raw: IO[str], result: FrameCalibration, image: np.ndarray) -> None:
         self.results[result.index] = result
         sig = frame_signature(image)
         self.signatures[result.index] = [round(float(v), 5) for v in sig]
@@ -251,7 +252,7 @@ def _calibrate_frames(
     return order, decoded
 
 
-def _detect_batch(detect: Detector, pending: Pending) -> tuple[Pending, list[FrameResult]]:
+def _detect_batch(detect: Detector, pending: Pending) -> tuple[Pending, list[FrameCalibration]]:
     """``detect`` on one batch; a batch it fails on (or answers with the wrong count) gets ``UNEXPECTED``
     results instead of ending the video."""
     try:
@@ -259,11 +260,11 @@ def _detect_batch(detect: Detector, pending: Pending) -> tuple[Pending, list[Fra
     except Exception as e:  # noqa: BLE001 - one failing batch must not lose the video
         log.exception("detector failed on frames %d..%d", pending[0][0], pending[-1][0])
         res = [
-            FrameResult(p[0], None, 0.0, None, f"UNEXPECTED: {type(e).__name__}: {e}") for p in pending
+            FrameCalibration(p[0], None, 0.0, None, f"UNEXPECTED: {type(e).__name__}: {e}") for p in pending
         ]
     if len(res) != len(pending):
         log.error("detector returned %d results for %d frames", len(res), len(pending))
-        res = [FrameResult(p[0], None, 0.0, None, "UNEXPECTED: detector result count") for p in pending]
+        res = [FrameCalibration(p[0], None, 0.0, None, "UNEXPECTED: detector result count") for p in pending]
     return pending, res
 
 
@@ -292,7 +293,7 @@ def _stabilise_and_check(
     input_path: str | Path,
     info: VideoInfo,
     every: int,
-    results: list[FrameResult],
+    results: list[FrameCalibration],
     signatures: npt.NDArray[np.float64] | None,
     config: VideoConfig,
     summary: VideoSummary,
@@ -309,7 +310,7 @@ def _stabilise_and_check(
 
 def _count(
     summary: VideoSummary,
-    results: list[FrameResult],
+    results: list[FrameCalibration],
     frames: list[StableFrame],
     shots: list[Shot],
     order: list[int],

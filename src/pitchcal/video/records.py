@@ -1,6 +1,6 @@
 """What the video stages hand each other and write: per-frame results in, stabilised frames and shots out.
 
-:class:`FrameResult` is a detector's answer for one frame (any detector; ``raw.jsonl`` holds them),
+:class:`FrameCalibration` is a detector's answer for one frame (any detector; ``raw.jsonl`` holds them),
 :class:`StableFrame` one line of ``cameras.jsonl`` (:func:`read_cameras_jsonl` reads them back), :class:`Shot` one
 entry of ``summary.json``'s shots.
 """
@@ -23,11 +23,11 @@ log = logging.getLogger(__name__)
 
 FloatArray = np.ndarray
 
-__all__ = ["FloatArray", "FrameResult", "Shot", "StableFrame", "read_cameras_jsonl"]
+__all__ = ["FloatArray", "FrameCalibration", "Shot", "StableFrame", "read_cameras_jsonl"]
 
 
 @dataclass
-class FrameResult:
+class FrameCalibration:
     """One frame's single-image calibration, from any detector.
 
     Attributes:
@@ -61,7 +61,7 @@ class FrameResult:
         }
 
     @classmethod
-    def from_record(cls, rec: dict[str, Any]) -> FrameResult:
+    def from_record(cls, rec: dict[str, Any]) -> FrameCalibration:
         kp = rec.get("keypoints")
         kpa = (
             None if kp is None else np.array([[np.nan if v is None else v for v in row] for row in kp], float)
@@ -82,7 +82,7 @@ class StableFrame:
     """One frame of the stabilised output.
 
     Attributes:
-        index, timestamp: as in :class:`FrameResult`. camera: the stabilised camera or None.
+        index, timestamp: as in :class:`FrameCalibration`. camera: the stabilised camera or None.
         confidence: the frame's own confidence (measured), or a reduced one for filled frames.
         shot: shot id (0-based, in order). source: ``"measured"`` (had a per-frame camera, kept), ``"filled"``
             (no usable per-frame camera; interpolated inside its shot) or ``"none"``.

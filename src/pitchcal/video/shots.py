@@ -23,7 +23,7 @@ from pitchcal.video.config import VideoConfig
 from pitchcal.video.consensus import consensus_frames
 from pitchcal.video.cuts import detect_cuts, view_displacement_px
 from pitchcal.video.fill import fill_from_neighbours
-from pitchcal.video.records import FloatArray, FrameResult, Shot, StableFrame
+from pitchcal.video.records import FloatArray, FrameCalibration, Shot, StableFrame
 from pitchcal.video.smooth import extrapolate_ends, interp_fill, smooth_series
 
 log = logging.getLogger(__name__)
@@ -32,7 +32,7 @@ __all__ = ["stabilise", "stabilise_shot"]
 
 
 def stabilise_shot(
-    results: Sequence[FrameResult],
+    results: Sequence[FrameCalibration],
     image_wh: tuple[int, int],
     config: VideoConfig = VideoConfig(),
     shot_id: int = 0,
@@ -82,12 +82,12 @@ def stabilise_shot(
 
 
 def _frame(
-    r: FrameResult, shot_id: int, cam: Camera | None, conf: float, source: str, reason: str | None
+    r: FrameCalibration, shot_id: int, cam: Camera | None, conf: float, source: str, reason: str | None
 ) -> StableFrame:
     return StableFrame(r.index, r.timestamp, cam, conf, shot_id, source, reason)
 
 
-def _as_measured(results: Sequence[FrameResult], shot_id: int) -> list[StableFrame]:
+def _as_measured(results: Sequence[FrameCalibration], shot_id: int) -> list[StableFrame]:
     """The per-frame cameras as they are (no smoothing, or a shot whose cameras do not agree)."""
     return [
         _frame(r, shot_id, r.camera, r.confidence if r.camera else 0.0, "measured" if r.camera else "none", r.reason)
@@ -115,7 +115,7 @@ class _CentreFit:
 
 
 def _fit_centre(
-    results: Sequence[FrameResult],
+    results: Sequence[FrameCalibration],
     meas: list[int],
     cams0: list[Camera],
     conf: FloatArray,
@@ -261,7 +261,7 @@ def _free_pose_residuals(
 
 
 def _stable_frames(
-    results: Sequence[FrameResult],
+    results: Sequence[FrameCalibration],
     track: _Track,
     w: FloatArray,
     outlier: npt.NDArray[np.bool_],
@@ -324,7 +324,7 @@ def _track_at(
 
 
 def _stabilise_from_consensus(
-    results: Sequence[FrameResult],
+    results: Sequence[FrameCalibration],
     image_wh: tuple[int, int],
     config: VideoConfig,
     shot_id: int,
@@ -366,7 +366,7 @@ def _stabilise_from_consensus(
 
 
 def stabilise(
-    results: Sequence[FrameResult],
+    results: Sequence[FrameCalibration],
     signatures: npt.ArrayLike | None,
     image_wh: tuple[int, int],
     config: VideoConfig = VideoConfig(),
