@@ -18,7 +18,7 @@ import torch
 from pitchcal.heatmaps import KeypointCodec, resize_points
 from pitchcal.models.checkpoint import load_model
 from pitchcal.train.data import SyntheticSource, to_sample
-from pitchcal.train.loop import _collate, _match_metrics, camera_score
+from pitchcal.train.loop import camera_score, collate, match_metrics
 
 
 def main() -> None:
@@ -39,7 +39,7 @@ def main() -> None:
         preds, confs = [], []
         t0 = time.perf_counter()
         for i in range(0, len(recs), 8):
-            b = _collate([to_sample(r) for r in recs[i : i + 8]])
+            b = collate([to_sample(r) for r in recs[i : i + 8]])
             with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
                 p, c = codec.decode(model(b["image"]))
             preds.append(resize_points(p.numpy(), wh, (960, 540)))
@@ -49,7 +49,7 @@ def main() -> None:
         t = np.stack([resize_points(r.keypoints, wh, (960, 540)) for r in recs])
         x, y = t[..., 0], t[..., 1]
         t[~(np.isfinite(t).all(-1) & (x >= -0.5) & (x <= 959.5) & (y >= -0.5) & (y <= 539.5))] = np.nan
-        m = _match_metrics(p, c, t, 0.5)
+        m = match_metrics(p, c, t, 0.5)
         sc = camera_score(np.concatenate([p, c[..., None]], -1), [r.annotation for r in recs])
         print(
             f"{path} (epoch {meta.get('epoch')}): L2 mean {m['l2_mean']:.2f} median {m['l2_median']:.2f} px, "

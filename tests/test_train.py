@@ -270,10 +270,10 @@ def test_stage_target_selects_the_encoder() -> None:
     """A stage's ``target: blob`` changes the training targets, not the decoding codec."""
     import dataclasses as dc
 
-    from pitchcal.train.loop import TrainStageConfig, _Runner
+    from pitchcal.train.loop import Runner, TrainStageConfig
 
     cfg = config_from_dict({"data": {"input_wh": [128, 72]}}, "lines")
-    runner = _Runner(cfg, torch.device("cpu"), amp=False)
+    runner = Runner(cfg, torch.device("cpu"), amp=False)
     lines = np.full((1, 23, 2, 2), np.nan, np.float32)
     lines[0, 0] = [[21.5, 17.5], [101.5, 49.5]]
     batch = {"lines": torch.from_numpy(lines), "lines_known": torch.ones(1, 23, dtype=torch.bool)}
@@ -285,3 +285,18 @@ def test_stage_target_selects_the_encoder() -> None:
     assert dc.replace(runner.codec.config, target="blob") == runner.encoder("blob").config
     with pytest.raises(ValueError, match="stage target"):
         TrainStageConfig(target="box")
+
+
+def test_train_state_reads_the_counters_of_every_version() -> None:
+    """state.pt keeps its counters as a plain dict: one written before a key existed (stage_elapsed) resumes."""
+    from pitchcal.train.loop import TrainState
+
+    old = {"stage": 1, "stage_epoch": 3, "epoch": 8, "best": -0.7, "stale": 0, "best_stage_loss": 0.62,
+           "elapsed": 64.0, "step": 464}  # fmt: skip
+    st = TrainState.from_counters(old)
+    assert st.step == 464 and st.stage == 1 and st.stage_elapsed == 0.0
+    assert TrainState.from_counters(st.to_counters()) == st
+    st.next_stage()
+    assert (st.stage, st.stage_epoch, st.stale, st.best_stage_loss, st.step) == (2, 0, 0, math.inf, 464)
+    with pytest.raises(ValueError, match="unknown counters"):
+        TrainState.from_counters({**old, "bogus": 1})

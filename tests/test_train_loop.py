@@ -17,7 +17,7 @@ from pitchcal.heatmaps import KeypointCodec
 from pitchcal.models.checkpoint import load_model
 from pitchcal.models.heads import KeypointModel, ModelConfig
 from pitchcal.train.data import SyntheticSource, to_sample
-from pitchcal.train.loop import _collate, config_from_dict, train
+from pitchcal.train.loop import collate, config_from_dict, train
 from pitchcal.train.losses import heatmap_loss
 
 TINY = TINY_TRAIN
@@ -32,7 +32,7 @@ def test_tiny_model_overfits_small_synthetic_frames() -> None:
     try:
         wh = (256, 144)
         src = SyntheticSource(0, wh, {"image_wh": list(wh)})
-        batch = _collate([to_sample(src.record(i)) for i in range(3)])
+        batch = collate([to_sample(src.record(i)) for i in range(3)])
         codec = KeypointCodec()
         t = codec.encode(batch["keypoints"], wh, batch["keypoints_known"])
         assert int(t["visible"].sum()) >= 15

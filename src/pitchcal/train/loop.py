@@ -40,7 +40,19 @@ from pitchcal.typed_config import from_dict as _from_dict
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["TrainStageConfig", "TrainConfig", "config_from_dict", "load_config", "train"]
+__all__ = [
+    "TrainConfig",
+    "TrainStageConfig",
+    "Runner",
+    "TrainState",
+    "camera_score",
+    "collate",
+    "config_from_dict",
+    "load_config",
+    "match_metrics",
+    "train",
+    "validate",
+]
 
 
 @dataclass(frozen=True)
@@ -237,11 +249,11 @@ def _cpu_has_native_bf16() -> bool:
     return " avx512_bf16" in flags or " amx_bf16" in flags
 
 
-def _collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     return {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
 
 
-class _Runner:
+class Runner:
     """Forward + targets + loss for one task, shared by training and validation."""
 
     def __init__(self, config: TrainConfig, device: torch.device, amp: bool):
@@ -296,7 +308,7 @@ class _Runner:
         return mse(heat, targets["heatmaps"], targets["weights"])
 
 
-def _match_metrics(pred: np.ndarray, conf: np.ndarray, truth: np.ndarray, thr: float) -> dict[str, float]:
+def match_metrics(pred: np.ndarray, conf: np.ndarray, truth: np.ndarray, thr: float) -> dict[str, float]:
     """Detections vs truth. ``pred``/``truth`` (M, P, 2) px (NaN truth = absent), ``conf`` (M, P).
 
     Returns mean/median L2 of matched points, precision, recall and the counts of misses and false points.
@@ -319,7 +331,7 @@ def _match_metrics(pred: np.ndarray, conf: np.ndarray, truth: np.ndarray, thr: f
 @torch.no_grad()
 def validate(
     model: torch.nn.Module,
-    runner: _Runner,
+    runner: Runner,
     loader: Any,
     loss_name: str,
     annotations: list[Mapping[str, Any] | None] | None = None,
@@ -368,7 +380,7 @@ def validate(
                 preds.append(pi), truths.append(ti), confs.append(ci.reshape(-1))
             else:
                 preds.append(pi), truths.append(ti), confs.append(c_np[i])
-    metrics = _match_metrics(
+    metrics = match_metrics(
         np.stack(preds), np.stack(confs), np.stack(truths), runner.config.val_conf_threshold
     )
     metrics["loss"] = float(np.mean(losses))
@@ -431,6 +443,73 @@ def _selection_value(metrics: Mapping[str, float], select: str) -> float:
 
 
 # ------------------------------------------------------------------------------------------------ the loop
+@dataclass
+class TrainState:
+    """The counters of a run: saved as ``state.pt``'s ``counters`` after every epoch, read back by ``--resume``.
+
+    Attributes:
+        stage: index into ``TrainConfig.stages`` (``len(stages)``: done). stage_epoch: epochs done in the stage.
+        epoch, step: epochs and optimizer steps done in the run.
+        best: the best selection value so far (``TrainConfig.select``; lower is better): ``best.safetensors``.
+        stale: epochs since the stage's monitored loss last improved (early stop). best_stage_loss: that loss.
+        elapsed, stage_elapsed: seconds of the run and of the stage, over all its sessions.
+    """
+
+    stage: int = 0
+    stage_epoch: int = 0
+    epoch: int = 0
+    best: float = math.inf
+    stale: int = 0
+    best_stage_loss: float = math.inf
+    elapsed: float = 0.0
+    step: int = 0
+    stage_elapsed: float = 0.0
+
+    @classmethod
+    def from_counters(cls, counters: Mapping[str, Any]) -> TrainState:
+        """The counters of a ``state.pt`` (any version: a missing one keeps its default)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(counters) - names
+        if unknown:
+            raise ValueError(f"state.pt has unknown counters {sorted(unknown)}")
+        return cls(**dict(counters))
+
+    def to_counters(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def next_stage(self) -> None:
+        self.stage += 1
+        self.stage_epoch, self.stale, self.best_stage_loss, self.stage_elapsed = 0, 0, math.inf, 0.0
+
+
+@dataclass
+class _Run:
+    """What a training run holds between its steps (built by :func:`_setup`)."""
+
+    config: TrainConfig
+    out: Path
+    dist: _Dist
+    runner: Runner
+    model: torch.nn.Module
+    train_model: torch.nn.Module  # the model, or its DistributedDataParallel wrapper
+    train_ds: Any
+    val_loader: Any
+    val_annotations: list[Mapping[str, Any] | None]
+    resolved: dict[str, Any]
+    state: TrainState
+    summary: dict[str, Any]
+    progress: bool
+    t_run: float
+    opt_state: Any = None  # the optimizer and scheduler of a resumed run, until the first stage takes them
+    sched_state: Any = None
+    t_log: float = field(default_factory=time.monotonic)
+
+    def capped(self) -> bool:
+        """The run-wide step / epoch caps are reached."""
+        c, st = self.config, self.state
+        return (c.max_steps > 0 and st.step >= c.max_steps) or (c.epochs > 0 and st.epoch >= c.epochs)
+
+
 def train(
     config: TrainConfig,
     data: str | list[str] | tuple[str, ...],
@@ -445,6 +524,10 @@ def train(
 ) -> dict[str, Any]:
     """Run (or resume) a training run; returns the summary (also ``RUN_DIR/summary.json``).
 
+    Each stage of ``config.stages`` runs epochs (:func:`_train_epoch`, :func:`_validate_epoch`,
+    :func:`_end_epoch`, :func:`_checkpoint`) until it stops early, reaches its epoch or time limit, or the run
+    reaches its caps; then the next stage starts with a fresh optimizer at its own learning rate.
+
     Args:
         data: ``"synthetic"``, a SoccerNet-format split folder or a root with ``train/`` (and ``valid/``), or
             a list of one folder and ``"synthetic"`` (mixed, ``data.synthetic_fraction``;
@@ -454,28 +537,83 @@ def train(
             synthetic frames are trained on, a root's ``valid/``; a split folder alone gets no validation
             (its sibling is not guessed: pass ``--val``).
     """
-    out = Path(out_dir)
+    run = _setup(config, data, Path(out_dir), val, resume, device, backbone_weights, init_weights, progress)
+    st = run.state
+    while st.stage < len(config.stages) and not run.capped():
+        stage = config.stages[st.stage]
+        optimizer, scheduler = _stage_optimizer(run, stage)
+        t_stage = time.monotonic() - st.stage_elapsed
+        stop_stage = False
+        while not stop_stage and st.stage_epoch < stage.max_epochs:
+            if run.capped():
+                st.stage = len(config.stages)
+                break
+            epoch = st.epoch
+            train_loss, t_epoch = _train_epoch(run, stage, optimizer)
+            metrics = _validate_epoch(run, stage, epoch)
+            stop_stage, stop_run = _end_epoch(run, stage, scheduler, metrics, train_loss, t_stage)
+            if run.dist.main:
+                _checkpoint(run, stage, optimizer, scheduler, epoch, metrics, train_loss, t_epoch)
+            if stop_run:
+                st.stage = len(config.stages)
+                break
+        if st.stage < len(config.stages):
+            st.next_stage()
+    return _finish(run)
+
+
+def _setup(
+    config: TrainConfig,
+    data: str | list[str] | tuple[str, ...],
+    out: Path,
+    val: str | None,
+    resume: bool,
+    device: str,
+    backbone_weights: str | Path | None,
+    init_weights: str | Path | None,
+    progress: bool,
+) -> _Run:
+    """Seed, write ``config.yaml``, build (or resume) the model and its counters, the data sets."""
     dev = torch.device(device)
     dist = _init_dist(dev)
     if config.threads > 0:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed + dist.rank)
     amp = _amp_enabled(config, dev)
-    runner = _Runner(config, dev, amp)
+    runner = Runner(config, dev, amp)
     resolved = config_to_dict(config)
     if dist.main:
         out.mkdir(parents=True, exist_ok=True)
         atomic_write(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False).encode())
         logger.info(
-            "run %s: %s on %s, device %s, amp %s, %d process(es)",
-            out,
-            config.task,
-            data,
-            dev,
-            amp,
-            dist.world,
+            "run %s: %s on %s, device %s, amp %s, %d process(es)", out, config.task, data, dev, amp, dist.world
         )
+    model = _build_model(config, dev, resume, backbone_weights, init_weights)
+    state, opt_state, sched_state = _resume_state(model, out, resume, dist)
+    train_model: torch.nn.Module = model
+    if dist.world > 1:
+        train_model = torch.nn.parallel.DistributedDataParallel(model)
+    train_ds, default_val = make_train_dataset(data, config.data, config.augment, config.seed, dist.world)
+    val_spec = val if val is not None else default_val
+    if dist.main:
+        logger.info("validation: %s", val_spec or "none")
+    val_loader, val_annotations = _validation_data(val_spec, config.data) if dist.main else (None, [])
+    t_run = time.monotonic() - state.elapsed
+    summary: dict[str, Any] = {}
+    if resume and (out / "summary.json").is_file():
+        summary["best"] = json.loads((out / "summary.json").read_text()).get("best")
+    return _Run(config, out, dist, runner, model, train_model, train_ds, val_loader, val_annotations, resolved,
+                state, summary, progress, t_run, opt_state, sched_state)  # fmt: skip
 
+
+def _build_model(
+    config: TrainConfig,
+    dev: torch.device,
+    resume: bool,
+    backbone_weights: str | Path | None,
+    init_weights: str | Path | None,
+) -> torch.nn.Module:
+    """The run's model on its device; a new run starts from the backbone / init weights when given."""
     model = build_model(config.model)
     weights = backbone_weights if backbone_weights is not None else (config.backbone_weights or None)
     if weights is not None and not resume:
@@ -486,215 +624,214 @@ def train(
     model.to(dev)
     if config.channels_last:
         model = model.to(memory_format=torch.channels_last)
+    return model
 
+
+def _resume_state(model: torch.nn.Module, out: Path, resume: bool, dist: _Dist) -> tuple[TrainState, Any, Any]:
+    """(counters, optimizer state, scheduler state) of the run in ``out`` when resuming one, with its last
+    weights loaded into ``model``; fresh counters otherwise."""
     state_path = out / "state.pt"
-    st: dict[str, Any] = {
-        "stage": 0,
-        "stage_epoch": 0,
-        "epoch": 0,
-        "best": math.inf,
-        "stale": 0,
-        "best_stage_loss": math.inf,
-        "elapsed": 0.0,
-        "step": 0,
-    }
-    opt_state = sched_state = None
-    if resume and state_path.is_file():
-        saved = torch.load(state_path, map_location="cpu", weights_only=False)
-        from safetensors.torch import load_file
+    if not (resume and state_path.is_file()):
+        return TrainState(), None, None
+    saved = torch.load(state_path, map_location="cpu", weights_only=False)
+    from safetensors.torch import load_file
 
-        model.load_state_dict(load_file(str(out / "last.safetensors")))
-        st.update(saved["counters"])
-        opt_state, sched_state = saved["optimizer"], saved["scheduler"]
-        if dist.main:
-            logger.info("resumed at epoch %d (stage %d, step %d)", st["epoch"], st["stage"], st["step"])
-
-    train_model: torch.nn.Module = model
-    if dist.world > 1:
-        train_model = torch.nn.parallel.DistributedDataParallel(model)
-
-    d = config.data
-    train_ds, default_val = make_train_dataset(data, d, config.augment, config.seed, dist.world)
-    val_spec = val if val is not None else default_val
+    model.load_state_dict(load_file(str(out / "last.safetensors")))
+    state = TrainState.from_counters(saved["counters"])
     if dist.main:
-        logger.info("validation: %s", val_spec or "none")
-    val_loader = None
-    val_annotations: list[Mapping[str, Any] | None] = []
-    if val_spec is not None and dist.main:
-        val_source = make_source(val_spec, d, d.val_seed, cache=True)
-        n_val = d.val_frames if val_spec == "synthetic" else 0
-        val_ds = FrameDataset(val_source, n_val)
-        val_loader = torch.utils.data.DataLoader(val_ds, batch_size=d.batch_size, collate_fn=_collate)
-        val_annotations = [_annotation(val_source, i) for i in range(len(val_ds))]
+        logger.info("resumed at epoch %d (stage %d, step %d)", state.epoch, state.stage, state.step)
+    return state, saved["optimizer"], saved["scheduler"]
 
-    t_run = time.monotonic() - st["elapsed"]
-    summary: dict[str, Any] = {}
-    if resume and (out / "summary.json").is_file():
-        summary["best"] = json.loads((out / "summary.json").read_text()).get("best")
-    history_path = out / "history.jsonl"
 
-    def capped() -> bool:  # the run-wide step / epoch caps
-        return (config.max_steps > 0 and st["step"] >= config.max_steps) or (
-            config.epochs > 0 and st["epoch"] >= config.epochs
+def _validation_data(val_spec: str | None, d: DataConfig) -> tuple[Any, list[Mapping[str, Any] | None]]:
+    """(the validation loader or None, the annotation of each validation frame for the camera Score)."""
+    if val_spec is None:
+        return None, []
+    val_source = make_source(val_spec, d, d.val_seed, cache=True)
+    n_val = d.val_frames if val_spec == "synthetic" else 0
+    val_ds = FrameDataset(val_source, n_val)
+    loader = torch.utils.data.DataLoader(val_ds, batch_size=d.batch_size, collate_fn=collate)
+    return loader, [_annotation(val_source, i) for i in range(len(val_ds))]
+
+
+def _stage_optimizer(run: _Run, stage: TrainStageConfig) -> tuple[Any, Any]:
+    """A stage's Adam at its learning rate and its plateau scheduler; a resumed run's saved states go into the
+    first stage it runs."""
+    optimizer = torch.optim.Adam(run.model.parameters(), lr=stage.lr)
+    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        optimizer, mode="min", factor=stage.plateau_factor, patience=stage.plateau_patience
+    )
+    if run.opt_state is not None:
+        optimizer.load_state_dict(run.opt_state)
+        scheduler.load_state_dict(run.sched_state)
+        run.opt_state = run.sched_state = None
+    return optimizer, scheduler
+
+
+def _epoch_loader(run: _Run, epoch: int) -> Any:
+    """This process's share of the epoch's frames, shuffled by (seed, epoch), in batches."""
+    ds, dist, d = run.train_ds, run.dist, run.config.data
+    ds.set_epoch(epoch)
+    indices = list(range(dist.rank, len(ds), dist.world))
+    sampler: Any = (
+        indices  # a mixed dataset lays its epoch out for in-order reading (per-batch ratio)
+        if getattr(ds, "ordered", False)
+        else torch.utils.data.SubsetRandomSampler(
+            indices, generator=torch.Generator().manual_seed(run.config.seed * 7919 + epoch)
         )
+    )
+    return torch.utils.data.DataLoader(
+        ds, batch_size=d.batch_size, sampler=sampler, collate_fn=collate, drop_last=len(indices) >= d.batch_size
+    )
 
-    t_log = time.monotonic()
-    while st["stage"] < len(config.stages) and not capped():
-        stage = config.stages[st["stage"]]
-        optimizer = torch.optim.Adam(model.parameters(), lr=stage.lr)
-        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-            optimizer, mode="min", factor=stage.plateau_factor, patience=stage.plateau_patience
-        )
-        if opt_state is not None:
-            optimizer.load_state_dict(opt_state)
-            scheduler.load_state_dict(sched_state)
-            opt_state = sched_state = None
-        t_stage = time.monotonic() - st.get("stage_elapsed", 0.0)
-        stop_stage = False
-        while not stop_stage and st["stage_epoch"] < stage.max_epochs:
-            if capped():
-                st["stage"] = len(config.stages)
-                break
-            epoch = st["epoch"]
-            train_ds.set_epoch(epoch)
-            indices = list(range(dist.rank, len(train_ds), dist.world))
-            sampler: Any = (
-                indices  # a mixed dataset lays its epoch out for in-order reading (per-batch ratio)
-                if getattr(train_ds, "ordered", False)
-                else torch.utils.data.SubsetRandomSampler(
-                    indices, generator=torch.Generator().manual_seed(config.seed * 7919 + epoch)
-                )
-            )
-            loader = torch.utils.data.DataLoader(
-                train_ds,
-                batch_size=d.batch_size,
-                sampler=sampler,
-                collate_fn=_collate,
-                drop_last=len(indices) >= d.batch_size,
-            )
-            t_epoch = time.monotonic()
-            running, n_batches = 0.0, 0
-            with _progress(progress and dist.main, len(loader), f"epoch {epoch} {stage.loss}") as bar:
-                for batch in loader:
-                    outputs = runner.forward(train_model, batch)
-                    loss = runner.loss(outputs, runner.targets(batch, stage.target), stage.loss)
-                    optimizer.zero_grad(set_to_none=True)
-                    loss.backward()
-                    optimizer.step()
-                    st["step"] += 1
-                    running += float(loss.detach())
-                    n_batches += 1
-                    bar(loss=running / n_batches)
-                    now = time.monotonic()
-                    due = (config.log_every > 0 and st["step"] % config.log_every == 0) or n_batches == 1
-                    if config.log_every_s > 0 and now - t_log >= config.log_every_s:
-                        due = True
-                    if dist.main and due:
-                        t_log = now
-                        logger.info(
-                            "step %d epoch %d (%d/%d) loss %.6f (%.2f s/step)",
-                            st["step"],
-                            epoch,
-                            n_batches,
-                            len(loader),
-                            running / n_batches,
-                            (now - t_epoch) / n_batches,
-                        )
-                    if config.max_steps > 0 and st["step"] >= config.max_steps:
-                        break
-            with_score = config.val_score_every > 0 and (epoch + 1) % config.val_score_every == 0
-            metrics = (
-                validate(
-                    model,
-                    runner,
-                    val_loader,
-                    stage.loss,
-                    val_annotations if with_score else None,
-                    stage.target,
-                )
-                if val_loader is not None
-                else {}
-            )
-            train_loss = running / max(n_batches, 1)
-            # rank 0 decides (its validation loss and clock), every process follows
-            monitor, elapsed_stage, elapsed_run = _broadcast(
-                [metrics.get("loss", train_loss), time.monotonic() - t_stage, time.monotonic() - t_run], dist
-            )
-            scheduler.step(monitor)
-            if monitor < st["best_stage_loss"] - 1e-12:
-                st["best_stage_loss"], st["stale"] = monitor, 0
-            else:
-                st["stale"] += 1
-            st["epoch"] += 1
-            st["stage_epoch"] += 1
-            st["elapsed"] = elapsed_run
-            st["stage_elapsed"] = elapsed_stage
-            stop_stage = st["stale"] >= stage.early_stop or (
-                stage.max_minutes > 0 and elapsed_stage >= 60 * stage.max_minutes
-            )
-            stop_run = (
-                config.time_limit_minutes > 0 and st["elapsed"] >= 60 * config.time_limit_minutes
-            ) or capped()
-            if dist.main:
-                record = {
-                    "epoch": epoch,
-                    "stage": st["stage"],
-                    "loss_name": stage.loss,
-                    "target": stage.target or runner.codec.config.target,
-                    "step": st["step"],
-                    "train_loss": train_loss,
-                    "lr": optimizer.param_groups[0]["lr"],
-                    "epoch_s": time.monotonic() - t_epoch,
-                    "elapsed_s": st["elapsed"],
-                    **{f"val_{k}": v for k, v in metrics.items()},
-                }
+
+def _train_epoch(run: _Run, stage: TrainStageConfig, optimizer: Any) -> tuple[float, float]:
+    """One epoch of optimizer steps (up to ``max_steps``) with progress lines.
+
+    Returns:
+        (the epoch's mean training loss, when its first step started: ``time.monotonic()``).
+    """
+    config, st, epoch = run.config, run.state, run.state.epoch
+    loader = _epoch_loader(run, epoch)
+    t_epoch = time.monotonic()
+    running, n_batches = 0.0, 0
+    with _progress(run.progress and run.dist.main, len(loader), f"epoch {epoch} {stage.loss}") as bar:
+        for batch in loader:
+            outputs = run.runner.forward(run.train_model, batch)
+            loss = run.runner.loss(outputs, run.runner.targets(batch, stage.target), stage.loss)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            st.step += 1
+            running += float(loss.detach())
+            n_batches += 1
+            bar(loss=running / n_batches)
+            now = time.monotonic()
+            due = (config.log_every > 0 and st.step % config.log_every == 0) or n_batches == 1
+            if config.log_every_s > 0 and now - run.t_log >= config.log_every_s:
+                due = True
+            if run.dist.main and due:
+                run.t_log = now
                 logger.info(
-                    "epoch %d: %s",
-                    epoch,
-                    json.dumps({k: round(v, 5) if isinstance(v, float) else v for k, v in record.items()}),
-                )
-                with history_path.open("a") as f:
-                    f.write(json.dumps(record) + "\n")
-                meta = {
-                    "model": config.model.to_dict(),
-                    "codec": config.resolved_codec.to_dict(),
-                    "input_wh": list(d.input_wh),
-                    "config": resolved,
-                    "epoch": epoch,
-                    "step": st["step"],
-                    "val": metrics,
-                }
-                save_weights(out / "last.safetensors", model, meta)
-                value = _selection_value(metrics, config.select) if metrics else train_loss
-                if value < st["best"]:
-                    st["best"] = value
-                    save_weights(out / "best.safetensors", model, meta)
-                    summary["best"] = {"epoch": epoch, "step": st["step"], **metrics}
-                buf = _state_bytes(optimizer, scheduler, st)
-                atomic_write(state_path, buf)
-            if stop_run:
-                st["stage"] = len(config.stages)
+                    "step %d epoch %d (%d/%d) loss %.6f (%.2f s/step)",
+                    st.step, epoch, n_batches, len(loader), running / n_batches, (now - t_epoch) / n_batches,
+                )  # fmt: skip
+            if config.max_steps > 0 and st.step >= config.max_steps:
                 break
-        if st["stage"] < len(config.stages):
-            st["stage"] += 1
-            st["stage_epoch"], st["stale"], st["best_stage_loss"], st["stage_elapsed"] = 0, 0, math.inf, 0.0
+    return running / max(n_batches, 1), t_epoch
+
+
+def _validate_epoch(run: _Run, stage: TrainStageConfig, epoch: int) -> dict[str, float]:
+    """The validation metrics of the epoch (with the camera Score every ``val_score_every`` epochs); ``{}``
+    without validation data (and on the other processes)."""
+    if run.val_loader is None:
+        return {}
+    every = run.config.val_score_every
+    with_score = every > 0 and (epoch + 1) % every == 0
+    annotations = run.val_annotations if with_score else None
+    return validate(run.model, run.runner, run.val_loader, stage.loss, annotations, stage.target)
+
+
+def _end_epoch(
+    run: _Run,
+    stage: TrainStageConfig,
+    scheduler: Any,
+    metrics: Mapping[str, float],
+    train_loss: float,
+    t_stage: float,
+) -> tuple[bool, bool]:
+    """Count the epoch: the plateau scheduler and the early-stop counter follow the monitored loss (rank 0's
+    validation loss, else its training loss, and its clock: every process follows).
+
+    Returns:
+        (stop the stage, stop the run).
+    """
+    st, config = run.state, run.config
+    monitor, elapsed_stage, elapsed_run = _broadcast(
+        [metrics.get("loss", train_loss), time.monotonic() - t_stage, time.monotonic() - run.t_run], run.dist
+    )
+    scheduler.step(monitor)
+    if monitor < st.best_stage_loss - 1e-12:
+        st.best_stage_loss, st.stale = monitor, 0
+    else:
+        st.stale += 1
+    st.epoch += 1
+    st.stage_epoch += 1
+    st.elapsed = elapsed_run
+    st.stage_elapsed = elapsed_stage
+    stop_stage = st.stale >= stage.early_stop or (stage.max_minutes > 0 and elapsed_stage >= 60 * stage.max_minutes)
+    stop_run = (config.time_limit_minutes > 0 and st.elapsed >= 60 * config.time_limit_minutes) or run.capped()
+    return stop_stage, stop_run
+
+
+def _checkpoint(
+    run: _Run,
+    stage: TrainStageConfig,
+    optimizer: Any,
+    scheduler: Any,
+    epoch: int,
+    metrics: Mapping[str, float],
+    train_loss: float,
+    t_epoch: float,
+) -> None:
+    """Rank 0 after an epoch: a ``history.jsonl`` line, ``last.safetensors``, ``best.safetensors`` when the
+    selection value improved, and ``state.pt`` (optimizer, scheduler, counters) for ``--resume``."""
+    st, config = run.state, run.config
+    record = {
+        "epoch": epoch,
+        "stage": st.stage,
+        "loss_name": stage.loss,
+        "target": stage.target or run.runner.codec.config.target,
+        "step": st.step,
+        "train_loss": train_loss,
+        "lr": optimizer.param_groups[0]["lr"],
+        "epoch_s": time.monotonic() - t_epoch,
+        "elapsed_s": st.elapsed,
+        **{f"val_{k}": v for k, v in metrics.items()},
+    }
+    logger.info(
+        "epoch %d: %s", epoch, json.dumps({k: round(v, 5) if isinstance(v, float) else v for k, v in record.items()})
+    )
+    with (run.out / "history.jsonl").open("a") as f:
+        f.write(json.dumps(record) + "\n")
+    meta = {
+        "model": config.model.to_dict(),
+        "codec": config.resolved_codec.to_dict(),
+        "input_wh": list(config.data.input_wh),
+        "config": run.resolved,
+        "epoch": epoch,
+        "step": st.step,
+        "val": metrics,
+    }
+    save_weights(run.out / "last.safetensors", run.model, meta)
+    value = _selection_value(metrics, config.select) if metrics else train_loss
+    if value < st.best:
+        st.best = value
+        save_weights(run.out / "best.safetensors", run.model, meta)
+        run.summary["best"] = {"epoch": epoch, "step": st.step, **metrics}
+    atomic_write(run.out / "state.pt", _state_bytes(optimizer, scheduler, st))
+
+
+def _finish(run: _Run) -> dict[str, Any]:
+    """Write ``summary.json`` (rank 0) and wait for every process; the summary."""
+    st, dist = run.state, run.dist
     if dist.main:
-        summary.update(
+        run.summary.update(
             {
-                "epochs": st["epoch"],
-                "steps": st["step"],
-                "elapsed_s": st["elapsed"],
-                "frames_seen": st["step"] * d.batch_size * dist.world,
+                "epochs": st.epoch,
+                "steps": st.step,
+                "elapsed_s": st.elapsed,
+                "frames_seen": st.step * run.config.data.batch_size * dist.world,
             }
         )
         # state.pt keeps the last epoch's counters (not the finished-stage index), so --resume with larger
         # max_epochs / max_minutes / time_limit_minutes continues the last stage
-        atomic_write(out / "summary.json", json.dumps(summary, indent=2).encode())
+        atomic_write(run.out / "summary.json", json.dumps(run.summary, indent=2).encode())
     if dist.world > 1:
         import torch.distributed as tdist
 
         tdist.barrier()
-    return summary
+    return run.summary
 
 
 def _load_backbone(model: torch.nn.Module, weights: str) -> None:
@@ -760,7 +897,9 @@ def _annotation(source: Any, index: int) -> Mapping[str, Any] | None:
     return rec.annotation
 
 
-def _state_bytes(optimizer: Any, scheduler: Any, counters: dict[str, Any]) -> bytes:
+def _state_bytes(optimizer: Any, scheduler: Any, state: TrainState) -> bytes:
+    """``state.pt``: the optimizer and scheduler states and the counters (a plain dict, as since the first
+    version, so that runs of every version resume)."""
     import io
 
     buf = io.BytesIO()
@@ -768,7 +907,7 @@ def _state_bytes(optimizer: Any, scheduler: Any, counters: dict[str, Any]) -> by
         {
             "optimizer": optimizer.state_dict() if optimizer else None,
             "scheduler": scheduler.state_dict() if scheduler else None,
-            "counters": dict(counters),
+            "counters": state.to_counters(),
         },
         buf,
     )
