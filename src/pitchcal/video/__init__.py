@@ -38,7 +38,7 @@ bundle adjustment), :mod:`~pitchcal.video.consensus`, :mod:`~pitchcal.video.smoo
 :mod:`~pitchcal.video.overlay`, :mod:`~pitchcal.video.pipeline` and :mod:`~pitchcal.video.metrics` (bench figures).
 
 It works on :class:`FrameCalibration` lists from any detector (camera or None, keypoints used, confidence), and on
-per-frame signatures from :func:`frame_signature`. Pure numpy/scipy; OpenCV only to decode and encode video.
+per-frame signatures from :func:`frame_signature`. numpy/scipy; OpenCV to decode, encode and judge the frames.
 """
 
 from pitchcal.video.bundle import bundle_adjust_shot
