@@ -13,7 +13,8 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app, fail, parse_wh
+from pitchcal._io import atomic_path, atomic_write
+from pitchcal.cli.app import app, fail, parse_wh, write_png
 from pitchcal.run import EngineError
 
 log = logging.getLogger(__name__)
@@ -66,10 +67,10 @@ RETRIED_REASONS = ("UNEXPECTED", "WRITE_FAILED", "UNREADABLE_IMAGE")
 """Failures a resumed run tries again (a bug, a full disk, a file being copied); calibration failures stay."""
 
 
-def run_signature(calibrator: Any, size: tuple[int, int] | None) -> str:
+def run_key(calibrator: Any, size: tuple[int, int] | None) -> str:
     """What a result depends on: the weights' bytes, the Calibrator's settings, the output size and the version.
 
-    A resumed run reuses only results with the same signature, so new weights or settings in the same --out
+    A resumed run reuses only results with the same run key, so new weights or settings in the same --out
     recompute every image instead of mixing two models' cameras."""
     import hashlib
 
@@ -87,8 +88,8 @@ def run_signature(calibrator: Any, size: tuple[int, int] | None) -> str:
     return h.hexdigest()[:16]
 
 
-def _load_done(out: Path, signature: str | None = None) -> dict[str, dict[str, Any]]:
-    """Records of an earlier run with this ``signature`` (any, when None): ids with a camera whose file exists,
+def _load_done(out: Path, key: str | None = None) -> dict[str, dict[str, Any]]:
+    """Records of an earlier run with this run ``key`` (any, when None): ids with a camera whose file exists,
     or with a recorded calibration failure (not one of :data:`RETRIED_REASONS`). The last record of an id wins."""
     done: dict[str, dict[str, Any]] = {}
     path = out / RESULTS_NAME
@@ -100,7 +101,7 @@ def _load_done(out: Path, signature: str | None = None) -> dict[str, dict[str, A
             fid = str(rec["id"])
         except (json.JSONDecodeError, KeyError, TypeError):
             continue  # a line cut by an interruption
-        if signature is not None and rec.get("signature") != signature:
+        if key is not None and rec.get("run_key", rec.get("signature")) != key:  # "signature": before 2026-12
             continue
         if rec.get("found") and not (out / f"camera_{fid}.json").exists():
             continue
@@ -109,17 +110,6 @@ def _load_done(out: Path, signature: str | None = None) -> dict[str, dict[str, A
             continue
         done[fid] = rec
     return done
-
-
-def _write_png(path: Path, img: Any) -> None:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", img)
-    if not ok:
-        raise ValueError(f"cannot encode {path.name}")
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(buf.tobytes())
-    tmp.replace(path)
 
 
 def run_calibrate(
@@ -147,13 +137,12 @@ def run_calibrate(
     written are the same either way (only the ``timings`` of results.jsonl differ)."""
     import cv2
 
-    from pitchcal.camera import atomic_write_text
     from pitchcal.draw import Minimap, draw_caption, draw_pitch_overlay
     from pitchcal.inference import load_image
 
     out.mkdir(parents=True, exist_ok=True)
-    signature = run_signature(calibrator, size)
-    done = _load_done(out, signature)
+    this_run = run_key(calibrator, size)
+    done = _load_done(out, this_run)
     if overlay:  # a camera of a run without --overlay gets its pictures now
         done = {k: r for k, r in done.items() if not r.get("found") or (out / f"{k}_overlay.png").exists()}
     if keypoints_out is not None:  # results of a run without --keypoints-out lack the points
@@ -186,7 +175,7 @@ def run_calibrate(
             produced = calibrate_chunks(calibrator, chunks, workers or 1)
         for chunk, res in zip(chunks, produced, strict=True):
             for (fid, path), r in zip(chunk, res, strict=True):
-                rec: dict[str, Any] = {"id": fid, "signature": signature, "input": str(path),
+                rec: dict[str, Any] = {"id": fid, "run_key": this_run, "input": str(path),
                                        "found": r.camera is not None,
                                        "reason": r.reason, "confidence": round(float(r.confidence), 4),
                                        "image_wh": list(r.image_wh) if r.image_wh else None,
@@ -206,8 +195,8 @@ def run_calibrate(
                             ov = draw_caption(
                                 draw_pitch_overlay(img, r.camera), f"{fid}  conf {r.confidence:.2f}"
                             )
-                            _write_png(out / f"{fid}_overlay.png", ov)
-                            _write_png(out / f"{fid}_minimap.png", minimap.draw(r.camera, caption=fid))
+                            write_png(out / f"{fid}_overlay.png", ov)
+                            write_png(out / f"{fid}_minimap.png", minimap.draw(r.camera, caption=fid))
                         cam.to_json(out / f"camera_{fid}.json", homography=cam.homography().tolist(),
                                     confidence=float(r.confidence))  # fmt: skip
                         if r.calibration is not None:
@@ -238,12 +227,12 @@ def run_calibrate(
         "seconds": round(seconds, 3),
         "frames_per_second": round(n_new / seconds, 3) if seconds > 0 and n_new else None,
         "size": list(size) if size else None,
-        "signature": signature,
+        "run_key": this_run,
         "weights_keypoints": str(getattr(calibrator, "weights_keypoints", "")),
         "weights_lines": str(getattr(calibrator, "weights_lines", "") or ""),
         "not_found_items": [{"id": r["id"], "reason": r.get("reason")} for r in recs if not r.get("found")],
     }
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2))
+    atomic_write(out / "summary.json", json.dumps(summary, indent=2))
     if keypoints_out is not None:
         kp_lines = []
         for r in recs:
@@ -253,7 +242,7 @@ def run_calibrate(
                 )
             else:
                 kp_lines.append({"id": r["id"], "error": r.get("reason") or "no keypoints"})
-        atomic_write_text(keypoints_out, "".join(json.dumps(k) + "\n" for k in kp_lines))
+        atomic_write(keypoints_out, "".join(json.dumps(k) + "\n" for k in kp_lines))
     return summary
 
 
@@ -292,7 +281,7 @@ CALIBRATOR_SETTINGS = ("weights_keypoints", "weights_lines", "solver", "input_wh
                        "min_confidence", "backend", "batch_size", "precision")  # fmt: skip
 """The Calibrator's arguments that are also its attributes: what rebuilds it elsewhere (a Ray worker)."""
 RESULT_SETTINGS = tuple(k for k in CALIBRATOR_SETTINGS if k not in ("weights_keypoints", "weights_lines", "batch_size"))
-"""Those a result depends on besides the weights' bytes (the model-batch size does not): the run signature's."""
+"""Those a result depends on besides the weights' bytes (the model-batch size does not): the run key's."""
 
 
 def calibrator_spec(calibrator: Any) -> dict[str, Any]:
@@ -461,7 +450,7 @@ def calibrate_cmd(
     except EngineError as e:
         fail(str(e))
     if list_results:
-        for rec in _load_done(out, s["signature"]).values():
+        for rec in _load_done(out, s["run_key"]).values():
             if rec["id"] not in items:
                 continue
             if rec.get("found"):
@@ -505,13 +494,11 @@ def submit_cmd(
     cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend)
     s = run_calibrate(items, work_dir, cal, batch=batch, size=(960, 540))
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
     n = 0
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+    with atomic_path(out) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         for fid in items:
             cam = work_dir / f"camera_{fid}.json"
             if cam.exists():
                 z.write(cam, arcname=cam.name)
                 n += 1
-    tmp.replace(out)
     typer.echo(f"wrote {out}: {n} cameras for {s['inputs']} images ({s['not_found']} without a camera)")

@@ -57,8 +57,9 @@ def synth(
     import cv2
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from pitchcal._io import atomic_path
     from pitchcal.synth.frames import SynthConfig
-    from pitchcal.synth.writer import FrameResult, contact_sheet, write_split
+    from pitchcal.synth.writer import FrameOutcome, contact_sheet, write_split
 
     base = SynthConfig()
     config = replace(
@@ -78,23 +79,21 @@ def synth(
         return
     if preview is not None:
         sheet = contact_sheet(seed, config)
-        preview.parent.mkdir(parents=True, exist_ok=True)
-        tmp = preview.with_name(f".{preview.stem}.tmp{preview.suffix}")
-        if not cv2.imwrite(str(tmp), sheet):
-            raise typer.BadParameter(f"cannot write {preview}")
-        tmp.replace(preview)
+        with atomic_path(preview, suffix=".tmp" + preview.suffix) as tmp:  # imwrite picks the format by name
+            if not cv2.imwrite(str(tmp), sheet):
+                raise typer.BadParameter(f"cannot write {preview}")
         typer.echo(f"contact sheet of 16 frames (seed {seed}) -> {preview}")
         if out is None:
             return
     assert out is not None
-    failures: list[FrameResult] = []
+    failures: list[FrameOutcome] = []
     skipped = 0
     with Progress(
         TextColumn("synth"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=False
     ) as bar:
         task = bar.add_task("frames", total=n)
 
-        def on_result(r: FrameResult) -> None:
+        def on_result(r: FrameOutcome) -> None:
             nonlocal skipped
             skipped += r.skipped
             if r.error is not None:
