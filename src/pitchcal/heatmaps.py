@@ -330,6 +330,17 @@ class KeypointCodec(_Codec):
         return self._peaks(heatmaps[:, : self.num_keypoints].float())
 
 
+def _lines_and_known(
+    lines_px: np.ndarray | torch.Tensor, known: np.ndarray | torch.Tensor | None, num_lines: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """A line codec's inputs checked: (N, L, 2, 2) float extremities and (N, L) bool known (default all)."""
+    ln = _as_tensor(lines_px)
+    if ln.ndim != 4 or ln.shape[1:] != (num_lines, 2, 2):
+        raise ValueError(f"lines_px must be (N, {num_lines}, 2, 2), got {tuple(ln.shape)}")
+    kn = torch.ones(ln.shape[0], num_lines, dtype=torch.bool) if known is None else torch.as_tensor(known)
+    return ln, kn.to(torch.bool)
+
+
 class LineCodec(_Codec):
     """Line segments <-> one map per line with a peak (Gaussian or blob, :class:`CodecConfig`) at each visible
     extremity.
@@ -355,12 +366,8 @@ class LineCodec(_Codec):
         known: np.ndarray | torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Targets for a batch: ``lines_px`` (N, L, 2, 2) segment extremities in input pixels, NaN = absent."""
-        ln = _as_tensor(lines_px)
-        if ln.ndim != 4 or ln.shape[1:] != (self.num_lines, 2, 2):
-            raise ValueError(f"lines_px must be (N, {self.num_lines}, 2, 2), got {tuple(ln.shape)}")
+        ln, kn = _lines_and_known(lines_px, known, self.num_lines)
         n = ln.shape[0]
-        kn = torch.ones(n, self.num_lines, dtype=torch.bool) if known is None else torch.as_tensor(known)
-        kn = kn.to(torch.bool)
         inside = self._inside(ln, input_wh) & kn[..., None]
         present = torch.isfinite(ln).all(dim=-1).all(dim=-1) & inside.any(dim=-1)
         wh = self.heatmap_wh(input_wh)
@@ -424,12 +431,7 @@ class LineRidgeCodec(_Codec):
     ) -> dict[str, torch.Tensor]:
         """Targets for a batch: ``lines_px`` (N, L, 2, 2) visible-segment extremities in input pixels, NaN =
         absent."""
-        ln = _as_tensor(lines_px)
-        if ln.ndim != 4 or ln.shape[1:] != (self.num_lines, 2, 2):
-            raise ValueError(f"lines_px must be (N, {self.num_lines}, 2, 2), got {tuple(ln.shape)}")
-        n = ln.shape[0]
-        kn = torch.ones(n, self.num_lines, dtype=torch.bool) if known is None else torch.as_tensor(known)
-        kn = kn.to(torch.bool)
+        ln, kn = _lines_and_known(lines_px, known, self.num_lines)
         present = torch.isfinite(ln).all(dim=-1).all(dim=-1) & kn
         w, h = self.heatmap_wh(input_wh)
         cells = self.to_cells(torch.nan_to_num(ln))  # (N, L, 2, 2)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import typer
 
+from pitchcal._io import atomic_write
 from pitchcal.cli.app import app, fail
 
 
@@ -54,7 +55,7 @@ def train_line_head_command(
     except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
         fail(f"bad config: {' '.join(str(exc).split())}")
     out.mkdir(parents=True, exist_ok=True)
-    (out / "config.yaml").write_text(yaml.safe_dump(_plain(cfg.to_dict()), sort_keys=False))
+    atomic_write(out / "config.yaml", yaml.safe_dump(_plain(cfg.to_dict()), sort_keys=False))
     log = logging.getLogger("pitchcal.train")
     log.setLevel(logging.INFO)
     handler = logging.FileHandler(out / "train.log")

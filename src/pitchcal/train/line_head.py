@@ -27,6 +27,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from pitchcal._io import atomic_path
 from pitchcal.heatmaps import CodecConfig, LineRidgeCodec
 from pitchcal.models.checkpoint import load_model, read_metadata, save_weights
 from pitchcal.models.heads import KeypointModel, ModelConfig
@@ -115,9 +116,8 @@ def cache_features(
         out["known"].append(sample["lines_known"].numpy())
         if progress is not None:
             progress(i + 1)
-    tmp = path.with_name(f".{path.stem}.partial.npz")
-    np.savez(tmp, **{k: np.stack(v) for k, v in out.items()})
-    tmp.replace(path)
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez(tmp, **{k: np.stack(v) for k, v in out.items()})
     return path
 
 
