@@ -68,3 +68,13 @@ def test_atomic_path_keeps_a_suffix_for_writers_that_pick_the_format_by_name(tmp
         assert tmp.name.startswith(".a.png.") and tmp.name.endswith(".tmp.png")
         tmp.write_bytes(b"png")
     assert (tmp_path / "a.png").read_bytes() == b"png"
+
+
+def test_weights_files_are_readable_by_all(tmp_path: Path) -> None:
+    """safetensors writes its own file in the temp's place: the weights still end up 0644, like every output."""
+    import torch
+
+    from pitchcal.models.checkpoint import save_weights
+
+    save_weights(tmp_path / "w.safetensors", torch.nn.Linear(2, 2), {"model": {}})
+    assert stat.S_IMODE((tmp_path / "w.safetensors").stat().st_mode) == 0o644

@@ -8,13 +8,14 @@ checkpoints, the resolved training ``config`` and the ``epoch``/``val`` figures.
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import torch
 
-from pitchcal._io import atomic_path
+from pitchcal._io import FILE_MODE, atomic_path
 from pitchcal.heatmaps import CodecConfig
 from pitchcal.models.heads import KeypointModel, LineModel, ModelConfig, build_model
 
@@ -28,6 +29,7 @@ def _atomic_save(tensors: Mapping[str, torch.Tensor], path: Path, metadata: dict
 
     with atomic_path(path) as tmp:
         save_file({k: v.detach().contiguous().cpu() for k, v in tensors.items()}, str(tmp), metadata=metadata)
+        os.chmod(tmp, FILE_MODE)  # safetensors writes a file of its own (0600) in the temp's place
 
 
 def save_weights(
