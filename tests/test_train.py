@@ -162,6 +162,11 @@ def test_shipped_configs_load() -> None:
     files = sorted(root.glob("*.yaml"))
     assert {"default_keypoints.yaml", "default_lines.yaml"} <= {f.name for f in files}
     for f in files:
+        if "line_head" in f.name:  # pitchcal train-line-head's own config
+            from pitchcal.train.line_head import load_line_head_config
+
+            assert load_line_head_config(f).codec.scheme == "ridge"
+            continue
         task = "lines" if "lines" in f.name else "keypoints"
         cfg = load_config(f, task)
         assert cfg.task == task
