@@ -23,6 +23,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from pitchcal.geometry.projection import distort, project_points
+from pitchcal.geometry.rotations import nearest_rotation
+
 FloatArray = np.ndarray  # float64; shapes are given in docstrings
 BoolArray = np.ndarray
 
@@ -45,8 +48,6 @@ _JSON_LENGTHS = {
     "tangential_distortion": 2,
     "thin_prism_distortion": 4,
 }
-BEHIND_EPS = 1e-3
-"""Points with camera depth at most this are behind the camera (the official ``project_point``)."""
 
 
 class CameraFormatError(ValueError):
@@ -313,33 +314,25 @@ class Camera:
         """Invert :meth:`distort_normalised` by Gauss-Newton iterations (vectorised)."""
         return undistort_normalised(xy_d, self.distortion, iterations=iterations, tol=tol)
 
-    def project(
-        self, points: npt.ArrayLike, distort: bool = True, official_rounding: bool = False
-    ) -> tuple[FloatArray, BoolArray]:
-        """Project world points.
+    def project(self, points: npt.ArrayLike, distort: bool = True) -> tuple[FloatArray, BoolArray]:
+        """Project world points (:func:`pitchcal.geometry.projection.project_points` for this one camera).
 
         Args:
             points: (N, 3) world metres.
             distort: apply the lens distortion (the metric always does).
-            official_rounding: cast the distorted normalised coordinates to float32 like the official kit.
 
         Returns:
-            ``(uv, in_front)``: (N, 2) pixels (NaN behind the camera) and (N,) bool, depth > 1e-3.
+            ``(uv, in_front)``: (N, 2) pixels (NaN behind the camera) and (N,) bool, depth > ``pitchcal.geometry.projection.BEHIND_EPS``.
         """
-        pc = self.world_to_camera(points)
-        z = pc[:, 2]
-        in_front = z > BEHIND_EPS
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xy = pc[:, :2] / z[:, None]
-        if distort and self.has_distortion:
-            xy = distort_normalised(xy, self.distortion)
-        if official_rounding:
-            xy = xy.astype(np.float32).astype(np.float64)
-        uv = np.empty_like(xy)
-        uv[:, 0] = self.fx * xy[:, 0] + self.cx
-        uv[:, 1] = self.fy * xy[:, 1] + self.cy
-        uv[~in_front] = np.nan
-        return uv, in_front
+        uv, in_front = project_points(
+            _as_points(points, 3),
+            self.rotation[None],
+            self.position[None],
+            np.array([[self.fx, self.fy]]),
+            np.array([self.cx, self.cy]),
+            self.distortion[None] if distort and self.has_distortion else None,
+        )
+        return uv[0], in_front[0]
 
     def pitch_to_image(self, points: npt.ArrayLike) -> FloatArray:
         """(N, 2) ground points (z = 0) or (N, 3) world points -> (N, 2) pixels (NaN behind the camera)."""
@@ -423,12 +416,7 @@ class Camera:
         # the ground must be in front of the camera: flip the overall sign if needed
         if t[2] < 0:
             r1, r2, t = -r1, -r2, -t
-        r = np.column_stack([r1, r2, np.cross(r1, r2)])
-        u, _, vt = np.linalg.svd(r)
-        r = u @ vt
-        if np.linalg.det(r) < 0:
-            u[:, -1] *= -1
-            r = u @ vt
+        r = nearest_rotation(np.column_stack([r1, r2, np.cross(r1, r2)]))
         return cls(fx=f, fy=f, cx=cx, cy=cy, rotation=r, position=-r.T @ t)
 
 
@@ -486,16 +474,8 @@ def focal_from_homography(h: FloatArray, principal_point: tuple[float, float]) -
 
 # ---------------------------------------------------------------------- distortion helpers
 def distort_normalised(xy: FloatArray, dist: FloatArray) -> FloatArray:
-    """(N, 2) ideal normalised coordinates -> distorted, SoccerNet layout ``[k1..k6, p1, p2, s1..s4]``."""
-    k1, k2, k3, k4, k5, k6, p1, p2, s1, s2, s3, s4 = (float(v) for v in dist)
-    x, y = xy[:, 0], xy[:, 1]
-    r2 = x * x + y * y
-    r4 = r2 * r2
-    r6 = r4 * r2
-    f = (1 + k1 * r2 + k2 * r4 + k3 * r6) / (1 + k4 * r2 + k5 * r4 + k6 * r6)
-    xd = x * f + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) + s1 * r2 + s2 * r4
-    yd = y * f + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y + s3 * r2 + s4 * r4
-    return np.column_stack([xd, yd])
+    """(N, 2) ideal normalised coordinates -> distorted, (12,) SoccerNet layout ``[k1..k6, p1, p2, s1..s4]``."""
+    return distort(xy, dist)
 
 
 def distortion_fold_radius(dist: FloatArray) -> float:

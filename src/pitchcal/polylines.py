@@ -13,7 +13,8 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 
-from pitchcal.camera import BEHIND_EPS, Camera
+from pitchcal.camera import Camera
+from pitchcal.geometry.projection import BEHIND_EPS
 from pitchcal.pitch import SOCCERNET_PITCH, Marking, Pitch
 
 FloatArray = np.ndarray  # float64; shapes are given in docstrings

@@ -19,18 +19,18 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 
-import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
 from pitchcal.calibrate._points import PointSet
+from pitchcal.calibrate.camera_params import camera_from_params, project_params, roll_sines
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.planar import Fit, mean_error
-from pitchcal.calibrate.refine import camera_from_params, project_params, rotations_from_rvecs
 from pitchcal.calibrate.result import FailReason
 from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera
 from pitchcal.geometry.homography import fd_problem
+from pitchcal.geometry.rotations import nearest_rotation, rotation_vectors
 from pitchcal.pitch import Plane
 from pitchcal.poses import REFERENCE_WH, load_pose_table
 
@@ -74,11 +74,7 @@ def _kabsch(world_dirs: FloatArray, image_dirs: FloatArray, weights: FloatArray)
     Returns:
         (P, 3, 3).
     """
-    m = np.einsum("pn,pni,pnj->pij", weights, image_dirs, world_dirs)
-    u, _, vt = np.linalg.svd(m)
-    d = np.sign(np.linalg.det(u @ vt))
-    u[..., :, 2] *= d[..., None]
-    return u @ vt
+    return nearest_rotation(np.einsum("pn,pni,pnj->pij", weights, image_dirs, world_dirs))
 
 
 def _image_rays(pixels: FloatArray, pp: FloatArray, focals: FloatArray) -> FloatArray:
@@ -141,16 +137,10 @@ def _grid_search(
         c = positions[order[k]]
         if any(np.linalg.norm(c - x[4:7]) < 5.0 for x in chosen):
             continue
-        chosen.append(np.concatenate([[f_sel[k]], _rotation_vector(rot[k]), c]))
+        chosen.append(np.concatenate([[f_sel[k]], rotation_vectors(rot[k]), c]))
         if len(chosen) == _CANDIDATES:
             break
     return chosen
-
-
-def _rotation_vector(r: FloatArray) -> FloatArray:
-    """Rodrigues vector of a rotation matrix (the inverse of the refinement's ``rotations_from_rvecs``)."""
-    rvec, _ = cv2.Rodrigues(np.asarray(r, dtype=np.float64))
-    return rvec.ravel()
 
 
 def _robust(r: FloatArray, scale: float) -> FloatArray:
@@ -182,7 +172,7 @@ def _refine(
     def residuals_batch(xb: FloatArray) -> FloatArray:
         uv = project_params(xb, 0, pp, world)
         r = (np.nan_to_num(uv - pixels, nan=1e3) * sw[:, None]).reshape(len(xb), -1)
-        roll = rotations_from_rvecs(xb[:, 1:4])[:, 0, 2:3] / roll_sigma
+        roll = roll_sines(xb) / roll_sigma
         return np.concatenate([_robust(r, config.refine_loss_scale_px), (xb[:, 4:7] - c0) / sigma_c, roll], axis=1)
 
     fun, jac, _ = fd_problem(residuals_batch)  # forward differences in one batched evaluation

@@ -20,10 +20,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 
-import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
+from pitchcal.calibrate.camera_params import (
+    camera_from_params,
+    param_scale,
+    params_from_camera,
+    project_params,
+    roll_sines,
+)
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera
@@ -71,44 +77,6 @@ def _build_group(observations: Mapping[Marking, FloatArray], n_line: int, n_circ
     s = max(len(b) for b in blocks)
     padded = np.stack([np.concatenate([b, np.repeat(b[-1:], s - len(b), axis=0)]) for b in blocks])
     return _Group(padded, np.concatenate(obs), np.concatenate(cls))
-
-
-def rotations_from_rvecs(rvecs: FloatArray) -> FloatArray:
-    """(B, 3) Rodrigues vectors -> (B, 3, 3) rotation matrices (vectorised Rodrigues formula)."""
-    theta = np.linalg.norm(rvecs, axis=1)
-    small = theta < 1e-12
-    safe = np.where(small, 1.0, theta)
-    k = rvecs / safe[:, None]
-    kx, ky, kz = k[:, 0], k[:, 1], k[:, 2]
-    zero = np.zeros_like(kx)
-    kk = np.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], axis=1).reshape(-1, 3, 3)
-    s = np.where(small, 0.0, np.sin(theta))[:, None, None]
-    c = np.where(small, 0.0, 1.0 - np.cos(theta))[:, None, None]
-    return np.eye(3)[None] + s * kk + c * (kk @ kk)
-
-
-def project_params(x: FloatArray, n_dist: int, pp: FloatArray, pts: FloatArray) -> FloatArray:
-    """Batched projection.
-
-    Args:
-        x: (B, 7 + n_dist) parameter vectors [f, rvec(3), C(3), k1(, k2)].
-        pts: (P, 3) world points.
-
-    Returns:
-        (B, P, 2) pixels with radial k1, k2; NaN behind the camera (depth <= 1e-3).
-    """
-    r = rotations_from_rvecs(x[:, 1:4])
-    pc = np.einsum("bij,bpj->bpi", r, pts[None] - x[:, None, 4:7])
-    z = pc[..., 2:3]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xy = pc[..., :2] / np.where(z > 1e-3, z, np.nan)
-    if n_dist:
-        r2 = np.sum(xy * xy, axis=-1, keepdims=True)
-        radial = 1.0 + x[:, None, 7:8] * r2
-        if n_dist > 1:
-            radial = radial + x[:, None, 8:9] * r2 * r2
-        xy = xy * radial
-    return x[:, None, 0:1] * xy + pp
 
 
 def _polyline_distances(
@@ -187,8 +155,7 @@ class _Problem:
         if self.n_dist:
             parts.append(xb[:, 7 : 7 + self.n_dist] / self.prior_sigma)
         if self.roll_sigma > 0:
-            # z component of the image x axis in the world: sin(roll)·sin(tilt), ~0 for levelled cameras
-            parts.append(rotations_from_rvecs(xb[:, 1:4])[:, 0, 2:3] / self.roll_sigma)
+            parts.append(roll_sines(xb) / self.roll_sigma)
         return np.concatenate(parts, axis=1), nearest
 
     def residuals(self, x: FloatArray) -> FloatArray:
@@ -257,24 +224,6 @@ def _confidence_weights(confidence: FloatArray | None, keep: np.ndarray, power: 
         return None
     c = np.clip(np.nan_to_num(np.asarray(confidence, dtype=np.float64)[keep], nan=0.0), 1e-3, 1.0)
     return c**power
-
-
-def params_from_camera(camera: Camera, n_dist: int) -> FloatArray:
-    rvec, _ = cv2.Rodrigues(camera.rotation)
-    k = [camera.distortion[0], camera.distortion[1]][:n_dist]
-    return np.concatenate([[camera.fx], rvec.ravel(), camera.position, k])
-
-
-def param_scale(x0: FloatArray, n_dist: int) -> FloatArray:
-    """Typical parameter changes: 1% of f, ~0.6 deg, 0.5 m, 0.01 of k (instead of the costlier 'jac')."""
-    return np.concatenate([[0.01 * max(x0[0], 1.0)], [0.01] * 3, [0.5] * 3, [0.01] * n_dist])
-
-
-def camera_from_params(x: FloatArray, n_dist: int, pp: FloatArray) -> Camera:
-    dist = np.zeros(12)
-    dist[:n_dist] = x[7 : 7 + n_dist]
-    r, _ = cv2.Rodrigues(np.asarray(x[1:4], dtype=np.float64).reshape(3, 1))
-    return Camera(fx=x[0], fy=x[0], cx=pp[0], cy=pp[1], rotation=r, position=x[4:7], distortion=dist)
 
 
 def refine_camera(

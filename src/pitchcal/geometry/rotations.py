@@ -1,0 +1,51 @@
+"""Rotations, batched: Rodrigues vector <-> matrix and the nearest rotation of a 3x3 matrix.
+
+One implementation for the solver, the pose prior and the video code, so that a fix lands everywhere. The
+vector -> matrix direction is the closed-form Rodrigues formula (the refinement calls it per residual
+evaluation); the matrix -> vector direction goes through scipy's quaternion path, which stays exact near a
+half turn where the closed-form inverse loses precision.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+FloatArray = np.ndarray
+
+__all__ = ["nearest_rotation", "rotation_matrices", "rotation_vectors"]
+
+
+def rotation_matrices(rvecs: FloatArray) -> FloatArray:
+    """(..., 3) Rodrigues vectors -> (..., 3, 3) rotation matrices (the vectorised Rodrigues formula)."""
+    rvecs = np.asarray(rvecs, dtype=np.float64)
+    v = rvecs.reshape(-1, 3)
+    theta = np.linalg.norm(v, axis=1)
+    small = theta < 1e-12
+    safe = np.where(small, 1.0, theta)
+    k = v / safe[:, None]
+    kx, ky, kz = k[:, 0], k[:, 1], k[:, 2]
+    zero = np.zeros_like(kx)
+    kk = np.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], axis=1).reshape(-1, 3, 3)
+    s = np.where(small, 0.0, np.sin(theta))[:, None, None]
+    c = np.where(small, 0.0, 1.0 - np.cos(theta))[:, None, None]
+    return (np.eye(3)[None] + s * kk + c * (kk @ kk)).reshape(rvecs.shape[:-1] + (3, 3))
+
+
+def rotation_vectors(rotations: FloatArray) -> FloatArray:
+    """(..., 3, 3) rotation matrices -> (..., 3) Rodrigues vectors (angle in [0, pi])."""
+    r = np.asarray(rotations, dtype=np.float64)
+    return Rotation.from_matrix(r.reshape(-1, 3, 3)).as_rotvec().reshape(r.shape[:-2] + (3,))
+
+
+def nearest_rotation(m: FloatArray) -> FloatArray:
+    """(..., 3, 3) -> (..., 3, 3) the rotation nearest each matrix in the Frobenius norm (SVD, det fixed to +1).
+
+    Used for a rotation estimated column by column (from a homography) and for the closed-form rotation between
+    two sets of directions (Kabsch / Wahba: pass ``sum w_i image_i world_iᵀ``). A reflection is turned into the
+    nearest proper rotation by flipping the singular direction of the smallest singular value.
+    """
+    u, _, vt = np.linalg.svd(np.asarray(m, dtype=np.float64))
+    flip = np.linalg.det(u @ vt) < 0
+    u[..., :, 2] *= np.where(flip, -1.0, 1.0)[..., None]
+    return u @ vt
