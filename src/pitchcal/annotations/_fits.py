@@ -6,12 +6,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from pitchcal.geometry.homography import (
-    AnnotationHomography,
-    HomographyFit,
-    fit_annotation_homography,
-    fit_trusted_homography,
-)
+from pitchcal.geometry.homography import HomographyFit, fit_trusted_homography
+from pitchcal.geometry.homography_refine import AnnotationHomography, fit_annotation_homography
 from pitchcal.geometry.lines import LineFit, fit_line
 
 FloatArray = np.ndarray

@@ -18,15 +18,12 @@ from pitchcal.annotations.corners import LineLinePoint
 from pitchcal.annotations.options import DeriveOptions
 from pitchcal.annotations.result import KeypointState
 from pitchcal.geometry.conics import circle_conic
-from pitchcal.geometry.homography import (
+from pitchcal.geometry.homography import HomographyFit, apply, dlt_points_lines, orientation_signs
+from pitchcal.geometry.homography_refine import (
     AnnotationHomography,
-    HomographyFit,
     annotation_residuals,
-    apply,
-    dlt_points_lines,
     fit_annotation_homography,
     line_through,
-    orientation_signs,
 )
 from pitchcal.pitch import Marking, Pitch, Plane
 

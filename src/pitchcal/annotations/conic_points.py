@@ -15,7 +15,8 @@ from pitchcal.annotations.corners import LineLinePoint
 from pitchcal.annotations.labels import side_classes
 from pitchcal.annotations.result import SOURCE_LINE_CONIC, SOURCE_TANGENT, KeypointState
 from pitchcal.geometry.conics import EllipseFit, intersect_conic_line, tangent_points
-from pitchcal.geometry.homography import AnnotationHomography, HomographyFit, apply
+from pitchcal.geometry.homography import HomographyFit, apply
+from pitchcal.geometry.homography_refine import AnnotationHomography
 from pitchcal.geometry.lines import LineFit, signed_distance
 from pitchcal.pitch import (
     LINE_CONIC_SOURCES,

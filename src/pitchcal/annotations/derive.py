@@ -32,7 +32,7 @@ from pitchcal.annotations.result import (
 from pitchcal.annotations.retry import Rederive, without_mislabelled_class, without_outlier_class
 from pitchcal.annotations.targets import finish_keypoints, in_margin, line_targets
 from pitchcal.geometry.conics import EllipseFit
-from pitchcal.geometry.homography import prediction_std
+from pitchcal.geometry.homography_refine import prediction_std
 from pitchcal.pitch import SOCCERNET_PITCH, Marking, Pitch
 
 FloatArray = np.ndarray

@@ -14,13 +14,8 @@ from pitchcal.annotations.annotation_homography import MAX_FILL_RESIDUAL_PX, ann
 from pitchcal.annotations.conic_points import check_conic_points
 from pitchcal.annotations.options import DeriveOptions
 from pitchcal.annotations.result import SOURCE_HOMOGRAPHY, SOURCE_LINE_LINE, KeypointState
-from pitchcal.geometry.homography import (
-    AnnotationHomography,
-    HomographyFit,
-    apply,
-    orientation_signs,
-    prediction_std,
-)
+from pitchcal.geometry.homography import HomographyFit, apply, orientation_signs
+from pitchcal.geometry.homography_refine import AnnotationHomography, prediction_std
 from pitchcal.pitch import NUM_KEYPOINTS, Marking, Pitch, Plane
 
 FloatArray = np.ndarray

@@ -11,7 +11,7 @@ import numpy as np
 
 from pitchcal.annotations.annotation_homography import class_residuals
 from pitchcal.annotations.result import Derived
-from pitchcal.geometry.homography import AnnotationHomography
+from pitchcal.geometry.homography_refine import AnnotationHomography
 from pitchcal.pitch import Marking, Pitch
 
 FloatArray = np.ndarray

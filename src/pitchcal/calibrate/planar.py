@@ -15,18 +15,17 @@ import numpy as np
 
 from pitchcal.calibrate._points import WORLD, PointSet
 from pitchcal.calibrate.config import SolverConfig
-from pitchcal.calibrate.homography import (
-    find_homography_dlt,
-    find_homography_points_lines,
-    find_homography_ransac,
-)
 from pitchcal.calibrate.result import FailReason
-from pitchcal.calibrate.sanity import camera_problem
+from pitchcal.calibrate.sanity import camera_problem, ground_homography
 from pitchcal.camera import Camera, focal_from_homography
+from pitchcal.geometry.homography import dlt, dlt_points_lines
 from pitchcal.pitch import SOCCERNET_PITCH, Plane
 
 BoolArray = np.ndarray
 FloatArray = np.ndarray
+
+_MIN_GAP = 1e-10
+"""DLT gap below which 4+ points do not determine a homography (fewer than 4 in general position)."""
 
 _CALIB_FLAGS = (
     cv2.CALIB_USE_INTRINSIC_GUESS
@@ -94,10 +93,10 @@ def _initial_focal(points: PointSet, views: list[tuple[Plane, PointSet]], image_
     pp = (image_wh[0] / 2, image_wh[1] / 2)
     for plane, view in views:
         obj = _plane_object_points(plane, view.world)[:, :2]
-        h = find_homography_dlt(obj, view.image)
-        if h is None:
+        d = dlt(obj, view.image, min_gap=_MIN_GAP, spread="rms")
+        if d is None:
             continue
-        f = focal_from_homography(h, pp)
+        f = focal_from_homography(d[0], pp)
         if f is not None and np.isfinite(f):
             return f
     return float(image_wh[0])
@@ -178,9 +177,7 @@ def fit_homography_camera(
     g = points.on_plane(Plane.GROUND)
     if g.count < 4:
         return FailReason.TOO_FEW_POINTS
-    fit = find_homography_ransac(
-        g.world[:, :2], g.image, 10.0, config.ransac_iterations, np.random.default_rng(config.seed)
-    )
+    fit = ground_homography(g.world[:, :2], g.image, 10.0, config)
     if fit is None:
         return FailReason.DEGENERATE_PLANE
     cam = Camera.from_homography(fit[0], image_wh)
@@ -229,10 +226,10 @@ def fit_camera_ransac(
             continue
         tried.add(pick)
         idx = gi[list(pick)]
-        h = find_homography_dlt(WORLD[idx, :2], points.pixels[idx])
-        if h is None:
+        d = dlt(WORLD[idx, :2], points.pixels[idx], min_gap=_MIN_GAP, spread="rms")
+        if d is None:
             continue
-        cam = Camera.from_homography(h, image_wh)
+        cam = Camera.from_homography(d[0], image_wh)
         if cam is None or camera_problem(cam, config) is not None:
             continue
         uv, front = cam.project(world, distort=False)
@@ -263,10 +260,12 @@ def fit_points_lines_camera(
     g = points.on_plane(Plane.GROUND)
     if g.count + len(pitch_lines) < 4:
         return FailReason.TOO_FEW_POINTS
-    h = find_homography_points_lines(g.world[:, :2], g.image, pitch_lines, image_lines)
-    if h is None:
+    d = dlt_points_lines(
+        g.world[:, :2], g.image, pitch_lines, image_lines, min_gap=1e-8, spread="rms", line_scale="normal"
+    )
+    if d is None:
         return FailReason.DEGENERATE_PLANE
-    cam = Camera.from_homography(h, image_wh)
+    cam = Camera.from_homography(d[0], image_wh)
     if cam is None:
         return FailReason.DEGENERATE_PLANE
     err = mean_error(cam, points) if points.count else 0.0

@@ -29,7 +29,7 @@ from pitchcal.calibrate.planar import Fit, mean_error
 from pitchcal.calibrate.result import FailReason
 from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera
-from pitchcal.geometry.homography import fd_problem
+from pitchcal.geometry.least_squares import fd_problem
 from pitchcal.geometry.rotations import nearest_rotation, rotation_vectors
 from pitchcal.pitch import Plane
 from pitchcal.poses import REFERENCE_WH, load_pose_table
@@ -175,7 +175,7 @@ def _refine(
         roll = roll_sines(xb) / roll_sigma
         return np.concatenate([_robust(r, config.refine_loss_scale_px), (xb[:, 4:7] - c0) / sigma_c, roll], axis=1)
 
-    fun, jac, _ = fd_problem(residuals_batch)  # forward differences in one batched evaluation
+    fun, jac = fd_problem(residuals_batch)  # forward differences in one batched evaluation
     scale = np.concatenate([[0.01 * x0[0]], [0.01] * 3, [0.5] * 3])
     try:
         sol = least_squares(fun, x0, jac=jac, x_scale=scale, max_nfev=config.refine_max_nfev, method="trf")

@@ -6,10 +6,13 @@ import numpy as np
 
 from pitchcal.calibrate._points import PointSet
 from pitchcal.calibrate.config import SolverConfig
-from pitchcal.calibrate.homography import find_homography_ransac, orientation_sign
 from pitchcal.calibrate.result import FailReason
 from pitchcal.camera import Camera
+from pitchcal.geometry.homography import orientation_sign, ransac_homography
 from pitchcal.pitch import Plane
+
+FloatArray = np.ndarray
+BoolArray = np.ndarray
 
 REALISABLE_ORIENTATION = 1.0
 """Orientation sign of ``img_H_pitch`` for every camera above the pitch (x right, y down in the image)."""
@@ -42,6 +45,14 @@ def points_in_front(camera: Camera, points: PointSet) -> bool:
     return bool(np.all(front))
 
 
+def ground_homography(
+    world: FloatArray, image: FloatArray, threshold_px: float, config: SolverConfig
+) -> tuple[FloatArray, BoolArray] | None:
+    """The solver's seeded RANSAC ground homography of (N, 2) pitch points and (N, 2) pixels
+    (:func:`pitchcal.geometry.homography.ransac_homography` with ``solver=True``): ``(H, inliers (N,))`` or None."""
+    return ransac_homography(world, image, threshold_px, config.ransac_iterations, config.seed, solver=True)
+
+
 def is_reflected(points: PointSet, config: SolverConfig) -> bool:
     """True when the ground points' robust homography has the mirror orientation (no camera can see that).
 
@@ -50,13 +61,7 @@ def is_reflected(points: PointSet, config: SolverConfig) -> bool:
     g = points.on_plane(Plane.GROUND)
     if g.count < 4:
         return False
-    fit = find_homography_ransac(
-        g.world[:, :2],
-        g.image,
-        max(config.ransac_threshold_px, 10.0),
-        config.ransac_iterations,
-        np.random.default_rng(config.seed),
-    )
+    fit = ground_homography(g.world[:, :2], g.image, max(config.ransac_threshold_px, 10.0), config)
     if fit is None:
         return False
     h, inliers = fit

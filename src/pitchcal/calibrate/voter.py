@@ -14,7 +14,6 @@ import numpy as np
 
 from pitchcal.calibrate._points import LINE_LINE_MASK, OFF_GROUND, PLANE_MASKS, PointSet
 from pitchcal.calibrate.config import SolverConfig
-from pitchcal.calibrate.homography import find_homography_ransac
 from pitchcal.calibrate.planar import (
     Fit,
     fit_homography_camera,
@@ -23,7 +22,7 @@ from pitchcal.calibrate.planar import (
     reprojection_errors,
 )
 from pitchcal.calibrate.result import FailReason
-from pitchcal.calibrate.sanity import camera_problem, points_in_front
+from pitchcal.calibrate.sanity import camera_problem, ground_homography, points_in_front
 from pitchcal.pitch import Plane
 
 Outcome = Fit | FailReason
@@ -78,10 +77,7 @@ def _accurate_mask(points: PointSet, config: SolverConfig) -> BoolArray:
     ground = points.on_plane(Plane.GROUND)
     accurate = points.mask & OFF_GROUND
     if ground.count >= 4:
-        fit = find_homography_ransac(
-            ground.world[:, :2], ground.image, config.ransac_threshold_px, config.ransac_iterations,
-            np.random.default_rng(config.seed),
-        )  # fmt: skip
+        fit = ground_homography(ground.world[:, :2], ground.image, config.ransac_threshold_px, config)
         if fit is not None:
             accurate = accurate.copy()
             accurate[ground.indices[fit[1]]] = True

@@ -12,7 +12,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import least_squares
 
+from pitchcal.geometry.homography import unparam_batch
+from pitchcal.geometry.least_squares import fd_problem
 from pitchcal.geometry.lines import unique_points
 
 FloatArray = np.ndarray
@@ -316,9 +319,6 @@ def fit_projected_circle(
         h0: (3, 3) initial homography (plane -> image). plane_points / image_points: (N, 2) correspondences.
         centre, radius: the circle on the plane. arc: (M, 2) annotated image points of the circle.
     """
-    from pitchcal.geometry._trf import trf_least_squares
-    from pitchcal.geometry.homography import fd_problem, unparam_batch
-
     wc = circle_conic(centre, radius)
     src = np.asarray(plane_points, dtype=np.float64)
     dst = np.asarray(image_points, dtype=np.float64)
@@ -360,12 +360,13 @@ def fit_projected_circle(
         out = np.concatenate([r1, r2], axis=1)
         return np.where(np.isfinite(out), out, 1e3)
 
-    resid, jac, fun_jac = fd_problem(resid_batch)
+    resid, jac = fd_problem(resid_batch)
 
     try:
-        r = trf_least_squares(
-            resid, jac, np.delete(hs.ravel(), k), loss="soft_l1", f_scale=f_scale_px, max_nfev=200, fun_jac=fun_jac
-        )
+        r = least_squares(
+            resid, np.delete(hs.ravel(), k), jac=jac, method="trf", tr_solver="exact", loss="soft_l1",
+            f_scale=f_scale_px, max_nfev=200,
+        )  # fmt: skip
     except (ValueError, np.linalg.LinAlgError) as exc:
         return FitFailure(f"joint fit failed: {exc}")
     h = unpack(r.x)

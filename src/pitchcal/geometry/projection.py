@@ -19,6 +19,10 @@ BEHIND_EPS = 1e-3
 
 __all__ = ["BEHIND_EPS", "distort", "project_points"]
 
+_FEW_POINTS = 4
+"""With more cameras than this and at most this many points each, the rotation is applied by einsum, else by
+matmul (the faster of the two: 3x either way at the extremes)."""
+
 
 def distort(xy: FloatArray, dist: FloatArray) -> FloatArray:
     """Ideal normalised coordinates -> distorted ones, SoccerNet layout ``[k1..k6, p1, p2, s1..s4]``.
@@ -74,7 +78,11 @@ def project_points(
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim == 2:
         pts = pts[None]
-    pc = (pts - centre[:, None, :]) @ np.transpose(rotation, (0, 2, 1))
+    d = pts - centre[:, None, :]
+    if d.shape[1] <= _FEW_POINTS < d.shape[0]:  # many cameras, a point or two each (per-observation poses)
+        pc = np.einsum("bij,bpj->bpi", rotation, d)  # numpy's batched matmul pays per matrix
+    else:
+        pc = d @ np.transpose(rotation, (0, 2, 1))
     z = pc[..., 2:3]
     in_front = z[..., 0] > BEHIND_EPS
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -17,7 +17,10 @@ __all__ = ["nearest_rotation", "rotation_matrices", "rotation_vectors"]
 
 
 def rotation_matrices(rvecs: FloatArray) -> FloatArray:
-    """(..., 3) Rodrigues vectors -> (..., 3, 3) rotation matrices (the vectorised Rodrigues formula)."""
+    """(..., 3) Rodrigues vectors -> (..., 3, 3) rotation matrices (the vectorised Rodrigues formula).
+
+    Per rotation it costs about what scipy's ``Rotation.from_rotvec`` does for a handful; for thousands prefer
+    converting one rotation per camera and indexing (``rotation_matrices(rv)[owner]``)."""
     rvecs = np.asarray(rvecs, dtype=np.float64)
     v = rvecs.reshape(-1, 3)
     theta = np.linalg.norm(v, axis=1)

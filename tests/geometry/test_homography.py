@@ -8,12 +8,14 @@ from factories import broadcast_cameras
 from pitchcal.geometry.homography import (
     apply,
     dlt,
+    dlt_points_lines,
     fit_trusted_homography,
+    orientation_sign,
     orientation_signs,
-    prediction_std,
-    ransac,
+    ransac_homography,
     triangle_orientation_vote,
 )
+from pitchcal.geometry.homography_refine import prediction_std
 from pitchcal.pitch import SOCCERNET_PITCH
 
 CAM = broadcast_cameras(1)[0]
@@ -56,8 +58,8 @@ def test_ransac_rejects_outliers_deterministically() -> None:
     src, dst = visible_ground(12)
     bad = dst.copy()
     bad[[2, 7]] += [[40.0, -25.0], [-30.0, 60.0]]
-    r1 = ransac(src, bad, threshold=3.0)
-    r2 = ransac(src, bad, threshold=3.0)
+    r1 = ransac_homography(src, bad, threshold=3.0)
+    r2 = ransac_homography(src, bad, threshold=3.0)
     assert r1 is not None and r2 is not None
     np.testing.assert_array_equal(r1[1], r2[1])
     assert r1[1].sum() == 10 and not r1[1][2] and not r1[1][7]
@@ -101,3 +103,45 @@ def test_prediction_uncertainty_grows_with_extrapolation() -> None:
     assert d is not None
     std = prediction_std(d[0], src, dst, np.array([[-50.0, 0.0], [-36.0, 0.0], [-20.0, 0.0]]))
     assert std[0] < std[1] < std[2]
+
+
+def test_points_and_lines_recover_a_known_homography() -> None:
+    src, dst = visible_ground(12)
+    world_lines = np.array([[1.0, 0.0, -10.0], [0.0, 1.0, 5.0], [1.0, 1.0, -3.0], [1.0, -2.0, 7.0]])
+    image_lines = world_lines @ np.linalg.inv(H_TRUE)  # lines map by H^-T
+    for pts in (slice(0, 0), slice(0, 1), slice(0, 2), slice(0, 12)):  # 0, 1, 2 or 12 points beside the lines
+        res = dlt_points_lines(src[pts], dst[pts], world_lines, image_lines)
+        assert res is not None
+        h, gap = res
+        assert gap > 1e-6
+        np.testing.assert_allclose(h / h[2, 2], H_TRUE / H_TRUE[2, 2], rtol=1e-7, atol=1e-9)
+    assert dlt_points_lines(src[:1], dst[:1], world_lines[:2], image_lines[:2]) is None  # 6 equations < 8
+
+
+def test_dlt_rejects_degenerate_points_by_gap() -> None:
+    src = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [0.0, 1.0]])  # four collinear
+    dst, _ = apply(H_TRUE, src)
+    res = dlt(src, dst)
+    assert res is not None and res[1] < 1e-10
+    assert dlt(src, dst, min_gap=1e-10) is None
+
+
+def test_orientation_sign_of_a_set() -> None:
+    src, _ = visible_ground()
+    assert orientation_sign(H_TRUE, src) == 1.0
+    assert orientation_sign(H_TRUE @ np.diag([1.0, -1.0, 1.0]), src * [1, -1]) == -1.0
+    assert orientation_sign(-H_TRUE, src) == 1.0  # a homography's sign is not its orientation
+
+
+def test_solver_ransac_takes_all_points_when_they_all_fit() -> None:
+    src, dst = visible_ground(12)
+    fit = ransac_homography(src, dst, 1.0, 200, 0, solver=True)
+    assert fit is not None and fit[1].all()
+    np.testing.assert_allclose(apply(fit[0], src)[0], dst, atol=1e-6)
+    bad = dst.copy()
+    bad[4] += [80.0, 0.0]
+    one = ransac_homography(src, bad, 3.0, 50, 7, solver=True)
+    two = ransac_homography(src, bad, 3.0, 50, 7, solver=True)
+    assert one is not None and two is not None
+    np.testing.assert_array_equal(one[0], two[0])
+    assert one[1].sum() == 11 and not one[1][4]
