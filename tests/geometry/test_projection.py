@@ -66,3 +66,17 @@ def test_per_camera_point_sets_and_rotation_vectors() -> None:
     for b in range(5):
         cam = Camera(900.0, 900.0, 480.0, 270.0, rotation_matrices(rv[b]), centres[b])
         np.testing.assert_allclose(uv[b], cam.project(pts[b])[0], rtol=0, atol=1e-9, equal_nan=True)
+
+
+def test_one_point_per_camera_as_the_video_projects() -> None:
+    rng = np.random.default_rng(3)
+    rv = rng.normal(0, 0.05, (40, 3)) + [1.9, 0.0, 0.0]
+    centre = np.array([0.0, 50.0, -12.0])
+    pts = rng.normal(0, 20, (40, 1, 3)) * [1.0, 0.6, 0.0]
+    d = np.zeros(12)
+    d[0] = -0.1
+    uv, _ = project_points(pts, rotation_matrices(rv), np.broadcast_to(centre, (40, 3)), np.full(40, 900.0),
+                           [480.0, 270.0], d[None])  # fmt: skip
+    for b in range(40):
+        cam = Camera(900.0, 900.0, 480.0, 270.0, rotation_matrices(rv[b]), centre, d)
+        np.testing.assert_allclose(uv[b], cam.project(pts[b])[0], rtol=0, atol=1e-9, equal_nan=True)

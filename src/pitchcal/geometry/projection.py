@@ -19,9 +19,10 @@ BEHIND_EPS = 1e-3
 
 __all__ = ["BEHIND_EPS", "distort", "project_points"]
 
-_FEW_POINTS = 4
-"""With more cameras than this and at most this many points each, the rotation is applied by einsum, else by
-matmul (the faster of the two: 3x either way at the extremes)."""
+_FEW_POINTS = 2
+"""With more cameras than this and at most this many points each (a pose per observation, as in the video's
+bundle adjustment), the rotation is applied by einsum, else by matmul: numpy's batched matmul pays per matrix
+(measured: 3x slower than einsum for 3,000 cameras of one point, einsum 5-15x slower for 11 cameras of 5,000)."""
 
 
 def distort(xy: FloatArray, dist: FloatArray) -> FloatArray:
@@ -68,7 +69,8 @@ def project_points(
         rotation: (B, 3, 3) world -> camera. centre: (B, 3) camera centres (world).
         focal: (B,) one focal length or (B, 2) ``(fx, fy)``, pixels.
         principal_point: (2,) or (B, 2) pixels.
-        distortion: None, or (B, K) leading SoccerNet coefficients (see :func:`distort`; K = 1 or 2 for k1, k2).
+        distortion: None, or (B, K) (or (1, K): the same for all) leading SoccerNet coefficients (see
+            :func:`distort`; K = 1 or 2 for k1, k2).
 
     Returns:
         ``(uv, in_front)``: (B, P, 2) pixels, NaN where the depth is <= :data:`BEHIND_EPS`, and (B, P) bool.
