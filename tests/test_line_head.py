@@ -158,10 +158,13 @@ def test_lines_alone_calibrate_a_frame() -> None:
     r = cal.calibrate_keypoints(frame.image, np.full((57, 3), np.nan), lines=lines)
     assert r.camera is not None, r.reason
     assert len(r.lines) >= 6
-    truth = frame.camera
-    uv_true, _ = truth.project(np.array([[0.0, 0.0, 0.0], [-52.5, 0.0, 0.0], [52.5, 0.0, 0.0]]))
-    uv, _ = r.camera.project(np.array([[0.0, 0.0, 0.0], [-52.5, 0.0, 0.0], [52.5, 0.0, 0.0]]))
-    assert np.nanmax(np.linalg.norm(uv - uv_true, axis=1)) < 15.0
+    # the pitch points in view (the keypoints it was not given) land where the true camera puts them
+    from pitchcal.pitch import SOCCERNET_PITCH
+
+    seen = np.isfinite(frame.keypoints[:, 0])
+    assert seen.sum() >= 4
+    uv, _ = r.camera.project(SOCCERNET_PITCH.keypoints[seen])
+    assert np.median(np.linalg.norm(uv - frame.keypoints[seen], axis=1)) < 3.0
     with pytest.raises(ValueError, match="lines must have shape"):
         cal.calibrate_keypoints(frame.image, np.full((57, 3), np.nan), lines=np.zeros((23, 2, 2)))
 
