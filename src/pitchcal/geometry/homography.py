@@ -296,7 +296,7 @@ def ransac_homography(
       ``"mean"`` spread, the ``"choice"`` sample stream;
     - ``solver=True``: first the DLT of all points, the answer when it explains every point (clean data needs no
       sampling); else 2 refits, plain DLTs (the camera refinement follows); ``"rms"`` spread, the
-      ``"permutation"`` stream.
+      ``"permutation"`` stream, the ranking ``count - 1e-6 x inlier error``.
 
     Args:
         src, dst: (N, 2). threshold: inlier distance (dst units, px).
@@ -344,6 +344,7 @@ def ransac_homography(
         refit,
         errors,
         rounds=2 if solver else 3,
+        error_weight=1e-6 if solver else None,
     )
 
 

@@ -54,6 +54,7 @@ def ransac(
     model_errors: Callable[[Model], FloatArray],
     rounds: int = 2,
     min_inliers: int | None = None,
+    error_weight: float | None = None,
 ) -> tuple[Model, BoolArray] | None:
     """Best minimal sample by inlier count (then the least inlier error), then refits on the inliers.
 
@@ -66,6 +67,11 @@ def ransac(
         model_errors: one refitted model -> (N,) residuals.
         rounds: refits; each re-selects the inliers of the last model and stops when they no longer change.
         min_inliers: fewest inliers of a usable sample (default k).
+        error_weight: the ranking of the samples: None, most inliers, then the least sum of inlier errors;
+            a weight w, the largest ``count - w * inlier error sum`` (the solver's, w = 1e-6: samples whose
+            errors differ by less than ~1e-9 tie and the first wins; this differs from None only among samples
+            fitting their inliers almost exactly, e.g. four points and their own minimal homography, and
+            unifying the two changed a synthetic frame's camera).
 
     Returns:
         ``(model, inliers (N,) bool)`` or None when no sample has enough inliers or the first refit fails.
@@ -78,7 +84,8 @@ def ransac(
     if count.max(initial=0) < need:
         return None
     cost = np.where(inl, err, 0.0).sum(axis=1)
-    mask = inl[int(np.lexsort((cost, -count))[0])]
+    best = np.lexsort((cost, -count))[0] if error_weight is None else np.argmax(count - error_weight * cost)
+    mask = inl[int(best)]
     model: Model | None = None
     for _ in range(rounds):
         m = refit(mask)
