@@ -85,6 +85,7 @@ class RowResult:
     score: float
     ms_median: float
     ms_p99: float
+    ms_mean: float
     failures: dict[str, int]
     confidences: list[tuple[float, float]]  # (confidence, acc@5) per found frame
 
@@ -109,7 +110,7 @@ def run_row(row: Row, frames: list[tuple[dict, FrameInput, FrameInput]]) -> RowR
     m5 = float(np.mean(acc5)) if acc5 else 0.0
     return RowResult(
         m5, float(np.mean(acc10)) if acc10 else 0.0, comp, comp * m5, float(np.median(cpu)),
-        float(np.percentile(cpu, 99)), failures, conf,
+        float(np.percentile(cpu, 99)), float(np.mean(cpu)), failures, conf,
     )  # fmt: skip
 
 
@@ -149,8 +150,8 @@ def main() -> int:
         with_lines = oracle_input(p.stem, ann, WH, True)
         frames.append((ann, replace(with_lines, lines={}, conics={}), with_lines))
     print(f"derived {len(frames)} frames in {time.perf_counter() - t:.1f} s", file=sys.stderr)
-    header = ["| configuration | Acc@5 | Acc@10 | completeness | Score | CPU ms/frame median | p99 | not found |",
-              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    header = ["| configuration | Acc@5 | Acc@10 | completeness | Score | CPU ms/frame median | p99 | mean | not found |",
+              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     table = list(header)
     print("\n".join(header), flush=True)
     default_conf: list[tuple[float, float]] = []
@@ -160,7 +161,7 @@ def main() -> int:
         r = run_row(row, frames)
         fails = ", ".join(f"{k} {v}" for k, v in sorted(r.failures.items())) or "-"
         line = (f"| {row.name} | {r.acc5:.4f} | {r.acc10:.4f} | {r.completeness:.4f} | {r.score:.4f} | "
-                f"{r.ms_median:.1f} | {r.ms_p99:.1f} | {fails} |")  # fmt: skip
+                f"{r.ms_median:.1f} | {r.ms_p99:.1f} | {r.ms_mean:.1f} | {fails} |")  # fmt: skip
         print(line, flush=True)
         table.append(line)
         if row.name.startswith("+lines, refine k1 (default"):
