@@ -18,6 +18,8 @@ from scipy.sparse import lil_matrix
 from scipy.spatial.transform import Rotation
 
 from pitchcal.camera import Camera
+from pitchcal.geometry.projection import project_points
+from pitchcal.geometry.rotations import rotation_matrices
 from pitchcal.pitch import SOCCERNET_PITCH
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.records import FloatArray, FrameCalibration
@@ -51,25 +53,9 @@ def shot_observations(
     return g[ok], px[ok], np.ones(int(ok.sum()))
 
 
-def _project_batch(
-    world: FloatArray,
-    rvec: FloatArray,
-    centre: FloatArray,
-    f: FloatArray,
-    cx: float,
-    cy: float,
-    dist: FloatArray,
-) -> FloatArray:
-    """Project (M, 3) world points with per-point rotation vectors (M, 3), focal (M,), one centre: (M, 2) px."""
-    from pitchcal.camera import distort_normalised
-
-    r = Rotation.from_rotvec(rvec)
-    pc = r.apply(world - centre)
-    z = np.where(pc[:, 2] > 1e-3, pc[:, 2], 1e-3)
-    xy = pc[:, :2] / z[:, None]
-    if np.any(dist != 0):
-        xy = distort_normalised(xy, dist)
-    return np.column_stack([f * xy[:, 0] + cx, f * xy[:, 1] + cy])
+BEHIND_COST_PX = 200.0
+"""Residual of an observation whose world point is behind a trial camera: a fixed cost (the pixel does not exist;
+the refinement's cap), where the old projection clamped the depth and returned a finite, wrong pixel."""
 
 
 def bundle_adjust_shot(
@@ -122,8 +108,12 @@ def bundle_adjust_shot(
 
     def fun(x: FloatArray) -> FloatArray:
         c, d, rv, f = unpack(x)
-        uv = _project_batch(world, rv[owner], c, f[owner], cx, cy, d)
-        return ((uv - pix) * wts[:, None]).ravel()
+        uv, _ = project_points(
+            world[:, None, :], rotation_matrices(rv)[owner], np.broadcast_to(c, (len(world), 3)), f[owner],
+            np.array([cx, cy]), d[None] if np.any(d != 0) else None,
+        )  # fmt: skip
+        r = np.nan_to_num(uv[:, 0] - pix, nan=BEHIND_COST_PX)
+        return (r * wts[:, None]).ravel()
 
     sp = _jacobian_sparsity(owner, nf, ng, len(x0))
     lo, hi = _bounds(x0, nf, fix_centre, refine_k1)

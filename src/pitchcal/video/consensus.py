@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from pitchcal.camera import Camera
+from pitchcal.geometry.rotations import nearest_rotation
 from pitchcal.video.bundle import shot_observations
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.records import FloatArray, FrameCalibration
@@ -94,10 +95,7 @@ def _fixed_centre_residual(
         b = np.concatenate([d[None] / f[:, None, None], np.ones((len(f), len(d), 1))], axis=2)  # (G, M, 3)
         b /= np.linalg.norm(b, axis=2, keepdims=True)
         m = np.einsum("gmi,gmj->gij", b * wt[None, :, None], np.broadcast_to(a, b.shape))  # (G, 3, 3)
-        u, _, vt = np.linalg.svd(m)
-        sgn = np.sign(np.linalg.det(u @ vt))
-        u[:, :, 2] *= sgn[:, None]
-        r = u @ vt  # world -> camera rotations
+        r = nearest_rotation(m)  # world -> camera rotations (Wahba)
         pc = np.einsum("gij,mj->gmi", r, world - centre)
         z = pc[:, :, 2]
         uv = pc[:, :, :2] / np.where(z > 1e-6, z, np.nan)[:, :, None] * f[:, None, None]
