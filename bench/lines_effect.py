@@ -59,7 +59,8 @@ def main() -> int:
     images: list[np.ndarray] = []
 
     def both(img: np.ndarray):  # type: ignore[no-untyped-def]
-        images.append(img)
+        if len(images) < args.speed:  # kept for the timing pass
+            images.append(img)
         r = cal.calibrate(img)
         k = plain.calibrate_keypoints(img, r.keypoints) if r.keypoints is not None else r
         return k, r, len(r.lines)
@@ -106,7 +107,7 @@ def main() -> int:
         lines_out.append("")
     if args.speed and images:
         t_lines, t_plain = [], []
-        for img in images[: args.speed]:
+        for img in images:
             for c, acc_t in ((plain, t_plain), (cal, t_lines)):
                 t = time.perf_counter()
                 c.calibrate(img)

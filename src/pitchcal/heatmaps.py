@@ -416,7 +416,7 @@ class LineRidgeCodec(_Codec):
     Decoded (:meth:`decode`): ``endpoints`` (N, L, 2, 2) px, the extreme support cells projected on the fitted
     line (ordered by x, then y; NaN where no line), ``confidence`` (N, L) (the presence probability when given,
     else the support's mean value; 0 where no line), ``lines`` (N, L, 3) ``a x + b y + c = 0`` with
-    ``a^2 + b^2 = 1`` and ``spread`` (N, L) the support's RMS distance to the line (px).
+    ``a^2 + b^2 = 1`` and ``spread`` (N, L) the fitted cells' weighted RMS distance to the line (px).
     """
 
     def __init__(self, config: CodecConfig | None = None, num_lines: int = NUM_LINES):
@@ -491,7 +491,8 @@ class LineRidgeCodec(_Codec):
         nx, ny = -dy, dx
         line = torch.stack([nx, ny, -(nx * mx + ny * my)], dim=-1)
         found = count >= self.config.min_cells
-        conf = torch.sigmoid(presence_logits.float()) if presence_logits is not None else total / count.clamp_min(1)
+        support_mean = torch.where(support, heat, torch.zeros((), device=dev)).sum(dim=(2, 3)) / count.clamp_min(1)
+        conf = torch.sigmoid(presence_logits.float()) if presence_logits is not None else support_mean
         nan = torch.tensor(float("nan"), device=dev)
         return {
             "endpoints": torch.where(found[..., None, None], ends, nan),

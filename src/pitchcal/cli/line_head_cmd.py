@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
+from collections.abc import Callable
 from pathlib import Path
 
 import typer
 
 from pitchcal._io import atomic_write
 from pitchcal.cli.app import app, fail
+from pitchcal.run import rate_progress
 
 
 @app.command("train-line-head")
@@ -55,7 +58,7 @@ def train_line_head_command(
     except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
         fail(f"bad config: {' '.join(str(exc).split())}")
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "config.yaml", yaml.safe_dump(_plain(cfg.to_dict()), sort_keys=False))
+    atomic_write(out / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     log = logging.getLogger("pitchcal.train")
     log.setLevel(logging.INFO)
     handler = logging.FileHandler(out / "train.log")
@@ -72,32 +75,28 @@ def train_line_head_command(
     typer.echo(f"wrote {dst}")
 
 
-def _plain(x: object) -> object:
-    if isinstance(x, dict):
-        return {k: _plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    return x
-
-
 class _Bars:
-    """One rich progress bar per phase (caching features, training steps)."""
+    """The project's rate progress bar (:func:`pitchcal.run.rate_progress`), one phase after the other (caching
+    features, then training steps)."""
 
     def __init__(self, enabled: bool) -> None:
         self.enabled = enabled
-        self.tasks: dict[str, object] = {}
+        self.phase: str | None = None
+        self.stack = contextlib.ExitStack()
+        self.bar: Callable[[int, int | None], None] | None = None
 
     def __enter__(self) -> _Bars:
-        from rich.progress import Progress
-
-        self.progress = Progress(disable=not self.enabled)
-        self.progress.__enter__()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self.progress.__exit__(None, None, None)
+        self.stack.close()
 
     def update(self, phase: str, done: int, total: int) -> None:
-        if phase not in self.tasks:
-            self.tasks[phase] = self.progress.add_task(phase, total=total)
-        self.progress.update(self.tasks[phase], completed=done)  # type: ignore[arg-type]
+        if phase != self.phase:
+            self.stack.close()
+            self.stack = contextlib.ExitStack()
+            unit = "frames" if phase == "features" else "steps"
+            self.bar = self.stack.enter_context(rate_progress(phase, unit, quiet=not self.enabled))
+            self.phase = phase
+        assert self.bar is not None
+        self.bar(done, total)

@@ -20,7 +20,7 @@ from pitchcal.models.efficientnet import EfficientNetLite0
 from pitchcal.models.hrnet import STRIDE, HRNetBackbone, hrnet
 from pitchcal.pitch import NUM_LINES
 
-__all__ = ["KeypointModel", "LineHead", "LineModel", "LineOutput", "ModelConfig", "build_model"]
+__all__ = ["KeypointModel", "LineHead", "LineModel", "LineOutput", "ModelConfig", "build_model", "line_head_grid"]
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -59,6 +59,14 @@ class ModelConfig:
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
+
+
+def line_head_grid(input_hw: tuple[int, int]) -> tuple[tuple[int, int], int, int]:
+    """For an (h, w) input: the padded 1/4 grid a :class:`LineHead` resizes the branches to, and the (h, w) cells
+    it keeps (the input is padded to a multiple of the backbone's stride, as :class:`KeypointModel` does)."""
+    h, w = input_hw
+    ph, pw = math.ceil(h / STRIDE) * STRIDE, math.ceil(w / STRIDE) * STRIDE
+    return (ph // 4, pw // 4), math.ceil(h / 4), math.ceil(w / 4)
 
 
 def _pad_to_stride(x: torch.Tensor) -> tuple[torch.Tensor, int, int]:
@@ -185,8 +193,7 @@ class KeypointModel(_Base):
             raise ValueError("this keypoint model has no line head (config.line_head_channels = 0)")
         stem, branches, h, w = self._backbone(x)
         probs = torch.softmax(self._keypoint_logits(stem, branches, math.ceil(h / 2), math.ceil(w / 2)).float(), 1)
-        grid = (stem.shape[-2] // 2, stem.shape[-1] // 2)
-        return probs, self.line_head(branches, grid, math.ceil(h / 4), math.ceil(w / 4))
+        return probs, self.line_head(branches, *line_head_grid((h, w)))
 
     def line_features(self, x: torch.Tensor) -> list[torch.Tensor]:
         """The backbone's branches of ``x`` (what the line head reads; cached to train it on a frozen backbone)."""

@@ -29,8 +29,8 @@ import torch.nn.functional as F
 
 from pitchcal._io import atomic_path
 from pitchcal.heatmaps import CodecConfig, LineRidgeCodec
-from pitchcal.models.checkpoint import load_model, read_metadata, save_weights
-from pitchcal.models.heads import KeypointModel, ModelConfig
+from pitchcal.models.checkpoint import load_model, save_weights
+from pitchcal.models.heads import KeypointModel, ModelConfig, line_head_grid
 from pitchcal.pitch import NUM_LINES
 from pitchcal.train.data import AugmentConfig, DataConfig, FrameDataset, make_source, make_train_dataset
 from pitchcal.typed_config import from_dict
@@ -40,6 +40,8 @@ log = logging.getLogger(__name__)
 __all__ = ["LineHeadConfig", "cache_features", "evaluate_line_head", "load_line_head_config", "train_line_head"]
 
 BRANCHES = ("b0", "b1", "b2", "b3")
+CACHE_KEYS = (*BRANCHES, "lines", "known")
+"""The arrays of a feature cache file: the four branches (fp16) and each frame's line labels."""
 
 
 @dataclass(frozen=True)
@@ -82,7 +84,8 @@ class LineHeadConfig:
             raise ValueError("frames, steps, batch_size and channels must be >= 1")
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The fields as plain JSON/YAML values (nested configs as mappings, tuples as lists)."""
+        return json.loads(json.dumps(asdict(self)))
 
 
 def load_line_head_config(path: str | Path | None) -> LineHeadConfig:
@@ -108,7 +111,7 @@ def cache_features(
     progress: Callable[[int], None] | None = None,
 ) -> Path:
     """The backbone branches of ``count`` frames (fp16) with their line labels, in one ``.npz`` (atomic)."""
-    out: dict[str, list[np.ndarray]] = {k: [] for k in (*BRANCHES, "lines", "known")}
+    out: dict[str, list[np.ndarray]] = {k: [] for k in CACHE_KEYS}
     for i, sample in zip(range(count), frames, strict=False):
         for k, b in zip(BRANCHES, _features(model, sample["image"]), strict=True):
             out[k].append(b)
@@ -123,16 +126,7 @@ def cache_features(
 
 def _load_cache(paths: list[Path]) -> dict[str, np.ndarray]:
     parts = [np.load(p) for p in paths]
-    return {k: np.concatenate([d[k] for d in parts]) for k in (*BRANCHES, "lines", "known")}
-
-
-def _grid(model: KeypointModel, input_wh: tuple[int, int]) -> tuple[tuple[int, int], int, int]:
-    """The padded 1/4 grid the head resizes the branches to, and the cells it keeps (h, w)."""
-    from pitchcal.models.hrnet import STRIDE
-
-    w, h = input_wh
-    ph, pw = math.ceil(h / STRIDE) * STRIDE, math.ceil(w / STRIDE) * STRIDE
-    return (ph // 4, pw // 4), math.ceil(h / 4), math.ceil(w / 4)
+    return {k: np.concatenate([d[k] for d in parts]) for k in CACHE_KEYS}
 
 
 def _batch(cache: dict[str, np.ndarray], idx: np.ndarray) -> list[torch.Tensor]:
@@ -149,7 +143,7 @@ def evaluate_line_head(
     """Decoded lines against the true segments of cached frames: true/false positives, misses, and the
     distance (input px) of each true segment's extremities to the decoded line (the larger of the two)."""
     assert model.line_head is not None
-    size, h, w = _grid(model, input_wh)
+    size, h, w = line_head_grid((input_wh[1], input_wh[0]))
     model.eval()
     errors: list[float] = []
     tp = fp = fn = 0
@@ -278,7 +272,7 @@ def train_line_head(
     head = model.line_head
     head.train()
     opt = torch.optim.Adam(head.parameters(), lr=config.lr)
-    size, h, w = _grid(model, input_wh)  # type: ignore[arg-type]
+    size, h, w = line_head_grid((input_wh[1], input_wh[0]))
     rng = np.random.default_rng(config.seed)
     n = len(cache["lines"])
     history = out / "history.jsonl"
@@ -307,7 +301,7 @@ def train_line_head(
             log.info("%s", rec)
     model.eval()
     meta_out = {
-        **{k: v for k, v in read_metadata(keypoint_weights).items() if k not in ("config", "epoch", "val")},
+        **{k: v for k, v in meta.items() if k not in ("config", "epoch", "val")},
         "model": mcfg.to_dict(),
         "codec": kcodec.to_dict(),
         "line_codec": codec.config.to_dict(),
