@@ -327,3 +327,33 @@ def test_flip_test_is_exactly_mirror_equivariant(tiny_weights, task):
             plain = cal.line_model(both).heatmaps
     torch.testing.assert_close(mirrored, out[:1], rtol=1e-4, atol=1e-5)
     assert not torch.allclose(plain[:1], plain[1:].flip(-1), atol=1e-5)  # the plain model is not symmetric
+
+
+def test_flip_merge_picks_the_relabelling_that_agrees():
+    """The merge is the direct definition (both relabellings built, the one agreeing more with the direct maps
+    kept, then averaged): image 0's mirror follows the left <-> right relabelling, image 1's the 180° remap on top
+    (a view along the long axis); a wrong permutation or choice moves maps to other labels."""
+    from pitchcal.pitch import SOCCERNET_PITCH
+
+    k = 57
+    flip = torch.from_numpy(SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0))
+    rotate = torch.from_numpy(SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0))
+    torch.manual_seed(3)
+    direct = torch.softmax(4 * torch.randn(2, k + 1, 9, 16), dim=1)
+
+    def mirror_of(maps: torch.Tensor, perm: torch.Tensor) -> torch.Tensor:
+        out = maps.clone()
+        out[:k] = maps[:k][torch.argsort(perm)]
+        return (out + 0.05 * torch.rand_like(out)).flip(-1)
+
+    both = torch.stack([direct[0], direct[1], mirror_of(direct[0], flip), mirror_of(direct[1], flip[rotate])])
+    back = both[2:].flip(-1)
+    flipped = back.clone()
+    flipped[:, :k] = back[:, flip]
+    rotated = flipped.clone()
+    rotated[:, :k] = flipped[:, rotate]
+    agree_f = (direct[:, :k] * flipped[:, :k]).sum(dim=(1, 2, 3))
+    agree_r = (direct[:, :k] * rotated[:, :k]).sum(dim=(1, 2, 3))
+    assert (agree_r > agree_f).tolist() == [False, True]
+    expected = 0.5 * (direct + torch.stack([flipped[0], rotated[1]]))
+    torch.testing.assert_close(Calibrator._merge_keypoint_flip(both, 2), expected)

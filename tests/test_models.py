@@ -142,3 +142,50 @@ def test_efficientnet_lite0_heads_and_imagenet_weights() -> None:
     assert sorted({k.split(".")[0] for k in ignored}) == ["_bn1", "_conv_head", "_fc"]
     with pytest.raises(ValueError, match="do not match"):
         load_efficientnet_weights(backbone, {"_conv_stem.weight": torch.zeros(1)})
+
+
+def _upsampled_concat_reference(features: list[torch.Tensor], size: tuple[int, int]) -> torch.Tensor:
+    """The head's definition, written the direct way: every map upsampled, then concatenated."""
+    ups = [torch.nn.functional.interpolate(f, size=size, mode="bilinear", align_corners=True) for f in features]
+    return torch.cat(ups, dim=1)
+
+
+@pytest.mark.parametrize("sizes", [[(9, 15), (18, 30), (36, 60), (72, 120)], [(1, 2), (3, 4), (5, 7)], [(8, 8)]])
+def test_reduce_upsampled_equals_conv_of_the_upsampled_concatenation(sizes: list[tuple[int, int]]) -> None:
+    """The factorised head (reduce at each resolution, one product for the upsampling and the sum) is the 1x1
+    convolution of the upsampled concatenation; fails if an interpolation weight, the branch order or the
+    column split were wrong. The last feature is at the target size (the stem's case)."""
+    from pitchcal.models.heads import interp_matrix, reduce_upsampled
+
+    torch.manual_seed(0)
+    size = (2 * sizes[-1][0], 2 * sizes[-1][1]) if len(sizes) > 1 else sizes[-1]
+    feats = [torch.rand(2, 3 + i, *hw) for i, hw in enumerate(sizes)] + [torch.rand(2, 4, *size)]
+    weight = torch.randn(5, sum(f.shape[1] for f in feats))
+    ref = torch.nn.functional.conv2d(_upsampled_concat_reference(feats, size), weight[..., None, None])
+    torch.testing.assert_close(reduce_upsampled(feats, weight, size), ref, rtol=1e-4, atol=1e-4)
+    x = torch.rand(1, 1, 1, 7)  # one row: the matrix is torch's own linear interpolation
+    up = torch.nn.functional.interpolate(x, size=(1, 19), mode="bilinear", align_corners=True)
+    torch.testing.assert_close(x @ interp_matrix(7, 19, x).T, up)
+
+
+@pytest.mark.parametrize("train", [False, True])
+def test_keypoint_head_is_the_papers_head(train: bool) -> None:
+    """The keypoint logits (and their gradients, in training mode with batch statistics) are those of the paper's
+    head: the 1x1 conv + BatchNorm + ReLU + 1x1 conv over the upsampled branches and the stem."""
+    torch.manual_seed(1)
+    model = KeypointModel(ModelConfig(head_channels=16))
+    with torch.no_grad():  # give the BatchNorm statistics and an affine map of their own
+        model.hidden[1].running_mean.uniform_(-0.5, 0.5)
+        model.hidden[1].running_var.uniform_(0.5, 2.0)
+        model.hidden[1].weight.uniform_(0.5, 1.5)
+    model.train(train)
+    x = torch.rand(2, 3, 70, 101)
+    stem, branches, h, w = model._backbone(x)
+    ref = model.out(model.hidden(_upsampled_concat_reference([*branches, stem], tuple(stem.shape[-2:]))))
+    ref = ref[..., : -(-h // 2), : -(-w // 2)]
+    got = model._keypoint_logits(stem, branches, -(-h // 2), -(-w // 2))
+    torch.testing.assert_close(got, ref, rtol=1e-4, atol=1e-4)
+    if train:
+        g_ref = torch.autograd.grad(ref.square().sum(), model.hidden[0].weight, retain_graph=True)[0]
+        g_got = torch.autograd.grad(got.square().sum(), model.hidden[0].weight)[0]
+        torch.testing.assert_close(g_got, g_ref, rtol=1e-3, atol=1e-3)

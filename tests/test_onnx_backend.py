@@ -86,3 +86,24 @@ def test_backend_choice_and_errors(tmp_path: Path) -> None:
     assert res.exit_code == 2 and "not a safetensors" in res.output
     res = CliRunner().invoke(app, ["export-onnx", str(tmp_path / "missing"), "--out", str(tmp_path / "x.onnx")])
     assert res.exit_code == 2 and "does not exist" in res.output
+
+
+def test_export_has_no_softmax_node_and_the_cache_follows_the_code(tmp_path: Path, monkeypatch) -> None:
+    """ONNX Runtime's Softmax over the channel axis cost ~25x torch's here, so the export writes it out; and a
+    cached export is remade when the model code changes (a stale, slower graph is never served)."""
+    import onnx
+
+    from pitchcal.heatmaps import CodecConfig
+    from pitchcal.models.checkpoint import save_weights
+    from pitchcal.models.heads import ModelConfig, build_model
+
+    weights = tmp_path / "kp.safetensors"
+    model = build_model(ModelConfig(head_channels=8))
+    save_weights(weights, model, {"model": model.config.to_dict(), "codec": CodecConfig().to_dict(), "input_wh": [96, 54]})
+    ops = {n.op_type for n in onnx.load(str(onnx_backend.export_onnx(weights, tmp_path / "t.onnx"))).graph.node}
+    assert "Softmax" not in ops and {"Exp", "ReduceMax", "ReduceSum", "MatMul"} <= ops
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    first = onnx_backend.cached_onnx(weights)
+    assert onnx_backend.cached_onnx(weights) == first
+    monkeypatch.setattr(onnx_backend, "_graph_code_digest", lambda: "other code")
+    assert onnx_backend.cached_onnx(weights) != first

@@ -65,6 +65,9 @@ synthetic frames of a validation seed (2000003), default model with flip test: S
 _FLIP_KEYPOINTS = torch.from_numpy(SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0))
 _ROTATE_KEYPOINTS = torch.from_numpy(SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0))
 _FLIP_LINES = torch.from_numpy(SOCCERNET_PITCH.line_permutation(-1.0, 1.0))
+_FLIP_ROTATE_KEYPOINTS = _FLIP_KEYPOINTS[_ROTATE_KEYPOINTS]  # label j of the rotated relabelling of a mirror
+_FLIP_ALL = torch.cat([_FLIP_KEYPOINTS, torch.tensor([NUM_KEYPOINTS])])  # the background channel stays
+_FLIP_ROTATE_ALL = torch.cat([_FLIP_ROTATE_KEYPOINTS, torch.tensor([NUM_KEYPOINTS])])
 
 
 class WeightsError(RuntimeError):
@@ -455,17 +458,21 @@ class Calibrator:
 
     @staticmethod
     def _merge_keypoint_flip(both: torch.Tensor, n: int) -> torch.Tensor:
-        """The direct (first ``n``) and mirrored (last ``n``) keypoint maps -> their average, relabelled."""
-        direct, back = both[:n], both[n:].flip(-1)
+        """The direct (first ``n``) and mirrored (last ``n``) keypoint maps -> their average, relabelled.
+
+        Which relabelling (left <-> right, or the 180° remap on top) agrees better with the direct maps is read
+        from one Gram matrix per image (every direct map against every mirrored one), so the maps are permuted
+        once, by the chosen relabelling, instead of building both candidates."""
         k = NUM_KEYPOINTS
-        flipped = back.clone()
-        flipped[:, :k] = back[:, _FLIP_KEYPOINTS]
-        rotated = flipped.clone()
-        rotated[:, :k] = flipped[:, _ROTATE_KEYPOINTS]
-        agree_f = (direct[:, :k] * flipped[:, :k]).sum(dim=(1, 2, 3))
-        agree_r = (direct[:, :k] * rotated[:, :k]).sum(dim=(1, 2, 3))
-        other = torch.where((agree_r > agree_f)[:, None, None, None], rotated, flipped)
-        return 0.5 * (direct + other)
+        direct, back = both[:n], both[n:].flip(-1)
+        flat_d, flat_b = direct[:, :k].reshape(n, k, -1), back[:, :k].reshape(n, k, -1)
+        gram = torch.matmul(flat_d, flat_b.transpose(1, 2))  # (n, k, k): <direct i, mirrored j>
+        rows = torch.arange(k)
+        agree_f = gram[:, rows, _FLIP_KEYPOINTS].sum(dim=1)
+        agree_r = gram[:, rows, _FLIP_ROTATE_KEYPOINTS].sum(dim=1)
+        perms = torch.where((agree_r > agree_f).cpu()[:, None], _FLIP_ROTATE_ALL, _FLIP_ALL)  # (n, k + 1)
+        other = torch.stack([back[b, perms[b]] for b in range(n)])
+        return other.add_(direct).mul_(0.5)
 
     def _forward_lines(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(B, 3, H, W) -> line heatmaps (B, 23, h, w) and presence logits, flip-averaged like the keypoints."""

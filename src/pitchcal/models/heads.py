@@ -8,7 +8,9 @@ pixels) belongs to :mod:`pitchcal.heatmaps`.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
@@ -87,19 +89,98 @@ class _Base(nn.Module):
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
-    def _features(self, x: torch.Tensor, stride: int) -> tuple[torch.Tensor, torch.Tensor, int, int]:
+    def _backbone(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor], int, int]:
+        """Normalised, padded input -> (stem, branches, h, w of the unpadded input)."""
         if x.ndim != 4 or x.shape[1] != 3:
             raise ValueError(f"expected (B, 3, H, W) RGB input, got {tuple(x.shape)}")
-        x, h, w = _pad_to_stride((x - self.mean) / self.std)
-        stem, branches = self.backbone(x)
-        size = (x.shape[-2] // stride, x.shape[-1] // stride)
-        ups = [F.interpolate(b, size=size, mode="bilinear", align_corners=True) for b in branches]
-        return stem, torch.cat(ups, dim=1), math.ceil(h / stride), math.ceil(w / stride)
+        xp, h, w = _pad_to_stride((x - self.mean) / self.std)
+        stem, branches = self.backbone(xp)
+        return stem, list(branches), h, w
+
+
+@functools.lru_cache(maxsize=64)
+def _interp_matrix_cached(n_in: int, n_out: int, device: str, dtype: torch.dtype) -> torch.Tensor:
+    scale = (n_in - 1) / (n_out - 1) if n_out > 1 else 0.0
+    src = torch.arange(n_out, dtype=torch.float64) * scale
+    hat = (1.0 - (src[:, None] - torch.arange(n_in, dtype=torch.float64)).abs()).clamp_(min=0.0)
+    return hat.to(device=device, dtype=dtype)
+
+
+def interp_matrix(n_in: int, n_out: int, like: torch.Tensor) -> torch.Tensor:
+    """(n_out, n_in): 1-D linear interpolation with ``align_corners=True`` as a matrix, so that a bilinear
+    upsampling of ``x`` (..., h, w) is ``A_h @ x @ A_w.T`` (the weights are the hat function of the distance to the
+    source sample: exactly torch's ``interpolate`` weights). Cached per size, device and dtype: do not modify."""
+    dtype = like.dtype if like.is_floating_point() else torch.float32
+    return _interp_matrix_cached(n_in, n_out, str(like.device), dtype)
+
+
+def conv1x1(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+    """A 1x1 convolution as one matrix product ((O, C) weights; BLAS beats the convolution kernels here)."""
+    b, c, h, w = x.shape
+    y = torch.matmul(weight, x.reshape(b, c, h * w))
+    if bias is not None:
+        y = y + bias[:, None]
+    return y.view(b, -1, h, w)
+
+
+def reduce_upsampled(features: Sequence[torch.Tensor], weight: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """``conv1x1(cat([bilinear_up(f, size) for f in features]), weight)`` (``align_corners=True``, no bias),
+    computed without the upsampled features.
+
+    Interpolation is linear and per channel, so it commutes with the 1x1 convolution: each feature map is
+    reduced by its columns of ``weight`` at its own resolution and widened to ``size[1]`` columns, and one matrix
+    product with the stacked row-interpolation matrices upsamples every branch's rows and sums them. The same
+    numbers up to float rounding (about 1e-5 on the heatmap logits), at a fraction of the cost: the concatenation
+    (304 channels at half the input resolution for HRNet-W18-small) is never made.
+    """
+    height, width = size
+    parts = torch.split(weight, [f.shape[1] for f in features], dim=1)
+    same: torch.Tensor | None = None
+    rows: list[torch.Tensor] = []
+    mats: list[torch.Tensor] = []
+    for f, w in zip(features, parts, strict=True):
+        r = conv1x1(f, w)
+        if tuple(f.shape[-2:]) == (height, width):
+            same = r if same is None else same + r
+            continue
+        if f.shape[-1] != width:
+            r = torch.matmul(r, interp_matrix(f.shape[-1], width, r).T)
+        rows.append(r)
+        mats.append(interp_matrix(f.shape[-2], height, r))
+    out = torch.matmul(torch.cat(mats, dim=1), torch.cat(rows, dim=2)) if rows else None
+    if out is None:
+        assert same is not None
+        return same
+    return out if same is None else out + same
 
 
 def _head(c_in: int, c_hidden: int, c_out: int) -> tuple[nn.Sequential, nn.Conv2d]:
     hidden = nn.Sequential(nn.Conv2d(c_in, c_hidden, 1), nn.BatchNorm2d(c_hidden), nn.ReLU(inplace=True))
     return hidden, nn.Conv2d(c_hidden, c_out, 1)
+
+
+def _hidden_of_upsampled(hidden: nn.Module, features: Sequence[torch.Tensor], size: tuple[int, int]) -> torch.Tensor:
+    """``hidden`` (1x1 conv, BatchNorm, ReLU of :func:`_head`) applied to the upsampled concatenation of
+    ``features``, by :func:`reduce_upsampled`. In eval mode the BatchNorm is an affine map folded into the
+    convolution's weights (one pass over the full-resolution map fewer)."""
+    conv, bn = hidden[0], hidden[1]
+    weight, bias = conv.weight[:, :, 0, 0], conv.bias
+    if bn.training or bn.running_var is None:
+        return hidden[2](bn(reduce_upsampled(features, weight, size) + bias[:, None, None]))
+    scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
+    bias = (bias - bn.running_mean) * scale + bn.bias
+    return torch.relu(reduce_upsampled(features, weight * scale[:, None], size) + bias[:, None, None])
+
+
+def _channel_softmax(logits: torch.Tensor) -> torch.Tensor:
+    """Softmax over the channels, in float32. In an ONNX export it is written out (max, exp, sum, divide):
+    ONNX Runtime's ``Softmax`` on a non-last axis transposes internally and took 117 ms for one 480x270 frame's
+    58 maps on this project's CPU, the written-out form a few ms."""
+    x = logits.float()
+    if not torch.onnx.is_in_onnx_export():
+        return torch.softmax(x, dim=1)
+    e = torch.exp(x - x.amax(dim=1, keepdim=True))
+    return e / e.sum(dim=1, keepdim=True)
 
 
 class LineOutput(NamedTuple):
@@ -134,14 +215,8 @@ class LineHead(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``branches`` of the padded input, ``size`` the padded 1/4 grid, ``(h, w)`` the cells to keep ->
         (ridge logits (B, L, h, w), presence logits (B, L))."""
-        y: torch.Tensor | None = None
-        for reduce, b in zip(self.reduce, branches, strict=True):
-            r = reduce(b)
-            if tuple(r.shape[-2:]) != size:
-                r = F.interpolate(r, size=size, mode="bilinear", align_corners=True)
-            y = r if y is None else y + r
-        assert y is not None
-        feat = self.features(y)[..., :h, :w]
+        weight = torch.cat([r.weight[:, :, 0, 0] for r in self.reduce], dim=1)
+        feat = self.features(reduce_upsampled(branches, weight, size))[..., :h, :w]
         pooled = torch.cat([feat.mean(dim=(2, 3)), feat.amax(dim=(2, 3))], dim=1)
         return self.out(feat), self.presence(pooled)
 
@@ -169,30 +244,23 @@ class KeypointModel(_Base):
         )
 
     def _keypoint_logits(self, stem: torch.Tensor, branches: list[torch.Tensor], h: int, w: int) -> torch.Tensor:
-        size = stem.shape[-2:]
-        ups = [F.interpolate(b, size=size, mode="bilinear", align_corners=True) for b in branches]
-        return self.out(self.hidden(torch.cat([*ups, stem], dim=1)))[..., :h, :w]
-
-    def _backbone(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor], int, int]:
-        if x.ndim != 4 or x.shape[1] != 3:
-            raise ValueError(f"expected (B, 3, H, W) RGB input, got {tuple(x.shape)}")
-        xp, h, w = _pad_to_stride((x - self.mean) / self.std)
-        stem, branches = self.backbone(xp)
-        return stem, list(branches), h, w
+        size = (int(stem.shape[-2]), int(stem.shape[-1]))
+        feat = _hidden_of_upsampled(self.hidden, [*branches, stem.contiguous()], size)
+        return conv1x1(feat, self.out.weight[:, :, 0, 0], self.out.bias)[..., :h, :w]
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
         stem, branches, h, w = self._backbone(x)
         return self._keypoint_logits(stem, branches, math.ceil(h / 2), math.ceil(w / 2))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.softmax(self.logits(x).float(), dim=1)
+        return _channel_softmax(self.logits(x))
 
     def forward_with_lines(self, x: torch.Tensor) -> tuple[torch.Tensor, LineOutput]:
         """One backbone pass -> (keypoint probabilities as :meth:`forward`, the line head's :class:`LineOutput`)."""
         if self.line_head is None:
             raise ValueError("this keypoint model has no line head (config.line_head_channels = 0)")
         stem, branches, h, w = self._backbone(x)
-        probs = torch.softmax(self._keypoint_logits(stem, branches, math.ceil(h / 2), math.ceil(w / 2)).float(), 1)
+        probs = _channel_softmax(self._keypoint_logits(stem, branches, math.ceil(h / 2), math.ceil(w / 2)))
         return probs, self.line_head(branches, *line_head_grid((h, w)))
 
     def line_features(self, x: torch.Tensor) -> list[torch.Tensor]:
@@ -215,8 +283,9 @@ class LineModel(_Base):
         self.presence = nn.Linear(2 * c_hidden, config.num_outputs)
 
     def forward(self, x: torch.Tensor) -> LineOutput:
-        _, ups, h, w = self._features(x, 4)
-        feat = self.hidden(ups)[..., :h, :w]
+        _, branches, h, w = self._backbone(x)
+        size, hk, wk = line_head_grid((h, w))
+        feat = _hidden_of_upsampled(self.hidden, branches, size)[..., :hk, :wk]
         heat = torch.sigmoid(self.out(feat).float())
         pooled = torch.cat([feat.mean(dim=(2, 3)), feat.amax(dim=(2, 3))], dim=1)
         return LineOutput(heat, self.presence(pooled).float())

@@ -4,7 +4,8 @@ torch model (``(B, 3, H, W)`` float tensor in, ``(B, C, h, w)`` tensor out).
 On this project's 2-core CPU ONNX Runtime runs the keypoint network faster than eager torch with identical outputs
 (``bench/onnx_speed.py``). An exported file carries the weights' pitchcal metadata (codec, input size, model
 config) and the SHA-256 of the weights it came from, in the ONNX ``metadata_props`` key ``pitchcal``.
-:func:`cached_onnx` exports a weights file once into the user cache (``$XDG_CACHE_HOME/pitchcal/onnx``), so
+:func:`cached_onnx` exports a weights file once (per weights and model code) into the user cache
+(``$XDG_CACHE_HOME/pitchcal/onnx``), so
 ``Calibrator(backend="onnx")`` needs no step by hand. Only the export needs torch; running needs onnxruntime.
 """
 
@@ -108,10 +109,21 @@ def cache_dir() -> Path:
     return Path(base) / "pitchcal" / "onnx"
 
 
+def _graph_code_digest() -> str:
+    """SHA-256 of the code an export traces (this package's model modules): a cached export is remade when the
+    graph code changes, not only when the weights do (a faster head must not be shadowed by a stale export)."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
 def cached_onnx(weights: str | Path) -> Path:
-    """The ONNX export of a weights file, made once per file content into :func:`cache_dir`."""
+    """The ONNX export of a weights file, made once per file content and model code into :func:`cache_dir`."""
     src = Path(weights)
-    dst = cache_dir() / f"{_sha256(src)[:20]}.onnx"
+    key = hashlib.sha256(f"{_sha256(src)}:{_graph_code_digest()}:{OPSET}".encode()).hexdigest()
+    dst = cache_dir() / f"{key[:20]}.onnx"
     if not dst.is_file():
         export_onnx(src, dst)
     return dst
