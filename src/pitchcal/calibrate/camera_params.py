@@ -15,7 +15,14 @@ from pitchcal.geometry.rotations import rotation_matrices, rotation_vectors
 
 FloatArray = np.ndarray
 
-__all__ = ["camera_from_params", "param_scale", "params_from_camera", "project_params", "roll_sines"]
+__all__ = [
+    "camera_from_params",
+    "param_rotations",
+    "param_scale",
+    "params_from_camera",
+    "project_params",
+    "roll_sines",
+]
 
 
 def params_from_camera(camera: Camera, n_dist: int) -> FloatArray:
@@ -32,23 +39,32 @@ def camera_from_params(x: FloatArray, n_dist: int, pp: FloatArray) -> Camera:
     return Camera(fx=x[0], fy=x[0], cx=pp[0], cy=pp[1], rotation=r, position=x[4:7], distortion=dist)
 
 
-def project_params(x: FloatArray, n_dist: int, pp: FloatArray, pts: FloatArray) -> FloatArray:
+def project_params(
+    x: FloatArray, n_dist: int, pp: FloatArray, pts: FloatArray, rotations: FloatArray | None = None
+) -> FloatArray:
     """Batched projection of (P, 3) world points by (B, 7 + n_dist) parameter vectors.
+
+    ``rotations``: the (B, 3, 3) matrices of ``x``'s Rodrigues vectors when the caller has them already
+    (:func:`param_rotations`; the residuals use them for the roll prior too).
 
     Returns:
         (B, P, 2) pixels; NaN behind the camera (:func:`pitchcal.geometry.projection.project_points`).
     """
-    uv, _ = project_points(
-        pts, rotation_matrices(x[:, 1:4]), x[:, 4:7], x[:, 0], pp, x[:, 7 : 7 + n_dist] if n_dist else None
-    )
+    rot = param_rotations(x) if rotations is None else rotations
+    uv, _ = project_points(pts, rot, x[:, 4:7], x[:, 0], pp, x[:, 7 : 7 + n_dist] if n_dist else None)
     return uv
 
 
-def roll_sines(x: FloatArray) -> FloatArray:
+def param_rotations(x: FloatArray) -> FloatArray:
+    """(B, 3, 3) world -> camera rotations of (B, 7 + n_dist) parameter vectors."""
+    return rotation_matrices(x[:, 1:4])
+
+
+def roll_sines(x: FloatArray, rotations: FloatArray | None = None) -> FloatArray:
     """(B, 1) z component of the image x axis in the world: sin(roll)·sin(tilt), ~0 for levelled cameras.
 
     The residual of the roll priors (broadcast cameras are levelled)."""
-    return rotation_matrices(x[:, 1:4])[:, 0, 2:3]
+    return (param_rotations(x) if rotations is None else rotations)[:, 0, 2:3]
 
 
 def param_scale(x0: FloatArray, n_dist: int) -> FloatArray:

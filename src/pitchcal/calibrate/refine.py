@@ -25,6 +25,7 @@ from scipy.optimize import least_squares
 
 from pitchcal.calibrate.camera_params import (
     camera_from_params,
+    param_rotations,
     param_scale,
     params_from_camera,
     project_params,
@@ -40,7 +41,7 @@ _CAP_PX = 200.0  # distance given to a point whose marking is entirely behind th
 _N_DIST = {"none": 0, "k1": 1, "k1k2": 2}
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=256)  # every marking x the few sample counts in use
 def marking_samples(marking: Marking, n_line: int, n_circle: int) -> FloatArray:
     """(S, 3) world samples along a marking; the full centre circle is closed (first sample repeated)."""
     if marking.is_conic:
@@ -62,6 +63,21 @@ class _Group:
     samples: FloatArray  # (C, S, 3) world samples, padded by repeating the last one
     obs: FloatArray  # (M, 2) observed pixels
     cls: np.ndarray  # (M,) index into samples
+
+    @property
+    def all_segments(self) -> np.ndarray:
+        """(M, S - 1): every segment index, for each observation (the full search)."""
+        return _all_segments(len(self.cls), self.samples.shape[1])
+
+
+@lru_cache(maxsize=64)
+def _all_segments(m: int, s: int) -> np.ndarray:
+    seg = np.ascontiguousarray(np.broadcast_to(np.arange(s - 1), (m, s - 1)))
+    seg.setflags(write=False)
+    return seg
+
+
+_WINDOW = np.array([-1, 0, 1])
 
 
 def _build_group(observations: Mapping[Marking, FloatArray], n_line: int, n_circle: int) -> _Group | None:
@@ -91,28 +107,31 @@ def _polyline_distances(
 
     Returns:
         ``(d (B, M), nearest (M,) segment index of the first batch row)``.
+
+    The refinement evaluates this tens of times per solve on a few hundred points, so it is written for few
+    numpy calls (the two-component dot products spelled out: the same arithmetic as summing over the last axis).
     """
-    b_, _, _ = proj.shape
-    c_, s_, _ = group.samples.shape
-    pr = proj.reshape(b_, c_, s_, 2)
+    s_ = group.samples.shape[1]
     if window is None:
-        seg = np.broadcast_to(np.arange(s_ - 1), (len(group.cls), s_ - 1))
+        seg = group.all_segments
     else:
-        seg = np.clip(window[:, None] + np.array([-1, 0, 1]), 0, s_ - 2)
-    rows = group.cls[:, None]
-    a = pr[:, rows, seg]
-    b = pr[:, rows, seg + 1]
-    ab = b - a
-    p = group.obs[None, :, None, :]
-    denom = np.maximum(np.sum(ab * ab, axis=-1), 1e-12)
-    t = np.clip(np.sum((p - a) * ab, axis=-1) / denom, 0.0, 1.0)
-    diff = p - (a + t[..., None] * ab)
-    d = np.sqrt(np.sum(diff * diff, axis=-1))
-    d = np.where(np.isfinite(d), d, np.inf)
+        seg = np.minimum(np.maximum(window[:, None] + _WINDOW, 0), s_ - 2)
+    start = group.cls[:, None] * s_ + seg  # flat index of each segment's first sample
+    u, v = np.ascontiguousarray(proj[..., 0]), np.ascontiguousarray(proj[..., 1])
+    ax, ay = np.take(u, start, axis=1), np.take(v, start, axis=1)  # (B, M, segments); take beats fancy indexing
+    abx, aby = np.take(u, start + 1, axis=1) - ax, np.take(v, start + 1, axis=1) - ay
+    px, py = group.obs[None, :, None, 0], group.obs[None, :, None, 1]
+    denom = np.maximum(abx * abx + aby * aby, 1e-12)
+    t = np.minimum(np.maximum(((px - ax) * abx + (py - ay) * aby) / denom, 0.0), 1.0)
+    dx = px - (ax + t * abx)
+    dy = py - (ay + t * aby)
+    d = np.sqrt(dx * dx + dy * dy)
+    np.copyto(d, np.inf, where=np.isnan(d))  # a segment with a sample behind the camera is never the nearest
     k = np.argmin(d[0], axis=1)
     nearest = seg[np.arange(len(k)), k]
     dmin = d.min(axis=2)
-    return np.where(np.isfinite(dmin), dmin, _CAP_PX), nearest
+    np.copyto(dmin, _CAP_PX, where=np.isinf(dmin))
+    return dmin, nearest
 
 
 @dataclass
@@ -132,16 +151,21 @@ class _Problem:
         self._pts = np.concatenate([self.world] + [g.samples.reshape(-1, 3) for g in self.groups])
         w = np.ones(len(self.world)) if self.point_weights is None else np.asarray(self.point_weights, float)
         self._kp_w = self.keypoint_weight * np.repeat(w, 2)
+        self._last: tuple[FloatArray, FloatArray, list[np.ndarray]] | None = None  # x, residuals, nearest
 
     def residuals_batch(
         self, xb: FloatArray, windows: list[np.ndarray] | None = None
     ) -> tuple[FloatArray, list[np.ndarray]]:
         """(B, D) parameters -> (B, R) residuals (one vectorised projection of every point) and, per marking
         group, the nearest segment of each observation under ``xb[0]``."""
-        proj = project_params(xb, self.n_dist, self.pp, self._pts)
+        rot = param_rotations(xb)
+        proj = project_params(xb, self.n_dist, self.pp, self._pts, rot)
         n = len(self.world)
-        kp = np.nan_to_num(proj[:, :n] - self.pixels, nan=_CAP_PX).reshape(len(xb), -1)
-        parts = [self._kp_w * kp]
+        kp = proj[:, :n] - self.pixels
+        np.copyto(kp, _CAP_PX, where=np.isnan(kp))
+        if not np.isfinite(kp).all():  # an overflowed pixel: as np.nan_to_num
+            kp = np.nan_to_num(kp)
+        parts = [self._kp_w * kp.reshape(len(xb), -1)]
         nearest = []
         off = n
         for i, g in enumerate(self.groups):
@@ -155,18 +179,26 @@ class _Problem:
         if self.n_dist:
             parts.append(xb[:, 7 : 7 + self.n_dist] / self.prior_sigma)
         if self.roll_sigma > 0:
-            parts.append(roll_sines(xb) / self.roll_sigma)
+            parts.append(roll_sines(xb, rot) / self.roll_sigma)
         return np.concatenate(parts, axis=1), nearest
 
     def residuals(self, x: FloatArray) -> FloatArray:
-        return self.residuals_batch(x[None])[0][0]
+        r, nearest = self.residuals_batch(x[None])
+        self._last = (x.copy(), r, nearest)
+        return r[0]
 
     def jacobian(self, x: FloatArray) -> FloatArray:
         """Forward-difference Jacobian, all perturbations in one batched evaluation; the distance residuals
-        only search the segments next to the nearest one at ``x``."""
+        only search the segments next to the nearest one at ``x``. The residuals at ``x`` are those of the
+        last :meth:`residuals` call when it was at ``x`` (``least_squares`` evaluates a point before its
+        Jacobian), so each Jacobian costs one batched evaluation, not two."""
         steps = 1e-6 * np.maximum(1.0, np.abs(x))
         steps[1:4] = 1e-7
-        r0, nearest = self.residuals_batch(x[None])
+        last = self._last
+        if last is not None and np.array_equal(last[0], x):
+            r0, nearest = last[1], last[2]
+        else:
+            r0, nearest = self.residuals_batch(x[None])
         r, _ = self.residuals_batch(x[None] + np.diag(steps), nearest)
         return ((r - r0) / steps[:, None]).T
 
@@ -327,12 +359,20 @@ def marking_distances(
     Returns:
         (sum N,) float64, in the order of ``markings`` (``_CAP_PX`` where the marking is behind the camera).
     """
-    out = []
-    for marking, pts in markings.items():
-        if len(pts) == 0:
+    given = [(m, p) for m, p in markings.items() if len(p)]
+    if not given:
+        return np.zeros(0)
+    n_line = max(config.refine_line_samples, 2)
+    # the straight markings share a sample count: one projection and one search for all of them (the same
+    # numbers as one marking at a time); an arc is its own group (padding would add zero-length segments)
+    batches = [[(m, p) for m, p in given if not m.is_conic]] + [[(m, p)] for m, p in given if m.is_conic]
+    dist: dict[Marking, FloatArray] = {}
+    for batch in batches:
+        group = _build_group(dict(batch), n_line, config.refine_circle_samples) if batch else None
+        if group is None:
             continue
-        group = _build_group({marking: pts}, max(config.refine_line_samples, 2), config.refine_circle_samples)
-        assert group is not None
         uv, _ = camera.project(group.samples.reshape(-1, 3))
-        out.append(_polyline_distances(uv[None], group)[0][0])
-    return np.concatenate(out) if out else np.zeros(0)
+        d = _polyline_distances(uv[None], group)[0][0]
+        for k, (m, _) in enumerate(batch):
+            dist[m] = d[group.cls == k]
+    return np.concatenate([dist[m] for m, _ in given])

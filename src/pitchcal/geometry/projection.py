@@ -43,7 +43,7 @@ def distort(xy: FloatArray, dist: FloatArray) -> FloatArray:
         f = 1 + dist[..., 0:1] * r2 if dist.shape[-1] else np.ones_like(r2)
         if dist.shape[-1] == 2:
             f = f + dist[..., 1:2] * r4
-        return np.stack([x * f, y * f], axis=-1)
+        return xy * f[..., None]  # (x f, y f): the same products as stacking them
     pad = np.zeros(dist.shape[:-1] + (12,))
     pad[..., : dist.shape[-1]] = dist
     k1, k2, k3, k4, k5, k6, p1, p2, s1, s2, s3, s4 = (pad[..., i : i + 1] for i in range(12))

@@ -23,16 +23,19 @@ def rotation_matrices(rvecs: FloatArray) -> FloatArray:
     converting one rotation per camera and indexing (``rotation_matrices(rv)[owner]``)."""
     rvecs = np.asarray(rvecs, dtype=np.float64)
     v = rvecs.reshape(-1, 3)
-    theta = np.linalg.norm(v, axis=1)
+    theta = np.sqrt(np.add.reduce(v * v, axis=1))  # np.linalg.norm's own arithmetic, without its overhead
     small = theta < 1e-12
-    safe = np.where(small, 1.0, theta)
-    k = v / safe[:, None]
-    kx, ky, kz = k[:, 0], k[:, 1], k[:, 2]
-    zero = np.zeros_like(kx)
-    kk = np.stack([zero, -kz, ky, kz, zero, -kx, -ky, kx, zero], axis=1).reshape(-1, 3, 3)
-    s = np.where(small, 0.0, np.sin(theta))[:, None, None]
-    c = np.where(small, 0.0, 1.0 - np.cos(theta))[:, None, None]
-    return (np.eye(3)[None] + s * kk + c * (kk @ kk)).reshape(rvecs.shape[:-1] + (3, 3))
+    k = v / (np.where(small, 1.0, theta) if small.any() else theta)[:, None]
+    kk = np.zeros((len(v), 3, 3))
+    kk[:, 0, 1], kk[:, 0, 2] = -k[:, 2], k[:, 1]
+    kk[:, 1, 0], kk[:, 1, 2] = k[:, 2], -k[:, 0]
+    kk[:, 2, 0], kk[:, 2, 1] = -k[:, 1], k[:, 0]
+    s = np.sin(theta)
+    c = 1.0 - np.cos(theta)
+    if small.any():
+        s[small] = 0.0
+        c[small] = 0.0
+    return (np.eye(3)[None] + s[:, None, None] * kk + c[:, None, None] * (kk @ kk)).reshape(rvecs.shape[:-1] + (3, 3))
 
 
 def rotation_vectors(rotations: FloatArray) -> FloatArray:
