@@ -10,7 +10,8 @@ pck@5/10/20 (labelled points within t px), all@t (frames whose every labelled po
 frames) and the median of the per-frame median errors. ``--baseline`` adds other models beside the default: a
 weights file, or a git revision whose embedded ``default_keypoints.safetensors`` is taken (e.g. the
 synthetic-only model of an earlier commit); ``+norefine`` after it runs that model without the marking-pixel
-refinement (``--no-refine-image``). When ``--data`` does not exist it is made from
+refinement (``--no-refine-image``); ``--backend`` is ``pitchcal calibrate``'s (``PYTHONPATH=OTHER/src`` runs another
+checkout's code with this script). When ``--data`` does not exist it is made from
 ``../shared/data/real-kp32`` (import + clip split), as ``configs/real_keypoints.yaml`` describes.
 
 Data: ``real-kp32``, "soccer-field-localization" v9 by adzuki on Roboflow Universe, CC BY 4.0.
@@ -59,11 +60,13 @@ def weights_from_spec(spec: str, tmp: Path) -> Path:
     return out
 
 
-def _run(name: str, weights: Path | None, frames: Path, labels: list, out: Path, refine: bool = True) -> dict:
+def _run(
+    name: str, weights: Path | None, frames: Path, labels: list, out: Path, refine: bool = True, backend: str = "auto"
+) -> dict:
     from pitchcal.cli import app
     from pitchcal.point_metric import evaluate_points, summarise
 
-    args = ["calibrate", str(frames), "--out", str(out)]
+    args = ["calibrate", str(frames), "--out", str(out), "--backend", backend]
     if weights is not None:
         args += ["--weights-keypoints", str(weights)]
     if not refine:
@@ -103,6 +106,7 @@ def main() -> int:
         help="NAME=REV_OR_FILE to run beside it (REV_OR_FILE+norefine: without the image refinement)",
     )  # fmt: skip
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--backend", default="auto", help="pitchcal calibrate --backend (auto, torch, onnx)")
     ap.add_argument("--markdown", type=Path, default=None, help="also write the tables here")
     args = ap.parse_args()
 
@@ -127,7 +131,7 @@ def main() -> int:
             refine = not (spec or "").endswith("+norefine")
             spec = None if spec is None else spec.removesuffix("+norefine")
             weights = None if spec is None else weights_from_spec(spec, tmp)
-            r = _run(name, weights, frames, labels, tmp / f"cams_{name}", refine)
+            r = _run(name, weights, frames, labels, tmp / f"cams_{name}", refine, args.backend)
             s = r["summary"]
             print(
                 f"{name}: {s['frames']} frames, completeness {s['completeness']:.3f}, pck@5 {s['pck@5']:.3f}, "
