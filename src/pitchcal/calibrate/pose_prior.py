@@ -23,7 +23,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from pitchcal.calibrate._points import PointSet
-from pitchcal.calibrate.camera_params import camera_from_params, project_params, roll_sines
+from pitchcal.calibrate.camera_params import camera_from_params, param_rotations, project_params, roll_sines
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.planar import Fit, mean_error
 from pitchcal.calibrate.result import FailReason
@@ -170,9 +170,10 @@ def _refine(
     sw = np.sqrt(weights)
 
     def residuals_batch(xb: FloatArray) -> FloatArray:
-        uv = project_params(xb, 0, pp, world)
+        rot = param_rotations(xb)  # one rotation per row serves the projection and the roll prior
+        uv = project_params(xb, 0, pp, world, rot)
         r = (np.nan_to_num(uv - pixels, nan=1e3) * sw[:, None]).reshape(len(xb), -1)
-        roll = roll_sines(xb) / roll_sigma
+        roll = roll_sines(xb, rot) / roll_sigma
         return np.concatenate([_robust(r, config.refine_loss_scale_px), (xb[:, 4:7] - c0) / sigma_c, roll], axis=1)
 
     fun, jac = fd_problem(residuals_batch)  # forward differences in one batched evaluation

@@ -368,7 +368,7 @@ def marking_distances(
     batches = [[(m, p) for m, p in given if not m.is_conic]] + [[(m, p)] for m, p in given if m.is_conic]
     dist: dict[Marking, FloatArray] = {}
     for batch in batches:
-        group = _build_group(dict(batch), n_line, config.refine_circle_samples) if batch else None
+        group = _build_group(dict(batch), n_line, config.refine_circle_samples)
         if group is None:
             continue
         uv, _ = camera.project(group.samples.reshape(-1, 3))

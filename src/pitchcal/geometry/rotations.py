@@ -25,14 +25,15 @@ def rotation_matrices(rvecs: FloatArray) -> FloatArray:
     v = rvecs.reshape(-1, 3)
     theta = np.sqrt(np.add.reduce(v * v, axis=1))  # np.linalg.norm's own arithmetic, without its overhead
     small = theta < 1e-12
-    k = v / (np.where(small, 1.0, theta) if small.any() else theta)[:, None]
+    any_small = bool(small.any())
+    k = v / (np.where(small, 1.0, theta) if any_small else theta)[:, None]
     kk = np.zeros((len(v), 3, 3))
     kk[:, 0, 1], kk[:, 0, 2] = -k[:, 2], k[:, 1]
     kk[:, 1, 0], kk[:, 1, 2] = k[:, 2], -k[:, 0]
     kk[:, 2, 0], kk[:, 2, 1] = -k[:, 1], k[:, 0]
     s = np.sin(theta)
     c = 1.0 - np.cos(theta)
-    if small.any():
+    if any_small:
         s[small] = 0.0
         c[small] = 0.0
     return (np.eye(3)[None] + s[:, None, None] * kk + c[:, None, None] * (kk @ kk)).reshape(rvecs.shape[:-1] + (3, 3))

@@ -147,11 +147,11 @@ def reduce_upsampled(features: Sequence[torch.Tensor], weight: torch.Tensor, siz
             r = torch.matmul(r, interp_matrix(f.shape[-1], width, r).T)
         rows.append(r)
         mats.append(interp_matrix(f.shape[-2], height, r))
-    out = torch.matmul(torch.cat(mats, dim=1), torch.cat(rows, dim=2)) if rows else None
-    if out is None:
-        assert same is not None
-        return same
-    return out if same is None else out + same
+    if rows:
+        up = torch.matmul(torch.cat(mats, dim=1), torch.cat(rows, dim=2))
+        same = up if same is None else up + same
+    assert same is not None, "no features"
+    return same
 
 
 def _head(c_in: int, c_hidden: int, c_out: int) -> tuple[nn.Sequential, nn.Conv2d]:
@@ -245,7 +245,7 @@ class KeypointModel(_Base):
 
     def _keypoint_logits(self, stem: torch.Tensor, branches: list[torch.Tensor], h: int, w: int) -> torch.Tensor:
         size = (int(stem.shape[-2]), int(stem.shape[-1]))
-        feat = _hidden_of_upsampled(self.hidden, [*branches, stem.contiguous()], size)
+        feat = _hidden_of_upsampled(self.hidden, [*branches, stem], size)
         return conv1x1(feat, self.out.weight[:, :, 0, 0], self.out.bias)[..., :h, :w]
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
