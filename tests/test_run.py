@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 import warnings
@@ -55,6 +56,46 @@ def test_ordered_map_pulls_its_input_lazily_and_raises_in_order() -> None:
         for r in ordered_map(boom, range(5), 3):
             got.append(r)
     assert got == [0, 1]
+
+
+def test_rate_progress_counts_advances_and_calls_and_shows_its_fields(capsys) -> None:
+    from pitchcal.run import rate_progress
+
+    with rate_progress("train", "steps", quiet=True, total=3, fields={"loss": ".3f"}) as bar:
+        task = bar._progress.tasks[0]
+        assert math.isnan(task.fields["loss"]) and task.total == 3
+        bar.advance()
+        time.sleep(0.01)
+        bar.advance(2, loss=0.25)
+        assert task.completed == 3 and task.fields["loss"] == 0.25 and task.total == 3
+        assert 0 < task.fields["rate"] < 3 / 0.01  # from the bar's start, not from the first advance
+    with rate_progress("calibrate", quiet=True) as bar:
+        task = bar._progress.tasks[0]
+        bar(5, 10)  # a resumed run: 5 were done before
+        time.sleep(0.02)
+        bar(7)
+        assert task.completed == 7 and task.total == 10  # None keeps the total
+        assert 0 < task.fields["rate"] <= 2 / 0.02  # the 5 done before are not in the rate
+    assert capsys.readouterr().out == ""
+
+
+def test_track_progress_counts_each_item_after_its_loop_body(monkeypatch) -> None:
+    from pitchcal import run
+
+    counted: list[int] = []
+    advance = run.ProgressBar.advance
+
+    def counting(self, n=1, **fields):
+        counted.append(len(seen))
+        advance(self, n, **fields)
+
+    monkeypatch.setattr(run.ProgressBar, "advance", counting)
+    seen: list[int] = []
+    for x in run.track_progress([1, 2, 3], "importing", quiet=True):
+        if x == 2:
+            continue  # counted all the same
+        seen.append(x)
+    assert seen == [1, 3] and counted == [1, 1, 2]  # each item counted after its body ran
 
 
 torch = pytest.importorskip("torch")
@@ -136,6 +177,51 @@ def test_calibrate_workers_write_the_files_of_one_worker(tmp_path, tiny_kp, fram
     assert one == three
     s = json.loads((tmp_path / "w3" / "summary.json").read_text())
     assert s["inputs"] == 7 and s["reasons"] == {"UNREADABLE_IMAGE": 1}
+
+
+def test_one_worker_pipelines_two_chunks_with_the_results_of_one_after_the_other(tiny_kp, frames, oracle):
+    from pitchcal.cli.inference_cmd import _calibrate_chunk, calibrate_chunks
+
+    cal = Calibrator(tiny_kp)
+    paths = sorted(frames[0].glob("f*.png"))
+    chunks = [[(p.stem, p)] for p in paths]
+    plain = [_calibrate_chunk(cal, c) for c in chunks]
+    threads: set[int] = set()
+    solve = cal._solve
+
+    def recording(*args):
+        threads.add(threading.get_ident())
+        return solve(*args)
+
+    cal._solve = recording  # type: ignore[method-assign]
+    piped = list(calibrate_chunks(cal, chunks, 1))
+    assert len(threads) == 2 and threading.get_ident() not in threads  # two pipeline threads, not this one
+    assert [[r.id for r in c] for c in piped] == [[p.stem] for p in paths]
+    for a, b in zip(plain, piped, strict=True):
+        assert a[0].reason == b[0].reason and a[0].confidence == b[0].confidence
+        assert (a[0].camera is None) == (b[0].camera is None)
+        if a[0].camera is not None:
+            assert a[0].camera.to_dict() == b[0].camera.to_dict()
+
+
+def test_the_model_timing_leaves_out_the_wait_for_another_batchs_model_pass(tiny_kp):
+    cal = Calibrator(tiny_kp, flip_test=False, backend="torch")
+    model = cal.keypoint_model
+
+    def slow(x):
+        time.sleep(0.3)
+        return model(x)
+
+    cal.keypoint_model = slow
+    img = np.random.default_rng(0).integers(0, 255, (54, 96, 3), dtype=np.uint8)
+    out: list = []
+    workers = [threading.Thread(target=lambda: out.extend(cal.calibrate_batch([img]))) for _ in range(2)]
+    for t in workers:
+        t.start()
+    for t in workers:
+        t.join()
+    model_s = sorted(r.timings["model"] for r in out)
+    assert len(model_s) == 2 and 0.29 < model_s[0] and model_s[1] < 0.5  # one waited 0.3 s for the other
 
 
 def test_solve_pool_equals_the_calibrators_own_solve(tiny_kp, frames, oracle):

@@ -162,7 +162,6 @@ def refine_log_quadratic(
         ``(x, y)``: (N, C) float32 peak positions in cells.
     """
     n, c, h, w = heatmaps.shape
-    logh = torch.log(heatmaps.clamp_min(eps))
     out = []
     for i, j, size, axis in ((ix, iy, w, 0), (iy, ix, h, 1)):
         if size < 3:
@@ -171,7 +170,9 @@ def refine_log_quadratic(
         centre = i.clamp(1, size - 2)
 
         def at(k: torch.Tensor, j: torch.Tensor = j, axis: int = axis) -> torch.Tensor:
-            return _gather(logh, k, j) if axis == 0 else _gather(logh, j, k)
+            # the log of the 6 cells used, not of the whole map (the same values: log is elementwise)
+            cells = _gather(heatmaps, k, j) if axis == 0 else _gather(heatmaps, j, k)
+            return torch.log(cells.clamp_min(eps))
 
         a, b, cc = at(centre - 1), at(centre), at(centre + 1)
         denom = a - 2 * b + cc

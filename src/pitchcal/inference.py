@@ -380,8 +380,9 @@ class Calibrator:
             imgs.append(img)
         if imgs:
             t0 = time.perf_counter()
+            _LOCK_WAIT.seconds = 0.0
             kps, lines = self._detect(imgs)
-            t_model = (time.perf_counter() - t0) / len(imgs)
+            t_model = (time.perf_counter() - t0 - _LOCK_WAIT.seconds) / len(imgs)  # not the other batch's turn
             calls = [(names[i], imgs[k], kps[k], lines[k] if lines is not None else None) for k, i in enumerate(good)]
             solved = solve_pool.solve(calls) if solve_pool is not None else [self._solve(*c) for c in calls]
             for i, res in zip(good, solved, strict=True):
@@ -418,7 +419,9 @@ class Calibrator:
             if self.precision == "fp16" and self.backend == "torch"
             else contextlib.nullcontext()
         )
+        t_wait = time.perf_counter()
         with self._model_lock, amp:
+            _LOCK_WAIT.seconds = getattr(_LOCK_WAIT, "seconds", 0.0) + time.perf_counter() - t_wait
             if self.shared_lines:
                 heat, line_out = self._forward_shared(x)
             else:
@@ -471,8 +474,10 @@ class Calibrator:
         agree_f = gram[:, rows, _FLIP_KEYPOINTS].sum(dim=1)
         agree_r = gram[:, rows, _FLIP_ROTATE_KEYPOINTS].sum(dim=1)
         perms = torch.where((agree_r > agree_f).cpu()[:, None], _FLIP_ROTATE_ALL, _FLIP_ALL)  # (n, k + 1)
-        other = torch.stack([back[b, perms[b]] for b in range(n)])
-        return other.add_(direct).mul_(0.5)
+        merged = torch.empty_like(direct)
+        for b in range(n):  # the chosen relabelling, written in place (no per-image copies to stack)
+            torch.index_select(back[b], 0, perms[b], out=merged[b])
+        return merged.add_(direct).mul_(0.5)
 
     def _forward_lines(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(B, 3, H, W) -> line heatmaps (B, 23, h, w) and presence logits, flip-averaged like the keypoints."""
@@ -621,6 +626,11 @@ class Calibrator:
         if conf_l > conf:
             return res_l, conf_l, True
         return res, max(conf, 0.0), False
+
+
+_LOCK_WAIT = threading.local()
+"""Per thread: seconds the current batch waited for the model lock (another pipelined batch's model pass), which
+its ``model`` timing leaves out."""
 
 
 def _usable_image(item: ImageInput, color_order: str, id: str) -> np.ndarray | ImageResult:

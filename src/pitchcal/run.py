@@ -19,8 +19,10 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import multiprocessing as mp
 import sys
+import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
@@ -42,33 +44,72 @@ def mp_context() -> Any:
 
 
 def map_with_progress(fn: Callable[[T], R], tasks: Sequence[T], workers: int, label: str) -> list[R]:
-    """Run ``fn`` over ``tasks`` in order (a process pool when ``workers > 1``), with a rich progress bar."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
+    """Run ``fn`` over ``tasks`` in order (a process pool when ``workers > 1``), with :func:`rate_progress`'s bar
+    (on a terminal)."""
     out: list[R] = []
-    columns = (TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
-    with Progress(*columns, transient=True, disable=not sys.stderr.isatty()) as progress:
-        bar = progress.add_task(label, total=len(tasks))
-        results: Iterable[R]
+    with rate_progress(label, "tasks", total=len(tasks), transient=True, quiet=not sys.stderr.isatty()) as bar:
         if workers > 1:
             with mp_context().Pool(workers) as pool:
-                results = pool.imap(fn, tasks, chunksize=4)
-                for r in results:
+                for r in pool.imap(fn, tasks, chunksize=4):
                     out.append(r)
-                    progress.advance(bar)
+                    bar.advance()
         else:
             for r in map(fn, tasks):
                 out.append(r)
-                progress.advance(bar)
+                bar.advance()
     return out
 
 
-@contextlib.contextmanager
-def rate_progress(label: str, unit: str = "frames", quiet: bool = False) -> Iterator[Callable[[int, int | None], None]]:
-    """A rich progress bar with a rate; yields ``update(done, total)``. The rate counts from the first update
-    (a resumed run's earlier items are not in it)."""
-    import time
+def track_progress(items: Sequence[T], label: str, unit: str = "frames", quiet: bool = False) -> Iterator[T]:
+    """``items`` one by one, under :func:`rate_progress`'s bar (transient), each counted once the loop body is done
+    with it (``continue`` included)."""
+    with rate_progress(label, unit, quiet=quiet, total=len(items), transient=True) as bar:
+        for item in items:
+            yield item
+            bar.advance()
 
+
+class ProgressBar:
+    """The handle :func:`rate_progress` yields: ``bar(done, total)`` sets the count (a resumed run's first call
+    reports the items already done; ``total`` None keeps the total), ``bar.advance(n)`` adds to it; keyword
+    arguments update the bar's fields."""
+
+    def __init__(self, progress: Any, task: Any, start: float) -> None:
+        self._progress, self._task, self._start = progress, task, start
+        self._origin: tuple[float, float] | None = None
+        self._done = 0.0
+
+    def __call__(self, done: float, total: float | None = None, **fields: Any) -> None:
+        now = time.perf_counter()
+        if self._origin is None:  # the rate counts from here: the items done before this run are not in it
+            self._origin = (now, float(done))
+        t0, d0 = self._origin
+        rate = (done - d0) / (now - t0) if now > t0 else 0.0
+        self._done = float(done)
+        self._progress.update(self._task, completed=done, total=total, rate=rate, **fields)
+
+    def advance(self, n: float = 1, **fields: Any) -> None:
+        if self._origin is None:
+            self._origin = (self._start, self._done)
+        self(self._done + n, None, **fields)  # None: the total stays
+
+
+@contextlib.contextmanager
+def rate_progress(
+    label: str,
+    unit: str = "frames",
+    quiet: bool = False,
+    total: float | None = None,
+    transient: bool = False,
+    fields: dict[str, str] | None = None,
+) -> Iterator[ProgressBar]:
+    """The one progress bar of every pitchcal command: label, bar, done/total, rate, elapsed and remaining time.
+
+    Args:
+        unit: what the rate counts (``frames/s``). quiet: no bar at all. total: None until the first update says.
+        transient: the bar disappears when done. fields: name -> format spec of values shown beside the count
+            (``{"loss": ".5f"}``), given to the updates as keyword arguments (NaN until then).
+    """
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -78,26 +119,22 @@ def rate_progress(label: str, unit: str = "frames", quiet: bool = False) -> Iter
         TimeRemainingColumn,
     )
 
-    columns = (TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(),
+    extra = [TextColumn(f"{name} {{task.fields[{name}]:{spec}}}") for name, spec in (fields or {}).items()]
+    columns = (TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), *extra,
                TextColumn(f"{{task.fields[rate]:.2f}} {unit}/s"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
-    with Progress(*columns, disable=quiet) as bar:
-        task = bar.add_task(label, total=None, rate=0.0)
-        origin: list[float] = []
-
-        def update(done: int, total: int | None) -> None:
-            now = time.perf_counter()
-            if not origin:
-                origin.extend((now, float(done)))
-            rate = (done - origin[1]) / (now - origin[0]) if now > origin[0] else 0.0
-            bar.update(task, completed=done, total=total, rate=rate)
-
-        yield update
+    with Progress(*columns, disable=quiet, transient=transient) as progress:
+        initial: dict[str, Any] = {name: math.nan for name in fields or {}}
+        task = progress.add_task(label, total=total, rate=0.0, **initial)
+        yield ProgressBar(progress, task, time.perf_counter())
 
 
 def pipeline_threads(workers: int, batch: int) -> int:
-    """Batches in flight for ``workers`` calibration processes and ``batch`` images per batch: one being decoded,
-    one in the model, and enough in calibration to keep the processes busy (1: no pipeline)."""
-    return 1 if workers <= 1 else 2 + -(-workers // max(1, batch))
+    """Batches in flight for ``workers`` calibration workers and ``batch`` images per batch.
+
+    One worker (the default): two batches, so that one batch's decoding and model pass (OpenCV and ONNX Runtime
+    or torch release the GIL) overlap the other's calibration in this process; more: one being decoded, one in
+    the model, and enough in calibration to keep the worker processes busy."""
+    return 2 if workers <= 1 else 2 + -(-workers // max(1, batch))
 
 
 def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int) -> Iterator[R]:

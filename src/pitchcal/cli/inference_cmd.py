@@ -261,17 +261,18 @@ def _calibrate_chunk(calibrator: Any, chunk: list[tuple[str, Path]], solve_pool:
 def calibrate_chunks(calibrator: Any, chunks: list[list[tuple[str, Path]]], workers: int = 1) -> Iterator[list[Any]]:
     """The ImageResults of each chunk (one model batch of (id, path)), in order.
 
-    ``workers`` 1: one chunk after the other in this thread. More: a pipeline (:func:`pitchcal.run.ordered_map`)
-    in which the next chunks' images are decoded and resized while the model runs on one chunk and ``workers``
-    processes (:class:`pitchcal.run.SolvePool`) calibrate the images of the chunks before; the results are the
-    same as with one worker."""
-    if workers <= 1:
-        yield from (_calibrate_chunk(calibrator, c) for c in chunks)
-        return
+    A pipeline (:func:`pitchcal.run.ordered_map`): ``workers`` 1, two chunks in flight in two threads of this
+    process, so one chunk's decoding and model pass overlap the other's calibration (the model passes take turns);
+    more, the next chunks' images are decoded and resized while the model runs on one chunk and ``workers``
+    processes (:class:`pitchcal.run.SolvePool`) calibrate the images of the chunks before. The results are those
+    of one chunk after the other."""
     from pitchcal.run import SolvePool, ordered_map, pipeline_threads
 
     size = max((len(c) for c in chunks), default=1)
     threads = pipeline_threads(workers, size)
+    if workers <= 1:
+        yield from ordered_map(functools.partial(_calibrate_chunk, calibrator), chunks, threads)
+        return
     with SolvePool(calibrator, workers) as pool:
         yield from ordered_map(functools.partial(_calibrate_chunk, calibrator, solve_pool=pool), chunks, threads)
 
@@ -320,8 +321,9 @@ BACKEND_HELP = (
 )
 BATCH_HELP = "Images per model batch (32-128 on a GPU)."
 WORKERS_HELP = (
-    "Local: calibration processes, with image decoding and the model of the next batches overlapping them "
-    "(default 1: one step after the other; the same files either way). Ray: workers (default: one per CPU)."
+    "Local: calibration workers, with image decoding and the model of the next batches overlapping them "
+    "(default 1: calibration in a thread of this process; more: processes; the same files either way). "
+    "Ray: workers (default: one per CPU)."
 )
 ENGINE_HELP = "local (this process) or ray (one task per batch on Ray workers; needs pitchcal[ray])."
 ADDRESS_HELP = "The Ray cluster (ray://HOST:10001 or HOST:6379; default: start a local Ray on this machine)."

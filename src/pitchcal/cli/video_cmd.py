@@ -296,8 +296,8 @@ def video_cmd(
     ),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (fp16 on CUDA)."),
     workers: int | None = typer.Option(
-        None, "--workers", min=1, help="Local: calibration processes, decoding and the model overlapping them "
-        "(default 1: one step after the other; the same files either way). Ray: workers, one video each "
+        None, "--workers", min=1, help="Local: calibration workers, decoding and the model overlapping them "
+        "(default 1: calibration in a thread of this process; more: processes; the same files either way). Ray: workers, one video each "
         "(default: one per CPU)."
     ),
     engine: str = typer.Option("local", "--engine", help="local or ray (one task per video; needs pitchcal[ray])."),

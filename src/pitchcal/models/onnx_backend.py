@@ -143,6 +143,9 @@ class OnnxModel:
         if threads > 0:
             opts.intra_op_num_threads = threads
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        # no busy-waiting of the pool threads between runs: the pipelined batch run calibrates in another thread
+        # of this process meanwhile (measured: ~4 % more frames/s on 2 cores, bench/results/cpu.md)
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.path = Path(path)
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
         self.meta = json.loads(self.session.get_modelmeta().custom_metadata_map.get(META_KEY, "{}"))
