@@ -613,6 +613,27 @@ def _median_shift(a: Camera, b: Camera, image_wh: tuple[int, int]) -> float:
     return float(np.median(np.where(np.isfinite(d), d, np.inf)))
 
 
+def _rejection(
+    start: Camera,
+    refined: Camera,
+    alignments: tuple[Alignment, Alignment],
+    inlier_errors: tuple[np.ndarray, np.ndarray],
+    image_wh: tuple[int, int],
+    config: ImageRefineConfig,
+) -> str:
+    """Why ``refined`` is not kept over ``start`` ("" when it is): it must align better with the marking pixels by
+    ``min_gain``, keep the start's keypoint inliers (median error growth within ``max_keypoint_growth_px``) and
+    not move the image of the pitch by more than ``max_shift_px`` (a jump to another marking)."""
+    before, after = alignments
+    med0, med1 = (float(np.median(e)) if len(e) else 0.0 for e in inlier_errors)
+    if after.on_marking < before.on_marking + config.min_gain:
+        return f"alignment {before.on_marking:.3f} -> {after.on_marking:.3f}"
+    if med1 > med0 + config.max_keypoint_growth_px:
+        return f"keypoints {med0:.2f} -> {med1:.2f} px"
+    shift = _median_shift(start, refined, image_wh)
+    return f"moved {shift:.1f} px" if shift > config.max_shift_px else ""
+
+
 def refine_with_image(
     camera: Camera,
     keypoints: np.ndarray,
@@ -693,17 +714,7 @@ def refine_with_image(
         return finish(camera, False, before, f"too few matches ({n_matches})", n_matches)
     after = alignment(cam, evidence, config)
     kp_err1 = cam.reprojection_errors(world, pixels)
-    med0 = float(np.median(kp_err0[inl])) if inl.any() else 0.0
-    med1 = float(np.median(kp_err1[inl])) if inl.any() else 0.0
-    reason = ""
-    if after.on_marking < before.on_marking + config.min_gain:
-        reason = f"alignment {before.on_marking:.3f} -> {after.on_marking:.3f}"
-    elif med1 > med0 + config.max_keypoint_growth_px:
-        reason = f"keypoints {med0:.2f} -> {med1:.2f} px"
-    else:
-        shift = _median_shift(camera, cam, image_wh)
-        if shift > config.max_shift_px:
-            reason = f"moved {shift:.1f} px"
+    reason = _rejection(camera, cam, (before, after), (kp_err0[inl], kp_err1[inl]), image_wh, config)
     if reason:
         return finish(camera, False, after, reason, n_matches)
     return finish(cam, True, after, "", n_matches)

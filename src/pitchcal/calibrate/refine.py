@@ -258,6 +258,32 @@ def _confidence_weights(confidence: FloatArray | None, keep: np.ndarray, power: 
     return c**power
 
 
+def _gated_marking_groups(
+    markings: Mapping[Marking, FloatArray],
+    world: FloatArray,
+    pixels: FloatArray,
+    pp: FloatArray,
+    n_dist: int,
+    x0: FloatArray,
+    config: SolverConfig,
+) -> list[_Group]:
+    """The straight and the conic observations as two groups, each without the points farther from their
+    marking under the start camera ``x0`` than ``max(refine_gate_px, 2 x the group's median distance)``."""
+    n_line = config.refine_line_samples if n_dist else 2
+    straight = {m: p for m, p in markings.items() if not m.is_conic and len(p)}
+    conic = {m: p for m, p in markings.items() if m.is_conic and len(p)}
+    groups = [g for g in (_build_group(straight, n_line, 0), _build_group(conic, 0, config.refine_circle_samples))
+              if g is not None]  # fmt: skip
+    probe = _Problem(world, pixels, groups, pp, n_dist, 1.0, 1.0)
+    gated: list[_Group] = []
+    for g, d in zip(groups, probe.marking_distances(x0), strict=True):
+        gate = max(config.refine_gate_px, 2.0 * float(np.median(d)))
+        keep = d < gate
+        if keep.any():
+            gated.append(_Group(g.samples, g.obs[keep], g.cls[keep]))
+    return gated
+
+
 def refine_camera(
     camera: Camera,
     world: FloatArray,
@@ -296,24 +322,12 @@ def refine_camera(
         distortion=camera.distortion,
     )
     x0 = params_from_camera(start, n_dist)
-    n_line = config.refine_line_samples if n_dist else 2
     full = _Problem(world, pixels, [], pp, n_dist, config.refine_line_weight, config.distortion_prior_sigma)
     kp_err = full.keypoint_errors(x0)
     finite_err = kp_err[np.isfinite(kp_err)]
     kp_gate = max(config.refine_inlier_px, 2.0 * float(np.median(finite_err)) if len(finite_err) else 0.0)
     kp_in = kp_err < kp_gate
-    # gate the marking points by their distance under the start camera
-    straight = {m: p for m, p in markings.items() if not m.is_conic and len(p)}
-    conic = {m: p for m, p in markings.items() if m.is_conic and len(p)}
-    groups = [g for g in (_build_group(straight, n_line, 0), _build_group(conic, 0, config.refine_circle_samples))
-              if g is not None]  # fmt: skip
-    probe = _Problem(world[kp_in], pixels[kp_in], groups, pp, n_dist, 1.0, 1.0)
-    gated: list[_Group] = []
-    for g, d in zip(groups, probe.marking_distances(x0), strict=True):
-        gate = max(config.refine_gate_px, 2.0 * float(np.median(d)))
-        keep = d < gate
-        if keep.any():
-            gated.append(_Group(g.samples, g.obs[keep], g.cls[keep]))
+    gated = _gated_marking_groups(markings, world[kp_in], pixels[kp_in], pp, n_dist, x0, config)
     n_mark = sum(len(g.obs) for g in gated)
     problem = _Problem(
         world[kp_in],

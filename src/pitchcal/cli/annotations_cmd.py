@@ -13,6 +13,7 @@ import numpy as np
 import typer
 
 from pitchcal.cli.app import app, write_png
+from pitchcal.run import map_with_progress
 
 log = logging.getLogger(__name__)
 
@@ -51,10 +52,8 @@ def keypoints_cmd(
     workers: int = typer.Option(0, "--workers", help="Worker processes (0 = all cores)."),
 ) -> None:
     """Derive the 57 keypoints and 23 line targets from every annotation in a folder."""
-    from concurrent.futures import ProcessPoolExecutor
 
     from rich.console import Console
-    from rich.progress import Progress
     from rich.table import Table
 
     from pitchcal._io import atomic_write
@@ -71,20 +70,7 @@ def keypoints_cmd(
     del CONIC_MARKINGS
     n_workers = workers if workers > 0 else (os.cpu_count() or 1)
     jobs = [(str(f), width, height, margin) for f in files]
-    records: list[dict[str, Any]] = []
-    with Progress(console=console, transient=True) as progress:
-        task = progress.add_task("deriving keypoints", total=len(jobs))
-        if n_workers == 1:
-            for j in jobs:
-                records.append(_derive_file(j))
-                progress.advance(task)
-        else:
-            from pitchcal.run import mp_context
-
-            with ProcessPoolExecutor(max_workers=n_workers, mp_context=mp_context()) as ex:
-                for rec in ex.map(_derive_file, jobs, chunksize=16):
-                    records.append(rec)
-                    progress.advance(task)
+    records: list[dict[str, Any]] = map_with_progress(_derive_file, jobs, n_workers, "deriving keypoints")
     records.sort(key=lambda r: str(r["id"]))
     reflections = Counter(r.pop("_reflection", None) for r in records)
     atomic_write(out, "".join(json.dumps(r) + "\n" for r in records))

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from pitchcal.cli.app import app
+from pitchcal.run import rate_progress
 
 if TYPE_CHECKING:
     from pitchcal.evaluate import FrameRecord, Source, Summary
@@ -59,21 +60,17 @@ def run_evaluation(
     """Score every GT frame (in GT order), in this process or a pool of forked workers."""
     import multiprocessing as mp
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
     from pitchcal.evaluate import BATCH_FRAMES
 
     tasks = [(i, preds.get(i)) for i in ids]
     batches = [tasks[k : k + BATCH_FRAMES] for k in range(0, len(tasks), BATCH_FRAMES)]
     records: list[FrameRecord] = []
-    columns = (TextColumn("evaluating"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
-    with Progress(*columns, disable=not progress, transient=True) as bar:
-        job = bar.add_task("evaluate", total=len(tasks))
+    with rate_progress("evaluating", "frames", quiet=not progress, total=len(tasks), transient=True) as bar:
         if workers <= 1 or len(tasks) < _IN_PROCESS_BELOW:
             _init_worker(gt, pred, image_wh, thresholds)
             for batch in batches:
                 records.extend(_work(batch))
-                bar.advance(job, len(batch))
+                bar.advance(len(batch))
             return records
         methods = mp.get_all_start_methods()
         ctx = mp.get_context("fork" if "fork" in methods else None)  # fork: no re-import in the workers
@@ -81,7 +78,7 @@ def run_evaluation(
         with ctx.Pool(workers, initializer=_init_worker, initargs=(gt, pred, image_wh, thresholds)) as pool:
             for recs in pool.imap(_work, batches, chunksize=chunk):
                 records.extend(recs)
-                bar.advance(job, len(recs))
+                bar.advance(len(recs))
     return records
 
 

@@ -39,9 +39,9 @@ def import_keypoints(
     counts and the fit RMSE median / p95. A rerun rewrites the folder's labels from scratch.
     """
     import numpy as np
-    from rich.progress import track
 
     from pitchcal import kp32
+    from pitchcal.run import track_progress
 
     wh = parse_wh(size)
     assert wh is not None
@@ -57,7 +57,7 @@ def import_keypoints(
     skipped: list[dict[str, Any]] = []
     rmses: list[float] = []
     seen: set[str] = set()
-    for img, lab in track(pairs, description="importing", disable=not progress, transient=True):
+    for img, lab in track_progress(pairs, "importing", quiet=not progress):
         try:
             frame, image = kp32.import_frame(img, lab, wh, fmt, max_rmse)
             if frame.id in seen:

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from pitchcal.cli.app import app
+from pitchcal.run import rate_progress
 
 
 @app.command("synth")
@@ -55,7 +56,6 @@ def synth(
     from dataclasses import replace
 
     import cv2
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from pitchcal._io import atomic_path
     from pitchcal.synth.frames import SynthConfig
@@ -88,17 +88,14 @@ def synth(
     assert out is not None
     failures: list[FrameOutcome] = []
     skipped = 0
-    with Progress(
-        TextColumn("synth"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), transient=False
-    ) as bar:
-        task = bar.add_task("frames", total=n)
+    with rate_progress("synth", "frames", total=n) as bar:
 
         def on_result(r: FrameOutcome) -> None:
             nonlocal skipped
             skipped += r.skipped
             if r.error is not None:
                 failures.append(r)
-            bar.advance(task)
+            bar.advance()
 
         write_split(out, n, seed, config, workers=workers, on_result=on_result)
     for r in failures:
@@ -113,22 +110,14 @@ def synth(
 def _write_sequence(
     out: Path, seed: int, image_wh: tuple[int, int], shots: int, other_views: float, distortion: float
 ) -> None:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from pitchcal.synth.sequence import SequenceConfig, write_sequence
 
     config = SequenceConfig(
         image_wh=image_wh, shots=shots, other_views=other_views, distortion_prob=distortion
     )
-    with Progress(
-        TextColumn("synth --sequence"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()
-    ) as bar:
-        task = bar.add_task("frames", total=None)
-
-        def on_progress(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
-        info = write_sequence(out, seed, config, progress=on_progress)
+    with rate_progress("synth --sequence", "frames") as bar:
+        info = write_sequence(out, seed, config, progress=bar)
     typer.echo(
         f"sequence {seed}: {info['frames']} frames, {len(info['cuts'])} cuts (at {info['cuts']}) -> {out}"  # type: ignore[arg-type]
     )

@@ -203,6 +203,21 @@ def _background(
     by: float,
 ) -> np.ndarray:
     """(N, 3) float32 colours of rays that miss the floor; ``d`` are their (N,) direction components."""
+    kind, cu, cv = _nearest_surface(scene, camera, d, t_ground, hit_ground, bx, by)
+    return _surface_colours(scene, d, kind, cu, cv)
+
+
+def _nearest_surface(
+    scene: Scene,
+    camera: Camera,
+    d: tuple[FloatArray, FloatArray, FloatArray],
+    t_ground: FloatArray,
+    hit_ground: FloatArray,
+    bx: float,
+    by: float,
+) -> tuple[np.ndarray, FloatArray, FloatArray]:
+    """What each ray meets first beyond the floor (boards, walls, stands, facades on the four sides; the
+    surround; else the sky) -> ``(kind (N,) int8, u, v)``, ``u, v`` the surface coordinates (m) of the hit."""
     dx, dy, dz = d
     n = dx.shape[0]
     c = camera.position.astype(np.float64)
@@ -270,7 +285,17 @@ def _background(
             lat = latc + t * latd
             ok = pos & (hgt >= top) & (hgt <= top + scene.facade_m) & (np.abs(lat) - other <= q_back_rel)
             take(t, ok, _FACADE, lat, hgt - top)
-    out = np.empty((n, 3), np.float32)
+    return kind, cu, cv
+
+
+def _surface_colours(
+    scene: Scene, d: tuple[FloatArray, FloatArray, FloatArray], kind: np.ndarray, cu: FloatArray, cv: FloatArray
+) -> np.ndarray:
+    """(N, 3) float32 colours of :func:`_nearest_surface`'s hits: the textures sampled at their coordinates."""
+    dx, dy, dz = d
+    top = scene.stand_top_m
+    ca = math.cos(math.radians(scene.stand_angle_deg))
+    out = np.empty((len(kind), 3), np.float32)
     # sky: gradient with elevation
     norm = np.sqrt(dx * dx + dy * dy + dz * dz)
     elev = np.clip(-dz / norm * 2.5, 0.0, 1.0)[:, None]

@@ -234,10 +234,9 @@ def _unit(vec: FloatArray | list[float]) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def sample_scene(rng: np.random.Generator, camera: Camera, cfg: SceneConfig | None = None) -> Scene:
-    """Draw a scene (stadium, grass, people near the camera's view, light, effects) from ``rng``."""
-    cfg = cfg or SceneConfig()
-    night = rng.random() < cfg.night_prob
+def _grass_and_lines(rng: np.random.Generator, night: bool) -> tuple[tuple[float, ...], int, np.ndarray]:
+    """The grass colour (BGR), the mowing pattern's axis and the line colour, drawn in :func:`sample_scene`'s
+    order (a scene of one seed never changes)."""
     # grass: green with a hue/brightness spread; a third of pitches from a wider range between yellowish
     # (dry, sunlit) and dark blue-green (wet, shaded); brighter and more saturated under floodlights
     g = rng.uniform(0.75, 1.15) * (rng.uniform(1.0, 1.2) if night else 1.0)
@@ -250,10 +249,23 @@ def sample_scene(rng: np.random.Generator, camera: Camera, cfg: SceneConfig | No
     stripe_axis = int(rng.choice([0, 0, 0, 0, 0, 1, 1, 2, 3, 4]))
     lines = 1.15 * np.array([236.0, 240.0, 238.0]) * rng.uniform(0.85, 1.0)
     lines = 0.9 * lines + 0.1 * np.array(grass)
+    return grass, stripe_axis, lines
+
+
+def _sky(rng: np.random.Generator, night: bool) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The sky's horizon and zenith colours (both day and night colours are drawn, so the draws that follow do
+    not depend on ``night``)."""
     sky_day = (rng.uniform(200, 245), rng.uniform(170, 210), rng.uniform(120, 170))
     sky_night = (rng.uniform(20, 50), rng.uniform(10, 30), rng.uniform(5, 20))
     horizon = sky_night if night else sky_day
-    zenith = tuple(c * 0.75 for c in horizon)
+    return horizon, tuple(c * 0.75 for c in horizon)
+
+
+def _lights(
+    rng: np.random.Generator, night: bool
+) -> tuple[tuple[tuple[float, float, float], ...], float, tuple[tuple[float, float, float], ...]]:
+    """Light directions (the sun, or 2-4 floodlight directions at night), the players' shadow strength and, at
+    night, the floodlights' positions: pylons at the corners and lamps along the roofs, high above the stands."""
     if night:
         lights = tuple(
             _unit([math.cos(a), math.sin(a), rng.uniform(1.0, 2.5)])
@@ -265,7 +277,7 @@ def sample_scene(rng: np.random.Generator, camera: Camera, cfg: SceneConfig | No
         lights = (_unit([math.cos(a), math.sin(a), rng.uniform(0.5, 2.0)]),)
         shadow_strength = float(rng.uniform(0.3, 0.5))
     floodlights: tuple[tuple[float, float, float], ...] = ()
-    if night:  # pylons at the corners and lamps along the roofs, high above the stands
+    if night:
         hl, hw = SOCCERNET_PITCH.length / 2, SOCCERNET_PITCH.width / 2
         spots = [
             (sx * (hl + rng.uniform(5, 20)), sy * (hw + rng.uniform(5, 20)))
@@ -275,6 +287,16 @@ def sample_scene(rng: np.random.Generator, camera: Camera, cfg: SceneConfig | No
         spots += [(float(rng.uniform(-hl, hl)), float(rng.choice([-1, 1])) * (hw + rng.uniform(15, 35)))
                   for _ in range(int(rng.integers(0, 4)))]  # fmt: skip
         floodlights = tuple((float(x), float(y), -float(rng.uniform(25, 55))) for x, y in spots)
+    return lights, shadow_strength, floodlights
+
+
+def sample_scene(rng: np.random.Generator, camera: Camera, cfg: SceneConfig | None = None) -> Scene:
+    """Draw a scene (stadium, grass, people near the camera's view, light, effects) from ``rng``."""
+    cfg = cfg or SceneConfig()
+    night = rng.random() < cfg.night_prob
+    grass, stripe_axis, lines = _grass_and_lines(rng, night)
+    horizon, zenith = _sky(rng, night)
+    lights, shadow_strength, floodlights = _lights(rng, night)
     half_shadow = None
     if not night and rng.random() < cfg.half_shadow_prob:
         # the shadow of a stand's roof: a line roughly along the pitch, shadow on one side

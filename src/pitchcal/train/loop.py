@@ -34,6 +34,7 @@ from pitchcal._io import atomic_write
 from pitchcal.heatmaps import TARGETS, CodecConfig, KeypointCodec, LineCodec, resize_points
 from pitchcal.models.checkpoint import save_weights
 from pitchcal.models.heads import ModelConfig, build_model
+from pitchcal.run import rate_progress
 from pitchcal.train.data import AugmentConfig, DataConfig, FrameDataset, make_source, make_train_dataset
 from pitchcal.train.losses import heatmap_loss, mse
 from pitchcal.typed_config import from_dict as _from_dict
@@ -695,7 +696,8 @@ def _train_epoch(run: _Run, stage: TrainStageConfig, optimizer: Any) -> tuple[fl
     loader = _epoch_loader(run, epoch)
     t_epoch = time.monotonic()
     running, n_batches = 0.0, 0
-    with _progress(run.progress and run.dist.main, len(loader), f"epoch {epoch} {stage.loss}") as bar:
+    quiet = not (run.progress and run.dist.main)
+    with rate_progress(f"epoch {epoch} {stage.loss}", "steps", quiet, len(loader), fields={"loss": ".5f"}) as bar:
         for batch in loader:
             outputs = run.runner.forward(run.train_model, batch)
             loss = run.runner.loss(outputs, run.runner.targets(batch, stage.target), stage.loss)
@@ -705,7 +707,7 @@ def _train_epoch(run: _Run, stage: TrainStageConfig, optimizer: Any) -> tuple[fl
             st.step += 1
             running += float(loss.detach())
             n_batches += 1
-            bar(loss=running / n_batches)
+            bar.advance(loss=running / n_batches)
             now = time.monotonic()
             due = (config.log_every > 0 and st.step % config.log_every == 0) or n_batches == 1
             if config.log_every_s > 0 and now - run.t_log >= config.log_every_s:
@@ -925,31 +927,3 @@ def _broadcast(values: list[float], dist: _Dist) -> list[float]:
     return [float(v) for v in t.tolist()]
 
 
-class _progress:
-    """A rich progress bar with the running loss and ETA (a no-op when disabled)."""
-
-    def __init__(self, enabled: bool, total: int, description: str):
-        self.enabled, self.total, self.description = enabled, total, description
-        self._progress: Any = None
-
-    def __enter__(self) -> _progress:
-        if self.enabled:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-            self._progress = Progress(
-                TextColumn("{task.description}"),
-                BarColumn(),
-                TextColumn("loss {task.fields[loss]:.5f}"),
-                TimeRemainingColumn(),
-            )
-            self._progress.start()
-            self._task = self._progress.add_task(self.description, total=self.total, loss=math.nan)
-        return self
-
-    def __call__(self, loss: float) -> None:
-        if self._progress is not None:
-            self._progress.update(self._task, advance=1, loss=loss)
-
-    def __exit__(self, *exc: object) -> None:
-        if self._progress is not None:
-            self._progress.stop()
