@@ -24,8 +24,8 @@ import numpy as np
 
 from pitchcal.annotator import true_keypoints
 from pitchcal.calibrate import calibrate
-from pitchcal.calibrate.batch import Perturbation, perturb
 from pitchcal.evaluate import evaluate_camera
+from pitchcal.oracle import Perturbation, perturb
 from pitchcal.synth.sequence import SequenceConfig, read_sequence_truth, write_sequence
 from pitchcal.video import (
     FrameCalibration,

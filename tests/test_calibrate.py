@@ -525,8 +525,8 @@ def test_annotation_keypoints_never_look_symmetric() -> None:
     """Keypoints derived from real annotations carry one label per place: the symmetric split never runs."""
     from pitchcal.annotations import load_annotation
     from pitchcal.calibrate._points import PointSet
-    from pitchcal.calibrate.batch import oracle_input
     from pitchcal.calibrate.core import _symmetric_conflicts
+    from pitchcal.oracle import oracle_input
 
     files = sorted((Path(__file__).parent / "data" / "annotations").glob("*.json"))
     assert len(files) >= 8

@@ -11,10 +11,12 @@ import pytest
 from typer.testing import CliRunner
 
 from factories import TESTS_DATA
+from pitchcal import oracle as oracle_mod
 from pitchcal.annotations import derive, load_annotation
 from pitchcal.calibrate import FailReason, SolverConfig
-from pitchcal.calibrate import batch as batch_mod
-from pitchcal.calibrate.batch import (
+from pitchcal.camera import Camera
+from pitchcal.cli import app
+from pitchcal.oracle import (
     FrameInput,
     Perturbation,
     calibrate_input,
@@ -22,8 +24,6 @@ from pitchcal.calibrate.batch import (
     perturb,
     run_frame_safely,
 )
-from pitchcal.camera import Camera
-from pitchcal.cli import app
 from pitchcal.pitch import Marking
 
 ORACLE = Path(__file__).parent / "data" / "oracle"
@@ -99,7 +99,7 @@ def test_unexpected_exceptions_become_results(monkeypatch: pytest.MonkeyPatch) -
     def failing_calibrate(*args: object) -> None:
         raise ZeroDivisionError("inside the engine")
 
-    monkeypatch.setattr(batch_mod, "calibrate", failing_calibrate)
+    monkeypatch.setattr(oracle_mod, "calibrate", failing_calibrate)
     out, _ = run_frame_safely("f3", lambda: inp, SolverConfig(), Perturbation(), None)
     assert out.reason == FailReason.UNEXPECTED.value and "ZeroDivisionError" in (out.error or "")
 
@@ -293,8 +293,8 @@ def test_oracle_score_reflects_the_config() -> None:
     frames = [
         (load_annotation(p), oracle_input(p.stem, load_annotation(p), WH, False)) for p in oracle_files()[:3]
     ]
-    assert batch_mod.oracle_score(frames, SolverConfig()) > 0.5
-    assert batch_mod.oracle_score(frames, SolverConfig(max_focal_px=50.0)) == 0.0
+    assert oracle_mod.oracle_score(frames, SolverConfig()) > 0.5
+    assert oracle_mod.oracle_score(frames, SolverConfig(max_focal_px=50.0)) == 0.0
 
 
 @pytest.mark.slow

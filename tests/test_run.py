@@ -180,12 +180,12 @@ def test_calibrate_workers_write_the_files_of_one_worker(tmp_path, tiny_kp, fram
 
 
 def test_one_worker_pipelines_two_chunks_with_the_results_of_one_after_the_other(tiny_kp, frames, oracle):
-    from pitchcal.cli.inference_cmd import _calibrate_chunk, calibrate_chunks
+    from pitchcal.cli.inference_cmd import calibrate_chunks
 
     cal = Calibrator(tiny_kp)
     paths = sorted(frames[0].glob("f*.png"))
     chunks = [[(p.stem, p)] for p in paths]
-    plain = [_calibrate_chunk(cal, c) for c in chunks]
+    plain = [cal.calibrate_batch([p], ids=[p.stem]) for p in paths]  # one chunk after the other
     threads: set[int] = set()
     solve = cal._solve
 

@@ -1,5 +1,7 @@
-"""Batch calibration of many frames: oracle inputs from annotations, the detector simulation, per-frame
-records and the summary. Used by ``pitchcal calibrate-annotations`` / ``calibrate-keypoints`` and the bench.
+"""The solver over many frames of annotations: oracle inputs (keypoints, line and conic points derived from the
+polylines), the detector simulation (:class:`Perturbation`), per-frame records and the summary. Used by
+``pitchcal calibrate-annotations`` / ``calibrate-keypoints`` and the bench; it sits beside the solver
+(:mod:`pitchcal.calibrate`), which knows nothing of annotations or files.
 
 Only :func:`run_frame_safely` catches exceptions (the per-frame loop of a batch), turning them into
 ``reason = UNEXPECTED`` with the exception type, so one bad frame never stops a run.
