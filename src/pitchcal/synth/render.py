@@ -193,20 +193,6 @@ def _project_polys(
 _SKY, _BOARD, _WALL, _STAND, _FACADE, _SURROUND = range(6)
 
 
-def _background(
-    scene: Scene,
-    camera: Camera,
-    d: tuple[FloatArray, FloatArray, FloatArray],
-    t_ground: FloatArray,
-    hit_ground: FloatArray,
-    bx: float,
-    by: float,
-) -> np.ndarray:
-    """(N, 3) float32 colours of rays that miss the floor; ``d`` are their (N,) direction components."""
-    kind, cu, cv = _nearest_surface(scene, camera, d, t_ground, hit_ground, bx, by)
-    return _surface_colours(scene, d, kind, cu, cv)
-
-
 def _nearest_surface(
     scene: Scene,
     camera: Camera,
@@ -785,9 +771,9 @@ def _background_image(
     need = np.flatnonzero(cv2.erode(fl, np.ones((3, 3), np.uint8)).ravel() == 0)
     out = np.zeros((hl_ * wl, 3), np.float32)
     if need.size:
-        out[need] = _background(
-            scene, camera, (dx[need], dy[need], dz[need]), t[need], down[need] & ~floor[need], bx, by
-        )
+        d = (dx[need], dy[need], dz[need])
+        kind, cu, cv = _nearest_surface(scene, camera, d, t[need], down[need] & ~floor[need], bx, by)
+        out[need] = _surface_colours(scene, d, kind, cu, cv)
     return cv2.resize(out.reshape(hl_, wl, 3), (w, h), interpolation=cv2.INTER_LINEAR)
 
 
