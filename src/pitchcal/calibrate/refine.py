@@ -34,6 +34,7 @@ from pitchcal.calibrate.camera_params import (
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera
+from pitchcal.geometry.least_squares import FiniteDifferenceProblem
 from pitchcal.pitch import SOCCERNET_PITCH, Marking
 
 FloatArray = np.ndarray
@@ -151,7 +152,7 @@ class _Problem:
         self._pts = np.concatenate([self.world] + [g.samples.reshape(-1, 3) for g in self.groups])
         w = np.ones(len(self.world)) if self.point_weights is None else np.asarray(self.point_weights, float)
         self._kp_w = self.keypoint_weight * np.repeat(w, 2)
-        self._last: tuple[FloatArray, FloatArray, list[np.ndarray]] | None = None  # x, residuals, nearest
+        self._fd = FiniteDifferenceProblem(self.residuals_batch, _refine_steps, uses_context=True)
 
     def residuals_batch(
         self, xb: FloatArray, windows: list[np.ndarray] | None = None
@@ -183,24 +184,14 @@ class _Problem:
         return np.concatenate(parts, axis=1), nearest
 
     def residuals(self, x: FloatArray) -> FloatArray:
-        r, nearest = self.residuals_batch(x[None])
-        self._last = (x.copy(), r, nearest)
-        return r[0]
+        return self._fd.fun(x)
 
     def jacobian(self, x: FloatArray) -> FloatArray:
-        """Forward-difference Jacobian, all perturbations in one batched evaluation; the distance residuals
-        only search the segments next to the nearest one at ``x``. The residuals at ``x`` are those of the
-        last :meth:`residuals` call when it was at ``x`` (``least_squares`` evaluates a point before its
-        Jacobian), so each Jacobian costs one batched evaluation, not two."""
-        steps = 1e-6 * np.maximum(1.0, np.abs(x))
-        steps[1:4] = 1e-7
-        last = self._last
-        if last is not None and np.array_equal(last[0], x):
-            r0, nearest = last[1], last[2]
-        else:
-            r0, nearest = self.residuals_batch(x[None])
-        r, _ = self.residuals_batch(x[None] + np.diag(steps), nearest)
-        return ((r - r0) / steps[:, None]).T
+        """Forward-difference Jacobian, all perturbations in one batched evaluation whose distance residuals
+        only search the segments next to the nearest one at ``x`` (the context of
+        :class:`~pitchcal.geometry.least_squares.FiniteDifferenceProblem`); the residuals at ``x`` are reused
+        from the :meth:`residuals` call ``least_squares`` has just made there."""
+        return self._fd.jac(x)
 
     def keypoint_errors(self, x: FloatArray) -> FloatArray:
         err = np.linalg.norm(project_params(x[None], self.n_dist, self.pp, self.world)[0] - self.pixels, axis=1)
@@ -211,6 +202,14 @@ class _Problem:
             _polyline_distances(project_params(x[None], self.n_dist, self.pp, g.samples.reshape(-1, 3)), g)[0][0]
             for g in self.groups
         ]
+
+
+def _refine_steps(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Forward steps of the refinement's Jacobian (also its divisors): 1e-6 relative (at least 1e-6), 1e-7 rad for
+    the rotation vector."""
+    steps = 1e-6 * np.maximum(1.0, np.abs(x))
+    steps[1:4] = 1e-7
+    return steps, steps
 
 
 def robust_cost(residuals: FloatArray, loss: str, scale: float) -> float:

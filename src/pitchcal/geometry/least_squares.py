@@ -9,41 +9,96 @@ residuals scipy has just evaluated at ``x`` are reused for the Jacobian at the s
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 FloatArray = np.ndarray
 
-__all__ = ["fd_jacobian", "fd_problem", "fd_residuals_jacobian"]
+__all__ = ["FiniteDifferenceProblem", "fd_jacobian", "fd_problem", "fd_residuals_jacobian", "scipy_steps"]
 
 _FD_REL_STEP = float(np.finfo(np.float64).eps) ** 0.5
+
+Evaluate = Callable[[FloatArray, Any], tuple[FloatArray, Any]]
+"""``(B, n) parameters, context -> ((B, R) residuals, the context at row 0)``: a batched residual. The context is
+what the perturbed evaluations of a Jacobian take from its base point (None when the problem has none)."""
+
+
+def scipy_steps(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The forward steps of ``scipy.optimize.approx_derivative`` (``sqrt(eps) * sign(x) * max(1, |x|)``) and the
+    steps actually represented (``(x + h) - x``), which divide the differences."""
+    sign = (x >= 0).astype(float) * 2 - 1
+    h = _FD_REL_STEP * sign * np.maximum(1.0, np.abs(x))
+    return h, (x + h) - x
+
+
+class FiniteDifferenceProblem:
+    """``fun`` and ``jac`` for ``scipy.optimize.least_squares`` from one batched residual, forward differences.
+
+    ``jac(x)`` right after ``fun(x)`` (scipy's order at every accepted step) reuses ``fun``'s residuals and
+    context, so a Jacobian costs one batched evaluation of the n perturbed points. Otherwise: with
+    ``uses_context`` the base point first (its context is needed), else all n + 1 points in one batch.
+
+    Args:
+        evaluate: the batched residual (:data:`Evaluate`).
+        steps: x -> (forward steps, divisors) (:func:`scipy_steps`; the joint refinement has its own).
+        uses_context: whether the perturbed evaluations need the base point's context.
+    """
+
+    def __init__(
+        self,
+        evaluate: Evaluate,
+        steps: Callable[[FloatArray], tuple[FloatArray, FloatArray]] = scipy_steps,
+        uses_context: bool = False,
+    ) -> None:
+        self.evaluate, self.steps, self.uses_context = evaluate, steps, uses_context
+        self._last: tuple[FloatArray, FloatArray, Any] | None = None
+
+    def fun(self, x: FloatArray) -> FloatArray:
+        r, context = self.evaluate(np.asarray(x, dtype=np.float64)[None, :], None)
+        self._last = (np.array(x, dtype=np.float64), r[0], context)
+        return r[0]
+
+    def jac(self, x: FloatArray) -> FloatArray:
+        last = self._last
+        if last is not None and np.array_equal(last[0], x):
+            return self.residuals_jacobian(x, last[1], last[2])[1]
+        return self.residuals_jacobian(x)[1]
+
+    def residuals_jacobian(
+        self, x: FloatArray, f0: FloatArray | None = None, context: Any = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """(R,) residuals and (R, n) Jacobian at ``x``; ``f0`` (and ``context``): the residuals there when known."""
+        x = np.asarray(x, dtype=np.float64)
+        if f0 is None and self.uses_context:
+            r, context = self.evaluate(x[None, :], None)
+            f0 = r[0]
+        h, dx = self.steps(x)
+        idx = np.arange(len(x))
+        if f0 is None:
+            xs = np.repeat(x[None, :], len(x) + 1, axis=0)
+            xs[idx + 1, idx] = x + h
+            f = self.evaluate(xs, None)[0]
+            f0, fp = f[0], f[1:]
+        else:
+            xs = np.repeat(x[None, :], len(x), axis=0)
+            xs[idx, idx] = x + h
+            fp = self.evaluate(xs, context)[0]
+        return f0, ((fp - f0) / dx[:, None]).T
+
+
+def _without_context(resid_batch: Callable[[FloatArray], FloatArray]) -> Evaluate:
+    return lambda xb, _context: (resid_batch(xb), None)
 
 
 def fd_residuals_jacobian(
     resid_batch: Callable[[FloatArray], FloatArray], x: FloatArray, f0: FloatArray | None = None
 ) -> tuple[FloatArray, FloatArray]:
     """(R,) residuals and (R, n) forward-difference Jacobian of a batched residual ``(B, n) -> (B, R)`` at
-    ``x`` (n,), as scipy's ``jac='2-point'``.
-
-    The same steps as ``scipy.optimize.approx_derivative`` (``sqrt(eps) * sign(x) * max(1, |x|)``, the step
-    actually represented), but the residual vectors are computed in one batched call instead of n + 1 Python
-    calls. ``f0``: the residuals at ``x`` when already known (then only the n perturbed points are evaluated).
-    """
-    x = np.asarray(x, dtype=np.float64)
-    sign = (x >= 0).astype(float) * 2 - 1
-    h = _FD_REL_STEP * sign * np.maximum(1.0, np.abs(x))
-    idx = np.arange(len(x))
-    if f0 is None:
-        xs = np.repeat(x[None, :], len(x) + 1, axis=0)
-        xs[idx + 1, idx] = x + h
-        f = resid_batch(xs)
-        f0, fp = f[0], f[1:]
-    else:
-        xs = np.repeat(x[None, :], len(x), axis=0)
-        xs[idx, idx] = x + h
-        fp = resid_batch(xs)
-    dx = (x + h) - x
-    return f0, ((fp - f0) / dx[:, None]).T
+    ``x`` (n,), as scipy's ``jac='2-point'`` (:func:`scipy_steps`), the residual vectors computed in one batched
+    call instead of n + 1 Python calls. ``f0``: the residuals at ``x`` when already known (then only the n
+    perturbed points are evaluated)."""
+    return FiniteDifferenceProblem(_without_context(resid_batch)).residuals_jacobian(x, f0)
 
 
 def fd_jacobian(resid_batch: Callable[[FloatArray], FloatArray], x: FloatArray) -> FloatArray:
@@ -54,19 +109,7 @@ def fd_jacobian(resid_batch: Callable[[FloatArray], FloatArray], x: FloatArray) 
 def fd_problem(
     resid_batch: Callable[[FloatArray], FloatArray],
 ) -> tuple[Callable[[FloatArray], FloatArray], Callable[[FloatArray], FloatArray]]:
-    """``(fun, jac)`` for ``scipy.optimize.least_squares`` from one batched residual ``(B, n) -> (B, R)``.
-
-    ``jac(x)`` right after ``fun(x)`` (scipy's order at every accepted step) reuses ``fun``'s residuals.
-    """
-    last: list[tuple[FloatArray, FloatArray]] = []
-
-    def fun(x: FloatArray) -> FloatArray:
-        f = resid_batch(np.asarray(x, dtype=np.float64)[None, :])[0]
-        last[:] = [(np.array(x, dtype=np.float64), f)]
-        return f
-
-    def jac(x: FloatArray) -> FloatArray:
-        known = last[0][1] if last and np.array_equal(last[0][0], x) else None
-        return fd_residuals_jacobian(resid_batch, x, known)[1]
-
-    return fun, jac
+    """``(fun, jac)`` for ``scipy.optimize.least_squares`` from one batched residual ``(B, n) -> (B, R)``
+    (:class:`FiniteDifferenceProblem` with scipy's steps)."""
+    problem = FiniteDifferenceProblem(_without_context(resid_batch))
+    return problem.fun, problem.jac
