@@ -52,3 +52,28 @@ def test_jacobian_reuses_the_residuals_just_computed() -> None:
     np.testing.assert_array_equal(j, j2)
     jac(x + 1e-3)  # another point: all n + 1
     assert calls[-1] == 4
+
+
+def test_a_context_from_the_base_point_reaches_the_perturbed_evaluations() -> None:
+    """The refinement's use: the perturbed rows take the base point's context (its nearest segments), the steps
+    and divisors are the caller's, and a Jacobian away from the last residuals evaluates the base point first."""
+    from pitchcal.geometry.least_squares import FiniteDifferenceProblem
+
+    y = _data()
+    seen: list[tuple[int, object]] = []
+
+    def evaluate(p: np.ndarray, context: object) -> tuple[np.ndarray, object]:
+        seen.append((len(p), context))
+        r = (p[:, :1] * X + p[:, 1:2]) / (p[:, 2:3] * X + 1) - y
+        return r, ("ctx", float(p[0, 0]))
+
+    steps = np.array([1e-6, 1e-6, 1e-7])
+    fd = FiniteDifferenceProblem(evaluate, lambda x: (steps, steps), uses_context=True)
+    x = np.array([1.2, 0.1, 0.05])
+    f = fd.fun(x)
+    j = fd.jac(x)
+    assert seen == [(1, None), (3, ("ctx", 1.2))]
+    np.testing.assert_array_equal(j, ((evaluate(x[None] + np.diag(steps), None)[0] - f) / steps[:, None]).T)
+    seen.clear()
+    fd.jac(x + 1e-3)
+    assert seen == [(1, None), (3, ("ctx", 1.201))]
