@@ -75,5 +75,6 @@ def test_a_context_from_the_base_point_reaches_the_perturbed_evaluations() -> No
     assert seen == [(1, None), (3, ("ctx", 1.2))]
     np.testing.assert_array_equal(j, ((evaluate(x[None] + np.diag(steps), None)[0] - f) / steps[:, None]).T)
     seen.clear()
-    fd.jac(x + 1e-3)
-    assert seen == [(1, None), (3, ("ctx", 1.201))]
+    x2 = x + 1e-3
+    fd.jac(x2)
+    assert seen == [(1, None), (3, ("ctx", float(x2[0])))]
