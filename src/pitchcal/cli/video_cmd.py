@@ -17,6 +17,7 @@ import typer
 
 from pitchcal._io import atomic_write
 from pitchcal.cli.app import app, fail, parse_wh, write_png
+from pitchcal.cli.inference_cmd import check_engine, run_key
 
 log = logging.getLogger(__name__)
 
@@ -313,7 +314,6 @@ def video_cmd(
 
     An mp4 cut short can be decoded only when it was written fast-start (its index first), as pitchcal's own mp4s are.
     """  # one line per paragraph: typer keeps the line breaks of help text
-    from pitchcal.cli.inference_cmd import check_engine
     from pitchcal.run import rate_progress
     from pitchcal.video import VideoConfig
 
@@ -418,7 +418,6 @@ def make_detector(
     from pitchcal.video import FrameCalibration
 
     try:
-        from pitchcal.cli.inference_cmd import run_key
         from pitchcal.inference import Calibrator, WeightsError
     except ImportError as e:
         typer.echo(f"error: the inference module is not available ({e}); install pitchcal[models]", err=True)
