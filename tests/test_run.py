@@ -224,6 +224,28 @@ def test_the_model_timing_leaves_out_the_wait_for_another_batchs_model_pass(tiny
     assert len(model_s) == 2 and 0.29 < model_s[0] and model_s[1] < 0.5  # one waited 0.3 s for the other
 
 
+def test_a_camera_that_cannot_be_written_is_reported_and_leaves_no_file(tmp_path, tiny_kp, frames, oracle, monkeypatch):
+    from pitchcal.camera import Camera
+
+    d, _ = frames
+    to_json = Camera.to_json
+
+    def failing(self, path, **kw):
+        if Path(path).name == "camera_f1.json":
+            Path(path).write_text("partial")  # a write that broke off
+            raise OSError("No space left on device")
+        return to_json(self, path, **kw)
+
+    monkeypatch.setattr(Camera, "to_json", failing)
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["calibrate", str(d), "--weights-keypoints", str(tiny_kp), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    recs = {x["id"]: x for x in map(json.loads, (out / "results.jsonl").read_text().splitlines())}
+    assert recs["f1"]["found"] is False and recs["f1"]["reason"].startswith("WRITE_FAILED: OSError")
+    assert not (out / "camera_f1.json").exists() and (out / "camera_f0.json").exists()
+    assert json.loads((out / "summary.json").read_text())["reasons"]["WRITE_FAILED"] == 1
+
+
 def test_solve_pool_equals_the_calibrators_own_solve(tiny_kp, frames, oracle):
     from pitchcal.run import SolvePool
 

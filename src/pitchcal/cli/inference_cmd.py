@@ -132,38 +132,21 @@ def run_calibrate(
     ``"confidence"`` (the input of ``pitchcal evaluate-keypoints`` and ``calibrate-keypoints``), in the pixels
     of the written cameras; an earlier result without them is computed again.
 
-    ``workers`` > 1 pipelines the run (:func:`calibrate_chunks`; None: 1); ``engine="ray"`` runs one task per
-    batch on Ray workers (``workers`` of them, None: one per CPU of the cluster; ``address`` None: a local Ray). The files
-    written are the same either way (only the ``timings`` of results.jsonl differ)."""
-    import cv2
-
-    from pitchcal.draw import Minimap, draw_caption, draw_pitch_overlay
-    from pitchcal.inference import load_image
+    The local run is a pipeline (:func:`calibrate_chunks`: two batches in flight, ``workers`` > 1 calibration
+    processes; None: 1); ``engine="ray"`` runs one task per batch on Ray workers (``workers`` of them, None: one per
+    CPU of the cluster; ``address`` None: a local Ray). The files written are the same either way (only the
+    ``timings`` of results.jsonl differ)."""
+    from pitchcal.draw import Minimap
+    from pitchcal.run import rate_progress
 
     out.mkdir(parents=True, exist_ok=True)
     this_run = run_key(calibrator, size)
-    done = _load_done(out, this_run)
-    if overlay:  # a camera of a run without --overlay gets its pictures now
-        done = {k: r for k, r in done.items() if not r.get("found") or (out / f"{k}_overlay.png").exists()}
-    if keypoints_out is not None:  # results of a run without --keypoints-out lack the points
-        done = {k: r for k, r in done.items() if "keypoints" in r or r.get("image_wh") is None}
+    done = _resumable(out, this_run, inputs, overlay, keypoints_out, quiet)
     todo = [(fid, p) for fid, p in inputs.items() if fid not in done]
-    stale = [fid for fid in _load_done(out) if fid in inputs and fid not in done]
-    if stale and not quiet:
-        typer.echo(
-            f"note: {len(stale)} earlier result(s) in {out} came from other weights or settings; "
-            "computing them again",
-            err=True,
-        )
-    minimap = Minimap() if overlay else None
+    writer = _ResultWriter(out, this_run, size, Minimap() if overlay else None, keypoints_out is not None)
     t0 = time.perf_counter()
     n_new = 0
-    from pitchcal.run import rate_progress
-
-    with (
-        rate_progress("calibrate", "frames", quiet) as tick,
-        open(out / RESULTS_NAME, "a") as results,
-    ):
+    with rate_progress("calibrate", "frames", quiet) as tick, open(out / RESULTS_NAME, "a") as results:
         tick(0, len(todo))
         chunks = [todo[k : k + batch] for k in range(0, len(todo), batch)]
         if engine == "ray":
@@ -175,55 +158,126 @@ def run_calibrate(
             produced = calibrate_chunks(calibrator, chunks, workers or 1)
         for chunk, res in zip(chunks, produced, strict=True):
             for (fid, path), r in zip(chunk, res, strict=True):
-                rec: dict[str, Any] = {"id": fid, "run_key": this_run, "input": str(path),
-                                       "found": r.camera is not None,
-                                       "reason": r.reason, "confidence": round(float(r.confidence), 4),
-                                       "image_wh": list(r.image_wh) if r.image_wh else None,
-                                       "timings": {k2: round(v, 5) for k2, v in r.timings.items()}}  # fmt: skip
-                if r.image_refinement is not None:
-                    rec["image_refinement"] = r.image_refinement
-                if keypoints_out is not None and r.keypoints is not None and r.image_wh is not None:
-                    rec.update(_keypoint_fields(r.keypoints, r.image_wh, size))
-                try:
-                    if r.camera is None:  # no camera file of an earlier run may outlive this result
-                        for stale_file in (f"camera_{fid}.json", f"{fid}_overlay.png", f"{fid}_minimap.png"):
-                            (out / stale_file).unlink(missing_ok=True)
-                    else:
-                        cam = r.camera if size is None else r.camera.rescaled(size)
-                        if overlay and minimap is not None:
-                            img = load_image(path)
-                            ov = draw_caption(
-                                draw_pitch_overlay(img, r.camera), f"{fid}  conf {r.confidence:.2f}"
-                            )
-                            write_png(out / f"{fid}_overlay.png", ov)
-                            write_png(out / f"{fid}_minimap.png", minimap.draw(r.camera, caption=fid))
-                        cam.to_json(out / f"camera_{fid}.json", homography=cam.homography().tolist(),
-                                    confidence=float(r.confidence))  # fmt: skip
-                        if r.calibration is not None:
-                            rec["rmse_px"] = round(float(r.calibration.rmse), 3)
-                            rec["algorithm"] = r.calibration.algorithm
-                except (OSError, ValueError, cv2.error) as e:
-                    rec.update(found=False, reason=f"WRITE_FAILED: {type(e).__name__}: {e}")
-                    (out / f"camera_{fid}.json").unlink(missing_ok=True)
+                rec = writer.write(fid, path, r)
                 results.write(json.dumps(rec) + "\n")
                 done[fid] = rec
                 n_new += 1
             results.flush()
             tick(n_new, len(todo))
-    seconds = time.perf_counter() - t0
     recs = [done[fid] for fid in inputs if fid in done]
+    summary = _summary(recs, len(inputs), n_new, time.perf_counter() - t0, size, this_run, calibrator)
+    atomic_write(out / "summary.json", json.dumps(summary, indent=2))
+    if keypoints_out is not None:
+        kp_lines = [
+            {"id": r["id"], "keypoints": r["keypoints"], "confidence": r["confidence_kp"]}
+            if "keypoints" in r
+            else {"id": r["id"], "error": r.get("reason") or "no keypoints"}
+            for r in recs
+        ]
+        atomic_write(keypoints_out, "".join(json.dumps(k) + "\n" for k in kp_lines))
+    return summary
+
+
+def _resumable(
+    out: Path,
+    this_run: str,
+    inputs: dict[str, Path],
+    overlay: bool,
+    keypoints_out: Path | None,
+    quiet: bool,
+) -> dict[str, dict[str, Any]]:
+    """The earlier results in ``out`` this run can keep: the same run key, the overlays when ``overlay`` asks for
+    them, the keypoints when ``keypoints_out`` does. The others are computed again (said once on stderr)."""
+    done = _load_done(out, this_run)
+    if overlay:  # a camera of a run without --overlay gets its pictures now
+        done = {k: r for k, r in done.items() if not r.get("found") or (out / f"{k}_overlay.png").exists()}
+    if keypoints_out is not None:  # results of a run without --keypoints-out lack the points
+        done = {k: r for k, r in done.items() if "keypoints" in r or r.get("image_wh") is None}
+    stale = [fid for fid in _load_done(out) if fid in inputs and fid not in done]
+    if stale and not quiet:
+        typer.echo(
+            f"note: {len(stale)} earlier result(s) in {out} came from other weights or settings; "
+            "computing them again",
+            err=True,
+        )
+    return done
+
+
+class _ResultWriter:
+    """One image's result -> its results.jsonl record and files: ``camera_<id>.json`` (at ``size``), the overlay
+    and minimap pictures with ``minimap``; a result without a camera removes an earlier run's files of that image,
+    and a failed write turns the record into ``WRITE_FAILED`` with no camera file left behind."""
+
+    def __init__(
+        self, out: Path, this_run: str, size: tuple[int, int] | None, minimap: Any, with_keypoints: bool
+    ) -> None:
+        self.out, self.this_run, self.size, self.minimap, self.with_keypoints = (
+            out, this_run, size, minimap, with_keypoints
+        )  # fmt: skip
+
+    def write(self, fid: str, path: Path, r: Any) -> dict[str, Any]:
+        import cv2
+
+        out = self.out
+        rec: dict[str, Any] = {"id": fid, "run_key": self.this_run, "input": str(path),
+                               "found": r.camera is not None,
+                               "reason": r.reason, "confidence": round(float(r.confidence), 4),
+                               "image_wh": list(r.image_wh) if r.image_wh else None,
+                               "timings": {k2: round(v, 5) for k2, v in r.timings.items()}}  # fmt: skip
+        if r.image_refinement is not None:
+            rec["image_refinement"] = r.image_refinement
+        if self.with_keypoints and r.keypoints is not None and r.image_wh is not None:
+            rec.update(_keypoint_fields(r.keypoints, r.image_wh, self.size))
+        try:
+            if r.camera is None:  # no camera file of an earlier run may outlive this result
+                for stale_file in (f"camera_{fid}.json", f"{fid}_overlay.png", f"{fid}_minimap.png"):
+                    (out / stale_file).unlink(missing_ok=True)
+                return rec
+            cam = r.camera if self.size is None else r.camera.rescaled(self.size)
+            if self.minimap is not None:
+                self._pictures(fid, path, r)
+            cam.to_json(out / f"camera_{fid}.json", homography=cam.homography().tolist(),
+                        confidence=float(r.confidence))  # fmt: skip
+            if r.calibration is not None:
+                rec["rmse_px"] = round(float(r.calibration.rmse), 3)
+                rec["algorithm"] = r.calibration.algorithm
+        except (OSError, ValueError, cv2.error) as e:
+            rec.update(found=False, reason=f"WRITE_FAILED: {type(e).__name__}: {e}")
+            (out / f"camera_{fid}.json").unlink(missing_ok=True)
+        return rec
+
+    def _pictures(self, fid: str, path: Path, r: Any) -> None:
+        from pitchcal.draw import draw_caption, draw_pitch_overlay
+        from pitchcal.inference import load_image
+
+        img = load_image(path)
+        ov = draw_caption(draw_pitch_overlay(img, r.camera), f"{fid}  conf {r.confidence:.2f}")
+        write_png(self.out / f"{fid}_overlay.png", ov)
+        write_png(self.out / f"{fid}_minimap.png", self.minimap.draw(r.camera, caption=fid))
+
+
+def _summary(
+    recs: list[dict[str, Any]],
+    n_inputs: int,
+    n_new: int,
+    seconds: float,
+    size: tuple[int, int] | None,
+    this_run: str,
+    calibrator: Any,
+) -> dict[str, Any]:
+    """summary.json of a run: counts, reasons (their first word), speed of this run's new results, the run key."""
     reasons: dict[str, int] = {}
     for r in recs:
         if not r.get("found"):
             key = str(r.get("reason") or "UNKNOWN").split(":")[0]
             reasons[key] = reasons.get(key, 0) + 1
-    summary = {
-        "inputs": len(inputs),
+    return {
+        "inputs": n_inputs,
         "found": sum(1 for r in recs if r.get("found")),
         "not_found": sum(1 for r in recs if not r.get("found")),
         "reasons": reasons,
         "processed_now": n_new,
-        "resumed": len(inputs) - n_new,
+        "resumed": n_inputs - n_new,
         "seconds": round(seconds, 3),
         "frames_per_second": round(n_new / seconds, 3) if seconds > 0 and n_new else None,
         "size": list(size) if size else None,
@@ -232,18 +286,6 @@ def run_calibrate(
         "weights_lines": str(getattr(calibrator, "weights_lines", "") or ""),
         "not_found_items": [{"id": r["id"], "reason": r.get("reason")} for r in recs if not r.get("found")],
     }
-    atomic_write(out / "summary.json", json.dumps(summary, indent=2))
-    if keypoints_out is not None:
-        kp_lines = []
-        for r in recs:
-            if "keypoints" in r:
-                kp_lines.append(
-                    {"id": r["id"], "keypoints": r["keypoints"], "confidence": r["confidence_kp"]}
-                )
-            else:
-                kp_lines.append({"id": r["id"], "error": r.get("reason") or "no keypoints"})
-        atomic_write(keypoints_out, "".join(json.dumps(k) + "\n" for k in kp_lines))
-    return summary
 
 
 def _calibrate_chunk(calibrator: Any, chunk: list[tuple[str, Path]], solve_pool: Any = None) -> list[Any]:
