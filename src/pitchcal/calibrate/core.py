@@ -216,17 +216,7 @@ def calibrate(
     line_obs = {m: p for m, p in line_obs.items() if not m.is_conic}
     conic_obs = {m: p for m, p in conic_obs.items() if m.is_conic}
     diag: dict[str, Any] = {}
-
-    points = PointSet.from_keypoints(kp)
-    points = points.with_mask(np.array([g in config.keypoint_groups for g in GROUP_OF]))
-    points, dups = _drop_duplicates(points, config.duplicate_px)
-    if dups:
-        diag["dropped_duplicates"] = dups
-    points, filled = _fill_from_lines(points, line_obs, image_wh, config)
-    filled_mask = np.zeros(NUM_KEYPOINTS, dtype=bool)
-    filled_mask[filled] = True
-    if filled:
-        diag["filled_from_lines"] = filled
+    points, filled_mask = _prepared_points(kp, line_obs, image_wh, config, diag)
     markings: dict[Marking, FloatArray] = {**line_obs, **conic_obs}
     t_prep = time.perf_counter()
 
@@ -271,15 +261,56 @@ def calibrate(
             camera = outcome_r.camera
             name += "+refine"
         timings["refine"] = time.perf_counter() - t_solve
-    if _needs_recheck(camera, pool, config):
-        t_check = time.perf_counter()
-        better = _recheck(camera, pool, markings, image_wh, config, judge)
-        timings["recheck"] = time.perf_counter() - t_check
-        if better is not None:
-            diag["rechecked_from"] = name
-            camera, name, used = better
-            pool = used
+    camera, name, used, pool = _rechecked(camera, name, used, pool, markings, image_wh, config, judge, diag, timings)
     return _finish(camera, name, used, pool, markings, image_wh, config, diag, timings, t0)
+
+
+def _prepared_points(
+    kp: FloatArray,
+    line_obs: Mapping[Marking, FloatArray],
+    image_wh: tuple[int, int],
+    config: SolverConfig,
+    diag: dict[str, Any],
+) -> tuple[PointSet, np.ndarray]:
+    """The keypoints the strategies see: the configured groups, without points that share a pixel, with missing
+    line-line points filled from the given lines -> (points, (57,) bool: filled from lines). Notes in ``diag``."""
+    points = PointSet.from_keypoints(kp)
+    points = points.with_mask(np.array([g in config.keypoint_groups for g in GROUP_OF]))
+    points, dups = _drop_duplicates(points, config.duplicate_px)
+    if dups:
+        diag["dropped_duplicates"] = dups
+    points, filled = _fill_from_lines(points, line_obs, image_wh, config)
+    filled_mask = np.zeros(NUM_KEYPOINTS, dtype=bool)
+    filled_mask[filled] = True
+    if filled:
+        diag["filled_from_lines"] = filled
+    return points, filled_mask
+
+
+def _rechecked(
+    camera: Camera,
+    name: str,
+    used: PointSet,
+    pool: PointSet,
+    markings: Mapping[Marking, FloatArray],
+    image_wh: tuple[int, int],
+    config: SolverConfig,
+    judge: Judge | None,
+    diag: dict[str, Any],
+    timings: dict[str, float],
+) -> tuple[Camera, str, PointSet, PointSet]:
+    """``(camera, name, used, pool)``, or the pose prior's camera with the points it explains where
+    :func:`_needs_recheck` doubts the camera and :func:`_recheck` finds a better one."""
+    if not _needs_recheck(camera, pool, config):
+        return camera, name, used, pool
+    t_check = time.perf_counter()
+    better = _recheck(camera, pool, markings, image_wh, config, judge)
+    timings["recheck"] = time.perf_counter() - t_check
+    if better is None:
+        return camera, name, used, pool
+    diag["rechecked_from"] = name
+    camera, name, used = better
+    return camera, name, used, used
 
 
 def _symmetric_conflicts(points: PointSet, config: SolverConfig) -> list[tuple[int, int]]:
