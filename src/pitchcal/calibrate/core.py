@@ -194,6 +194,10 @@ def calibrate(
     Returns:
         A :class:`CalibrationResult`: the camera, or None with the :class:`FailReason`. Never raises for data
         problems; wrong shapes or key types (caller bugs) raise ``ValueError``.
+
+    The engine's one sequence, kept in one place (~60 lines of code) so that every exit (invalid input, the
+    symmetric split, a reflection, a strategy's failure and its rescue) can be read in order; its steps are the
+    named functions it calls.
     """
     t0 = time.perf_counter()
     kp = np.asarray(keypoints, dtype=np.float64)

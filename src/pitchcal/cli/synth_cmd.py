@@ -52,6 +52,9 @@ def synth(
     """Render synthetic broadcast frames: realistic cameras, annotations as annotators click them, exact truth.
 
     Resumable: complete frames in --out are kept. Each frame's files are written atomically.
+    \f
+    Long for a command: its 20 options are the signature; the body checks them and hands over to write_split,
+    contact_sheet or write_sequence.
     """
     from dataclasses import replace
 

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
+from collections.abc import Iterator
 from enum import Enum
 from pathlib import Path
 
@@ -91,7 +93,9 @@ def train_command(
 ) -> None:
     """Train a keypoint or line heatmap model; every run writes its resolved config to RUN_DIR/config.yaml.
 
-    An --out that already holds a run is refused unless --resume (continue it) or --overwrite (start over)."""
+    An --out that already holds a run is refused unless --resume (continue it) or --overwrite (start over).
+    \f
+    Long for a command: its options are the signature (67 lines); the body checks them and calls train()."""
     import yaml
 
     from pitchcal.train.loop import load_config, train
@@ -119,19 +123,55 @@ def train_command(
             f"{out} already holds a run ({', '.join(existing)}): pass --resume to continue it "
             "or --overwrite to start a new one there"
         )
-    if device == "cuda":
-        import torch
-
-        if not torch.cuda.is_available():
-            if rank == 0:
-                typer.echo("warning: CUDA is not available to this torch; training on the CPU", err=True)
-            device = "cpu"
+    device = _usable_device(device, rank)
     if resume and not (out / "state.pt").is_file() and rank == 0:
         typer.echo(f"note: nothing to resume in {out}; starting a new run", err=True)
     if overwrite and rank == 0:
         for f in existing:
             (out / f).unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        with _train_log(out, progress, rank):
+            summary = train(
+                cfg,
+                data[0] if len(data) == 1 else data,
+                out,
+                val=val,
+                resume=resume,
+                device=device,
+                backbone_weights=backbone_weights,
+                init_weights=init,
+                progress=progress,
+            )
+    except (FileNotFoundError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
+    if rank != 0:
+        return
+    best = summary.get("best") or {}
+    typer.echo(
+        f"{summary.get('steps', 0)} steps, {summary.get('elapsed_s', 0.0):.0f} s; best epoch {best.get('epoch')}: "
+        f"val L2 mean {best.get('l2_mean', float('nan')):.2f} px, median {best.get('l2_median', float('nan')):.2f} px, "
+        f"precision {best.get('precision', float('nan')):.3f}, recall {best.get('recall', float('nan')):.3f}"
+    )
+
+
+def _usable_device(device: str, rank: int) -> str:
+    """``device``, or the CPU (with a warning from rank 0) when CUDA is asked for and this torch has none."""
+    if device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            if rank == 0:
+                typer.echo("warning: CUDA is not available to this torch; training on the CPU", err=True)
+            return "cpu"
+    return device
+
+
+@contextlib.contextmanager
+def _train_log(out: Path, progress: bool, rank: int) -> Iterator[None]:
+    """The ``pitchcal.train`` log into ``out/train.log`` (rank 0 only) and, without the progress bar, onto the
+    console, for the time of a run."""
     log = logging.getLogger("pitchcal.train")
     log.setLevel(logging.INFO)
     handler: logging.Handler = logging.FileHandler(out / "train.log") if rank == 0 else logging.NullHandler()
@@ -143,33 +183,12 @@ def train_command(
         console.setFormatter(logging.Formatter("%(message)s"))
         log.addHandler(console)
     try:
-        summary = train(
-            cfg,
-            data[0] if len(data) == 1 else data,
-            out,
-            val=val,
-            resume=resume,
-            device=device,
-            backbone_weights=backbone_weights,
-            init_weights=init,
-            progress=progress,
-        )
-    except (FileNotFoundError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from exc
+        yield
     finally:
         log.removeHandler(handler)
         handler.close()
         if console is not None:
             log.removeHandler(console)
-    if rank != 0:
-        return
-    best = summary.get("best") or {}
-    typer.echo(
-        f"{summary.get('steps', 0)} steps, {summary.get('elapsed_s', 0.0):.0f} s; best epoch {best.get('epoch')}: "
-        f"val L2 mean {best.get('l2_mean', float('nan')):.2f} px, median {best.get('l2_median', float('nan')):.2f} px, "
-        f"precision {best.get('precision', float('nan')):.3f}, recall {best.get('recall', float('nan')):.3f}"
-    )
 
 
 def _has_stream_handler() -> bool:

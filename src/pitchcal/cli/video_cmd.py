@@ -191,7 +191,9 @@ def minimap_cmd(
     fps: float = typer.Option(25.0, "--fps", help="Frame rate of an mp4 output."),
     scale: float = typer.Option(8.0, "--scale", help="Pixels per metre of the diagram."),
 ) -> None:
-    """Draw points (players, the ball) on a pitch diagram with the camera's view: one PNG, PNGs per frame, or an mp4."""
+    """Draw points (players, the ball) on a pitch diagram with the camera's view: one PNG, PNGs per frame, or an mp4.
+    \f
+    Long for a command: its options are the signature; the body reads the inputs and draws with draw.Minimap."""
     import numpy as np
 
     from pitchcal.draw import Minimap, MinimapStyle

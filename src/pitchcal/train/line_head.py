@@ -225,7 +225,10 @@ def train_line_head(
     progress: Callable[[str, int, int], None] | None = None,
 ) -> Path:
     """Cache the frozen backbone's features (resuming a partly made cache), train the head, and write
-    ``out/model.safetensors``: the keypoint model of ``keypoint_weights`` plus the head. Returns that path."""
+    ``out/model.safetensors``: the keypoint model of ``keypoint_weights`` plus the head. Returns that path.
+
+    One function of ~90 lines on purpose: the steps share the model, the cache, the optimiser and the progress
+    bar in one run, and each is a few lines; split, they would pass all of it around."""
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     out.mkdir(parents=True, exist_ok=True)
