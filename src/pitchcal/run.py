@@ -6,7 +6,7 @@ on how it ran):
 - :func:`map_with_progress`: a function over a list of tasks, in a process pool when ``workers > 1``.
 - :func:`ordered_map`: a function over an iterable in a few threads with a bounded lookahead; the image and video
   pipelines run one model batch per call, so decoding the next batch, the model and the calibration of the
-  previous batch overlap (``--workers``). :class:`SolvePool` runs the per-image calibration
+  previous batch overlap (two batches in flight by default, more with ``--workers``, :func:`pipeline_threads`). :class:`SolvePool` runs the per-image calibration
   (:meth:`pitchcal.inference.Calibrator._solve`, pure numpy/OpenCV/scipy) in worker processes.
 - :func:`ray_map`: a function over a list of tasks on Ray workers (``--engine ray``), one actor per worker.
 
@@ -103,13 +103,15 @@ def rate_progress(
     transient: bool = False,
     fields: dict[str, str] | None = None,
 ) -> Iterator[ProgressBar]:
-    """The one progress bar of every pitchcal command: label, bar, done/total, rate, elapsed and remaining time.
+    """The one progress bar of every pitchcal command, on stderr (stdout stays the command's data): label, bar,
+    done/total, rate, elapsed and remaining time.
 
     Args:
         unit: what the rate counts (``frames/s``). quiet: no bar at all. total: None until the first update says.
         transient: the bar disappears when done. fields: name -> format spec of values shown beside the count
             (``{"loss": ".5f"}``), given to the updates as keyword arguments (NaN until then).
     """
+    from rich.console import Console
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -122,7 +124,7 @@ def rate_progress(
     extra = [TextColumn(f"{name} {{task.fields[{name}]:{spec}}}") for name, spec in (fields or {}).items()]
     columns = (TextColumn(f"[bold]{label}"), BarColumn(), MofNCompleteColumn(), *extra,
                TextColumn(f"{{task.fields[rate]:.2f}} {unit}/s"), TimeElapsedColumn(), TimeRemainingColumn())  # fmt: skip
-    with Progress(*columns, disable=quiet, transient=transient) as progress:
+    with Progress(*columns, console=Console(stderr=True), disable=quiet, transient=transient) as progress:
         initial: dict[str, Any] = {name: math.nan for name in fields or {}}
         task = progress.add_task(label, total=total, rate=0.0, **initial)
         yield ProgressBar(progress, task, time.perf_counter())

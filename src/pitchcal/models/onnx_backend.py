@@ -144,7 +144,8 @@ class OnnxModel:
             opts.intra_op_num_threads = threads
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         # no busy-waiting of the pool threads between runs: the pipelined batch run calibrates in another thread
-        # of this process meanwhile (measured: ~4 % more frames/s on 2 cores, bench/results/cpu.md)
+        # of this process meanwhile (in one process, 3 interleaved rounds of 48 frames on 2 cores: 7.30 / 7.77 /
+        # 7.83 frames/s against 7.0 / 7.4 / 7.6 with spinning)
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.path = Path(path)
         self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
