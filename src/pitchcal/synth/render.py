@@ -902,6 +902,53 @@ def _marking_coverage(camera: Camera, scene: Scene, pitch: Pitch, w: int, h: int
     return cov
 
 
+def _shadow_mask(
+    camera: Camera, scene: Scene, pitch: Pitch, figures: list[tuple[Person, _Figure, np.ndarray]], w: int, h: int
+) -> np.ndarray:
+    """(H, W) shadow mask of the figures, goal frames and ball: one per light, summed (uint16 for several lights),
+    and blurred at night, where floodlights cast several soft shadows, darker where they cross."""
+    masks = [np.zeros((h, w), np.uint8) for _ in scene.lights]
+    _draw_shadows(masks, camera, scene, pitch, figures)
+    shadow: np.ndarray = masks[0]
+    if len(masks) > 1:
+        shadow = masks[0].astype(np.uint16)
+        for m in masks[1:]:
+            shadow += m
+    if scene.night and len(masks) > 1:
+        shadow = cv2.GaussianBlur(shadow, (0, 0), 1.2 * w / 960.0)
+    return shadow
+
+
+def _paint_markings(
+    img: np.ndarray,
+    cov: np.ndarray,
+    floor: np.ndarray,
+    ground: tuple[FloatArray, FloatArray],
+    shadow: np.ndarray,
+    scene: Scene,
+) -> None:
+    """Blend the line colour into ``img`` (H, W, 3) in place by the markings' coverage ``cov`` on the floor, worn
+    by a ground texture and shaded by the stand's shadow and the figures' shadows."""
+    idx = np.flatnonzero(cov & floor.astype(np.uint8) * 255)
+    if not idx.size:
+        return
+    gx, gy = ground
+    a = cov.ravel()[idx].astype(np.float32) / 255.0
+    wx, wy = gx.ravel()[idx], gy.ravel()[idx]
+    ox, oy = scene.texture_offset
+    worn = _sample(
+        tex.wear(),
+        _wrap_coord((wx + oy) * 5.0, tex.NOISE_SIZE),
+        _wrap_coord((wy + ox) * 5.0, tex.NOISE_SIZE),
+    )
+    a *= 1.0 - np.float32(scene.line_wear) * worn
+    light = _half_shadow(scene, wx, wy)
+    light *= _shadow_factor(scene, shadow.ravel()[idx])
+    flat = img.reshape(-1, 3)
+    line = np.asarray(scene.line_bgr, np.float32)[None, :] * light[:, None]
+    flat[idx] += a[:, None] * (line - flat[idx])
+
+
 def render_camera(
     camera: Camera,
     scene: Scene,
@@ -941,15 +988,7 @@ def render_camera(
     lum = _ground_luminance(scene, gx, gy, t, camera.fx, pitch)
     # cast shadows of the figures, goal frames and ball (one mask for all lights)
     figures = _figures_world(camera, scene)
-    masks = [np.zeros((h, w), np.uint8) for _ in scene.lights]
-    _draw_shadows(masks, camera, scene, pitch, figures)
-    shadow: np.ndarray = masks[0]
-    if len(masks) > 1:
-        shadow = masks[0].astype(np.uint16)
-        for m in masks[1:]:
-            shadow += m
-    if scene.night and len(masks) > 1:  # floodlights: several soft shadows, darker where they cross
-        shadow = cv2.GaussianBlur(shadow, (0, 0), 1.2 * w / 960.0)
+    shadow = _shadow_mask(camera, scene, pitch, figures, w, h)
     sidx = np.flatnonzero(shadow)
     if sidx.size:
         lum_flat = lum.reshape(-1)
@@ -958,22 +997,7 @@ def render_camera(
 
     # ---- markings: supersampled coverage of the projected 12 cm polygons, worn by a ground texture
     cov = _marking_coverage(camera, scene, pitch, w, h, max(1, int(supersample)))
-    idx = np.flatnonzero(cov & floor.astype(np.uint8) * 255)
-    if idx.size:
-        a = cov.ravel()[idx].astype(np.float32) / 255.0
-        wx, wy = gx.ravel()[idx], gy.ravel()[idx]
-        ox, oy = scene.texture_offset
-        worn = _sample(
-            tex.wear(),
-            _wrap_coord((wx + oy) * 5.0, tex.NOISE_SIZE),
-            _wrap_coord((wy + ox) * 5.0, tex.NOISE_SIZE),
-        )
-        a *= 1.0 - np.float32(scene.line_wear) * worn
-        light = _half_shadow(scene, wx, wy)
-        light *= _shadow_factor(scene, shadow.ravel()[idx])
-        flat = img.reshape(-1, 3)
-        line = np.asarray(scene.line_bgr, np.float32)[None, :] * light[:, None]
-        flat[idx] += a[:, None] * (line - flat[idx])
+    _paint_markings(img, cov, floor, (gx, gy), shadow, scene)
 
     # ---- rays missing the floor: boards, stands, facade, sky (at half resolution, upsampled)
     if not floor.all():
