@@ -8,6 +8,7 @@ real part (one of the reference implementation's failure modes).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -300,6 +301,39 @@ class ProjectedCircleFit:
     point_rms: float
 
 
+def _circle_residuals_batch(
+    xs: FloatArray, k: int, srch: FloatArray, dst: FloatArray, arch: FloatArray, wc: FloatArray
+) -> FloatArray:
+    """(B, 8) homography parameters (entry ``k`` fixed to 1) -> (B, 2N + M) residuals of
+    :func:`fit_projected_circle`: the points' reprojection errors (px), then the arc points' Sampson distances to
+    the circle's image (1e3 where it has none). Batched, element for element the same arithmetic as
+    :func:`image_conic` + :func:`sampson_distances` per homography."""
+    hb = unparam_batch(xs, k)
+    p = srch @ np.transpose(hb, (0, 2, 1))
+    r1 = (p[..., :2] / p[..., 2:3] - dst).reshape(len(hb), -1)
+    r2 = np.full((len(hb), len(arch)), 1e3)
+    try:
+        hi = np.linalg.inv(hb)
+    except np.linalg.LinAlgError:
+        for b, hh in enumerate(hb):
+            c1 = image_conic(hh, wc)
+            if c1 is not None:
+                r2[b] = sampson_distances(c1, arch[:, :2])
+    else:
+        c = np.transpose(hi, (0, 2, 1)) @ wc @ hi
+        flat = c.reshape(len(c), 9)  # Frobenius norms, bit for bit np.linalg.norm of each (3, 3)
+        norms = np.sqrt((flat[:, None, :] @ flat[:, :, None])[:, 0, 0])
+        ok = np.isfinite(norms) & (norms != 0)
+        if ok.any():
+            cn = c[ok] / norms[ok, None, None]
+            val = np.einsum("ni,bij,nj->bn", arch, cn, arch)
+            grad = 2.0 * (arch @ cn)[..., :2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r2[ok] = np.abs(val) / np.linalg.norm(grad, axis=-1)
+    out = np.concatenate([r1, r2], axis=1)
+    return np.where(np.isfinite(out), out, 1e3)
+
+
 def fit_projected_circle(
     h0: FloatArray,
     plane_points: FloatArray,
@@ -333,34 +367,7 @@ def fit_projected_circle(
     srch = np.column_stack([src, np.ones(len(src))])
     arch = np.column_stack([arc, np.ones(len(arc))])
 
-    def resid_batch(xs: FloatArray) -> FloatArray:
-        # batched, element for element the same arithmetic as image_conic + sampson_distances per homography
-        hb = unparam_batch(xs, k)
-        p = srch @ np.transpose(hb, (0, 2, 1))
-        r1 = (p[..., :2] / p[..., 2:3] - dst).reshape(len(hb), -1)
-        r2 = np.full((len(hb), len(arc)), 1e3)
-        try:
-            hi = np.linalg.inv(hb)
-        except np.linalg.LinAlgError:
-            for b, hh in enumerate(hb):
-                c1 = image_conic(hh, wc)
-                if c1 is not None:
-                    r2[b] = sampson_distances(c1, arc)
-        else:
-            c = np.transpose(hi, (0, 2, 1)) @ wc @ hi
-            flat = c.reshape(len(c), 9)  # Frobenius norms, bit for bit np.linalg.norm of each (3, 3)
-            norms = np.sqrt((flat[:, None, :] @ flat[:, :, None])[:, 0, 0])
-            ok = np.isfinite(norms) & (norms != 0)
-            if ok.any():
-                cn = c[ok] / norms[ok, None, None]
-                val = np.einsum("ni,bij,nj->bn", arch, cn, arch)
-                grad = 2.0 * (arch @ cn)[..., :2]
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    r2[ok] = np.abs(val) / np.linalg.norm(grad, axis=-1)
-        out = np.concatenate([r1, r2], axis=1)
-        return np.where(np.isfinite(out), out, 1e3)
-
-    resid, jac = fd_problem(resid_batch)
+    resid, jac = fd_problem(functools.partial(_circle_residuals_batch, k=k, srch=srch, dst=dst, arch=arch, wc=wc))
 
     try:
         r = least_squares(
