@@ -204,6 +204,34 @@ def test_one_worker_pipelines_two_chunks_with_the_results_of_one_after_the_other
             assert a[0].camera.to_dict() == b[0].camera.to_dict()
 
 
+def test_calibrate_many_streams_lazily_in_order_with_the_results_of_calibrate_batch(tiny_kp, frames, oracle):
+    cal = Calibrator(tiny_kp)
+    paths = sorted(frames[0].glob("*.*"))  # six frames and the unreadable broken.jpg
+    plain = cal.calibrate_batch(paths)
+    pulled: list[int] = []
+
+    def stream():
+        for i, p in enumerate(paths):
+            pulled.append(i)
+            yield p
+
+    it = cal.calibrate_many(stream(), batch=2)
+    first = next(it)
+    assert first.id == paths[0].stem and len(pulled) <= 6  # at most a few batches read ahead
+    got = [first, *it]
+    assert [r.id for r in got] == [p.stem for p in paths]
+    for a, b in zip(plain, got, strict=True):
+        assert a.reason == b.reason and a.confidence == b.confidence
+        assert (a.camera is None) == (b.camera is None)
+        if a.camera is not None:
+            assert a.camera.to_dict() == b.camera.to_dict()
+    assert any(r.reason and r.reason.startswith("UNREADABLE") for r in got)
+    named = list(cal.calibrate_many(paths[:3], batch=5, ids=["a", "b", "c"]))
+    assert [r.id for r in named] == ["a", "b", "c"]
+    with pytest.raises(ValueError, match="batch"):
+        next(cal.calibrate_many(paths, batch=0))
+
+
 def test_the_model_timing_leaves_out_the_wait_for_another_batchs_model_pass(tiny_kp):
     cal = Calibrator(tiny_kp, flip_test=False, backend="torch")
     model = cal.keypoint_model

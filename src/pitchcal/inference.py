@@ -20,7 +20,7 @@ import contextlib
 import logging
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -327,6 +327,43 @@ class Calibrator:
     def calibrate(self, image: ImageInput, color_order: str = "bgr", id: str | None = None) -> ImageResult:
         """One image (array or path) -> :class:`ImageResult`."""
         return self.calibrate_batch([image], color_order, [id] if id is not None else None)[0]
+
+    def calibrate_many(
+        self,
+        images: Iterable[ImageInput],
+        batch: int = 4,
+        color_order: str = "bgr",
+        ids: Iterable[str] | None = None,
+    ) -> Iterator[ImageResult]:
+        """A stream of images (arrays and/or paths; a generator is read lazily, a few batches ahead) -> one
+        :class:`ImageResult` each, in order, with two batches of ``batch`` images in flight: one batch's decoding
+        and model pass overlap the other's calibration (:func:`pitchcal.run.ordered_map`), as ``pitchcal
+        calibrate`` runs. The results are those of :meth:`calibrate_batch` on each batch.
+
+        Args:
+            ids: one per image (default: a path's stem, else the image's index in the stream).
+        """
+        from pitchcal.run import ordered_map, pipeline_threads
+
+        if batch < 1:
+            raise ValueError(f"batch must be >= 1, got {batch}")
+        names = iter(ids) if ids is not None else None
+
+        def chunks() -> Iterator[list[tuple[ImageInput, str]]]:
+            chunk: list[tuple[ImageInput, str]] = []
+            for i, item in enumerate(images):
+                chunk.append((item, next(names) if names is not None else _default_id(item, i)))
+                if len(chunk) == batch:
+                    yield chunk
+                    chunk = []
+            if chunk:
+                yield chunk
+
+        def run(chunk: list[tuple[ImageInput, str]]) -> list[ImageResult]:
+            return self.calibrate_batch([im for im, _ in chunk], color_order, [n for _, n in chunk])
+
+        for results in ordered_map(run, chunks(), pipeline_threads(1, batch)):
+            yield from results
 
     @overload
     def __call__(self, images: ImageInput, color_order: str = "bgr") -> ImageResult: ...
