@@ -189,3 +189,20 @@ def test_keypoint_head_is_the_papers_head(train: bool) -> None:
         g_ref = torch.autograd.grad(ref.square().sum(), model.hidden[0].weight, retain_graph=True)[0]
         g_got = torch.autograd.grad(got.square().sum(), model.hidden[0].weight)[0]
         torch.testing.assert_close(g_got, g_ref, rtol=1e-3, atol=1e-3)
+
+
+def test_a_model_trains_after_an_inference_mode_pass_in_the_same_process() -> None:
+    """The head's interpolation matrices are cached per size: one first made under ``torch.inference_mode`` (a
+    Calibrator's pass) must not break a training step of the same size later (an inference tensor cannot be saved
+    for backward)."""
+    from pitchcal.models import heads
+
+    heads._interp_matrix_cached.cache_clear()
+    torch.manual_seed(0)
+    model = build_model(ModelConfig(task="lines", backbone="w18_small", head_channels=8))
+    x = torch.rand(1, 3, 64, 96)
+    with torch.inference_mode():
+        model.eval()(x)
+    out = model.train()(x)
+    out.heatmaps.sum().backward()  # raised "Inference tensors cannot be saved for backward" before the fix
+    assert model.hidden[0].weight.grad is not None and model.hidden[0].weight.grad.abs().sum() > 0

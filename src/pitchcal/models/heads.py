@@ -100,10 +100,13 @@ class _Base(nn.Module):
 
 @functools.lru_cache(maxsize=64)
 def _interp_matrix_cached(n_in: int, n_out: int, device: str, dtype: torch.dtype) -> torch.Tensor:
-    scale = (n_in - 1) / (n_out - 1) if n_out > 1 else 0.0
-    src = torch.arange(n_out, dtype=torch.float64) * scale
-    hat = (1.0 - (src[:, None] - torch.arange(n_in, dtype=torch.float64)).abs()).clamp_(min=0.0)
-    return hat.to(device=device, dtype=dtype)
+    # a normal tensor even when first asked for under torch.inference_mode (a Calibrator's pass): the cache is
+    # shared with training in the same process, where an inference tensor cannot be saved for backward
+    with torch.inference_mode(False):
+        scale = (n_in - 1) / (n_out - 1) if n_out > 1 else 0.0
+        src = torch.arange(n_out, dtype=torch.float64) * scale
+        hat = (1.0 - (src[:, None] - torch.arange(n_in, dtype=torch.float64)).abs()).clamp_(min=0.0)
+        return hat.to(device=device, dtype=dtype)
 
 
 def interp_matrix(n_in: int, n_out: int, like: torch.Tensor) -> torch.Tensor:
