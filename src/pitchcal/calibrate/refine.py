@@ -197,12 +197,6 @@ class _Problem:
         err = np.linalg.norm(project_params(x[None], self.n_dist, self.pp, self.world)[0] - self.pixels, axis=1)
         return np.nan_to_num(err, nan=np.inf)
 
-    def marking_distances(self, x: FloatArray) -> list[FloatArray]:
-        return [
-            _polyline_distances(project_params(x[None], self.n_dist, self.pp, g.samples.reshape(-1, 3)), g)[0][0]
-            for g in self.groups
-        ]
-
 
 def _refine_steps(x: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Forward steps of the refinement's Jacobian (also its divisors): 1e-6 relative (at least 1e-6), 1e-7 rad for
@@ -258,13 +252,7 @@ def _confidence_weights(confidence: FloatArray | None, keep: np.ndarray, power: 
 
 
 def _gated_marking_groups(
-    markings: Mapping[Marking, FloatArray],
-    world: FloatArray,
-    pixels: FloatArray,
-    pp: FloatArray,
-    n_dist: int,
-    x0: FloatArray,
-    config: SolverConfig,
+    markings: Mapping[Marking, FloatArray], pp: FloatArray, n_dist: int, x0: FloatArray, config: SolverConfig
 ) -> list[_Group]:
     """The straight and the conic observations as two groups, each without the points farther from their
     marking under the start camera ``x0`` than ``max(refine_gate_px, 2 x the group's median distance)``."""
@@ -273,9 +261,9 @@ def _gated_marking_groups(
     conic = {m: p for m, p in markings.items() if m.is_conic and len(p)}
     groups = [g for g in (_build_group(straight, n_line, 0), _build_group(conic, 0, config.refine_circle_samples))
               if g is not None]  # fmt: skip
-    probe = _Problem(world, pixels, groups, pp, n_dist, 1.0, 1.0)
     gated: list[_Group] = []
-    for g, d in zip(groups, probe.marking_distances(x0), strict=True):
+    for g in groups:
+        d = _polyline_distances(project_params(x0[None], n_dist, pp, g.samples.reshape(-1, 3)), g)[0][0]
         gate = max(config.refine_gate_px, 2.0 * float(np.median(d)))
         keep = d < gate
         if keep.any():
@@ -326,7 +314,7 @@ def refine_camera(
     finite_err = kp_err[np.isfinite(kp_err)]
     kp_gate = max(config.refine_inlier_px, 2.0 * float(np.median(finite_err)) if len(finite_err) else 0.0)
     kp_in = kp_err < kp_gate
-    gated = _gated_marking_groups(markings, world[kp_in], pixels[kp_in], pp, n_dist, x0, config)
+    gated = _gated_marking_groups(markings, pp, n_dist, x0, config)
     n_mark = sum(len(g.obs) for g in gated)
     problem = _Problem(
         world[kp_in],
