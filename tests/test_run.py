@@ -230,6 +230,25 @@ def test_calibrate_many_streams_lazily_in_order_with_the_results_of_calibrate_ba
     assert [r.id for r in named] == ["a", "b", "c"]
     with pytest.raises(ValueError, match="batch"):
         next(cal.calibrate_many(paths, batch=0))
+    with pytest.raises(ValueError):
+        list(cal.calibrate_many(paths[:3], ids=["a", "b"]))
+
+
+def test_batched_pulls_lazily_and_keeps_the_short_tail() -> None:
+    from pitchcal.run import batched
+
+    pulled: list[int] = []
+
+    def items():
+        for i in range(7):
+            pulled.append(i)
+            yield i
+
+    it = batched(items(), 3)
+    assert next(it) == [0, 1, 2] and pulled == [0, 1, 2]
+    assert list(it) == [[3, 4, 5], [6]]
+    with pytest.raises(ValueError, match="batch size"):
+        next(batched([1], 0))
 
 
 def test_the_model_timing_leaves_out_the_wait_for_another_batchs_model_pass(tiny_kp):

@@ -341,28 +341,17 @@ class Calibrator:
         calibrate`` runs. The results are those of :meth:`calibrate_batch` on each batch.
 
         Args:
-            ids: one per image (default: a path's stem, else the image's index in the stream).
+            ids: one per image (default: a path's stem, else the image's index in the stream); a different count
+                raises ``ValueError``.
         """
-        from pitchcal.run import ordered_map, pipeline_threads
+        from pitchcal.run import batched, ordered_map, pipeline_threads
 
-        if batch < 1:
-            raise ValueError(f"batch must be >= 1, got {batch}")
-        names = iter(ids) if ids is not None else None
-
-        def chunks() -> Iterator[list[tuple[ImageInput, str]]]:
-            chunk: list[tuple[ImageInput, str]] = []
-            for i, item in enumerate(images):
-                chunk.append((item, next(names) if names is not None else _default_id(item, i)))
-                if len(chunk) == batch:
-                    yield chunk
-                    chunk = []
-            if chunk:
-                yield chunk
+        named = zip(images, ids, strict=True) if ids is not None else ((im, _default_id(im, i)) for i, im in enumerate(images))
 
         def run(chunk: list[tuple[ImageInput, str]]) -> list[ImageResult]:
             return self.calibrate_batch([im for im, _ in chunk], color_order, [n for _, n in chunk])
 
-        for results in ordered_map(run, chunks(), pipeline_threads(1, batch)):
+        for results in ordered_map(run, batched(named, batch), pipeline_threads(1, batch)):
             yield from results
 
     @overload

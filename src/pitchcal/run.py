@@ -139,6 +139,20 @@ def pipeline_threads(workers: int, batch: int) -> int:
     return 2 if workers <= 1 else 2 + -(-workers // max(1, batch))
 
 
+def batched(items: Iterable[T], n: int) -> Iterator[list[T]]:
+    """``items`` in lists of ``n`` (the last one shorter), pulled lazily: ``itertools.batched`` of Python 3.12."""
+    if n < 1:
+        raise ValueError(f"batch size must be >= 1, got {n}")
+    chunk: list[T] = []
+    for item in items:
+        chunk.append(item)
+        if len(chunk) == n:
+            yield chunk
+            chunk = []
+    if chunk:
+        yield chunk
+
+
 def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int) -> Iterator[R]:
     """``map(fn, items)`` with up to ``threads`` calls in flight in a thread pool, yielding results in order.
 

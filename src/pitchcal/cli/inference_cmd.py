@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import logging
@@ -312,10 +313,7 @@ def calibrate_chunks(calibrator: Any, chunks: list[list[tuple[str, Path]]], work
 
     size = max((len(c) for c in chunks), default=1)
     threads = pipeline_threads(workers, size)
-    if workers <= 1:
-        yield from ordered_map(functools.partial(_calibrate_chunk, calibrator), chunks, threads)
-        return
-    with SolvePool(calibrator, workers) as pool:
+    with SolvePool(calibrator, workers) if workers > 1 else contextlib.nullcontext() as pool:
         yield from ordered_map(functools.partial(_calibrate_chunk, calibrator, solve_pool=pool), chunks, threads)
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pitchcal._io import atomic_write
-from pitchcal.run import ordered_map
+from pitchcal.run import batched, ordered_map
 from pitchcal.video.check import check_with_images
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature
@@ -226,23 +226,17 @@ def _calibrate_frames(
     order: list[int] = []
     decoded = 0
 
-    def batches() -> Iterator[Pending]:
+    def fresh() -> Iterator[tuple[int, float, np.ndarray]]:
+        """The decoded frames not in ``raw`` yet (every decoded frame counts in ``order`` and ``decoded``)."""
         nonlocal decoded
-        pending: Pending = []
         for idx, ts, img in iter_video(input_path, every, info):
             decoded = idx + 1
             order.append(idx)
-            if raw.has(idx):
-                continue
-            pending.append((idx, ts, img))
-            if len(pending) >= batch:
-                yield pending
-                pending = []
-        if pending:
-            yield pending
+            if not raw.has(idx):
+                yield idx, ts, img
 
     with open(raw.path, "a") as f:
-        for pending, res in ordered_map(functools.partial(_detect_batch, detect), batches(), workers):
+        for pending, res in ordered_map(functools.partial(_detect_batch, detect), batched(fresh(), batch), workers):
             for (idx, ts, img), r in zip(pending, res, strict=True):
                 raw.append(f, replace(r, index=idx, timestamp=ts), img)
             f.flush()
