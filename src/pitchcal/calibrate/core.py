@@ -195,9 +195,9 @@ def calibrate(
         A :class:`CalibrationResult`: the camera, or None with the :class:`FailReason`. Never raises for data
         problems; wrong shapes or key types (caller bugs) raise ``ValueError``.
 
-    The engine's one sequence, kept in one place (~60 lines of code) so that every exit (invalid input, the
-    symmetric split, a reflection, a strategy's failure and its rescue) can be read in order; its steps are the
-    named functions it calls.
+    The engine's one sequence, kept in one place (~70 lines of code) so that every exit (invalid input, the
+    symmetric split, a reflection, a strategy's failure and its rescue, the recheck) can be read in order; its
+    steps are the named functions it calls.
     """
     t0 = time.perf_counter()
     kp = np.asarray(keypoints, dtype=np.float64)
@@ -265,7 +265,14 @@ def calibrate(
             camera = outcome_r.camera
             name += "+refine"
         timings["refine"] = time.perf_counter() - t_solve
-    camera, name, used, pool = _rechecked(camera, name, used, pool, markings, image_wh, config, judge, diag, timings)
+    if _needs_recheck(camera, pool, config):
+        t_check = time.perf_counter()
+        better = _recheck(camera, pool, markings, image_wh, config, judge)
+        timings["recheck"] = time.perf_counter() - t_check
+        if better is not None:
+            diag["rechecked_from"] = name
+            camera, name, used = better
+            pool = used
     return _finish(camera, name, used, pool, markings, image_wh, config, diag, timings, t0)
 
 
@@ -289,32 +296,6 @@ def _prepared_points(
     if filled:
         diag["filled_from_lines"] = filled
     return points, filled_mask
-
-
-def _rechecked(
-    camera: Camera,
-    name: str,
-    used: PointSet,
-    pool: PointSet,
-    markings: Mapping[Marking, FloatArray],
-    image_wh: tuple[int, int],
-    config: SolverConfig,
-    judge: Judge | None,
-    diag: dict[str, Any],
-    timings: dict[str, float],
-) -> tuple[Camera, str, PointSet, PointSet]:
-    """``(camera, name, used, pool)``, or the pose prior's camera with the points it explains where
-    :func:`_needs_recheck` doubts the camera and :func:`_recheck` finds a better one."""
-    if not _needs_recheck(camera, pool, config):
-        return camera, name, used, pool
-    t_check = time.perf_counter()
-    better = _recheck(camera, pool, markings, image_wh, config, judge)
-    timings["recheck"] = time.perf_counter() - t_check
-    if better is None:
-        return camera, name, used, pool
-    diag["rechecked_from"] = name
-    camera, name, used = better
-    return camera, name, used, used
 
 
 def _symmetric_conflicts(points: PointSet, config: SolverConfig) -> list[tuple[int, int]]:
