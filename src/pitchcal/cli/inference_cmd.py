@@ -89,19 +89,30 @@ def run_key(calibrator: Any, size: tuple[int, int] | None) -> str:
     return h.hexdigest()[:16]
 
 
-def _load_done(out: Path, key: str | None = None) -> dict[str, dict[str, Any]]:
-    """Records of an earlier run with this run ``key`` (any, when None): ids with a camera whose file exists,
-    or with a recorded calibration failure (not one of :data:`RETRIED_REASONS`). The last record of an id wins."""
-    done: dict[str, dict[str, Any]] = {}
+def _read_records(out: Path) -> list[dict[str, Any]]:
+    """The records of ``out``'s results.jsonl, in order (none when there is no file; a line cut by an
+    interruption is passed over)."""
     path = out / RESULTS_NAME
     if not path.exists():
-        return done
+        return []
+    records = []
     for line in path.read_text().splitlines():
         try:
             rec = json.loads(line)
-            fid = str(rec["id"])
+            rec["id"] = str(rec["id"])
         except (json.JSONDecodeError, KeyError, TypeError):
-            continue  # a line cut by an interruption
+            continue
+        records.append(rec)
+    return records
+
+
+def _done_records(records: list[dict[str, Any]], out: Path, key: str | None = None) -> dict[str, dict[str, Any]]:
+    """Of an earlier run's records, those with this run ``key`` (any, when None): ids with a camera whose file
+    exists, or with a recorded calibration failure (not one of :data:`RETRIED_REASONS`). The last record of an id
+    wins."""
+    done: dict[str, dict[str, Any]] = {}
+    for rec in records:
+        fid = rec["id"]
         if key is not None and rec.get("run_key", rec.get("signature")) != key:  # "signature": before 2026-12
             continue
         if rec.get("found") and not (out / f"camera_{fid}.json").exists():
@@ -111,6 +122,11 @@ def _load_done(out: Path, key: str | None = None) -> dict[str, dict[str, Any]]:
             continue
         done[fid] = rec
     return done
+
+
+def _load_done(out: Path, key: str | None = None) -> dict[str, dict[str, Any]]:
+    """:func:`_done_records` of ``out``'s results.jsonl."""
+    return _done_records(_read_records(out), out, key)
 
 
 def run_calibrate(
@@ -189,12 +205,13 @@ def _resumable(
 ) -> dict[str, dict[str, Any]]:
     """The earlier results in ``out`` this run can keep: the same run key, the overlays when ``overlay`` asks for
     them, the keypoints when ``keypoints_out`` does. The others are computed again (said once on stderr)."""
-    done = _load_done(out, this_run)
+    records = _read_records(out)  # read once: this run's records, and all of them for the stale count
+    done = _done_records(records, out, this_run)
     if overlay:  # a camera of a run without --overlay gets its pictures now
         done = {k: r for k, r in done.items() if not r.get("found") or (out / f"{k}_overlay.png").exists()}
     if keypoints_out is not None:  # results of a run without --keypoints-out lack the points
         done = {k: r for k, r in done.items() if "keypoints" in r or r.get("image_wh") is None}
-    stale = [fid for fid in _load_done(out) if fid in inputs and fid not in done]
+    stale = [fid for fid in _done_records(records, out) if fid in inputs and fid not in done]
     if stale and not quiet:
         typer.echo(
             f"note: {len(stale)} earlier result(s) in {out} came from other weights or settings; "
