@@ -107,3 +107,19 @@ def test_export_has_no_softmax_node_and_the_cache_follows_the_code(tmp_path: Pat
     assert onnx_backend.cached_onnx(weights) == first
     monkeypatch.setattr(onnx_backend, "_graph_code_digest", lambda: "other code")
     assert onnx_backend.cached_onnx(weights) != first
+
+
+def test_a_failed_export_falls_back_to_torch(monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> None:
+    """An export or runtime failure leaves the torch models in place (a run never stops for it), said once."""
+
+    def broken(weights: object) -> Path:
+        raise RuntimeError("no space left on device")
+
+    monkeypatch.setattr(onnx_backend, "cached_onnx", broken)
+    with caplog.at_level("WARNING", logger="pitchcal.inference"):
+        cal = Calibrator(backend="onnx", refine_image=False)
+    assert cal.backend == "torch"
+    assert isinstance(cal.keypoint_model, torch.nn.Module)
+    assert "ONNX backend unavailable (RuntimeError: no space left on device)" in caplog.text
+    res = cal.calibrate(_frames()[0])
+    assert res.keypoints is not None and np.isfinite(res.keypoints[:, 0]).sum() >= 4

@@ -390,6 +390,15 @@ def _shares_table(a: float, b: float) -> bool:
     return float(a).is_integer() and float(b).is_integer()
 
 
+def _start_table(ev: MarkingEvidence, samples: Samples, config: ImageRefineConfig) -> tuple[_SearchTable, bool]:
+    """The start camera's search table, and whether its first matching round reads it too (one table of the image
+    for the alignment and that round, when :func:`_shares_table` allows)."""
+    first = config.windows_px[0] if config.windows_px else config.align_window_px
+    shared = _shares_table(first, config.align_window_px)
+    window = max(first, config.align_window_px) if shared else config.align_window_px
+    return _search_table(ev, samples, window, config.reach_px), shared
+
+
 def match_markings(
     camera: Camera,
     ev: MarkingEvidence,
@@ -685,13 +694,7 @@ def refine_with_image(
     if len(start_samples) == 0:
         before = Alignment(0, 0.0, 0.0)
         return finish(camera, False, before, "no marking in view", 0)
-    # the start camera's alignment and first matching round read one table of the image
-    first = config.windows_px[0] if config.windows_px else config.align_window_px
-    shared = _shares_table(first, config.align_window_px)
-    start_table = _search_table(
-        evidence, start_samples, max(first, config.align_window_px) if shared else config.align_window_px,
-        config.reach_px,
-    )  # fmt: skip
+    start_table, shared = _start_table(evidence, start_samples, config)
     before = _aligned(start_samples, evidence, config, False, start_table)
     cam = camera
     n_matches = 0

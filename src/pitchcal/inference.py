@@ -310,18 +310,24 @@ class Calibrator:
             log.warning("the ONNX export is made at the trained input size; running torch at %s", self.input_wh)
             self.backend = "torch"
         if self.backend == "onnx":
-            from pitchcal.models.onnx_backend import OnnxModel, cached_onnx
+            self._load_onnx(kp_path, ln_path)
 
-            threads = torch.get_num_threads()
-            try:
-                self.keypoint_model = OnnxModel(cached_onnx(kp_path), threads)
-                if self.line_model is not None and ln_path is not None:
-                    self.line_model = OnnxModel(cached_onnx(ln_path), threads)
-            except Exception as e:  # noqa: BLE001 - an export/runtime failure falls back, never stops a run
-                log.warning("ONNX backend unavailable (%s: %s); running torch", type(e).__name__, e)
-                self.backend = "torch"
-                self.keypoint_model = loaded[0]
-                self.line_model = lined[0] if lined is not None else None
+    def _load_onnx(self, kp_path: Path, ln_path: Path | None) -> None:
+        """The loaded models' ONNX exports (made once per weights file), as many threads as torch has; on any
+        failure the torch models stay and the backend is torch (an export problem never stops a run)."""
+        from pitchcal.models.onnx_backend import OnnxModel, cached_onnx
+
+        threads = torch.get_num_threads()
+        try:
+            kp_model = OnnxModel(cached_onnx(kp_path), threads)
+            ln_model = self.line_model
+            if ln_model is not None and ln_path is not None:
+                ln_model = OnnxModel(cached_onnx(ln_path), threads)
+        except Exception as e:  # noqa: BLE001 - an export/runtime failure falls back, never stops a run
+            log.warning("ONNX backend unavailable (%s: %s); running torch", type(e).__name__, e)
+            self.backend = "torch"
+            return
+        self.keypoint_model, self.line_model = kp_model, ln_model
 
     # ------------------------------------------------------------------------------------------ running
     def calibrate(self, image: ImageInput, color_order: str = "bgr", id: str | None = None) -> ImageResult:

@@ -193,6 +193,36 @@ def evaluate(
         atomic_write(per_image, lines)
 
 
+def _keypoint_records(path: Path, role: str, errors: list[dict[str, str]]) -> dict[str, tuple[Any, Any]]:
+    """A keypoints JSONL -> {id: (keypoints, confidences)}; a record that cannot be read is added to ``errors``
+    (with its file and line, or its id) and passed over. A file that cannot be read at all exits with code 2."""
+    from pitchcal.evaluate import keypoints_from_record
+
+    out: dict[str, tuple[Any, Any]] = {}
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as e:
+        typer.echo(f"error: cannot read {role} file {path}: {e}", err=True)
+        raise typer.Exit(code=2) from None
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+            frame_id = str(rec["id"])
+        except (ValueError, TypeError, KeyError):
+            errors.append({"id": f"{path.name}:{n}", "error": f"{role}: not a JSON record with an id"})
+            continue
+        if "error" in rec:
+            errors.append({"id": frame_id, "error": f"{role}: {rec['error']}"})
+            continue
+        try:
+            out[frame_id] = keypoints_from_record(rec)
+        except ValueError as e:
+            errors.append({"id": frame_id, "error": f"{role}: {e}"})
+    return out
+
+
 @app.command("evaluate-keypoints")
 def evaluate_keypoints_cmd(
     truth: Path = typer.Option(
@@ -212,37 +242,11 @@ def evaluate_keypoints_cmd(
     from rich.table import Table
 
     from pitchcal._io import atomic_write
-    from pitchcal.evaluate import evaluate_keypoints, keypoints_from_record
+    from pitchcal.evaluate import evaluate_keypoints
 
     errors: list[dict[str, str]] = []
-
-    def load(path: Path, role: str) -> dict[str, tuple[Any, Any]]:
-        out: dict[str, tuple[Any, Any]] = {}
-        try:
-            lines = path.read_text().splitlines()
-        except (OSError, UnicodeDecodeError) as e:
-            typer.echo(f"error: cannot read {role} file {path}: {e}", err=True)
-            raise typer.Exit(code=2) from None
-        for n, line in enumerate(lines, 1):
-            if not line.strip():
-                continue
-            try:
-                rec = json.loads(line)
-                frame_id = str(rec["id"])
-            except (ValueError, TypeError, KeyError):
-                errors.append({"id": f"{path.name}:{n}", "error": f"{role}: not a JSON record with an id"})
-                continue
-            if "error" in rec:
-                errors.append({"id": frame_id, "error": f"{role}: {rec['error']}"})
-                continue
-            try:
-                out[frame_id] = keypoints_from_record(rec)
-            except ValueError as e:
-                errors.append({"id": frame_id, "error": f"{role}: {e}"})
-        return out
-
-    truths = load(truth, "truth")
-    preds = load(pred, "prediction")
+    truths = _keypoint_records(truth, "truth", errors)
+    preds = _keypoint_records(pred, "prediction", errors)
     pairs = []
     for frame_id in sorted(truths):
         t_kp, _ = truths[frame_id]

@@ -18,6 +18,39 @@ def _json_number(x: float) -> float | None:
     return None if not math.isfinite(x) else round(float(x), 4)
 
 
+def _import_frames(
+    pairs: list[tuple[Path, Path]], out: Path, wh: tuple[int, int], fmt: str, max_rmse: float, progress: bool
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[float]]:
+    """Fit and write each (image, label file) -> (the written frames' labels records, skipped records with their
+    reason, the written frames' fit RMSE in px). One bad frame never stops the batch."""
+    from pitchcal import kp32
+    from pitchcal.run import track_progress
+
+    labels: list[dict[str, Any]] = []
+    skipped: list[dict[str, Any]] = []
+    rmses: list[float] = []
+    seen: set[str] = set()
+    for img, lab in track_progress(pairs, "importing", quiet=not progress):
+        try:
+            frame, image = kp32.import_frame(img, lab, wh, fmt, max_rmse)
+            if frame.id in seen:
+                frame.reason = f"DUPLICATE_ID: {frame.id}"
+            if frame.ok and image is not None:
+                kp32.write_frame(out, frame, image)
+        except Exception as e:  # one bad frame never stops the batch
+            skipped.append({"id": kp32.frame_id_of(img.name), "source": str(img), "reason": f"UNEXPECTED: {e!r}"})
+            continue
+        seen.add(frame.id)
+        for w in frame.warnings:
+            typer.echo(f"warning: {img.name}: {w}", err=True)
+        if frame.ok:
+            labels.append(kp32.labels_record(frame) | {"fit_rmse_px": round(frame.rmse_px, 3)})
+            rmses.append(frame.rmse_px)
+        else:
+            skipped.append({"id": frame.id, "source": frame.source, "reason": frame.reason})
+    return labels, skipped, rmses
+
+
 @app.command("import-keypoints")
 def import_keypoints(
     dataset: Path = typer.Argument(..., help="Dataset folder: train/, valid/ (images/ + labels/), or one split."),
@@ -41,7 +74,6 @@ def import_keypoints(
     import numpy as np
 
     from pitchcal import kp32
-    from pitchcal.run import track_progress
 
     wh = parse_wh(size)
     assert wh is not None
@@ -53,28 +85,7 @@ def import_keypoints(
     if not pairs:
         fail(f"no images in {dataset} (expected */images/*.jpg with */labels/*.txt)")
     out.mkdir(parents=True, exist_ok=True)
-    labels: list[dict[str, Any]] = []
-    skipped: list[dict[str, Any]] = []
-    rmses: list[float] = []
-    seen: set[str] = set()
-    for img, lab in track_progress(pairs, "importing", quiet=not progress):
-        try:
-            frame, image = kp32.import_frame(img, lab, wh, fmt, max_rmse)
-            if frame.id in seen:
-                frame.reason = f"DUPLICATE_ID: {frame.id}"
-            if frame.ok and image is not None:
-                kp32.write_frame(out, frame, image)
-        except Exception as e:  # one bad frame never stops the batch
-            skipped.append({"id": kp32.frame_id_of(img.name), "source": str(img), "reason": f"UNEXPECTED: {e!r}"})
-            continue
-        seen.add(frame.id)
-        for w in frame.warnings:
-            typer.echo(f"warning: {img.name}: {w}", err=True)
-        if frame.ok:
-            labels.append(kp32.labels_record(frame) | {"fit_rmse_px": round(frame.rmse_px, 3)})
-            rmses.append(frame.rmse_px)
-        else:
-            skipped.append({"id": frame.id, "source": frame.source, "reason": frame.reason})
+    labels, skipped, rmses = _import_frames(pairs, out, wh, fmt, max_rmse, progress)
     _write_jsonl(out / "labels.jsonl", labels)
     _write_jsonl(out / "skipped.jsonl", skipped)
     reasons = Counter(str(s["reason"]).split(":")[0] for s in skipped)

@@ -271,6 +271,31 @@ def _write_png(path: Path, img: Any) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- video
+VideoOutcome = tuple[str, dict[str, Any] | None, str | None]
+"""A video's input, its summary as a dict (None: not opened) and its error."""
+
+
+def _videos_on_ray(
+    jobs: list[tuple[Path, Path]], opts: dict[str, Any], setup: Callable[[], Any], workers: int | None,
+    address: str | None,
+) -> list[VideoOutcome]:  # fmt: skip
+    """(input, output folder) jobs as Ray tasks, one video each, on workers built by ``setup`` (a progress bar
+    counts videos); an engine that cannot start is a clean exit."""
+    from pitchcal.run import EngineError, rate_progress, ray_map
+
+    tasks = [(str(i), str(o), opts) for i, o in jobs]
+    done: list[VideoOutcome] = []
+    try:
+        with rate_progress("videos", "videos") as tick:
+            tick(0, len(jobs))
+            for r in ray_map(video_task, tasks, setup, workers=workers, address=address):
+                done.append(r)
+                tick(len(done), len(jobs))
+    except EngineError as e:
+        fail(str(e))
+    return done
+
+
 @app.command("video")
 def video_cmd(
     inputs: list[Path] = typer.Argument(
@@ -329,20 +354,8 @@ def video_cmd(
     opts = {"every": every, "batch": batch, "overlay": overlay, "config": cfg}
     jobs = list(zip(inputs, outs, strict=True))
     if engine == "ray":
-        from pitchcal.run import EngineError, ray_map
-
         setup = functools.partial(detector_state, weights_keypoints, weights_lines, device)
-        tasks = [(str(i), str(o), opts) for i, o in jobs]
-        done: list[tuple[str, dict[str, Any] | None, str | None]] = []
-        try:
-            with rate_progress("videos", "videos") as tick:
-                tick(0, len(jobs))
-                for r in ray_map(video_task, tasks, setup, workers=workers, address=address):
-                    done.append(r)
-                    tick(len(done), len(jobs))
-        except EngineError as e:
-            fail(str(e))
-        results = done
+        results = _videos_on_ray(jobs, opts, setup, workers, address)
     else:
         results = []
         for i, o in jobs:
@@ -361,7 +374,7 @@ def video_cmd(
 def _run_video(
     input: Path, out: Path, detect: Any, key: str, opts: dict[str, Any],
     progress: Callable[[int, int | None], None] | None, workers: int = 1,
-) -> tuple[str, dict[str, Any] | None, str | None]:  # fmt: skip
+) -> VideoOutcome:  # fmt: skip
     """One video -> (input, its summary as a dict or None, the error of a video that cannot be opened)."""
     from pitchcal.run import pipeline_threads
     from pitchcal.video import VideoError, process_video
@@ -382,7 +395,7 @@ def detector_state(weights_keypoints: Path | None, weights_lines: Path | None, d
 
 def video_task(
     state: tuple[Any, str], task: tuple[str, str, dict[str, Any]]
-) -> tuple[str, dict[str, Any] | None, str | None]:
+) -> VideoOutcome:
     """A Ray task: one video with the worker's detector (no progress bar: the driver counts videos)."""
     input, out, opts = task
     return _run_video(Path(input), Path(out), state[0], state[1], opts, None)
