@@ -28,6 +28,7 @@ import numpy as np
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera
+from pitchcal.geometry.rotations import rotation_matrices
 from pitchcal.pitch import SOCCERNET_PITCH, Marking
 
 __all__ = [
@@ -479,7 +480,7 @@ class _Pose:
 
     def moved(self, step: np.ndarray) -> _Pose:
         """Apply an update [df, dw (3), dC (3), dk1]; the rotation is updated on the left, ``exp([dw]x) R``."""
-        dr, _ = cv2.Rodrigues(np.asarray(step[1:4], dtype=np.float64).reshape(3, 1))
+        dr = rotation_matrices(np.asarray(step[1:4], dtype=np.float64))
         return _Pose(self.f + step[0], dr @ self.rotation, self.centre + step[4:7], self.k1 + step[7])
 
 

@@ -4,6 +4,12 @@ One implementation for the solver, the pose prior and the video code, so that a 
 vector -> matrix direction is the closed-form Rodrigues formula (the refinement calls it per residual
 evaluation); the matrix -> vector direction goes through scipy's quaternion path, which stays exact near a
 half turn where the closed-form inverse loses precision.
+
+At the boundary with OpenCV the vectors stay OpenCV's own: ``calibrate.planar`` converts what
+``cv2.calibrateCamera`` returns and what ``cv2.solvePnPRefineLM`` takes with ``cv2.Rodrigues``, and so do
+``Camera.from_opencv`` / ``to_opencv``, whose vectors come from or go to OpenCV. The two conversions differ by
+rounding (up to 9e-16 on a matrix), and that is measurable: the planar fits on this module moved the noisy
+``--lines`` oracle row from 0.9023 to 0.9014 (the chaotic row: a last-bit change flips discrete choices there).
 """
 
 from __future__ import annotations
