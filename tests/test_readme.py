@@ -80,3 +80,16 @@ def test_default_config_quotes_the_readme_score() -> None:
     config = (ROOT / "configs" / "default_keypoints.yaml").read_text()
     quoted = re.findall(r"Score (0\.\d{3})", config)
     assert quoted and quoted[0] == m.group(1), (quoted, m.group(1))
+
+
+def test_layout_names_every_module_and_package() -> None:
+    """The README's "Layout" block lists each module and subpackage of src/pitchcal (a new one gets a line)."""
+    text = README.read_text()
+    m = re.search(r"^## Layout[^\n]*\n+```\n(.*?)^```", text, flags=re.S | re.M)
+    assert m, "the README has no Layout block"
+    listed = set(re.findall(r"^  ([a-z_0-9]+(?:\.py|/))", m.group(1), flags=re.M))
+    pkg = ROOT / "src" / "pitchcal"
+    present = {p.name for p in pkg.glob("*.py") if p.name != "__init__.py"}
+    present |= {f"{p.name}/" for p in pkg.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    assert present - listed == set(), f"not in the README's Layout: {sorted(present - listed)}"
+    assert listed - present == set(), f"in the Layout but not in src/pitchcal: {sorted(listed - present)}"
