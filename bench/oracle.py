@@ -6,7 +6,12 @@ points) to ``pitchcal.calibrate`` under one configuration and scores the cameras
 calibration's CPU time per frame (median, p99; one process, one core). Printed and written to
 ``bench/results/oracle.md``.
 
-    .venv/bin/python bench/oracle.py [--limit N] [--rows substring]
+    .venv/bin/python bench/oracle.py [--limit N] [--rows substring] [--rounding N]
+
+``--rounding N`` also runs each row N more times with the derived keypoints moved by at most 1e-9 px (seeded
+uniform draws: far below any annotation's precision, at the level where float rounding already differs between
+CPUs and between two orders of the same arithmetic) and gives the range of the Score over the N + 1 runs: how
+many of a row's digits are the engine's and how many are rounding (the noisy rows are chaotic there).
 """
 
 from __future__ import annotations
@@ -114,6 +119,20 @@ def run_row(row: Row, frames: list[tuple[dict, FrameInput, FrameInput]]) -> RowR
     )  # fmt: skip
 
 
+ROUNDING_PX = 1e-9
+
+
+def jittered(frames: list[tuple[dict, FrameInput, FrameInput]], seed: int) -> list[tuple[dict, FrameInput, FrameInput]]:
+    """The frames with every derived keypoint moved by a seeded uniform draw of at most ``ROUNDING_PX``."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for annotation, kp_only, with_lines in frames:
+        kp = with_lines.keypoints.copy()
+        kp[:, :2] += rng.uniform(-ROUNDING_PX, ROUNDING_PX, (len(kp), 2))
+        out.append((annotation, replace(kp_only, keypoints=kp), replace(with_lines, keypoints=kp)))
+    return out
+
+
 def reliability(conf: list[tuple[float, float]]) -> list[str]:
     """Mean Acc@5 per confidence bin: does the confidence rank frames?"""
     if not conf:
@@ -136,6 +155,7 @@ def main() -> int:
     ap.add_argument("--rows", default="", help="Only rows whose name contains this text.")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--gt", type=Path, default=DEV, help="Folder of <id>.json annotations.")
+    ap.add_argument("--rounding", type=int, default=0, help="Also N runs with the keypoints moved by <= 1e-9 px.")
     args = ap.parse_args()
     if not args.gt.is_dir():
         print(f"{args.gt} not found: the shared data set is needed", file=sys.stderr)
@@ -152,6 +172,10 @@ def main() -> int:
     print(f"derived {len(frames)} frames in {time.perf_counter() - t:.1f} s", file=sys.stderr)
     header = ["| configuration | Acc@5 | Acc@10 | completeness | Score | CPU ms/frame median | p99 | mean | not found |",
               "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    draws = [jittered(frames, seed) for seed in range(1, args.rounding + 1)]
+    if draws:
+        header = [header[0] + f" Score, keypoints moved <= {ROUNDING_PX:g} px ({len(draws)} draws + this) |",
+                  header[1] + "---|"]  # fmt: skip
     table = list(header)
     print("\n".join(header), flush=True)
     default_conf: list[tuple[float, float]] = []
@@ -162,6 +186,9 @@ def main() -> int:
         fails = ", ".join(f"{k} {v}" for k, v in sorted(r.failures.items())) or "-"
         line = (f"| {row.name} | {r.acc5:.4f} | {r.acc10:.4f} | {r.completeness:.4f} | {r.score:.4f} | "
                 f"{r.ms_median:.1f} | {r.ms_p99:.1f} | {r.ms_mean:.1f} | {fails} |")  # fmt: skip
+        if draws:
+            scores = [r.score] + [run_row(row, d).score for d in draws]
+            line += f" {min(scores):.4f} - {max(scores):.4f} |"
         print(line, flush=True)
         table.append(line)
         if row.name.startswith("+lines, refine k1 (default"):
@@ -181,7 +208,9 @@ def main() -> int:
         "",
         *reliability(default_conf),
         "",
-        "Produced by `.venv/bin/python bench/oracle.py`.",
+        "Produced by `.venv/bin/python bench/oracle.py"
+        + (f" --rounding {args.rounding}" if args.rounding else "") + (f" --rows '{args.rows}'" if args.rows else "")
+        + "`.",
     ]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(text) + "\n")
