@@ -12,12 +12,15 @@ the machine's load hits all of them; each process warms up (model load, ONNX exp
 frame before the timed run. Prints frames/s (median of the rounds), the ratio to the baseline's default and to its
 faster backend, the stages' own times per frame, the Score of the cameras against the frames' exact ground truth
 (completeness x Acc@5, 960x540) and how far each camera is from the baseline torch run's (the largest pixel
-distance between the two cameras' images of the pitch's keypoints in the frame, over all frames).
+distance between the two cameras' images of the pitch's keypoints in the frame, over all frames), and the ratio of
+this tree's default to the baseline's default round by round. A baseline from before the ONNX backend (or
+``--workers``) runs once per round, on torch, its only path (e.g. ``--baseline 2a77e8d``, the code issue 16 measured).
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
 import subprocess
@@ -43,14 +46,18 @@ def _child(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(args.threads)
     items = collect_inputs([args.frames_dir])
-    cal = Calibrator(backend=args.backend)
+    # a revision from before the ONNX backend or --workers has neither parameter: its only path (torch, 1 worker)
+    cal_kw = {"backend": args.backend} if "backend" in inspect.signature(Calibrator).parameters else {}
+    run_kw = {"workers": args.workers} if "workers" in inspect.signature(run_calibrate).parameters else {}
+    cal = Calibrator(**cal_kw)
     cal.calibrate_batch([next(iter(items.values()))])  # warm-up: load, export, first-call allocations
     t0 = time.perf_counter()
-    summary = run_calibrate(items, args.out, cal, batch=args.batch, quiet=True, workers=args.workers)
+    summary = run_calibrate(items, args.out, cal, batch=args.batch, quiet=True, **run_kw)
     wall = time.perf_counter() - t0
     timings = [json.loads(x)["timings"] for x in (args.out / "results.jsonl").read_text().splitlines()]
     stage = {k: 1000 * float(np.mean([t.get(k, 0.0) for t in timings])) for k in ("model", "calibrate", "refine_image")}
-    print(json.dumps({"frames": summary["processed_now"], "seconds": wall, "backend": cal.backend, "stages": stage}))
+    backend = getattr(cal, "backend", "torch")
+    print(json.dumps({"frames": summary["processed_now"], "seconds": wall, "backend": backend, "stages": stage}))
     return 0
 
 
@@ -131,6 +138,10 @@ def main() -> int:
     configs = [  # label, src, backend, workers
         (f"{rev}, torch", base_src / "src", "torch", 1),
         (f"{rev}, default (`--backend auto`)", base_src / "src", "auto", 1),
+    ]
+    if not (base_src / "src" / "pitchcal" / "models" / "onnx_backend.py").exists():  # torch was its only path
+        configs = [(f"{rev}, default (torch, its only backend)", base_src / "src", "torch", 1)]
+    configs += [
         ("this tree, torch", REPO / "src", "torch", 1),
         ("this tree, default (`--backend auto`)", REPO / "src", "auto", 1),
         ("this tree, default, `--workers 2`", REPO / "src", "auto", 2),
@@ -157,7 +168,8 @@ def main() -> int:
     def fps(label: str) -> float:
         return float(np.median([x["frames"] / x["seconds"] for x in runs[label]]))
 
-    base_default, base_best = fps(configs[1][0]), max(fps(configs[0][0]), fps(configs[1][0]))
+    n_base = 2 if configs[1][1] == configs[0][1] else 1
+    base_default, base_best = fps(configs[n_base - 1][0]), max(fps(c[0]) for c in configs[:n_base])
     lines = [
         f"# End-to-end CPU frames/s, this tree against {rev} (`bench/cpu_speed.py`)",
         "",
@@ -180,6 +192,10 @@ def main() -> int:
             + f" | {fps(label) / base_default:.2f}x | {fps(label) / base_best:.2f}x | {st['model']:.0f} | "
             f"{st['calibrate'] + st['refine_image']:.0f} | {_score(cams, frames):.4f} | {len(cams)} | {gap:.2g} |"
         )
+    mine, base = runs["this tree, default (`--backend auto`)"], runs[configs[n_base - 1][0]]
+    per_round = [(m["frames"] / m["seconds"]) / (b["frames"] / b["seconds"]) for m, b in zip(mine, base, strict=True)]
+    lines += ["", f"Per round, this tree's default against {configs[n_base - 1][0]}: "
+              + ", ".join(f"{x:.2f}x" for x in per_round) + f" (median {float(np.median(per_round)):.2f}x)"]  # fmt: skip
     lines += ["", f"load average after the runs: {os.getloadavg()[0]:.2f}"]
     emit(lines, args.markdown)
     return 0
