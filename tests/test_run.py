@@ -425,3 +425,29 @@ def test_ray_engine_writes_the_files_of_a_local_run(tmp_path, frames, local_ray)
         lines = (tmp_path / "vids" / v / "cameras.jsonl").read_text().splitlines()
         assert len(lines) == 6
     assert json.loads((tmp_path / "vids" / "junk" / "summary.json").read_text())["error"]
+
+
+def test_a_ray_video_task_runs_one_batch_at_a_time(tmp_path, monkeypatch) -> None:
+    """A Ray actor holds one CPU: its video goes through one batch at a time, where the local run keeps two (or
+    more with --workers) in flight."""
+    import pitchcal.video as video_pkg
+    from pitchcal.cli import video_cmd
+    from pitchcal.video import VideoConfig
+
+    seen: list[int] = []
+
+    class Summary:
+        def to_dict(self) -> dict:
+            return {}
+
+    def fake_process_video(*args, workers: int, **kwargs):
+        seen.append(workers)
+        return Summary()
+
+    monkeypatch.setattr(video_pkg, "process_video", fake_process_video)
+    opts = {"every": 1, "batch": 4, "overlay": False, "config": VideoConfig()}
+    task = (str(tmp_path / "a.mp4"), str(tmp_path / "out"), opts)
+    assert video_cmd.video_task((None, "key"), task) == (task[0], {}, None)
+    video_cmd._run_video(tmp_path / "a.mp4", tmp_path / "out", None, "key", opts, None)  # the local run
+    video_cmd._run_video(tmp_path / "a.mp4", tmp_path / "out", None, "key", opts, None, workers=3)
+    assert seen == [1, 2, 3]

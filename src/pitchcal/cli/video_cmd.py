@@ -373,13 +373,16 @@ def video_cmd(
 
 def _run_video(
     input: Path, out: Path, detect: Any, key: str, opts: dict[str, Any],
-    progress: Callable[[int, int | None], None] | None, workers: int = 1,
+    progress: Callable[[int, int | None], None] | None, workers: int | None = 1,
 ) -> VideoOutcome:  # fmt: skip
-    """One video -> (input, its summary as a dict or None, the error of a video that cannot be opened)."""
+    """One video -> (input, its summary as a dict or None, the error of a video that cannot be opened).
+
+    ``workers``: the local run's calibration workers (batches in flight: :func:`pitchcal.run.pipeline_threads`);
+    None, one batch at a time (a Ray task: its actor holds one CPU, and the actors are the parallelism)."""
     from pitchcal.run import pipeline_threads
     from pitchcal.video import VideoError, process_video
 
-    threads = pipeline_threads(workers, int(opts["batch"]))
+    threads = 1 if workers is None else pipeline_threads(workers, int(opts["batch"]))
     try:
         s = process_video(input, out, detect, opts["config"], every=opts["every"], batch=opts["batch"],
                           overlay=opts["overlay"], progress=progress, run_key=key, workers=threads)  # fmt: skip
@@ -396,9 +399,11 @@ def detector_state(weights_keypoints: Path | None, weights_lines: Path | None, d
 def video_task(
     state: tuple[Any, str], task: tuple[str, str, dict[str, Any]]
 ) -> VideoOutcome:
-    """A Ray task: one video with the worker's detector (no progress bar: the driver counts videos)."""
+    """A Ray task: one video with the worker's detector, one batch at a time (the actor holds one CPU: measured
+    on 2 cores, two workers 1.72x one, where two batches in flight per task gave 1.34x), no progress bar (the
+    driver counts videos)."""
     input, out, opts = task
-    return _run_video(Path(input), Path(out), state[0], state[1], opts, None)
+    return _run_video(Path(input), Path(out), state[0], state[1], opts, None, workers=None)
 
 
 def _report_video(input: str, summary: dict[str, Any] | None, error: str | None, out: Path, many: bool) -> int:
