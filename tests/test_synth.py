@@ -244,6 +244,32 @@ def test_write_split_workers_independent_and_resumable(tmp_path: Path) -> None:
     assert img.read_bytes() == before
 
 
+def test_write_split_resumes_only_its_own_seed_and_settings(tmp_path: Path) -> None:
+    """A rerun with another seed or settings into the same folder writes its own frames (it skipped them all and
+    kept the other set's before the run key); the other set's frames beyond n go; a folder without a key (an older
+    pitchcal) is written again; the same key resumes."""
+    from pitchcal.synth import render_frame
+    from pitchcal.synth.writer import RUN_FILE, split_run_key
+
+    cfg = SynthConfig(image_wh=(160, 90))
+    out = tmp_path / "split"
+    write_split(out, 3, seed=5, config=cfg)
+    assert json.loads((out / RUN_FILE).read_text())["run_key"] == split_run_key(5, cfg)["run_key"]
+    assert [r.skipped for r in write_split(out, 3, seed=5, config=cfg)] == [True, True, True]
+    again = write_split(out, 2, seed=6, config=cfg)
+    assert [(r.skipped, r.replaced) for r in again] == [(False, True), (False, True)]
+    for i in range(2):
+        assert json.loads(frame_paths(out, i)["annotation"].read_text()) == render_frame(6, i, cfg).annotation
+    assert not any(p.exists() for p in frame_paths(out, 2).values())  # seed 5's third frame is gone
+    assert sorted(p.name for p in out.glob("*.json")) == ["00000.json", "00001.json"]  # the key is no .json
+    other = SynthConfig(image_wh=(192, 108))
+    assert split_run_key(6, other)["run_key"] != split_run_key(6, cfg)["run_key"]
+    assert [r.replaced for r in write_split(out, 2, seed=6, config=other)] == [True, True]
+    (out / RUN_FILE).unlink()  # written by a pitchcal without the key: its frames cannot be trusted
+    assert [r.replaced for r in write_split(out, 2, seed=6, config=other)] == [True, True]
+    assert [r.skipped for r in write_split(out, 2, seed=6, config=other)] == [True, True]
+
+
 @pytest.mark.slow
 def test_write_split_workers_after_opencv_and_torch_threads_ran(tmp_path):
     """A pool forked from a process whose OpenCV/torch thread pools have run deadlocks in the child's first cv2

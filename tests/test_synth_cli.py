@@ -25,6 +25,8 @@ def test_synth_cli_writes_split(tmp_path: Path) -> None:
     assert truth["id"] == "00001"
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0 and "2 already there" in res.output
+    res = CliRunner().invoke(app, [*args[:-1], "4"])  # another seed into the same folder
+    assert res.exit_code == 0 and "0 already there, 2 of another seed or settings written again" in res.output
 
 
 def test_synth_cli_preview(tmp_path: Path) -> None:

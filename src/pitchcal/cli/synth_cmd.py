@@ -90,12 +90,13 @@ def synth(
             return
     assert out is not None
     failures: list[FrameOutcome] = []
-    skipped = 0
+    skipped = replaced = 0
     with rate_progress("synth", "frames", total=n) as bar:
 
         def on_result(r: FrameOutcome) -> None:
-            nonlocal skipped
+            nonlocal skipped, replaced
             skipped += r.skipped
+            replaced += r.replaced
             if r.error is not None:
                 failures.append(r)
             bar.advance()
@@ -103,8 +104,9 @@ def synth(
         write_split(out, n, seed, config, workers=workers, on_result=on_result)
     for r in failures:
         typer.echo(f"frame {r.index:05d} failed: {r.error}", err=True)
+    again = f", {replaced} of another seed or settings written again" if replaced else ""
     typer.echo(
-        f"{n - len(failures)} of {n} frames in {out} ({skipped} already there, {len(failures)} failed)"
+        f"{n - len(failures)} of {n} frames in {out} ({skipped} already there{again}, {len(failures)} failed)"
     )
     if failures:
         raise typer.Exit(1)

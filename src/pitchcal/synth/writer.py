@@ -11,13 +11,21 @@ Layout of ``DIR``::
 Every file is written atomically (temp file + rename) and the annotation last, so a frame whose four files
 exist is complete; a rerun skips complete frames. Frame ``i`` depends only on ``(seed, i)``, so the bytes are
 the same whatever the number of workers or the order of completion.
+
+``DIR/.synth-run`` (JSON; no ``.json`` ending, so the top level keeps only annotations) holds the run key: the
+seed, the whole :class:`~pitchcal.synth.frames.SynthConfig` and the version. A rerun resumes only a folder of the
+same key; frames of another seed or settings (or of a pitchcal before the key) are written again, and frames of
+that other set beyond this run's ``n`` are removed, so a folder never mixes two sets.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import logging
 import math
+import re
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -33,10 +41,12 @@ from pitchcal.synth.frames import SynthConfig, SynthFrame, render_frame
 logger = logging.getLogger(__name__)
 
 __all__ = [
+    "RUN_FILE",
     "FrameOutcome",
     "contact_sheet",
     "frame_id",
     "frame_paths",
+    "split_run_key",
     "truth_record",
     "write_frame",
     "write_split",
@@ -44,6 +54,8 @@ __all__ = [
 
 JPEG_QUALITY = 95
 ID_DIGITS = 5
+RUN_FILE = ".synth-run"
+"""The split's run key file (see the module docstring)."""
 
 
 def frame_id(index: int) -> str:
@@ -92,6 +104,40 @@ def is_complete(out: Path, index: int) -> bool:
     return all(p.exists() for p in frame_paths(out, index).values())
 
 
+def split_run_key(seed: int, config: SynthConfig) -> dict[str, object]:
+    """What a split's frames depend on: the seed, every setting of ``config`` and the version, with their digest
+    (``run_key``). Written to ``DIR/.synth-run``; a resumed split reuses only frames of the same ``run_key``."""
+    from pitchcal import __version__
+
+    doc: dict[str, object] = {"seed": int(seed), "config": dataclasses.asdict(config), "version": __version__}
+    text = json.dumps(doc, sort_keys=True, default=list)
+    return {"run_key": hashlib.sha256(text.encode()).hexdigest()[:16], **doc}
+
+
+def _frame_indices(out: Path) -> list[int]:
+    """Indices of the frames with any of their files in ``out`` (ids of ``frame_id`` form only)."""
+    pattern = re.compile(rf"(?:camera_)?(\d{{{ID_DIGITS},}})\.(?:jpg|json)")
+    found: set[int] = set()
+    for folder in (out, out / "cameras", out / "truth"):
+        if folder.is_dir():
+            found.update(int(m.group(1)) for p in folder.iterdir() if (m := pattern.fullmatch(p.name)))
+    return sorted(found)
+
+
+def _stale_frames(out: Path, key: dict[str, object]) -> list[int]:
+    """The frames in ``out`` that another run key made (all of them when the folder has none or another one)."""
+    try:
+        earlier = json.loads((out / RUN_FILE).read_text()).get("run_key")
+    except (OSError, ValueError, AttributeError):
+        earlier = None
+    return [] if earlier == key["run_key"] else _frame_indices(out)
+
+
+def _remove_frame(out: Path, index: int) -> None:
+    for p in frame_paths(out, index).values():
+        p.unlink(missing_ok=True)
+
+
 @dataclass(frozen=True)
 class FrameOutcome:
     """Outcome of one frame: ``error`` is None on success, else the exception type and message."""
@@ -99,6 +145,7 @@ class FrameOutcome:
     index: int
     skipped: bool = False
     error: str | None = None
+    replaced: bool = False  # a frame of another seed or settings was there and is written again
 
 
 def _job(args: tuple[str, int, int, SynthConfig]) -> FrameOutcome:
@@ -123,7 +170,8 @@ def write_split(
     workers: int = 1,
     on_result: Callable[[FrameOutcome], None] | None = None,
 ) -> list[FrameOutcome]:
-    """Write frames ``0 .. n-1`` of set ``seed`` to ``out``, skipping complete ones.
+    """Write frames ``0 .. n-1`` of set ``seed`` to ``out``, skipping complete ones of the same run key
+    (:func:`split_run_key`; frames of another are written again, those beyond ``n`` removed).
 
     Args:
         out: the split folder. n: number of frames. workers: processes (1 = in this process; more start a forkserver pool, so a script calling
@@ -135,6 +183,13 @@ def write_split(
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    key = split_run_key(seed, config)
+    stale = set(_stale_frames(out, key))
+    for i in stale:  # another set's frames: none is kept, so the folder never mixes two sets
+        _remove_frame(out, i)
+    if stale:
+        logger.warning("%d frames in %s came from another seed or settings; writing them again", len(stale), out)
+    atomic_write(out / RUN_FILE, json.dumps(key, indent=1, default=list) + "\n")
     results: dict[int, FrameOutcome] = {}
     todo = []
     for i in range(n):
@@ -145,11 +200,12 @@ def write_split(
         else:
             todo.append(i)
     jobs = [(str(out), seed, i, config) for i in todo]
+    replaced = {i for i in todo if i in stale}
     done: Iterable[FrameOutcome]
     if workers <= 1 or len(jobs) <= 1:
         done = map(_job, jobs)
         for r in done:
-            results[r.index] = r
+            results[r.index] = r = dataclasses.replace(r, replaced=r.index in replaced)
             if on_result is not None:
                 on_result(r)
     else:
@@ -158,7 +214,7 @@ def write_split(
         # has run can deadlock in its first cv2 call, seen with pytest-xdist workers)
         with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, mp_context=mp_context()) as pool:
             for r in pool.map(_job, jobs, chunksize=chunk):
-                results[r.index] = r
+                results[r.index] = r = dataclasses.replace(r, replaced=r.index in replaced)
                 if on_result is not None:
                     on_result(r)
     return [results[i] for i in range(n)]
