@@ -23,6 +23,7 @@ import argparse
 import inspect
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -108,6 +109,8 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2, help="torch / ONNX Runtime threads of each run")
     ap.add_argument("--markdown", type=Path, default=None)
+    ap.add_argument("--same-weights", action="store_true",
+                    help="the baseline runs this tree's embedded model (a revision's own may be an older one)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--src", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--backend", default="auto", help=argparse.SUPPRESS)
@@ -130,6 +133,9 @@ def main() -> int:
     base_src.mkdir()
     archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "src"], check=True, capture_output=True)
     subprocess.run(["tar", "-x", "-C", str(base_src)], input=archive.stdout, check=True)
+    if args.same_weights:
+        data = Path("src") / "pitchcal" / "data" / "default_keypoints.safetensors"
+        shutil.copyfile(REPO / data, base_src / data)
     frames = [render_frame(990001, i) for i in range(args.frames)]
     frames_dir = tmp / "frames"
     frames_dir.mkdir()
@@ -175,7 +181,8 @@ def main() -> int:
         "",
         f"{args.frames} synthetic frames 960x540 (seed 990001, PNG), batch {args.batch}, the default model and "
         f"settings (flip test, image refinement), {args.threads} threads, {args.rounds} interleaved rounds; "
-        f"machine: {os.cpu_count()} CPUs, load average {load[0]:.2f} / {load[1]:.2f} before the runs.",
+        + ("the baseline with this tree's embedded model; " if args.same_weights else "")
+        + f"machine: {os.cpu_count()} CPUs, load average {load[0]:.2f} / {load[1]:.2f} before the runs.",
         "",
         f"| run | backend | frames/s (median) | each round | vs {rev} default | vs {rev} faster backend | model ms/frame "
         "| calibration + refinement ms/frame | Score | cameras | largest camera gap to the first row (px) |",
