@@ -188,7 +188,7 @@ def write_split(
     for i in stale:  # another set's frames: none is kept, so the folder never mixes two sets
         _remove_frame(out, i)
     if stale:
-        logger.warning("%d frames in %s came from another seed or settings; writing them again", len(stale), out)
+        logger.warning("%d frames in %s came from another seed or settings: removed, this run writes its own", len(stale), out)
     atomic_write(out / RUN_FILE, json.dumps(key, indent=1, default=list) + "\n")
     results: dict[int, FrameOutcome] = {}
     todo = []
