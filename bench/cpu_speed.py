@@ -141,13 +141,13 @@ def main() -> int:
     frames_dir.mkdir()
     for i, f in enumerate(frames):
         cv2.imwrite(str(frames_dir / f"{i:05d}.png"), f.image)
-    configs = [  # label, src, backend, workers
+    baselines = [  # label, src, backend, workers; the last is the baseline's default
         (f"{rev}, torch", base_src / "src", "torch", 1),
         (f"{rev}, default (`--backend auto`)", base_src / "src", "auto", 1),
     ]
     if not (base_src / "src" / "pitchcal" / "models" / "onnx_backend.py").exists():  # torch was its only path
-        configs = [(f"{rev}, default (torch, its only backend)", base_src / "src", "torch", 1)]
-    configs += [
+        baselines = [(f"{rev}, default (torch, its only backend)", base_src / "src", "torch", 1)]
+    configs = baselines + [
         ("this tree, torch", REPO / "src", "torch", 1),
         ("this tree, default (`--backend auto`)", REPO / "src", "auto", 1),
         ("this tree, default, `--workers 2`", REPO / "src", "auto", 2),
@@ -174,8 +174,8 @@ def main() -> int:
     def fps(label: str) -> float:
         return float(np.median([x["frames"] / x["seconds"] for x in runs[label]]))
 
-    n_base = 2 if configs[1][1] == configs[0][1] else 1
-    base_default, base_best = fps(configs[n_base - 1][0]), max(fps(c[0]) for c in configs[:n_base])
+    base_label = baselines[-1][0]
+    base_default, base_best = fps(base_label), max(fps(c[0]) for c in baselines)
     lines = [
         f"# End-to-end CPU frames/s, this tree against {rev} (`bench/cpu_speed.py`)",
         "",
@@ -199,9 +199,9 @@ def main() -> int:
             + f" | {fps(label) / base_default:.2f}x | {fps(label) / base_best:.2f}x | {st['model']:.0f} | "
             f"{st['calibrate'] + st['refine_image']:.0f} | {_score(cams, frames):.4f} | {len(cams)} | {gap:.2g} |"
         )
-    mine, base = runs["this tree, default (`--backend auto`)"], runs[configs[n_base - 1][0]]
+    mine, base = runs["this tree, default (`--backend auto`)"], runs[base_label]
     per_round = [(m["frames"] / m["seconds"]) / (b["frames"] / b["seconds"]) for m, b in zip(mine, base, strict=True)]
-    lines += ["", f"Per round, this tree's default against {configs[n_base - 1][0]}: "
+    lines += ["", f"Per round, this tree's default against {base_label}: "
               + ", ".join(f"{x:.2f}x" for x in per_round) + f" (median {float(np.median(per_round)):.2f}x)"]  # fmt: skip
     lines += ["", f"load average after the runs: {os.getloadavg()[0]:.2f}"]
     emit(lines, args.markdown)

@@ -51,7 +51,8 @@ def synth(
 ) -> None:
     """Render synthetic broadcast frames: realistic cameras, annotations as annotators click them, exact truth.
 
-    Resumable: complete frames in --out are kept. Each frame's files are written atomically.
+    Resumable: complete frames in --out of the same --seed and settings are kept (another set's frames are
+    written again). Each frame's files are written atomically.
     \f
     Long for a command: its 20 options are the signature; the body checks them and hands over to write_split,
     contact_sheet or write_sequence.

@@ -290,7 +290,7 @@ def _lights(
     return lights, shadow_strength, floodlights
 
 
-def _half_shadow(rng: np.random.Generator) -> tuple[float, float, float]:
+def _roof_shadow_line(rng: np.random.Generator) -> tuple[float, float, float]:
     """The shadow of a stand's roof: a line roughly along the pitch (a x + b y + c, > 0 on the shadowed side)."""
     ang = math.radians(rng.normal(0.0, 12.0))
     y0 = rng.uniform(-30.0, 25.0)
@@ -307,7 +307,7 @@ def sample_scene(rng: np.random.Generator, camera: Camera, cfg: SceneConfig | No
     grass, stripe_axis, lines = _grass_and_lines(rng, night)
     horizon, zenith = _sky(rng, night)
     lights, shadow_strength, floodlights = _lights(rng, night)
-    half_shadow = _half_shadow(rng) if not night and rng.random() < cfg.half_shadow_prob else None
+    half_shadow = _roof_shadow_line(rng) if not night and rng.random() < cfg.half_shadow_prob else None
     gain = rng.uniform(0.9, 1.1, 3) * rng.uniform(0.8, 1.15)
     motion = None
     if rng.random() < cfg.motion_blur_prob:
