@@ -5,20 +5,33 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DATA ?= ../shared/data
 
-.PHONY: demo test lint venv bench clean
+CORE_STAMP := $(VENV)/.core-installed
+
+.PHONY: demo test lint venv bench models docs clean
+
+# `make demo` needs only the core install (no torch); `make test` installs everything
+$(CORE_STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e .
+	touch $(CORE_STAMP)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	# torch first, pinned: a looser spec pulls a multi-GB CUDA build on these machines
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[dev,models,onnx,ray]'
-	touch $(STAMP)
+	$(BIN)/python -m pip install -q -e '.[dev,train,ray,docs]'
+	touch $(CORE_STAMP) $(STAMP)
 
 venv: $(STAMP)
 
-demo: $(STAMP)
+demo: $(CORE_STAMP)
 	$(BIN)/python -m pitchcal.demo
+
+# the shipped ONNX exports of the embedded model (fp32, and int8 calibrated on synthetic and training real frames)
+models: $(STAMP)
+	$(BIN)/python -m pitchcal.models.quantize --real $(DATA)/real-kp32
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests bench

@@ -38,7 +38,7 @@ SYNTHETIC_ONLY_REV = "a7dd28b"
 
 def _detections(weights: Path | None, frames: Path, labels: list) -> dict:
     """id -> (camera before image refinement, keypoints (57, 3)) of the Calibrator, cached."""
-    from pitchcal.inference import Calibrator, default_weights
+    from pitchcal.pipeline import Calibrator, default_weights
 
     w = weights if weights is not None else default_weights("keypoints")
     assert w is not None
@@ -61,17 +61,17 @@ def _rows(det: dict, frames: Path, labels: list) -> tuple[np.ndarray, np.ndarray
 
     From the cached keypoints, each frame is calibrated as the Calibrator does by default: the engine with the
     image judging its candidates, then the marking-pixel refinement of the camera it returns."""
-    import cv2
 
     from pitchcal.calibrate import calibrate
     from pitchcal.image_evidence import ImageJudge, confidence_features
-    from pitchcal.inference import DETECTOR_SOLVER
+    from pitchcal.pipeline import DETECTOR_SOLVER
+    from pitchcal.pipeline.images import read_image
     from pitchcal.point_metric import frame_distances
 
     feats, right = [], []
     for rec in labels:
         _, kp, _ = det[rec["id"]]
-        img = cv2.imread(str(frames / f"{rec['id']}.jpg"))
+        img = read_image(str(frames / f"{rec['id']}.jpg"))
         judge = ImageJudge(kp, img)
         res = calibrate(kp, None, None, (img.shape[1], img.shape[0]), DETECTOR_SOLVER, judge)
         if res.camera is None:

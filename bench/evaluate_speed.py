@@ -56,7 +56,7 @@ def cli_command() -> list[str]:
     exe = Path(sys.executable).with_name("pitchcal")
     if exe.exists():
         return [str(exe)]
-    return [sys.executable, "-c", "from pitchcal.cli import main; main()"]
+    return [sys.executable, "-m", "pitchcal"]
 
 
 def time_cli(folder: Path, workers: int | None, repeat: int) -> tuple[list[float], list[float], dict]:

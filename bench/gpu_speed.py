@@ -5,7 +5,7 @@
 
 Needs CUDA; on a machine without it this prints that no GPU is present and exits 0 (no figure is made up).
 
-- model only: ``Calibrator._forward_keypoints`` (the keypoint model, with the flip test unless
+- model only: ``Calibrator.detector._forward`` (the keypoint model, with the flip test unless
   ``--no-flip-test``) on a resident random (B, 3, H, W) batch at the model's input size, fp16 autocast, CUDA
   synchronised; 3 warm-up passes, then the median of 10 timed passes.
 - end to end: ``--frames`` synthetic 960x540 frames (seed 990001, rendered before timing, held in memory) through
@@ -46,7 +46,7 @@ def main() -> int:
         return 0
     import numpy as np
 
-    from pitchcal.inference import Calibrator
+    from pitchcal.pipeline import Calibrator
     from pitchcal.run import SolvePool, ordered_map, pipeline_threads
     from pitchcal.synth import render_frame
 
@@ -65,17 +65,16 @@ def main() -> int:
     for b in args.batches:
         cal = Calibrator(args.weights_keypoints, device="cuda", batch_size=b, flip_test=not args.no_flip_test)
         w, h = cal.input_wh
-        x = torch.rand(b, 3, h, w, device="cuda")
-        with torch.inference_mode(), torch.autocast("cuda", dtype=torch.float16):
-            for _ in range(3):
-                cal._forward_keypoints(x)
+        x = np.random.default_rng(0).random((b, 3, h, w), dtype=np.float32)
+        for _ in range(3):
+            cal.detector._forward(x, None)  # the networks and the flip merge, as calibrate runs them
+        torch.cuda.synchronize()
+        times = []
+        for _ in range(10):
+            t0 = time.perf_counter()
+            cal.detector._forward(x, None)
             torch.cuda.synchronize()
-            times = []
-            for _ in range(10):
-                t0 = time.perf_counter()
-                cal._forward_keypoints(x)
-                torch.cuda.synchronize()
-                times.append(time.perf_counter() - t0)
+            times.append(time.perf_counter() - t0)
         model_s = float(np.median(times))
         chunks = [frames[k : k + b] for k in range(0, len(frames), b)]
         with SolvePool(cal, args.workers) as pool:

@@ -40,19 +40,19 @@ def main() -> int:
     ap.add_argument("--markdown", type=Path, default=None)
     args = ap.parse_args()
 
-    import cv2
     import torch
 
     from pitchcal.evaluate import evaluate_camera
-    from pitchcal.inference import Calibrator
     from pitchcal.kp32 import read_labels
+    from pitchcal.pipeline import Calibrator
+    from pitchcal.pipeline.images import read_image
     from pitchcal.point_metric import frame_distances, summarise
     from pitchcal.synth import render_frame
 
     torch.set_num_threads(args.threads)
     cal = Calibrator(args.weights)
     plain = Calibrator(args.weights, use_lines=False)
-    if not cal.shared_lines and cal.line_model is None:
+    if not cal.shared_lines and cal.detector.line_net is None:
         print("these weights have no line head and no line model is shipped: nothing to compare")
         return 0
     lines_out = [f"weights: {cal.weights_keypoints} (line head: {cal.shared_lines})", ""]
@@ -76,7 +76,7 @@ def main() -> int:
             return {"predicted": True, "distances": frame_distances(camera, rec)}
 
         for rec in labels:
-            img = cv2.imread(str(args.data / args.split / f"{rec['id']}.jpg"))
+            img = read_image(str(args.data / args.split / f"{rec['id']}.jpg"))
             k, r, n = both(img)
             used.append(n)
             for name, res in zip(rows, (k, r), strict=True):

@@ -29,9 +29,9 @@ def main() -> int:
     import numpy as np
     import torch
 
-    from pitchcal.inference import Calibrator, default_weights
     from pitchcal.models.checkpoint import load_model
     from pitchcal.models.onnx_backend import OnnxModel, export_onnx
+    from pitchcal.pipeline import Calibrator, default_weights
     from pitchcal.synth import render_frame
 
     torch.set_num_threads(args.threads)

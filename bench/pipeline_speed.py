@@ -32,7 +32,7 @@ def main() -> int:
     import torch
 
     from pitchcal.evaluate import evaluate_camera, keypoint_errors
-    from pitchcal.inference import Calibrator
+    from pitchcal.pipeline import Calibrator
     from pitchcal.synth import render_frame
 
     if args.threads:

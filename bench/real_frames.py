@@ -37,12 +37,12 @@ METRICS = ("completeness", "pck@5", "pck@10", "all@5", "all@10", "all@20", "medi
 
 
 def _prepare(data: Path) -> None:
-    from pitchcal.cli import app
     from pitchcal.kp32 import split_by_clip
 
     imported = data.parent / f"{data.name}-all"
     if not (imported / "labels.jsonl").is_file():
-        app(["import-keypoints", str(SHARED), "--out", str(imported), "--no-progress"], standalone_mode=False)
+        subprocess.run([sys.executable, "-m", "pitchcal", "import-keypoints", str(SHARED), "--out", str(imported),
+                        "--no-progress"], check=True)  # fmt: skip
     split_by_clip(imported, data)
 
 
@@ -60,19 +60,15 @@ def weights_from_spec(spec: str, tmp: Path) -> Path:
     return out
 
 
-def _run(
-    name: str, weights: Path | None, frames: Path, labels: list, out: Path, refine: bool = True, backend: str = "auto"
-) -> dict:
-    from pitchcal.cli import app
+def _run(name: str, weights: Path | None, frames: Path, labels: list, out: Path, refine: bool = True,
+         backend: str = "auto", precision: str = "auto", threads: int | None = None) -> dict:  # fmt: skip
+    from pitchcal.pipeline import Calibrator
+    from pitchcal.pipeline.folder import calibrate_folder, collect_inputs
     from pitchcal.point_metric import evaluate_points, summarise
 
-    args = ["calibrate", str(frames), "--out", str(out), "--backend", backend]
-    if weights is not None:
-        args += ["--weights-keypoints", str(weights)]
-    if not refine:
-        args.append("--no-refine-image")
-    t0 = time.perf_counter()
-    app(args, standalone_mode=False)
+    t0 = time.perf_counter()  # what `pitchcal calibrate FRAMES --out OUT` runs, from the Calibrator's creation on
+    cal = Calibrator(weights, refine_image=refine, backend=backend, precision=precision, threads=threads)
+    calibrate_folder(collect_inputs([frames]), out, cal, quiet=True)
     wall = time.perf_counter() - t0
     summary, rows = evaluate_points(labels, out)
     clips: dict[str, list] = {}
@@ -107,15 +103,12 @@ def main() -> int:
     )  # fmt: skip
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--backend", default="auto", help="pitchcal calibrate --backend (auto, torch, onnx)")
+    ap.add_argument("--precision", default="auto", help="pitchcal calibrate --precision (auto, fp32, int8)")
     ap.add_argument("--markdown", type=Path, default=None, help="also write the tables here")
     args = ap.parse_args()
 
-    import torch
-
     from pitchcal.kp32 import read_labels
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
     if not (args.data / args.split / "labels.jsonl").is_file():
         if not SHARED.is_dir():
             print(f"no data at {args.data} and no {SHARED} to make it from", file=sys.stderr)
@@ -131,7 +124,8 @@ def main() -> int:
             refine = not (spec or "").endswith("+norefine")
             spec = None if spec is None else spec.removesuffix("+norefine")
             weights = None if spec is None else weights_from_spec(spec, tmp)
-            r = _run(name, weights, frames, labels, tmp / f"cams_{name}", refine, args.backend)
+            r = _run(name, weights, frames, labels, tmp / f"cams_{name}", refine, args.backend, args.precision,
+                     args.threads or None)  # fmt: skip
             s = r["summary"]
             print(
                 f"{name}: {s['frames']} frames, completeness {s['completeness']:.3f}, pck@5 {s['pck@5']:.3f}, "

@@ -38,7 +38,6 @@ def main() -> int:
     ap.add_argument("--markdown", type=Path, default=None)
     args = ap.parse_args()
 
-    import cv2
     import torch
 
     from pitchcal.evaluate import evaluate_camera
@@ -48,8 +47,9 @@ def main() -> int:
         marking_evidence,
         refine_with_image,
     )
-    from pitchcal.inference import Calibrator
     from pitchcal.kp32 import read_labels
+    from pitchcal.pipeline import Calibrator
+    from pitchcal.pipeline.images import read_image
     from pitchcal.point_metric import frame_distances, summarise
     from pitchcal.synth import render_frame
 
@@ -99,7 +99,7 @@ def main() -> int:
             return {"predicted": True, "distances": frame_distances(camera, rec)}
 
         for rec in labels:
-            img = cv2.imread(str(args.data / args.split / f"{rec['id']}.jpg"))
+            img = read_image(str(args.data / args.split / f"{rec['id']}.jpg"))
             r = cal.calibrate(img)
             rows0.append(row(r.camera))
             rows1.append(row(refined(r, img) if r.camera is not None else None))

@@ -42,8 +42,8 @@ def main() -> None:
             b = collate([to_sample(r) for r in recs[i : i + 8]])
             with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
                 p, c = codec.decode(model(b["image"]))
-            preds.append(resize_points(p.numpy(), wh, (960, 540)))
-            confs.append(c.numpy())
+            preds.append(resize_points(p, wh, (960, 540)))
+            confs.append(c)
         t_model = time.perf_counter() - t0
         p, c = np.concatenate(preds), np.concatenate(confs)
         t = np.stack([resize_points(r.keypoints, wh, (960, 540)) for r in recs])

@@ -78,7 +78,7 @@ def model_results(
     if cache is not None and cache.exists():
         recs = [json.loads(x) for x in cache.read_text().splitlines()]
         return [FrameCalibration.from_record(r) for r in recs], float("nan")
-    from pitchcal.inference import Calibrator
+    from pitchcal.pipeline import Calibrator
 
     cal = Calibrator(weights_keypoints, weights_lines)
     frames = [img for _, _, img in iter_video(video)]

@@ -4,7 +4,7 @@
         [--out /tmp/pitchcal-workers] [--markdown bench/results/workers.md]
 
 Writes ``--frames`` synthetic 960x540 frames (seed 990001) as PNGs (not timed), then runs
-:func:`pitchcal.cli.inference_cmd.run_calibrate` (what ``pitchcal calibrate DIR --out OUT --workers N`` runs, the
+:func:`pitchcal.pipeline.folder.calibrate_folder` (what ``pitchcal calibrate DIR --out OUT --workers N`` runs, the
 default model and settings) once per worker count into a fresh folder, and prints frames/s, the ratio to the
 first count, the stages' own times per frame from one worker's results (model; calibration + image refinement),
 the bound they set (the slowest stage alone), and whether results.jsonl (but its timings) and the cameras are the
@@ -50,8 +50,9 @@ def main() -> int:
     import numpy as np
     import torch
 
-    from pitchcal.cli.inference_cmd import collect_inputs, run_calibrate
-    from pitchcal.inference import Calibrator
+    from pitchcal.pipeline import Calibrator
+    from pitchcal.pipeline.folder import calibrate_folder as run_calibrate
+    from pitchcal.pipeline.folder import collect_inputs
     from pitchcal.synth import render_frame
 
     if args.threads:

@@ -20,7 +20,7 @@ def test_import_pitchcal_does_not_import_torch_and_calibrator_is_lazy() -> None:
         "import sys, pitchcal\n"
         "assert 'torch' not in sys.modules, 'import pitchcal imported torch'\n"
         "assert 'Calibrator' in dir(pitchcal)\n"
-        "from pitchcal.inference import Calibrator\n"
+        "from pitchcal.pipeline import Calibrator\n"
         "assert pitchcal.Calibrator is Calibrator\n"
         "try:\n    pitchcal.NoSuchThing\nexcept AttributeError:\n    pass\nelse:\n    raise SystemExit(1)\n"
     )
@@ -38,7 +38,7 @@ def cal():  # type: ignore[no-untyped-def]
 
 @pytest.mark.slow
 def test_one_image_gives_one_result_and_a_list_gives_a_list(cal) -> None:  # type: ignore[no-untyped-def]
-    from pitchcal.inference import ImageResult, load_image
+    from pitchcal.pipeline import ImageResult, load_image
 
     assert len(FRAMES) >= 2
     one = cal(FRAMES[0])

@@ -36,7 +36,7 @@ def test_keypoint_round_trip_within_quarter_pixel(seed: int, stride: int, sigma:
     kp = _random_points(np.random.default_rng(seed), (2, 57), wh=(160, 90))
     enc = codec.encode(kp, (160, 90))
     pred, conf = codec.decode(enc["heatmaps"])
-    assert np.abs(pred.numpy() - kp).max() < 0.25
+    assert np.abs(pred - kp).max() < 0.25
     assert float(conf.min()) > 0.6  # worst case: half a cell off on both axes at sigma 1
 
 
@@ -45,8 +45,8 @@ def test_decode_without_refinement_is_on_the_grid() -> None:
     kp = np.array([[[10.3, 20.7]] * 57])
     pred, _ = codec.decode(codec.encode(kp, WH)["heatmaps"])
     # cell centres are at input pixels 2i + 0.5
-    assert np.allclose((pred.numpy() - 0.5) % 2, 0)
-    assert np.abs(pred.numpy() - kp).max() <= 1.0 + 1e-6
+    assert np.allclose((pred - 0.5) % 2, 0)
+    assert np.abs(pred - kp).max() <= 1.0 + 1e-6
 
 
 def test_pixel_convention() -> None:
@@ -79,8 +79,8 @@ def test_refine_exact_on_border_peak() -> None:
     """A Gaussian peak just outside the map is recovered by the one-sided parabola."""
     xs = torch.arange(10.0)
     g = torch.exp(-((xs + 0.3) ** 2) / 8)[None, None, None, :].repeat(1, 1, 5, 1)
-    x, _ = refine_log_quadratic(g, torch.tensor([[0]]), torch.tensor([[2]]))
-    assert abs(float(x) + 0.3) < 1e-4
+    x, _ = refine_log_quadratic(g.numpy(), np.array([[0]]), np.array([[2]]))
+    assert abs(float(x[0, 0]) + 0.3) < 1e-4
 
 
 def test_encode_rejects_bad_shape() -> None:
@@ -111,13 +111,13 @@ def test_line_round_trip_and_line_equation() -> None:
     assert enc["heatmaps"].shape == (4, 23, 68, 120)
     assert torch.equal(enc["presence"].bool(), torch.from_numpy(far))
     dec = codec.decode(enc["heatmaps"])
-    ends = dec["endpoints"].numpy()
+    ends = dec["endpoints"]
     err = np.minimum(
         np.abs(ends - lines).max(axis=(-1, -2)), np.abs(ends - lines[:, :, ::-1]).max(axis=(-1, -2))
     )
     assert err[far].max() < 0.25
     hom = np.concatenate([ends, np.ones((*ends.shape[:-1], 1))], axis=-1)
-    dist = np.einsum("nlk,nlpk->nlp", dec["lines"].numpy(), hom)
+    dist = np.einsum("nlk,nlpk->nlp", dec["lines"], hom)
     assert np.abs(dist[far]).max() < 1e-3
     assert (ends[..., 0, 0] <= ends[..., 1, 0]).all()
 
@@ -125,7 +125,7 @@ def test_line_round_trip_and_line_equation() -> None:
 def test_line_presence_confidence() -> None:
     codec = LineCodec()
     dec = codec.decode(torch.zeros(1, 23, 10, 10), torch.full((1, 23), 2.0))
-    torch.testing.assert_close(dec["confidence"], torch.sigmoid(torch.full((1, 23), 2.0)))
+    np.testing.assert_allclose(dec["confidence"], 1 / (1 + np.exp(-np.full((1, 23), 2.0))), rtol=1e-6)
 
 
 def test_blob_target_is_a_blurred_3x3_block_pinned() -> None:
@@ -168,7 +168,7 @@ def test_blob_target_decodes_to_the_extremities_within_half_a_pixel(seed: int) -
     lines[~far] = np.nan
     enc = codec.encode(lines, WH)
     assert torch.equal(enc["presence"].bool(), torch.from_numpy(far))
-    ends = codec.decode(enc["heatmaps"])["endpoints"].numpy()
+    ends = codec.decode(enc["heatmaps"])["endpoints"]
     swap = np.abs(ends - lines).max(axis=(-1, -2)) > np.abs(ends - lines[:, :, ::-1]).max(axis=(-1, -2))
     ends = np.where(swap[..., None, None], ends[:, :, ::-1], ends)
     err = np.abs(ends - lines).max(axis=-1)[far]  # (M, 2) per extremity

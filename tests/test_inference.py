@@ -19,7 +19,7 @@ torch = pytest.importorskip("torch")
 
 from pitchcal.annotator import true_keypoints  # noqa: E402
 from pitchcal.cli import app  # noqa: E402
-from pitchcal.inference import Calibrator, WeightsError, default_weights  # noqa: E402
+from pitchcal.pipeline import Calibrator, WeightsError, default_weights  # noqa: E402
 
 runner = CliRunner()
 
@@ -108,25 +108,25 @@ def _oracle(cal: Calibrator, cams_by_size: dict[tuple[int, int], object]) -> Non
             kps.append(np.column_stack([kp, np.where(np.isfinite(kp[:, 0]), 0.9, 0.0)]))
         return np.array(kps), None
 
-    cal._detect = detect  # type: ignore[method-assign]
+    getattr(cal, "detector", cal).detect = detect  # type: ignore[method-assign]
 
 
 @contextmanager
 def _every_calibrator_sees(cam) -> Iterator[None]:
     """Every Calibrator built meanwhile (the CLI builds its own) detects the true keypoints of ``cam``."""
-    import pitchcal.inference as inf
+    from pitchcal.pipeline.detector import Detector
 
-    orig = inf.Calibrator._detect
+    orig = Detector.detect
 
     def patched(self, imgs):
         _oracle(self, {(960, 540): cam, (480, 270): cam.rescaled((480, 270))})
-        return self._detect(imgs)
+        return self.detect(imgs)
 
-    inf.Calibrator._detect = patched  # type: ignore[method-assign]
+    Detector.detect = patched  # type: ignore[method-assign]
     try:
         yield
     finally:
-        inf.Calibrator._detect = orig  # type: ignore[method-assign]
+        Detector.detect = orig  # type: ignore[method-assign]
 
 
 @pytest.mark.parametrize("wh", [(960, 540), (1280, 720), (640, 480)])
@@ -271,9 +271,9 @@ def test_soccernet_folder_to_evaluation(tmp_path, tiny_weights):
     truth = {
         p.stem.removeprefix("camera_"): Camera.from_json(p) for p in (split / "cameras").glob("camera_*.json")
     }
-    import pitchcal.inference as inf
+    from pitchcal.pipeline.detector import Detector
 
-    orig = inf.Calibrator._detect
+    orig = Detector.detect
 
     def oracle(self, imgs):  # the true keypoints of each frame, found by its pixels' identity
         out = []
@@ -284,14 +284,14 @@ def test_soccernet_folder_to_evaluation(tmp_path, tiny_weights):
         return np.array(out), None
 
     frames = {p.stem: cv2.imread(str(p)) for p in split.glob("*.jpg")}
-    inf.Calibrator._detect = oracle  # type: ignore[method-assign]
+    Detector.detect = oracle  # type: ignore[method-assign]
     try:
         pred = tmp_path / "pred"
         r = runner.invoke(app, ["calibrate", str(tmp_path / "data"), "--out", str(pred), "--size", "960x540",
                                 "--weights-keypoints", str(tiny_weights[0])])  # fmt: skip
         assert r.exit_code == 0, r.output
     finally:
-        inf.Calibrator._detect = orig  # type: ignore[method-assign]
+        Detector.detect = orig  # type: ignore[method-assign]
     assert len(list(pred.glob("camera_*.json"))) == 3
     js = tmp_path / "eval.json"
     r = runner.invoke(app, ["evaluate", "--gt", str(split), "--pred", str(pred), "--json", str(js), "--no-progress",
@@ -309,24 +309,22 @@ def test_flip_test_is_exactly_mirror_equivariant(tiny_weights, task):
     equivariant at all)."""
     from pitchcal.pitch import SOCCERNET_PITCH
 
-    cal = Calibrator(*tiny_weights, flip_test=True)
-    torch.manual_seed(1)
-    x = torch.rand(1, 3, 54, 96)
-    both = torch.cat([x, x.flip(-1)])
-    with torch.inference_mode():
-        if task == "keypoints":
-            out = cal._forward_keypoints(both)
-            perm = torch.from_numpy(SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0))
-            mirrored = out[1:].flip(-1).clone()
-            mirrored[:, :57] = out[1:].flip(-1)[:, perm]
-            plain = cal.keypoint_model(both)
-        else:
-            out, _ = cal._forward_lines(both)
-            perm = torch.from_numpy(SOCCERNET_PITCH.line_permutation(-1.0, 1.0))
-            mirrored = out[1:].flip(-1)[:, perm]
-            plain = cal.line_model(both).heatmaps
-    torch.testing.assert_close(mirrored, out[:1], rtol=1e-4, atol=1e-5)
-    assert not torch.allclose(plain[:1], plain[1:].flip(-1), atol=1e-5)  # the plain model is not symmetric
+    det = Calibrator(*tiny_weights, flip_test=True, backend="torch").detector
+    x = np.random.default_rng(1).random((1, 3, 54, 96), dtype=np.float32)
+    both = np.concatenate([x, x[..., ::-1]])
+    if task == "keypoints":
+        out = det._forward(both, None)[0]
+        perm = SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0)
+        mirrored = out[1:, :, :, ::-1].copy()
+        mirrored[:, :57] = out[1:, :, :, ::-1][:, perm]
+        plain = det.keypoint_net(both).keypoints
+    else:
+        out = det._forward(both, both)[1]
+        perm = SOCCERNET_PITCH.line_permutation(-1.0, 1.0)
+        mirrored = out[1:, :, :, ::-1][:, perm]
+        plain = det.line_net(both).line_maps
+    np.testing.assert_allclose(mirrored, out[:1], rtol=1e-4, atol=1e-5)
+    assert not np.allclose(plain[:1], plain[1:, :, :, ::-1], atol=1e-5)  # the plain model is not symmetric
 
 
 def test_flip_merge_picks_the_relabelling_that_agrees():
@@ -356,4 +354,6 @@ def test_flip_merge_picks_the_relabelling_that_agrees():
     agree_r = (direct[:, :k] * rotated[:, :k]).sum(dim=(1, 2, 3))
     assert (agree_r > agree_f).tolist() == [False, True]
     expected = 0.5 * (direct + torch.stack([flipped[0], rotated[1]]))
-    torch.testing.assert_close(Calibrator._merge_keypoint_flip(both, 2), expected)
+    from pitchcal.pipeline.tta import merge_keypoint_flip
+
+    torch.testing.assert_close(torch.from_numpy(merge_keypoint_flip(both.numpy(), 2)), expected)

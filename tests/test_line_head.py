@@ -37,14 +37,14 @@ def test_ridge_decode_recovers_the_true_line(seg: tuple) -> None:
     codec = LineRidgeCodec()
     ln = _segments(seg)
     dec = codec.decode(codec.encode(ln, WH)["heatmaps"])
-    line = dec["lines"][0, 0].numpy()
+    line = dec["lines"][0, 0]
     for p in ln[0, 0]:
         assert abs(line[0] * p[0] + line[1] * p[1] + line[2]) < 0.1
-    ends = np.sort(dec["endpoints"][0, 0].numpy(), axis=0)
+    ends = np.sort(dec["endpoints"][0, 0], axis=0)
     assert np.abs(ends - np.sort(ln[0, 0], axis=0)).max() < 2 * codec.stride
     assert dec["confidence"][0, 0] > 0.5
     # absent lines decode to nothing
-    assert np.isnan(dec["lines"][0, 1:].numpy()).all() and (dec["confidence"][0, 1:] == 0).all()
+    assert np.isnan(dec["lines"][0, 1:]).all() and (dec["confidence"][0, 1:] == 0).all()
 
 
 def test_ridge_decode_with_presence_and_noise() -> None:
@@ -58,11 +58,11 @@ def test_ridge_decode_with_presence_and_noise() -> None:
     pres = torch.full((1, NUM_LINES), -5.0)
     pres[0, 0] = 4.0
     dec = codec.decode(noisy, pres)
-    line = dec["lines"][0, 0].numpy()
+    line = dec["lines"][0, 0]
     for p in ln[0, 0]:
         assert abs(line[0] * p[0] + line[1] * p[1] + line[2]) < 0.5
     assert float(dec["confidence"][0, 0]) == pytest.approx(float(torch.sigmoid(torch.tensor(4.0))))
-    assert np.isnan(dec["lines"][0, 5].numpy()).all()
+    assert np.isnan(dec["lines"][0, 5]).all()
 
 
 def test_line_codec_scheme() -> None:
@@ -96,9 +96,9 @@ def test_line_head_rides_on_the_keypoint_backbone() -> None:
 @pytest.fixture(scope="module")
 def shared_weights(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The embedded keypoint model with a line head (random unless the embedded default ships one)."""
-    from pitchcal.inference import default_weights
     from pitchcal.models.checkpoint import load_model, read_metadata, save_weights
     from pitchcal.models.heads import KeypointModel, ModelConfig
+    from pitchcal.pipeline import default_weights
 
     src = default_weights("keypoints")
     assert src is not None
@@ -129,7 +129,7 @@ def real_frame() -> np.ndarray:
 def test_no_lines_is_the_keypoint_only_path(shared_weights: Path, real_frame: np.ndarray) -> None:
     """``use_lines=False`` on a model with a line head gives the keypoint-only model's result exactly; with
     lines, the same keypoints come out of the one shared pass."""
-    from pitchcal.inference import Calibrator, default_weights
+    from pitchcal.pipeline import Calibrator, default_weights
 
     kp_only = Calibrator(default_weights("keypoints"), backend="torch", use_lines=False)
     kp_weights = Calibrator(shared_weights, backend="torch", use_lines=False)
@@ -139,7 +139,7 @@ def test_no_lines_is_the_keypoint_only_path(shared_weights: Path, real_frame: np
     assert np.array_equal(a.camera.rotation, b.camera.rotation) and a.camera.fx == b.camera.fx
     assert not kp_weights.shared_lines and not b.lines
     shared = Calibrator(shared_weights, backend="torch")
-    assert shared.shared_lines and shared.line_model is None
+    assert shared.shared_lines and shared.detector.line_net is None
     c = shared.calibrate(real_frame)
     assert np.array_equal(a.keypoints, c.keypoints, equal_nan=True)
 
@@ -147,7 +147,7 @@ def test_no_lines_is_the_keypoint_only_path(shared_weights: Path, real_frame: np
 def test_lines_alone_calibrate_a_frame() -> None:
     """The fusion: a synthetic frame given no keypoint at all (as if every intersection were outside the
     image) but its visible straight markings is calibrated from the lines' intersections, near the truth."""
-    from pitchcal.inference import Calibrator
+    from pitchcal.pipeline import Calibrator
     from pitchcal.synth import render_frame
 
     frame = next(f for f in (render_frame(5, i) for i in range(20)) if np.isfinite(f.lines[:, 0, 0]).sum() >= 6)
@@ -173,22 +173,24 @@ def test_onnx_export_of_the_shared_model(shared_weights: Path, tmp_path: Path) -
     """A keypoint model with a line head exports as one graph of three outputs, equal to torch's."""
     pytest.importorskip("onnxruntime")
     from pitchcal.models.checkpoint import load_model
-    from pitchcal.models.onnx_backend import OnnxModel, export_onnx
+    from pitchcal.models.onnx_backend import export_onnx
+    from pitchcal.pipeline.networks import OnnxNetwork
 
     onnx_path = export_onnx(shared_weights, tmp_path / "m.onnx")
     model, _, _ = load_model(shared_weights)
     x = torch.rand(1, 3, 270, 480)
     with torch.inference_mode():
         probs, lines = model.forward_with_lines(x)
-    om = OnnxModel(onnx_path, 1)
-    p2, l2 = om.forward_with_lines(x)
-    assert torch.allclose(probs, p2, atol=1e-4) and torch.allclose(lines.heatmaps, l2.heatmaps, atol=1e-4)
-    assert torch.allclose(om(x), probs, atol=1e-4)
+    out = OnnxNetwork(onnx_path, 1)(x.numpy())
+    assert out.keypoints is not None and out.line_maps is not None and out.presence is not None
+    np.testing.assert_allclose(out.keypoints, probs.numpy(), atol=1e-4)
+    np.testing.assert_allclose(out.line_maps, lines.heatmaps.numpy(), atol=1e-4)
+    np.testing.assert_allclose(out.presence, lines.presence_logits.numpy(), atol=1e-4)
 
 
 def test_embedded_weights_size() -> None:
     """The embedded weights stay small (fp16; the issue's budget: 15 MB for keypoints and lines together)."""
-    from pitchcal.inference import default_weights
+    from pitchcal.pipeline import default_weights
 
     files = [p for p in (default_weights("keypoints"), default_weights("lines")) if p is not None]
     assert files and sum(p.stat().st_size for p in files) <= 15 * 2**20
@@ -197,7 +199,7 @@ def test_embedded_weights_size() -> None:
 def test_lines_are_a_second_opinion_only() -> None:
     """Lines a marking's width off never replace a keypoint camera the image confirms: with the true
     keypoints of a synthetic frame and every line shifted by 25 px, the camera is the keypoint-only one."""
-    from pitchcal.inference import Calibrator
+    from pitchcal.pipeline import Calibrator
     from pitchcal.synth import render_frame
 
     frame = next(f for f in (render_frame(5, i) for i in range(20)) if np.isfinite(f.lines[:, 0, 0]).sum() >= 4)

@@ -1,4 +1,5 @@
-"""The ONNX Runtime backend: the export and its outputs against torch's, on real and synthetic frames."""
+"""The ONNX models: the shipped exports of the embedded default against torch, the cached export of other weights,
+and the backend choice."""
 
 from __future__ import annotations
 
@@ -7,17 +8,19 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import torch
 from typer.testing import CliRunner
 
 from pitchcal.cli import app
-from pitchcal.inference import Calibrator, default_weights
-from pitchcal.models.checkpoint import load_model
+from pitchcal.pipeline import Calibrator, default_weights, model_input, shipped_onnx
+from pitchcal.pipeline.networks import OnnxNetwork
 from tests_paths import REAL_FRAMES
 
+torch = pytest.importorskip("torch")
 onnx_backend = pytest.importorskip("pitchcal.models.onnx_backend")
 if not onnx_backend.onnx_available():
-    pytest.skip("the pitchcal[onnx] extra is not installed", allow_module_level=True)
+    pytest.skip("the pitchcal[train] extra (onnx) is not installed", allow_module_level=True)
+
+from pitchcal.models.checkpoint import load_model  # noqa: E402
 
 
 def _frames() -> list[np.ndarray]:
@@ -27,65 +30,80 @@ def _frames() -> list[np.ndarray]:
     return [*real, render_frame(990001, 3).image]
 
 
-@pytest.fixture(scope="module")
-def exported(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    weights = default_weights("keypoints")
-    assert weights is not None
-    out = tmp_path_factory.mktemp("onnx") / "kp.onnx"
-    res = CliRunner().invoke(app, ["export-onnx", str(weights), "--out", str(out)])
-    assert res.exit_code == 0, res.output
-    return out
+def test_the_shipped_export_is_the_embedded_weights() -> None:
+    """``make models`` made the shipped file from the embedded safetensors (its recorded SHA-256), so a change of
+    the weights without a new export fails here."""
+    import hashlib
+
+    weights, shipped = default_weights("keypoints"), shipped_onnx("keypoints")
+    assert weights is not None and shipped is not None
+    net = OnnxNetwork(shipped, 1)
+    assert net.meta["weights_sha256"] == hashlib.sha256(weights.read_bytes()).hexdigest()
+    int8 = shipped_onnx("keypoints", "int8")
+    assert int8 is not None and OnnxNetwork(int8, 1).meta["weights_sha256"] == net.meta["weights_sha256"]
 
 
 @pytest.mark.slow
-def test_onnx_heatmaps_equal_torch(exported: Path) -> None:
+def test_shipped_heatmaps_and_keypoints_equal_torch() -> None:
+    """The shipped fp32 export: maps within 1e-3 of the torch model's, decoded keypoints within 0.05 px (through
+    the Calibrator's own detector on both backends)."""
     weights = default_weights("keypoints")
+    shipped = shipped_onnx("keypoints")
+    assert weights is not None and shipped is not None
     model, _, meta = load_model(weights, "cpu")
-    runner = onnx_backend.OnnxModel(exported, threads=1)
-    assert runner.meta["input_wh"] == meta["input_wh"] and runner.meta["codec"] == meta["codec"]
-    w, h = meta["input_wh"]
-    x = torch.stack([
-        torch.from_numpy(cv2.cvtColor(cv2.resize(f, (w, h), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB))
-        .permute(2, 0, 1).float() / 255 for f in _frames()
-    ])  # fmt: skip
+    net = OnnxNetwork(shipped, 1)
+    assert net.meta["input_wh"] == meta["input_wh"] and net.meta["codec"] == meta["codec"]
+    x = model_input(_frames(), tuple(meta["input_wh"]))
     with torch.inference_mode():
-        ref = model(x)
-    got = runner(x)
-    assert got.shape == ref.shape
-    assert float((got - ref).abs().max()) < 1e-3
-    one = runner(x[:1])  # the batch dimension is dynamic
-    assert float((one - ref[:1]).abs().max()) < 1e-3
+        ref = model(torch.from_numpy(x)).numpy()
+    got = net(x).keypoints
+    assert got is not None and got.shape == ref.shape
+    assert float(np.abs(got - ref).max()) < 1e-3
+    one = net(x[:1]).keypoints  # the batch dimension is dynamic
+    assert one is not None and float(np.abs(one - ref[:1]).max()) < 1e-3
+    frames = _frames()
+    a, _ = Calibrator(backend="torch").detector.detect(frames)
+    b, _ = Calibrator(backend="onnx").detector.detect(frames)
+    assert np.array_equal(np.isfinite(a[..., 0]), np.isfinite(b[..., 0]))
+    ok = np.isfinite(a[..., 0])
+    assert ok.sum() > 20 and np.max(np.abs(a[ok, :2] - b[ok, :2])) < 0.05
 
 
 @pytest.mark.slow
-def test_calibrator_backends_decode_the_same_keypoints(
-    exported: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+def test_int8_keypoints_stay_near_fp32() -> None:
+    """The int8 model finds the same points as fp32 to within a few pixels on real and synthetic frames (the
+    figures that decide its use are in the README's table)."""
     frames = _frames()
-    a = Calibrator(backend="torch", refine_image=False).calibrate_batch(frames)
-    cal_onnx = Calibrator(backend="onnx", refine_image=False)
-    assert cal_onnx.backend == "onnx"
-    assert list((tmp_path / "pitchcal" / "onnx").glob("*.onnx"))  # exported once into the cache
-    b = cal_onnx.calibrate_batch(frames)
-    for ra, rb in zip(a, b, strict=True):
-        ka, kb = ra.keypoints, rb.keypoints
-        assert ka is not None and kb is not None
-        both = np.isfinite(ka[:, 0]) & np.isfinite(kb[:, 0])
-        assert np.array_equal(np.isfinite(ka[:, 0]), np.isfinite(kb[:, 0]))
-        assert np.max(np.abs(ka[both, :2] - kb[both, :2])) < 0.05
-        assert (ra.camera is None) == (rb.camera is None)
+    a, _ = Calibrator(precision="fp32").detector.detect(frames)
+    b, _ = Calibrator(precision="int8").detector.detect(frames)
+    both = np.isfinite(a[..., 0]) & np.isfinite(b[..., 0])
+    assert both.sum() >= 0.9 * np.isfinite(a[..., 0]).sum()
+    assert np.median(np.linalg.norm(a[both, :2] - b[both, :2], axis=1)) < 2.0
 
 
 def test_backend_choice_and_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="backend"):
         Calibrator(backend="tensorrt")
+    assert Calibrator().backend == "onnx"  # the CPU default needs no torch
     bad = tmp_path / "x.safetensors"
     bad.write_bytes(b"not weights")
     res = CliRunner().invoke(app, ["export-onnx", str(bad), "--out", str(tmp_path / "x.onnx")])
     assert res.exit_code == 2 and "not a safetensors" in res.output
     res = CliRunner().invoke(app, ["export-onnx", str(tmp_path / "missing"), "--out", str(tmp_path / "x.onnx")])
     assert res.exit_code == 2 and "does not exist" in res.output
+
+
+def test_an_onnx_file_runs_as_it_is(tmp_path: Path) -> None:
+    shipped = shipped_onnx("keypoints")
+    assert shipped is not None
+    cal = Calibrator(weights_keypoints=shipped, refine_image=False)
+    assert cal.backend == "onnx" and cal.input_wh == (480, 270)
+    r = cal.calibrate(_frames()[2])
+    assert r.camera is not None
+    from pitchcal.pipeline import WeightsError
+
+    with pytest.raises(WeightsError, match="ONNX file"):
+        Calibrator(weights_keypoints=shipped, backend="torch")
 
 
 def test_export_has_no_softmax_node_and_the_cache_follows_the_code(tmp_path: Path, monkeypatch) -> None:
@@ -109,17 +127,26 @@ def test_export_has_no_softmax_node_and_the_cache_follows_the_code(tmp_path: Pat
     assert onnx_backend.cached_onnx(weights) != first
 
 
-def test_a_failed_export_falls_back_to_torch(monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> None:
-    """An export or runtime failure leaves the torch models in place (a run never stops for it), said once."""
+def test_a_failed_export_falls_back_to_torch(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Other weights than the embedded ones are exported on first use; when that fails, ``auto`` runs them on
+    torch (said once) and an explicit ``onnx`` is a clear error."""
+    from pitchcal.pipeline import WeightsError
+    from pitchcal.pipeline.networks import TorchNetwork
+
+    weights = tmp_path / "kp.safetensors"
+    weights.write_bytes(default_weights("keypoints").read_bytes())  # type: ignore[union-attr]
 
     def broken(weights: object) -> Path:
         raise RuntimeError("no space left on device")
 
     monkeypatch.setattr(onnx_backend, "cached_onnx", broken)
-    with caplog.at_level("WARNING", logger="pitchcal.inference"):
-        cal = Calibrator(backend="onnx", refine_image=False)
-    assert cal.backend == "torch"
-    assert isinstance(cal.keypoint_model, torch.nn.Module)
-    assert "ONNX backend unavailable (RuntimeError: no space left on device)" in caplog.text
+    with caplog.at_level("WARNING", logger="pitchcal.pipeline.detector"):
+        cal = Calibrator(weights, refine_image=False)
+    assert cal.backend == "torch" and isinstance(cal.detector.keypoint_net, TorchNetwork)
+    assert "ONNX backend unavailable" in caplog.text and "no space left on device" in caplog.text
     res = cal.calibrate(_frames()[0])
     assert res.keypoints is not None and np.isfinite(res.keypoints[:, 0]).sum() >= 4
+    with pytest.raises(WeightsError, match="no space left"):
+        Calibrator(weights, backend="onnx")

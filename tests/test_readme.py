@@ -39,7 +39,7 @@ def test_readme_python_block_runs(index: int, monkeypatch: pytest.MonkeyPatch) -
     ns: dict[str, Any] = {"__name__": f"readme_block_{index}"}
     exec(compile(code, f"README.md python block {index + 1}", "exec"), ns)  # noqa: S102 - the docs under test
     if "cal" in ns and "many" in ns:  # the Python API block: one image -> one result, a list -> a list
-        from pitchcal.inference import ImageResult
+        from pitchcal.pipeline import ImageResult
 
         assert isinstance(ns["one"], ImageResult) and not str(ns["one"].reason or "").startswith(
             "INVALID_INPUT"

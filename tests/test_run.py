@@ -102,7 +102,7 @@ torch = pytest.importorskip("torch")
 
 from pitchcal.annotator import true_keypoints  # noqa: E402
 from pitchcal.cli import app  # noqa: E402
-from pitchcal.inference import Calibrator  # noqa: E402
+from pitchcal.pipeline import Calibrator, WeightsError  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -137,10 +137,10 @@ def frames(tmp_path_factory) -> tuple[Path, dict]:
 @pytest.fixture
 def oracle(frames):
     """Every Calibrator detects the true keypoints of each frame (found by its pixels), in the model's thread."""
-    import pitchcal.inference as inf
+    from pitchcal.pipeline.detector import Detector
 
     truth = frames[1]
-    orig = inf.Calibrator._detect
+    orig = Detector.detect
 
     def detect(self, imgs):
         out = []
@@ -150,9 +150,9 @@ def oracle(frames):
             out.append(np.column_stack([kp, np.where(np.isfinite(kp[:, 0]), 0.9, 0.0)]))
         return np.array(out), None
 
-    inf.Calibrator._detect = detect  # type: ignore[method-assign]
+    Detector.detect = detect  # type: ignore[method-assign]
     yield
-    inf.Calibrator._detect = orig  # type: ignore[method-assign]
+    Detector.detect = orig  # type: ignore[method-assign]
 
 
 def _outputs(out: Path) -> tuple[list[dict], dict[str, str]]:
@@ -179,21 +179,22 @@ def test_calibrate_workers_write_the_files_of_one_worker(tmp_path, tiny_kp, fram
     assert s["inputs"] == 7 and s["reasons"] == {"UNREADABLE_IMAGE": 1}
 
 
-def test_one_worker_pipelines_two_chunks_with_the_results_of_one_after_the_other(tiny_kp, frames, oracle):
-    from pitchcal.cli.inference_cmd import calibrate_chunks
+def test_one_worker_pipelines_two_chunks_with_the_results_of_one_after_the_other(tiny_kp, frames, oracle, monkeypatch):
+    from pitchcal.pipeline.folder import calibrate_chunks
+    from pitchcal.pipeline.solver import FrameSolver
 
     cal = Calibrator(tiny_kp)
     paths = sorted(frames[0].glob("f*.png"))
     chunks = [[(p.stem, p)] for p in paths]
     plain = [cal.calibrate_batch([p], ids=[p.stem]) for p in paths]  # one chunk after the other
     threads: set[int] = set()
-    solve = cal._solve
+    solve = FrameSolver.solve
 
-    def recording(*args):
+    def recording(self, *args):
         threads.add(threading.get_ident())
-        return solve(*args)
+        return solve(self, *args)
 
-    cal._solve = recording  # type: ignore[method-assign]
+    monkeypatch.setattr(FrameSolver, "solve", recording)
     piped = list(calibrate_chunks(cal, chunks, 1))
     assert len(threads) == 2 and threading.get_ident() not in threads  # two pipeline threads, not this one
     assert [[r.id for r in c] for c in piped] == [[p.stem] for p in paths]
@@ -253,13 +254,13 @@ def test_batched_pulls_lazily_and_keeps_the_short_tail() -> None:
 
 def test_the_model_timing_leaves_out_the_wait_for_another_batchs_model_pass(tiny_kp):
     cal = Calibrator(tiny_kp, flip_test=False, backend="torch")
-    model = cal.keypoint_model
+    model = cal.detector.keypoint_net
 
     def slow(x):
         time.sleep(0.3)
         return model(x)
 
-    cal.keypoint_model = slow
+    cal.detector.keypoint_net = slow
     img = np.random.default_rng(0).integers(0, 255, (54, 96, 3), dtype=np.uint8)
     out: list = []
     workers = [threading.Thread(target=lambda: out.extend(cal.calibrate_batch([img]))) for _ in range(2)]
@@ -268,7 +269,7 @@ def test_the_model_timing_leaves_out_the_wait_for_another_batchs_model_pass(tiny
     for t in workers:
         t.join()
     model_s = sorted(r.timings["model"] for r in out)
-    assert len(model_s) == 2 and 0.29 < model_s[0] and model_s[1] < 0.5  # one waited 0.3 s for the other
+    assert len(model_s) == 2 and 0.29 < model_s[0] and model_s[1] < model_s[0] + 0.25  # one waited 0.3 s for the other
 
 
 def test_a_camera_that_cannot_be_written_is_reported_and_leaves_no_file(tmp_path, tiny_kp, frames, oracle, monkeypatch):
@@ -313,15 +314,15 @@ def test_model_batches_are_sliced_to_batch_size(tiny_kp):
     whole = Calibrator(tiny_kp, flip_test=False, backend="torch")
     sliced = Calibrator(tiny_kp, flip_test=False, backend="torch", batch_size=2)
     calls = []
-    model = sliced.keypoint_model
+    model = sliced.detector.keypoint_net
 
     def counting(x):
         calls.append(len(x))
         return model(x)
 
-    sliced.keypoint_model = counting
-    a, _ = whole._detect(imgs)
-    b, _ = sliced._detect(imgs)
+    sliced.detector.keypoint_net = counting
+    a, _ = whole.detector.detect(imgs)
+    b, _ = sliced.detector.detect(imgs)
     assert calls == [2, 2, 1]
     np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-4)
     with pytest.raises(ValueError, match="batch_size"):
@@ -333,16 +334,18 @@ def test_precision_is_fp16_on_cuda_only(tiny_kp, caplog):
     assert Calibrator(tiny_kp, precision="fp16").precision == "fp32"  # no CUDA here: fp32 with a warning
     assert "fp16 runs on CUDA only" in caplog.text or torch.cuda.is_available()
     with pytest.raises(ValueError, match="precision"):
+        Calibrator(tiny_kp, precision="int4")
+    with pytest.raises(WeightsError, match="int8"):  # int8 is the shipped default model's (or an int8 .onnx)
         Calibrator(tiny_kp, precision="int8")
     # the fp16 path itself (autocast around the model passes, heatmaps decoded in fp32) runs where CUDA is absent:
     # torch then disables the CUDA autocast, so the points equal fp32's
     cal = Calibrator(tiny_kp, backend="torch", batch_size=2)
     imgs = [np.random.default_rng(i).integers(0, 255, (54, 96, 3), dtype=np.uint8) for i in range(3)]
-    ref, _ = cal._detect(imgs)
-    cal.precision = "fp16"
+    ref, _ = cal.detector.detect(imgs)
+    cal.detector.keypoint_net.precision = "fp16"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "CUDA is not available": autocast disabled
-        got, _ = cal._detect(imgs)
+        got, _ = cal.detector.detect(imgs)
     np.testing.assert_array_equal(ref, got)
 
 

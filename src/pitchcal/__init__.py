@@ -1,9 +1,9 @@
 """pitchcal: soccer broadcast camera calibration from single frames and video.
 
-Pure geometry, the metric and calibration use numpy/scipy/OpenCV only; torch is imported only by the model,
-training and inference modules (the ``pitchcal[models]`` extra). ``pitchcal.Calibrator`` (images -> cameras,
-:class:`pitchcal.inference.Calibrator`) and ``pitchcal.ImageResult`` are loaded on first use, so
-``import pitchcal`` does not import torch.
+Inference needs no torch: the networks run on ONNX Runtime and everything around them is numpy, SciPy and
+OpenCV; torch is imported only by training, the exports and the torch backend (the ``pitchcal[train]`` extra).
+``pitchcal.Calibrator`` (images -> cameras, :class:`pitchcal.pipeline.Calibrator`) and ``pitchcal.ImageResult``
+are loaded on first use, so ``import pitchcal`` stays fast.
 """
 
 from __future__ import annotations
@@ -24,12 +24,12 @@ from pitchcal.pitch import (
 )
 
 if TYPE_CHECKING:
-    from pitchcal.inference import Calibrator, ImageResult
+    from pitchcal.pipeline import Calibrator, ImageResult
 
 __version__ = "0.1.0"
 
-_LAZY = {"Calibrator": "pitchcal.inference", "ImageResult": "pitchcal.inference"}
-"""Attributes imported on first access (they need torch)."""
+_LAZY = {"Calibrator": "pitchcal.pipeline", "ImageResult": "pitchcal.pipeline"}
+"""Attributes imported on first access (OpenCV, SciPy and ONNX Runtime load when they are first used)."""
 
 
 def __getattr__(name: str) -> Any:

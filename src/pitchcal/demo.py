@@ -33,8 +33,8 @@ DEMO_SEED = 20261213
 def main() -> int:
     from rich.console import Console
 
-    from pitchcal.cli.evaluate_cmd import print_summary
     from pitchcal.evaluate import evaluate_folder
+    from pitchcal.evaluate.report import print_summary
 
     console = Console()
     if not (FIXTURE / "gt").is_dir():
@@ -77,16 +77,17 @@ def main() -> int:
 
 
 def _run_cli(args: list[str]) -> None:
-    from pitchcal.cli import app
+    """Run a ``pitchcal`` command as a user would (its own process, its own output)."""
+    import subprocess
 
-    app(args, standalone_mode=False)
+    subprocess.run([sys.executable, "-m", "pitchcal", *args], check=True)
 
 
 def _oracle_step(console: object) -> bool:
     from rich.console import Console
 
-    from pitchcal.cli.evaluate_cmd import print_summary
     from pitchcal.evaluate import evaluate_folder
+    from pitchcal.evaluate.report import print_summary
 
     assert isinstance(console, Console)
     out = OUT / "oracle"
@@ -120,7 +121,7 @@ def _images_step(console: object) -> bool:
     from rich.table import Table
 
     from pitchcal.evaluate import evaluate_folder
-    from pitchcal.inference import default_weights
+    from pitchcal.pipeline import default_weights
 
     assert isinstance(console, Console)
     if default_weights("keypoints") is None:
@@ -159,8 +160,8 @@ def _real_step(console: object, out: Path = OUT / "real") -> bool:
     from rich.console import Console
     from rich.table import Table
 
-    from pitchcal.inference import default_weights
     from pitchcal.kp32 import read_labels
+    from pitchcal.pipeline import default_weights
     from pitchcal.point_metric import evaluate_points
 
     assert isinstance(console, Console)

@@ -1,5 +1,6 @@
 """Heatmap codecs: keypoints and line extremities <-> Gaussian (or blurred-blob) heatmaps, and lines <-> ridge
-maps (batched, torch).
+maps (batched). Decoding is numpy (inference needs no torch); encoding, which only training calls, builds
+torch tensors and imports torch when it runs.
 
 Dimension letters: N images, K keypoints (57), L lines (23); the model input is [w, h] pixels, the heatmap
 [W, H] cells with ``W = ceil(w / stride)``, ``H = ceil(h / stride)``.
@@ -18,12 +19,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
-import torch.nn.functional as F
 
 from pitchcal.pitch import NUM_KEYPOINTS, NUM_LINES
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = [
     "CodecConfig",
@@ -31,6 +34,7 @@ __all__ = [
     "LineCodec",
     "LineRidgeCodec",
     "argmax_2d",
+    "as_numpy",
     "line_codec",
     "refine_log_quadratic",
     "resize_points",
@@ -114,77 +118,104 @@ def resize_points(points: np.ndarray, src_wh: tuple[int, int], dst_wh: tuple[int
     return (p + 0.5) * s - 0.5
 
 
-def _as_tensor(x: np.ndarray | torch.Tensor, device: torch.device | None = None) -> torch.Tensor:
+def _as_tensor(x: Any, device: Any = None) -> torch.Tensor:
+    import torch
+
     t = x if isinstance(x, torch.Tensor) else torch.from_numpy(np.asarray(x, dtype=np.float32))
     return t.to(device=device, dtype=torch.float32)
 
 
-def argmax_2d(heatmaps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per-channel arg-max of (N, C, H, W) maps -> ``(ix, iy, value)``, each (N, C) (int64, int64, float)."""
-    n, c, h, w = heatmaps.shape
-    value, flat = heatmaps.reshape(n, c, h * w).max(dim=-1)
-    return flat % w, flat // w, value
+def as_numpy(maps: Any) -> np.ndarray:
+    """A model output (numpy array or torch tensor, any device and float type) -> float32 numpy array."""
+    if hasattr(maps, "detach"):
+        maps = maps.detach().float().cpu().numpy()
+    return np.asarray(maps, dtype=np.float32)
 
 
-def _gather(heatmaps: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor) -> torch.Tensor:
+def argmax_2d(heatmaps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-channel arg-max of (N, C, H, W) maps -> ``(ix, iy, value)``, each (N, C) (int64, int64, float32).
+
+    >>> m = np.zeros((1, 1, 3, 4), np.float32); m[0, 0, 2, 1] = 1.0
+    >>> [a.tolist() for a in argmax_2d(m)]
+    [[[1]], [[2]], [[1.0]]]
+    """
     n, c, h, w = heatmaps.shape
-    flat = (iy.clamp(0, h - 1) * w + ix.clamp(0, w - 1)).reshape(n, c, 1)
-    return heatmaps.reshape(n, c, h * w).gather(-1, flat).reshape(n, c)
+    flat = heatmaps.reshape(n, c, h * w)
+    idx = flat.argmax(axis=-1)
+    value = np.take_along_axis(flat, idx[..., None], axis=-1)[..., 0]
+    return idx % w, idx // w, value
+
+
+def _gather(heatmaps: np.ndarray, ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
+    """The (N, C) map values at cells (ix, iy), clamped to the map."""
+    n, c, h, w = heatmaps.shape
+    flat = np.clip(iy, 0, h - 1) * w + np.clip(ix, 0, w - 1)
+    return np.take_along_axis(heatmaps.reshape(n, c, h * w), flat.reshape(n, c, 1), axis=-1).reshape(n, c)
+
+
+_NEIGHBOURS = np.array([(dx, dy) for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
 
 
 def _hill_climb(
-    heatmaps: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor, steps: int = 4
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    heatmaps: np.ndarray, ix: np.ndarray, iy: np.ndarray, steps: int = 4
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Move (N, C) cells to the largest of their 3x3 neighbours ``steps`` times (to the local maximum)."""
     n, c, h, w = heatmaps.shape
-    off = torch.tensor([(dx, dy) for dy in (-1, 0, 1) for dx in (-1, 0, 1)], device=heatmaps.device)
+    flat_maps = heatmaps.reshape(n, c, h * w)
     for _ in range(steps):
-        cx = (ix[..., None] + off[:, 0]).clamp(0, w - 1)
-        cy = (iy[..., None] + off[:, 1]).clamp(0, h - 1)
-        vals = heatmaps.reshape(n, c, h * w).gather(-1, (cy * w + cx).reshape(n, c, 9))
-        best = vals.argmax(dim=-1, keepdim=True)
-        ix, iy = cx.gather(-1, best)[..., 0], cy.gather(-1, best)[..., 0]
+        cx = np.clip(ix[..., None] + _NEIGHBOURS[:, 0], 0, w - 1)
+        cy = np.clip(iy[..., None] + _NEIGHBOURS[:, 1], 0, h - 1)
+        vals = np.take_along_axis(flat_maps, (cy * w + cx).reshape(n, c, 9), axis=-1)
+        best = vals.argmax(axis=-1)[..., None]
+        ix, iy = np.take_along_axis(cx, best, -1)[..., 0], np.take_along_axis(cy, best, -1)[..., 0]
     return ix, iy, _gather(heatmaps, ix, iy)
 
 
 def refine_log_quadratic(
-    heatmaps: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor, eps: float = 1e-10
-) -> tuple[torch.Tensor, torch.Tensor]:
+    heatmaps: np.ndarray, ix: np.ndarray, iy: np.ndarray, eps: float = 1e-10
+) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel peak positions from a parabola through the log of 3 cells per axis around the arg-max.
 
     The log of a Gaussian is a parabola, so a sampled Gaussian peak is recovered exactly. At the map's border
     the 3 cells are shifted inside (one-sided fit). The result stays within one cell of the arg-max.
 
     Args:
-        heatmaps: (N, C, H, W) non-negative maps. ix, iy: (N, C) int64 arg-max cells.
+        heatmaps: (N, C, H, W) non-negative maps (float32). ix, iy: (N, C) int64 arg-max cells.
 
     Returns:
         ``(x, y)``: (N, C) float32 peak positions in cells.
+
+    >>> g = np.exp(-((np.arange(9.0) - 4.3) ** 2) / 8).astype(np.float32)[None, None, None, :]
+    >>> round(float(refine_log_quadratic(g, np.array([[4]]), np.array([[0]]))[0][0, 0]), 4)
+    4.3
     """
+    heatmaps = np.asarray(heatmaps, dtype=np.float32)
     n, c, h, w = heatmaps.shape
     out = []
     for i, j, size, axis in ((ix, iy, w, 0), (iy, ix, h, 1)):
+        fi = i.astype(np.float32)
         if size < 3:
-            out.append(i.float())
+            out.append(fi)
             continue
-        centre = i.clamp(1, size - 2)
+        centre = np.clip(i, 1, size - 2)
 
-        def at(k: torch.Tensor, j: torch.Tensor = j, axis: int = axis) -> torch.Tensor:
-            # the log of the 6 cells used, not of the whole map (the same values: log is elementwise)
+        def at(k: np.ndarray, j: np.ndarray = j, axis: int = axis) -> np.ndarray:
             cells = _gather(heatmaps, k, j) if axis == 0 else _gather(heatmaps, j, k)
-            return torch.log(cells.clamp_min(eps))
+            return np.log(np.maximum(cells, np.float32(eps)))
 
         a, b, cc = at(centre - 1), at(centre), at(centre + 1)
         denom = a - 2 * b + cc
         ok = denom < -1e-6
-        offset = torch.where(ok, 0.5 * (a - cc) / torch.where(ok, denom, torch.ones_like(denom)), 0.0)
-        pos = (centre.float() + offset).clamp(i.float() - 1, i.float() + 1)
-        out.append(torch.where(ok, pos, i.float()))
+        offset = np.where(ok, np.float32(0.5) * (a - cc) / np.where(ok, denom, np.float32(1.0)), np.float32(0.0))
+        pos = np.clip(centre.astype(np.float32) + offset, fi - 1, fi + 1)
+        out.append(np.where(ok, pos, fi).astype(np.float32))
     return out[0], out[1]
 
 
 def _gaussians(cells: torch.Tensor, visible: torch.Tensor, wh: tuple[int, int], sigma: float) -> torch.Tensor:
     """(N, P, 2) peak cells, (N, P) bool -> (N, P, H, W) separable Gaussians of amplitude 1 (0 where hidden)."""
+    import torch
+
     w, h = wh
     xs = torch.arange(w, dtype=torch.float32, device=cells.device)
     ys = torch.arange(h, dtype=torch.float32, device=cells.device)
@@ -202,6 +233,8 @@ def _blobs(cells: torch.Tensor, visible: torch.Tensor, wh: tuple[int, int], sigm
     Per axis ``b(x) = Φ((x − u + 1.5)/σ) − Φ((x − u − 1.5)/σ)`` (a 3-cell box centred on u, blurred), divided
     by its peak ``b(u) = erf(1.5 / (σ√2))``; the 2D blob is the product of both axes (separable).
     """
+    import torch
+
     w, h = wh
     xs = torch.arange(w, dtype=torch.float32, device=cells.device)
     ys = torch.arange(h, dtype=torch.float32, device=cells.device)
@@ -237,15 +270,17 @@ class _Codec:
         s = self.config.stride
         return math.ceil(input_wh[0] / s), math.ceil(input_wh[1] / s)
 
-    def to_cells(self, points_px: torch.Tensor) -> torch.Tensor:
-        """(..., 2) input pixels -> (..., 2) heatmap cells."""
+    def to_cells(self, points_px: Any) -> Any:
+        """(..., 2) input pixels -> (..., 2) heatmap cells (numpy arrays or torch tensors)."""
         return (points_px + 0.5) / self.config.stride - 0.5
 
-    def to_pixels(self, cells: torch.Tensor) -> torch.Tensor:
-        """(..., 2) heatmap cells -> (..., 2) input pixels."""
+    def to_pixels(self, cells: Any) -> Any:
+        """(..., 2) heatmap cells -> (..., 2) input pixels (numpy arrays or torch tensors)."""
         return (cells + 0.5) * self.config.stride - 0.5
 
     def _inside(self, points_px: torch.Tensor, input_wh: tuple[int, int]) -> torch.Tensor:
+        import torch
+
         m = self.config.margin_px
         x, y = points_px[..., 0], points_px[..., 1]
         return (
@@ -257,10 +292,8 @@ class _Codec:
             & (y <= input_wh[1] - 0.5 + m)
         )
 
-    def _peaks(
-        self, heatmaps: torch.Tensor, search: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(N, C, H, W) -> peak positions (N, C, 2) in input pixels and peak values (N, C).
+    def _peaks(self, heatmaps: np.ndarray, search: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(N, C, H, W) float32 -> peak positions (N, C, 2) float32 input pixels and peak values (N, C).
 
         The arg-max is taken on ``search`` (default the maps), the refinement and the value on the maps.
         """
@@ -270,8 +303,9 @@ class _Codec:
         if self.config.refine == "log_quadratic":
             x, y = refine_log_quadratic(heatmaps, ix, iy)
         else:
-            x, y = ix.float(), iy.float()
-        return self.to_pixels(torch.stack([x, y], dim=-1)), value
+            x, y = ix.astype(np.float32), iy.astype(np.float32)
+        cells = np.stack([x, y], axis=-1).astype(np.float32)
+        return self.to_pixels(cells).astype(np.float32), value.astype(np.float32)
 
 
 class KeypointCodec(_Codec):
@@ -301,6 +335,8 @@ class KeypointCodec(_Codec):
             input_wh: model input size (w, h).
             known: (N, K) bool, False where a NaN point is unknown rather than absent; default all known.
         """
+        import torch
+
         kp = _as_tensor(keypoints_px)
         if kp.ndim != 3 or kp.shape[1:] != (self.num_keypoints, 2):
             raise ValueError(f"keypoints_px must be (N, {self.num_keypoints}, 2), got {tuple(kp.shape)}")
@@ -315,26 +351,28 @@ class KeypointCodec(_Codec):
         weights = torch.cat([kn.float(), torch.ones(n, 1)], dim=1)
         return {"heatmaps": torch.cat([g, background], dim=1), "weights": weights, "visible": visible}
 
-    def decode(self, heatmaps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def decode(self, heatmaps: Any) -> tuple[np.ndarray, np.ndarray]:
         """Peak per keypoint channel.
 
         Args:
-            heatmaps: (N, K + 1, H, W) or (N, K, H, W) model output (probabilities); the background is dropped.
+            heatmaps: (N, K + 1, H, W) or (N, K, H, W) model output (probabilities; a numpy array or a torch
+                tensor); the background is dropped.
 
         Returns:
             ``(keypoints_px, confidence)``: (N, K, 2) float32 input pixels and (N, K) float32 peak values.
         """
-        if heatmaps.ndim != 4 or heatmaps.shape[1] not in (self.num_keypoints, self.num_keypoints + 1):
-            raise ValueError(
-                f"heatmaps must be (N, {self.num_keypoints}[+1], H, W), got {tuple(heatmaps.shape)}"
-            )
-        return self._peaks(heatmaps[:, : self.num_keypoints].float())
+        maps = as_numpy(heatmaps)
+        if maps.ndim != 4 or maps.shape[1] not in (self.num_keypoints, self.num_keypoints + 1):
+            raise ValueError(f"heatmaps must be (N, {self.num_keypoints}[+1], H, W), got {tuple(maps.shape)}")
+        return self._peaks(np.ascontiguousarray(maps[:, : self.num_keypoints]))
 
 
 def _lines_and_known(
     lines_px: np.ndarray | torch.Tensor, known: np.ndarray | torch.Tensor | None, num_lines: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """A line codec's inputs checked: (N, L, 2, 2) float extremities and (N, L) bool known (default all)."""
+    import torch
+
     ln = _as_tensor(lines_px)
     if ln.ndim != 4 or ln.shape[1:] != (num_lines, 2, 2):
         raise ValueError(f"lines_px must be (N, {num_lines}, 2, 2), got {tuple(ln.shape)}")
@@ -367,6 +405,8 @@ class LineCodec(_Codec):
         known: np.ndarray | torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
         """Targets for a batch: ``lines_px`` (N, L, 2, 2) segment extremities in input pixels, NaN = absent."""
+        import torch
+
         ln, kn = _lines_and_known(lines_px, known, self.num_lines)
         n = ln.shape[0]
         inside = self._inside(ln, input_wh) & kn[..., None]
@@ -376,32 +416,36 @@ class LineCodec(_Codec):
         g = g.reshape(n, self.num_lines, 2, wh[1], wh[0]).amax(dim=2)
         return {"heatmaps": g, "presence": present.float(), "weights": kn.float()}
 
-    def decode(
-        self, heatmaps: torch.Tensor, presence_logits: torch.Tensor | None = None
-    ) -> dict[str, torch.Tensor]:
-        """First peak, suppression around it, second peak, both refined; then the line through them."""
-        if heatmaps.ndim != 4 or heatmaps.shape[1] != self.num_lines:
-            raise ValueError(f"heatmaps must be (N, {self.num_lines}, H, W), got {tuple(heatmaps.shape)}")
-        heat = heatmaps.float().clamp_min(0)
+    def decode(self, heatmaps: Any, presence_logits: Any = None) -> dict[str, np.ndarray]:
+        """First peak, suppression around it, second peak, both refined; then the line through them (numpy
+        arrays or torch tensors in, float32 numpy arrays out)."""
+        heat = as_numpy(heatmaps)
+        if heat.ndim != 4 or heat.shape[1] != self.num_lines:
+            raise ValueError(f"heatmaps must be (N, {self.num_lines}, H, W), got {tuple(heat.shape)}")
+        heat = np.maximum(heat, np.float32(0.0))
         p1, s1 = self._peaks(heat)
         n, c, h, w = heat.shape
         c1 = self.to_cells(p1)
         ss = self.config.suppress_sigma
-        xs = torch.arange(w, dtype=torch.float32, device=heat.device)
-        ys = torch.arange(h, dtype=torch.float32, device=heat.device)
+        xs = np.arange(w, dtype=np.float32)
+        ys = np.arange(h, dtype=np.float32)
         d2 = (xs - c1[..., 0, None])[..., None, :] ** 2 + (ys - c1[..., 1, None])[..., :, None] ** 2
-        p2, s2 = self._peaks(heat, search=heat * (1 - torch.exp(-d2 / (2 * ss**2))))
-        ends = torch.stack([p1, p2], dim=2)  # (N, L, 2, 2)
-        scores = torch.stack([s1, s2], dim=-1)
+        search = heat * (1 - np.exp(-d2 / np.float32(2 * ss**2)))
+        p2, s2 = self._peaks(heat, search=search.astype(np.float32))
+        ends = np.stack([p1, p2], axis=2)  # (N, L, 2, 2)
+        scores = np.stack([s1, s2], axis=-1)
         swap = (p2[..., 0] < p1[..., 0]) | ((p2[..., 0] == p1[..., 0]) & (p2[..., 1] < p1[..., 1]))
-        ends = torch.where(swap[..., None, None], ends.flip(2), ends)
-        scores = torch.where(swap[..., None], scores.flip(-1), scores)
-        a = torch.cat([ends[..., 0, :], torch.ones(n, c, 1, device=heat.device)], dim=-1)
-        b = torch.cat([ends[..., 1, :], torch.ones(n, c, 1, device=heat.device)], dim=-1)
-        line = torch.linalg.cross(a, b)
-        line = line / line[..., :2].norm(dim=-1, keepdim=True).clamp_min(1e-12)
-        conf = torch.sigmoid(presence_logits.float()) if presence_logits is not None else scores.amin(dim=-1)
-        return {"endpoints": ends, "peak_scores": scores, "confidence": conf, "lines": line}
+        ends = np.where(swap[..., None, None], ends[:, :, ::-1], ends)
+        scores = np.where(swap[..., None], scores[..., ::-1], scores)
+        ones = np.ones((n, c, 1), dtype=np.float32)
+        line = np.cross(np.concatenate([ends[..., 0, :], ones], -1), np.concatenate([ends[..., 1, :], ones], -1))
+        line = line / np.maximum(np.linalg.norm(line[..., :2], axis=-1, keepdims=True), 1e-12)
+        conf = _sigmoid(as_numpy(presence_logits)) if presence_logits is not None else scores.min(axis=-1)
+        return {"endpoints": ends, "peak_scores": scores, "confidence": conf, "lines": line.astype(np.float32)}
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return (1.0 / (1.0 + np.exp(-x))).astype(np.float32)
 
 
 class LineRidgeCodec(_Codec):
@@ -432,6 +476,8 @@ class LineRidgeCodec(_Codec):
     ) -> dict[str, torch.Tensor]:
         """Targets for a batch: ``lines_px`` (N, L, 2, 2) visible-segment extremities in input pixels, NaN =
         absent."""
+        import torch
+
         ln, kn = _lines_and_known(lines_px, known, self.num_lines)
         present = torch.isfinite(ln).all(dim=-1).all(dim=-1) & kn
         w, h = self.heatmap_wh(input_wh)
@@ -448,58 +494,55 @@ class LineRidgeCodec(_Codec):
         heat = torch.exp(-(dx**2 + dy**2) / (2 * self.config.sigma**2)) * present[..., None, None].float()
         return {"heatmaps": heat, "presence": present.float(), "weights": kn.float()}
 
-    def decode(
-        self, heatmaps: torch.Tensor, presence_logits: torch.Tensor | None = None
-    ) -> dict[str, torch.Tensor]:
+    def decode(self, heatmaps: Any, presence_logits: Any = None) -> dict[str, np.ndarray]:
         """Weighted total-least-squares line through each map's support (cells >= ``ridge_threshold`` and their
-        neighbours within 2 cells, by value)."""
-        if heatmaps.ndim != 4 or heatmaps.shape[1] != self.num_lines:
-            raise ValueError(f"heatmaps must be (N, {self.num_lines}, H, W), got {tuple(heatmaps.shape)}")
-        heat = heatmaps.float()
+        neighbours within 2 cells, by value); numpy arrays or torch tensors in, float32 numpy arrays out."""
+        from scipy.ndimage import maximum_filter
+
+        heat = as_numpy(heatmaps)
+        if heat.ndim != 4 or heat.shape[1] != self.num_lines:
+            raise ValueError(f"heatmaps must be (N, {self.num_lines}, H, W), got {tuple(heat.shape)}")
         n, c, h, w = heat.shape
-        dev = heat.device
         support = heat >= self.config.ridge_threshold
         # the fit weighs every cell within 2 of the support by its value: the thresholded cells alone are a
         # truncated, sampled Gaussian whose centroid is biased by up to a fifth of a cell
-        band = F.max_pool2d(support.float(), 5, stride=1, padding=2) > 0
-        wts = torch.where(band, heat.clamp_min(0.0), torch.zeros((), device=dev))
-        total = wts.sum(dim=(2, 3))
-        count = support.sum(dim=(2, 3))
+        band = maximum_filter(support, size=(1, 1, 5, 5), mode="constant", cval=False)
+        wts = np.where(band, np.maximum(heat, 0.0), 0.0).astype(np.float32)
+        total = wts.sum(axis=(2, 3))
+        count = support.sum(axis=(2, 3))
         # cell centres in input pixels (the codec's convention)
-        xs = self.to_pixels(torch.arange(w, dtype=torch.float32, device=dev)).view(1, 1, 1, w)
-        ys = self.to_pixels(torch.arange(h, dtype=torch.float32, device=dev)).view(1, 1, h, 1)
-        safe = total.clamp_min(1e-9)
-        mx = (wts * xs).sum(dim=(2, 3)) / safe
-        my = (wts * ys).sum(dim=(2, 3)) / safe
+        xs = self.to_pixels(np.arange(w, dtype=np.float32)).reshape(1, 1, 1, w)
+        ys = self.to_pixels(np.arange(h, dtype=np.float32)).reshape(1, 1, h, 1)
+        safe = np.maximum(total, 1e-9)
+        mx = (wts * xs).sum(axis=(2, 3)) / safe
+        my = (wts * ys).sum(axis=(2, 3)) / safe
         ex, ey = xs - mx[..., None, None], ys - my[..., None, None]
-        sxx = (wts * ex * ex).sum(dim=(2, 3)) / safe
-        syy = (wts * ey * ey).sum(dim=(2, 3)) / safe
-        sxy = (wts * ex * ey).sum(dim=(2, 3)) / safe
+        sxx = (wts * ex * ex).sum(axis=(2, 3)) / safe
+        syy = (wts * ey * ey).sum(axis=(2, 3)) / safe
+        sxy = (wts * ex * ey).sum(axis=(2, 3)) / safe
         # principal direction of the 2x2 scatter (closed form), the line's normal at right angles to it
-        theta = 0.5 * torch.atan2(2 * sxy, sxx - syy)
-        dx, dy = torch.cos(theta), torch.sin(theta)
+        theta = 0.5 * np.arctan2(2 * sxy, sxx - syy)
+        dx, dy = np.cos(theta), np.sin(theta)
         half = 0.5 * (sxx + syy)
-        minor = (half - torch.sqrt((0.5 * (sxx - syy)) ** 2 + sxy**2)).clamp_min(0.0)
+        minor = np.maximum(half - np.sqrt((0.5 * (sxx - syy)) ** 2 + sxy**2), 0.0)
         along = ex * dx[..., None, None] + ey * dy[..., None, None]
-        big = torch.tensor(float("inf"), device=dev)
-        t0 = torch.where(support, along, big).amin(dim=(2, 3))
-        t1 = torch.where(support, along, -big).amax(dim=(2, 3))
-        p0 = torch.stack([mx + t0 * dx, my + t0 * dy], dim=-1)
-        p1 = torch.stack([mx + t1 * dx, my + t1 * dy], dim=-1)
-        ends = torch.stack([p0, p1], dim=2)
+        t0 = np.where(support, along, np.inf).min(axis=(2, 3))
+        t1 = np.where(support, along, -np.inf).max(axis=(2, 3))
+        p0 = np.stack([mx + t0 * dx, my + t0 * dy], axis=-1)
+        p1 = np.stack([mx + t1 * dx, my + t1 * dy], axis=-1)
+        ends = np.stack([p0, p1], axis=2)
         swap = (p1[..., 0] < p0[..., 0]) | ((p1[..., 0] == p0[..., 0]) & (p1[..., 1] < p0[..., 1]))
-        ends = torch.where(swap[..., None, None], ends.flip(2), ends)
+        ends = np.where(swap[..., None, None], ends[:, :, ::-1], ends)
         nx, ny = -dy, dx
-        line = torch.stack([nx, ny, -(nx * mx + ny * my)], dim=-1)
+        line = np.stack([nx, ny, -(nx * mx + ny * my)], axis=-1)
         found = count >= self.config.min_cells
-        support_mean = torch.where(support, heat, torch.zeros((), device=dev)).sum(dim=(2, 3)) / count.clamp_min(1)
-        conf = torch.sigmoid(presence_logits.float()) if presence_logits is not None else support_mean
-        nan = torch.tensor(float("nan"), device=dev)
+        support_mean = np.where(support, heat, 0.0).sum(axis=(2, 3)) / np.maximum(count, 1)
+        conf = _sigmoid(as_numpy(presence_logits)) if presence_logits is not None else support_mean
         return {
-            "endpoints": torch.where(found[..., None, None], ends, nan),
-            "confidence": torch.where(found, conf, torch.zeros((), device=dev)),
-            "lines": torch.where(found[..., None], line, nan),
-            "spread": torch.where(found, torch.sqrt(minor), nan),
+            "endpoints": np.where(found[..., None, None], ends, np.nan).astype(np.float32),
+            "confidence": np.where(found, conf, 0.0).astype(np.float32),
+            "lines": np.where(found[..., None], line, np.nan).astype(np.float32),
+            "spread": np.where(found, np.sqrt(minor), np.nan).astype(np.float32),
         }
 
 

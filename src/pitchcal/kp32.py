@@ -37,6 +37,7 @@ from pitchcal._io import atomic_write
 from pitchcal.annotator import simulate_annotation
 from pitchcal.calibrate import SolverConfig, calibrate
 from pitchcal.camera import Camera
+from pitchcal.pipeline.images import read_image
 from pitchcal.pitch import NUM_KEYPOINTS, SOCCERNET_PITCH, Keypoint
 
 log = logging.getLogger(__name__)
@@ -281,8 +282,9 @@ def import_frame(
     except (OSError, UnicodeDecodeError, LabelError) as e:
         frame.reason = f"BAD_LABEL: {e}"
         return frame, None
-    image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
-    if image is None:
+    try:
+        image = read_image(image_path)
+    except ValueError:
         frame.reason = f"UNREADABLE_IMAGE: {image_path}"
         return frame, None
     frame.points, frame.warnings = label_points(raw, image_wh)

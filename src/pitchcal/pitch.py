@@ -569,6 +569,17 @@ MIRROR: dict[str, str] = {
 FLIP_X: dict[str, str] = {m.value: n.value for m, n in SOCCERNET_PITCH.marking_permutation(-1.0, 1.0).items()}
 """Class relabelling under x -> -x, i.e. what a horizontal image flip needs."""
 
+FLIP_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0)
+"""(57,) keypoint i of an image is keypoint ``FLIP_KEYPOINTS[i]`` of its mirror (x -> -x: left <-> right)."""
+FLIP_LINES = SOCCERNET_PITCH.line_permutation(-1.0, 1.0)
+"""(23,) the same relabelling of the line classes."""
+ROTATE_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
+"""(57,) the 180° rotation about the centre (the metric's mirror; views along the long axis)."""
+ROTATE_LINES = SOCCERNET_PITCH.line_permutation(-1.0, -1.0)
+"""(23,) the same for the line classes."""
+FLIP_TB_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(1.0, -1.0)
+"""(57,) y -> -y: near <-> far touch line."""
+
 
 def mirror_labels(annotation: Mapping[str, object]) -> dict[str, object]:
     """Rename every class to its 180°-mirror (coordinates untouched), as the metric's ``mirror_labels``.

@@ -7,7 +7,7 @@ on how it ran):
 - :func:`ordered_map`: a function over an iterable in a few threads with a bounded lookahead; the image and video
   pipelines run one model batch per call, so decoding the next batch, the model and the calibration of the
   previous batch overlap (two batches in flight by default, more with ``--workers``, :func:`pipeline_threads`). :class:`SolvePool` runs the per-image calibration
-  (:meth:`pitchcal.inference.Calibrator._solve`, pure numpy/OpenCV/scipy) in worker processes.
+  (:class:`pitchcal.pipeline.solver.FrameSolver`, pure numpy/OpenCV/scipy) in worker processes.
 - :func:`ray_map`: a function over a list of tasks on Ray workers (``--engine ray``), one actor per worker.
 
 Every process pool uses one start method, :data:`START_METHOD`: ``forkserver`` where the platform has it (a forked
@@ -178,35 +178,28 @@ def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int) -> Itera
 
 # ---------------------------------------------------------------------------------------- calibration pool
 _SOLVER: Any = None
-_MODEL_ATTRS = ("keypoint_model", "line_model", "_model_lock")
 
 
-def _solver_state(calibrator: Any) -> dict[str, Any]:
-    """Everything of a Calibrator but its models: what ``_solve`` reads (settings, codecs, solver config)."""
-    return {k: v for k, v in vars(calibrator).items() if k not in _MODEL_ATTRS}
-
-
-def _init_solver(cls: type, state: dict[str, Any]) -> None:
+def _init_solver(solver: Any) -> None:
     global _SOLVER
-    obj: Any = object.__new__(cls)
-    obj.__dict__.update(state)
-    _SOLVER = obj
+    _SOLVER = solver
 
 
 def _solve_in_worker(args: tuple[Any, ...]) -> Any:
-    return _SOLVER._solve(*args)
+    return _SOLVER.solve(*args)
 
 
 class SolvePool:
-    """Worker processes that run :meth:`Calibrator._solve` of a model-free copy of one Calibrator.
+    """Worker processes that run one :class:`~pitchcal.pipeline.solver.FrameSolver` (a Calibrator's
+    ``frame_solver``: plain settings, no model).
 
-    ``solve([(id, image, keypoints, lines), ...])`` returns the :class:`~pitchcal.inference.ImageResult` of each,
-    in order, exactly what the Calibrator's own ``_solve`` returns (the same code on the same inputs). A worker
-    that dies (out of memory) breaks the pool: that call raises, and the next call starts a new pool."""
+    ``solve([(id, image, keypoints, lines), ...])`` returns the :class:`~pitchcal.pipeline.ImageResult` of each,
+    in order, exactly what the solver returns in this process (the same code on the same inputs). A worker that
+    dies (out of memory) breaks the pool: that call raises, and the next call starts a new pool."""
 
-    def __init__(self, calibrator: Any, processes: int) -> None:
+    def __init__(self, solver: Any, processes: int) -> None:
         self.processes = max(1, int(processes))
-        self._initargs = (type(calibrator), _solver_state(calibrator))
+        self._initargs = (getattr(solver, "frame_solver", solver),)
         self._ex: ProcessPoolExecutor | None = None
         ex = self._executor()
         for _ in range(self.processes):  # start the workers now: their start overlaps the first model pass
@@ -215,8 +208,8 @@ class SolvePool:
     def _executor(self) -> ProcessPoolExecutor:
         if self._ex is None:
             ctx = mp_context()
-            if START_METHOD == "forkserver":  # the server imports the Calibrator's module (torch) once, not each worker
-                ctx.set_forkserver_preload([self._initargs[0].__module__])
+            if START_METHOD == "forkserver":  # the server imports the solver's module once, not each worker
+                ctx.set_forkserver_preload([type(self._initargs[0]).__module__])
             self._ex = ProcessPoolExecutor(
                 self.processes, mp_context=ctx, initializer=_init_solver, initargs=self._initargs
             )

@@ -35,7 +35,7 @@ from pitchcal.calibrate.result import CalibrationResult, FailReason
 from pitchcal.calibrate.sanity import camera_problem, is_reflected, points_in_front
 from pitchcal.calibrate.voter import STRATEGIES, Cache
 from pitchcal.camera import Camera
-from pitchcal.pitch import NUM_KEYPOINTS, SOCCERNET_PITCH, Marking, Plane
+from pitchcal.pitch import FLIP_TB_KEYPOINTS, NUM_KEYPOINTS, ROTATE_KEYPOINTS, SOCCERNET_PITCH, Marking, Plane
 
 log = logging.getLogger(__name__)
 FloatArray = np.ndarray
@@ -44,8 +44,8 @@ Judge = Callable[[Camera], float]
 """A camera (in the calibration's pixels) -> a score, higher meaning more likely right, from evidence the
 keypoints do not carry."""
 
-_TB_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(1.0, -1.0)
-_ROT_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
+_TB_KEYPOINTS = FLIP_TB_KEYPOINTS
+_ROT_KEYPOINTS = ROTATE_KEYPOINTS
 _LEFT_HALF = (SOCCERNET_PITCH.keypoints[:, 0] < 0) | (
     (SOCCERNET_PITCH.keypoints[:, 0] == 0) & (SOCCERNET_PITCH.keypoints[:, 1] < 0)
 )

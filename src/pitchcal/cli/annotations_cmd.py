@@ -177,7 +177,6 @@ def show_annotations_cmd(
     height: int = typer.Option(540, "--height", help="Image height in pixels."),
 ) -> None:
     """Draw an annotation's polylines, fitted lines and conics and derived keypoints, to check them by eye."""
-    import cv2
 
     from pitchcal.annotations import AnnotationError, derive, load_annotation
 
@@ -189,10 +188,13 @@ def show_annotations_cmd(
     d = derive(ann, width, height)
     img = None
     if image is not None:
-        img = cv2.imread(str(image), cv2.IMREAD_COLOR)
-        if img is None:
-            typer.echo(f"error: cannot read image {image}", err=True)
-            raise typer.Exit(1)
+        from pitchcal.pipeline.images import read_image
+
+        try:
+            img = read_image(image)
+        except ValueError as e:
+            typer.echo(f"error: cannot read image {image}: {e}", err=True)
+            raise typer.Exit(1) from None
     canvas = render_derived(d, img)
     out.parent.mkdir(parents=True, exist_ok=True)
     try:

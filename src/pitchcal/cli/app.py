@@ -8,8 +8,6 @@ from typing import Any, NoReturn
 
 import typer
 
-from pitchcal._io import atomic_write
-
 try:  # boolean flags take no value: show no ``<bool>`` placeholder in the rich help (every command)
     from typer.core import TyperOption as _TyperOption
 
@@ -60,10 +58,7 @@ def parse_wh(text: str | None) -> tuple[int, int] | None:
 
 
 def write_png(path: Path, image: Any) -> None:
-    """Encode a BGR image as PNG and write it atomically; ValueError when OpenCV cannot encode it."""
-    import cv2  # commands import OpenCV when they run, not when the CLI starts
+    """:func:`pitchcal.pipeline.images.write_png` (OpenCV is imported when a command runs, not at start-up)."""
+    from pitchcal.pipeline.images import write_png as write
 
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:
-        raise ValueError(f"cannot encode {path.name}")
-    atomic_write(path, buf.tobytes())
+    write(path, image)

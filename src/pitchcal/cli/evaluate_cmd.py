@@ -6,123 +6,12 @@ The library (:mod:`pitchcal.evaluate`) is imported inside the commands, so ``pit
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import typer
 
 from pitchcal.cli.app import app
-from pitchcal.run import rate_progress
-
-if TYPE_CHECKING:
-    from pitchcal.evaluate import FrameRecord, Source, Summary
-
-_IN_PROCESS_BELOW = 96
-"""Runs with fewer frames than this stay in one process: a worker pool costs more than it saves."""
-
-# worker state, set once per process by _init_worker (inherited over fork)
-_STATE: dict[str, Any] = {}
-
-
-def _init_worker(
-    gt: Source, pred: Source | None, image_wh: tuple[int, int], thresholds: tuple[float, ...]
-) -> None:
-    _STATE.update(gt=gt, pred=pred, image_wh=image_wh, thresholds=thresholds)
-
-
-def _work(tasks: list[tuple[str, str | None]]) -> list[FrameRecord]:
-    from pitchcal.evaluate import evaluate_sources_batch
-
-    return evaluate_sources_batch(
-        _STATE["gt"], tasks, _STATE["pred"], _STATE["image_wh"], _STATE["thresholds"]
-    )
-
-
-def default_workers() -> int:
-    """All the cores this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
-
-
-def run_evaluation(
-    gt: Source,
-    ids: list[str],
-    pred: Source | None,
-    preds: dict[str, str],
-    image_wh: tuple[int, int],
-    thresholds: tuple[float, ...],
-    workers: int,
-    progress: bool = True,
-) -> list[FrameRecord]:
-    """Score every GT frame (in GT order), in this process or a pool of forked workers."""
-    import multiprocessing as mp
-
-    from pitchcal.evaluate import BATCH_FRAMES
-
-    tasks = [(i, preds.get(i)) for i in ids]
-    batches = [tasks[k : k + BATCH_FRAMES] for k in range(0, len(tasks), BATCH_FRAMES)]
-    records: list[FrameRecord] = []
-    with rate_progress("evaluating", "frames", quiet=not progress, total=len(tasks), transient=True) as bar:
-        if workers <= 1 or len(tasks) < _IN_PROCESS_BELOW:
-            _init_worker(gt, pred, image_wh, thresholds)
-            for batch in batches:
-                records.extend(_work(batch))
-                bar.advance(len(batch))
-            return records
-        methods = mp.get_all_start_methods()
-        ctx = mp.get_context("fork" if "fork" in methods else None)  # fork: no re-import in the workers
-        chunk = max(1, min(4, len(batches) // (workers * 4)))
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(gt, pred, image_wh, thresholds)) as pool:
-            for recs in pool.imap(_work, batches, chunksize=chunk):
-                records.extend(recs)
-                bar.advance(len(recs))
-    return records
-
-
-def _fmt(x: float | None, pct: bool = True) -> str:
-    if x is None:
-        return "-"
-    return f"{100 * x:.2f}%" if pct else f"{x:.4f}"
-
-
-def print_summary(summary: Summary, title: str, errors_in: str | None = "--json") -> None:
-    """The results table (what the official script prints), then the errors (``errors_in``: the option whose
-    file lists them all, None when no such file is written)."""
-    from rich.console import Console
-    from rich.table import Table
-
-    from pitchcal.evaluate import SCORE_THRESHOLD, threshold_key
-
-    console = Console()
-    table = Table(title=title)
-    table.add_column("threshold", justify="right")
-    table.add_column("Acc@t", justify="right")
-    table.add_column("completeness x Acc@t", justify="right")
-    table.add_column("precision", justify="right")
-    table.add_column("recall", justify="right")
-    for t in summary.thresholds:
-        acc = summary.accuracy[t]
-        combined = None if acc is None else summary.completeness * acc
-        name = f"{threshold_key(t)} px" + (" (Score)" if t == SCORE_THRESHOLD else "")
-        table.add_row(name, _fmt(acc), _fmt(combined), _fmt(summary.precision[t]), _fmt(summary.recall[t]))
-    console.print(table)
-    console.print(
-        f"frames {summary.frames}, predicted {summary.predicted}, completeness {summary.completeness:.4f}, "
-        f"[bold]Score {_fmt(summary.score, pct=False)}[/bold] (completeness x Acc@5)"
-    )
-    if summary.errors:
-        where = f" (all listed in {errors_in})" if errors_in else ""
-        console.print(f"[yellow]{len(summary.errors)} frame(s) with errors[/yellow]{where}:")
-        for e in summary.errors[:10]:
-            console.print(f"  {e['id']}: {e['error']}", markup=False)
-        if len(summary.errors) > 10:
-            console.print(f"  ... and {len(summary.errors) - 10} more")
-    if summary.warnings:
-        console.print(f"[yellow]{len(summary.warnings)} warning(s)[/yellow], e.g. {summary.warnings[0]['id']}: "
-                      f"{summary.warnings[0]['warning']}", markup=False)  # fmt: skip
 
 
 @app.command("evaluate")
@@ -161,6 +50,8 @@ def evaluate(
     from pitchcal._io import atomic_write
     from pitchcal.evaluate import DiscoveryError, aggregate, find_ground_truth, find_predictions
     from pitchcal.evaluate import normalise_thresholds as norm
+    from pitchcal.evaluate.parallel import default_workers, run_evaluation
+    from pitchcal.evaluate.report import print_summary
 
     if width < 2 or height < 2:
         raise typer.BadParameter("--width and --height must be at least 2 px")
@@ -243,6 +134,7 @@ def evaluate_keypoints_cmd(
 
     from pitchcal._io import atomic_write
     from pitchcal.evaluate import evaluate_keypoints
+    from pitchcal.evaluate.report import percent
 
     errors: list[dict[str, str]] = []
     truths = _keypoint_records(truth, "truth", errors)
@@ -266,8 +158,8 @@ def evaluate_keypoints_cmd(
         ("false points", str(m.false_points)),
         ("mean L2 px", "-" if m.mean_l2_px is None else f"{m.mean_l2_px:.3f}"),
         ("median L2 px", "-" if m.median_l2_px is None else f"{m.median_l2_px:.3f}"),
-        ("precision", _fmt(m.precision)),
-        ("recall", _fmt(m.recall)),
+        ("precision", percent(m.precision)),
+        ("recall", percent(m.recall)),
     ]
     for name, value in rows:
         table.add_row(name, value)

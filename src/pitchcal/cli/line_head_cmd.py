@@ -11,6 +11,7 @@ import typer
 
 from pitchcal._io import atomic_write
 from pitchcal.cli.app import app, fail
+from pitchcal.cli.options import require_torch
 from pitchcal.run import rate_progress
 
 
@@ -38,11 +39,12 @@ def train_line_head_command(
     cached once per augmented frame and the head trains on them, so it fits in minutes on a CPU. Writes
     RUN_DIR/model.safetensors, the keypoint model plus the head (keypoints unchanged, lines from the same
     pass); ship it with `pitchcal export-weights RUN_DIR/model.safetensors F`."""
+    require_torch("train-line-head")
     import dataclasses
 
     import yaml
 
-    from pitchcal.inference import default_weights
+    from pitchcal.pipeline import default_weights
     from pitchcal.train.line_head import load_line_head_config, train_line_head
 
     weights = default_weights("keypoints") if keypoints == "default" else Path(keypoints)

@@ -52,11 +52,7 @@ def synth(
     """Render synthetic broadcast frames: realistic cameras, annotations as annotators click them, exact truth.
 
     Resumable: complete frames in --out of the same --seed and settings are kept (another set's frames are
-    written again). Each frame's files are written atomically.
-    \f
-    Long for a command: its 20 options are the signature; the body checks them and hands over to write_split,
-    contact_sheet or write_sequence.
-    """
+    written again). Each frame's files are written atomically."""
     from dataclasses import replace
 
     import cv2

@@ -13,6 +13,7 @@ from pathlib import Path
 import typer
 
 from pitchcal.cli.app import app, fail
+from pitchcal.cli.options import require_torch
 
 RUN_FILES = ("state.pt", "last.safetensors", "best.safetensors", "history.jsonl", "summary.json")
 """The files of a run that a new run in the same folder would overwrite or append to."""
@@ -93,9 +94,8 @@ def train_command(
 ) -> None:
     """Train a keypoint or line heatmap model; every run writes its resolved config to RUN_DIR/config.yaml.
 
-    An --out that already holds a run is refused unless --resume (continue it) or --overwrite (start over).
-    \f
-    Long for a command: its options are the signature (67 lines); the body checks them and calls train()."""
+    An --out that already holds a run is refused unless --resume (continue it) or --overwrite (start over)."""
+    require_torch("train")
     import yaml
 
     from pitchcal.train.loop import load_config, train
@@ -204,6 +204,7 @@ def export_weights_command(
     dst: Path = typer.Argument(..., help="Output .safetensors (float16, configs kept, written atomically)."),
 ) -> None:
     """Export a checkpoint as float16 safetensors (how the embedded default model is made)."""
+    require_torch("export-weights")
     from pitchcal.models.checkpoint import export_half, read_metadata
 
     if not src.is_file():
@@ -230,14 +231,15 @@ def export_onnx_command(
     opset: int = typer.Option(17, "--opset", min=17, help="ONNX opset."),
 ) -> None:
     """Export a keypoint or line model to ONNX for ONNX Runtime (the codec, input size and model config go into the
-    file's metadata, key 'pitchcal'). Needs the pitchcal[onnx] extra."""
+    file's metadata, key 'pitchcal'). Needs the pitchcal[train] extra."""
+    require_torch("export-onnx")
     from pitchcal.models.checkpoint import read_metadata
     from pitchcal.models.onnx_backend import export_onnx, onnx_available
 
     if not weights.is_file():
         fail(f"{weights} does not exist")
     if not onnx_available():
-        fail("export-onnx needs onnx and onnxruntime: pip install 'pitchcal[onnx]'")
+        fail("export-onnx needs onnx: pip install 'pitchcal[train]'")
     try:
         meta = read_metadata(weights)
     except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types on a foreign file

@@ -17,7 +17,7 @@ import typer
 
 from pitchcal._io import atomic_write
 from pitchcal.cli.app import app, fail, parse_wh, write_png
-from pitchcal.cli.inference_cmd import check_engine, run_key
+from pitchcal.cli.options import BACKEND_HELP, FLIP_TEST_HELP, PRECISION_HELP, build_calibrator, check_engine
 
 log = logging.getLogger(__name__)
 
@@ -191,9 +191,7 @@ def minimap_cmd(
     fps: float = typer.Option(25.0, "--fps", help="Frame rate of an mp4 output."),
     scale: float = typer.Option(8.0, "--scale", help="Pixels per metre of the diagram."),
 ) -> None:
-    """Draw points (players, the ball) on a pitch diagram with the camera's view: one PNG, PNGs per frame, or an mp4.
-    \f
-    Long for a command: its options are the signature; the body reads the inputs and draws with draw.Minimap."""
+    """Draw points (players, the ball) on a pitch diagram with the camera's view: one PNG, PNGs per frame, or an mp4."""
     import numpy as np
 
     from pitchcal.draw import Minimap, MinimapStyle
@@ -323,6 +321,9 @@ def video_cmd(
         None, "--weights-lines", help="Line model safetensors (optional)."
     ),
     device: str = typer.Option("cpu", "--device", help="cpu or cuda (fp16 on CUDA)."),
+    flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
+    backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
+    precision: str = typer.Option("auto", "--precision", help=PRECISION_HELP),
     workers: int | None = typer.Option(
         None, "--workers", min=1, help="Local: calibration workers, decoding and the model overlapping them "
         "(default 1: calibration in a thread of this process; more: processes; the same files either way). Ray: workers, one video each "
@@ -349,12 +350,14 @@ def video_cmd(
     if len(set(stems)) != len(stems):
         fail("two videos have the same file name; their output folders would clash")
     outs = [out] if len(inputs) == 1 else [out / s for s in stems]
-    detect, key = make_detector(weights_keypoints, weights_lines, device, workers if engine == "local" else 1)
+    settings = {"flip_test": flip_test, "backend": backend, "precision": precision}
+    detect, key = make_detector(weights_keypoints, weights_lines, device, workers if engine == "local" else 1,
+                                **settings)  # fmt: skip
     cfg = VideoConfig(smooth=not no_smooth, window=window)
     opts = {"every": every, "batch": batch, "overlay": overlay, "config": cfg}
     jobs = list(zip(inputs, outs, strict=True))
     if engine == "ray":
-        setup = functools.partial(detector_state, weights_keypoints, weights_lines, device)
+        setup = functools.partial(detector_state, weights_keypoints, weights_lines, device, settings)
         results = _videos_on_ray(jobs, opts, setup, workers, address)
     else:
         results = []
@@ -391,9 +394,11 @@ def _run_video(
     return str(input), s.to_dict(), None
 
 
-def detector_state(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> tuple[Any, str]:
+def detector_state(
+    weights_keypoints: Path | None, weights_lines: Path | None, device: str, settings: dict[str, Any] | None = None
+) -> tuple[Any, str]:
     """A Ray worker's state: its detector and run key (built once per worker)."""
-    return make_detector(weights_keypoints, weights_lines, device)
+    return make_detector(weights_keypoints, weights_lines, device, **(settings or {}))
 
 
 def video_task(
@@ -428,26 +433,18 @@ EXIT_TRUNCATED = 3
 
 
 def make_detector(
-    weights_keypoints: Path | None, weights_lines: Path | None, device: str, workers: int | None = 1
+    weights_keypoints: Path | None, weights_lines: Path | None, device: str, workers: int | None = 1,
+    **settings: Any,
 ) -> tuple[Any, str]:
-    """A video detector around :class:`pitchcal.inference.Calibrator` (torch imported here, not at start-up) and
-    its run key (what its results depend on: a resumed run reuses only results of the same one).
+    """A video detector around :class:`pitchcal.Calibrator` (built from the command's options, ``settings``: flip
+    test, backend, precision, ...) and its run key (what its results depend on: a resumed run reuses only results
+    of the same one).
 
     With ``workers`` > 1 its per-frame calibrations run in that many processes (:class:`pitchcal.run.SolvePool`);
     the detector may then be called from several threads at once."""
     from pitchcal.video import FrameCalibration
 
-    try:
-        from pitchcal.inference import Calibrator, WeightsError
-    except ImportError as e:
-        typer.echo(f"error: the inference module is not available ({e}); install pitchcal[models]", err=True)
-        raise typer.Exit(1) from None
-    try:
-        cal = Calibrator(weights_keypoints=weights_keypoints, weights_lines=weights_lines, device=device)
-    except WeightsError as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(1) from None
-
+    cal = build_calibrator(weights_keypoints, weights_lines, device, **settings)
     pool = None
     if workers is not None and workers > 1:
         from pitchcal.run import SolvePool
@@ -455,17 +452,12 @@ def make_detector(
         pool = SolvePool(cal, workers)
 
     def detect(frames: list[Any]) -> list[FrameCalibration]:
-        out = []
-        for r in cal.calibrate_batch(frames, solve_pool=pool):
-            out.append(
-                FrameCalibration(
-                    index=-1,
-                    camera=r.camera,
-                    confidence=r.confidence,
-                    keypoints=r.keypoints_used,
-                    reason=None if r.camera is not None else r.reason,
-                )
-            )
-        return out
+        return [
+            FrameCalibration(index=-1, camera=r.camera, confidence=r.confidence, keypoints=r.keypoints_used,
+                             reason=None if r.camera is not None else r.reason)  # fmt: skip
+            for r in cal.calibrate_batch(frames, solve_pool=pool)
+        ]
+
+    from pitchcal.pipeline.runs import run_key
 
     return detect, run_key(cal, None)

@@ -13,30 +13,29 @@
 
 from __future__ import annotations
 
-from pitchcal.geometry.conics import EllipseFit, FitFailure, fit_ellipse, intersect_conic_line, tangent_points
-from pitchcal.geometry.homography import (
-    HomographyFit,
-    dlt,
-    fit_trusted_homography,
-    orientation_signs,
-    ransac_homography,
-)
-from pitchcal.geometry.lines import LineFit, fit_line, intersect, refined_intersection, segment_extremities
+import importlib
+from typing import Any
 
-__all__ = [
-    "EllipseFit",
-    "FitFailure",
-    "HomographyFit",
-    "LineFit",
-    "dlt",
-    "fit_ellipse",
-    "fit_line",
-    "fit_trusted_homography",
-    "intersect",
-    "intersect_conic_line",
-    "orientation_signs",
-    "ransac_homography",
-    "refined_intersection",
-    "segment_extremities",
-    "tangent_points",
-]
+_WHERE = {
+    "EllipseFit": "conics", "FitFailure": "conics", "fit_ellipse": "conics", "intersect_conic_line": "conics",
+    "tangent_points": "conics", "HomographyFit": "homography", "dlt": "homography",
+    "fit_trusted_homography": "homography", "orientation_signs": "homography", "ransac_homography": "homography",
+    "LineFit": "lines", "fit_line": "lines", "intersect": "lines", "refined_intersection": "lines",
+    "segment_extremities": "lines",
+}  # fmt: skip
+"""Names loaded from their module on first use: the projection a Camera needs does not pull in SciPy's optimisers."""
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f"pitchcal.geometry.{_WHERE[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'pitchcal.geometry' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_WHERE])
+
+
+__all__ = sorted(_WHERE)

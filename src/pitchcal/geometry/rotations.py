@@ -15,7 +15,6 @@ rounding (up to 9e-16 on a matrix), and that is measurable: the planar fits on t
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 FloatArray = np.ndarray
 
@@ -47,6 +46,8 @@ def rotation_matrices(rvecs: FloatArray) -> FloatArray:
 
 def rotation_vectors(rotations: FloatArray) -> FloatArray:
     """(..., 3, 3) rotation matrices -> (..., 3) Rodrigues vectors (angle in [0, pi])."""
+    from scipy.spatial.transform import Rotation  # imported here: `import pitchcal` stays light
+
     r = np.asarray(rotations, dtype=np.float64)
     return Rotation.from_matrix(r.reshape(-1, 3, 3)).as_rotvec().reshape(r.shape[:-2] + (3,))
 

@@ -1,5 +1,5 @@
-"""The heatmap models on ONNX Runtime: export from pitchcal weights, and a runner the Calibrator calls like the
-torch model (``(B, 3, H, W)`` float tensor in, ``(B, C, h, w)`` tensor out).
+"""The heatmap models for ONNX Runtime: export from pitchcal weights (torch; :class:`pitchcal.pipeline.networks.
+OnnxNetwork` runs the file without it).
 
 On this project's 2-core CPU ONNX Runtime runs the keypoint network faster than eager torch with identical outputs
 (``bench/onnx_speed.py``). An exported file carries the weights' pitchcal metadata (codec, input size, model
@@ -19,12 +19,9 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
-from pitchcal.models.heads import LineOutput
-
-__all__ = ["OnnxModel", "cached_onnx", "export_onnx", "onnx_available", "onnx_metadata"]
+__all__ = ["cached_onnx", "export_onnx", "onnx_available", "onnx_metadata"]
 
 META_KEY = "pitchcal"
 OPSET = 17
@@ -127,49 +124,3 @@ def cached_onnx(weights: str | Path) -> Path:
     if not dst.is_file():
         export_onnx(src, dst)
     return dst
-
-
-class OnnxModel:
-    """An exported model on ONNX Runtime's CPU provider, called like the torch model.
-
-    Args:
-        path: the ``.onnx`` file. threads: intra-op threads (0 = ONNX Runtime's default: all cores).
-    """
-
-    def __init__(self, path: str | Path, threads: int = 0) -> None:
-        import onnxruntime as ort
-
-        opts = ort.SessionOptions()
-        if threads > 0:
-            opts.intra_op_num_threads = threads
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        # no busy-waiting of the pool threads between runs: the pipelined batch run calibrates in another thread
-        # of this process meanwhile (in one process, 3 interleaved rounds of 48 frames on 2 cores: 7.30 / 7.77 /
-        # 7.83 frames/s against 7.0 / 7.4 / 7.6 with spinning)
-        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        self.path = Path(path)
-        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-        self.meta = json.loads(self.session.get_modelmeta().custom_metadata_map.get(META_KEY, "{}"))
-        self.outputs = [o.name for o in self.session.get_outputs()]
-
-    def _run(self, x: torch.Tensor) -> list[torch.Tensor]:
-        feed = {"image": np.ascontiguousarray(x.detach().cpu().numpy(), dtype=np.float32)}
-        return [torch.from_numpy(o) for o in self.session.run(None, feed)]
-
-    def __call__(self, x: torch.Tensor) -> Any:
-        """As the torch model's ``forward``: keypoint maps (a keypoint model with a line head: those only), or a
-        line model's :class:`~pitchcal.models.heads.LineOutput`."""
-        out = self._run(x)
-        if len(out) != 2:
-            return out[0]
-        return LineOutput(out[0], out[1])
-
-    def forward_with_lines(self, x: torch.Tensor) -> tuple[torch.Tensor, LineOutput]:
-        """As :meth:`pitchcal.models.heads.KeypointModel.forward_with_lines` (an export with a line head)."""
-        out = self._run(x)
-        if len(out) != 3:
-            raise ValueError(f"{self.path} has no line head outputs")
-        return out[0], LineOutput(out[1], out[2])
-
-    def eval(self) -> OnnxModel:  # the torch model's interface, for code that calls it
-        return self

@@ -30,11 +30,16 @@ import numpy as np
 import torch
 
 from pitchcal.heatmaps import resize_points
+from pitchcal.pipeline.images import read_image
 from pitchcal.pitch import (
+    FLIP_KEYPOINTS,
+    FLIP_LINES,
     FLIP_X,
     LINE_LINE_SOURCES,
     NUM_KEYPOINTS,
     NUM_LINES,
+    ROTATE_KEYPOINTS,
+    ROTATE_LINES,
     SOCCERNET_PITCH,
     Plane,
 )
@@ -58,10 +63,6 @@ __all__ = [
     "warp_record",
 ]
 
-FLIP_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(-1.0, 1.0)
-FLIP_LINES = SOCCERNET_PITCH.line_permutation(-1.0, 1.0)
-ROTATE_KEYPOINTS = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
-ROTATE_LINES = SOCCERNET_PITCH.line_permutation(-1.0, -1.0)
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 
 
@@ -418,7 +419,10 @@ class FolderSource:
         if key in self._images:
             return self._images[key]
         path = self.pairs[index][0]
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        try:
+            image = read_image(path)
+        except ValueError:
+            image = None
         if image is None:
             logger.warning("unreadable image %s: skipped", path)
             self._images[key] = None  # never retried

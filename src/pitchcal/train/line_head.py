@@ -153,7 +153,7 @@ def evaluate_line_head(
             idx = np.arange(s, min(s + 16, n))
             out = model.line_head(_batch(cache, idx), size, h, w)
             dec = codec.decode(out.heatmaps, out.presence_logits)
-            conf, lines = dec["confidence"].numpy(), dec["lines"].numpy()
+            conf, lines = dec["confidence"], dec["lines"]
             for b, i in enumerate(idx):
                 for k in range(NUM_LINES):
                     if not cache["known"][i, k]:

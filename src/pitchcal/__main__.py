@@ -1,0 +1,5 @@
+"""``python -m pitchcal``: the command line (as the ``pitchcal`` script)."""
+
+from pitchcal.cli import main
+
+main()

@@ -1,0 +1,99 @@
+"""Options shared by the commands that run the models (calibrate, submit, video): help texts and the one place a
+Calibrator is built from them, with a one-line error for a bad weights file or a missing extra."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from pitchcal.cli.app import fail
+
+FLIP_TEST_HELP = "Average the models' output with the mirrored image's (2x model time, more accurate)."
+BACKEND_HELP = (
+    "Model runtime: onnx (ONNX Runtime, CPU; the default model ships as ONNX), torch (needs pitchcal[train]; CPU "
+    "or CUDA) or auto (onnx on the CPU, torch on CUDA)."
+)
+PRECISION_HELP = (
+    "fp32, int8 (the shipped statically quantised model: faster on the CPU, see the README's trade-off), fp16 "
+    "(torch on CUDA) or auto (the default: fp32 on the CPU, fp16 on CUDA)."
+)
+BATCH_HELP = "Images per model batch (32-128 on a GPU)."
+WORKERS_HELP = (
+    "Local: calibration workers, with image decoding and the model of the next batches overlapping them "
+    "(default 1: calibration in a thread of this process; more: processes; the same files either way). "
+    "Ray: workers (default: one per CPU)."
+)
+ENGINE_HELP = "local (this process) or ray (one task per batch on Ray workers; needs pitchcal[ray])."
+ADDRESS_HELP = "The Ray cluster (ray://HOST:10001 or HOST:6379; default: start a local Ray on this machine)."
+MIN_CONFIDENCE_HELP = "Write no camera whose confidence is below this (reported as LOW_CONFIDENCE)."
+REFINE_IMAGE_HELP = (
+    "Refine each camera against the image's own marking pixels (kept only when the alignment improves and the "
+    "keypoints still agree; before/after alignment in results.jsonl)."
+)
+WEIGHTS_KEYPOINTS_HELP = "Keypoint model: safetensors or an exported .onnx (default: the embedded model)."
+DEVICE_HELP = "cpu or cuda (cuda needs pitchcal[train]; fp16 there)."
+
+
+def check_engine(engine: str, address: str | None) -> None:
+    """A bad ``--engine``, ``--address`` without Ray, or Ray not installed: one ``error:`` line, exit 2."""
+    from pitchcal.run import ENGINES, EngineError, require_ray
+
+    if engine not in ENGINES:
+        fail(f"--engine {engine}: expected one of {', '.join(ENGINES)}")
+    if address and engine != "ray":
+        fail("--address is the Ray cluster's: it needs --engine ray")
+    if engine == "ray":
+        try:
+            require_ray()
+        except EngineError as e:
+            fail(str(e))
+
+
+def build_calibrator(
+    weights_keypoints: Path | None,
+    weights_lines: Path | None,
+    device: str,
+    flip_test: bool = True,
+    refine_image: bool = True,
+    min_confidence: float = 0.0,
+    backend: str = "auto",
+    batch_size: int | None = None,
+    use_lines: bool = True,
+    precision: str = "auto",
+) -> Any:
+    """The Calibrator of a command's options; a bad weights file or a missing extra is one line and exit 1, a
+    bad ``--backend`` / ``--precision`` exit 2."""
+    from pitchcal.pipeline import Calibrator, WeightsError
+
+    try:
+        return Calibrator(
+            weights_keypoints=weights_keypoints,
+            weights_lines=weights_lines,
+            device=device,
+            flip_test=flip_test,
+            refine_image=refine_image,
+            min_confidence=min_confidence,
+            backend=backend,
+            batch_size=batch_size,
+            use_lines=use_lines,
+            precision=precision,
+        )
+    except WeightsError as e:
+        fail(str(e), 1)
+    except ValueError as e:  # a bad --backend or --precision
+        fail(str(e))
+
+
+def require_torch(command: str) -> None:
+    """Commands that train or export need torch: without it, one line naming the extra and exit 1."""
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        typer.echo(
+            f"error: `pitchcal {command}` needs torch, which is not installed: pip install 'pitchcal[train]' "
+            "(inference needs only the core install)",
+            err=True,
+        )
+        raise typer.Exit(1) from None

@@ -1,0 +1,257 @@
+"""Image -> camera: :class:`Calibrator`, the library's front door (``pitchcal.Calibrator``).
+
+It runs a :class:`~pitchcal.pipeline.detector.Detector` (the keypoint and line networks, decoded) on one image or a
+batch (numpy arrays in BGR or RGB, or file paths; any resolution) and a
+:class:`~pitchcal.pipeline.solver.FrameSolver` on each image (the iterative voter, line intersections, refinement
+and the image's own marking pixels).
+
+Pixel frames: the model sees the image resized to its training input size; decoded points are mapped to a
+*calibration frame* of width 960 with the image's aspect ratio (the solver's pixel thresholds are tuned for
+960 x 540), and the camera found there is rescaled to the input image's own pixels. Every returned camera,
+keypoint and line is in the input image's pixels.
+
+Data problems (an unreadable file, a 1x1 image, a grey frame with no pitch) are results with a ``reason``,
+never exceptions; a missing or malformed weights file raises :class:`WeightsError` when the Calibrator is built.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import Any, overload
+
+import numpy as np
+
+from pitchcal.calibrate import SolverConfig
+from pitchcal.pipeline.detector import Detector
+from pitchcal.pipeline.images import MIN_IMAGE_SIDE, ImageInput, default_id, load_image
+from pitchcal.pipeline.result import ImageResult
+from pitchcal.pipeline.solver import DETECTOR_SOLVER, FrameSolver
+from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS
+
+__all__ = ["Calibrator"]
+
+_DETECTOR_ATTRS = ("device", "batch_size", "precision", "flip_test", "use_lines", "backend", "input_wh",
+                   "weights_keypoints", "weights_lines", "shared_lines", "keypoint_codec", "line_codec",
+                   "line_input_wh", "threads")  # fmt: skip
+_SOLVER_ATTRS = ("solver", "min_keypoint_confidence", "min_line_confidence", "lines_below", "refine_image",
+                 "min_confidence")  # fmt: skip
+
+
+class Calibrator:
+    """Single images or batches -> cameras: a :class:`~pitchcal.pipeline.detector.Detector` (the networks) and a
+    :class:`~pitchcal.pipeline.solver.FrameSolver` (the calibration), which a worker process runs on its own.
+
+    Args:
+        weights_keypoints: keypoint model safetensors; None = the embedded default (``pitchcal/data``).
+        weights_lines: a separate line model's safetensors; None = the keypoint model's own line head when it
+            has one (one backbone pass for both: the embedded default does), else the embedded default lines
+            model when shipped (pass ``use_lines=False`` to run without lines).
+        device: ``cpu`` or ``cuda`` (``cuda`` falls back to cpu with a warning when unavailable).
+        solver: the calibration engine's settings.
+        input_wh: model input size; default the size the model was trained at (from its metadata).
+        min_keypoint_confidence: decoded keypoints with a lower peak are dropped (the solver's iterative voter
+            then works down from 0.5 to 0.2).
+        min_line_confidence: lines with a lower presence are not given to the solver.
+        use_lines: run the line model (or head) when one is available; False is the keypoint-only path exactly.
+        lines_below: with ``refine_image``, the detected lines are a second opinion: where the keypoint camera's
+            image confidence is below this (or there is none), the engine also runs with the lines and the
+            camera the image scores higher is kept (1.0: every frame; 0.0: only frames the keypoints give no
+            camera). Lines of a few pixels' error would otherwise pull cameras the keypoints got right. Without
+            ``refine_image`` (no image to judge) the lines are used only where the keypoints give no camera.
+        flip_test: also run the models on the mirrored image and average the heatmaps, relabelled left <->
+            right (test-time augmentation as in mmpose's ``flip_test``): twice the model time, measured
+            +0.02 Score and lower keypoint L2 on held-out synthetic frames.
+        refine_image: refine each camera against the image's own marking pixels
+            (:func:`pitchcal.image_evidence.refine_with_image`), kept only when the alignment improves, the
+            keypoints still agree and no marking jumps to a neighbouring line. The result's ``confidence`` is
+            then the image confidence (:func:`pitchcal.image_evidence.image_confidence`: the probability that
+            the camera is right, from its alignment with the markings and the keypoints' agreement); without it,
+            the engine's. The same score judges the engine's candidate cameras where the keypoints cannot tell
+            them apart (:class:`pitchcal.image_evidence.ImageJudge`: symmetric label splits, rescue starts).
+        min_confidence: cameras with a lower confidence are not returned (reason ``LOW_CONFIDENCE``).
+        backend: ``onnx`` (ONNX Runtime's CPU provider; no torch: the embedded model's export ships in the package,
+            another safetensors file is exported once into the user cache, an ``.onnx`` file runs as it is),
+            ``torch`` (``pitchcal[train]``; CPU or CUDA) or ``auto``: onnx on the CPU, torch on CUDA.
+        batch_size: at most this many images per model pass (a larger :meth:`calibrate_batch` goes through the
+            model in slices of it; None: the whole batch at once). 32-128 suits a GPU.
+        precision: ``fp32``, ``fp16`` (torch autocast on CUDA; ignored with a warning on the CPU), ``int8`` (the
+            shipped statically quantised ONNX model, CPU) or ``auto``: fp16 on CUDA, fp32 on the CPU. The heatmaps
+            are decoded in fp32 either way.
+        threads: the model's intra-op threads (None: ``PITCHCAL_THREADS`` or the CPUs this process may use).
+
+    Raises:
+        WeightsError: a weights file is missing or malformed (also when no default model is shipped).
+    """
+
+    def __init__(
+        self,
+        weights_keypoints: str | Path | None = None,
+        weights_lines: str | Path | None = None,
+        device: str = "cpu",
+        solver: SolverConfig | None = None,
+        input_wh: tuple[int, int] | None = None,
+        min_keypoint_confidence: float = 0.1,
+        min_line_confidence: float = 0.5,
+        use_lines: bool = True,
+        lines_below: float = 0.9,
+        flip_test: bool = True,
+        refine_image: bool = True,
+        min_confidence: float = 0.0,
+        backend: str = "auto",
+        batch_size: int | None = None,
+        precision: str = "auto",
+        threads: int | None = None,
+    ) -> None:
+        self.detector = Detector(
+            weights_keypoints, weights_lines, device, input_wh, use_lines, flip_test, backend, batch_size,
+            precision, threads,
+        )  # fmt: skip
+        self.frame_solver = FrameSolver(
+            solver or DETECTOR_SOLVER, float(min_keypoint_confidence), float(min_line_confidence),
+            float(lines_below), bool(refine_image), float(min_confidence),
+        )  # fmt: skip
+
+    def __getattr__(self, name: str) -> Any:
+        """The settings of both halves read as the Calibrator's own (``cal.backend``, ``cal.solver``, ...)."""
+        part = "detector" if name in _DETECTOR_ATTRS else "frame_solver" if name in _SOLVER_ATTRS else None
+        if part is not None and part in self.__dict__:
+            return getattr(self.__dict__[part], name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    # ------------------------------------------------------------------------------------------ running
+    def calibrate(self, image: ImageInput, color_order: str = "bgr", id: str | None = None) -> ImageResult:
+        """One image (array or path) -> :class:`ImageResult`."""
+        return self.calibrate_batch([image], color_order, [id] if id is not None else None)[0]
+
+    def calibrate_many(
+        self,
+        images: Iterable[ImageInput],
+        batch: int = 4,
+        color_order: str = "bgr",
+        ids: Iterable[str] | None = None,
+    ) -> Iterator[ImageResult]:
+        """A stream of images (arrays and/or paths; a generator is read lazily, a few batches ahead) -> one
+        :class:`ImageResult` each, in order, with two batches of ``batch`` images in flight: one batch's decoding
+        and model pass overlap the other's calibration (:func:`pitchcal.run.ordered_map`), as ``pitchcal
+        calibrate`` runs. The results are those of :meth:`calibrate_batch` on each batch.
+
+        Args:
+            ids: one per image (default: a path's stem, else the image's index in the stream); a different count
+                raises ``ValueError``.
+        """
+        from pitchcal.run import batched, ordered_map, pipeline_threads
+
+        named = zip(images, ids, strict=True) if ids is not None else ((im, default_id(im, i)) for i, im in enumerate(images))
+
+        def run(chunk: list[tuple[ImageInput, str]]) -> list[ImageResult]:
+            return self.calibrate_batch([im for im, _ in chunk], color_order, [n for _, n in chunk])
+
+        for results in ordered_map(run, batched(named, batch), pipeline_threads(1, batch)):
+            yield from results
+
+    @overload
+    def __call__(self, images: ImageInput, color_order: str = "bgr") -> ImageResult: ...
+
+    @overload
+    def __call__(
+        self, images: list[ImageInput] | tuple[ImageInput, ...], color_order: str = "bgr"
+    ) -> list[ImageResult]: ...
+
+    def __call__(
+        self, images: ImageInput | list[ImageInput] | tuple[ImageInput, ...], color_order: str = "bgr"
+    ) -> ImageResult | list[ImageResult]:
+        """``cal(image)`` -> one :class:`ImageResult`; ``cal([image, ...])`` -> a list of them, in order.
+
+        An image is an (H, W, 3) array or a file path; a list or tuple is a batch (run through the model
+        together, :meth:`calibrate_batch`). A stack of arrays (an (N, H, W, 3) array) is a batch too.
+        """
+        if isinstance(images, (list, tuple)):
+            return self.calibrate_batch(list(images), color_order)
+        if isinstance(images, np.ndarray) and images.ndim == 4:
+            return self.calibrate_batch(list(images), color_order)
+        return self.calibrate(images, color_order)
+
+    def calibrate_batch(
+        self,
+        images: Sequence[ImageInput],
+        color_order: str = "bgr",
+        ids: Sequence[str] | None = None,
+        solve_pool: Any = None,
+    ) -> list[ImageResult]:
+        """A batch of images (arrays and/or paths, any sizes) -> one :class:`ImageResult` each, in order.
+
+        Unreadable or too small images get a result with a reason; the others go through the model together
+        (in slices of ``batch_size``). ``solve_pool`` (a :class:`pitchcal.run.SolvePool` of this Calibrator's
+        :attr:`frame_solver`) runs the per-image calibration in worker processes, with the same results; several threads may call this method on one
+        Calibrator at once (the model passes take turns), which is how :mod:`pitchcal.run` pipelines batches.
+        """
+        n = len(images)
+        names = list(ids) if ids is not None else [default_id(im, i) for i, im in enumerate(images)]
+        if len(names) != n:
+            raise ValueError(f"got {n} images and {len(names)} ids")
+        out: list[ImageResult | None] = [None] * n
+        good: list[int] = []
+        imgs: list[np.ndarray] = []
+        for i, item in enumerate(images):
+            img = _usable_image(item, color_order, names[i])
+            if isinstance(img, ImageResult):
+                out[i] = img
+                continue
+            good.append(i)
+            imgs.append(img)
+        if imgs:
+            t0 = time.perf_counter()
+            self.detector.take_lock_wait()
+            kps, lines = self.detector.detect(imgs)
+            t_model = (time.perf_counter() - t0 - self.detector.take_lock_wait()) / len(imgs)  # not another batch's turn
+            calls = [(names[i], imgs[k], kps[k], lines[k] if lines is not None else None) for k, i in enumerate(good)]
+            solved = solve_pool.solve(calls) if solve_pool is not None else [self.frame_solver.solve(*c) for c in calls]
+            for i, res in zip(good, solved, strict=True):
+                res.timings["model"] = t_model
+                out[i] = res
+        return [r for r in out if r is not None]
+
+    def calibrate_keypoints(
+        self,
+        image: ImageInput,
+        keypoints: np.ndarray,
+        color_order: str = "bgr",
+        id: str = "0",
+        lines: np.ndarray | None = None,
+    ) -> ImageResult:
+        """An image and keypoints (and lines) detected elsewhere (another detector, or a cached model pass: an
+        earlier result's ``keypoints``) -> :class:`ImageResult`: no model runs; the same thresholds, engine,
+        image refinement and confidence as :meth:`calibrate`.
+
+        Args:
+            keypoints: (57, 3) x, y in the image's pixels and confidence (NaN x, y = not detected).
+            lines: (23, 2, 3) two points on each line of :data:`pitchcal.pitch.LINE_MODEL_CLASSES` (x, y in the
+                image's pixels, and the line's confidence in both rows; NaN = not detected), or None.
+        """
+        kp = np.asarray(keypoints, dtype=np.float64)
+        if kp.shape != (NUM_KEYPOINTS, 3):
+            raise ValueError(f"keypoints must have shape ({NUM_KEYPOINTS}, 3), got {kp.shape}")
+        ln = None if lines is None else np.asarray(lines, dtype=np.float64)
+        if ln is not None and ln.shape != (len(LINE_MODEL_CLASSES), 2, 3):
+            raise ValueError(f"lines must have shape ({len(LINE_MODEL_CLASSES)}, 2, 3), got {ln.shape}")
+        img = _usable_image(image, color_order, id)
+        return img if isinstance(img, ImageResult) else self.frame_solver.solve(id, img, kp, ln)
+
+
+
+
+def _usable_image(item: ImageInput, color_order: str, id: str) -> np.ndarray | ImageResult:
+    """The image as BGR, or the result that says why there is none (unreadable, not an image, too small)."""
+    try:
+        img = load_image(item, color_order)
+    except ValueError as e:
+        reason = "UNREADABLE_IMAGE" if isinstance(item, (str, Path)) else "INVALID_INPUT"
+        return ImageResult(id, None, reason=f"{reason}: {e}")
+    h, w = img.shape[:2]
+    if min(w, h) < MIN_IMAGE_SIDE:
+        return ImageResult(
+            id, None, reason=f"IMAGE_TOO_SMALL: {w}x{h} (at least {MIN_IMAGE_SIDE} px a side)", image_wh=(w, h)
+        )
+    return img

@@ -1,0 +1,219 @@
+"""Images -> detected keypoints and lines in the images' own pixels: model input, networks, flip test, decoding.
+
+:class:`Detector` is the model half of :class:`pitchcal.Calibrator` (the other half is
+:class:`pitchcal.pipeline.solver.FrameSolver`). It needs no torch on its default path (ONNX Runtime, numpy).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pitchcal.heatmaps import CodecConfig, KeypointCodec, LineCodec, LineRidgeCodec, line_codec, resize_points
+from pitchcal.pipeline.networks import (
+    PRECISIONS,
+    ExportError,
+    Network,
+    WeightsError,
+    default_threads,
+    default_weights,
+    open_network,
+    resolve_backend,
+    torch_available,
+)
+from pitchcal.pipeline.tta import flipped_batch, merge_keypoint_flip, merge_line_flip
+from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Detector", "model_input"]
+
+
+def model_input(imgs: Sequence[np.ndarray], wh: tuple[int, int]) -> np.ndarray:
+    """BGR uint8 images of any sizes -> (B, 3, h, w) float32 RGB in [0, 1] at the model's input size ``wh``."""
+    batch = np.stack([cv2.cvtColor(cv2.resize(im, wh, interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
+                      for im in imgs])  # fmt: skip
+    return np.ascontiguousarray(batch.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
+
+
+class _LockWait(threading.local):
+    seconds = 0.0
+
+
+class Detector:
+    """The keypoint (and line) networks on a batch of images, with the codec's decoding.
+
+    Args: as :class:`pitchcal.Calibrator` (weights, device, input size, lines, flip test, backend, batch size,
+    precision); ``threads``: the model's intra-op threads (None: the CPUs this process may use).
+
+    Raises:
+        WeightsError: a weights file is missing or malformed, or what it needs (torch) is not installed.
+    """
+
+    def __init__(
+        self,
+        weights_keypoints: str | Path | None = None,
+        weights_lines: str | Path | None = None,
+        device: str = "cpu",
+        input_wh: tuple[int, int] | None = None,
+        use_lines: bool = True,
+        flip_test: bool = True,
+        backend: str = "auto",
+        batch_size: int | None = None,
+        precision: str = "auto",
+        threads: int | None = None,
+    ) -> None:
+        self.device = _usable_device(device)
+        if batch_size is not None and int(batch_size) < 1:
+            raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        self.batch_size = int(batch_size) if batch_size is not None else None
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        cuda = self.device.startswith("cuda")
+        if precision == "fp16" and not cuda:
+            log.warning("fp16 runs on CUDA only; running fp32 on %s", self.device)
+        self.precision = "int8" if precision == "int8" else ("fp16" if precision != "fp32" and cuda else "fp32")
+        self.flip_test = bool(flip_test)
+        self.use_lines = bool(use_lines)
+        self.threads = default_threads() if threads is None else int(threads)
+        self._model_lock = threading.Lock()  # one model pass at a time when pipelined batches share a Detector
+        self._lock_wait = _LockWait()
+
+        kp_path = Path(weights_keypoints) if weights_keypoints is not None else default_weights("keypoints")
+        if kp_path is None:
+            raise WeightsError("no keypoint weights given and no embedded default model is shipped")
+        self.weights_keypoints = kp_path
+        self.backend = resolve_backend(backend, self.device, kp_path)
+        if self.precision == "int8" and self.backend != "onnx":
+            raise WeightsError("--precision int8 runs on the ONNX backend (CPU) only")
+        self.keypoint_net: Network = self._open_keypoints(kp_path, backend)
+        trained_wh = _trained_wh(self.keypoint_net)
+        self.input_wh: tuple[int, int] = (int(input_wh[0]), int(input_wh[1])) if input_wh is not None else trained_wh
+        if self.input_wh != trained_wh and self.backend == "onnx":
+            self._fall_back_to_torch(f"the ONNX export serves its trained input size {trained_wh}")
+        self.keypoint_codec = KeypointCodec(CodecConfig(**self.keypoint_net.meta["codec"]))
+        self._open_lines(weights_lines, input_wh)
+
+    def _open(self, path: Path, task: str) -> Network:
+        return open_network(path, task, self.backend, self.device, self.precision, self.threads)
+
+    def _open_keypoints(self, path: Path, asked: str) -> Network:
+        """The keypoint network; with ``auto``, weights whose ONNX export fails run on torch (said once)."""
+        try:
+            return self._open(path, "keypoints")
+        except ExportError as e:
+            if asked != "auto" or not torch_available():
+                raise
+            log.warning("ONNX backend unavailable (%s); running torch", e)
+            self.backend = "torch"
+            return self._open(path, "keypoints")
+
+    def _fall_back_to_torch(self, why: str) -> None:
+        if not torch_available():
+            raise WeightsError(f"{why}; another --input-size needs the torch backend: pip install 'pitchcal[train]'")
+        log.warning("%s; running torch at %s", why, self.input_wh)
+        self.backend = "torch"
+        self.keypoint_net = self._open(self.weights_keypoints, "keypoints")
+
+    def _open_lines(self, weights_lines: str | Path | None, input_wh: tuple[int, int] | None) -> None:
+        """Lines: a separate line model when one is given, else the keypoint model's own head, else the default."""
+        meta = self.keypoint_net.meta
+        self.shared_lines = self.use_lines and weights_lines is None and "line_codec" in meta
+        self.line_net: Network | None = None
+        self.line_codec: LineCodec | LineRidgeCodec | None = None
+        self.line_input_wh: tuple[int, int] | None = None
+        ln_path = None
+        if self.use_lines and not self.shared_lines:
+            ln_path = Path(weights_lines) if weights_lines is not None else default_weights("lines")
+        self.weights_lines = ln_path
+        if self.shared_lines:
+            self.line_codec = line_codec(CodecConfig(**meta["line_codec"]))
+            self.line_input_wh = self.input_wh
+        elif ln_path is not None:
+            self.line_net = self._open(ln_path, "lines")
+            self.line_codec = line_codec(CodecConfig(**self.line_net.meta["codec"]))
+            self.line_input_wh = self.input_wh if input_wh is not None else _trained_wh(self.line_net)
+
+    # ------------------------------------------------------------------------------------------ running
+    @property
+    def has_lines(self) -> bool:
+        return self.line_codec is not None and self.line_input_wh is not None
+
+    def detect(self, imgs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+        """BGR images -> ((B, 57, 3) x, y, confidence and (B, 23, 2, 3) line points + confidence, or None), all in
+        each *input image's* pixels. More than ``batch_size`` images go through the networks in slices."""
+        step = self.batch_size or max(1, len(imgs))
+        if len(imgs) > step:
+            parts = [self.detect(imgs[k : k + step]) for k in range(0, len(imgs), step)]
+            ln_parts = [p[1] for p in parts if p[1] is not None]
+            return np.concatenate([p[0] for p in parts]), np.concatenate(ln_parts) if ln_parts else None
+        x = model_input(imgs, self.input_wh)  # resizing (cv2, GIL released) overlaps another thread's model pass
+        lx = None
+        if self.line_net is not None and self.line_input_wh is not None:
+            lx = x if self.line_input_wh == self.input_wh else model_input(imgs, self.line_input_wh)
+        t_wait = time.perf_counter()
+        with self._model_lock:
+            self._lock_wait.seconds += time.perf_counter() - t_wait
+            heat, line_heat, presence = self._forward(x, lx)
+        pts, conf = self.keypoint_codec.decode(heat)
+        kps = np.empty((len(imgs), NUM_KEYPOINTS, 3))
+        for b, im in enumerate(imgs):
+            kps[b, :, :2] = resize_points(pts[b], self.input_wh, (im.shape[1], im.shape[0]))
+            kps[b, :, 2] = conf[b]
+        if line_heat is None or self.line_codec is None or self.line_input_wh is None:
+            return kps, None
+        dec = self.line_codec.decode(line_heat, presence)
+        ends, lconf = dec["endpoints"].astype(np.float64), dec["confidence"].astype(np.float64)
+        lines = np.empty((len(imgs), len(LINE_MODEL_CLASSES), 2, 3))
+        for b, im in enumerate(imgs):
+            src = (im.shape[1], im.shape[0])
+            lines[b, :, :, :2] = resize_points(ends[b].reshape(-1, 2), self.line_input_wh, src).reshape(-1, 2, 2)
+            lines[b, :, :, 2] = lconf[b][:, None]
+        return kps, lines
+
+    def take_lock_wait(self) -> float:
+        """Seconds this thread's last batches waited for another batch's model pass (and reset the count)."""
+        s, self._lock_wait.seconds = self._lock_wait.seconds, 0.0
+        return s
+
+    def _forward(
+        self, x: np.ndarray, lx: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Networks on the batch (and its mirror with the flip test) -> keypoint maps, line maps, presence."""
+        n = len(x)
+        out = self.keypoint_net(flipped_batch(x) if self.flip_test else x)
+        assert out.keypoints is not None
+        heat = merge_keypoint_flip(out.keypoints, n) if self.flip_test else out.keypoints
+        line_heat, presence = (out.line_maps, out.presence) if self.shared_lines else (None, None)
+        if self.line_net is not None and lx is not None:
+            lo = self.line_net(flipped_batch(lx) if self.flip_test else lx)
+            line_heat, presence = lo.line_maps, lo.presence
+        if line_heat is not None and self.flip_test:
+            line_heat, presence = merge_line_flip(line_heat, presence, n)
+        return heat, line_heat, presence
+
+
+def _trained_wh(net: Network) -> tuple[int, int]:
+    wh = net.meta.get("input_wh") or (480, 270)
+    return int(wh[0]), int(wh[1])
+
+
+def _usable_device(device: str) -> str:
+    """``cuda`` without torch or without a GPU -> ``cpu``, with a warning."""
+    if device.startswith("cuda"):
+        try:
+            import torch
+
+            ok = bool(torch.cuda.is_available())
+        except ImportError:
+            ok = False
+        if not ok:
+            log.warning("CUDA is not available; running on the CPU")
+            return "cpu"
+    return device

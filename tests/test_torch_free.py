@@ -1,0 +1,105 @@
+"""The core install runs inference without torch: the Python Calibrator and `pitchcal calibrate` on an image with
+torch (and the other training-only packages) unimportable, and a one-line error for a command that needs them."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import cv2
+import pytest
+
+BLOCK = textwrap.dedent(
+    """
+    import sys
+
+    class _Block:  # what a machine without the pitchcal[train] extra has: these imports fail
+        def find_spec(self, name, path=None, target=None):
+            if name.split(".")[0] in ("torch", "torchvision", "safetensors", "yaml", "onnx"):
+                raise ImportError(f"No module named {name!r} (blocked)")
+            return None
+
+    sys.meta_path.insert(0, _Block())
+    """
+)
+
+
+def _run(code: str, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-c", BLOCK + textwrap.dedent(code), *args], capture_output=True,
+                          text=True, timeout=300, check=False)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def frame(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from pitchcal.synth import render_frame
+
+    path = tmp_path_factory.mktemp("frame") / "f.png"
+    cv2.imwrite(str(path), render_frame(990001, 2).image)
+    return path
+
+
+@pytest.mark.slow
+def test_the_calibrator_and_the_cli_run_without_torch(frame: Path, tmp_path: Path) -> None:
+    res = _run(
+        """
+        import json, sys
+        import pitchcal
+        cal = pitchcal.Calibrator()
+        r = cal.calibrate(sys.argv[1])
+        assert "torch" not in sys.modules and "safetensors" not in sys.modules
+        print(json.dumps({"found": r.camera is not None, "backend": cal.backend, "confidence": r.confidence}))
+        """,
+        str(frame),
+    )
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["found"] and out["backend"] == "onnx" and out["confidence"] > 0.5
+    res = _run(
+        """
+        import sys
+        from pitchcal.cli import main
+        sys.argv = ["pitchcal", *sys.argv[1:]]
+        try:
+            main()
+        finally:
+            assert "torch" not in sys.modules
+        """,
+        "calibrate", str(frame), "--out", str(tmp_path / "out"), "--precision", "int8",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "out" / "camera_f.json").is_file()
+    assert "1 of 1 images calibrated" in res.stdout
+
+
+@pytest.mark.parametrize("args", [["train", "keypoints", "--data", "synthetic", "--out", "x"],
+                                  ["export-onnx", "w.safetensors", "--out", "w.onnx"]])  # fmt: skip
+def test_a_torch_command_without_torch_is_one_line(args: list[str], tmp_path: Path) -> None:
+    res = _run(
+        """
+        import sys
+        from pitchcal.cli import main
+        sys.argv = ["pitchcal", *sys.argv[1:]]
+        main()
+        """,
+        *args,
+    )
+    assert res.returncode == 1, res.stderr
+    lines = [x for x in res.stderr.splitlines() if x.strip()]
+    assert len(lines) == 1 and "pitchcal[train]" in lines[0] and "Traceback" not in res.stderr
+
+
+def test_import_pitchcal_loads_no_heavy_module() -> None:
+    """``import pitchcal`` and the CLI's start-up load numpy only: SciPy, OpenCV and ONNX Runtime come with the
+    first command that uses them."""
+    res = _run(
+        """
+        import sys
+        import pitchcal, pitchcal.cli
+        print(",".join(m for m in ("scipy", "cv2", "onnxruntime", "torch", "matplotlib") if m in sys.modules))
+        """
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == ""
