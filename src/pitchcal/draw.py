@@ -278,8 +278,8 @@ class Minimap:
         """The diagram with the camera's view footprint and/or points.
 
         Args:
-            camera: draw its ground footprint (the image's border back-projected on the ground, cut at the
-                horizon) and its position. points_m: (N, 2) pitch metres (NaN rows skipped), e.g. players.
+            camera: draw its ground footprint (the image's border back-projected on the ground, to the horizon
+                or the diagram's edge) and its position. points_m: (N, 2) pitch metres (NaN rows skipped), e.g. players.
             groups: (N,) any hashable per point (team, id); each distinct value gets a colour of :data:`PALETTE`.
             labels: (N,) short texts drawn next to the points. image_wh: the camera's image size (default from
                 its principal point). caption: a line of text in the top-left corner.
@@ -290,7 +290,8 @@ class Minimap:
         img = self.blank()
         st = self.style
         if camera is not None:
-            poly = view_footprint(camera, image_wh or camera.image_wh)
+            hl, hw, m = self.pitch.length / 2, self.pitch.width / 2, st.margin_m
+            poly = view_footprint(camera, image_wh or camera.image_wh, 48, 1e4, (-hl - m, -hw - m, hl + m, hw + m))
             if poly is not None and len(poly) >= 3:
                 layer = img.copy()
                 p = np.round(self.to_px(poly)).astype(np.int32)
@@ -333,16 +334,22 @@ def _group_colours(groups: Sequence[object] | None, n: int) -> list[Color]:
 
 
 def view_footprint(
-    camera: Camera, image_wh: tuple[int, int], samples_per_side: int = 24, max_range_m: float = 120.0
+    camera: Camera,
+    image_wh: tuple[int, int],
+    samples_per_side: int = 24,
+    max_range_m: float = 120.0,
+    clip_m: tuple[float, float, float, float] | None = None,
 ) -> FloatArray | None:
     """The ground area a camera sees: its image border back-projected onto z = 0, cut at the horizon.
 
     Border pixels whose rays miss the ground (above the horizon) or reach it further than ``max_range_m`` from
     the camera are replaced by the point at ``max_range_m`` along the ray's ground direction, so the polygon
-    stays finite and follows the view's sides.
+    stays finite and follows the view's sides. With ``clip_m`` the polygon is then cut to that rectangle; a
+    large ``max_range_m`` with a clip draws the view to the horizon or the rectangle's edge, whichever is nearer,
+    and the outline no longer jumps when a border pixel's ray crosses the range.
 
     Args:
-        camera: the camera. image_wh: (W, H) of its image.
+        camera: the camera. image_wh: (W, H) of its image. clip_m: (x_min, y_min, x_max, y_max) metres.
 
     Returns:
         (M, 2) pitch metres (a polygon, in border order), or None when no border ray points towards the ground.
@@ -371,7 +378,31 @@ def view_footprint(
     far_pts = c[:2] + max_range_m * dirs
     out = np.where(far[:, None], far_pts, ground[:, :2])
     out = out[np.all(np.isfinite(out), axis=1)]
+    if clip_m is not None and len(out) >= 3:
+        out = _clip_polygon(out, clip_m)
     return out if len(out) >= 3 else None
+
+
+def _clip_polygon(poly: FloatArray, box: tuple[float, float, float, float]) -> FloatArray:
+    """Sutherland-Hodgman: ``poly`` (M, 2) cut to the rectangle ``box`` (x_min, y_min, x_max, y_max)."""
+    pts = [tuple(p) for p in poly]
+    for axis, bound, keep_below in ((0, box[0], False), (1, box[1], False), (0, box[2], True), (1, box[3], True)):
+        if not pts:
+            break
+
+        def inside(p: tuple[float, ...], axis: int = axis, bound: float = bound, below: bool = keep_below) -> bool:
+            return p[axis] <= bound if below else p[axis] >= bound
+
+        res: list[tuple[float, ...]] = []
+        for i, cur in enumerate(pts):
+            prev = pts[i - 1]
+            if inside(cur) != inside(prev):
+                u = (bound - prev[axis]) / (cur[axis] - prev[axis])
+                res.append(tuple(prev[k] + u * (cur[k] - prev[k]) for k in range(2)))
+            if inside(cur):
+                res.append(cur)
+        pts = res
+    return np.array(pts, dtype=np.float64).reshape(-1, 2)
 
 
 def side_by_side(left: np.ndarray, right: np.ndarray, height: int | None = None) -> np.ndarray:

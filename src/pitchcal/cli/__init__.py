@@ -14,9 +14,10 @@ from pitchcal.cli import (
     inference_cmd,  # noqa: E402,F401  (calibrate, submit)
     line_head_cmd,  # noqa: E402,F401  (train-line-head)
     points_cmd,  # noqa: E402,F401  (import-keypoints, evaluate-points)
+    project_cmd,  # noqa: E402,F401  (project, minimap, tracks)
     synth_cmd,  # noqa: E402,F401  (synth)
     train_cmd,  # noqa: E402,F401  (train)
-    video_cmd,  # noqa: E402,F401  (video, project, minimap)
+    video_cmd,  # noqa: E402,F401  (video)
 )
 from pitchcal.cli.app import app
 
