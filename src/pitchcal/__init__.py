@@ -25,11 +25,16 @@ from pitchcal.pitch import (
 
 if TYPE_CHECKING:
     from pitchcal.inference import Calibrator, ImageResult
+    from pitchcal.players.video import calibrate_video
 
 __version__ = "0.1.0"
 
-_LAZY = {"Calibrator": "pitchcal.inference", "ImageResult": "pitchcal.inference"}
-"""Attributes imported on first access (they need torch)."""
+_LAZY = {
+    "Calibrator": "pitchcal.inference",
+    "ImageResult": "pitchcal.inference",
+    "calibrate_video": "pitchcal.players.video",
+}
+"""Attributes imported on first access (they need torch, or the video stack)."""
 
 
 def __getattr__(name: str) -> Any:
@@ -60,4 +65,5 @@ __all__ = [
     "Pitch",
     "Plane",
     "__version__",
+    "calibrate_video",
 ]

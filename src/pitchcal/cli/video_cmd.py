@@ -82,7 +82,7 @@ def video_cmd(
 ) -> None:
     """Calibrate broadcast videos: per-frame cameras, shot cuts, one centre per shot, smoothing, gap filling.
 
-    Writes cameras.jsonl (one line per processed frame: index, timestamp, camera or null, confidence, shot, source) and summary.json. Interrupted runs resume from raw.jsonl in the output folder.
+    Writes cameras.jsonl (one line per frame: index, timestamp, camera or null, confidence, shot, source; with --every N the frames between calibrated ones of a shot get cameras interpolated from them, "source": "interpolated"; the first line carries the video's fingerprint) and summary.json. Interrupted runs resume from raw.jsonl in the output folder.
 
     Exit codes: 0 done; 1 a video cannot be opened at all, or bad weights (summary.json holds the error); 3 a video is truncated or corrupt: the frames decoded before the damage are calibrated and written, and summary.json has "truncated": true and the "error". With several videos, each is done whatever happens to the others, and the exit code is the worst one.
 
@@ -126,6 +126,7 @@ def _run_video(
 
     ``workers``: the local run's calibration workers (batches in flight: :func:`pitchcal.run.pipeline_threads`);
     None, one batch at a time (a Ray task: its actor holds one CPU, and the actors are the parallelism)."""
+    from pitchcal.players.video import complete_cameras_file
     from pitchcal.run import pipeline_threads
     from pitchcal.video import VideoError, process_video
 
@@ -135,6 +136,7 @@ def _run_video(
                           overlay=opts["overlay"], progress=progress, run_key=key, workers=threads)  # fmt: skip
     except VideoError as e:
         return str(input), None, str(e)
+    complete_cameras_file(out, input, int(opts["every"]))
     return str(input), s.to_dict(), None
 
 
@@ -182,8 +184,6 @@ def make_detector(
 
     With ``workers`` > 1 its per-frame calibrations run in that many processes (:class:`pitchcal.run.SolvePool`);
     the detector may then be called from several threads at once."""
-    from pitchcal.video import FrameCalibration
-
     try:
         from pitchcal.inference import Calibrator, WeightsError
     except ImportError as e:
@@ -195,24 +195,7 @@ def make_detector(
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(1) from None
 
-    pool = None
-    if workers is not None and workers > 1:
-        from pitchcal.run import SolvePool
+    from pitchcal.players.video import calibrator_detector
 
-        pool = SolvePool(cal, workers)
-
-    def detect(frames: list[Any]) -> list[FrameCalibration]:
-        out = []
-        for r in cal.calibrate_batch(frames, solve_pool=pool):
-            out.append(
-                FrameCalibration(
-                    index=-1,
-                    camera=r.camera,
-                    confidence=r.confidence,
-                    keypoints=r.keypoints_used,
-                    reason=None if r.camera is not None else r.reason,
-                )
-            )
-        return out
-
+    detect = calibrator_detector(cal, workers or 1)
     return detect, run_key(cal, None)

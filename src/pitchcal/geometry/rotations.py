@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 FloatArray = np.ndarray
 
-__all__ = ["nearest_rotation", "rotation_matrices", "rotation_vectors"]
+__all__ = ["interpolate_rotation", "nearest_rotation", "rotation_matrices", "rotation_vectors"]
 
 
 def rotation_matrices(rvecs: FloatArray) -> FloatArray:
@@ -62,3 +62,29 @@ def nearest_rotation(m: FloatArray) -> FloatArray:
     flip = np.linalg.det(u @ vt) < 0
     u[..., :, 2] *= np.where(flip, -1.0, 1.0)[..., None]
     return u @ vt
+
+
+def interpolate_rotation(r_a: FloatArray, r_b: FloatArray, u: float | FloatArray) -> FloatArray:
+    """The rotation a fraction ``u`` of the way from ``r_a`` to ``r_b`` along the shortest arc (slerp).
+
+    Constant angular speed between the two, which is what a pan-tilt head does between two nearby frames;
+    interpolating the matrices or the angles entry by entry would not stay a rotation, or would take the long way
+    round near ±180° of pan.
+
+    Args:
+        r_a, r_b: (3, 3) rotations. u: a scalar or (U,) fractions (0 gives ``r_a``, 1 ``r_b``).
+
+    Returns:
+        (3, 3) for a scalar ``u``, else (U, 3, 3).
+
+    >>> import numpy as np
+    >>> r = interpolate_rotation(np.eye(3), rotation_matrices(np.array([0.0, 0.0, 1.0])), 0.5)
+    >>> bool(np.allclose(rotation_vectors(r), [0.0, 0.0, 0.5]))
+    True
+    """
+    a, b = np.asarray(r_a, dtype=np.float64), np.asarray(r_b, dtype=np.float64)
+    if a.shape != (3, 3) or b.shape != (3, 3):
+        raise ValueError(f"expected two (3, 3) rotations, got {a.shape} and {b.shape}")
+    uu = np.asarray(u, dtype=np.float64)
+    delta = rotation_vectors(a.T @ b)  # a's frame to b's, angle in [0, pi]: the short way
+    return a @ rotation_matrices(uu[..., None] * delta)

@@ -4,7 +4,8 @@ the tracks, draw minimaps.
 The steps, one module each: :mod:`~pitchcal.players.detections` (CSV and MOT readers, 0-based frames, foot
 points), :mod:`~pitchcal.players.cameras` (a cameras.jsonl with its gaps interpolated, checks against the video),
 :mod:`~pitchcal.players.project` (pixels -> metres with ``outside_image`` / ``off_pitch`` / ``no_camera`` flags),
-:mod:`~pitchcal.players.tracks` (Kalman / RTS smoothing, speed, distance) and :mod:`~pitchcal.players.minimap`.
+:mod:`~pitchcal.players.tracks` (Kalman / RTS smoothing, speed, distance), :mod:`~pitchcal.players.minimap` and
+:mod:`~pitchcal.players.video` (:func:`calibrate_video`: a whole video in one call, every frame with a camera).
 :mod:`~pitchcal.players.files` holds the file-to-file steps of the ``project``, ``minimap`` and ``tracks``
 commands. numpy, SciPy and OpenCV; no torch.
 
@@ -18,11 +19,18 @@ Example::
     tracks = smooth_tracks(det.track_id, det.frame, proj.xyz[:, :2], TrackConfig(fps=25))
 """
 
-from pitchcal.players.cameras import CameraSeries, check_same_video, load_camera, load_cameras
+from pitchcal.players.cameras import (
+    CameraSeries,
+    check_same_video,
+    load_camera,
+    load_cameras,
+    video_fingerprint,
+)
 from pitchcal.players.detections import Detections, PlayersInputError, read_detections, read_table
 from pitchcal.players.minimap import MinimapPoints, render_minimaps
 from pitchcal.players.project import OFF_PITCH_MARGIN_M, Projection, inverse_points, project_detections
 from pitchcal.players.tracks import TrackConfig, Tracks, smooth_tracks
+from pitchcal.players.video import VideoCameras, calibrate_video, calibrator_detector, complete_cameras_file
 from pitchcal.video.interpolate import MAX_GAP, interpolate_camera, interpolate_cameras
 
 __all__ = [
@@ -35,7 +43,11 @@ __all__ = [
     "Projection",
     "TrackConfig",
     "Tracks",
+    "VideoCameras",
+    "calibrate_video",
+    "calibrator_detector",
     "check_same_video",
+    "complete_cameras_file",
     "interpolate_camera",
     "interpolate_cameras",
     "inverse_points",
@@ -46,4 +58,5 @@ __all__ = [
     "read_table",
     "render_minimaps",
     "smooth_tracks",
+    "video_fingerprint",
 ]

@@ -21,7 +21,7 @@ from pitchcal.video.interpolate import MAX_GAP, interpolate_cameras
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CameraSeries", "check_same_video", "load_camera", "load_cameras"]
+__all__ = ["CameraSeries", "check_same_video", "load_camera", "load_cameras", "video_fingerprint"]
 
 VIDEO_SUFFIXES = {".mp4", ".mov", ".mkv", ".avi", ".ts", ".webm", ".m4v", ".mpg", ".mpeg", ".mts"}
 
@@ -163,7 +163,9 @@ def load_cameras(path: str | Path, max_gap: int = MAX_GAP) -> CameraSeries:
             raise PlayersInputError(f"{p} record {n}: not a camera record ({e})") from None
     filled = interpolate_cameras(entries, max_gap) if max_gap > 1 else entries
     cams = {f: c for f, (c, _r) in filled.items()}
-    sources = {f: str(r.get("source") or ("measured" if c is not None else "none")) for f, (c, r) in filled.items()}
+    sources = {
+        f: str(r.get("source") or ("measured" if c is not None else "none")) for f, (c, r) in filled.items()
+    }
     fp = _fingerprint(recs, p)
     wh = _wh(fp.get("frame_wh")) if fp else None
     if wh is None:
@@ -172,16 +174,21 @@ def load_cameras(path: str | Path, max_gap: int = MAX_GAP) -> CameraSeries:
     return CameraSeries(cams, sources, fp, wh, len(filled) - len(entries), max_gap)
 
 
-def _video_facts(video: Path) -> dict[str, Any]:
-    facts: dict[str, Any] = {"size_bytes": os.path.getsize(video)}
+def video_fingerprint(video: str | Path) -> dict[str, Any]:
+    """What identifies a video file cheaply: ``{"path", "size_bytes", "frames", "frame_wh", "fps"}`` (frames and
+    frame size from its header; left out when it cannot be opened)."""
+    v = Path(video)
+    facts: dict[str, Any] = {"path": v.name, "size_bytes": os.path.getsize(v)}
     try:
         from pitchcal.video import probe_video
 
-        info = probe_video(video)
-        facts["frames"] = int(info.frame_count) if info.frame_count > 0 else None
-        facts["frame_wh"] = [int(info.width), int(info.height)]
-    except Exception as e:  # noqa: BLE001 - any decoder failure: compare what is known
-        log.debug("cannot probe %s: %s", video, e)
+        info = probe_video(v)
+    except Exception as e:  # noqa: BLE001 - any decoder failure: keep what is known
+        log.debug("cannot probe %s: %s", v, e)
+        return facts
+    facts["frames"] = int(info.frame_count) if info.frame_count > 0 else None
+    facts["frame_wh"] = [int(info.width), int(info.height)]
+    facts["fps"] = round(float(info.fps), 4) if info.fps else None
     return facts
 
 
@@ -195,13 +202,14 @@ def check_same_video(series: CameraSeries, video: str | Path) -> str | None:
     fp: Mapping[str, Any] | None = series.fingerprint
     if not fp:
         return "the cameras carry no video fingerprint (made by an older pitchcal): not checked against the video"
-    facts = _video_facts(v)
+    facts = video_fingerprint(v)
     for key, what in (("size_bytes", "bytes"), ("frames", "frames"), ("frame_wh", "frame size")):
         a, b = fp.get(key), facts.get(key)
         if a is None or b is None:
             continue
         if (list(a) if isinstance(a, list | tuple) else a) != b:
             raise PlayersInputError(
-                f"the cameras were made from another video ({fp.get('path', '?')}: {what} {a}; {v}: {b})"
+                f"the cameras were made from another video ({fp.get('path', '?')}: {what} {a}; {v}: {b}); give "
+                "the video they were made from, or leave out --video to skip this check"
             )
     return None

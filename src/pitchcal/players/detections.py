@@ -136,7 +136,9 @@ def _read_csv(
     ).reshape(-1, 2)  # fmt: skip
     frame = None
     if frame_column is not None and frame_column in fields:
-        raw = np.array([_frame_of(r.get(frame_column, ""), p, n, frame_column) for n, r in enumerate(rows, 2)])
+        raw = np.array(
+            [_frame_of(r.get(frame_column, ""), p, n, frame_column) for n, r in enumerate(rows, 2)]
+        )
         frame = _rebase(raw.astype(np.int64).reshape(-1), frame_base, p)
     ids = [r.get(id_column, "") for r in rows] if id_column is not None and id_column in fields else None
     return Detections(uv, frame, ids, fields, rows)
@@ -151,7 +153,9 @@ def _read_mot(p: Path, frame_base: int) -> Detections:
             continue
         vals = [v.strip() for v in line.replace(";", ",").split(",")]
         if len(vals) < 6:
-            raise PlayersInputError(f"{p} line {n}: a MOT line has at least 6 values (frame,id,x,y,w,h), got {len(vals)}")
+            raise PlayersInputError(
+                f"{p} line {n}: a MOT line has at least 6 values (frame,id,x,y,w,h), got {len(vals)}"
+            )
         if n == 1 and not _is_number(vals[0]):
             raise PlayersInputError(f"{p} starts with a header row: not a MOT file? give --format csv")
         f = _frame_of(vals[0], p, n, "frame")
@@ -165,7 +169,9 @@ def _read_mot(p: Path, frame_base: int) -> Detections:
     fr = _rebase(np.array(frames, dtype=np.int64), frame_base, p)
     for r, f in zip(rows, fr, strict=True):
         r["frame"] = str(int(f))
-    return Detections(np.array(uv, dtype=np.float64).reshape(-1, 2), fr, [r["id"] for r in rows], list(MOT_FIELDS), rows)
+    return Detections(
+        np.array(uv, dtype=np.float64).reshape(-1, 2), fr, [r["id"] for r in rows], list(MOT_FIELDS), rows
+    )
 
 
 def read_detections(

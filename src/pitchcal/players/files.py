@@ -67,7 +67,9 @@ class ProjectRequest:
     image_wh: tuple[int, int] | None = None
     video: Path | None = None
     max_gap: int = MAX_GAP
-    columns: dict[str, str] = field(default_factory=lambda: {"x": "x", "y": "y", "frame": "frame", "id": "id"})
+    columns: dict[str, str] = field(
+        default_factory=lambda: {"x": "x", "y": "y", "frame": "frame", "id": "id"}
+    )
 
 
 def _scaled(cams: Camera | CameraSeries, wh: tuple[int, int] | None) -> Camera | CameraSeries:
@@ -141,13 +143,21 @@ def _inverse_file(req: ProjectRequest, cams: Camera | CameraSeries) -> tuple[str
                           c["frame"] if isinstance(cams, CameraSeries) else None, None)  # fmt: skip
     if isinstance(cams, CameraSeries) and det.frame is None:
         raise PlayersInputError(f"{req.points} has no frame column {c['frame']!r} (needed with --cameras)")
-    zc = np.array([float(r["z"]) if r.get("z") not in (None, "") else req.z for r in rows]) if "z" in fields else np.full(len(rows), req.z)
+    zc = (
+        np.array([float(r["z"]) if r.get("z") not in (None, "") else req.z for r in rows])
+        if "z" in fields
+        else np.full(len(rows), req.z)
+    )
     uv = inverse_points(det.uv, zc, det.frame, _scaled(cams, req.image_wh))
     out = []
     for i, r in enumerate(rows):
         out.append({**r, "u": _fmt(float(uv[i, 0]), 2), "v": _fmt(float(uv[i, 1]), 2)})
     n_ok = int(np.all(np.isfinite(uv), axis=1).sum())
-    return _csv_text(fields + [n for n in ("u", "v") if n not in fields], out), f"projected {n_ok} of {len(rows)} points", []
+    return (
+        _csv_text(fields + [n for n in ("u", "v") if n not in fields], out),
+        f"projected {n_ok} of {len(rows)} points",
+        [],
+    )
 
 
 def minimap_points(
@@ -161,7 +171,9 @@ def minimap_points(
     det = read_detections(path, "csv", 0, xc, yc, fcol if fcol in fields else None, None)
     if pixels:
         if cams is None:
-            raise PlayersInputError("--pixels needs --camera or --cameras to project the pixels onto the pitch")
+            raise PlayersInputError(
+                "--pixels needs --camera or --cameras to project the pixels onto the pitch"
+            )
         if isinstance(cams, CameraSeries) and det.frame is None:
             raise PlayersInputError(f"{path} has no frame column {fcol!r} (needed with --cameras)")
         xy = project_detections(det, cams).xyz[:, :2]

@@ -118,11 +118,15 @@ def render_minimaps(
         cap = None
         if has_frames:
             cap = f"frame {f}" if f is not None else f"frames {frames[0]}-{frames[-1]}"
-        return mm.draw(cam_at(cf), xy, groups, labels if f is not None or not has_frames else None, caption=cap)
+        return mm.draw(
+            cam_at(cf), xy, groups, labels if f is not None or not has_frames else None, caption=cap
+        )
 
     if kind == "png":
         if frame is not None and has_frames and frame not in frames:
-            raise PlayersInputError(f"frame {frame} has neither points nor a camera (frames {frames[0]}-{frames[-1]})")
+            raise PlayersInputError(
+                f"frame {frame} has neither points nor a camera (frames {frames[0]}-{frames[-1]})"
+            )
         path.parent.mkdir(parents=True, exist_ok=True)
         png(path, draw(frame if has_frames else None))
         return f"wrote {path}"

@@ -139,7 +139,9 @@ def project_detections(
     return Projection(xyz, source, outside, off, no_cam & has_uv)
 
 
-def inverse_points(xy: FloatArray, zc: FloatArray, frames: np.ndarray | None, cameras: CameraSeries | Camera) -> FloatArray:
+def inverse_points(
+    xy: FloatArray, zc: FloatArray, frames: np.ndarray | None, cameras: CameraSeries | Camera
+) -> FloatArray:
     """Pitch metres (N, 2) at heights ``zc`` (N,) -> (N, 2) image pixels with each row's camera (NaN: none)."""
     check_metres(xy, "the points' x, y", "pixels? project them without --inverse")
     out = np.full((len(xy), 2), np.nan)

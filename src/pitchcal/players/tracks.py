@@ -70,7 +70,9 @@ class Tracks:
         """The tracks as CSV: id, frame, time_s, x, y, vx, vy, speed, segment, raw_x, raw_y, outlier."""
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["id", "frame", "time_s", "x", "y", "vx", "vy", "speed", "segment", "raw_x", "raw_y", "outlier"])
+        w.writerow(
+            ["id", "frame", "time_s", "x", "y", "vx", "vy", "speed", "segment", "raw_x", "raw_y", "outlier"]
+        )
         sp = self.speed
         for i in range(len(self.id)):
             f = int(self.frame[i])
@@ -88,7 +90,9 @@ class Tracks:
         return buf.getvalue()
 
 
-def _rts(z: FloatArray, observed: np.ndarray, dt: float, q: float, r: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _rts(
+    z: FloatArray, observed: np.ndarray, dt: float, q: float, r: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Constant-velocity Kalman filter + RTS smoother on a regular grid; x and y share one covariance.
 
     z: (T, 2) measurements (rows where ``observed`` is False are ignored). Returns (positions (T, 2),
@@ -98,8 +102,13 @@ def _rts(z: FloatArray, observed: np.ndarray, dt: float, q: float, r: float) -> 
     qm = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
     first = int(np.argmax(observed))
     x = np.array([z[first], [0.0, 0.0]])  # (state 2, axes 2)
-    p = np.diag([r, 25.0])  # unknown start speed: up to ~5 m/s
-    xs_f, ps_f, xs_p, ps_p = np.empty((t_len, 2, 2)), np.empty((t_len, 2, 2)), np.empty((t_len, 2, 2)), np.empty((t_len, 2, 2))
+    p = np.diag([r, 144.0])  # unknown start speed, up to a sprint (12 m/s): a tighter prior biases it to 0
+    xs_f, ps_f, xs_p, ps_p = (
+        np.empty((t_len, 2, 2)),
+        np.empty((t_len, 2, 2)),
+        np.empty((t_len, 2, 2)),
+        np.empty((t_len, 2, 2)),
+    )
     for t in range(t_len):
         if t > 0:
             x, p = fm @ x, fm @ p @ fm.T + qm
@@ -118,7 +127,9 @@ def _rts(z: FloatArray, observed: np.ndarray, dt: float, q: float, r: float) -> 
     return xs[:, 0], xs[:, 1], ps[:, 0, 0]
 
 
-def _smooth_segment(frames: np.ndarray, z: FloatArray, cfg: TrackConfig) -> tuple[FloatArray, FloatArray, np.ndarray]:
+def _smooth_segment(
+    frames: np.ndarray, z: FloatArray, cfg: TrackConfig
+) -> tuple[FloatArray, FloatArray, np.ndarray]:
     """One segment (sorted unique frames, (n, 2) metres) -> (positions, velocities, outlier mask) at its frames."""
     t = frames - frames[0]
     grid = np.zeros((int(t[-1]) + 1, 2))
@@ -137,7 +148,9 @@ def _smooth_segment(frames: np.ndarray, z: FloatArray, cfg: TrackConfig) -> tupl
     return pos[t], vel[t], outlier
 
 
-def _summary(tid: str, frames: np.ndarray, xy: FloatArray, vel: FloatArray, seg: np.ndarray, fps: float) -> dict[str, Any]:
+def _summary(
+    tid: str, frames: np.ndarray, xy: FloatArray, vel: FloatArray, seg: np.ndarray, fps: float
+) -> dict[str, Any]:
     dist, secs = 0.0, 0.0
     for s in np.unique(seg):
         m = seg == s
@@ -152,7 +165,9 @@ def _summary(tid: str, frames: np.ndarray, xy: FloatArray, vel: FloatArray, seg:
     }  # fmt: skip
 
 
-def smooth_tracks(ids: list[str], frames: np.ndarray, xy: FloatArray, config: TrackConfig = TrackConfig()) -> Tracks:  # noqa: B008
+def smooth_tracks(
+    ids: list[str], frames: np.ndarray, xy: FloatArray, config: TrackConfig = TrackConfig()
+) -> Tracks:  # noqa: B008
     """Smooth every track (rows with the same id) in metres.
 
     Args:
@@ -183,6 +198,10 @@ def smooth_tracks(ids: list[str], frames: np.ndarray, xy: FloatArray, config: Tr
         for k, v in (("frame", uf), ("xy", pos), ("vel", vel), ("raw", raw), ("seg", seg), ("out", out)):
             cols[k].append(v)
         summaries.append(_summary(tid, uf, pos, vel, seg, config.fps))
-    cat = {k: np.concatenate(v) if v else np.zeros((0, 2) if k in ("xy", "vel", "raw") else 0) for k, v in cols.items() if k != "id"}
+    cat = {
+        k: np.concatenate(v) if v else np.zeros((0, 2) if k in ("xy", "vel", "raw") else 0)
+        for k, v in cols.items()
+        if k != "id"
+    }
     return Tracks(cols["id"], cat["frame"].astype(np.int64), cat["xy"], cat["vel"], cat["raw"], cat["seg"].astype(np.int64),
                   cat["out"].astype(bool), config.fps, summaries)  # fmt: skip

@@ -17,9 +17,9 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
 from pitchcal.camera import Camera
+from pitchcal.geometry.rotations import interpolate_rotation
 
 __all__ = ["MAX_GAP", "interpolate_camera", "interpolate_cameras"]
 
@@ -38,7 +38,7 @@ def interpolate_camera(a: Camera, b: Camera, u: float) -> Camera:
 
     Rotation by slerp, focal lengths log-linear, position linear; principal point and distortion of the nearer.
     """
-    rot = Slerp([0.0, 1.0], Rotation.from_matrix(np.array([a.rotation, b.rotation])))([u]).as_matrix()[0]
+    rot = interpolate_rotation(a.rotation, b.rotation, u)
     near = a if u <= 0.5 else b
     fx = math.exp((1 - u) * math.log(a.fx) + u * math.log(b.fx))
     fy = math.exp((1 - u) * math.log(a.fy) + u * math.log(b.fy))
@@ -57,7 +57,9 @@ def _same_shot(ra: dict[str, Any], rb: dict[str, Any], a: Camera, b: Camera) -> 
     return bool(view_displacement_px(a, b, wh) < CUT_VIEW_FRACTION * wh[0])
 
 
-def interpolate_cameras(records: Records, max_gap: int = MAX_GAP) -> dict[int, tuple[Camera | None, dict[str, Any]]]:
+def interpolate_cameras(
+    records: Records, max_gap: int = MAX_GAP
+) -> dict[int, tuple[Camera | None, dict[str, Any]]]:
     """``records`` (frame index -> (camera or None, record), as :func:`pitchcal.video.read_cameras_jsonl` reads
     them) with the frames missing between two cameras of one shot added, when the two are at most ``max_gap``
     frames apart.

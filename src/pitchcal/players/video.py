@@ -1,0 +1,163 @@
+"""A whole video in one Python call: its cameras per frame index, every frame, and the file that carries them.
+
+``pitchcal video`` and :func:`calibrate_video` run the same steps: :func:`pitchcal.video.process_video` with a
+detector around :class:`pitchcal.Calibrator` (:func:`calibrator_detector`), then :func:`complete_cameras_file`,
+which gives ``cameras.jsonl`` a line for every frame between calibrated ones (``--every N``, short gaps; marked
+``"source": "interpolated"``) and the video's fingerprint (file size, frame count, frame size), so that
+``pitchcal project`` can refuse another video's cameras instead of answering with plausible wrong metres.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import tempfile
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pitchcal._io import atomic_write
+from pitchcal.camera import Camera
+from pitchcal.players.cameras import CameraSeries, load_cameras, video_fingerprint
+from pitchcal.video.interpolate import MAX_GAP, interpolate_cameras
+
+log = logging.getLogger(__name__)
+
+__all__ = ["VideoCameras", "calibrate_video", "calibrator_detector", "complete_cameras_file"]
+
+
+def complete_cameras_file(
+    out_dir: str | Path, video: str | Path, every: int = 1, max_gap: int = MAX_GAP
+) -> int:
+    """Rewrite ``out_dir/cameras.jsonl`` with the frames between calibrated ones interpolated and the video's
+    fingerprint on its first line (``"video": {...}``). Gaps up to ``max(max_gap, every)`` frames are filled
+    (an ``--every`` run always gets every frame inside a shot). Returns the number of frames added."""
+    path = Path(out_dir) / "cameras.jsonl"
+    entries: dict[int, tuple[Camera | None, dict[str, Any]]] = {}
+    for line in path.read_text().splitlines():
+        if line.strip():
+            rec = json.loads(line)
+            cam = rec.get("camera")
+            entries[int(rec["index"])] = (None if cam is None else Camera.from_dict(cam), rec)
+    filled = interpolate_cameras(entries, max(max_gap, every))
+    lines = []
+    for n, f in enumerate(sorted(filled)):
+        cam, rec = filled[f]
+        rec = dict(rec)
+        if rec.get("source") == "interpolated" and rec.get("camera") is None and cam is not None:
+            fa, fb = rec["interpolated_from"]
+            ta, tb = entries[fa][1].get("timestamp"), entries[fb][1].get("timestamp")
+            if ta is not None and tb is not None:
+                rec["timestamp"] = round(ta + (tb - ta) * (f - fa) / (fb - fa), 6)
+            rec["camera"] = cam.to_dict()
+        if n == 0:
+            rec["video"] = video_fingerprint(video)
+        else:
+            rec.pop("video", None)
+        lines.append(json.dumps(rec) + "\n")
+    atomic_write(path, "".join(lines))
+    return len(filled) - len(entries)
+
+
+def calibrator_detector(calibrator: Any, workers: int = 1) -> Callable[[list[Any]], list[Any]]:
+    """A :data:`pitchcal.video.Detector` around a :class:`pitchcal.Calibrator`: a batch of BGR frames -> one
+    :class:`pitchcal.video.FrameCalibration` each. With ``workers`` > 1 the per-frame solves run in that many
+    processes (:class:`pitchcal.run.SolvePool`); the detector may then be called from several threads."""
+    from pitchcal.video import FrameCalibration
+
+    pool = None
+    if workers > 1:
+        from pitchcal.run import SolvePool
+
+        pool = SolvePool(calibrator, workers)
+
+    def detect(frames: list[Any]) -> list[FrameCalibration]:
+        return [
+            FrameCalibration(
+                index=-1,
+                camera=r.camera,
+                confidence=r.confidence,
+                keypoints=r.keypoints_used,
+                reason=None if r.camera is not None else r.reason,
+            )  # fmt: skip
+            for r in calibrator.calibrate_batch(frames, solve_pool=pool)
+        ]
+
+    return detect
+
+
+@dataclass
+class VideoCameras:
+    """A video's cameras by frame index (0-based, every decoded frame): ``vc[frame]`` is a camera or None.
+
+    Attributes:
+        series: the cameras with their sources (``measured``, ``filled``, ``interpolated``, ``none``) and the
+            video's fingerprint. summary: the run's summary.json as a dict. out_dir: where cameras.jsonl and
+            summary.json were written (None: a temporary folder, removed).
+    """
+
+    series: CameraSeries
+    summary: dict[str, Any]
+    out_dir: Path | None
+
+    def __getitem__(self, frame: int) -> Camera | None:
+        return self.series.get(frame)
+
+    def __len__(self) -> int:
+        return len(self.series.cameras)
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(sorted(self.series.cameras))
+
+    def source(self, frame: int) -> str:
+        return self.series.source(frame)
+
+
+def calibrate_video(
+    path: str | Path,
+    out_dir: str | Path | None = None,
+    *,
+    every: int = 1,
+    batch: int = 8,
+    smooth: bool = True,
+    window: int = 8,
+    overlay: bool = False,
+    calibrator: Any = None,
+    detector: Callable[[list[Any]], list[Any]] | None = None,
+    workers: int = 1,
+    max_gap: int = MAX_GAP,
+    progress: Callable[[int, int | None], None] | None = None,
+) -> VideoCameras:
+    """Calibrate a video as ``pitchcal video`` does; the cameras per frame index, frames between calibrated ones
+    interpolated.
+
+    Args:
+        path: the video. out_dir: where to write cameras.jsonl, summary.json, raw.jsonl (a rerun resumes
+            there); None: a temporary folder. every, batch, smooth, window, overlay: as the CLI's options.
+        calibrator: a :class:`pitchcal.Calibrator` (default: one with the embedded model on the CPU).
+        detector: instead of a calibrator, any :data:`pitchcal.video.Detector` (frames -> FrameCalibration).
+        workers: per-frame solves in that many processes. max_gap: the longest gap filled (at least ``every``).
+
+    Raises:
+        pitchcal.video.VideoError: the video cannot be opened.
+    """
+    from pitchcal.video import VideoConfig, process_video
+
+    key = ""
+    if detector is None:
+        if calibrator is None:
+            from pitchcal.inference import Calibrator
+
+            calibrator = Calibrator()
+        from pitchcal.cli.inference_cmd import run_key  # the one definition of what a resumed run may reuse
+
+        detector, key = calibrator_detector(calibrator, workers), run_key(calibrator, None)
+    cfg = VideoConfig(smooth=smooth, window=window)
+    with tempfile.TemporaryDirectory(prefix="pitchcal-video-") as tmp:
+        out = Path(out_dir) if out_dir is not None else Path(tmp)
+        summary = process_video(path, out, detector, cfg, every=every, batch=batch, overlay=overlay,
+                                progress=progress, run_key=key)  # fmt: skip
+        complete_cameras_file(out, path, every, max_gap)
+        series = load_cameras(out / "cameras.jsonl", max(max_gap, every))
+    return VideoCameras(series, summary.to_dict(), Path(out_dir) if out_dir is not None else None)
