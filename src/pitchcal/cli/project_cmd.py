@@ -189,11 +189,11 @@ def tracks_cmd(
     max_gap: float = typer.Option(
         0.5, "--max-gap", min=0.0, help="Seconds without a position that split a track."
     ),
-    x_column: str = typer.Option(
-        "x", "--x-column", help="Column of x metres (default: pitch_x when there is no x)."
+    x_column: str | None = typer.Option(
+        None, "--x-column", help="Column of x metres (default: pitch_x when there is one, else x)."
     ),
-    y_column: str = typer.Option(
-        "y", "--y-column", help="Column of y metres (default: pitch_y when there is no y)."
+    y_column: str | None = typer.Option(
+        None, "--y-column", help="Column of y metres (default: pitch_y when there is one, else y)."
     ),
     frame_column: str = typer.Option("frame", "--frame-column", help="Column of the frame index."),
     id_column: str = typer.Option("id", "--id-column", help="Column of the track id."),

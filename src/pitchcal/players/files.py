@@ -124,7 +124,7 @@ def project_file(req: ProjectRequest) -> tuple[str, str, list[str]]:
     parts = [f"{int(proj.no_camera.sum())} without a camera"] if proj.no_camera.any() else []
     n_int = sum(s == "interpolated" for s in proj.source)
     if n_int:
-        parts.append(f"{n_int} on interpolated cameras (gaps up to {req.max_gap} frames filled)")
+        parts.append(f"{n_int} on interpolated cameras")
     if proj.outside_image.any():
         parts.append(f"{int(proj.outside_image.sum())} outside the image")
     if proj.off_pitch.any():
@@ -187,16 +187,20 @@ def minimap_points(
     )  # fmt: skip
 
 
-def tracks_file(path: Path, config: TrackConfig, columns: dict[str, str]) -> Tracks:
-    """``pitchcal project``'s output (or any CSV of id, frame and pitch metres) -> smoothed :class:`Tracks`."""
+def tracks_file(path: Path, config: TrackConfig, columns: dict[str, str | None]) -> Tracks:
+    """``pitchcal project``'s output (or any CSV of id, frame and pitch metres) -> smoothed :class:`Tracks`.
+
+    ``columns["x"]`` / ``["y"]`` None: ``pitch_x``, ``pitch_y`` when the file has them (``project`` keeps the
+    input's pixel ``x``, ``y`` beside them), else ``x``, ``y``."""
     fields, rows = read_table(path)
-    xc, yc = (columns["x"], columns["y"])
-    if xc not in fields and "pitch_x" in fields and xc == "x":
-        xc, yc = "pitch_x", "pitch_y"
-    for col in (xc, yc, columns["frame"], columns["id"]):
+    auto = "pitch_x" in fields and "pitch_y" in fields
+    xc = columns["x"] or ("pitch_x" if auto else "x")
+    yc = columns["y"] or ("pitch_y" if auto else "y")
+    fc, ic = columns["frame"] or "frame", columns["id"] or "id"
+    for col in (xc, yc, fc, ic):
         if col not in fields:
             raise PlayersInputError(f"{path} has no column {col!r} (columns: {', '.join(fields)})")
-    det = read_detections(path, "csv", 0, xc, yc, columns["frame"], columns["id"])
+    det = read_detections(path, "csv", 0, xc, yc, fc, ic)
     check_metres(det.uv, f"{path}'s {xc}, {yc}", "pixels? run `pitchcal project` first")
     assert det.frame is not None and det.track_id is not None
     return smooth_tracks(det.track_id, det.frame, det.uv, config)

@@ -59,7 +59,7 @@ def _outside(uv: FloatArray, wh: tuple[int, int]) -> np.ndarray:
 
 
 def check_pixels_fit(uv: FloatArray, wh: tuple[int, int] | None) -> None:
-    """Refuse pixels that cannot be the cameras' image size: many outside it, or all in its top-left quarter
+    """Refuse pixels that cannot be the cameras' image size: over a third outside it, or all in its top-left quarter
     (a detector run on a downscaled copy). ``--image-size`` states the size and skips the check."""
     if wh is None:
         return
@@ -68,7 +68,7 @@ def check_pixels_fit(uv: FloatArray, wh: tuple[int, int] | None) -> None:
     hint = "give --image-size WxH (the size of the frames the points were read from)"
     if n >= 10:
         k = int(_outside(fin, wh).sum())
-        if k > 0.2 * n:
+        if k > n / 3:  # a tracker's feet are in the frame but for boxes cut by its border
             raise PlayersInputError(
                 f"{k} of {n} points lie outside the cameras' {wh[0]}x{wh[1]} image: pixels of another size? {hint}"
             )
