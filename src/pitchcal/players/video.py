@@ -34,6 +34,8 @@ def complete_cameras_file(
     fingerprint on its first line (``"video": {...}``). Gaps up to ``max(max_gap, every)`` frames are filled
     (an ``--every`` run always gets every frame inside a shot). Returns the number of frames added."""
     path = Path(out_dir) / "cameras.jsonl"
+    if not path.is_file():  # a run that wrote none (nothing decoded)
+        return 0
     entries: dict[int, tuple[Camera | None, dict[str, Any]]] = {}
     for line in path.read_text().splitlines():
         if line.strip():
