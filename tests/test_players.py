@@ -108,6 +108,9 @@ def test_calibrate_video_gives_every_frame_a_camera(clip):
     )
     assert abs(lines[7]["timestamp"] - 7 / FPS) < 1e-3
     assert load_cameras(d / "out").fingerprint == fp
+    results = vc.image_results()  # the single-frame calibrations, id = the frame index
+    assert sorted(results) == list(range(0, N_FRAMES, EVERY))
+    assert all(r.id == str(f) and r.camera is not None and r.image_wh == WH for f, r in results.items())
 
 
 # ---------------------------------------------------------------------------------------------- metres

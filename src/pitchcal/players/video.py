@@ -13,9 +13,11 @@ import json
 import logging
 import tempfile
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from pitchcal._io import atomic_write
 from pitchcal.camera import Camera
@@ -89,6 +91,23 @@ def calibrator_detector(calibrator: Any, workers: int = 1) -> Callable[[list[Any
     return detect
 
 
+def _read_raw(out: Path) -> dict[int, Any]:
+    """The per-frame calibrations of ``out``'s raw.jsonl (after its meta line), by frame index."""
+    from pitchcal.video import RAW_NAME, FrameCalibration
+
+    res: dict[int, Any] = {}
+    path = out / RAW_NAME
+    if not path.is_file():
+        return res
+    for line in path.read_text().splitlines()[1:]:
+        try:
+            r = FrameCalibration.from_record(json.loads(line))
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            continue  # a line cut by an interruption
+        res[r.index] = r
+    return res
+
+
 @dataclass
 class VideoCameras:
     """A video's cameras by frame index (0-based, every decoded frame): ``vc[frame]`` is a camera or None.
@@ -96,12 +115,27 @@ class VideoCameras:
     Attributes:
         series: the cameras with their sources (``measured``, ``filled``, ``interpolated``, ``none``) and the
             video's fingerprint. summary: the run's summary.json as a dict. out_dir: where cameras.jsonl and
-            summary.json were written (None: a temporary folder, removed).
+            summary.json were written (None: a temporary folder, removed). per_frame: frame index -> the
+            single-frame calibration (:class:`pitchcal.video.FrameCalibration`) of each calibrated frame,
+            before stabilising.
     """
 
     series: CameraSeries
     summary: dict[str, Any]
     out_dir: Path | None
+    per_frame: dict[int, Any] = field(default_factory=dict)
+
+    def image_results(self) -> dict[int, Any]:
+        """The single-frame calibrations as :class:`pitchcal.ImageResult`, one per calibrated frame, each with
+        ``id`` its frame index (as text, the type of ``ImageResult.id``) and the keypoints its camera used."""
+        from pitchcal.inference import ImageResult
+
+        out = {}
+        for f, r in sorted(self.per_frame.items()):
+            inl = None if r.keypoints is None else np.isfinite(r.keypoints[:, 0])
+            out[f] = ImageResult(id=str(f), camera=r.camera, confidence=r.confidence, keypoints=r.keypoints,
+                                 inliers=inl, reason=r.reason, image_wh=self.series.image_wh)  # fmt: skip
+        return out
 
     def __getitem__(self, frame: int) -> Camera | None:
         return self.series.get(frame)
@@ -162,4 +196,5 @@ def calibrate_video(
                                 progress=progress, run_key=key)  # fmt: skip
         complete_cameras_file(out, path, every, max_gap)
         series = load_cameras(out / "cameras.jsonl", max(max_gap, every))
-    return VideoCameras(series, summary.to_dict(), Path(out_dir) if out_dir is not None else None)
+        per_frame = _read_raw(out)
+    return VideoCameras(series, summary.to_dict(), Path(out_dir) if out_dir is not None else None, per_frame)
