@@ -56,6 +56,6 @@ def test_players_doc_runs_as_written(tmp_path: Path, monkeypatch: pytest.MonkeyP
             errs.append(((float(r["pitch_x"]) - x - vx * t) ** 2 + (float(r["pitch_y"]) - y - vy * t) ** 2) ** 0.5)
     errs.sort()
     assert len(errs) >= 0.9 * len(rows) and errs[len(errs) // 2] < 1.0, errs[len(errs) // 2]
-    assert Path("minimap.png").is_file() and Path("tracks_summary.csv").is_file()
+    assert Path("minimap.png").is_file() and Path("tracks_summary.csv").is_file() and Path("side.mp4").is_file()
     speeds = {s["id"]: s["mean_speed_mps"] for s in ns["tracks"].summary}
     assert abs(speeds["1"] - 17**0.5) < 0.15 * 17**0.5 and abs(speeds["2"] - 3.0) < 0.15 * 3.0, speeds

@@ -279,3 +279,18 @@ def test_minimap_png_is_a_file_and_the_view_reaches_the_far_edge(clip, tmp_path)
     polys = [view_footprint(cams[f], WH, 48, 1e4, (-hl - m, -hw - m, hl + m, hw + m)) for f in range(6)]
     areas = [cv2.contourArea(p.astype(np.float32)) for p in polys]
     assert max(areas) / min(areas) < 1.1
+
+
+def test_minimap_beside_the_video(clip, tmp_path):
+    import cv2
+
+    d, video, _, _, _, _ = clip
+    out = tmp_path / "side.mp4"
+    r = runner.invoke(app, ["minimap", "--cameras", str(d / "out"), "--points", str(d / "det.csv"), "--pixels",
+                            "--video", str(video), "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    cap = cv2.VideoCapture(str(out))
+    n, w, h = (int(cap.get(p)) for p in (cv2.CAP_PROP_FRAME_COUNT, cv2.CAP_PROP_FRAME_WIDTH, cv2.CAP_PROP_FRAME_HEIGHT))
+    cap.release()
+    assert n == N_FRAMES and h == WH[1] and w > WH[0] + 0.5 * WH[1]  # the frame, then the minimap at its height
+    _fails(["minimap", "--cameras", str(d / "out"), "--video", str(video), "--out", str(tmp_path / "x.png")], ".mp4")

@@ -138,6 +138,11 @@ def minimap_cmd(
     ),
     frame_column: str = typer.Option("frame", "--frame-column", help="Column of the frame index."),
     max_gap: int = typer.Option(12, "--max-gap", min=0, help=MAX_GAP_HELP),
+    video: Path | None = typer.Option(
+        None,
+        "--video",
+        help="With an .mp4 --out: every frame of this video beside its minimap (its frame rate).",
+    ),
     fps: float = typer.Option(25.0, "--fps", help="Frame rate of an mp4 output."),
     scale: float = typer.Option(8.0, "--scale", help="Pixels per metre of the diagram."),
 ) -> None:
@@ -162,7 +167,7 @@ def minimap_cmd(
 
         series = cams if isinstance(cams, CameraSeries) else None
         single = None if series is not None else cams
-        message = render_minimaps(out, pts, single, series, frame, fps, scale)  # type: ignore[arg-type]
+        message = render_minimaps(out, pts, single, series, frame, fps, scale, video=video)  # type: ignore[arg-type]
     typer.echo(message)
 
 

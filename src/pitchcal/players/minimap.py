@@ -7,6 +7,7 @@ a name without an extension, or a path ending with ``/``) one PNG per frame.
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -77,6 +78,26 @@ def _write_mp4(path: Path, fps: float, wh: tuple[int, int], frames: Any) -> int:
     return n
 
 
+def _even(img: np.ndarray) -> np.ndarray:
+    """Pad to even width and height (what H.264 encoders ask for)."""
+    h, w = img.shape[:2]
+    return np.pad(img, ((0, h % 2), (0, w % 2), (0, 0))) if h % 2 or w % 2 else img
+
+
+def _beside_video(video: str | Path, draw: Callable[[int], np.ndarray]) -> tuple[float, Any]:
+    """(fps, the video's frames each side by side with its minimap): the one decoding loop of the picture-in-
+    video output."""
+    from pitchcal.draw import side_by_side
+    from pitchcal.video import VideoError, iter_video, probe_video
+
+    try:
+        info = probe_video(video)
+    except VideoError as e:
+        raise PlayersInputError(f"cannot open {video}: {e}") from None
+    frames = (_even(side_by_side(img, draw(idx))) for idx, _ts, img in iter_video(video, 1, info))
+    return (info.fps or 25.0), frames
+
+
 def render_minimaps(
     out: str,
     points: MinimapPoints | None = None,
@@ -86,11 +107,20 @@ def render_minimaps(
     fps: float = 25.0,
     px_per_m: float = 8.0,
     write_png: Callable[[Path, np.ndarray], None] | None = None,
+    video: str | Path | None = None,
 ) -> str:
-    """Draw the minimaps to ``out`` (see the module docstring); returns what was written, in words."""
+    """Draw the minimaps to ``out`` (see the module docstring); returns what was written, in words.
+
+    With ``video`` (an mp4 ``out`` only) every frame of the video is written beside its minimap, at the video's
+    frame rate; cameras carrying another video's fingerprint are refused."""
     from pitchcal.draw import Minimap, MinimapStyle
+    from pitchcal.players.cameras import check_same_video
 
     kind, path = minimap_target(out)
+    if video is not None and kind != "mp4":
+        raise PlayersInputError(f"--video writes a video beside the minimaps: give an .mp4 --out, not {out}")
+    if video is not None and cameras is not None:
+        check_same_video(cameras, video)
     png = write_png or _write_png
     mm = Minimap(style=MinimapStyle(px_per_m=px_per_m))
     per_frame: dict[int, np.ndarray] = {}
@@ -130,6 +160,14 @@ def render_minimaps(
         path.parent.mkdir(parents=True, exist_ok=True)
         png(path, draw(frame if has_frames else None))
         return f"wrote {path}"
+    if kind == "mp4" and video is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        vfps, composed = _beside_video(video, draw)
+        first = next(composed, None)
+        if first is None:
+            raise PlayersInputError(f"{video} has no frame that decodes")
+        n = _write_mp4(path, vfps, (first.shape[1], first.shape[0]), itertools.chain([first], composed))
+        return f"wrote {path} ({n} frames of {video} beside their minimaps)"
     if kind == "mp4":
         path.parent.mkdir(parents=True, exist_ok=True)
         n = _write_mp4(path, fps, mm.size_wh, (draw(f) for f in range(frames[0], frames[-1] + 1)))
