@@ -150,24 +150,12 @@ def minimap_cmd(
 
     The view is drawn to the horizon or the diagram's edge; frames between calibrated ones use interpolated cameras.
     """
-    from pitchcal.players import render_minimaps
-    from pitchcal.players.files import load_any_cameras, minimap_points
+    from pitchcal.players.files import MinimapRequest, minimap_file
 
-    if camera is not None and cameras is not None:
-        fail("give at most one of --camera and --cameras")
-    if points is None and camera is None and cameras is None:
-        fail("nothing to draw: give --points and/or --camera/--cameras")
-    if pixels and camera is None and cameras is None:
-        fail("--pixels needs --camera or --cameras to project the pixels onto the pitch")
+    req = MinimapRequest(out, points, camera, cameras, pixels, frame, video, max_gap, fps, scale,
+                         {"frame": frame_column, "group": group_column, "label": label_column})  # fmt: skip
     with _user_errors():
-        cams = load_any_cameras(camera, cameras, max_gap) if camera or cameras else None
-        cols: dict[str, str | None] = {"frame": frame_column, "group": group_column, "label": label_column}
-        pts = minimap_points(points, pixels, cams, cols) if points is not None else None
-        from pitchcal.players import CameraSeries
-
-        series = cams if isinstance(cams, CameraSeries) else None
-        single = None if series is not None else cams
-        message = render_minimaps(out, pts, single, series, frame, fps, scale, video=video)  # type: ignore[arg-type]
+        message = minimap_file(req)
     typer.echo(message)
 
 

@@ -77,7 +77,10 @@ def load_camera(path: str | Path) -> Camera:
 def _refuse_video(p: Path) -> None:
     if not p.exists():
         raise PlayersInputError(f"no such file: {p}")
-    head = p.read_bytes()[:12] if p.is_file() else b""
+    head = b""
+    if p.is_file():
+        with open(p, "rb") as f:
+            head = f.read(12)  # a video's container signature; never the whole (possibly huge) file
     if p.suffix.lower() in VIDEO_SUFFIXES or head[4:8] == b"ftyp":
         raise PlayersInputError(
             f"{p} is a video, not cameras: run `pitchcal video {p} --out DIR` and give DIR/cameras.jsonl"

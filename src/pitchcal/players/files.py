@@ -17,7 +17,7 @@ import numpy as np
 from pitchcal.camera import Camera
 from pitchcal.players.cameras import CameraSeries, check_same_video, load_camera, load_cameras
 from pitchcal.players.detections import Detections, PlayersInputError, read_detections, read_table
-from pitchcal.players.minimap import MinimapPoints
+from pitchcal.players.minimap import MinimapPoints, render_minimaps
 from pitchcal.players.project import (
     check_metres,
     check_pixels_fit,
@@ -27,7 +27,15 @@ from pitchcal.players.project import (
 from pitchcal.players.tracks import TrackConfig, Tracks, smooth_tracks
 from pitchcal.video.interpolate import MAX_GAP
 
-__all__ = ["ProjectRequest", "load_any_cameras", "minimap_points", "project_file", "tracks_file"]
+__all__ = [
+    "MinimapRequest",
+    "ProjectRequest",
+    "load_any_cameras",
+    "minimap_file",
+    "minimap_points",
+    "project_file",
+    "tracks_file",
+]
 
 FLAG_COLUMNS = ["camera", "outside_image", "off_pitch", "no_camera"]
 
@@ -185,6 +193,40 @@ def minimap_points(
         xy, det.frame, [r.get(g, "") for r in rows] if g and g in fields else None,
         [r.get(lab, "") for r in rows] if lab and lab in fields else None,
     )  # fmt: skip
+
+
+@dataclass
+class MinimapRequest:
+    """What ``pitchcal minimap`` was asked (see its options)."""
+
+    out: str
+    points: Path | None = None
+    camera: Path | None = None
+    cameras: Path | None = None
+    pixels: bool = False
+    frame: int | None = None
+    video: Path | None = None
+    max_gap: int = MAX_GAP
+    fps: float = 25.0
+    px_per_m: float = 8.0
+    columns: dict[str, str | None] = field(
+        default_factory=lambda: {"frame": "frame", "group": "team", "label": None}
+    )
+
+
+def minimap_file(req: MinimapRequest) -> str:
+    """Run ``pitchcal minimap``: read the cameras and points, draw, write; returns what was written, in words."""
+    if req.camera is not None and req.cameras is not None:
+        raise PlayersInputError("give at most one of --camera and --cameras")
+    if req.points is None and req.camera is None and req.cameras is None:
+        raise PlayersInputError("nothing to draw: give --points and/or --camera/--cameras")
+    if req.pixels and req.camera is None and req.cameras is None:
+        raise PlayersInputError("--pixels needs --camera or --cameras to project the pixels onto the pitch")
+    cams = load_any_cameras(req.camera, req.cameras, req.max_gap) if req.camera or req.cameras else None
+    pts = minimap_points(req.points, req.pixels, cams, req.columns) if req.points is not None else None
+    series = cams if isinstance(cams, CameraSeries) else None
+    single = cams if isinstance(cams, Camera) else None
+    return render_minimaps(req.out, pts, single, series, req.frame, req.fps, req.px_per_m, video=req.video)
 
 
 def tracks_file(path: Path, config: TrackConfig, columns: dict[str, str | None]) -> Tracks:
