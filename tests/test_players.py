@@ -113,6 +113,21 @@ def test_calibrate_video_gives_every_frame_a_camera(clip):
     assert all(r.id == str(f) and r.camera is not None and r.image_wh == WH for f, r in results.items())
 
 
+def test_video_cli_writes_the_same_cameras(clip, tmp_path, monkeypatch):
+    """`pitchcal video --every 5` and calibrate_video: the same cameras.jsonl, every frame, one fingerprint."""
+    from pitchcal.cli import video_cmd
+
+    d, video, cams, _, _, _ = clip
+    res = per_frame_results(cams, seed=2, noise_px=1.0, miss=0.0)
+    monkeypatch.setattr(video_cmd, "make_detector", lambda *a, **k: (OracleDetector(res), ""))
+    r = runner.invoke(app, ["video", str(video), "--out", str(tmp_path), "--every", str(EVERY)])
+    assert r.exit_code == 0, r.output
+    assert f"{N_FRAMES - N_FRAMES // EVERY - 1} between them interpolated" in r.output
+    assert (tmp_path / "cameras.jsonl").read_text() == (d / "out" / "cameras.jsonl").read_text()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["interpolated"] == N_FRAMES - N_FRAMES // EVERY - 1 and summary["video"]["frames"] == N_FRAMES
+
+
 # ---------------------------------------------------------------------------------------------- metres
 def _project(d, *args: str) -> tuple[list[dict[str, str]], str]:
     r = runner.invoke(app, ["project", "--cameras", str(d / "out" / "cameras.jsonl"), *args])

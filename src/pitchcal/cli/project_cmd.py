@@ -76,6 +76,9 @@ def project_cmd(
         "cameras' (they are rescaled).",
     ),  # fmt: skip
     max_gap: int = typer.Option(12, "--max-gap", min=0, help=MAX_GAP_HELP),
+    margin: float = typer.Option(
+        5.0, "--off-pitch-margin", min=0.0, help="Metres outside the touch and goal lines before off_pitch."
+    ),
     x_column: str = typer.Option("x", "--x-column", help="Column of x."),
     y_column: str = typer.Option("y", "--y-column", help="Column of y."),
     frame_column: str = typer.Option(
@@ -85,7 +88,7 @@ def project_cmd(
 ) -> None:
     """Image pixels -> pitch metres (players' foot points from any detector or tracker), or back with --inverse.
 
-    All input columns are kept; pitch_x, pitch_y, pitch_z are added (empty without an answer) with the camera used (measured, filled, interpolated) and flags: outside_image (the pixel is outside the camera's image), off_pitch (above the horizon or more than 5 m outside the lines), no_camera (the frame has no camera). Frames between calibrated ones (`pitchcal video --every N`, short gaps) use cameras interpolated from the frames around them, up to --max-gap frames apart.
+    All input columns are kept; pitch_x, pitch_y, pitch_z are added (empty without an answer) with the camera used (measured, filled, interpolated) and flags: outside_image (the pixel is outside the camera's image), off_pitch (above the horizon or more than --off-pitch-margin outside the lines), no_camera (the frame has no camera). Frames between calibrated ones (`pitchcal video --every N`, short gaps) use cameras interpolated from the frames around them, up to --max-gap frames apart.
     """
     from pitchcal.players.files import ProjectRequest, project_file
 
@@ -94,7 +97,7 @@ def project_cmd(
     if frame_base not in (None, 0, 1):
         fail(f"--frame-base must be 0 or 1, got {frame_base}")
     req = ProjectRequest(
-        points, camera, cameras, format, frame_base, inverse, z, parse_wh(image_size), video, max_gap,
+        points, camera, cameras, format, frame_base, inverse, z, parse_wh(image_size), video, max_gap, margin,
         {"x": x_column, "y": y_column, "frame": frame_column, "id": id_column},
     )  # fmt: skip
     with _user_errors():

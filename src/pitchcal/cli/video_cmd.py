@@ -136,8 +136,8 @@ def _run_video(
                           overlay=opts["overlay"], progress=progress, run_key=key, workers=threads)  # fmt: skip
     except VideoError as e:
         return str(input), None, str(e)
-    complete_cameras_file(out, input, int(opts["every"]))
-    return str(input), s.to_dict(), None
+    n = complete_cameras_file(out, input, int(opts["every"]))
+    return str(input), {**s.to_dict(), "interpolated": n}, None
 
 
 def detector_state(weights_keypoints: Path | None, weights_lines: Path | None, device: str) -> tuple[Any, str]:
@@ -164,7 +164,8 @@ def _report_video(input: str, summary: dict[str, Any] | None, error: str | None,
     typer.echo(
         f"{name}{summary['frames_processed']} frames: {summary['with_camera_per_frame']} calibrated per frame, "
         f"{summary['with_camera']} with a camera after stabilising ({summary['filled']} filled), "
-        f"{len(summary['shots'])} shots, {summary['frames_per_second']:.1f} frames/s"
+        + (f"{summary['interpolated']} between them interpolated, " if summary.get("interpolated") else "")
+        + f"{len(summary['shots'])} shots, {summary['frames_per_second']:.1f} frames/s"
         + (f" -> {out}" if many else "")
     )
     if summary.get("error"):

@@ -19,6 +19,7 @@ from pitchcal.players.cameras import CameraSeries, check_same_video, load_camera
 from pitchcal.players.detections import Detections, PlayersInputError, read_detections, read_table
 from pitchcal.players.minimap import MinimapPoints, render_minimaps
 from pitchcal.players.project import (
+    OFF_PITCH_MARGIN_M,
     check_metres,
     check_pixels_fit,
     inverse_points,
@@ -75,6 +76,7 @@ class ProjectRequest:
     image_wh: tuple[int, int] | None = None
     video: Path | None = None
     max_gap: int = MAX_GAP
+    margin_m: float = OFF_PITCH_MARGIN_M
     columns: dict[str, str] = field(
         default_factory=lambda: {"x": "x", "y": "y", "frame": "frame", "id": "id"}
     )
@@ -118,7 +120,7 @@ def project_file(req: ProjectRequest) -> tuple[str, str, list[str]]:
         check_pixels_fit(det.uv, cams.image_wh if isinstance(cams, CameraSeries) else cams.image_wh)
     if isinstance(cams, CameraSeries):
         _check_frames(det, cams)
-    proj = project_detections(det, _scaled(cams, req.image_wh), z=req.z)
+    proj = project_detections(det, _scaled(cams, req.image_wh), z=req.z, margin_m=req.margin_m)
     new = ["pitch_x", "pitch_y", "pitch_z", *FLAG_COLUMNS]
     rows = []
     for i, r in enumerate(det.rows):

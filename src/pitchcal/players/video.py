@@ -34,7 +34,8 @@ def complete_cameras_file(
 ) -> int:
     """Rewrite ``out_dir/cameras.jsonl`` with the frames between calibrated ones interpolated and the video's
     fingerprint on its first line (``"video": {...}``). Gaps up to ``max(max_gap, every)`` frames are filled
-    (an ``--every`` run always gets every frame inside a shot). Returns the number of frames added."""
+    (an ``--every`` run always gets every frame inside a shot). ``summary.json`` beside it gets the count
+    (``"interpolated"``) and the fingerprint. Returns the number of frames added."""
     path = Path(out_dir) / "cameras.jsonl"
     if not path.is_file():  # a run that wrote none (nothing decoded)
         return 0
@@ -61,7 +62,14 @@ def complete_cameras_file(
             rec.pop("video", None)
         lines.append(json.dumps(rec) + "\n")
     atomic_write(path, "".join(lines))
-    return len(filled) - len(entries)
+    added = len(filled) - len(entries)
+    summary = Path(out_dir) / "summary.json"
+    if summary.is_file():  # the run's counts say how many frames got a camera this way
+        d = json.loads(summary.read_text())
+        d["interpolated"] = added
+        d["video"] = json.loads(lines[0])["video"] if lines else video_fingerprint(video)
+        atomic_write(summary, json.dumps(d, indent=2))
+    return added
 
 
 def calibrator_detector(calibrator: Any, workers: int = 1) -> Callable[[list[Any]], list[Any]]:
@@ -194,7 +202,8 @@ def calibrate_video(
         out = Path(out_dir) if out_dir is not None else Path(tmp)
         summary = process_video(path, out, detector, cfg, every=every, batch=batch, overlay=overlay,
                                 progress=progress, run_key=key)  # fmt: skip
-        complete_cameras_file(out, path, every, max_gap)
+        n = complete_cameras_file(out, path, every, max_gap)
         series = load_cameras(out / "cameras.jsonl", max(max_gap, every))
         per_frame = _read_raw(out)
-    return VideoCameras(series, summary.to_dict(), Path(out_dir) if out_dir is not None else None, per_frame)
+    summ = {**summary.to_dict(), "interpolated": n, "video": series.fingerprint}
+    return VideoCameras(series, summ, Path(out_dir) if out_dir is not None else None, per_frame)
