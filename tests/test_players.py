@@ -23,6 +23,7 @@ from pitchcal.players import (
     PlayersInputError,
     TrackConfig,
     calibrate_video,
+    complete_cameras_file,
     interpolate_camera,
     load_cameras,
     project_detections,
@@ -108,6 +109,9 @@ def test_calibrate_video_gives_every_frame_a_camera(clip):
     )
     assert abs(lines[7]["timestamp"] - 7 / FPS) < 1e-3
     assert load_cameras(d / "out").fingerprint == fp
+    before = (d / "out" / "cameras.jsonl").read_text()
+    assert complete_cameras_file(d / "out", video, EVERY) == N_FRAMES - N_FRAMES // EVERY - 1  # idempotent
+    assert (d / "out" / "cameras.jsonl").read_text() == before
     results = vc.image_results()  # the single-frame calibrations, id = the frame index
     assert sorted(results) == list(range(0, N_FRAMES, EVERY))
     assert all(r.id == str(f) and r.camera is not None and r.image_wh == WH for f, r in results.items())

@@ -35,7 +35,8 @@ def complete_cameras_file(
     """Rewrite ``out_dir/cameras.jsonl`` with the frames between calibrated ones interpolated and the video's
     fingerprint on its first line (``"video": {...}``). Gaps up to ``max(max_gap, every)`` frames are filled
     (an ``--every`` run always gets every frame inside a shot). ``summary.json`` beside it gets the count
-    (``"interpolated"``) and the fingerprint. Returns the number of frames added."""
+    (``"interpolated"``) and the fingerprint. Returns the number of interpolated frames in the file (a second call
+    adds none and returns the same)."""
     path = Path(out_dir) / "cameras.jsonl"
     if not path.is_file():  # a run that wrote none (nothing decoded)
         return 0
@@ -62,7 +63,7 @@ def complete_cameras_file(
             rec.pop("video", None)
         lines.append(json.dumps(rec) + "\n")
     atomic_write(path, "".join(lines))
-    added = len(filled) - len(entries)
+    added = sum(r.get("source") == "interpolated" for _c, r in filled.values())  # this call's and an earlier one's
     summary = Path(out_dir) / "summary.json"
     if summary.is_file():  # the run's counts say how many frames got a camera this way
         d = json.loads(summary.read_text())
