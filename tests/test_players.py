@@ -313,3 +313,15 @@ def test_minimap_beside_the_video(clip, tmp_path):
     cap.release()
     assert n == N_FRAMES and h == WH[1] and w > WH[0] + 0.5 * WH[1]  # the frame, then the minimap at its height
     _fails(["minimap", "--cameras", str(d / "out"), "--video", str(video), "--out", str(tmp_path / "x.png")], ".mp4")
+
+
+def test_tracks_leave_out_off_pitch_rows(tmp_path):
+    from pitchcal.players.files import tracks_file
+
+    rows = [f"{f},1,{f * 0.2:.3f},0.0,0" for f in range(30)]
+    rows[10] = "10,1,400.0,-250.0,1"  # near the horizon: projected far away, flagged by project
+    p = tmp_path / "p.csv"
+    p.write_text("frame,id,pitch_x,pitch_y,off_pitch\n" + "\n".join(rows) + "\n")
+    tr = tracks_file(p, TrackConfig(fps=25.0), {"x": None, "y": None, "frame": None, "id": None})
+    assert 10 not in tr.frame and len(tr.frame) == 29
+    assert np.allclose(tr.speed, 5.0, atol=0.1)

@@ -196,7 +196,7 @@ def tracks_cmd(
 ) -> None:
     """Players' tracks in metres: positions smoothed (a Kalman smoother for 25-50 fps jitter), speed and distance.
 
-    One output row per input position (gaps stay gaps; a gap over --max-gap seconds splits the track into segments and no distance is counted across it): id, frame, time_s, x, y, vx, vy, speed (m/s), segment, raw_x, raw_y, outlier. A short summary per track (frames, seconds, distance_m, mean and max speed) is printed and written with --summary.
+    One output row per input position (rows flagged off_pitch by `pitchcal project` are left out; gaps stay gaps; a gap over --max-gap seconds splits the track into segments and no distance is counted across it): id, frame, time_s, x, y, vx, vy, speed (m/s), segment, raw_x, raw_y, outlier. A short summary per track (frames, seconds, distance_m, mean and max speed) is printed and written with --summary.
     """
     from pitchcal.players import TrackConfig
     from pitchcal.players.files import tracks_file

@@ -235,7 +235,8 @@ def tracks_file(path: Path, config: TrackConfig, columns: dict[str, str | None])
     """``pitchcal project``'s output (or any CSV of id, frame and pitch metres) -> smoothed :class:`Tracks`.
 
     ``columns["x"]`` / ``["y"]`` None: ``pitch_x``, ``pitch_y`` when the file has them (``project`` keeps the
-    input's pixel ``x``, ``y`` beside them), else ``x``, ``y``."""
+    input's pixel ``x``, ``y`` beside them), else ``x``, ``y``. Rows ``project`` flagged ``off_pitch`` are
+    left out (gaps)."""
     fields, rows = read_table(path)
     auto = "pitch_x" in fields and "pitch_y" in fields
     xc = columns["x"] or ("pitch_x" if auto else "x")
@@ -245,6 +246,8 @@ def tracks_file(path: Path, config: TrackConfig, columns: dict[str, str | None])
         if col not in fields:
             raise PlayersInputError(f"{path} has no column {col!r} (columns: {', '.join(fields)})")
     det = read_detections(path, "csv", 0, xc, yc, fc, ic)
+    if "off_pitch" in fields:  # above the horizon or far off the pitch: not a position to smooth through
+        det.uv[np.array([r.get("off_pitch") == "1" for r in det.rows], dtype=bool)] = np.nan
     check_metres(det.uv, f"{path}'s {xc}, {yc}", "pixels? run `pitchcal project` first")
     assert det.frame is not None and det.track_id is not None
     return smooth_tracks(det.track_id, det.frame, det.uv, config)
