@@ -25,10 +25,15 @@ from pitchcal.pitch import (
 
 if TYPE_CHECKING:
     from pitchcal.pipeline import Calibrator, ImageResult
+    from pitchcal.players.video import calibrate_video
 
 __version__ = "0.1.0"
 
-_LAZY = {"Calibrator": "pitchcal.pipeline", "ImageResult": "pitchcal.pipeline"}
+_LAZY = {
+    "Calibrator": "pitchcal.pipeline",
+    "ImageResult": "pitchcal.pipeline",
+    "calibrate_video": "pitchcal.players.video",
+}
 """Attributes imported on first access (OpenCV, SciPy and ONNX Runtime load when they are first used)."""
 
 
@@ -60,4 +65,5 @@ __all__ = [
     "Pitch",
     "Plane",
     "__version__",
+    "calibrate_video",
 ]

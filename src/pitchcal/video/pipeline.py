@@ -119,9 +119,9 @@ def process_video(
             results). every: process every N-th frame. batch: frames per detector call. progress: called with
             (frames processed, expected total or None) after each batch. run_key: what the per-frame results
             depend on (the weights, the Calibrator's settings, the version: ``pitchcal calibrate``'s
-            :func:`~pitchcal.cli.inference_cmd.run_key`); a resumed run reuses ``raw.jsonl`` only when it
+            :func:`~pitchcal.pipeline.runs.run_key`); a resumed run reuses ``raw.jsonl`` only when it
             matches, with the input, its size and ``every``. workers: batches in flight (:func:`pitchcal.run.ordered_map`): above 1, ``detect`` runs in
-            that many threads (it must allow it, as :class:`pitchcal.inference.Calibrator` does) while this
+            that many threads (it must allow it, as :class:`pitchcal.Calibrator` does) while this
             thread decodes the next frames and writes the results in frame order; the files are the same.
 
     Returns:
