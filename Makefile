@@ -37,8 +37,12 @@ lint: $(STAMP)
 	$(BIN)/ruff check src tests bench
 	$(BIN)/mypy
 
-test: $(STAMP) lint
+test: $(STAMP) lint docs
 	$(BIN)/python -m pytest -n 2 -q
+
+# the documentation site, warnings as errors (build/site)
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict -q -d build/site
 
 bench: $(STAMP)
 	$(BIN)/python bench/evaluate_speed.py --data $(DATA)

@@ -25,23 +25,22 @@ def main() -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--weights-keypoints", default=None)
     ap.add_argument("--weights-lines", default=None)
-    ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    ap.add_argument("--threads", type=int, default=0, help="model threads (0: the CPUs this process may use)")
+    ap.add_argument("--precision", default="auto", help="fp32, int8 (the shipped quantised model), fp16 or auto")
     ap.add_argument("--no-flip-test", action="store_true", help="run the models on the image only (no mirror TTA)")
     args = ap.parse_args()
-
-    import torch
 
     from pitchcal.evaluate import evaluate_camera, keypoint_errors
     from pitchcal.pipeline import Calibrator
     from pitchcal.synth import render_frame
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
     cal = Calibrator(
-        args.weights_keypoints, args.weights_lines, device=args.device, flip_test=not args.no_flip_test
-    )
+        args.weights_keypoints, args.weights_lines, device=args.device, flip_test=not args.no_flip_test,
+        precision=args.precision, threads=args.threads or None,
+    )  # fmt: skip
     print(f"weights: {cal.weights_keypoints} (+ lines: {cal.weights_lines}); model input {cal.input_wh}; "
-          f"device {cal.device}; flip test {cal.flip_test}; torch threads {torch.get_num_threads()}")  # fmt: skip
+          f"device {cal.device}; backend {cal.backend}, {cal.precision}; flip test {cal.flip_test}; "
+          f"{cal.threads} threads")  # fmt: skip
     frames = [render_frame(args.seed, i) for i in range(args.frames)]
     cal.calibrate_batch([frames[0].image])  # warm-up
     t0 = time.perf_counter()

@@ -22,6 +22,18 @@ def blocks(text: str) -> list[tuple[str, str]]:
     return re.findall(r"^```(bash|python)[^\n]*\n(.*?)^```", text, flags=re.S | re.M)
 
 
+def test_the_readme_example_is_this_pages_own():
+    """The README's video-to-metres blocks are blocks of this page (so the test below runs them as written)."""
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## Video to players in metres", 1)[1].split("\n## ", 1)[0]
+    page = DOC.read_text()
+    found = blocks(section)
+    assert [lang for lang, _ in found] == ["bash", "python"]
+    assert found[1][1] in page
+    for line in found[0][1].splitlines():
+        assert line in page, line
+
+
 def test_blocks_are_found():
     found = blocks(DOC.read_text())
     assert [lang for lang, _ in found] == ["bash", "python", "bash", "python"]
@@ -30,7 +42,6 @@ def test_blocks_are_found():
 
 @pytest.mark.slow
 def test_players_doc_runs_as_written(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    pytest.importorskip("torch")
     monkeypatch.chdir(tmp_path)
     env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), env.get("PYTHONPATH", "")])

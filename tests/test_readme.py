@@ -10,11 +10,19 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+PLAYERS_DOC = ROOT / "docs" / "players.md"
 
 
 def python_blocks(text: str) -> list[str]:
     """The code of every fenced ```python block, in order."""
     return re.findall(r"^```python[^\n]*\n(.*?)^```", text, flags=re.S | re.M)
+
+
+def readme_blocks() -> list[str]:
+    """The README's python blocks that run here: the video-to-metres example's run in docs/players.md's test, in
+    the folder that example makes (tests/test_docs_players.py checks that they are that page's own blocks)."""
+    players = PLAYERS_DOC.read_text() if PLAYERS_DOC.is_file() else ""
+    return [b for b in python_blocks(README.read_text()) if b not in players]
 
 
 def table_rows(text: str) -> list[str]:
@@ -30,11 +38,10 @@ def test_python_blocks_are_found() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("index", range(len(python_blocks(README.read_text()))))
+@pytest.mark.parametrize("index", range(len(readme_blocks())))
 def test_readme_python_block_runs(index: int, monkeypatch: pytest.MonkeyPatch) -> None:
     """Each block runs from the repository root on the files the repo ships (no NameError, no wrong call)."""
-    pytest.importorskip("torch")
-    code = python_blocks(README.read_text())[index]
+    code = readme_blocks()[index]
     monkeypatch.chdir(ROOT)
     ns: dict[str, Any] = {"__name__": f"readme_block_{index}"}
     exec(compile(code, f"README.md python block {index + 1}", "exec"), ns)  # noqa: S102 - the docs under test
@@ -85,7 +92,7 @@ def test_default_config_quotes_the_readme_score() -> None:
 def test_layout_names_every_module_and_package() -> None:
     """The README's "Layout" block lists each module and subpackage of src/pitchcal (a new one gets a line)."""
     text = README.read_text()
-    m = re.search(r"^## Layout[^\n]*\n+```\n(.*?)^```", text, flags=re.S | re.M)
+    m = re.search(r"^## Layout[^\n]*\n+(?:<!--[^\n]*-->\n)?```\n(.*?)^```", text, flags=re.S | re.M)
     assert m, "the README has no Layout block"
     listed = set(re.findall(r"^  ([a-z_0-9]+(?:\.py|/))", m.group(1), flags=re.M))
     pkg = ROOT / "src" / "pitchcal"

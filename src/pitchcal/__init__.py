@@ -8,8 +8,9 @@ are loaded on first use, so ``import pitchcal`` stays fast.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from pitchcal._lazy import attach
 from pitchcal.camera import Camera
 from pitchcal.pitch import (
     CLASS_NAMES,
@@ -37,18 +38,7 @@ _LAZY = {
 """Attributes imported on first access (OpenCV, SciPy and ONNX Runtime load when they are first used)."""
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'pitchcal' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_LAZY])
+__getattr__, __dir__ = attach(__name__, _LAZY)
 
 
 __all__ = [

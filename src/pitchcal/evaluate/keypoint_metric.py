@@ -28,7 +28,8 @@ class KeypointMetrics:
         matched: present in both (the L2 sample); misses: in the truth, not detected; false_points: detected,
             absent from the truth.
         mean_l2_px, median_l2_px: over the matched points (None when there are none).
-        precision = matched / predicted_points; recall = matched / true_points (None when undefined).
+        precision: matched / predicted_points (None when undefined).
+        recall: matched / true_points (None when undefined).
         per_keypoint: (57,) arrays ``matched``, ``misses``, ``false_points`` (int) and ``mean_l2_px`` (NaN if none).
     """
 

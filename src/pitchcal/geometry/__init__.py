@@ -13,29 +13,43 @@
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from pitchcal._lazy import attach
 
-_WHERE = {
-    "EllipseFit": "conics", "FitFailure": "conics", "fit_ellipse": "conics", "intersect_conic_line": "conics",
-    "tangent_points": "conics", "HomographyFit": "homography", "dlt": "homography",
-    "fit_trusted_homography": "homography", "orientation_signs": "homography", "ransac_homography": "homography",
-    "LineFit": "lines", "fit_line": "lines", "intersect": "lines", "refined_intersection": "lines",
+_WHERE = {name: f".{module}" for name, module in {
+    "EllipseFit": "conics",
+    "FitFailure": "conics",
+    "fit_ellipse": "conics",
+    "intersect_conic_line": "conics",
+    "tangent_points": "conics",
+    "HomographyFit": "homography",
+    "dlt": "homography",
+    "fit_trusted_homography": "homography",
+    "orientation_signs": "homography",
+    "ransac_homography": "homography",
+    "LineFit": "lines",
+    "fit_line": "lines",
+    "intersect": "lines",
+    "refined_intersection": "lines",
     "segment_extremities": "lines",
-}  # fmt: skip
+}.items()}
 """Names loaded from their module on first use: the projection a Camera needs does not pull in SciPy's optimisers."""
 
+__getattr__, __dir__ = attach(__name__, _WHERE)
 
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        value = getattr(importlib.import_module(f"pitchcal.geometry.{_WHERE[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'pitchcal.geometry' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_WHERE])
-
-
-__all__ = sorted(_WHERE)
+__all__ = [
+    "EllipseFit",
+    "FitFailure",
+    "HomographyFit",
+    "LineFit",
+    "dlt",
+    "fit_ellipse",
+    "fit_line",
+    "fit_trusted_homography",
+    "intersect",
+    "intersect_conic_line",
+    "orientation_signs",
+    "ransac_homography",
+    "refined_intersection",
+    "segment_extremities",
+    "tangent_points",
+]

@@ -188,8 +188,9 @@ class ConicLineRoots:
 
     Attributes:
         points: (2, 2) the two intersections, ordered along the line direction used.
-        separation: distance between them (px). crossing: (2,) sine of the angle between the line and the
-        conic's tangent at each root (1 = perpendicular crossing, 0 = tangent).
+        separation: distance between them (px).
+        crossing: (2,) sine of the angle between the line and the conic's tangent at each root
+            (1 = perpendicular crossing, 0 = tangent).
     """
 
     points: FloatArray

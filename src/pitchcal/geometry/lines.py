@@ -34,10 +34,14 @@ class LineFit:
     """A fitted line and how well it fits.
 
     Attributes:
-        line: (3,) ``(a, b, c)``, ``a² + b² = 1``. centroid: (2,) mean of the points. direction: (2,) unit vector
-        along the line. rms: RMS orthogonal distance of the points (px). n: number of distinct points.
-        extent: spread of the points along the line (px). t2: sum of the squared coordinates of the points along
-        the line from the centroid (px², for the fit's uncertainty).
+        line: (3,) ``(a, b, c)``, ``a² + b² = 1``.
+        centroid: (2,) mean of the points.
+        direction: (2,) unit vector along the line.
+        rms: RMS orthogonal distance of the points (px).
+        n: number of distinct points.
+        extent: spread of the points along the line (px).
+        t2: sum of the squared coordinates of the points along the line from the centroid (px², for the fit's
+            uncertainty).
     """
 
     line: FloatArray

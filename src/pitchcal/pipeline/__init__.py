@@ -13,8 +13,9 @@ unless the torch backend is asked for.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from pitchcal._lazy import attach
 
 if TYPE_CHECKING:
     from pitchcal.pipeline.calibrator import Calibrator
@@ -24,26 +25,27 @@ if TYPE_CHECKING:
     from pitchcal.pipeline.result import ImageResult
     from pitchcal.pipeline.solver import DETECTOR_SOLVER, FrameSolver
 
-_WHERE = {
-    "Calibrator": "calibrator", "Detector": "detector", "model_input": "detector", "MIN_IMAGE_SIDE": "images",
-    "ImageInput": "images", "default_id": "images", "load_image": "images", "read_image": "images",
-    "BACKENDS": "networks", "PRECISIONS": "networks", "WeightsError": "networks", "default_weights": "networks",
-    "shipped_onnx": "networks", "ImageResult": "result", "DETECTOR_SOLVER": "solver", "FrameSolver": "solver",
-}  # fmt: skip
+_WHERE = {name: f".{module}" for name, module in {
+    "Calibrator": "calibrator",
+    "Detector": "detector",
+    "model_input": "detector",
+    "MIN_IMAGE_SIDE": "images",
+    "ImageInput": "images",
+    "default_id": "images",
+    "load_image": "images",
+    "read_image": "images",
+    "BACKENDS": "networks",
+    "PRECISIONS": "networks",
+    "WeightsError": "networks",
+    "default_weights": "networks",
+    "shipped_onnx": "networks",
+    "ImageResult": "result",
+    "DETECTOR_SOLVER": "solver",
+    "FrameSolver": "solver",
+}.items()}
 """Names loaded from their module on first use (the CLI starts without OpenCV, SciPy or ONNX Runtime)."""
 
-
-def __getattr__(name: str) -> Any:
-    if name in _WHERE:
-        value = getattr(importlib.import_module(f"pitchcal.pipeline.{_WHERE[name]}"), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'pitchcal.pipeline' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted([*globals(), *_WHERE])
-
+__getattr__, __dir__ = attach(__name__, _WHERE)
 
 __all__ = [
     "BACKENDS",
