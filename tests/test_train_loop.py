@@ -47,7 +47,7 @@ def test_tiny_model_overfits_small_synthetic_frames() -> None:
             opt.step()
         model.eval()
         with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
-            pred, conf = codec.decode(model(x))
+            pred, conf = (torch.from_numpy(a) for a in codec.decode(model(x)))  # decoding is numpy
         err = (pred - batch["keypoints"]).norm(dim=-1)[t["visible"]]
         assert float(err.mean()) < 3.0, f"mean L2 {float(err.mean()):.2f} px"
         assert float(conf[t["visible"]].mean()) > float(conf[~t["visible"]].mean())

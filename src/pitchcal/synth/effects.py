@@ -59,6 +59,7 @@ def _grade(img: np.ndarray, scene: Scene) -> np.ndarray:
 
 
 def camera_effects(image: np.ndarray, scene: Scene, rng: np.random.Generator) -> np.ndarray:
+    """The camera's image effects on the finished frame; the only user of ``rng`` (sensor-noise offsets)."""
     h, w = image.shape[:2]
     img: np.ndarray = image
     img = _grade(img, scene)

@@ -1,10 +1,10 @@
 """Players, referees and the ball of a synthetic frame, their cast shadows, and the far-to-near drawing order.
 
-A person is an upright, perspective-correct figure of polygons in its own plane (facing the camera, standing on
-its ground point), built once per pose and kit (cached); its world vertices are projected per frame. Shadows of
-the figures, the goal frames and the ball are cast on the ground along each light, one mask per light. Goals,
-people and the ball are then painted far to near (the painter's order), and people and the ball also mark the
-occlusion mask.
+A person is an upright, perspective-correct figure of polygons in its own plane (facing the camera,
+standing on its ground point), built once per pose and kit (cached); its world vertices are projected
+per frame. Shadows of the figures, the goal frames and the ball are cast on the ground along each light,
+one mask per light. Goals, people and the ball are then painted far to near (the painter's order), and people
+and the ball also mark the occlusion mask.
 """
 
 from __future__ import annotations

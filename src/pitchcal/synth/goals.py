@@ -33,6 +33,7 @@ def _cylinder(camera: Camera, a: FloatArray, b: FloatArray, radius: float, n: in
 
 
 def goal_parts(pitch: Pitch, s: float) -> tuple[list[tuple[FloatArray, FloatArray]], float, float]:
+    """The goal frame on side ``s``: (posts and crossbar as (start, end) world points, half width, height)."""
     hl, gy, gh = pitch.length / 2, pitch.goal_width / 2, pitch.goal_height
     x = s * hl
     bars = [
@@ -102,6 +103,7 @@ def _net_points(
 def draw_goal(
     img: np.ndarray, camera: Camera, scene: Scene, pitch: Pitch, s: float, dist: float, f: float
 ) -> None:
+    """Draw the net and the frame of the goal on side ``s`` onto ``img`` (``dist`` m away, focal ``f`` px)."""
     h, w = img.shape[:2]
     if not _goal_in_view(camera, pitch, s, scene.net_depth_bottom_m, w, h):
         return

@@ -1,7 +1,7 @@
 """The pitch surface of a synthetic frame: grass luminance and the painted markings, in ground coordinates.
 
-Grass colour, mowing stripes, texture, patchiness and a stand's shadow are functions of the ground point a
-pixel's ray meets, so they stay fixed to the pitch as the camera moves. Markings are 12 cm wide polygons of the
+Grass colour, mowing stripes, texture, patchiness and a stand's shadow are functions of the ground point
+a pixel's ray meets, so they stay fixed to the pitch as the camera moves. Markings are 12 cm wide polygons of the
 pitch model projected with the camera (dense pieces, so lens distortion bends them), filled on a supersampled
 mask for exact anti-aliased coverage, and worn by a ground texture.
 """

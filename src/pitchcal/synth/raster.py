@@ -138,5 +138,6 @@ def pad_polys(polys: list[np.ndarray]) -> np.ndarray:
 def fill_polys(
     img: np.ndarray, polys: list[np.ndarray], colour: tuple[int, ...] | int, aa: bool = True
 ) -> None:
+    """Fill fixed-point polygons into ``img`` in place (anti-aliased unless ``aa`` is False)."""
     if polys:
         cv2.fillPoly(img, polys, colour, lineType=cv2.LINE_AA if aa else cv2.LINE_8, shift=FIXED_SHIFT)

@@ -11,7 +11,7 @@ net), players and referees (upright, perspective-correct figures standing on the
 shadows), the ball and a score overlay are drawn far to near. Then colour grading, vignette, blur, motion blur,
 sensor noise and JPEG artefacts.
 
-The layers live in their own modules: :mod:`pitchcal.synth.raster` (rays, texture lookups, polygon projection),
+The layers live in their own modules: :mod:`pitchcal.synth.raster` (rays, texture lookups, projection),
 :mod:`pitchcal.synth.ground` (grass and markings), :mod:`pitchcal.synth.background` (boards, stands, sky),
 :mod:`pitchcal.synth.goals` and :mod:`pitchcal.synth.figures` (goals, people, ball, shadows) and
 :mod:`pitchcal.synth.effects` (flares, overlay, camera effects); this module composites them.

@@ -163,6 +163,7 @@ def load_config(path: str | Path | None, task: str | None = None) -> TrainConfig
 
 
 def config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    """The resolved config as plain data (the codec resolved), as written to ``config.yaml``."""
     def plain(x: Any) -> Any:
         if dataclasses.is_dataclass(x) and not isinstance(x, type):
             return {f.name: plain(getattr(x, f.name)) for f in dataclasses.fields(x)}

@@ -1,6 +1,7 @@
 """The processes of a training run under ``torchrun`` (DDP): which one this is, and rank 0's values for all.
 
-A single-process run never touches :mod:`torch.distributed`; these helpers let the loop be written once for both.
+A single-process run never touches :mod:`torch.distributed`; these helpers let the loop be written once
+for both.
 """
 
 from __future__ import annotations
@@ -10,9 +11,13 @@ from dataclasses import dataclass
 
 import torch
 
+__all__ = ["DistInfo", "broadcast", "init_dist"]
+
 
 @dataclass
 class DistInfo:
+    """This process's rank and the number of processes (1 without ``torchrun``); rank 0 is the main one."""
+
     rank: int = 0
     world: int = 1
 
@@ -22,6 +27,7 @@ class DistInfo:
 
 
 def init_dist(device: torch.device) -> DistInfo:
+    """Join the process group when ``WORLD_SIZE`` > 1 (NCCL on CUDA, else Gloo): this process's place."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world <= 1:
         return DistInfo()

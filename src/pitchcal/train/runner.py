@@ -20,6 +20,7 @@ __all__ = ["Runner", "amp_enabled", "collate"]
 
 
 def amp_enabled(config: TrainConfig, device: torch.device) -> bool:
+    """Whether the run uses bf16 autocast (``config.amp``; ``auto``: on CUDA and on CPUs with native bf16)."""
     if config.amp == "off":
         return False
     if config.amp == "bf16" or device.type == "cuda":
@@ -38,6 +39,7 @@ def _cpu_has_native_bf16() -> bool:
 
 
 def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """Stack the samples' tensors into one batch, key by key."""
     return {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
 
 
