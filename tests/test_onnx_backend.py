@@ -63,7 +63,7 @@ def test_shipped_heatmaps_and_keypoints_equal_torch() -> None:
     assert one is not None and float(np.abs(one - ref[:1]).max()) < 1e-3
     frames = _frames()
     a, _ = Calibrator(backend="torch").detector.detect(frames)
-    b, _ = Calibrator(backend="onnx").detector.detect(frames)
+    b, _ = Calibrator(backend="onnx", precision="fp32").detector.detect(frames)
     assert np.array_equal(np.isfinite(a[..., 0]), np.isfinite(b[..., 0]))
     ok = np.isfinite(a[..., 0])
     assert ok.sum() > 20 and np.max(np.abs(a[ok, :2] - b[ok, :2])) < 0.05

@@ -16,8 +16,8 @@ BACKEND_HELP = (
     "or CUDA) or auto (onnx on the CPU, torch on CUDA)."
 )
 PRECISION_HELP = (
-    "fp32, int8 (the shipped statically quantised model: faster on the CPU, see the README's trade-off), fp16 "
-    "(torch on CUDA) or auto (the default: fp32 on the CPU, fp16 on CUDA)."
+    "auto (the default: int8 for the embedded model on the CPU, fp32 for other weights, fp16 on CUDA), fp32, "
+    "int8 (the shipped statically quantised model) or fp16 (torch on CUDA). The README gives the trade-off."
 )
 BATCH_HELP = "Images per model batch (32-128 on a GPU)."
 WORKERS_HELP = (
