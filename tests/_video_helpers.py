@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
+import av
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
@@ -119,14 +121,69 @@ def read_stamp(img: np.ndarray) -> int:
     return idx
 
 
-def write_video(path: Path, cams: list[Camera | None], grass_by_frame=None, fps: float = 25.0) -> Path:
-    w = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, WH)
-    assert w.isOpened()
+def write_video(
+    path: Path, cams: list[Camera | None], grass_by_frame=None, fps: float = 25.0, faststart: bool = False
+) -> Path:
+    """The stamped frames as an mp4: OpenCV's ``mp4v`` (index at the end, as many tools write them), or with
+    ``faststart`` pitchcal's :class:`~pitchcal.video.VideoWriter` (H.264, index first)."""
+    from pitchcal.video import VideoWriter
+
+    if faststart:
+        w = VideoWriter(path, fps, WH)
+    else:
+        w = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, WH)
+        assert w.isOpened()
     for i, c in enumerate(cams):
         g = grass_by_frame[i] if grass_by_frame is not None else (40, 120, 40)
         w.write(stamp(render(c, g, seed=i), i))
-    w.release()
+    if faststart:
+        w.close()
+    else:
+        w.release()
     return path
+
+
+def write_av_video(path: Path, cams: list[Camera | None], fps: int = 25, audio: bool = True) -> Path:
+    """Stamped frames as a fast-start H.264 mp4 with interleaved AAC sound (PyAV), like broadcast clips: a cut
+    can fall in the sound between two frames' data."""
+    c = av.open(str(path), "w", format="mp4", options={"movflags": "+faststart"})
+    v = c.add_stream("libx264" if "libx264" in av.codecs_available else "mpeg4", rate=fps)
+    v.width, v.height, v.pix_fmt = WH[0], WH[1], "yuv420p"
+    a = c.add_stream("aac", rate=48000) if audio else None
+    sent = 0
+    for i, cam in enumerate(cams):
+        img = stamp(render(cam, seed=i), i)
+        c.mux(v.encode(av.VideoFrame.from_ndarray(img, format="bgr24")))
+        while a is not None and sent < (i + 1) * 48000 // fps:
+            f = av.AudioFrame.from_ndarray(np.zeros((1, 1024), np.float32), format="fltp", layout="mono")
+            f.sample_rate, f.pts = 48000, sent
+            sent += 1024
+            c.mux(a.encode(f))
+    c.mux(v.encode(None))
+    if a is not None:
+        c.mux(a.encode(None))
+    c.close()
+    return path
+
+
+def overstate_frame_count(path: Path, extra: int) -> None:
+    """Make the header of a complete mp4 announce ``extra`` more frames than it holds: its first ``stts`` (the
+    video track's sample durations) lists more samples than the sample table has (OpenCV, FFmpeg's ``nb_frames``
+    then count them)."""
+    b = bytearray(path.read_bytes())
+    i = b.find(b"stts") - 4
+    n = struct.unpack_from(">I", b, i + 12)[0]
+    last = i + 16 + 8 * (n - 1)
+    struct.pack_into(">I", b, last, struct.unpack_from(">I", b, last)[0] + extra)
+    path.write_bytes(bytes(b))
+
+
+def is_faststart(path: Path) -> bool:
+    """The mp4's index (moov) comes before its media data (mdat)."""
+    from pitchcal.video.io import _top_level_boxes
+
+    kinds = [k for k, _ in _top_level_boxes(path)]
+    return b"moov" in kinds and b"mdat" in kinds and kinds.index(b"moov") < kinds.index(b"mdat")
 
 
 class OracleDetector:

@@ -223,7 +223,7 @@ def test_minimap_cli(tmp_path):
     cap = cv2.VideoCapture(str(mp4))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 5
     cap.release()
-    from pitchcal.mp4 import is_faststart
+    from _video_helpers import is_faststart
 
     assert is_faststart(mp4)
     d = tmp_path / "frames"

@@ -41,7 +41,7 @@ def test_synth_sequence_writes_video_cameras_and_cuts(tmp_path):
     n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
     cap.release()
     assert n == info["frames"]
-    from pitchcal.mp4 import is_faststart
+    from _video_helpers import is_faststart
 
     assert is_faststart(out / "sequence.mp4")  # a copy cut short still decodes
     assert not any(p.name.startswith(".") for p in out.iterdir())  # no temp file left

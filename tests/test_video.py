@@ -188,9 +188,12 @@ def test_process_video_end_to_end(tmp_path, clip):
     cap = cv2.VideoCapture(str(tmp_path / "overlay.mp4"))
     assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == len(cams)
     cap.release()
-    from pitchcal.mp4 import is_faststart
+    from _video_helpers import is_faststart
+    from pitchcal.video import VideoReader
 
     assert is_faststart(tmp_path / "overlay.mp4")
+    over = list(VideoReader(tmp_path / "overlay.mp4").frames())
+    assert len(over) == len(cams) and abs(over[10][1] - 10 / 25) < 1e-6  # the source's timestamps
     assert not any(p.name.startswith(".") for p in tmp_path.iterdir())  # no temp files left
 
 
@@ -231,19 +234,18 @@ def test_process_video_does_not_resume_another_detectors_results(tmp_path, clip)
 
 def test_truncated_faststart_mp4_keeps_what_was_decoded(tmp_path, clip):
     from _video_helpers import read_stamp
-    from pitchcal.mp4 import complete_video_frames, faststart
-    from pitchcal.video import iter_video
+    from pitchcal.video import VideoReader
 
     path, cams, sid, res = clip
-    fs = tmp_path / "fs.mp4"
-    faststart(path, fs)
+    fs = write_video(tmp_path / "fs.mp4", cams, faststart=True)
     data = fs.read_bytes()
     cut = tmp_path / "cut.mp4"
     cut.write_bytes(data[: int(len(data) * 0.6)])
-    n_complete, n_total = complete_video_frames(cut)
-    assert n_total == len(cams) and 5 < n_complete < len(cams)
+    reader = VideoReader(cut)
     # the damaged frame the cut goes through is not decoded: every frame yielded is intact
-    assert [read_stamp(img) for _, _, img in iter_video(cut)] == list(range(n_complete))
+    stamps = [read_stamp(img) for _, _, img in reader.frames()]
+    n_complete = reader.decoded
+    assert 5 < n_complete < len(cams) and stamps == list(range(n_complete)) and reader.truncated
     out = tmp_path / "out"
     summary = process_video(cut, out, OracleDetector(res))
     assert summary.truncated and "truncated" in summary.error

@@ -55,19 +55,18 @@ def test_write_sequence_files(tmp_path):
     ann = json.loads((tmp_path / "annotations" / "000000.json").read_text())
     assert ann and all(isinstance(v, list) for v in ann.values())
     # the synthetic mp4 is fast-start: cut at 60 % it still decodes its complete frames, and the run says so
-    from pitchcal.mp4 import complete_video_frames, is_faststart
+    from _video_helpers import is_faststart
     from pitchcal.video import FrameCalibration, process_video
 
     assert is_faststart(tmp_path / "sequence.mp4")
     data = (tmp_path / "sequence.mp4").read_bytes()
     cut = tmp_path / "cut.mp4"
     cut.write_bytes(data[: int(0.6 * len(data))])
-    k, total = complete_video_frames(cut)
-    assert total == n and 0.3 * n < k < n
     summary = process_video(
         cut, tmp_path / "run", lambda imgs: [FrameCalibration(-1, None, 0.0, None, "NONE")] * len(imgs)
     )
-    assert summary.truncated and summary.frames_processed == k
+    k = summary.frames_processed
+    assert summary.truncated and summary.frames_decoded == k and 0.3 * n < k < n
     kept = [json.loads(x) for x in (tmp_path / "run" / "cameras.jsonl").read_text().splitlines()]
     assert [x["index"] for x in kept] == list(range(k))
     for (_, _, a), (_, _, b) in zip(iter_video(cut), frames[:k], strict=True):
@@ -107,15 +106,15 @@ def test_video_cli_no_pitch_in_view(tmp_path, tiny_keypoints):
 
 
 def test_video_cli_truncated_video(tmp_path, tiny_keypoints):
-    from pitchcal.mp4 import complete_video_frames, faststart
+    from pitchcal.video import VideoReader
 
-    video = write_video(tmp_path / "crowd.mp4", [None] * 16)
-    faststart(video)
+    video = write_video(tmp_path / "crowd.mp4", [None] * 16, faststart=True)
     data = video.read_bytes()
     cut = tmp_path / "cut.mp4"
     cut.write_bytes(data[: int(len(data) * 0.6)])
-    n = complete_video_frames(cut)[0]
-    assert 0 < n < 16
+    reader = VideoReader(cut)
+    n = sum(1 for _ in reader.frames())
+    assert 0 < n < 16 and reader.truncated
     out = tmp_path / "out"
     r = runner.invoke(app, ["video", str(cut), "--out", str(out), "--weights-keypoints", str(tiny_keypoints)])
     assert r.exit_code == 3, r.output

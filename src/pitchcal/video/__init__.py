@@ -27,9 +27,9 @@ zoom change smoothly. This module uses that:
    pixels; one clearly worse than the frame's per-frame camera gives way to it, a filled one off the markings
    becomes null.
 
-Video I/O: :func:`iter_video` decodes with OpenCV and, for an mp4 cut short, stops before the first frame whose
-data is not complete (:mod:`pitchcal.mp4`); :class:`VideoWriter` writes fast-start mp4s, so that a copy of one
-cut short still decodes. :func:`process_video` is the resumable run of ``pitchcal video``.
+Video I/O (:mod:`pitchcal.video.io`, PyAV): :class:`VideoReader` decodes once and tells a file cut short (its
+data ends early) from one whose header overstates its frames; :class:`VideoWriter` writes fast-start H.264 mp4s,
+so that a copy of one cut short still decodes. :func:`process_video` is the resumable run of ``pitchcal video``.
 
 The stages, one module each: :mod:`~pitchcal.video.records` (what the stages pass on and write),
 :mod:`~pitchcal.video.config`, :mod:`~pitchcal.video.cuts`, :mod:`~pitchcal.video.bundle` (observations and the
@@ -38,15 +38,23 @@ bundle adjustment), :mod:`~pitchcal.video.consensus`, :mod:`~pitchcal.video.smoo
 :mod:`~pitchcal.video.overlay`, :mod:`~pitchcal.video.pipeline` and :mod:`~pitchcal.video.metrics` (bench figures).
 
 It works on :class:`FrameCalibration` lists from any detector (camera or None, keypoints used, confidence), and on
-per-frame signatures from :func:`frame_signature`. numpy/scipy; OpenCV to decode, encode and judge the frames.
+per-frame signatures from :func:`frame_signature`. numpy/scipy; PyAV to decode and encode, OpenCV to judge the frames.
 """
 
 from pitchcal.video.bundle import bundle_adjust_shot
-from pitchcal.video.check import ImageCheckConfig, ImageCheckSummary, check_with_images
+from pitchcal.video.check import ImageCheckConfig, ImageCheckSummary, check_with_evidence, check_with_images
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.consensus import consensus_frames
 from pitchcal.video.cuts import detect_cuts, frame_signature, signature_distance, view_displacement_px
-from pitchcal.video.io import VideoError, VideoInfo, VideoWriter, finish_mp4, iter_video, probe_video
+from pitchcal.video.io import (
+    VideoError,
+    VideoInfo,
+    VideoReader,
+    VideoWriter,
+    h264_encoder,
+    iter_video,
+    probe_video,
+)
 from pitchcal.video.metrics import cut_precision_recall, projected_jitter_px
 from pitchcal.video.overlay import write_overlay_video
 from pitchcal.video.pipeline import RAW_NAME, Detector, VideoSummary, process_video
@@ -64,15 +72,17 @@ __all__ = [
     "VideoConfig",
     "VideoError",
     "VideoInfo",
+    "VideoReader",
     "VideoSummary",
     "VideoWriter",
     "bundle_adjust_shot",
+    "check_with_evidence",
     "check_with_images",
     "consensus_frames",
     "cut_precision_recall",
     "detect_cuts",
-    "finish_mp4",
     "frame_signature",
+    "h264_encoder",
     "iter_video",
     "probe_video",
     "process_video",

@@ -6,12 +6,21 @@ looks at the pixels. This pass does, frame by frame, with the marking evidence o
 marking pixels than the frame's own per-frame camera gives way to it (so stabilising never does worse than the
 frames it stabilises), and a filled camera whose markings land off the frame's markings (a centre circle drawn
 in the stands) is written as null instead of as a camera.
+
+The check needs the stabilised cameras, which exist only once every frame is calibrated; to decode the video once,
+the run makes each processed frame's marking evidence as it calibrates it and keeps it in an
+:class:`EvidenceStore` (compressed, on disk: about 25 kB a frame at the 960-wide calibration frame) for
+:func:`check_with_evidence`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import struct
+import tempfile
+import zlib
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -25,7 +34,14 @@ from pitchcal.image_evidence import (
 )
 from pitchcal.video.records import FrameCalibration, StableFrame
 
-__all__ = ["ImageCheckConfig", "ImageCheckSummary", "check_with_images"]
+__all__ = [
+    "EvidenceStore",
+    "ImageCheckConfig",
+    "ImageCheckSummary",
+    "check_evidence",
+    "check_with_evidence",
+    "check_with_images",
+]
 
 
 @dataclass(frozen=True)
@@ -62,6 +78,52 @@ def _share(
     return a.on_marking, a.samples
 
 
+def check_evidence(image: np.ndarray) -> MarkingEvidence:
+    """The evidence the check judges a frame by: the marking pixels of its calibration frame.
+
+    Args:
+        image: (H, W, 3) uint8 BGR, the video's frame.
+    """
+    return marking_evidence(to_calibration_frame(image))
+
+
+class EvidenceStore:
+    """Marking evidence of the processed frames, appended during the one decoding pass, read back in order by
+    :meth:`items`: zlib-compressed in an anonymous temp file (gone when closed or when the process ends), so a
+    long video does not hold it in memory. Use as a context manager."""
+
+    _HEAD = struct.Struct("<qfIII")  # index, threshold, height, width, compressed bytes
+
+    def __init__(self, folder: str | Path | None = None) -> None:
+        self._f = tempfile.TemporaryFile(dir=folder, prefix=".evidence-")
+        self.count = 0
+
+    def append(self, index: int, ev: MarkingEvidence) -> None:
+        data = zlib.compress(np.ascontiguousarray(ev.strength, dtype=np.uint8).tobytes(), 1)
+        h, w = ev.strength.shape
+        self._f.write(self._HEAD.pack(index, ev.threshold, h, w, len(data)) + data)
+        self.count += 1
+
+    def items(self) -> Iterator[tuple[int, MarkingEvidence]]:
+        """(frame index, evidence) in the order appended."""
+        self._f.flush()
+        self._f.seek(0)
+        for _ in range(self.count):
+            index, thr, h, w, n = self._HEAD.unpack(self._f.read(self._HEAD.size))
+            strength = np.frombuffer(zlib.decompress(self._f.read(n)), dtype=np.uint8).reshape(h, w)
+            yield index, MarkingEvidence(strength, float(thr))
+        self._f.seek(0, 2)
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self) -> EvidenceStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def check_with_images(
     frames: Sequence[StableFrame],
     results: Sequence[FrameCalibration],
@@ -79,17 +141,30 @@ def check_with_images(
     Returns:
         (the checked frames, what changed).
     """
+    wanted = {f.index for f in frames if f.camera is not None}
+    evidence = ((i, check_evidence(img)) for i, img in images if i in wanted)
+    return check_with_evidence(frames, results, evidence, image_wh, config)
+
+
+def check_with_evidence(
+    frames: Sequence[StableFrame],
+    results: Sequence[FrameCalibration],
+    evidence: Iterable[tuple[int, MarkingEvidence]],
+    image_wh: tuple[int, int],
+    config: ImageCheckConfig = ImageCheckConfig(),
+) -> tuple[list[StableFrame], ImageCheckSummary]:
+    """:func:`check_with_images` on evidence already made (:func:`check_evidence`, e.g. kept in an
+    :class:`EvidenceStore` while the frames were calibrated): (frame index, evidence) pairs in any order."""
     out = list(frames)
     pos = {f.index: k for k, f in enumerate(out)}
     own = {r.index: r for r in results}
     calib_wh = calibration_size(image_wh)
     summary = ImageCheckSummary()
-    for index, image in images:
+    for index, ev in evidence:
         k = pos.get(index)
         if k is None or out[k].camera is None:
             continue
         f = out[k]
-        ev = marking_evidence(to_calibration_frame(image))
         assert f.camera is not None
         share, samples = _share(f.camera, image_wh, ev, calib_wh)
         summary.checked += 1

@@ -1,35 +1,62 @@
-"""Video I/O: probe and decode with OpenCV, stopping before the damage of an mp4 cut short; fast-start mp4 output.
+"""Video I/O on PyAV (FFmpeg's own demuxers, decoders and muxers): real frame counts, timestamps, fast-start mp4s.
 
-:func:`iter_video` decodes and, for an mp4 cut short, stops before the first frame whose data is not complete
-(:mod:`pitchcal.mp4`); :class:`VideoWriter` writes fast-start mp4s, so that a copy of one cut short still decodes.
+A container header's frame count is often an estimate (OpenCV's ``CAP_PROP_FRAME_COUNT`` is the duration times a
+frame rate or the ``stts`` total, which an edit list or a muxer can overstate), so it never decides whether a file
+was cut short. The data does: :class:`VideoReader` reports damage when the demuxer meets a packet whose data the
+file does not hold whole (FFmpeg flags it corrupt), a read or decode error, or, for an mp4/mov, a file that ends
+inside one of its top-level boxes (a cut between two frames, in the audio between them, ends FFmpeg's demuxing
+silently: measured on 15-20% of random cuts of the shared real clips with sound). Decoding stops before the damaged
+frame (a decoder would return it half grey or smeared); the frames before are kept.
+
+:class:`VideoWriter` writes H.264 mp4s (MPEG-4 part 2 where the FFmpeg build has no libx264) fast-start: the index
+first, through the muxer's ``movflags=+faststart``, so a copy cut short still decodes up to where it ends; written
+to a temp file and renamed (:mod:`pitchcal._io`).
 """
 
 from __future__ import annotations
 
 import logging
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
+from typing import Any
 
+import av
 import cv2
 import numpy as np
 
 from pitchcal._io import commit, temp_beside
-from pitchcal.mp4 import Mp4Error, complete_video_frames, faststart, read_atoms
 
 log = logging.getLogger(__name__)
 
-__all__ = ["VideoError", "VideoInfo", "VideoWriter", "finish_mp4", "iter_video", "probe_video"]
+__all__ = [
+    "VideoError",
+    "VideoInfo",
+    "VideoReader",
+    "VideoWriter",
+    "h264_encoder",
+    "iter_video",
+    "probe_video",
+]
+
+BOXED_FORMATS = ("mov", "mp4")
+"""FFmpeg demuxer names of ISO base media files (mp4, mov): top-level boxes with their sizes in their headers."""
+
+_ERRORS = (av.FFmpegError, OSError, ValueError, EOFError)
 
 
 @dataclass
 class VideoInfo:
-    """What OpenCV (and, for an mp4, its index) says about a video before decoding it.
+    """What the container says about a video before decoding it.
 
     Attributes:
-        frame_count: from the container header (may be wrong or 0).
-        complete_frames: for an mp4 with a readable index, the frames (from the start) whose data lies wholly in
-            the file: fewer than ``frame_count`` when the file was cut short; None for other containers.
+        frame_count: the header's frame count (0 when it has none): an estimate, not the frames decoded.
+        fps: the average frame rate (frames / duration; a variable-rate video's mean).
+        format, codec: FFmpeg's names of the container and of the video codec.
+        boxed: an ISO base media file (mp4, mov): one that ends inside a box was cut short.
+        size_bytes: the file's size when probed.
     """
 
     path: str
@@ -37,124 +64,287 @@ class VideoInfo:
     frame_count: int
     width: int
     height: int
-    complete_frames: int | None = None
+    format: str = ""
+    codec: str = ""
+    boxed: bool = False
+    size_bytes: int = 0
 
 
 class VideoError(RuntimeError):
-    """The video cannot be opened at all."""
+    """The video cannot be opened, holds no video stream, or no frame of it can be decoded."""
 
 
-def _unopenable_reason(p: Path) -> str:
-    """Why OpenCV could not open ``p``: a clearer message for an mp4 cut before its index was written."""
-    try:
-        atoms = read_atoms(p, allow_truncated=True)
-    except (OSError, Mp4Error):
-        atoms = []
-    kinds = [a.kind for a in atoms]
+def _top_level_boxes(p: Path) -> list[tuple[bytes, int]]:
+    """An mp4's top-level boxes as (kind, end offset) from their 8-16 byte headers (empty for other files)."""
+    boxes: list[tuple[bytes, int]] = []
     size = p.stat().st_size
-    if atoms and atoms[0].kind == b"ftyp" and b"mdat" in kinds and b"moov" not in kinds:
-        cut = " (the file ends inside its media data)" if atoms[-1].end > size else ""
+    with open(p, "rb") as f:
+        off = 0
+        while off + 8 <= size and len(boxes) < 100_000:
+            f.seek(off)
+            n, kind = struct.unpack(">I4s", f.read(8))
+            if n == 1:
+                head = f.read(8)
+                if len(head) < 8:
+                    break
+                n = struct.unpack(">Q", head)[0]
+            if not kind.isalnum() or (n < 8 and n != 0):
+                break
+            off = size if n == 0 else off + n  # size 0: the box runs to the end of the file
+            boxes.append((kind, off))
+    return boxes if boxes[:1] and boxes[0][0] == b"ftyp" else []
+
+
+def _cut_box(p: Path) -> str | None:
+    """The kind of an mp4's last top-level box when the file ends inside it (the file was cut short), else None."""
+    try:
+        boxes = _top_level_boxes(p)
+        size = p.stat().st_size
+    except (OSError, struct.error):
+        return None
+    if boxes and boxes[-1][1] > size:
+        return boxes[-1][0].decode("ascii", "replace")
+    return None
+
+
+def _unopenable_reason(p: Path, why: str) -> str:
+    """Why no frame of ``p`` can be located: clearer messages for an mp4 cut short or written without an index."""
+    try:
+        kinds = [k for k, _ in _top_level_boxes(p)]
+    except (OSError, struct.error):
+        kinds = []
+    if p.stat().st_size == 0:
+        return f"cannot open video {p}: the file is empty"
+    if kinds and b"mdat" in kinds and b"moov" not in kinds:
         return (
-            f"cannot open video {p}: the mp4 has no index (moov atom){cut}; it was cut short and was not written "
+            f"cannot open video {p}: the mp4 has no index (moov box); it was cut short and was not written "
             "fast-start, so no frame can be located. pitchcal writes its mp4s fast-start, which keeps the "
             "complete frames of a cut file decodable"
         )
-    return f"cannot open video {p} (not a video, or a codec OpenCV lacks)"
+    cut = _cut_box(p)
+    if cut is not None:
+        return f"cannot open video {p}: the mp4 ends inside its {cut} box (cut short), {why}"
+    return f"cannot open video {p}: {why}"
+
+
+def _open(p: Path) -> Any:
+    """The opened container of ``p``, with a video stream; :class:`VideoError` otherwise."""
+    if not p.is_file():
+        raise VideoError(f"no such file: {p}")
+    try:
+        container = av.open(str(p), "r")
+    except _ERRORS as e:
+        raise VideoError(_unopenable_reason(p, f"not a video, or a codec FFmpeg lacks ({e})")) from None
+    if not container.streams.video:
+        container.close()
+        raise VideoError(_unopenable_reason(p, "it holds no video stream"))
+    return container
+
+
+def _info(p: Path, container: Any) -> VideoInfo:
+    s = container.streams.video[0]
+    cc = s.codec_context
+    rate = s.average_rate or s.guessed_rate or s.base_rate
+    fmt = container.format.name or ""
+    return VideoInfo(str(p), float(rate) if rate else 0.0, int(s.frames or 0), int(cc.width or 0),
+                     int(cc.height or 0), fmt, cc.name or "", any(k in fmt.split(",") for k in BOXED_FORMATS),
+                     p.stat().st_size)  # fmt: skip
 
 
 def probe_video(path: str | Path) -> VideoInfo:
-    """Open a video and read its header. Raises :class:`VideoError` when OpenCV cannot open it."""
+    """Open a video and read its header. Raises :class:`VideoError` when FFmpeg cannot open it."""
     p = Path(path)
-    if not p.is_file():
-        raise VideoError(f"no such file: {p}")
-    cap = cv2.VideoCapture(str(p))
+    container = _open(p)
     try:
-        if not cap.isOpened():
-            raise VideoError(_unopenable_reason(p))
-        info = VideoInfo(
-            str(p),
-            float(cap.get(cv2.CAP_PROP_FPS) or 0.0),
-            int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0),
-            int(cap.get(cv2.CAP_PROP_FRAME_WIDTH) or 0),
-            int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT) or 0),
-        )
+        info = _info(p, container)
     finally:
-        cap.release()
+        container.close()
     if info.width <= 0 or info.height <= 0:
-        raise VideoError(f"video {p} reports no frame size")
-    extent = complete_video_frames(p)
-    # trust the index only when it lists the frames the decoder announces (a fragmented mp4 keeps its sample
-    # tables elsewhere and lists none)
-    if extent is not None and extent[1] > 0 and extent[1] == info.frame_count:
-        info.complete_frames = extent[0]
+        raise VideoError(_unopenable_reason(p, "it reports no frame size"))
     return info
+
+
+class VideoReader:
+    """Decode a video once, frame by frame, and say afterwards whether its data ended cleanly.
+
+    After :meth:`frames` is exhausted: ``decoded`` holds the frames decoded (in presentation order; frames an
+    edit list hides not counted) and ``damage`` None for a file that ended cleanly, else what was wrong (the file
+    cut short, a read or decode error) in one sentence. The header's frame count plays no part in it for an mp4.
+    Frame ``index`` counts decoded frames from 0; ``timestamp_s`` is the frame's presentation time from the
+    stream's start (variable frame rates keep their real times).
+    """
+
+    def __init__(self, path: str | Path, info: VideoInfo | None = None) -> None:
+        self.path = Path(path)
+        self.info = info if info is not None else probe_video(self.path)
+        self.decoded = 0
+        self.damage: str | None = None
+
+    @property
+    def truncated(self) -> bool:
+        return self.damage is not None
+
+    def frames(self, every: int = 1) -> Iterator[tuple[int, float, np.ndarray]]:
+        """``(index, timestamp_s, BGR (H, W, 3) uint8)`` for every ``every``-th frame; the others are decoded
+        (the codec needs them) but not converted. Raises :class:`VideoError` when no frame can be decoded."""
+        self.decoded, self.damage = 0, None
+        container = _open(self.path)
+        try:
+            s = container.streams.video[0]
+            s.thread_type = "AUTO"
+            start = s.start_time or 0
+            for frame in self._decoded(container, s):
+                idx = self.decoded
+                self.decoded += 1
+                if idx % every == 0:
+                    yield idx, self._timestamp(frame, s, start, idx), frame.to_ndarray(format="bgr24")
+        finally:
+            container.close()
+        if self.decoded == 0:
+            raise VideoError(
+                _unopenable_reason(self.path, f"no frame can be decoded ({self.damage or 'no data'})")
+            )
+
+    def _timestamp(self, frame: Any, s: Any, start: int, idx: int) -> float:
+        if frame.pts is None or s.time_base is None:
+            return idx / self.info.fps if self.info.fps > 0 else 0.0
+        return float((frame.pts - start) * s.time_base)
+
+    def _decoded(self, container: Any, s: Any) -> Iterator[Any]:
+        """The decoded frames in presentation order, stopping before the first damaged packet (``damage``)."""
+        packets, last_end, stop_pts = 0, -1, None
+        it = container.demux(s)
+        while True:
+            try:
+                pkt = next(it)
+            except StopIteration:
+                break
+            except _ERRORS as e:
+                self.damage = f"reading failed ({e})"
+                break
+            if pkt.size == 0:  # the demuxer's end: flush below
+                break
+            if pkt.is_corrupt:
+                self.damage = "the data of a frame is cut short or corrupt"
+                stop_pts = pkt.pts
+                break
+            packets += 1
+            if pkt.pos is not None and pkt.pos >= 0:
+                last_end = max(last_end, pkt.pos + pkt.size)
+            try:
+                yield from s.codec_context.decode(pkt)
+            except _ERRORS as e:
+                self.damage = f"decoding failed ({e})"
+                stop_pts = pkt.pts
+                break
+        yield from self._flush(s, stop_pts)
+        self._check_end(packets, last_end)
+        if self.damage is not None:
+            self.damage = f"{self.damage}; the {self.decoded} frames before it are kept"
+
+    def _flush(self, s: Any, stop_pts: int | None) -> Iterator[Any]:
+        """The decoder's last frames; after damage only those shown before the damaged one."""
+        try:
+            for frame in s.codec_context.decode(None):
+                if stop_pts is not None and frame.pts is not None and frame.pts >= stop_pts:
+                    break
+                yield frame
+        except _ERRORS as e:
+            self.damage = self.damage or f"decoding failed ({e})"
+
+    def _check_end(self, packets: int, last_end: int) -> None:
+        """A clean end that is still a cut: an mp4 that ends inside a box (between two frames' data), or, for
+        containers without box sizes, data short of the header's count that runs to the file's last byte (a whole
+        file ends with its index or trailer)."""
+        if self.damage is not None:
+            return
+        info = self.info
+        if info.boxed:
+            cut = _cut_box(self.path)
+            if cut is not None:
+                self.damage = f"the file ends inside its {cut} box (cut short)"
+        elif 0 < self.decoded < info.frame_count and last_end >= self.path.stat().st_size:
+            self.damage = (f"the file ends inside its data, short of the {info.frame_count} frames its header "
+                           "announces")  # fmt: skip
 
 
 def iter_video(
     path: str | Path, every: int = 1, info: VideoInfo | None = None
 ) -> Iterator[tuple[int, float, np.ndarray]]:
-    """Decode a video: ``(index, timestamp_s, frame BGR (H, W, 3))`` for every ``every``-th frame.
+    """Decode a video: ``(index, timestamp_s, frame BGR (H, W, 3))`` for every ``every``-th frame, stopping
+    before damage (a :class:`VideoReader`; use one directly to learn what stopped it)."""
+    yield from VideoReader(path, info).frames(every)
 
-    Decoding stops quietly at the first frame OpenCV cannot read, and, for an mp4 cut short, before the first
-    frame whose data is not wholly in the file (the decoder would return it half grey or smeared); the caller
-    compares the count with the header to report truncation.
-    """
-    info = info if info is not None else probe_video(path)
-    stop = info.complete_frames
-    cap = cv2.VideoCapture(str(path))
+
+def h264_encoder() -> str:
+    """``libx264`` where this FFmpeg build has it, else ``mpeg4`` (MPEG-4 part 2, in every build)."""
     try:
-        idx = 0
-        while stop is None or idx < stop:
-            if idx % every == 0:
-                ok, img = cap.read()
-            else:
-                ok = cap.grab()
-                img = None
-            if not ok:
-                break
-            if img is not None:
-                ts = idx / info.fps if info.fps > 0 else float(cap.get(cv2.CAP_PROP_POS_MSEC)) / 1000.0
-                yield idx, ts, img
-            idx += 1
-    finally:
-        cap.release()
+        av.codec.Codec("libx264", "w")
+    except _ERRORS:
+        return "mpeg4"
+    return "libx264"
 
 
 class VideoWriter:
-    """An mp4 writer (``mp4v``) that writes to a temp file, makes it fast-start and renames it on :meth:`close`.
+    """An mp4 writer: H.264 (or MPEG-4 part 2, :func:`h264_encoder`) to a temp file, fast-start through the
+    muxer, renamed on :meth:`close`.
 
-    Fast-start (the index before the media data, :func:`pitchcal.mp4.faststart`) keeps a copy that gets cut short
-    decodable up to where it ends; the rename makes the output atomic (:mod:`pitchcal._io`); :meth:`abort`
-    removes the temp file.
+    Fast-start (the index before the media data) keeps a copy that gets cut short decodable up to where it ends;
+    the rename makes the output atomic (:mod:`pitchcal._io`); :meth:`abort` removes the temp file. Frames of
+    another size are resized to ``size_wh``; an odd side is padded by one pixel (4:2:0 needs even sides).
     """
 
-    def __init__(self, path: str | Path, fps: float, size_wh: tuple[int, int]) -> None:
+    def __init__(self, path: str | Path, fps: float, size_wh: tuple[int, int], crf: int = 18) -> None:
         self.path = Path(path)
-        self.tmp = temp_beside(self.path, suffix=".tmp" + self.path.suffix)  # OpenCV picks the container by name
-        self.size_wh = size_wh
-        self._w = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter.fourcc(*"mp4v"), fps or 25.0, size_wh)
-        if not self._w.isOpened():
+        self.tmp = temp_beside(self.path, suffix=".tmp.mp4")
+        self.size_wh = (int(size_wh[0]), int(size_wh[1]))
+        self._even = (self.size_wh[0] + self.size_wh[0] % 2, self.size_wh[1] + self.size_wh[1] % 2)
+        self.rate = Fraction(float(fps) if fps and fps > 0 else 25.0).limit_denominator(1001)
+        self.codec = h264_encoder()
+        self._last_pts = -1
+        self._s: Any = None
+        try:
+            self._c = av.open(str(self.tmp), "w", format="mp4", options={"movflags": "+faststart"})
+            s: Any = self._c.add_stream(self.codec, rate=self.rate)
+            s.width, s.height = self._even
+            s.pix_fmt = "yuv420p"
+            if self.codec == "libx264":
+                s.options = {"crf": str(crf), "preset": "veryfast"}
+            else:  # no constant-quality mode is set here: 0.3 bits a pixel
+                s.bit_rate = int(0.3 * self._even[0] * self._even[1] * float(self.rate))
+            self._s = s
+        except _ERRORS as e:
             self.tmp.unlink(missing_ok=True)
-            raise VideoError(f"cannot write video {self.path}")
+            raise VideoError(f"cannot write video {self.path}: {e}") from None
 
-    def write(self, frame: np.ndarray) -> None:
+    def write(self, frame: np.ndarray, timestamp_s: float | None = None) -> None:
+        """One BGR (H, W, 3) uint8 frame, at ``timestamp_s`` (on the frame-rate grid; a variable-rate source
+        keeps its timing) or right after the previous one."""
         if (frame.shape[1], frame.shape[0]) != self.size_wh:
             frame = cv2.resize(frame, self.size_wh, interpolation=cv2.INTER_AREA)
-        self._w.write(np.ascontiguousarray(frame))
+        if self._even != self.size_wh:
+            pad_r, pad_b = self._even[0] - self.size_wh[0], self._even[1] - self.size_wh[1]
+            frame = cv2.copyMakeBorder(frame, 0, pad_b, 0, pad_r, cv2.BORDER_REPLICATE)
+        vf = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="bgr24")
+        at = self._last_pts + 1 if timestamp_s is None else int(round(timestamp_s * self.rate))
+        self._last_pts = vf.pts = max(at, self._last_pts + 1)
+        vf.time_base = 1 / self.rate
+        self._c.mux(self._s.encode(vf))
 
     def close(self) -> None:
-        self._w.release()
-        finish_mp4(self.tmp, self.path)
+        """Flush the encoder, write the index first and rename the file into place."""
+        try:
+            self._c.mux(self._s.encode(None))
+            self._c.close()
+        except BaseException:
+            self.tmp.unlink(missing_ok=True)
+            raise
+        commit(self.tmp, self.path)
 
     def abort(self) -> None:
-        self._w.release()
+        """Drop the file (an error while writing: no half video is left)."""
+        try:
+            self._c.close()
+        except _ERRORS:
+            pass
         self.tmp.unlink(missing_ok=True)
-
-
-def finish_mp4(tmp: Path, path: Path) -> None:
-    """Make the mp4 ``tmp`` fast-start and rename it to ``path`` (a failed rewrite keeps the file as written)."""
-    try:
-        faststart(tmp)
-    except (Mp4Error, OSError) as e:
-        log.warning("%s: not made fast-start (%s)", path, e)
-    commit(tmp, path)

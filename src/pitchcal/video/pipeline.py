@@ -1,4 +1,11 @@
-"""The resumable video run: decode, calibrate per frame, stabilise, check by the images, write the files."""
+"""The resumable video run: decode, calibrate per frame, stabilise, check by the images, write the files.
+
+The video is decoded once for the run (one :class:`~pitchcal.video.io.VideoReader` pass): each processed frame is
+calibrated, signed (cuts) and its marking evidence kept for the image check (:class:`EvidenceStore`), which runs
+once the stabiliser has the whole video. Only ``overlay.mp4`` reads the frames again, to draw on them: keeping
+them for it costs more than decoding them again (a JPEG spool: 2.8 ms to encode and 5.6 ms to decode a 1280x720
+frame, 131 kB, against 5.0 ms to decode it from the H.264 video, on this project's 2-core machine).
+"""
 
 from __future__ import annotations
 
@@ -8,6 +15,7 @@ import logging
 import os
 import time
 from collections.abc import Callable, Iterator
+from contextlib import nullcontext
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
@@ -16,11 +24,12 @@ import numpy as np
 import numpy.typing as npt
 
 from pitchcal._io import atomic_write
+from pitchcal.image_evidence import MarkingEvidence
 from pitchcal.run import batched, ordered_map
-from pitchcal.video.check import check_with_images
+from pitchcal.video.check import EvidenceStore, check_evidence, check_with_evidence
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature
-from pitchcal.video.io import VideoError, VideoInfo, iter_video, probe_video
+from pitchcal.video.io import VideoError, VideoInfo, VideoReader, probe_video
 from pitchcal.video.overlay import write_overlay_video
 from pitchcal.video.records import FrameCalibration, Shot, StableFrame
 from pitchcal.video.shots import stabilise
@@ -110,9 +119,10 @@ def process_video(
     """Calibrate a video frame by frame, stabilise the cameras and write ``cameras.jsonl`` and ``summary.json``.
 
     Per-frame results are appended to ``out_dir/raw.jsonl`` as batches finish, so an interrupted run resumes
-    where it stopped (frames already there are not calibrated again). A video that stops decoding early is
-    reported (``truncated``) and everything decoded is kept. With ``overlay``, ``overlay.mp4`` shows the
-    stabilised pitch on each processed frame.
+    where it stopped (frames already there are not calibrated again). A video whose data is cut short or
+    corrupt is reported (``truncated``, :class:`~pitchcal.video.io.VideoReader`) and everything decoded before
+    the damage is kept; a header that overstates the frames is not damage. With ``overlay``, ``overlay.mp4``
+    shows the stabilised pitch on each processed frame.
 
     Args:
         input_path: the video. out_dir: output folder. detect: the per-frame calibrator (a batch of BGR frames ->
@@ -126,6 +136,9 @@ def process_video(
 
     Returns:
         The summary (also written to ``summary.json``).
+
+    Raises:
+        VideoError: the video cannot be opened or no frame of it decodes (``summary.json`` holds the error).
     """
     t0 = time.perf_counter()
     out = Path(out_dir)
@@ -139,19 +152,26 @@ def process_video(
     meta = {"input": os.path.abspath(input_path), "size": st.st_size, "every": every, "detector": run_key}
     raw = _RawLog.open(out / RAW_NAME, meta)
     summary.frames_resumed = len(raw.results)
-    order, decoded = _calibrate_frames(input_path, info, every, batch, detect, raw, workers, progress)
-    summary.frames_decoded = decoded
-    _note_truncation(summary, info, decoded, every, len(order))
-    results = [raw.results[i] for i in order if i in raw.results]
-    sig_arr = np.array([raw.signatures[i] for i in order if i in raw.results], dtype=np.float64) if results else None
-    summary.frames_processed = len(results)
-    frames, shots = _stabilise_and_check(input_path, info, every, results, sig_arr, config, summary)
+    reader = VideoReader(input_path, info)
+    with EvidenceStore(out) if config.check_images and config.smooth else nullcontext() as store:
+        try:
+            order = _calibrate_frames(reader, every, batch, detect, raw, workers, progress, store)
+        except VideoError as e:
+            summary.error = str(e)
+            atomic_write(out / "summary.json", json.dumps(summary.to_dict(), indent=2))
+            raise
+        summary.frames_decoded = reader.decoded
+        _note_truncation(summary, reader)
+        results = [raw.results[i] for i in order if i in raw.results]
+        sig_arr = (np.array([raw.signatures[i] for i in order if i in raw.results], dtype=np.float64)
+                   if results else None)  # fmt: skip
+        summary.frames_processed = len(results)
+        frames, shots = _stabilise_and_check(info, results, sig_arr, config, summary, store)
     atomic_write(out / "cameras.jsonl", "".join(json.dumps(f.to_record()) + "\n" for f in frames))
     _count(summary, results, frames, shots, order)
     if overlay and frames:
-        write_overlay_video(
-            input_path, out / "overlay.mp4", frames, every, info.fps / every if info.fps else 25.0
-        )
+        write_overlay_video(input_path, out / "overlay.mp4", frames, every,
+                            info.fps / every if info.fps else 25.0, images=reader.frames(every))  # fmt: skip
     summary.seconds = time.perf_counter() - t0
     new = summary.frames_processed - summary.frames_resumed
     summary.frames_per_second = new / summary.seconds if summary.seconds > 0 else 0.0
@@ -160,7 +180,7 @@ def process_video(
 
 
 def _probe(input_path: str | Path, out: Path, summary: VideoSummary) -> VideoInfo:
-    """The video's header into ``summary``; a video OpenCV cannot open still gets a summary.json (its error)."""
+    """The video's header into ``summary``; a video FFmpeg cannot open still gets a summary.json (its error)."""
     try:
         info = probe_video(input_path)
     except VideoError as e:
@@ -207,48 +227,56 @@ Pending = list[tuple[int, float, np.ndarray]]
 
 
 def _calibrate_frames(
-    input_path: str | Path,
-    info: VideoInfo,
+    reader: VideoReader,
     every: int,
     batch: int,
     detect: Detector,
     raw: _RawLog,
     workers: int,
     progress: Callable[[int, int | None], None] | None,
-) -> tuple[list[int], int]:
-    """Decode every ``every``-th frame and calibrate those not in ``raw`` yet, ``batch`` at a time, ``workers``
-    batches in flight; the results go to ``raw.jsonl`` in frame order.
+    store: EvidenceStore | None = None,
+) -> list[int]:
+    """Decode every ``every``-th frame (one pass of ``reader``) and calibrate those not in ``raw`` yet, ``batch``
+    at a time, ``workers`` batches in flight; the results go to ``raw.jsonl`` in frame order and, with ``store``,
+    every processed frame's marking evidence to it (the image check's input: the frames are not decoded again).
 
     Returns:
-        (the indices of the decoded sampled frames, in order; the frames decoded up to the last one read).
+        The indices of the decoded sampled frames, in order (``reader.decoded``: all frames decoded).
     """
+    info = reader.info
     expected = (info.frame_count + every - 1) // every if info.frame_count > 0 else None
     order: list[int] = []
-    decoded = 0
 
     def fresh() -> Iterator[tuple[int, float, np.ndarray]]:
-        """The decoded frames not in ``raw`` yet (every decoded frame counts in ``order`` and ``decoded``)."""
-        nonlocal decoded
-        for idx, ts, img in iter_video(input_path, every, info):
-            decoded = idx + 1
+        """The decoded frames not in ``raw`` yet (the evidence of those already there is made here)."""
+        for idx, ts, img in reader.frames(every):
             order.append(idx)
             if not raw.has(idx):
                 yield idx, ts, img
+            elif store is not None:
+                store.append(idx, check_evidence(img))
 
+    work = functools.partial(_detect_batch, detect, store is not None)
     with open(raw.path, "a") as f:
-        for pending, res in ordered_map(functools.partial(_detect_batch, detect), batched(fresh(), batch), workers):
+        for pending, res, evidence in ordered_map(work, batched(fresh(), batch), workers):
             for (idx, ts, img), r in zip(pending, res, strict=True):
                 raw.append(f, replace(r, index=idx, timestamp=ts), img)
+            if store is not None:
+                for (idx, _, _), ev in zip(pending, evidence, strict=True):
+                    store.append(idx, ev)
             f.flush()
             os.fsync(f.fileno())
             if progress is not None:
                 progress(len(raw.results), expected)
-    return order, decoded
+    return order
 
 
-def _detect_batch(detect: Detector, pending: Pending) -> tuple[Pending, list[FrameCalibration]]:
-    """``detect`` on one batch; a batch it fails on (or answers with the wrong count) gets ``UNEXPECTED``
-    results instead of ending the video."""
+def _detect_batch(
+    detect: Detector, with_evidence: bool, pending: Pending
+) -> tuple[Pending, list[FrameCalibration], list[MarkingEvidence]]:
+    """``detect`` on one batch (and, ``with_evidence``, the frames' evidence for the image check, in the same
+    worker thread); a batch it fails on (or answers with the wrong count) gets ``UNEXPECTED`` results instead of
+    ending the video."""
     try:
         res = detect([p[2] for p in pending])
     except Exception as e:  # noqa: BLE001 - one failing batch must not lose the video
@@ -259,45 +287,34 @@ def _detect_batch(detect: Detector, pending: Pending) -> tuple[Pending, list[Fra
     if len(res) != len(pending):
         log.error("detector returned %d results for %d frames", len(res), len(pending))
         res = [FrameCalibration(p[0], None, 0.0, None, "UNEXPECTED: detector result count") for p in pending]
-    return pending, res
+    evidence = [check_evidence(p[2]) for p in pending] if with_evidence else []
+    return pending, res, evidence
 
 
-def _note_truncation(summary: VideoSummary, info: VideoInfo, decoded: int, every: int, n_frames: int) -> None:
-    """Mark ``summary`` truncated when the mp4's index lists fewer complete frames than its header, or when
-    decoding stopped before the header's count (``decoded``: frames up to the last one read)."""
-    seen = decoded  # with --every, up to the last sampled one
-    complete = info.complete_frames
-    if complete is not None and complete < info.frame_count:
-        summary.truncated = True
-        summary.error = (
-            f"truncated video: the file holds the data of {complete} of its {info.frame_count} frames; "
-            f"decoded {n_frames} processed frames up to frame {max(seen - 1, 0)}, and kept them"
-        )
-    elif info.frame_count > 0 and seen + every - 1 < info.frame_count:
-        summary.truncated = True
-        summary.error = (
-            f"decoding stopped at frame {seen} of {info.frame_count} (truncated or corrupt video); "
-            "the frames decoded before are kept"
-        )
-    if summary.truncated:
-        log.warning("%s: %s", summary.input, summary.error)
+def _note_truncation(summary: VideoSummary, reader: VideoReader) -> None:
+    """Mark ``summary`` truncated when the reader met damage (the data cut short or corrupt). The header's frame
+    count is not the test: it is an estimate, which a complete file may overstate."""
+    if reader.damage is None:
+        return
+    summary.truncated = True
+    summary.error = f"truncated or corrupt video: {reader.damage}"
+    log.warning("%s: %s", summary.input, summary.error)
 
 
 def _stabilise_and_check(
-    input_path: str | Path,
     info: VideoInfo,
-    every: int,
     results: list[FrameCalibration],
     signatures: npt.NDArray[np.float64] | None,
     config: VideoConfig,
     summary: VideoSummary,
+    store: EvidenceStore | None,
 ) -> tuple[list[StableFrame], list[Shot]]:
-    """Stabilise the frames, then (``check_images``, when smoothing) judge them by the decoded images again."""
+    """Stabilise the frames, then (``store``: ``check_images``, when smoothing) judge them by the evidence kept
+    from their images."""
     wh = (info.width, info.height)
     frames, shots = stabilise(results, signatures, wh, config) if results else ([], [])
-    if config.check_images and config.smooth and frames:
-        decoded_again = ((idx, img) for idx, _, img in iter_video(input_path, every, info))
-        frames, checked = check_with_images(frames, results, decoded_again, wh)
+    if store is not None and frames:
+        frames, checked = check_with_evidence(frames, results, store.items(), wh)
         summary.image_check = checked.to_dict()
     return frames, shots
 
