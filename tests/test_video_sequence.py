@@ -143,3 +143,66 @@ def test_video_cli_errors(tmp_path, tiny_keypoints):
         app, ["video", str(bad), "--out", str(tmp_path / "o2"), "--weights-keypoints", str(tmp_path / "no")]
     )
     assert r.exit_code == 1 and "not found" in r.output
+
+
+def _video_cli(video, out, weights):
+    r = runner.invoke(app, ["video", str(video), "--out", str(out), "--weights-keypoints", str(weights)])
+    assert "Traceback" not in r.output and (r.exception is None or isinstance(r.exception, SystemExit)), r.output
+    return r
+
+
+def _lines(output):
+    """The output's lines but the progress bar's."""
+    return [x for x in output.splitlines() if x.strip() and "frames/s" not in x]
+
+
+def test_video_cli_overstated_header_exits_0_without_warning(tmp_path, tiny_keypoints):
+    from _video_helpers import overstate_frame_count, write_av_video
+
+    video = write_av_video(tmp_path / "over.mp4", [None] * 10)
+    overstate_frame_count(video, 7)  # the header (OpenCV's count) says 17
+    r = _video_cli(video, tmp_path / "out", tiny_keypoints)
+    assert r.exit_code == 0 and "warning" not in r.output, r.output
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["truncated"] is False and s["error"] is None and s["frames_decoded"] == 10 and s["frames_header"] == 17
+
+
+def test_video_cli_cut_at_random_offsets_exits_3_or_1(tmp_path, tiny_keypoints):
+    import random
+
+    from _video_helpers import write_av_video
+
+    data = write_av_video(tmp_path / "v.mp4", [None] * 10).read_bytes()
+    rng = random.Random(29)
+    codes = []
+    for k, off in enumerate([200] + [rng.randrange(1, len(data)) for _ in range(3)]):
+        cut = tmp_path / f"cut{k}.mp4"
+        cut.write_bytes(data[:off])
+        r = _video_cli(cut, tmp_path / f"o{k}", tiny_keypoints)
+        codes.append(r.exit_code)
+        lines = _lines(r.output)
+        if r.exit_code == 1:
+            assert len(lines) == 1 and lines[0].startswith("error: "), r.output
+        else:
+            assert r.exit_code == 3 and "truncated" in r.output, r.output
+            kept = (tmp_path / f"o{k}" / "cameras.jsonl").read_text().splitlines()
+            assert len(kept) == json.loads((tmp_path / f"o{k}" / "summary.json").read_text())["frames_decoded"] > 0
+    assert codes[0] == 1 and 3 in codes
+
+
+def test_video_cli_empty_noise_and_sound_only_are_one_line_errors(tmp_path, tiny_keypoints):
+    import av
+
+    (tmp_path / "empty.mp4").write_bytes(b"")
+    (tmp_path / "noise.mp4").write_bytes(np.random.default_rng(1).integers(0, 256, 20_000, dtype=np.uint8).tobytes())
+    with av.open(str(tmp_path / "sound.m4a"), "w", format="mp4") as c:
+        a = c.add_stream("aac", rate=48000)
+        for k in range(10):
+            f = av.AudioFrame.from_ndarray(np.zeros((1, 1024), np.float32), format="fltp", layout="mono")
+            f.sample_rate, f.pts = 48000, 1024 * k
+            c.mux(a.encode(f))
+        c.mux(a.encode(None))
+    for name, why in (("empty.mp4", "empty"), ("noise.mp4", "not a video"), ("sound.m4a", "no video stream")):
+        r = _video_cli(tmp_path / name, tmp_path / f"o-{name}", tiny_keypoints)
+        lines = _lines(r.output)
+        assert r.exit_code == 1 and len(lines) == 1 and lines[0].startswith("error: ") and why in lines[0], r.output

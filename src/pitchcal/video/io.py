@@ -123,7 +123,7 @@ def _unopenable_reason(p: Path, why: str) -> str:
         )
     cut = _cut_box(p)
     if cut is not None:
-        return f"cannot open video {p}: the mp4 ends inside its {cut} box (cut short), {why}"
+        return f"cannot open video {p}: the mp4 ends inside its {cut} box (the file was cut short): {why}"
     return f"cannot open video {p}: {why}"
 
 
