@@ -299,7 +299,7 @@ def _videos_on_ray(
 @app.command("video")
 def video_cmd(
     inputs: list[Path] = typer.Argument(
-        ..., help="The video file(s) (anything OpenCV/FFmpeg decodes, e.g. mp4)."
+        ..., help="The video file(s) (anything FFmpeg decodes, e.g. mp4, mkv, avi, ts)."
     ),
     out: Path = typer.Option(
         ..., "--out", help="Output folder: cameras.jsonl, summary.json, overlay.mp4, raw.jsonl (several "
@@ -337,7 +337,7 @@ def video_cmd(
 
     Writes cameras.jsonl (one line per processed frame: index, timestamp, camera or null, confidence, shot, source) and summary.json. Interrupted runs resume from raw.jsonl in the output folder.
 
-    Exit codes: 0 done; 1 a video cannot be opened at all, or bad weights (summary.json holds the error); 3 a video is truncated or corrupt: the frames decoded before the damage are calibrated and written, and summary.json has "truncated": true and the "error". With several videos, each is done whatever happens to the others, and the exit code is the worst one.
+    Exit codes: 0 done; 1 a video cannot be opened at all, no frame of it decodes, or bad weights (summary.json holds the error); 3 a video's data is cut short or corrupt: the frames decoded before the damage are calibrated and written, and summary.json has "truncated": true and the "error". A header that announces more frames than the file holds is not damage (its count is an estimate): summary.json has frames_header and frames_decoded. With several videos, each is done whatever happens to the others, and the exit code is the worst one.
 
     An mp4 cut short can be decoded only when it was written fast-start (its index first), as pitchcal's own mp4s are.
     """  # one line per paragraph: typer keeps the line breaks of help text
