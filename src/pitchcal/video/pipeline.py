@@ -3,8 +3,9 @@
 The video is decoded once for the run (one :class:`~pitchcal.video.io.VideoReader` pass): each processed frame is
 calibrated, signed (cuts) and its marking evidence kept for the image check (:class:`EvidenceStore`), which runs
 once the stabiliser has the whole video. Only ``overlay.mp4`` reads the frames again, to draw on them: keeping
-them for it costs more than decoding them again (a JPEG spool: 2.8 ms to encode and 5.6 ms to decode a 1280x720
-frame, 131 kB, against 5.0 ms to decode it from the H.264 video, on this project's 2-core machine).
+them for it costs more than decoding them again (a JPEG spool of a 1280x720 frame: 2.8-5.8 ms to encode and
+5.6-11.9 ms to decode, 131 kB, against 5.0-11.0 ms to decode it from the H.264 video; two runs on this project's
+shared 2-core machine).
 """
 
 from __future__ import annotations
