@@ -192,3 +192,23 @@ def test_plain_mp4_cut_is_one_clear_error(tmp_path):
     with pytest.raises(VideoError, match="no index"):
         process_video(cut, tmp_path / "out", OracleDetector([]))
     assert "no index" in json.loads((tmp_path / "out" / "summary.json").read_text())["error"]
+
+
+def test_overlay_keeps_the_source_timestamps_of_a_variable_frame_rate(tmp_path):
+    from pitchcal.video import FrameCalibration
+
+    times = [0.0, 0.04, 0.12, 0.16, 0.2, 0.28, 0.36, 0.4, 0.48]
+    src = tmp_path / "vfr.mp4"
+    w = VideoWriter(src, 25.0, (96, 64))
+    for k, t in enumerate(times):
+        w.write(np.full((64, 96, 3), 25 * k, np.uint8), timestamp_s=t)
+    w.close()
+
+    def no_camera(imgs):
+        return [FrameCalibration(-1, None, 0.0, None, "NONE") for _ in imgs]
+
+    process_video(src, tmp_path / "out", no_camera, every=2, overlay=True)
+    got = [ts for _, ts, _ in VideoReader(tmp_path / "out" / "overlay.mp4").frames()]
+    assert np.allclose(got, times[::2], atol=1e-4)
+    lines = [json.loads(x) for x in (tmp_path / "out" / "cameras.jsonl").read_text().splitlines()]
+    assert np.allclose([x["timestamp"] for x in lines], times[::2], atol=1e-6)

@@ -46,6 +46,10 @@ BOXED_FORMATS = ("mov", "mp4")
 
 _ERRORS = (av.FFmpegError, OSError, ValueError, EOFError)
 
+TICK = Fraction(1, 60000)
+"""The time base of written mp4s: whole ticks for 24, 25, 30, 50, 60 and 30000/1001 frames/s, and within MPEG-4
+part 2's limit of 65535 ticks a second."""
+
 
 @dataclass
 class VideoInfo:
@@ -308,6 +312,7 @@ class VideoWriter:
             s: Any = self._c.add_stream(self.codec, rate=self.rate)
             s.width, s.height = self._even
             s.pix_fmt = "yuv420p"
+            s.codec_context.time_base = s.time_base = TICK  # the frames' own times, finer than the rate
             if self.codec == "libx264":
                 s.options = {"crf": str(crf), "preset": "veryfast"}
             else:  # no constant-quality mode is set here: 0.3 bits a pixel
@@ -318,17 +323,19 @@ class VideoWriter:
             raise VideoError(f"cannot write video {self.path}: {e}") from None
 
     def write(self, frame: np.ndarray, timestamp_s: float | None = None) -> None:
-        """One BGR (H, W, 3) uint8 frame, at ``timestamp_s`` (on the frame-rate grid; a variable-rate source
-        keeps its timing) or right after the previous one."""
+        """One BGR (H, W, 3) uint8 frame, at ``timestamp_s`` (a variable-rate source keeps its timing, to 1/60000 s)
+        or one frame (at ``fps``) after the previous one."""
         if (frame.shape[1], frame.shape[0]) != self.size_wh:
             frame = cv2.resize(frame, self.size_wh, interpolation=cv2.INTER_AREA)
         if self._even != self.size_wh:
             pad_r, pad_b = self._even[0] - self.size_wh[0], self._even[1] - self.size_wh[1]
             frame = cv2.copyMakeBorder(frame, 0, pad_b, 0, pad_r, cv2.BORDER_REPLICATE)
         vf = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="bgr24")
-        at = self._last_pts + 1 if timestamp_s is None else int(round(timestamp_s * self.rate))
+        step = 1 / (self.rate * TICK)  # ticks a frame at the nominal rate
+        nxt = self._last_pts + max(1, int(round(step))) if self._last_pts >= 0 else 0
+        at = nxt if timestamp_s is None else int(round(timestamp_s / TICK))
         self._last_pts = vf.pts = max(at, self._last_pts + 1)
-        vf.time_base = 1 / self.rate
+        vf.time_base = TICK
         self._c.mux(self._s.encode(vf))
 
     def close(self) -> None:
