@@ -212,3 +212,31 @@ def test_overlay_keeps_the_source_timestamps_of_a_variable_frame_rate(tmp_path):
     assert np.allclose(got, times[::2], atol=1e-4)
     lines = [json.loads(x) for x in (tmp_path / "out" / "cameras.jsonl").read_text().splitlines()]
     assert np.allclose([x["timestamp"] for x in lines], times[::2], atol=1e-6)
+
+
+@pytest.mark.parametrize("fmt", ["matroska", "mpegts", "avi"])
+def test_other_containers_cut_short_keep_only_intact_frames(tmp_path, fmt):
+    """Matroska and transport streams do not flag the part of a packet a cut leaves: the Segment's size and the
+    whole 188-byte packets say the file was cut, and the last packet is not decoded."""
+    path = tmp_path / f"v.{fmt}"
+    with av.open(str(path), "w", format=fmt) as c:
+        s = c.add_stream(h264_encoder(), rate=25)
+        s.width, s.height, s.pix_fmt = 160, 96, "yuv420p"
+        for i in range(24):
+            img = np.random.default_rng(i).integers(0, 256, (96, 160, 3), dtype=np.uint8)
+            c.mux(s.encode(av.VideoFrame.from_ndarray(img, format="bgr24")))
+        c.mux(s.encode(None))
+    whole = VideoReader(path)
+    frames = [img for _, _, img in whole.frames()]
+    assert len(frames) == 24 and whole.damage is None
+    data = path.read_bytes()
+    rng = random.Random(2)
+    cut = tmp_path / f"cut.{fmt}"
+    kept = []
+    for off in [rng.randrange(len(data) // 10, len(data) - 1) for _ in range(8)]:
+        cut.write_bytes(data[:off])
+        reader = VideoReader(cut)
+        got = [img for _, _, img in reader.frames()]
+        assert reader.truncated and all(np.array_equal(a, b) for a, b in zip(got, frames, strict=False)), off
+        kept.append(len(got))
+    assert max(kept) < 24 and len(set(kept)) > 3

@@ -3,10 +3,11 @@
 A container header's frame count is often an estimate (OpenCV's ``CAP_PROP_FRAME_COUNT`` is the duration times a
 frame rate or the ``stts`` total, which an edit list or a muxer can overstate), so it never decides whether a file
 was cut short. The data does: :class:`VideoReader` reports damage when the demuxer meets a packet whose data the
-file does not hold whole (FFmpeg flags it corrupt), a read or decode error, or, for an mp4/mov, a file that ends
-inside one of its top-level boxes (a cut between two frames, in the audio between them, ends FFmpeg's demuxing
-silently: measured on 15-20% of random cuts of the shared real clips with sound). Decoding stops before the damaged
-frame (a decoder would return it half grey or smeared); the frames before are kept.
+file does not hold whole (FFmpeg flags it corrupt), a read or decode error, or a file shorter than its container
+says: an mp4/mov that ends inside one of its top-level boxes (a cut between two frames, in the audio between them,
+ends FFmpeg's demuxing silently: measured on 15-20% of random cuts of the shared real clips with sound), a
+Matroska file that ends before its Segment's stated size, a transport stream that ends inside a packet. Decoding
+stops before the damaged frame (a decoder would return it half grey or smeared); the frames before are kept.
 
 :class:`VideoWriter` writes H.264 mp4s (MPEG-4 part 2 where the FFmpeg build has no libx264) fast-start: the index
 first, through the muxer's ``movflags=+faststart``, so a copy cut short still decodes up to where it ends; written
@@ -111,6 +112,57 @@ def _cut_box(p: Path) -> str | None:
     return None
 
 
+def _vint(f: Any) -> tuple[int, bool]:
+    """An EBML variable-size integer from ``f``: (value, all value bits set: an "unknown size")."""
+    first = f.read(1)
+    if not first or first[0] == 0:
+        raise ValueError("not an EBML number")
+    n = 9 - first[0].bit_length()  # length from the leading zeros
+    rest = f.read(n - 1)
+    if len(rest) < n - 1:
+        raise ValueError("cut inside an EBML number")
+    value = first[0] & (0xFF >> n)
+    for b in rest:
+        value = (value << 8) | b
+    return value, value == (1 << (7 * n)) - 1
+
+
+def _cut_segment(p: Path) -> bool:
+    """A Matroska/WebM file that ends before its Segment's stated size (a live recording's unknown size: no)."""
+    try:
+        size = p.stat().st_size
+        with open(p, "rb") as f:
+            if f.read(4) != b"\x1a\x45\xdf\xa3":
+                return False
+            n, _ = _vint(f)
+            f.seek(n, 1)
+            if f.read(4) != b"\x18\x53\x80\x67":
+                return False
+            n, unknown = _vint(f)
+            return not unknown and f.tell() + n > size
+    except (OSError, ValueError):
+        return False
+
+
+TS_PACKET_SIZES = (188, 192, 204)
+"""MPEG-TS packet sizes (plain, M2TS with a 4-byte time code, DVB with FEC): a whole file holds whole packets."""
+
+
+def _cut_reason(p: Path, fmt: str) -> str | None:
+    """Where a container says how long it is: the sentence that says it was cut short, else None."""
+    names = fmt.split(",")
+    if any(k in names for k in BOXED_FORMATS):
+        box = _cut_box(p)
+        return None if box is None else f"the file ends inside its {box} box (cut short)"
+    if "matroska" in names or "webm" in names:
+        return "the file ends before its Segment's stated size (cut short)" if _cut_segment(p) else None
+    if "mpegts" in names:
+        size = p.stat().st_size
+        if all(size % k for k in TS_PACKET_SIZES):
+            return "the file ends inside a transport-stream packet (cut short)"
+    return None
+
+
 def _unopenable_reason(p: Path, why: str) -> str:
     """Why no frame of ``p`` can be located: clearer messages for an mp4 cut short or written without an index."""
     try:
@@ -128,6 +180,8 @@ def _unopenable_reason(p: Path, why: str) -> str:
     cut = _cut_box(p)
     if cut is not None:
         return f"cannot open video {p}: the mp4 ends inside its {cut} box (the file was cut short): {why}"
+    if _cut_segment(p):
+        return f"cannot open video {p}: the file ends before its Segment's stated size (cut short): {why}"
     return f"cannot open video {p}: {why}"
 
 
@@ -215,19 +269,15 @@ class VideoReader:
         return float((frame.pts - start) * s.time_base)
 
     def _decoded(self, container: Any, s: Any) -> Iterator[Any]:
-        """The decoded frames in presentation order, stopping before the first damaged packet (``damage``)."""
-        packets, last_end, stop_pts = 0, -1, None
-        it = container.demux(s)
-        while True:
-            try:
-                pkt = next(it)
-            except StopIteration:
-                break
-            except _ERRORS as e:
-                self.damage = f"reading failed ({e})"
-                break
-            if pkt.size == 0:  # the demuxer's end: flush below
-                break
+        """The decoded frames in presentation order, stopping before the first damaged packet (``damage``).
+
+        A transport stream known to be cut short (:func:`_cut_reason`) has its last packet held back: its demuxer
+        returns the part the file holds unflagged, which decodes damaged (measured on 29 of 30 random cuts;
+        Matroska's drops it: 0 of 30)."""
+        cut = None if self.info.boxed else _cut_reason(self.path, self.info.format)
+        hold = cut is not None and "mpegts" in self.info.format.split(",")
+        packets, last_end, stop_pts, held = 0, -1, None, None
+        for pkt in self._packets(container, s):
             if pkt.is_corrupt:
                 self.damage = "the data of a frame is cut short or corrupt"
                 stop_pts = pkt.pts
@@ -235,16 +285,37 @@ class VideoReader:
             packets += 1
             if pkt.pos is not None and pkt.pos >= 0:
                 last_end = max(last_end, pkt.pos + pkt.size)
+            pkt, held = (held, pkt) if hold else (pkt, None)
+            if pkt is None:
+                continue
             try:
                 yield from s.codec_context.decode(pkt)
             except _ERRORS as e:
                 self.damage = f"decoding failed ({e})"
                 stop_pts = pkt.pts
                 break
+        if held is not None and self.damage is None:
+            stop_pts = held.pts
+        self.damage = self.damage or cut
         yield from self._flush(s, stop_pts)
         self._check_end(packets, last_end)
         if self.damage is not None:
             self.damage = f"{self.damage}; the {self.decoded} frames before it are kept"
+
+    def _packets(self, container: Any, s: Any) -> Iterator[Any]:
+        """The demuxed packets of ``s`` up to the end or a read error (``damage``)."""
+        it = container.demux(s)
+        while True:
+            try:
+                pkt = next(it)
+            except StopIteration:
+                return
+            except _ERRORS as e:
+                self.damage = f"reading failed ({e})"
+                return
+            if pkt.size == 0:  # the demuxer's end
+                return
+            yield pkt
 
     def _flush(self, s: Any, stop_pts: int | None) -> Iterator[Any]:
         """The decoder's last frames; after damage only those shown before the damaged one."""
@@ -258,15 +329,13 @@ class VideoReader:
 
     def _check_end(self, packets: int, last_end: int) -> None:
         """A clean end that is still a cut: an mp4 that ends inside a box (between two frames' data), or, for
-        containers without box sizes, data short of the header's count that runs to the file's last byte (a whole
-        file ends with its index or trailer)."""
+        containers that state no size (not mp4, Matroska, MPEG-TS), data short of the header's count that runs to
+        the file's last byte (a whole file ends with its index or trailer, as an avi does)."""
         if self.damage is not None:
             return
         info = self.info
         if info.boxed:
-            cut = _cut_box(self.path)
-            if cut is not None:
-                self.damage = f"the file ends inside its {cut} box (cut short)"
+            self.damage = _cut_reason(self.path, info.format)
         elif 0 < self.decoded < info.frame_count and last_end >= self.path.stat().st_size:
             self.damage = (f"the file ends inside its data, short of the {info.frame_count} frames its header "
                            "announces")  # fmt: skip
