@@ -19,6 +19,7 @@ nav:
   - Real footage: real-footage.md
   - Measured results: results.md
   - Players in metres: players.md
+  - "Video: frame counts and files": video_io.md
   - Training: training.md
   - Known limits: limits.md
   - Layout and design: layout.md

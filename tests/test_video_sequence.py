@@ -55,19 +55,18 @@ def test_write_sequence_files(tmp_path):
     ann = json.loads((tmp_path / "annotations" / "000000.json").read_text())
     assert ann and all(isinstance(v, list) for v in ann.values())
     # the synthetic mp4 is fast-start: cut at 60 % it still decodes its complete frames, and the run says so
-    from pitchcal.mp4 import complete_video_frames, is_faststart
+    from _video_helpers import is_faststart
     from pitchcal.video import FrameCalibration, process_video
 
     assert is_faststart(tmp_path / "sequence.mp4")
     data = (tmp_path / "sequence.mp4").read_bytes()
     cut = tmp_path / "cut.mp4"
     cut.write_bytes(data[: int(0.6 * len(data))])
-    k, total = complete_video_frames(cut)
-    assert total == n and 0.3 * n < k < n
     summary = process_video(
         cut, tmp_path / "run", lambda imgs: [FrameCalibration(-1, None, 0.0, None, "NONE")] * len(imgs)
     )
-    assert summary.truncated and summary.frames_processed == k
+    k = summary.frames_processed
+    assert summary.truncated and summary.frames_decoded == k and 0.3 * n < k < n
     kept = [json.loads(x) for x in (tmp_path / "run" / "cameras.jsonl").read_text().splitlines()]
     assert [x["index"] for x in kept] == list(range(k))
     for (_, _, a), (_, _, b) in zip(iter_video(cut), frames[:k], strict=True):
@@ -107,15 +106,15 @@ def test_video_cli_no_pitch_in_view(tmp_path, tiny_keypoints):
 
 
 def test_video_cli_truncated_video(tmp_path, tiny_keypoints):
-    from pitchcal.mp4 import complete_video_frames, faststart
+    from pitchcal.video import VideoReader
 
-    video = write_video(tmp_path / "crowd.mp4", [None] * 16)
-    faststart(video)
+    video = write_video(tmp_path / "crowd.mp4", [None] * 16, faststart=True)
     data = video.read_bytes()
     cut = tmp_path / "cut.mp4"
     cut.write_bytes(data[: int(len(data) * 0.6)])
-    n = complete_video_frames(cut)[0]
-    assert 0 < n < 16
+    reader = VideoReader(cut)
+    n = sum(1 for _ in reader.frames())
+    assert 0 < n < 16 and reader.truncated
     out = tmp_path / "out"
     r = runner.invoke(app, ["video", str(cut), "--out", str(out), "--weights-keypoints", str(tiny_keypoints)])
     assert r.exit_code == 3, r.output
@@ -144,3 +143,66 @@ def test_video_cli_errors(tmp_path, tiny_keypoints):
         app, ["video", str(bad), "--out", str(tmp_path / "o2"), "--weights-keypoints", str(tmp_path / "no")]
     )
     assert r.exit_code == 1 and "not found" in r.output
+
+
+def _video_cli(video, out, weights):
+    r = runner.invoke(app, ["video", str(video), "--out", str(out), "--weights-keypoints", str(weights)])
+    assert "Traceback" not in r.output and (r.exception is None or isinstance(r.exception, SystemExit)), r.output
+    return r
+
+
+def _lines(output):
+    """The output's lines but the progress bar's."""
+    return [x for x in output.splitlines() if x.strip() and "frames/s" not in x]
+
+
+def test_video_cli_overstated_header_exits_0_without_warning(tmp_path, tiny_keypoints):
+    from _video_helpers import overstate_frame_count, write_av_video
+
+    video = write_av_video(tmp_path / "over.mp4", [None] * 10)
+    overstate_frame_count(video, 7)  # the header (OpenCV's count) says 17
+    r = _video_cli(video, tmp_path / "out", tiny_keypoints)
+    assert r.exit_code == 0 and "warning" not in r.output, r.output
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["truncated"] is False and s["error"] is None and s["frames_decoded"] == 10 and s["frames_header"] == 17
+
+
+def test_video_cli_cut_at_random_offsets_exits_3_or_1(tmp_path, tiny_keypoints):
+    import random
+
+    from _video_helpers import write_av_video
+
+    data = write_av_video(tmp_path / "v.mp4", [None] * 10).read_bytes()
+    rng = random.Random(29)
+    codes = []
+    for k, off in enumerate([200] + [rng.randrange(1, len(data)) for _ in range(3)]):
+        cut = tmp_path / f"cut{k}.mp4"
+        cut.write_bytes(data[:off])
+        r = _video_cli(cut, tmp_path / f"o{k}", tiny_keypoints)
+        codes.append(r.exit_code)
+        lines = _lines(r.output)
+        if r.exit_code == 1:
+            assert len(lines) == 1 and lines[0].startswith("error: "), r.output
+        else:
+            assert r.exit_code == 3 and "truncated" in r.output, r.output
+            kept = (tmp_path / f"o{k}" / "cameras.jsonl").read_text().splitlines()
+            assert len(kept) == json.loads((tmp_path / f"o{k}" / "summary.json").read_text())["frames_decoded"] > 0
+    assert codes[0] == 1 and 3 in codes
+
+
+def test_video_cli_empty_noise_and_sound_only_are_one_line_errors(tmp_path, tiny_keypoints):
+    import av
+
+    (tmp_path / "empty.mp4").write_bytes(b"")
+    (tmp_path / "noise.mp4").write_bytes(np.random.default_rng(1).integers(0, 256, 20_000, dtype=np.uint8).tobytes())
+    with av.open(str(tmp_path / "sound.m4a"), "w", format="mp4") as c:
+        a = c.add_stream("aac", rate=48000)
+        for k in range(10):
+            f = av.AudioFrame.from_ndarray(np.zeros((1, 1024), np.float32), format="fltp", layout="mono")
+            f.sample_rate, f.pts = 48000, 1024 * k
+            c.mux(a.encode(f))
+        c.mux(a.encode(None))
+    for name, why in (("empty.mp4", "empty"), ("noise.mp4", "not a video"), ("sound.m4a", "no video stream")):
+        r = _video_cli(tmp_path / name, tmp_path / f"o-{name}", tiny_keypoints)
+        lines = _lines(r.output)
+        assert r.exit_code == 1 and len(lines) == 1 and lines[0].startswith("error: ") and why in lines[0], r.output
