@@ -11,6 +11,7 @@ from pitchcal.cli import (
     annotations_cmd,  # noqa: E402,F401  (keypoints, show-annotations)
     calibrate_cmd,  # noqa: E402,F401  (calibrate-annotations, calibrate-keypoints, tune)
     evaluate_cmd,  # noqa: E402,F401  (issue: foundation / evaluator)
+    homography_cmd,  # noqa: E402,F401  (evaluate-homography)
     inference_cmd,  # noqa: E402,F401  (calibrate, submit)
     line_head_cmd,  # noqa: E402,F401  (train-line-head)
     points_cmd,  # noqa: E402,F401  (import-keypoints, evaluate-points)

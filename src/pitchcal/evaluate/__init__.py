@@ -18,7 +18,8 @@ Modules, in data-flow order: :mod:`~pitchcal.evaluate.thresholds` (defaults, the
 (one frame), :mod:`~pitchcal.evaluate.records` (raw JSON -> per-frame records), :mod:`~pitchcal.evaluate.summary`
 (the data-set figures), :mod:`~pitchcal.evaluate.discovery` (GT and prediction files in folders, zips,
 ``cameras.jsonl``), :mod:`~pitchcal.evaluate.folder` (discovered frames -> records -> summary) and
-:mod:`~pitchcal.evaluate.keypoint_metric`.
+:mod:`~pitchcal.evaluate.keypoint_metric`; :mod:`~pitchcal.evaluate.homography_iou` is the WorldCup 2014 benchmark's
+IoU_part / IoU_whole of field homographies.
 """
 
 from pitchcal.evaluate.discovery import (
@@ -31,6 +32,12 @@ from pitchcal.evaluate.discovery import (
 )
 from pitchcal.evaluate.folder import BATCH_FRAMES, evaluate_folder, evaluate_sources, evaluate_sources_batch
 from pitchcal.evaluate.ground_truth import CLASS_ORDER, GroundTruth, GroundTruthError, scale_annotation
+from pitchcal.evaluate.homography_iou import (
+    HomographyFileError,
+    IouSummary,
+    evaluate_homography_folders,
+    homography_ious,
+)
 from pitchcal.evaluate.keypoint_metric import (
     KeypointMetrics,
     evaluate_keypoints,
@@ -63,6 +70,8 @@ __all__ = [
     "FrameScore",
     "GroundTruth",
     "GroundTruthError",
+    "HomographyFileError",
+    "IouSummary",
     "KeypointMetrics",
     "Source",
     "Summary",
@@ -70,6 +79,7 @@ __all__ = [
     "cameras_jsonl_predictions",
     "evaluate_camera",
     "evaluate_folder",
+    "evaluate_homography_folders",
     "evaluate_json",
     "evaluate_json_batch",
     "evaluate_keypoints",
@@ -78,6 +88,7 @@ __all__ = [
     "evaluate_sources_batch",
     "find_ground_truth",
     "find_predictions",
+    "homography_ious",
     "keypoint_errors",
     "keypoints_from_record",
     "normalise_thresholds",
