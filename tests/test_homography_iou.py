@@ -19,6 +19,7 @@ from pitchcal.evaluate.homography_iou import (
     HomographyFileError,
     evaluate_homography_folders,
     homography_ious,
+    iou_whole_image,
     read_homography,
     template_H_image_from_camera,
     template_H_pitch,
@@ -118,6 +119,43 @@ class TestHomographyIous:
             homography_ious(np.eye(3)[None].repeat(2, 0), np.eye(3))
 
 
+def ref_iou_whole_image(pred: np.ndarray, gt: np.ndarray) -> float:
+    """KpSFR's ``calc_iou_whole_with_poly``, re-written with OpenCV's convex polygon intersection (the fixtures'
+    quadrilaterals are convex): the frame's corners through ``gt`` and back through ``pred^-1``, IoU'd with the
+    frame."""
+    corners = np.array([[0, 0], [W - 1, 0], [W - 1, H - 1], [0, H - 1]], np.float64)[:, None]
+    quad = cv2.perspectiveTransform(cv2.perspectiveTransform(corners, gt), np.linalg.inv(pred))[:, 0]
+    frame = corners[:, 0].astype(np.float32)
+    inter, _ = cv2.intersectConvexConvex(frame, quad.astype(np.float32))
+    union = cv2.contourArea(frame) + cv2.contourArea(quad.astype(np.float32)) - inter
+    return float(inter / union)
+
+
+class TestIouWholeImage:
+    def test_matches_the_polygon_code(self) -> None:
+        pairs = _pairs()
+        ours = iou_whole_image(np.stack([p for p, _ in pairs]), np.stack([g for _, g in pairs]))
+        ref = np.array([ref_iou_whole_image(p, g) for p, g in pairs])
+        assert ref.min() < 0.95
+        np.testing.assert_allclose(ours, ref, atol=1e-4)  # float32 in OpenCV
+
+    def test_image_shift_gives_the_overlap_ratio(self) -> None:
+        # pred = gt o shift(-dx px): the frame's quadrilateral is the frame moved dx px, IoU = (W-1-dx)/(W-1+dx)
+        _, g = _pairs()[2]
+        dx = 40.0
+        p = g @ np.array([[1, 0, -dx], [0, 1, 0], [0, 0, 1.0]])
+        assert iou_whole_image(p, g)[0] == pytest.approx((W - 1 - dx) / (W - 1 + dx), abs=1e-9)
+
+    def test_a_crossed_quadrilateral_is_zero_and_singular_is_nan(self) -> None:
+        # P^-1 G sends the frame's corners to a bow-tie (the horizon crosses the frame): shapely calls it invalid
+        _, g = _pairs()[0]
+        src = np.array([[0, 0], [W - 1, 0], [W - 1, H - 1], [0, H - 1]], np.float32)
+        bow = np.array([[0, 0], [W - 1, H - 1], [W - 1, 0], [0, H - 1]], np.float32)
+        m = cv2.getPerspectiveTransform(src, bow)
+        assert iou_whole_image(g @ np.linalg.inv(m), g)[0] == 0.0
+        assert np.isnan(iou_whole_image(np.zeros((3, 3)), g)[0])
+
+
 def test_camera_homography_maps_the_centre_mark_to_the_template_centre() -> None:
     cam = broadcast_cameras(1)[0].rescaled((W, H))
     px = cam.pitch_to_image(np.array([[0.0, 0.0, 0.0], [52.5, 34.0, 0.0]]))  # centre mark, a corner (+x, +y)
@@ -188,6 +226,6 @@ def test_cli(tmp_path) -> None:  # noqa: ANN001
     assert res.exit_code == 0, res.output
     assert "IoU_part  mean 1.0000" in res.output and "completeness 0.5000" in res.output
     assert json.loads((tmp_path / "s.json").read_text())["predicted"] == 2
-    assert (tmp_path / "f.csv").read_text().splitlines()[4].startswith("4,,,,missing")
+    assert (tmp_path / "f.csv").read_text().splitlines()[4].startswith("4,,,,,missing")
     bad = CliRunner().invoke(app, ["evaluate-homography", "--gt", str(tmp_path), "--pred", str(pred_dir)])
     assert bad.exit_code == 2 and "no <id>.homographyMatrix" in bad.output

@@ -33,12 +33,15 @@ def evaluate_homography(
     ),
     json_out: Path | None = typer.Option(None, "--json", help="Write the summary JSON here (atomically)."),
     csv_out: Path | None = typer.Option(
-        None, "--csv", help="Write one CSV row per ground-truth frame here: id, iou_part, iou_whole, status."
+        None,
+        "--csv",
+        help="Write one CSV row per ground-truth frame here: id, iou_part, iou_whole, iou_whole_image, status.",
     ),
 ) -> None:
     """IoU_part and IoU_whole (mean and median) of predicted field homographies against the true ones, as
     Jiang et al. (WACV 2020) define them for the WorldCup 2014 benchmark. Frames without a prediction count
-    as missing (completeness), not as 0."""
+    as missing (completeness), not as 0. Also the image-space whole IoU of KpSFR's code (which NBJW's WC14
+    evaluation uses)."""
     from pitchcal._io import atomic_write
     from pitchcal.evaluate import HomographyFileError, evaluate_homography_folders
     from pitchcal.evaluate.homography_iou import frames_csv
@@ -52,10 +55,14 @@ def evaluate_homography(
     typer.echo(
         f"  frames {summary.frames}, predicted {summary.predicted} (completeness {summary.completeness:.4f})"
     )
-    for name in ("part", "whole"):
+    for name, label in (
+        ("part", "IoU_part "),
+        ("whole", "IoU_whole"),
+        ("whole_image", "IoU_whole, image space (KpSFR)"),
+    ):
         mean, median = getattr(summary, f"iou_{name}_mean"), getattr(summary, f"iou_{name}_median")
         cells = "no prediction" if mean is None else f"mean {mean:.4f}  median {median:.4f}"
-        typer.echo(f"  IoU_{name:<5} {cells}")
+        typer.echo(f"  {label} {cells}")
     if summary.errors:
         typer.echo(f"  {len(summary.errors)} frame(s) could not be read, e.g. {summary.errors[0]['id']}: "
                    f"{summary.errors[0]['error']}")  # fmt: skip

@@ -171,6 +171,88 @@ def homography_ious(
     return part, whole
 
 
+def _polygon_area(poly: FloatArray) -> float:
+    """Unsigned shoelace area of a (K, 2) polygon."""
+    if len(poly) < 3:
+        return 0.0
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def _clip_to_box(poly: FloatArray, x1: float, y1: float) -> FloatArray:
+    """Sutherland-Hodgman: a simple polygon (K, 2) clipped to the box [0, x1] x [0, y1] (the clip region is
+    convex, so the area of the result is the intersection's)."""
+    # each edge of the box as (axis, bound, keep-below)
+    for axis, bound, below in ((0, 0.0, False), (0, x1, True), (1, 0.0, False), (1, y1, True)):
+        if len(poly) == 0:
+            break
+        v = poly[:, axis] - bound
+        inside = v <= 0.0 if below else v >= 0.0
+        out: list[FloatArray] = []
+        for k in range(len(poly)):
+            a, b = poly[k - 1], poly[k]
+            ia, ib = inside[k - 1], inside[k]
+            if ib != ia:  # the edge crosses the boundary
+                t = (bound - a[axis]) / (b[axis] - a[axis])
+                out.append(a + t * (b - a))
+            if ib:
+                out.append(b)
+        poly = np.array(out).reshape(-1, 2)
+    return poly
+
+
+def _segments_cross(p: FloatArray, q: FloatArray, r: FloatArray, s: FloatArray) -> bool:
+    """Whether the segments pq and rs properly intersect."""
+
+    def orient(a: FloatArray, b: FloatArray, c: FloatArray) -> float:
+        return float((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+
+    d1, d2, d3, d4 = orient(p, q, r), orient(p, q, s), orient(r, s, p), orient(r, s, q)
+    return d1 * d2 < 0 and d3 * d4 < 0
+
+
+def iou_whole_image(pred: FloatArray, truth: FloatArray, image_wh: tuple[int, int] = FRAME_WH) -> FloatArray:
+    """The image-space whole IoU that KpSFR's ``calc_iou_whole_with_poly`` computes (NBJW's ``eval_wc14.py`` imports
+    it): the frame's corners ``(0, 0) .. (W-1, H-1)`` mapped by the true homography into the
+    template and back by the predicted one (``P^-1 G``), as a polygon, IoU'd exactly with the frame. 0 where the
+    mapped quadrilateral crosses itself (shapely's invalid polygon) or misses the frame; NaN for a non-finite or
+    singular pair. Jiang et al.'s released code, read with its frame -> template homographies, measures the same
+    region on a rasterised, 4x zoomed-out canvas; :func:`homography_ious`' IoU_whole is the template-space reading.
+
+    Args:
+        pred, truth: (N, 3, 3) or (3, 3) ``template_H_image``.
+
+    Returns:
+        (N,) float64.
+
+    >>> h = np.array([[0.1, 0.0, 5.0], [0.0, 0.1, 30.0], [0.0, 0.0, 1.0]])
+    >>> float(iou_whole_image(h, np.array([[1.0, 0, 0], [0, 1, 0], [0, 0, 1]]) @ h)[0])
+    1.0
+    """
+    p = np.asarray(pred, dtype=np.float64).reshape(-1, 3, 3)
+    g = np.asarray(truth, dtype=np.float64).reshape(-1, 3, 3)
+    if p.shape != g.shape:
+        raise ValueError(f"pred and truth must have the same shape (N, 3, 3), got {p.shape} and {g.shape}")
+    w, h = image_wh[0] - 1.0, image_wh[1] - 1.0
+    corners = np.array([[0.0, 0.0, 1.0], [w, 0.0, 1.0], [w, h, 1.0], [0.0, h, 1.0]])
+    frame_area = w * h
+    out = np.full(len(p), np.nan)
+    for i in range(len(p)):
+        if not (np.all(np.isfinite(p[i])) and np.all(np.isfinite(g[i]))) or abs(np.linalg.det(p[i])) < 1e-300:
+            continue
+        q = corners @ (np.linalg.inv(p[i]) @ g[i]).T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            quad = q[:, :2] / q[:, 2:]
+        if not np.all(np.isfinite(quad)) or _segments_cross(quad[0], quad[1], quad[2], quad[3]) or \
+                _segments_cross(quad[1], quad[2], quad[3], quad[0]):  # fmt: skip
+            out[i] = 0.0
+            continue
+        inter = _polygon_area(_clip_to_box(quad, w, h))
+        union = frame_area + _polygon_area(quad) - inter
+        out[i] = inter / union if union > 0 and inter > 0 else 0.0
+    return out
+
+
 # ---------------------------------------------------------------------------------------------- files and folders
 GT_SUFFIXES = (".homographyMatrix", "_homography.npy")
 """Ground-truth file names: ``<id>.homographyMatrix`` (text, 3 x 3) or ``<id>_homography.npy``."""
@@ -265,6 +347,7 @@ class FrameIou:
     id: str
     iou_part: float | None = None
     iou_whole: float | None = None
+    iou_whole_image: float | None = None
     prediction: str | None = None
     missing: bool = False
     error: str | None = None
@@ -283,6 +366,8 @@ class IouSummary:
     iou_part_median: float | None
     iou_whole_mean: float | None
     iou_whole_median: float | None
+    iou_whole_image_mean: float | None = None
+    iou_whole_image_median: float | None = None
     errors: list[dict[str, str]] = field(default_factory=list)
 
     @property
@@ -296,9 +381,12 @@ class IouSummary:
 
 
 def summarise(frames: list[FrameIou]) -> IouSummary:
-    """Mean and median of IoU_part and IoU_whole over the frames that have them."""
+    """Mean and median of IoU_part, IoU_whole and the image-space IoU_whole over the frames that have them."""
     part = np.array([f.iou_part for f in frames if f.iou_part is not None], dtype=np.float64)
     whole = np.array([f.iou_whole for f in frames if f.iou_whole is not None], dtype=np.float64)
+    whole_img = np.array(
+        [f.iou_whole_image for f in frames if f.iou_whole_image is not None], dtype=np.float64
+    )
 
     def stat(a: FloatArray, fn: Any) -> float | None:
         return float(fn(a)) if a.size else None
@@ -310,6 +398,8 @@ def summarise(frames: list[FrameIou]) -> IouSummary:
         iou_part_median=stat(part, np.median),
         iou_whole_mean=stat(whole, np.mean),
         iou_whole_median=stat(whole, np.median),
+        iou_whole_image_mean=stat(whole_img, np.mean),
+        iou_whole_image_median=stat(whole_img, np.median),
         errors=[{"id": f.id, "error": f.error} for f in frames if f.error is not None],
     )
 
@@ -345,21 +435,25 @@ def evaluate_homography_folders(
             continue
         pairs.append((len(frames) - 1, p, g))
     if pairs:
-        part, whole = homography_ious(
-            np.stack([q[1] for q in pairs]), np.stack([q[2] for q in pairs]), image_wh
-        )
-        for (i, _, _), vp, vw in zip(pairs, part, whole, strict=True):
-            frames[i].iou_part, frames[i].iou_whole = float(vp), float(vw)
+        ps, gs = np.stack([q[1] for q in pairs]), np.stack([q[2] for q in pairs])
+        part, whole = homography_ious(ps, gs, image_wh)
+        whole_img = iou_whole_image(ps, gs, image_wh)
+        for (i, _, _), vp, vw, vi in zip(pairs, part, whole, whole_img, strict=True):
+            frames[i].iou_part, frames[i].iou_whole, frames[i].iou_whole_image = (
+                float(vp),
+                float(vw),
+                float(vi),
+            )
     return frames, summarise(frames)
 
 
 def frames_csv(frames: list[FrameIou]) -> str:
-    """Per-frame CSV: id, iou_part, iou_whole, prediction, status (ok, missing or the error)."""
+    """Per-frame CSV: id, iou_part, iou_whole, iou_whole_image, prediction, status (ok, missing or the error)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["id", "iou_part", "iou_whole", "prediction", "status"])
+    w.writerow(["id", "iou_part", "iou_whole", "iou_whole_image", "prediction", "status"])
     for f in frames:
         status = "missing" if f.missing else (f.error or "ok")
-        cells = ["" if v is None else f"{v:.6f}" for v in (f.iou_part, f.iou_whole)]
+        cells = ["" if v is None else f"{v:.6f}" for v in (f.iou_part, f.iou_whole, f.iou_whole_image)]
         w.writerow([f.id, *cells, f.prediction or "", status])
     return buf.getvalue()
