@@ -8,8 +8,9 @@ taken from the frame's own response statistics, and a structure-tensor direction
 :func:`refine_with_image` aligns a camera with that evidence: every projected ground marking (lines, circles,
 arcs) is sampled every few pixels inside the image, each sample searches along its normal for the nearest
 marking pixel of the same direction, and a point-to-line least squares (each sample's projection moves along its
-normal onto its match; the keypoints as the prior; k1 held near the start's) refines focal length, rotation,
-position and k1; a few rounds with a shrinking search window, like an ICP. The refined camera is kept only when its alignment improves, the
+normal onto its match; the keypoints as the prior; a weak prior on k1 towards 0) refines focal length, rotation,
+position and k1 (kept only where the image determines it, else held at 0); a few rounds with a shrinking search
+window, like an ICP. The refined camera is kept only when its alignment improves, the
 keypoints still agree and no projected marking moved by more than a fraction of the nearest marking spacing
 (so a camera never snaps to a neighbouring line).
 
@@ -28,6 +29,7 @@ import numpy as np
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera
+from pitchcal.geometry.least_squares import cluster_robust_standard_error
 from pitchcal.geometry.rotations import rotation_matrices
 from pitchcal.pitch import SOCCERNET_PITCH, Marking
 
@@ -96,7 +98,13 @@ class ImageRefineConfig:
         max_shift_px: the projected markings may move by at most this, median over the in-image samples (a
             neighbouring line is further away).
         keypoint_weight: weight of a keypoint's squared residual (x its confidence) against a marking sample's.
-        loss_scale_px: soft-L1 scale of the residuals. k1_prior_sigma: prior of k1 around the start's value.
+        loss_scale_px: soft-L1 scale of the residuals. k1_prior_sigma: prior of k1, around 0 (around the start's
+            value when ``k1_evidence_z`` is 0: a solver's spurious k1 was then kept).
+        k1_evidence_z, k1_cell_m: k1 is kept only where the image determines it: |k1| above this many standard
+            errors, the error from the data alone with the samples in each ``k1_cell_m`` square of the pitch (and
+            each keypoint) as one cluster of correlated residuals; otherwise the last round is solved again with
+            k1 = 0 (a zoom lens on a narrow view bends the markings too little to tell k1 from the focal length).
+            0 leaves k1 free near the start's value in every frame (the behaviour before).
         max_iterations: Levenberg-Marquardt iterations per round. max_samples: matched samples used per round at most
             (evenly thinned). keypoint_inlier_px: keypoints further than this from the start
             camera are left out. limits: the sanity limits a refined camera must pass. agree_px: a keypoint
@@ -120,6 +128,8 @@ class ImageRefineConfig:
     keypoint_weight: float = 0.5
     loss_scale_px: float = 2.0
     k1_prior_sigma: float = 0.05
+    k1_evidence_z: float = 3.0
+    k1_cell_m: float = 15.0
     max_iterations: int = 6
     max_samples: int = 200
     keypoint_inlier_px: float = 10.0
@@ -192,6 +202,9 @@ class ImageRefineOutcome:
         features: what the image says of the returned camera (:func:`image_confidence` reads them):
             ``on_marking``, ``explained``, ``samples``, ``keypoints`` (detections used), ``keypoints_agree`` (their
             share within ``agree_px``).
+        distortion_estimated: whether the returned camera's k1 was estimated from this image (False: the
+            refinement held it at 0, the image does not determine it); None when the refinement was not kept
+            (the start camera's k1 is the solver's).
     """
 
     camera: Camera
@@ -202,10 +215,12 @@ class ImageRefineOutcome:
     matches: int = 0
     final: Alignment | None = None
     features: dict[str, float] = field(default_factory=dict)
+    distortion_estimated: bool | None = None
 
     def to_dict(self) -> dict[str, object]:
         return {
             "accepted": self.accepted,
+            "distortion_estimated": self.distortion_estimated,
             "reason": self.reason,
             "matches": self.matches,
             "before": self.before.to_dict(),
@@ -555,16 +570,19 @@ def _solve(
     weight_kp: np.ndarray,
     image_wh: tuple[int, int],
     config: ImageRefineConfig,
-) -> Camera:
+    fix_k1: bool = False,
+) -> tuple[Camera, float]:
     """Point-to-line refinement by a robust (IRLS soft-L1) Levenberg-Marquardt with analytic derivatives: each
     matched sample's projection moves along its (fixed) normal onto its marking pixel, keypoints pull with their
-    confidence, k1 has a prior towards the start's value."""
+    confidence, k1 has a prior towards 0 (towards the start's value with ``k1_evidence_z`` 0; ``fix_k1``: k1 held
+    at 0). Returns the camera and the data's standard error of k1
+    (:func:`~pitchcal.geometry.least_squares.cluster_robust_standard_error`; inf with ``fix_k1``)."""
     pp = np.array([image_wh[0] / 2, image_wh[1] / 2])
     rows = _rows(smp, matched, world_kp, pixels_kp, np.sqrt(config.keypoint_weight * weight_kp), pp)
-    k1_0 = float(camera.distortion[0])
+    k1_0 = 0.0 if fix_k1 or config.k1_evidence_z > 0 else float(camera.distortion[0])
     sigma = config.k1_prior_sigma
     prior_jac = np.zeros((1, 8))
-    prior_jac[0, 7] = 1.0 / sigma
+    prior_jac[0, 7] = 0.0 if fix_k1 else 1.0 / sigma
 
     def residuals(pose: _Pose, with_jac: bool) -> tuple[np.ndarray, np.ndarray | None]:
         r, jac, front = _row_residuals(pose, rows, with_jac)
@@ -572,6 +590,8 @@ def _solve(
         if jac is None:
             return r, None
         jac[~front] = 0.0
+        if fix_k1:
+            jac[:, 7] = 0.0
         return r, np.concatenate([jac, prior_jac])
 
     pose = _Pose(camera.fx, camera.rotation, camera.position.astype(np.float64), k1_0)
@@ -604,10 +624,25 @@ def _solve(
             lam *= 4
         if not improved or converged:
             break
+    se = float("inf")
+    if not fix_k1 and j is not None:
+        n = len(r) - 1  # the data rows (the last is the prior's)
+        se = cluster_robust_standard_error(
+            j[:n], r[:n], w[:n], _k1_clusters(rows, len(smp), config.k1_cell_m), 7
+        )
     dist = np.zeros(12)
     dist[0] = pose.k1
     return Camera(fx=pose.f, fy=pose.f, cx=pp[0], cy=pp[1], rotation=pose.rotation, position=pose.centre,
-                  distortion=dist)  # fmt: skip
+                  distortion=dist), se  # fmt: skip
+
+
+def _k1_clusters(rows: _Rows, n_samples: int, cell_m: float) -> np.ndarray:
+    """(M,) cluster ids of the rows: marking samples by the ``cell_m`` square of the pitch they lie in, each
+    keypoint (its x and y rows) on its own."""
+    cell = np.floor(rows.world[:n_samples, :2] / cell_m).astype(np.int64)
+    sample_ids = (cell[:, 0] + 1000) * 2000 + (cell[:, 1] + 1000)
+    keypoint_ids = 10**8 + np.arange(len(rows.world) - n_samples) // 2
+    return np.concatenate([sample_ids, keypoint_ids])
 
 
 def _median_shift(a: Camera, b: Camera, image_wh: tuple[int, int]) -> float:
@@ -699,6 +734,8 @@ def refine_with_image(
     before = _aligned(start_samples, evidence, config, False, start_table)
     cam = camera
     n_matches = 0
+    k1_se = float("inf")
+    last: tuple[Samples, np.ndarray] | None = None
     for window in config.windows_px:
         if cam is camera and shared:
             smp, matched = _matched(start_samples, start_table, window)
@@ -711,17 +748,23 @@ def refine_with_image(
             pick = np.linspace(0, n_matches - 1, config.max_samples).astype(int)
             smp = smp.take(pick)
             matched = matched[pick]
-        cam = _solve(cam, smp, matched, world[inl], pixels[inl], conf[inl], image_wh, config)
+        cam, k1_se = _solve(cam, smp, matched, world[inl], pixels[inl], conf[inl], image_wh, config)
+        last = (smp, matched)
         if camera_problem(cam, config.limits) is not None:
             return finish(camera, False, before, "implausible camera", n_matches)
-    if cam is camera:
+    if cam is camera or last is None:
         return finish(camera, False, before, f"too few matches ({n_matches})", n_matches)
+    k1_free = config.k1_evidence_z <= 0 or abs(float(cam.distortion[0])) > config.k1_evidence_z * k1_se
+    if not k1_free:  # the image does not determine k1: the last round again, k1 held at 0
+        cam, _ = _solve(cam, *last, world[inl], pixels[inl], conf[inl], image_wh, config, fix_k1=True)
+        if camera_problem(cam, config.limits) is not None:
+            return finish(camera, False, before, "implausible camera", n_matches)
     after = alignment(cam, evidence, config)
     kp_err1 = cam.reprojection_errors(world, pixels)
     reason = _rejection(camera, cam, (before, after), (kp_err0[inl], kp_err1[inl]), image_wh, config)
     if reason:
         return finish(camera, False, after, reason, n_matches)
-    return finish(cam, True, after, "", n_matches)
+    return replace(finish(cam, True, after, "", n_matches), distortion_estimated=k1_free)
 
 
 

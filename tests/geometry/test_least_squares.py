@@ -78,3 +78,20 @@ def test_a_context_from_the_base_point_reaches_the_perturbed_evaluations() -> No
     x2 = x + 1e-3
     fd.jac(x2)
     assert seen == [(1, None), (3, ("ctx", float(x2[0])))]
+
+
+def test_cluster_robust_standard_error_counts_a_cluster_once() -> None:
+    # nine copies of every row (a marking's samples sharing one error) carry no more information than one copy
+    # when each row's copies form a cluster; taken as independent rows they would look 3x better determined
+    from pitchcal.geometry.least_squares import cluster_robust_standard_error
+
+    rng = np.random.default_rng(1)
+    j = np.column_stack([np.ones(60), rng.normal(size=60)])
+    r = rng.normal(size=60)
+    one = cluster_robust_standard_error(j, r, np.ones(60), np.arange(60), 1)
+    jj, rr = np.repeat(j, 9, axis=0), np.repeat(r, 9)
+    clustered = cluster_robust_standard_error(jj, rr, np.ones(540), np.repeat(np.arange(60), 9), 1)
+    independent = cluster_robust_standard_error(jj, rr, np.ones(540), np.arange(540), 1)
+    assert clustered == pytest.approx(one, rel=1e-9)
+    assert independent == pytest.approx(one / 3.0, rel=0.02)
+    assert cluster_robust_standard_error(j, r, np.ones(60), np.zeros(60, int), 1) == float("inf")

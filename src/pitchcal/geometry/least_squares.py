@@ -15,7 +15,14 @@ import numpy as np
 
 FloatArray = np.ndarray
 
-__all__ = ["FiniteDifferenceProblem", "fd_jacobian", "fd_problem", "fd_residuals_jacobian", "scipy_steps"]
+__all__ = [
+    "FiniteDifferenceProblem",
+    "cluster_robust_standard_error",
+    "fd_jacobian",
+    "fd_problem",
+    "fd_residuals_jacobian",
+    "scipy_steps",
+]
 
 _FD_REL_STEP = float(np.finfo(np.float64).eps) ** 0.5
 
@@ -113,3 +120,43 @@ def fd_problem(
     (:class:`FiniteDifferenceProblem` with scipy's steps)."""
     problem = FiniteDifferenceProblem(_without_context(resid_batch))
     return problem.fun, problem.jac
+
+
+def cluster_robust_standard_error(
+    jac: FloatArray, residuals: FloatArray, weights: FloatArray, clusters: np.ndarray, index: int
+) -> float:
+    """Standard error of parameter ``index`` at a (robust) least-squares solution, from the data alone, with the
+    residuals' correlation inside each cluster allowed (the sandwich ``A^-1 B A^-1``, ``A = J^T W J``,
+    ``B = sum_c s_c s_c^T C / (C - 1)`` over the clusters' scores ``s_c = J_c^T W_c r_c``). Dense samples along
+    one marking share their error (a bent line, a mismatched stretch), so treating them as independent would
+    make a parameter look far better determined than it is.
+
+    Args:
+        jac: (M, D) residual derivatives. residuals: (M,). weights: (M,) IRLS weights of the robust loss.
+        clusters: (M,) int cluster id of each row.
+        index: the parameter.
+
+    Returns:
+        The standard error; inf when fewer than 3 clusters or ``A`` is singular.
+
+    >>> rng = np.random.default_rng(0)
+    >>> j = np.column_stack([np.ones(400), rng.normal(size=400)])
+    >>> se = cluster_robust_standard_error(j, rng.normal(size=400), np.ones(400), np.arange(400), 1)
+    >>> bool(0.04 < se < 0.06)  # about 1 / sqrt(400)
+    True
+    """
+    ids, inv = np.unique(clusters, return_inverse=True)
+    n_c = len(ids)
+    if n_c < 3:
+        return float("inf")
+    jw = jac * weights[:, None]
+    a = jw.T @ jac
+    scores = np.zeros((n_c, jac.shape[1]))
+    np.add.at(scores, inv, jw * residuals[:, None])
+    meat = scores.T @ scores * (n_c / (n_c - 1))
+    try:
+        a_inv = np.linalg.inv(a + 1e-12 * np.eye(len(a)) * max(1.0, float(np.trace(a))))
+    except np.linalg.LinAlgError:
+        return float("inf")
+    var = float((a_inv @ meat @ a_inv)[index, index])
+    return float(np.sqrt(var)) if np.isfinite(var) and var >= 0 else float("inf")
