@@ -223,22 +223,24 @@ def test_min_confidence_drops_cameras_with_the_reason(tmp_path) -> None:  # type
 
 
 def test_k1_is_held_at_zero_unless_the_image_determines_it() -> None:
-    # true k1 = 0, the start carries a spurious k1 = 0.3: the refined camera's k1 is estimated only where the
-    # markings determine it (then it comes back near 0), else held at 0 (the record says which); measured on
-    # these three narrow views (f 2400-2700 px): held at 0 on all, 0.07-0.26 px from the true markings, where
-    # k1 left free near the start's value ended at 0.05-0.23 and 0.18-0.41 px
+    # narrow views (f 2400-2700 px, true k1 = 0): the markings bend too little to tell k1 from the focal
+    # length, so the refinement holds k1 at 0 (left free it moves to -0.014..0.009); a wide view's true
+    # k1 = -0.141 (frame 8, f 1710 px) is determined and kept; the record says which
     for f in _frames_with_markings(3):
-        if f.camera.has_distortion:
-            continue
-        start = _perturbed(f.camera, 2.0).with_distortion(np.r_[0.3, np.zeros(11)])
+        start = _perturbed(f.camera, 2.0)
+        assert not start.has_distortion
         out = refine_with_image(start, _keypoints_of(f.camera), f.image)
         assert out.accepted, out.reason
-        assert out.distortion_estimated is not None
-        k1 = float(out.camera.distortion[0])
-        assert k1 == 0.0 if not out.distortion_estimated else abs(k1) < 0.1
-        assert out.to_dict()["distortion_estimated"] == out.distortion_estimated
+        assert out.distortion_estimated is False and not out.camera.has_distortion
+        assert out.to_dict()["distortion_estimated"] is False
+        assert _sample_error(f.camera, out.camera) < 0.5
         free = refine_with_image(
             start, _keypoints_of(f.camera), f.image, config=ImageRefineConfig(k1_evidence_z=0)
         )
-        assert free.distortion_estimated is True
-        assert _sample_error(f.camera, out.camera) <= _sample_error(f.camera, free.camera) + 0.5
+        assert free.distortion_estimated is True and free.camera.has_distortion
+    wide = render_frame(SEED, 8)
+    assert wide.camera.distortion[0] == pytest.approx(-0.141, abs=1e-3)
+    start = _perturbed(wide.camera.with_distortion(np.zeros(12)), 2.0)
+    out = refine_with_image(start, _keypoints_of(wide.camera), wide.image)
+    assert out.accepted and out.distortion_estimated is True
+    assert float(out.camera.distortion[0]) == pytest.approx(-0.141, abs=0.02)

@@ -8,8 +8,8 @@ taken from the frame's own response statistics, and a structure-tensor direction
 :func:`refine_with_image` aligns a camera with that evidence: every projected ground marking (lines, circles,
 arcs) is sampled every few pixels inside the image, each sample searches along its normal for the nearest
 marking pixel of the same direction, and a point-to-line least squares (each sample's projection moves along its
-normal onto its match; the keypoints as the prior; a weak prior on k1 towards 0) refines focal length, rotation,
-position and k1 (kept only where the image determines it, else held at 0); a few rounds with a shrinking search
+normal onto its match; the keypoints as the prior; k1 held near the start's) refines focal length, rotation,
+position and k1 (kept only where the image determines it, else 0); a few rounds with a shrinking search
 window, like an ICP. The refined camera is kept only when its alignment improves, the
 keypoints still agree and no projected marking moved by more than a fraction of the nearest marking spacing
 (so a camera never snaps to a neighbouring line).
@@ -98,13 +98,12 @@ class ImageRefineConfig:
         max_shift_px: the projected markings may move by at most this, median over the in-image samples (a
             neighbouring line is further away).
         keypoint_weight: weight of a keypoint's squared residual (x its confidence) against a marking sample's.
-        loss_scale_px: soft-L1 scale of the residuals. k1_prior_sigma: prior of k1, around 0 (around the start's
-            value when ``k1_evidence_z`` is 0: a solver's spurious k1 was then kept).
+        loss_scale_px: soft-L1 scale of the residuals. k1_prior_sigma: prior of k1 around the start's value.
         k1_evidence_z, k1_cell_m: k1 is kept only where the image determines it: |k1| above this many standard
             errors, the error from the data alone with the samples in each ``k1_cell_m`` square of the pitch (and
             each keypoint) as one cluster of correlated residuals; otherwise the last round is solved again with
             k1 = 0 (a zoom lens on a narrow view bends the markings too little to tell k1 from the focal length).
-            0 leaves k1 free near the start's value in every frame (the behaviour before).
+            0 leaves k1 free in every frame (the behaviour before).
         max_iterations: Levenberg-Marquardt iterations per round. max_samples: matched samples used per round at most
             (evenly thinned). keypoint_inlier_px: keypoints further than this from the start
             camera are left out. limits: the sanity limits a refined camera must pass. agree_px: a keypoint
@@ -574,12 +573,12 @@ def _solve(
 ) -> tuple[Camera, float]:
     """Point-to-line refinement by a robust (IRLS soft-L1) Levenberg-Marquardt with analytic derivatives: each
     matched sample's projection moves along its (fixed) normal onto its marking pixel, keypoints pull with their
-    confidence, k1 has a prior towards 0 (towards the start's value with ``k1_evidence_z`` 0; ``fix_k1``: k1 held
-    at 0). Returns the camera and the data's standard error of k1
+    confidence, k1 has a prior towards the start's value (``fix_k1``: k1 held at 0). Returns the camera and the
+    data's standard error of k1
     (:func:`~pitchcal.geometry.least_squares.cluster_robust_standard_error`; inf with ``fix_k1``)."""
     pp = np.array([image_wh[0] / 2, image_wh[1] / 2])
     rows = _rows(smp, matched, world_kp, pixels_kp, np.sqrt(config.keypoint_weight * weight_kp), pp)
-    k1_0 = 0.0 if fix_k1 or config.k1_evidence_z > 0 else float(camera.distortion[0])
+    k1_0 = 0.0 if fix_k1 else float(camera.distortion[0])
     sigma = config.k1_prior_sigma
     prior_jac = np.zeros((1, 8))
     prior_jac[0, 7] = 0.0 if fix_k1 else 1.0 / sigma
