@@ -20,6 +20,7 @@ nav:
   - Measured results: results.md
   - Players in metres: players.md
   - "Video: frame counts and files": video_io.md
+  - "Homography IoU (WC14)": homography-iou.md
   - Training: training.md
   - Known limits: limits.md
   - Layout and design: layout.md

@@ -9,6 +9,7 @@ import pytest
 from pitchcal.camera import Camera
 from pitchcal.image_evidence import (
     GROUND_MARKINGS,
+    ImageRefineConfig,
     alignment,
     marking_evidence,
     projected_samples,
@@ -219,3 +220,27 @@ def test_min_confidence_drops_cameras_with_the_reason(tmp_path) -> None:  # type
             assert r["confidence"] >= 0.95 and r["image_refinement"]["final"]["on_marking"] > 0
     for r in low:
         assert not r["found"] and r["confidence"] < 0.95
+
+
+def test_k1_is_held_at_zero_unless_the_image_determines_it() -> None:
+    # narrow views (f 2400-2700 px, true k1 = 0): the markings bend too little to tell k1 from the focal
+    # length, so the refinement holds k1 at 0 (left free it moves to -0.014..0.009); a wide view's true
+    # k1 = -0.141 (frame 8, f 1710 px) is determined and kept; the record says which
+    for f in _frames_with_markings(3):
+        start = _perturbed(f.camera, 2.0)
+        assert not start.has_distortion
+        out = refine_with_image(start, _keypoints_of(f.camera), f.image)
+        assert out.accepted, out.reason
+        assert out.distortion_estimated is False and not out.camera.has_distortion
+        assert out.to_dict()["distortion_estimated"] is False
+        assert _sample_error(f.camera, out.camera) < 0.5
+        free = refine_with_image(
+            start, _keypoints_of(f.camera), f.image, config=ImageRefineConfig(k1_evidence_z=0)
+        )
+        assert free.distortion_estimated is True and free.camera.has_distortion
+    wide = render_frame(SEED, 8)
+    assert wide.camera.distortion[0] == pytest.approx(-0.141, abs=1e-3)
+    start = _perturbed(wide.camera.with_distortion(np.zeros(12)), 2.0)
+    out = refine_with_image(start, _keypoints_of(wide.camera), wide.image)
+    assert out.accepted and out.distortion_estimated is True
+    assert float(out.camera.distortion[0]) == pytest.approx(-0.141, abs=0.02)
