@@ -61,13 +61,15 @@ def weights_from_spec(spec: str, tmp: Path) -> Path:
 
 
 def _run(name: str, weights: Path | None, frames: Path, labels: list, out: Path, refine: bool = True,
-         backend: str = "auto", precision: str = "auto", threads: int | None = None) -> dict:  # fmt: skip
+         backend: str = "auto", precision: str = "auto", threads: int | None = None,
+         flip_test: bool = True) -> dict:  # fmt: skip
     from pitchcal.pipeline import Calibrator
     from pitchcal.pipeline.folder import calibrate_folder, collect_inputs
     from pitchcal.point_metric import evaluate_points, summarise
 
     t0 = time.perf_counter()  # what `pitchcal calibrate FRAMES --out OUT` runs, from the Calibrator's creation on
-    cal = Calibrator(weights, refine_image=refine, backend=backend, precision=precision, threads=threads)
+    cal = Calibrator(weights, refine_image=refine, backend=backend, precision=precision, threads=threads,
+                     flip_test=flip_test)  # fmt: skip
     calibrate_folder(collect_inputs([frames]), out, cal, quiet=True)
     wall = time.perf_counter() - t0
     summary, rows = evaluate_points(labels, out)
@@ -104,6 +106,7 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=0)
     ap.add_argument("--backend", default="auto", help="pitchcal calibrate --backend (auto, torch, onnx)")
     ap.add_argument("--precision", default="auto", help="pitchcal calibrate --precision (auto, fp32, int8)")
+    ap.add_argument("--no-flip-test", action="store_true", help="pitchcal calibrate --no-flip-test")
     ap.add_argument("--markdown", type=Path, default=None, help="also write the tables here")
     args = ap.parse_args()
 
@@ -125,7 +128,7 @@ def main() -> int:
             spec = None if spec is None else spec.removesuffix("+norefine")
             weights = None if spec is None else weights_from_spec(spec, tmp)
             r = _run(name, weights, frames, labels, tmp / f"cams_{name}", refine, args.backend, args.precision,
-                     args.threads or None)  # fmt: skip
+                     args.threads or None, not args.no_flip_test)  # fmt: skip
             s = r["summary"]
             print(
                 f"{name}: {s['frames']} frames, completeness {s['completeness']:.3f}, pck@5 {s['pck@5']:.3f}, "
