@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from pitchcal.camera import Camera
 from pitchcal.pitch import (
     CLASS_NAMES,
     LINE_MODEL_CLASSES,
@@ -24,12 +23,14 @@ from pitchcal.pitch import (
 )
 
 if TYPE_CHECKING:
+    from pitchcal.camera import Camera
     from pitchcal.inference import Calibrator, ImageResult
 
 __version__ = "0.1.0"
 
-_LAZY = {"Calibrator": "pitchcal.inference", "ImageResult": "pitchcal.inference"}
-"""Attributes imported on first access (they need torch)."""
+_LAZY = {"Calibrator": "pitchcal.inference", "ImageResult": "pitchcal.inference", "Camera": "pitchcal.camera"}
+"""Attributes imported on first access (the first two need torch; Camera needs scipy, 1.5 s of the CLI's start-up,
+which a refused second run on a busy folder should not pay)."""
 
 
 def __getattr__(name: str) -> Any:

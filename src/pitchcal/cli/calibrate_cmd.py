@@ -10,7 +10,7 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app, fail
+from pitchcal.cli.app import app, fail, hold_output
 from pitchcal.run import map_with_progress
 
 
@@ -121,7 +121,7 @@ def calibrate_annotations(
 
     files = _annotation_files(annotations)
     cfg = _solver_config(config_file, algorithm, refine, distortion)
-    out.mkdir(parents=True, exist_ok=True)
+    hold_output(out)
     pert = Perturbation(noise, dropout, outliers, seed)
     tasks = [OracleTask(p, (width, height), lines, cfg, pert, out) for p in files]
     outcomes = map_with_progress(run_oracle_task, tasks, workers, "calibrating")
@@ -161,7 +161,7 @@ def calibrate_keypoints(
     if not any(line.strip() for line in text_lines):
         fail(f"--keypoints {keypoints} is empty (expected a keypoints JSONL, one record per frame)")
     cfg = _solver_config(config_file, algorithm, refine, distortion)
-    out.mkdir(parents=True, exist_ok=True)
+    hold_output(out)
     tasks = [
         KeypointTask(line, i + 1, (width, height), lines, cfg, out) for i, line in enumerate(text_lines) if line.strip()
     ]  # fmt: skip

@@ -15,7 +15,7 @@ from typing import Any
 import typer
 
 from pitchcal._io import atomic_path, atomic_write
-from pitchcal.cli.app import app, fail, parse_wh, write_png
+from pitchcal.cli.app import app, fail, hold_output, parse_wh, write_png
 from pitchcal.run import EngineError
 
 log = logging.getLogger(__name__)
@@ -500,6 +500,7 @@ def calibrate_cmd(
     items = collect_inputs(inputs)
     if not items:
         fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
+    hold_output(out)
     check_engine(engine, address)
     cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend,
                       batch_size=batch, use_lines=lines)  # fmt: skip
@@ -550,6 +551,7 @@ def submit_cmd(
     if not items:
         fail(f"--images {images}: no images in this folder; no submission written")
     work_dir = work or out.with_name(out.stem + "_cameras")
+    hold_output(work_dir)
     cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend)
     s = run_calibrate(items, work_dir, cal, batch=batch, size=(960, 540))
     out.parent.mkdir(parents=True, exist_ok=True)

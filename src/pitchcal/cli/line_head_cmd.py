@@ -10,7 +10,7 @@ from pathlib import Path
 import typer
 
 from pitchcal._io import atomic_write
-from pitchcal.cli.app import app, fail
+from pitchcal.cli.app import app, fail, hold_output
 from pitchcal.run import rate_progress
 
 
@@ -57,7 +57,7 @@ def train_line_head_command(
         )
     except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
         fail(f"bad config: {' '.join(str(exc).split())}")
-    out.mkdir(parents=True, exist_ok=True)
+    hold_output(out)
     atomic_write(out / "config.yaml", yaml.safe_dump(cfg.to_dict(), sort_keys=False))
     log = logging.getLogger("pitchcal.train")
     log.setLevel(logging.INFO)

@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app, fail, parse_wh
+from pitchcal.cli.app import app, fail, hold_output, parse_wh
 
 
 def _json_number(x: float) -> float | None:
@@ -84,7 +84,7 @@ def import_keypoints(
     pairs = list(kp32.find_frames(dataset))
     if not pairs:
         fail(f"no images in {dataset} (expected */images/*.jpg with */labels/*.txt)")
-    out.mkdir(parents=True, exist_ok=True)
+    hold_output(out)
     labels, skipped, rmses = _import_frames(pairs, out, wh, fmt, max_rmse, progress)
     _write_jsonl(out / "labels.jsonl", labels)
     _write_jsonl(out / "skipped.jsonl", skipped)

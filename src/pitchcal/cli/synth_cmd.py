@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from pitchcal.cli.app import app
+from pitchcal.cli.app import app, hold_output
 from pitchcal.run import rate_progress
 
 
@@ -57,6 +57,8 @@ def synth(
     Long for a command: its 20 options are the signature; the body checks them and hands over to write_split,
     contact_sheet or write_sequence.
     """
+    if out is not None:
+        hold_output(out)
     from dataclasses import replace
 
     import cv2

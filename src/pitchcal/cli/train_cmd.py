@@ -12,7 +12,7 @@ from pathlib import Path
 
 import typer
 
-from pitchcal.cli.app import app, fail
+from pitchcal.cli.app import app, fail, hold_output
 
 RUN_FILES = ("state.pt", "last.safetensors", "best.safetensors", "history.jsonl", "summary.json")
 """The files of a run that a new run in the same folder would overwrite or append to."""
@@ -117,6 +117,9 @@ def train_command(
             )
     except (OSError, ValueError, TypeError, yaml.YAMLError) as exc:
         fail(f"bad config: {' '.join(str(exc).split())}")
+    if rank == 0:  # one run per folder (its other torchrun ranks share it)
+        hold_output(out)
+    out.mkdir(parents=True, exist_ok=True)
     existing = [f for f in RUN_FILES if (out / f).is_file()]
     if existing and not resume and not overwrite:
         fail(
@@ -129,7 +132,6 @@ def train_command(
     if overwrite and rank == 0:
         for f in existing:
             (out / f).unlink(missing_ok=True)
-    out.mkdir(parents=True, exist_ok=True)
     try:
         with _train_log(out, progress, rank):
             summary = train(

@@ -16,7 +16,7 @@ from typing import Any
 import typer
 
 from pitchcal._io import atomic_write
-from pitchcal.cli.app import app, fail, parse_wh, write_png
+from pitchcal.cli.app import app, fail, hold_output, parse_wh, write_png
 from pitchcal.cli.inference_cmd import check_engine, run_key
 
 log = logging.getLogger(__name__)
@@ -341,6 +341,7 @@ def video_cmd(
 
     An mp4 cut short can be decoded only when it was written fast-start (its index first), as pitchcal's own mp4s are.
     """  # one line per paragraph: typer keeps the line breaks of help text
+    hold_output(out)
     from pitchcal.run import rate_progress
     from pitchcal.video import VideoConfig
 
