@@ -144,3 +144,14 @@ def test_two_synth_runs_at_once_write_each_frame_once(tmp_path: Path) -> None:
         pytest.skip("the first run finished before the second started")
     assert second.returncode == EXIT_BUSY, second.stderr
     assert len(list(out.glob("*.jpg"))) == 6 and not (out / LOCK_NAME).exists()
+
+
+def test_a_run_that_writes_nothing_leaves_no_folder(tmp_path: Path) -> None:
+    """The lock made the folder: released with nothing written, the folder (and its new parents) go again."""
+    out = tmp_path / "a" / "b"
+    with OutputLock(out):
+        assert out.is_dir()
+    assert not (tmp_path / "a").exists()
+    with OutputLock(out):
+        (out / "results.jsonl").write_text("{}\n")
+    assert (out / "results.jsonl").exists() and not (out / LOCK_NAME).exists()

@@ -10,20 +10,35 @@ fails removes its temporary file and leaves the old content in place.
   (``cv2.imwrite``, ``zipfile``, safetensors; give ``suffix`` when the writer picks its format by extension).
 - :func:`temp_beside` / :func:`commit`: the same two halves for a writer whose open and close are apart in time
   (:class:`pitchcal.video.VideoWriter`).
+- :func:`open_append`: an append-only JSONL log (a resume file) whose last line a killed run or a full disk may
+  have cut: the cut line is dropped before anything is appended, so every line stays one whole record.
+- :func:`is_disk_error`: the OSErrors of the file system as a whole (full, read-only, over quota), which end a
+  run instead of failing one item after the other.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import IO
 
-__all__ = ["atomic_path", "atomic_write", "commit", "temp_beside"]
+__all__ = ["DISK_ERRNOS", "atomic_path", "atomic_write", "commit", "is_disk_error", "open_append", "temp_beside"]
 
 FILE_MODE = 0o644
 """Mode of every file written here (``mkstemp`` alone makes 0600 files, which other users could not read)."""
+
+DISK_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS})
+"""errnos that no later item of a batch can escape: the disk is full, over quota or read-only."""
+
+
+def is_disk_error(e: BaseException) -> bool:
+    """True for an OSError of the whole file system (:data:`DISK_ERRNOS`): a batch stops on it rather than
+    recording the same failure for every item that follows."""
+    return isinstance(e, OSError) and e.errno in DISK_ERRNOS
 
 
 def temp_beside(path: str | Path, suffix: str = ".tmp") -> Path:
@@ -45,8 +60,9 @@ def commit(tmp: str | Path, path: str | Path) -> None:
         finally:
             os.close(fd)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         Path(tmp).unlink(missing_ok=True)
+        _name_file(e, path)
         raise
 
 
@@ -54,13 +70,24 @@ def commit(tmp: str | Path, path: str | Path) -> None:
 def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     """Yield a temporary path beside ``path`` to write; on a clean exit it replaces ``path``, on an exception it
     is removed (``path`` keeps its old content)."""
-    tmp = temp_beside(path, suffix)
+    try:
+        tmp = temp_beside(path, suffix)
+    except OSError as e:
+        _name_file(e, path)
+        raise
     try:
         yield tmp
-    except BaseException:
+    except BaseException as e:
         tmp.unlink(missing_ok=True)
+        _name_file(e, path)
         raise
     commit(tmp, path)
+
+
+def _name_file(e: BaseException, path: str | Path) -> None:
+    """An OSError without a file name (a failed ``write`` or ``fsync``) gets ``path``'s, for its error line."""
+    if isinstance(e, OSError) and e.filename is None:
+        e.filename = str(path)
 
 
 def atomic_write(path: str | Path, data: bytes | str) -> None:
@@ -68,3 +95,31 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
     raw = data.encode() if isinstance(data, str) else data
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         f.write(raw)
+
+
+def open_append(path: str | Path) -> IO[str]:
+    """``path`` opened to append text lines (created when missing); a last line without its newline (a run killed
+    mid-write, a full disk) is cut off first, so that the next line appended is not glued to it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+b") as f:
+        size = f.seek(0, os.SEEK_END)
+        if size:
+            f.seek(size - 1)
+            if f.read(1) != b"\n":
+                f.truncate(_after_last_newline(f, size))
+    return open(path, "a", encoding="utf-8")  # noqa: SIM115 - returned to the caller, who closes it
+
+
+def _after_last_newline(f: IO[bytes], size: int) -> int:
+    """The offset just after the last newline of the first ``size`` bytes of ``f`` (0 without one), read from
+    the end in 64 KiB steps."""
+    end = size
+    while end > 0:
+        start = max(0, end - 65536)
+        f.seek(start)
+        i = f.read(end - start).rfind(b"\n")
+        if i >= 0:
+            return start + i + 1
+        end = start
+    return 0

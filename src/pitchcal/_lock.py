@@ -73,6 +73,15 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_close_in_child)
 
 
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove those of ``folders`` (innermost first) that are still empty."""
+    for d in folders:
+        try:
+            d.rmdir()
+        except OSError:
+            return
+
+
 class OutputLock:
     """``with OutputLock(folder):`` this process is the folder's only pitchcal writer, or :class:`OutputBusy` is
     raised at once (nothing written). The folder is created when missing; an OSError (a read-only or full file
@@ -81,8 +90,10 @@ class OutputLock:
     def __init__(self, folder: str | Path) -> None:
         self.folder = Path(folder)
         self._key: str | None = None
+        self._created: list[Path] = []  # the folders acquire made, innermost first
 
     def acquire(self) -> OutputLock:
+        missing = [d for d in (self.folder, *self.folder.parents) if not d.exists()]
         self.folder.mkdir(parents=True, exist_ok=True)
         key = os.path.realpath(self.folder)
         with _held_guard:
@@ -91,9 +102,14 @@ class OutputLock:
                 _held[key] = (fd, depth + 1)
                 self._key = key
                 return self
-            fd = self._take(self.folder / LOCK_NAME)
+            try:
+                fd = self._take(self.folder / LOCK_NAME)
+            except BaseException:
+                _remove_empty(missing)
+                raise
             _held[key] = (fd, 1)
             self._key = key
+            self._created = missing
         return self
 
     def _take(self, path: Path) -> int:
@@ -151,6 +167,7 @@ class OutputLock:
             except OSError:
                 pass
             os.close(fd)
+            _remove_empty(self._created)  # a run that failed before writing anything leaves no folder behind
 
     def __enter__(self) -> OutputLock:
         return self.acquire()

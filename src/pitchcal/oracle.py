@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from pitchcal._io import atomic_write
+from pitchcal._io import atomic_write, is_disk_error
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.core import calibrate
 from pitchcal.calibrate.result import CalibrationResult, FailReason
@@ -207,6 +207,8 @@ def run_frame_safely(
         if result and out_dir is not None:
             write_camera(out_dir, frame_id, result)
     except Exception as exc:  # noqa: BLE001 - the batch's per-frame boundary (see module docstring)
+        if is_disk_error(exc):  # a full or read-only disk ends the batch, not this frame
+            raise
         log.warning("frame %s: unexpected %s: %s", frame_id, type(exc).__name__, exc)
         return _error_outcome(frame_id, FailReason.UNEXPECTED, exc, t0), None
     outcome = FrameOutcome(

@@ -14,7 +14,7 @@ from typing import Any
 
 import typer
 
-from pitchcal._io import atomic_path, atomic_write
+from pitchcal._io import atomic_path, atomic_write, is_disk_error, open_append
 from pitchcal.cli.app import app, fail, hold_output, parse_wh, write_png
 from pitchcal.run import EngineError
 
@@ -163,7 +163,7 @@ def run_calibrate(
     writer = _ResultWriter(out, this_run, size, Minimap() if overlay else None, keypoints_out is not None)
     t0 = time.perf_counter()
     n_new = 0
-    with rate_progress("calibrate", "frames", quiet) as tick, open(out / RESULTS_NAME, "a") as results:
+    with rate_progress("calibrate", "frames", quiet) as tick, open_append(out / RESULTS_NAME) as results:
         tick(0, len(todo))
         chunks = [todo[k : k + batch] for k in range(0, len(todo), batch)]
         if engine == "ray":
@@ -260,6 +260,8 @@ class _ResultWriter:
                 rec["rmse_px"] = round(float(r.calibration.rmse), 3)
                 rec["algorithm"] = r.calibration.algorithm
         except (OSError, ValueError, cv2.error) as e:
+            if is_disk_error(e):  # a full or read-only disk ends the run (exit 74), not one image
+                raise
             rec.update(found=False, reason=f"WRITE_FAILED: {type(e).__name__}: {e}")
             (out / f"camera_{fid}.json").unlink(missing_ok=True)
         return rec
@@ -500,8 +502,8 @@ def calibrate_cmd(
     items = collect_inputs(inputs)
     if not items:
         fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
-    hold_output(out)
     check_engine(engine, address)
+    hold_output(out)
     cal = _calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend,
                       batch_size=batch, use_lines=lines)  # fmt: skip
     try:

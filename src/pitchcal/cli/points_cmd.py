@@ -11,6 +11,7 @@ from typing import Any
 
 import typer
 
+from pitchcal._io import is_disk_error
 from pitchcal.cli.app import app, fail, hold_output, parse_wh
 
 
@@ -37,7 +38,9 @@ def _import_frames(
                 frame.reason = f"DUPLICATE_ID: {frame.id}"
             if frame.ok and image is not None:
                 kp32.write_frame(out, frame, image)
-        except Exception as e:  # one bad frame never stops the batch
+        except Exception as e:  # one bad frame never stops the batch (a full or read-only disk does)
+            if is_disk_error(e):
+                raise
             skipped.append({"id": kp32.frame_id_of(img.name), "source": str(img), "reason": f"UNEXPECTED: {e!r}"})
             continue
         seen.add(frame.id)

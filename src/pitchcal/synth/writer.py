@@ -34,7 +34,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pitchcal._io import atomic_write
+from pitchcal._io import atomic_write, is_disk_error
 from pitchcal.run import mp_context
 from pitchcal.synth.frames import SynthConfig, SynthFrame, render_frame
 
@@ -153,6 +153,8 @@ def _job(args: tuple[str, int, int, SynthConfig]) -> FrameOutcome:
     try:
         write_frame(Path(out), render_frame(seed, index, config), index)
     except Exception as e:  # a per-frame failure is reported, never fatal for the batch
+        if is_disk_error(e):  # but a full or read-only disk is the batch's end
+            raise
         logger.exception("frame %d failed", index)
         return FrameOutcome(index, error=f"{type(e).__name__}: {e}")
     return FrameOutcome(index)

@@ -15,7 +15,7 @@ from typing import IO, Any
 import numpy as np
 import numpy.typing as npt
 
-from pitchcal._io import atomic_write
+from pitchcal._io import atomic_write, open_append
 from pitchcal.run import batched, ordered_map
 from pitchcal.video.check import check_with_images
 from pitchcal.video.config import VideoConfig
@@ -235,7 +235,7 @@ def _calibrate_frames(
             if not raw.has(idx):
                 yield idx, ts, img
 
-    with open(raw.path, "a") as f:
+    with open_append(raw.path) as f:
         for pending, res in ordered_map(functools.partial(_detect_batch, detect), batched(fresh(), batch), workers):
             for (idx, ts, img), r in zip(pending, res, strict=True):
                 raw.append(f, replace(r, index=idx, timestamp=ts), img)
