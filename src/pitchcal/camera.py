@@ -194,7 +194,10 @@ class Camera:
     def from_json(cls, path_or_text: str | Path) -> Camera:
         """Read ``camera_<id>.json`` (a path) or a JSON string."""
         if isinstance(path_or_text, Path) or not str(path_or_text).lstrip().startswith("{"):
-            text = Path(path_or_text).read_text()
+            try:
+                text = Path(path_or_text).read_text()
+            except UnicodeDecodeError as e:  # a binary or corrupt file: a format error, like bad JSON
+                raise CameraFormatError(f"not valid JSON (not UTF-8 text: {e.reason} at byte {e.start})") from None
         else:
             text = str(path_or_text)
         try:

@@ -138,7 +138,10 @@ def load_image(item: ImageInput, color_order: str = "bgr") -> np.ndarray:
         if not p.is_file():
             raise ValueError(f"no such file: {p}")
         data = np.fromfile(str(p), dtype=np.uint8)
-        img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+        try:
+            img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+        except cv2.error as e:  # e.g. a header claiming more pixels than OpenCV decodes (CV_IO_MAX_IMAGE_PIXELS)
+            raise ValueError(f"not an image OpenCV can decode: {p.name} ({' '.join(str(e).split())[-80:]})") from None
         if img is None:
             raise ValueError(f"not an image OpenCV can decode: {p.name}")
         return img

@@ -96,7 +96,7 @@ def _read_records(out: Path) -> list[dict[str, Any]]:
     if not path.exists():
         return []
     records = []
-    for line in path.read_text().splitlines():
+    for line in path.read_text(errors="replace").splitlines():  # a corrupt byte spoils its line only
         try:
             rec = json.loads(line)
             rec["id"] = str(rec["id"])

@@ -25,7 +25,7 @@ log = logging.getLogger(__name__)
 def _read_csv(path: Path) -> tuple[list[str], list[dict[str, str]]]:
     try:
         text = path.read_text()
-    except OSError as e:
+    except (OSError, UnicodeDecodeError) as e:
         raise typer.BadParameter(f"cannot read {path}: {e}") from None
     reader = csv.DictReader(io.StringIO(text))
     if reader.fieldnames is None:

@@ -74,21 +74,21 @@ def _load_raw(path: Path, meta: dict[str, Any]) -> tuple[dict[int, FrameCalibrat
     sigs: dict[int, list[float]] = {}
     if not path.exists():
         return results, sigs
-    lines = path.read_text().splitlines()
+    lines = path.read_text(errors="replace").splitlines()  # a corrupt byte spoils its line only
     if not lines:
         return results, sigs
     try:
         head = json.loads(lines[0])
     except json.JSONDecodeError:
         return results, sigs
-    if head.get("meta") != meta:
-        log.warning("%s belongs to another run (%s); starting again", path, head.get("meta"))
+    if not isinstance(head, dict) or head.get("meta") != meta:
+        log.warning("%s belongs to another run; starting again", path)
         return results, sigs
     for line in lines[1:]:
         try:
             rec = json.loads(line)
             r = FrameCalibration.from_record(rec)
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError):  # AttributeError: no object
             continue  # a line cut by the interruption
         results[r.index] = r
         sigs[r.index] = rec.get("signature")

@@ -145,13 +145,13 @@ class Shot:
 def read_cameras_jsonl(path: str | Path) -> dict[int, tuple[Camera | None, dict[str, Any]]]:
     """``cameras.jsonl`` (of :func:`pitchcal.video.process_video`) -> frame index -> (camera or None, the record)."""
     out: dict[int, tuple[Camera | None, dict[str, Any]]] = {}
-    for n, line in enumerate(Path(path).read_text().splitlines(), 1):
+    for n, line in enumerate(Path(path).read_text(errors="replace").splitlines(), 1):  # bad bytes: a bad line
         if not line.strip():
             continue
         try:
             rec = json.loads(line)
             cam = rec.get("camera")
             out[int(rec["index"])] = (None if cam is None else Camera.from_dict(cam), rec)
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:  # Attr.: not an object
             log.warning("%s line %d: %s", path, n, e)
     return out
