@@ -155,3 +155,16 @@ def test_a_run_that_writes_nothing_leaves_no_folder(tmp_path: Path) -> None:
     with OutputLock(out):
         (out / "results.jsonl").write_text("{}\n")
     assert (out / "results.jsonl").exists() and not (out / LOCK_NAME).exists()
+
+
+def test_taking_the_lock_removes_a_killed_writers_temporary_files(tmp_path: Path) -> None:
+    from pitchcal._io import temp_beside
+
+    out = tmp_path / "out"
+    orphans = [temp_beside(out / "cameras.jsonl"), temp_beside(out / "cameras" / "camera_1.json"),
+               temp_beside(out / "overlay.mp4", suffix=".tmp.mp4"), temp_beside(out / "v.mp4", suffix=".faststart.tmp")]  # fmt: skip
+    keep = [out / ".hidden", out / "results.jsonl", out / ".notes.tmp"]
+    for k in keep:
+        k.write_text("x")
+    with OutputLock(out):
+        assert not any(o.exists() for o in orphans) and all(k.exists() for k in keep)

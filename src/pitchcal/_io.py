@@ -12,6 +12,8 @@ fails removes its temporary file and leaves the old content in place.
   (:class:`pitchcal.video.VideoWriter`).
 - :func:`open_append`: an append-only JSONL log (a resume file) whose last line a killed run or a full disk may
   have cut: the cut line is dropped before anything is appended, so every line stays one whole record.
+- :func:`remove_orphans`: the temporary files a killed writer (``kill -9``, a power cut) left behind, removed by
+  the next run that holds the folder's lock (:class:`pitchcal._lock.OutputLock`).
 - :func:`is_disk_error`: the OSErrors of the file system as a whole (full, read-only, over quota), which end a
   run instead of failing one item after the other.
 """
@@ -21,12 +23,13 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-__all__ = ["DISK_ERRNOS", "atomic_path", "atomic_write", "commit", "is_disk_error", "open_append", "temp_beside"]
+__all__ = ["DISK_ERRNOS", "atomic_path", "atomic_write", "commit", "is_disk_error", "open_append", "remove_orphans", "temp_beside"]
 
 FILE_MODE = 0o644
 """Mode of every file written here (``mkstemp`` alone makes 0600 files, which other users could not read)."""
@@ -123,3 +126,27 @@ def _after_last_newline(f: IO[bytes], size: int) -> int:
             return start + i + 1
         end = start
     return 0
+
+
+_TEMP_NAME = re.compile(r"\..+\.[a-z0-9_]{8}(\.faststart)?\.tmp(\.[A-Za-z0-9]+)?")
+"""The names :func:`temp_beside` gives (``.<name>.<8 random characters>[.faststart].tmp[.<ext>]``)."""
+
+
+def remove_orphans(folder: str | Path) -> int:
+    """Remove the temporary files of dead writers in ``folder`` and its subfolders one level down; the number
+    removed. Only for a caller that is the folder's only writer (it holds its lock): a live writer's temporary
+    file has the same name."""
+    folder = Path(folder)
+    n = 0
+    try:
+        entries = list(os.scandir(folder))
+        for sub in [e for e in entries if e.is_dir(follow_symlinks=False)]:
+            entries += list(os.scandir(sub.path))
+    except OSError:
+        return 0
+    for e in entries:
+        if _TEMP_NAME.fullmatch(e.name) and e.is_file(follow_symlinks=False):
+            with contextlib.suppress(OSError):
+                os.unlink(e.path)
+                n += 1
+    return n

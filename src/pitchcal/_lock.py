@@ -11,6 +11,8 @@ folder. Processes forked by the owner (calibration workers) close their copy at 
 keeps a dead run's folder locked. On release the file is removed; a taker checks, after it got the flock, that the
 file it locked is still the one at the path, so a removal racing a new taker never gives the folder two owners.
 
+Taking the lock also removes the temporary files (:func:`pitchcal._io.remove_orphans`) a killed run left behind.
+
 A lock is re-entrant within one process (a command and the library function it calls may both take it).
 """
 
@@ -26,6 +28,8 @@ import threading
 import time
 from pathlib import Path
 from types import TracebackType
+
+from pitchcal._io import remove_orphans
 
 __all__ = ["LOCK_NAME", "OutputBusy", "OutputLock", "read_owner"]
 
@@ -110,6 +114,7 @@ class OutputLock:
             _held[key] = (fd, 1)
             self._key = key
             self._created = missing
+        remove_orphans(self.folder)  # the only writer now: a temporary file here is a killed run's
         return self
 
     def _take(self, path: Path) -> int:

@@ -215,9 +215,11 @@ def minimap_cmd(
     if points is not None:
         fields, rows = _read_csv(points)
         has_frames = has_frames or frame_column in fields
-        for r in rows:
-            key = int(_float(r.get(frame_column))) if has_frames and r.get(frame_column) else 0
-            per_frame.setdefault(key, []).append(r)
+        for n, r in enumerate(rows, 2):
+            f = _float(r.get(frame_column)) if has_frames and r.get(frame_column) else 0.0
+            if not math.isfinite(f):
+                fail(f"--points {points} line {n}: {frame_column} {r.get(frame_column)!r} is not a frame index")
+            per_frame.setdefault(int(f), []).append(r)
     frames = sorted(set(per_frame) | (set(cam_by_frame) if cam_by_frame is not None else set())) or [0]
     mm = Minimap(style=MinimapStyle(px_per_m=scale))
 

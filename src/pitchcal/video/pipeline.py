@@ -196,10 +196,13 @@ class _RawLog:
         return index in self.results and self.signatures.get(index) is not None
 
     def append(self, raw: IO[str], result: FrameCalibration, image: np.ndarray) -> None:
-        self.results[result.index] = result
+        """Log ``result``; this run goes on with the result as the log holds it (read back from its record), so
+        that a resumed run, which reads it from there, writes the same files to the last bit."""
         sig = frame_signature(image)
         self.signatures[result.index] = [round(float(v), 5) for v in sig]
-        raw.write(json.dumps({**result.to_record(), "signature": self.signatures[result.index]}) + "\n")
+        rec = result.to_record()
+        self.results[result.index] = FrameCalibration.from_record(json.loads(json.dumps(rec)))
+        raw.write(json.dumps({**rec, "signature": self.signatures[result.index]}) + "\n")
 
 
 Pending = list[tuple[int, float, np.ndarray]]
