@@ -69,7 +69,7 @@ def mutated(base: bytes) -> st.SearchStrategy[bytes]:
     )
 
 
-HOSTILE_SCALARS = st.sampled_from(
+HOSTILE_SCALARS: st.SearchStrategy[Any] = st.sampled_from(
     [None, True, False, 0, -1, 1, 2**31, 10**30, -(10**30), 0.5, -0.0, 1e308, -1e308, float("nan"), float("inf"),
      float("-inf"), "", "x", "nan", "1e999", "\u0000", "é" * 3, [], {}, [[]], [None], [0, 0], [1e308, -1e308]]
 )  # fmt: skip
@@ -268,7 +268,7 @@ def _video_bases(work: Path, cam: Any) -> tuple[list[bytes], list[Any], list[Any
         w.write(f)
     w.close()
     theirs = work / "cv.avi"
-    vw = cv2.VideoWriter(str(theirs), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (64, 36))
+    vw = cv2.VideoWriter(str(theirs), cv2.VideoWriter.fourcc(*"MJPG"), 25.0, (64, 36))
     for f in frames:
         vw.write(f)
     vw.release()
@@ -682,7 +682,8 @@ def report(records: list[Record], n_asked: int, seed_: int, limit_s: float, seco
         "# Fuzzing every reader and command input",
         "",
         f"`python bench/fuzz.py --cases {n_asked} --seed {seed_}` (per-case limit {limit_s:g} s, one worker "
-        f"process, PITCHCAL_THREADS=1): {len(records)} cases in {seconds:.0f} s.",
+        f"process, PITCHCAL_THREADS=1): {len(records)} cases in {seconds:.0f} s on {os.cpu_count()} CPUs "
+        f"(load average {os.getloadavg()[0]:.0f} at the end).",
         "",
         "| target | what | cases | ok | rejected | crash | hang | median ms | max ms |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|",
