@@ -130,5 +130,6 @@ def test_a_calibrate_run_killed_at_random_moments_resumes_to_the_same_files(tmp_
     assert all((a / c).read_bytes() == (b / c).read_bytes() for c in cams)
     sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
     assert {k: sa[k] for k in ("inputs", "found", "reasons")} == {k: sb[k] for k in ("inputs", "found", "reasons")}
+    assert sa["found"] >= 5  # the shipped model finds most synthetic frames: the cameras compared are real ones
     assert _hidden_left(b) == []
     assert killed >= 1
