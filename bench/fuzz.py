@@ -254,8 +254,8 @@ def fake_detector(camera: Any) -> Callable[[list[Any]], list[Any]]:
 
 
 def _video_bases(work: Path, cam: Any) -> tuple[list[bytes], list[Any], list[Any]]:
-    """A 12-frame 64x36 mp4 of pitchcal's writer and one of OpenCV's, and the raw.jsonl / cameras.jsonl lines of a
-    run over the first."""
+    """A 12-frame 64x36 mp4 of pitchcal's writer, an MJPG AVI of OpenCV's, the mp4 with no video stream (its track
+    declared sound), and the raw.jsonl / cameras.jsonl lines of a run over the first."""
     import cv2
     import numpy as np
 
@@ -276,7 +276,8 @@ def _video_bases(work: Path, cam: Any) -> tuple[list[bytes], list[Any], list[Any
     process_video(ours, out, fake_detector(cam), batch=4)
     raw = [json.loads(x) for x in (out / "raw.jsonl").read_text().splitlines()]
     cams = [json.loads(x) for x in (out / "cameras.jsonl").read_text().splitlines()]
-    return [ours.read_bytes(), theirs.read_bytes()], raw, cams
+    no_video = ours.read_bytes().replace(b"vide", b"soun")  # its one track declared a sound track: no video stream
+    return [ours.read_bytes(), theirs.read_bytes(), no_video], raw, cams
 
 
 # ------------------------------------------------------------------------------------------------ targets
@@ -504,7 +505,7 @@ TARGETS = [
            _config_case, _run_config, _expected_config),
     Target("image", "images: the image reader (PNG/JPEG/BMP/WebP, 16-bit, alpha, odd and huge sizes, cut, random)",
            _image_case, _run_image, lambda: (ValueError,), 1.5),
-    Target("video", "videos: process_video (cut at random offsets, zero-length, random bytes)",
+    Target("video", "videos: process_video (cut at random offsets, zero-length, random bytes, no video stream)",
            _video_case, _run_video, _expected_video, 1.5),
     Target("project_csv", "CSV of `pitchcal project` (pixels -> metres and --inverse)",
            lambda b: st.fixed_dictionaries({"inverse": st.booleans(), "files": st.fixed_dictionaries(
