@@ -21,6 +21,7 @@ nav:
   - Players in metres: players.md
   - "Video: frame counts and files": video_io.md
   - "Homography IoU (WC14)": homography-iou.md
+  - "Reliability: locks, exit codes, fuzzing": reliability.md
   - Training: training.md
   - Known limits: limits.md
   - Layout and design: layout.md

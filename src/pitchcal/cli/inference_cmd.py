@@ -10,7 +10,7 @@ from pathlib import Path
 import typer
 
 from pitchcal._io import atomic_path
-from pitchcal.cli.app import app, fail, parse_wh
+from pitchcal.cli.app import app, fail, hold_output, parse_wh
 from pitchcal.cli.options import (
     ADDRESS_HELP,
     BACKEND_HELP,
@@ -93,6 +93,7 @@ def calibrate_cmd(
     if not items:
         fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
     check_engine(engine, address)
+    hold_output(out)
     cal = build_calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence,
                            backend, batch_size=batch, use_lines=lines, precision=precision)  # fmt: skip
     from pitchcal.pipeline.folder import calibrate_folder
@@ -145,6 +146,7 @@ def submit_cmd(
     if not items:
         fail(f"--images {images}: no images in this folder; no submission written")
     work_dir = work or out.with_name(out.stem + "_cameras")
+    hold_output(work_dir)
     cal = build_calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend,
                            precision=precision)  # fmt: skip
     from pitchcal.pipeline.folder import calibrate_folder

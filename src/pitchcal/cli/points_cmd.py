@@ -11,7 +11,8 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app, fail, parse_wh
+from pitchcal._io import is_disk_error
+from pitchcal.cli.app import app, fail, hold_output, parse_wh
 
 
 def _json_number(x: float) -> float | None:
@@ -37,7 +38,9 @@ def _import_frames(
                 frame.reason = f"DUPLICATE_ID: {frame.id}"
             if frame.ok and image is not None:
                 kp32.write_frame(out, frame, image)
-        except Exception as e:  # one bad frame never stops the batch
+        except Exception as e:  # one bad frame never stops the batch (a full or read-only disk does)
+            if is_disk_error(e):
+                raise
             skipped.append({"id": kp32.frame_id_of(img.name), "source": str(img), "reason": f"UNEXPECTED: {e!r}"})
             continue
         seen.add(frame.id)
@@ -84,7 +87,7 @@ def import_keypoints(
     pairs = list(kp32.find_frames(dataset))
     if not pairs:
         fail(f"no images in {dataset} (expected */images/*.jpg with */labels/*.txt)")
-    out.mkdir(parents=True, exist_ok=True)
+    hold_output(out)
     labels, skipped, rmses = _import_frames(pairs, out, wh, fmt, max_rmse, progress)
     _write_jsonl(out / "labels.jsonl", labels)
     _write_jsonl(out / "skipped.jsonl", skipped)

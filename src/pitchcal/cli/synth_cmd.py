@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from pitchcal.cli.app import app
+from pitchcal.cli.app import app, hold_output
 from pitchcal.run import rate_progress
 
 
@@ -53,6 +53,8 @@ def synth(
 
     Resumable: complete frames in --out of the same --seed and settings are kept (another set's frames are
     written again). Each frame's files are written atomically."""
+    if out is not None:
+        hold_output(out)
     from dataclasses import replace
 
     import cv2

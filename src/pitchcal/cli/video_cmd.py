@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from pitchcal.cli.app import app, fail
+from pitchcal.cli.app import app, fail, hold_output
 from pitchcal.cli.options import BACKEND_HELP, FLIP_TEST_HELP, PRECISION_HELP, build_calibrator, check_engine
 
 log = logging.getLogger(__name__)
@@ -91,6 +91,7 @@ def video_cmd(
 
     An mp4 cut short can be decoded only when it was written fast-start (its index first), as pitchcal's own mp4s are.
     """  # one line per paragraph: typer keeps the line breaks of help text
+    hold_output(out)
     from pitchcal.run import rate_progress
     from pitchcal.video import VideoConfig
 

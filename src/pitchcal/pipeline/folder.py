@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from pitchcal._io import append_jsonl, atomic_write
+from pitchcal._io import append_jsonl, atomic_write, is_disk_error, open_append
 from pitchcal.pipeline.images import load_image, write_png
 from pitchcal.pipeline.result import ImageResult
 from pitchcal.pipeline.runs import RESULTS_NAME, build_calibrator, calibrator_spec, resumable, run_key
@@ -125,7 +125,7 @@ def calibrate_folder(
     writer = _ResultWriter(out, this_run, size, Minimap() if overlay else None, keypoints_out is not None)
     t0 = time.perf_counter()
     n_new = 0
-    with rate_progress("calibrate", "frames", quiet) as tick, open(out / RESULTS_NAME, "a") as results:
+    with rate_progress("calibrate", "frames", quiet) as tick, open_append(out / RESULTS_NAME) as results:
         tick(0, len(todo))
         chunks = [todo[k : k + batch] for k in range(0, len(todo), batch)]
         if engine == "ray":
@@ -198,6 +198,8 @@ class _ResultWriter:
                 rec["rmse_px"] = round(float(r.calibration.rmse), 3)
                 rec["algorithm"] = r.calibration.algorithm
         except (OSError, ValueError, cv2.error) as e:
+            if is_disk_error(e):  # a full or read-only disk ends the run (exit 74), not one image
+                raise
             rec.update(found=False, reason=f"WRITE_FAILED: {type(e).__name__}: {e}")
             (out / f"camera_{fid}.json").unlink(missing_ok=True)
         return rec

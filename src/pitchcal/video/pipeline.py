@@ -24,7 +24,7 @@ from typing import IO, Any
 import numpy as np
 import numpy.typing as npt
 
-from pitchcal._io import atomic_write
+from pitchcal._io import atomic_write, open_append
 from pitchcal.image_evidence import MarkingEvidence
 from pitchcal.run import batched, ordered_map
 from pitchcal.video.check import EvidenceStore, check_evidence, check_with_evidence
@@ -84,21 +84,21 @@ def _load_raw(path: Path, meta: dict[str, Any]) -> tuple[dict[int, FrameCalibrat
     sigs: dict[int, list[float]] = {}
     if not path.exists():
         return results, sigs
-    lines = path.read_text().splitlines()
+    lines = path.read_text(errors="replace").splitlines()  # a corrupt byte spoils its line only
     if not lines:
         return results, sigs
     try:
         head = json.loads(lines[0])
     except json.JSONDecodeError:
         return results, sigs
-    if head.get("meta") != meta:
-        log.warning("%s belongs to another run (%s); starting again", path, head.get("meta"))
+    if not isinstance(head, dict) or head.get("meta") != meta:
+        log.warning("%s belongs to another run; starting again", path)
         return results, sigs
     for line in lines[1:]:
         try:
             rec = json.loads(line)
             r = FrameCalibration.from_record(rec)
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError):  # AttributeError: no object
             continue  # a line cut by the interruption
         results[r.index] = r
         sigs[r.index] = rec.get("signature")
@@ -217,10 +217,13 @@ class _RawLog:
         return index in self.results and self.signatures.get(index) is not None
 
     def append(self, raw: IO[str], result: FrameCalibration, image: np.ndarray) -> None:
-        self.results[result.index] = result
+        """Log ``result``; this run goes on with the result as the log holds it (read back from its record), so
+        that a resumed run, which reads it from there, writes the same files to the last bit."""
         sig = frame_signature(image)
         self.signatures[result.index] = [round(float(v), 5) for v in sig]
-        raw.write(json.dumps({**result.to_record(), "signature": self.signatures[result.index]}) + "\n")
+        rec = result.to_record()
+        self.results[result.index] = FrameCalibration.from_record(json.loads(json.dumps(rec)))
+        raw.write(json.dumps({**rec, "signature": self.signatures[result.index]}) + "\n")
 
 
 Pending = list[tuple[int, float, np.ndarray]]
@@ -258,7 +261,7 @@ def _calibrate_frames(
                 store.append(idx, check_evidence(img))
 
     work = functools.partial(_detect_batch, detect, store is not None)
-    with open(raw.path, "a") as f:
+    with open_append(raw.path) as f:
         for pending, res, evidence in ordered_map(work, batched(fresh(), batch), workers):
             for (idx, ts, img), r in zip(pending, res, strict=True):
                 raw.append(f, replace(r, index=idx, timestamp=ts), img)
