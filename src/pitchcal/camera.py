@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pitchcal._io import atomic_write
-from pitchcal.geometry.projection import distort, project_points
+from pitchcal.geometry.projection import camera_frame, distort, project_points
 from pitchcal.geometry.rotations import nearest_rotation
 
 FloatArray = np.ndarray  # float64; shapes are given in docstrings
@@ -304,8 +304,7 @@ class Camera:
     # ------------------------------------------------------------------ projection
     def world_to_camera(self, points: npt.ArrayLike) -> FloatArray:
         """(N, 3) world points -> (N, 3) camera-frame points."""
-        p = _as_points(points, 3)
-        return (p - self.position) @ self.rotation.T
+        return camera_frame(_as_points(points, 3), self.rotation, self.position)[0]
 
     def distort_normalised(self, xy: FloatArray) -> FloatArray:
         """(N, 2) ideal normalised coordinates -> distorted ones (rational + tangential + thin prism)."""
@@ -373,7 +372,7 @@ class Camera:
             # beyond the radius where the radial map folds back are not seen through a real lens: NaN
             uv = _as_points(pixels, 2)
             xy_d = np.column_stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy])
-            pc = (out - self.position) @ self.rotation.T
+            pc = self.world_to_camera(out)
             with np.errstate(divide="ignore", invalid="ignore"):
                 xy = pc[:, :2] / pc[:, 2:3]
                 back = distort_normalised(xy, self.distortion)

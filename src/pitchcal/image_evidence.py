@@ -28,6 +28,7 @@ import numpy as np
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera
+from pitchcal.geometry.projection import camera_frame
 from pitchcal.geometry.rotations import rotation_matrices
 from pitchcal.pitch import SOCCERNET_PITCH, Marking
 
@@ -517,9 +518,8 @@ def _row_residuals(
     Analytic: ``pc = R (X - C)``, ``x = pc / z``, ``uv = f x (1 + k1 r^2) + pp``; with ``s = c . x`` the residual
     is ``f d s + offset``; a left rotation update moves ``pc`` by ``-[pc]x dw``, so d/dw = pc x (d/d pc) and the
     centre d/dC = -(d/d pc) R."""
-    pc = (rows.world - pose.centre) @ pose.rotation.T
+    pc, front = camera_frame(rows.world, pose.rotation, pose.centre)
     z = pc[:, 2]
-    front = z > 1e-3
     inv_z = 1.0 / np.where(front, z, 1.0)
     x, y = pc[:, 0] * inv_z, pc[:, 1] * inv_z
     cx, cy = rows.c[:, 0], rows.c[:, 1]

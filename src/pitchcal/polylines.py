@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pitchcal.camera import Camera
-from pitchcal.geometry.projection import BEHIND_EPS
+from pitchcal.geometry.projection import BEHIND_EPS, camera_frame
 from pitchcal.pitch import SOCCERNET_PITCH, Marking, Pitch
 
 FloatArray = np.ndarray  # float64; shapes are given in docstrings
@@ -96,8 +96,8 @@ def metric_pixels(camera: Camera, points: FloatArray) -> tuple[FloatArray, npt.N
     Returns:
         ``(uv, in_front)``: (P, 2) float64 pixels (NaN behind the camera), (P,) bool depth > 1e-3.
     """
-    pc = camera.world_to_camera(points)
-    in_front = pc[:, 2] > BEHIND_EPS
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    pc, in_front = camera_frame(pts, camera.rotation, camera.position)
     uv = np.full((len(pc), 2), np.nan)
     uv[in_front] = _pixels(camera, pc[in_front])
     return uv, in_front
@@ -142,8 +142,7 @@ def project_polylines_batch(
         return []
     rot = np.stack([c.rotation for c in cameras])  # (B, 3, 3)
     pos = np.stack([c.position for c in cameras])  # (B, 3)
-    pc = (sp.points[None, :, :] - pos[:, None, :]) @ rot.transpose(0, 2, 1)  # (B, P, 3) camera frame
-    front = pc[:, :, 2] > BEHIND_EPS  # the walk only ever looks at samples in front
+    pc, front = camera_frame(sp.points, rot, pos)  # (B, P, 3); the walk only ever looks at samples in front
     skip = _unseen_markings(cameras, sp, rot, pos, image_wh)
     if skip.any():
         front &= ~skip[:, sp.marking_index]
@@ -245,13 +244,13 @@ def _unseen_markings(
     skip = np.zeros((len(cameras), len(sp.markings)), dtype=bool)
     if not plain.any():
         return skip
-    hc = (sp.hull.reshape(1, -1, 3) - pos[:, None, :]) @ rot.transpose(0, 2, 1)  # (B, 4M, 3)
+    hc, hull_front = camera_frame(sp.hull.reshape(-1, 3), rot, pos, min_depth=BEHIND_EPS + 1e-6)  # (B, 4M, 3)
     z = hc[:, :, 2]
     f = np.array([[c.fx, c.fy, c.cx, c.cy] for c in cameras])
     with np.errstate(divide="ignore", invalid="ignore"):
         u = (f[:, 0:1] * hc[:, :, 0] / z + f[:, 2:3]).reshape(len(cameras), -1, 4)
         v = (f[:, 1:2] * hc[:, :, 1] / z + f[:, 3:4]).reshape(len(cameras), -1, 4)
-    in_front = z.reshape(len(cameras), -1, 4).min(axis=2) > BEHIND_EPS + 1e-6
+    in_front = hull_front.reshape(len(cameras), -1, 4).all(axis=2)  # all four, as min(z) > the depth
     w, h = image_wh
     m = CULL_MARGIN_PX
     away = (u.max(axis=2) < -m) | (u.min(axis=2) > w + m) | (v.max(axis=2) < -m) | (v.min(axis=2) > h + m)

@@ -3,8 +3,9 @@
 A point at depth <= :data:`BEHIND_EPS` (behind the camera or on its plane) has no image: its pixel is NaN, never
 a finite pixel from a clamped depth (a clamp puts points behind the camera back into the picture). The camera
 refinement, the pose prior and :meth:`pitchcal.camera.Camera.project` all go through :func:`project_points`.
-(The SoccerNet metric keeps its own float32 arithmetic in :mod:`pitchcal.polylines`, which reproduces the
-official kit's rounding; it uses the same depth rule.)
+Every world -> camera-frame transform with its depth test is :func:`camera_frame` (the SoccerNet metric in
+:mod:`pitchcal.polylines` and the image refinement's analytic residuals start from it, then keep their own
+pixel arithmetic: the metric the official kit's float32 rounding, the refinement its residual's derivatives).
 """
 
 from __future__ import annotations
@@ -17,12 +18,39 @@ BoolArray = np.ndarray
 BEHIND_EPS = 1e-3
 """Smallest depth (m, along the optical axis) that has an image."""
 
-__all__ = ["BEHIND_EPS", "distort", "project_points"]
+__all__ = ["BEHIND_EPS", "camera_frame", "distort", "project_points"]
 
 _FEW_POINTS = 2
 """With more cameras than this and at most this many points each (a pose per observation, as in the video's
 bundle adjustment), the rotation is applied by einsum, else by matmul: numpy's batched matmul pays per matrix
 (measured: 3x slower than einsum for 3,000 cameras of one point, einsum 5-15x slower for 11 cameras of 5,000)."""
+
+
+def camera_frame(
+    points: FloatArray, rotation: FloatArray, centre: FloatArray, min_depth: float = BEHIND_EPS
+) -> tuple[FloatArray, BoolArray]:
+    """World points -> camera-frame points ``R (X - C)`` and which lie in front (depth > ``min_depth``).
+
+    One camera or a batch: the arithmetic is ``(X - C) @ R.T`` either way, so the projection, the metric and
+    the refiners that start from this transform get the same floats.
+
+    Args:
+        points: (P, 3) world points, or (B, P, 3) one set per camera (batched only).
+        rotation: (3, 3) world -> camera, or (B, 3, 3). centre: (3,) camera centre (world), or (B, 3).
+        min_depth: smallest depth (m, along the optical axis) counted as in front.
+
+    Returns:
+        ``(pc, in_front)``: (P, 3) / (B, P, 3) camera-frame points and (P,) / (B, P) bool.
+    """
+    if np.ndim(rotation) == 2:
+        pc = (points - centre) @ rotation.T
+    else:
+        d = (points[None] if np.ndim(points) == 2 else points) - centre[:, None, :]
+        if d.shape[1] <= _FEW_POINTS < d.shape[0]:  # many cameras, a point or two each (per-observation poses)
+            pc = np.einsum("bij,bpj->bpi", rotation, d)  # numpy's batched matmul pays per matrix
+        else:
+            pc = d @ np.transpose(rotation, (0, 2, 1))
+    return pc, pc[..., 2] > min_depth
 
 
 def distort(xy: FloatArray, dist: FloatArray) -> FloatArray:
@@ -77,16 +105,8 @@ def project_points(
     """
     rotation = np.asarray(rotation, dtype=np.float64)
     centre = np.asarray(centre, dtype=np.float64)
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim == 2:
-        pts = pts[None]
-    d = pts - centre[:, None, :]
-    if d.shape[1] <= _FEW_POINTS < d.shape[0]:  # many cameras, a point or two each (per-observation poses)
-        pc = np.einsum("bij,bpj->bpi", rotation, d)  # numpy's batched matmul pays per matrix
-    else:
-        pc = d @ np.transpose(rotation, (0, 2, 1))
+    pc, in_front = camera_frame(np.asarray(points, dtype=np.float64), rotation, centre)
     z = pc[..., 2:3]
-    in_front = z[..., 0] > BEHIND_EPS
     with np.errstate(divide="ignore", invalid="ignore"):
         xy = pc[..., :2] / np.where(z > BEHIND_EPS, z, np.nan)
     if distortion is not None and np.shape(distortion)[-1]:
