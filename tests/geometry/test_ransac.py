@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from pitchcal.geometry.ransac import minimal_samples, ransac
+from pitchcal.geometry.ransac import minimal_samples, ransac, weighted_samples
 
 
 def _line_data(seed: int = 0) -> np.ndarray:
@@ -79,3 +79,40 @@ def test_no_model_when_too_few_inliers() -> None:
     out = ransac(minimal_samples(6, 2, 50, 0), fit_samples, lambda m: np.zeros((len(m), 6)), 1.0,
                  lambda mask: np.zeros(2), lambda m: np.zeros(6))  # fmt: skip
     assert out is None
+
+
+def test_weighted_samples_follow_one_choice_per_draw_without_repeats() -> None:
+    """The camera rescue's stream: one weighted ``rng.choice`` per iteration, sorted, the first of repeats kept."""
+    p = np.array([0.5, 0.2, 0.1, 0.1, 0.05, 0.05])
+    s = weighted_samples(p, 4, 40, 3)
+    rng = np.random.default_rng(3)
+    expected: list[tuple[int, ...]] = []
+    for _ in range(40):
+        pick = tuple(int(i) for i in sorted(rng.choice(6, 4, replace=False, p=p)))
+        if pick not in expected:
+            expected.append(pick)
+    assert [tuple(r) for r in s.tolist()] == expected
+
+
+def test_rounds_zero_keeps_the_best_samples_model_ranked_by_mean_error() -> None:
+    p = _line_data(2)
+
+    def fit_samples(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a, b = p[samples[:, 0]], p[samples[:, 1]]
+        slope = (b[:, 1] - a[:, 1]) / (b[:, 0] - a[:, 0])
+        return np.column_stack([slope, a[:, 1] - slope * a[:, 0]]), np.ones(len(samples), dtype=bool)
+
+    def errors(models: np.ndarray) -> np.ndarray:
+        return np.abs(p[None, :, 1] - (models[:, :1] * p[None, :, 0] + models[:, 1:]))
+
+    samples = minimal_samples(len(p), 2, 60, 4)
+    out = ransac(samples, fit_samples, errors, 0.3, lambda m: None, lambda m: np.zeros(0), rounds=0,
+                 min_inliers=0, mean_error=True)  # fmt: skip
+    assert out is not None
+    models, _ = fit_samples(samples)
+    err = errors(models)
+    inl = err < 0.3
+    mean = [float(np.mean(e[i])) if i.any() else np.inf for e, i in zip(err, inl, strict=True)]
+    best = min((-int(inl[k].sum()), mean[k], k) for k in range(len(samples)))[2]
+    np.testing.assert_array_equal(out[0], models[best])
+    np.testing.assert_array_equal(out[1], inl[best])

@@ -19,6 +19,7 @@ from pitchcal.calibrate.result import FailReason
 from pitchcal.calibrate.sanity import camera_problem, ground_homography
 from pitchcal.camera import Camera, focal_from_homography
 from pitchcal.geometry.homography import dlt, dlt_points_lines
+from pitchcal.geometry.ransac import ransac, weighted_samples
 from pitchcal.pitch import SOCCERNET_PITCH, Plane
 
 BoolArray = np.ndarray
@@ -209,40 +210,58 @@ def fit_camera_ransac(
     """A camera from the largest subset of *all* points (ground and goal planes) that one plausible camera
     explains: seeded 4-point ground samples -> homography -> camera (sanity-checked), inliers within
     ``rescue_inlier_px`` by reprojection of every point. The fallback for detector output whose outliers or
-    label swaps make every voter candidate implausible. Samples are drawn with probability ∝ confidence."""
+    label swaps make every voter candidate implausible. Samples are drawn with probability ∝ confidence
+    (:func:`pitchcal.geometry.ransac.weighted_samples`); the best is the most inliers, then the least mean
+    inlier error, kept without a refit (:func:`pitchcal.geometry.ransac.ransac` with ``rounds=0``)."""
     g = points.on_plane(Plane.GROUND)
     if g.count < 4:
         return FailReason.TOO_FEW_POINTS
-    rng = np.random.default_rng(config.seed)
     gi = g.indices
     weights = np.maximum(points.confidence[gi], 1e-3)
-    weights = weights / weights.sum()
+    samples = weighted_samples(weights / weights.sum(), 4, config.rescue_ransac_iterations, config.seed)
     world, image = points.world, points.image
-    best: tuple[int, float, Camera, np.ndarray] | None = None
-    tried: set[tuple[int, ...]] = set()
-    for _ in range(config.rescue_ransac_iterations):
-        pick = tuple(sorted(rng.choice(len(gi), 4, replace=False, p=weights)))
-        if pick in tried:
-            continue
-        tried.add(pick)
-        idx = gi[list(pick)]
-        d = dlt(WORLD[idx, :2], points.pixels[idx], min_gap=_MIN_GAP, spread="rms")
-        if d is None:
-            continue
-        cam = Camera.from_homography(d[0], image_wh)
-        if cam is None or camera_problem(cam, config) is not None:
-            continue
-        uv, front = cam.project(world, distort=False)
-        err = np.where(front, np.linalg.norm(uv - image, axis=1), np.inf)
-        inl = err < config.rescue_inlier_px
-        n, e = int(inl.sum()), float(np.mean(err[inl])) if inl.any() else np.inf
-        if best is None or n > best[0] or (n == best[0] and e < best[1]):
-            best = (n, e, cam, inl)
-    if best is None or best[0] < config.min_points:
-        return FailReason.TOO_FEW_POINTS if best is None else FailReason.RMSE_TOO_HIGH
+
+    def cameras(picks: np.ndarray) -> tuple[list[Camera | None], BoolArray]:
+        out: list[Camera | None] = []
+        for pick in picks:
+            idx = gi[pick]
+            d = dlt(WORLD[idx, :2], points.pixels[idx], min_gap=_MIN_GAP, spread="rms")
+            cam = None if d is None else Camera.from_homography(d[0], image_wh)
+            out.append(None if cam is None or camera_problem(cam, config) is not None else cam)
+        return out, np.array([c is not None for c in out], dtype=bool)
+
+    def errors(cams: list[Camera | None]) -> FloatArray:
+        return np.array([_point_errors(c, world, image) for c in cams]).reshape(len(cams), len(world))
+
+    best = ransac(samples, cameras, errors, config.rescue_inlier_px, _no_refit, _no_errors, rounds=0,
+                  min_inliers=0, mean_error=True)  # fmt: skip
+    if best is None:
+        return FailReason.TOO_FEW_POINTS
+    cam, inl = best
+    if inl.sum() < config.min_points:
+        return FailReason.RMSE_TOO_HIGH
     used = np.zeros_like(points.mask)
-    used[points.indices[best[3]]] = True
-    return Fit(best[2], "ransac", best[1], used)
+    used[points.indices[inl]] = True
+    err = float(np.mean(_point_errors(cam, world, image)[inl])) if inl.any() else np.inf
+    return Fit(cam, "ransac", err, used)
+
+
+def _point_errors(cam: Camera | None, world: FloatArray, image: FloatArray) -> FloatArray:
+    """(N,) reprojection distance of every point (inf behind the camera, or without a camera)."""
+    if cam is None:
+        return np.full(len(world), np.inf)
+    uv, front = cam.project(world, distort=False)
+    return np.where(front, np.linalg.norm(uv - image, axis=1), np.inf)
+
+
+def _no_refit(mask: BoolArray) -> Camera | None:
+    """The camera rescue keeps its best sample's camera (``ransac(rounds=0)`` never refits)."""
+    return None
+
+
+def _no_errors(cam: Camera) -> FloatArray:
+    """Unused with ``rounds=0`` (no refitted model to score)."""
+    return np.zeros(0)
 
 
 def fit_points_lines_camera(

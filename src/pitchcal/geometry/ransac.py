@@ -1,8 +1,8 @@
 """One seeded RANSAC for any model: the caller gives the minimal-sample estimator, the residual and the refit.
 
-Deterministic (OpenCV's RANSAC cannot be seeded from Python): the samples depend only on the number of data,
-the sample size, the iteration count and the seed. Scoring is vectorised: every minimal sample is estimated
-and scored at once.
+Deterministic (OpenCV's RANSAC cannot be seeded from Python): the samples depend only on the number of data
+(and their weights, for :func:`weighted_samples`), the sample size, the iteration count and the seed. Scoring is
+vectorised: every minimal sample is estimated and scored at once.
 """
 
 from __future__ import annotations
@@ -19,9 +19,10 @@ FloatArray = np.ndarray
 BoolArray = np.ndarray
 IntArray = np.ndarray
 Model = TypeVar("Model")
+Models = TypeVar("Models")
 Draw = Literal["permutation", "choice"]
 
-__all__ = ["minimal_samples", "ransac"]
+__all__ = ["minimal_samples", "ransac", "weighted_samples"]
 
 
 @lru_cache(maxsize=256)
@@ -45,47 +46,79 @@ def minimal_samples(n: int, size: int, iterations: int, seed: int, draw: Draw = 
     return samples
 
 
+def weighted_samples(p: FloatArray, size: int, iterations: int, seed: int) -> IntArray:
+    """(S, size) sorted index samples drawn with probability ``p`` (sums to 1), repeats left out (the first kept).
+
+    One ``rng.choice(n, size, replace=False, p=p)`` per iteration from ``default_rng(seed)``: the camera
+    rescue's stream (confident points are drawn more often), which is why it is not :func:`minimal_samples`.
+    """
+    rng = np.random.default_rng(seed)
+    drawn: dict[tuple[int, ...], None] = {}  # insertion-ordered set
+    for _ in range(iterations):
+        drawn.setdefault(tuple(sorted(rng.choice(len(p), size, replace=False, p=p))), None)
+    return np.array(list(drawn), dtype=np.intp).reshape(-1, size)
+
+
+def _mean_inlier_error(err: FloatArray, inl: BoolArray) -> FloatArray:
+    """(S,) mean error of each sample's inliers (inf without any), one ``np.mean`` per sample as a loop does."""
+    mean = np.full(len(err), np.inf)
+    for i in np.flatnonzero(inl.any(axis=1)):
+        mean[i] = np.mean(err[i][inl[i]])
+    return mean
+
+
 def ransac(
     samples: IntArray,
-    fit_samples: Callable[[IntArray], tuple[FloatArray, BoolArray]],
-    errors: Callable[[FloatArray], FloatArray],
+    fit_samples: Callable[[IntArray], tuple[Models, BoolArray]],
+    errors: Callable[[Models], FloatArray],
     threshold: float,
     refit: Callable[[BoolArray], Model | None],
     model_errors: Callable[[Model], FloatArray],
     rounds: int = 2,
     min_inliers: int | None = None,
     error_weight: float | None = None,
+    mean_error: bool = False,
 ) -> tuple[Model, BoolArray] | None:
     """Best minimal sample by inlier count (then the least inlier error), then refits on the inliers.
 
     Args:
         samples: (S, k) index samples (:func:`minimal_samples`).
-        fit_samples: samples -> (models (S, ...), valid (S,) bool): the minimal estimates, all at once.
+        fit_samples: samples -> (models (S, ...), valid (S,) bool): the minimal estimates, all at once (any
+            sequence ``errors`` takes and ``models[i]`` indexes).
         errors: models (S, ...) -> (S, N) residual of every datum under each model (inf where undefined).
         threshold: inlier residual.
         refit: inlier mask (N,) -> model fitted on those data, or None.
         model_errors: one refitted model -> (N,) residuals.
         rounds: refits; each re-selects the inliers of the last model and stops when they no longer change.
+            0: no refit, the best sample's own model and inliers (``refit`` and ``model_errors`` unused).
         min_inliers: fewest inliers of a usable sample (default k).
         error_weight: the ranking of the samples: None, most inliers, then the least sum of inlier errors;
             a weight w, the largest ``count - w * inlier error sum`` (the solver's, w = 1e-6: samples whose
             errors differ by less than ~1e-9 tie and the first wins; this differs from None only among samples
             fitting their inliers almost exactly, e.g. four points and their own minimal homography, and
             unifying the two changed a synthetic frame's camera).
+        mean_error: rank the valid samples by count, then the least *mean* inlier error, the first of equals
+            (the camera rescue's ranking; ``error_weight`` is then unused).
 
     Returns:
-        ``(model, inliers (N,) bool)`` or None when no sample has enough inliers or the first refit fails.
+        ``(model, inliers (N,) bool)`` or None when no sample is valid, none has enough inliers or the first
+        refit fails.
     """
     need = samples.shape[1] if min_inliers is None else min_inliers
     models, valid = fit_samples(samples)
     err = errors(models)
     inl = (err < threshold) & valid[:, None]
     count = inl.sum(axis=1)
-    if count.max(initial=0) < need:
+    if not valid.any() or count.max(initial=0) < need:
         return None
-    cost = np.where(inl, err, 0.0).sum(axis=1)
-    best = np.lexsort((cost, -count))[0] if error_weight is None else np.argmax(count - error_weight * cost)
+    if mean_error:
+        best = np.lexsort((_mean_inlier_error(err, inl), -count, ~valid))[0]
+    else:
+        cost = np.where(inl, err, 0.0).sum(axis=1)
+        best = np.lexsort((cost, -count))[0] if error_weight is None else np.argmax(count - error_weight * cost)
     mask = inl[int(best)]
+    if rounds == 0:
+        return models[int(best)], mask  # type: ignore[index]
     model: Model | None = None
     for _ in range(rounds):
         m = refit(mask)
