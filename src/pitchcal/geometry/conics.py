@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from pitchcal.geometry.homography import unparam_batch
+from pitchcal.geometry.homography import homography_params, transfer_residuals, unparam, unparam_batch
 from pitchcal.geometry.least_squares import fd_problem
 from pitchcal.geometry.lines import unique_points
 
@@ -89,12 +89,22 @@ def conic_from_coefficients(coef: FloatArray) -> FloatArray:
 
 
 def sampson_distances(conic: FloatArray, points: FloatArray) -> FloatArray:
-    """(N,) first-order geometric distances (px) of (N, 2) points to a conic."""
+    """(N,) first-order geometric distances (px) of (N, 2) points to a conic: the one Sampson distance of the
+    ellipse fit, the annotation homography's arcs and the projected-circle fit."""
     p = np.column_stack([np.asarray(points, dtype=np.float64).reshape(-1, 2), np.ones(len(points))])
-    val = np.einsum("ni,ij,nj->n", p, conic, p)
-    grad = 2.0 * (p @ conic)[:, :2]
+    return _sampson(conic, p)
+
+
+def _sampson(conic: FloatArray, p: FloatArray) -> FloatArray:
+    """:func:`sampson_distances` of (N, 3) homogeneous points (w = 1): (N,) for a (3, 3) conic, (B, N) for
+    (B, 3, 3) conics (per conic the same products and sums as one at a time)."""
+    if conic.ndim == 2:
+        val = np.einsum("ni,ij,nj->n", p, conic, p)
+    else:
+        val = np.einsum("ni,bij,nj->bn", p, conic, p)
+    grad = 2.0 * (p @ conic)[..., :2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.abs(val) / np.linalg.norm(grad, axis=1)
+        return np.abs(val) / np.linalg.norm(grad, axis=-1)
 
 
 def _ellipse_geometry(conic: FloatArray) -> tuple[FloatArray, FloatArray, float] | None:
@@ -310,8 +320,7 @@ def _circle_residuals_batch(
     the circle's image (1e3 where it has none). Batched, element for element the same arithmetic as
     :func:`image_conic` + :func:`sampson_distances` per homography."""
     hb = unparam_batch(xs, k)
-    p = srch @ np.transpose(hb, (0, 2, 1))
-    r1 = (p[..., :2] / p[..., 2:3] - dst).reshape(len(hb), -1)
+    r1 = transfer_residuals(hb, srch, dst)
     r2 = np.full((len(hb), len(arch)), 1e3)
     try:
         hi = np.linalg.inv(hb)
@@ -319,18 +328,14 @@ def _circle_residuals_batch(
         for b, hh in enumerate(hb):
             c1 = image_conic(hh, wc)
             if c1 is not None:
-                r2[b] = sampson_distances(c1, arch[:, :2])
+                r2[b] = _sampson(c1, arch)
     else:
         c = np.transpose(hi, (0, 2, 1)) @ wc @ hi
         flat = c.reshape(len(c), 9)  # Frobenius norms, bit for bit np.linalg.norm of each (3, 3)
         norms = np.sqrt((flat[:, None, :] @ flat[:, :, None])[:, 0, 0])
         ok = np.isfinite(norms) & (norms != 0)
         if ok.any():
-            cn = c[ok] / norms[ok, None, None]
-            val = np.einsum("ni,bij,nj->bn", arch, cn, arch)
-            grad = 2.0 * (arch @ cn)[..., :2]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                r2[ok] = np.abs(val) / np.linalg.norm(grad, axis=-1)
+            r2[ok] = _sampson(c[ok] / norms[ok, None, None], arch)
     out = np.concatenate([r1, r2], axis=1)
     return np.where(np.isfinite(out), out, 1e3)
 
@@ -358,13 +363,7 @@ def fit_projected_circle(
     src = np.asarray(plane_points, dtype=np.float64)
     dst = np.asarray(image_points, dtype=np.float64)
     arc = np.asarray(arc, dtype=np.float64)
-    scale = h0.flat[int(np.argmax(np.abs(h0)))]
-    hs = h0 / scale
-    k = int(np.argmax(np.abs(hs)))
-
-    def unpack(x: FloatArray) -> FloatArray:
-        return np.insert(x, k, 1.0).reshape(3, 3)
-
+    x0, k = homography_params(h0)
     srch = np.column_stack([src, np.ones(len(src))])
     arch = np.column_stack([arc, np.ones(len(arc))])
 
@@ -372,12 +371,12 @@ def fit_projected_circle(
 
     try:
         r = least_squares(
-            resid, np.delete(hs.ravel(), k), jac=jac, method="trf", tr_solver="exact", loss="soft_l1",
+            resid, x0, jac=jac, method="trf", tr_solver="exact", loss="soft_l1",
             f_scale=f_scale_px, max_nfev=200,
         )  # fmt: skip
     except (ValueError, np.linalg.LinAlgError) as exc:
         return FitFailure(f"joint fit failed: {exc}")
-    h = unpack(r.x)
+    h = unparam(r.x, k)
     c = image_conic(h, wc)
     if c is None or _ellipse_geometry(c) is None:
         return FitFailure("the circle's image is not an ellipse")

@@ -39,11 +39,14 @@ __all__ = [
     "dlt",
     "dlt_points_lines",
     "fit_trusted_homography",
+    "homography_params",
     "orientation_sign",
     "orientation_signs",
     "ransac_homography",
     "refine_homography",
+    "transfer_residuals",
     "triangle_orientation_vote",
+    "unparam",
     "unparam_batch",
 ]
 
@@ -227,20 +230,11 @@ def triangle_orientation_vote(
 def refine_homography(h: FloatArray, src: FloatArray, dst: FloatArray) -> FloatArray:
     """Levenberg-Marquardt refinement of the geometric (image-side) error of ``h`` on (N, 2) correspondences
     (the DLT minimises an algebraic error); the largest element is held fixed. Unit norm; ``h`` on failure."""
-    scale = h.flat[np.argmax(np.abs(h))]
-    h0 = h / scale
-    k = int(np.argmax(np.abs(h0)))
-
-    def unpack(x: FloatArray) -> FloatArray:
-        return np.insert(x, k, 1.0).reshape(3, 3)
-
+    x0, k = homography_params(h)
     srch = np.column_stack([src, np.ones(len(src))])
 
     def resid_batch(xs: FloatArray) -> FloatArray:
-        # element for element the arithmetic of apply() per homography
-        p = srch @ np.transpose(unparam_batch(xs, k), (0, 2, 1))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = (p[..., :2] / p[..., 2:3] - dst).reshape(len(xs), -1)
+        r = transfer_residuals(unparam_batch(xs, k), srch, dst)
         return np.where(np.isfinite(r), r, 1e3)
 
     def resid(x: FloatArray) -> FloatArray:
@@ -250,18 +244,43 @@ def refine_homography(h: FloatArray, src: FloatArray, dst: FloatArray) -> FloatA
         return fd_jacobian(resid_batch, x)
 
     try:
-        r = least_squares(resid, np.delete(h0.ravel(), k), jac=jac, method="lm", max_nfev=200)
+        r = least_squares(resid, x0, jac=jac, method="lm", max_nfev=200)
     except (ValueError, np.linalg.LinAlgError):
         return h
-    out = unpack(r.x)
+    out = unparam(r.x, k)
     if not np.all(np.isfinite(out)):
         return h
     out = out / np.linalg.norm(out)
     return out
 
 
+def homography_params(h: FloatArray) -> tuple[FloatArray, int]:
+    """The refiners' parameterisation: ``h`` scaled so that its largest element is 1, that element's flat index
+    ``k`` held fixed, the other 8 free -> ``((8,) free parameters, k)``."""
+    hs = h / h.flat[int(np.argmax(np.abs(h)))]
+    k = int(np.argmax(np.abs(hs)))
+    return np.delete(hs.ravel(), k), k
+
+
+def unparam(x: FloatArray, k: int) -> FloatArray:
+    """(8,) free parameters -> (3, 3) homography with element ``k`` fixed to 1 (inverse of :func:`homography_params`)."""
+    return np.insert(x, k, 1.0).reshape(3, 3)
+
+
+def transfer_residuals(hs: FloatArray, srch: FloatArray, dst: FloatArray) -> FloatArray:
+    """(B, 2N) transfer residuals ``H src - dst`` (x, y per point) of (B, 3, 3) homographies, the refiners' point
+    term; element for element the arithmetic of :func:`apply` per homography (non-finite where w = 0).
+
+    Args:
+        hs: (B, 3, 3). srch: (N, 3) homogeneous source points (w = 1). dst: (N, 2) target points.
+    """
+    p = srch @ np.transpose(hs, (0, 2, 1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (p[..., :2] / p[..., 2:3] - dst).reshape(len(hs), -1)
+
+
 def unparam_batch(xs: FloatArray, k: int) -> FloatArray:
-    """(B, 8) free parameters -> (B, 3, 3) homographies with element ``k`` fixed to 1 (batched :func:`_unparam`)."""
+    """(B, 8) free parameters -> (B, 3, 3) homographies with element ``k`` fixed to 1 (batched :func:`unparam`)."""
     xs = np.asarray(xs, dtype=np.float64).reshape(-1, 8)
     out = np.empty((len(xs), 9))
     out[:, :k] = xs[:, :k]

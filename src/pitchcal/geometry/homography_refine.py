@@ -10,7 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
-from pitchcal.geometry.homography import apply, unparam_batch
+from pitchcal.geometry.conics import sampson_distances
+from pitchcal.geometry.homography import apply, homography_params, transfer_residuals, unparam, unparam_batch
 from pitchcal.geometry.least_squares import fd_problem
 
 FloatArray = np.ndarray
@@ -24,25 +25,15 @@ __all__ = [
 ]
 
 
-def _param(h: FloatArray) -> tuple[FloatArray, int]:
-    hs = h / h.flat[int(np.argmax(np.abs(h)))]
-    k = int(np.argmax(np.abs(hs)))
-    return np.delete(hs.ravel(), k), k
-
-
-def _unparam(x: FloatArray, k: int) -> FloatArray:
-    return np.insert(x, k, 1.0).reshape(3, 3)
-
-
 def _jac(x: FloatArray, k: int, pts: FloatArray, eps: float = 1e-7) -> FloatArray:
     """(2N, 8) Jacobian of the mapped points with respect to the 8 free homography parameters."""
-    base, _ = apply(_unparam(x, k), pts)
+    base, _ = apply(unparam(x, k), pts)
     cols = []
     for j in range(len(x)):
         step = eps * max(1.0, abs(x[j]))
         xp = x.copy()
         xp[j] += step
-        mp, _ = apply(_unparam(xp, k), pts)
+        mp, _ = apply(unparam(xp, k), pts)
         cols.append(((mp - base) / step).ravel())
     return np.column_stack(cols)
 
@@ -58,7 +49,7 @@ def prediction_std(
     """
     src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
     dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
-    x, k = _param(h)
+    x, k = homography_params(h)
     j = _jac(x, k, src)
     m, _ = apply(h, src)
     res = (m - dst).ravel()
@@ -106,12 +97,7 @@ def annotation_residuals(
         p = np.asarray(pts, dtype=np.float64)
         out.append(np.abs(p @ li[:2] + li[2]) / nn if nn > 0 else np.full(len(p), np.inf))
     for wc, pts in conics:
-        c = hi.T @ wc @ hi
-        p = np.column_stack([np.asarray(pts, dtype=np.float64), np.ones(len(pts))])
-        val = np.einsum("ni,ij,nj->n", p, c, p)
-        grad = 2.0 * (p @ c)[:, :2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            out.append(np.abs(val) / np.linalg.norm(grad, axis=1))
+        out.append(sampson_distances(hi.T @ wc @ hi, pts))
     return np.concatenate(out) if out else np.zeros(0)
 
 
@@ -216,15 +202,12 @@ def fit_annotation_homography(
     src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
     dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
     ev = _Evidence(lines, conics)
-    x0, k = _param(h0)
+    x0, k = homography_params(h0)
     srch = np.column_stack([src, np.ones(len(src))])
 
     def resid_batch(xs: FloatArray) -> FloatArray:
         hs = unparam_batch(xs, k)
-        p = srch @ np.transpose(hs, (0, 2, 1))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            m = p[..., :2] / p[..., 2:3]
-        r = np.concatenate([(m - dst).reshape(len(hs), -1), ev.residuals_batch(hs)], axis=1)
+        r = np.concatenate([transfer_residuals(hs, srch, dst), ev.residuals_batch(hs)], axis=1)
         return np.where(np.isfinite(r), r, 1e3)
 
     resid, jac = fd_problem(resid_batch)
@@ -238,7 +221,7 @@ def fit_annotation_homography(
         return None
     if not np.all(np.isfinite(r.x)):
         return None
-    h = _unparam(r.x, k)
+    h = unparam(r.x, k)
     res = resid(r.x)
     n_pt = 2 * len(src)
     pt = res[:n_pt].reshape(-1, 2)
