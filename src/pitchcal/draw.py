@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pitchcal.camera import Camera, distortion_fold_radius, undistort_normalised
+from pitchcal.geometry.projection import camera_frame
 from pitchcal.pitch import SOCCERNET_PITCH, Marking, Pitch
 
 FloatArray = np.ndarray
@@ -60,8 +61,7 @@ def valid_view_mask(
     Returns:
         (N,) bool.
     """
-    pc = camera.world_to_camera(world)
-    front = pc[:, 2] > 1e-3
+    pc, front = camera_frame(np.asarray(world, dtype=np.float64).reshape(-1, 3), camera.rotation, camera.position)
     if not camera.has_distortion:
         return front
     with np.errstate(divide="ignore", invalid="ignore"):

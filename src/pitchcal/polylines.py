@@ -94,7 +94,7 @@ def metric_pixels(camera: Camera, points: FloatArray) -> tuple[FloatArray, npt.N
         camera: the camera. points: (P, 3) world metres.
 
     Returns:
-        ``(uv, in_front)``: (P, 2) float64 pixels (NaN behind the camera), (P,) bool depth > 1e-3.
+        ``(uv, in_front)``: (P, 2) float64 pixels (NaN behind the camera), (P,) bool depth > ``BEHIND_EPS``.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     pc, in_front = camera_frame(pts, camera.rotation, camera.position)

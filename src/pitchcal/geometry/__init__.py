@@ -3,11 +3,14 @@
 - :mod:`pitchcal.geometry.lines`: homogeneous total-least-squares lines, intersections, the two-step refinement.
 - :mod:`pitchcal.geometry.conics`: Halir-Flusser ellipse fits, conic-line intersections, tangents via polars.
 - :mod:`pitchcal.geometry.homography`: normalised DLT (points, points + lines), the seeded homography RANSAC,
-  orientation and trust checks; :mod:`pitchcal.geometry.homography_refine`: refinements on annotated points,
-  lines and arcs with their covariance.
-- :mod:`pitchcal.geometry.ransac`: the one seeded RANSAC (estimator, residual and refit are callables).
+  orientation and trust checks, the refiners' shared parameterisation and transfer residual;
+  :mod:`pitchcal.geometry.homography_refine`: refinements on annotated points, lines and arcs with their
+  covariance.
+- :mod:`pitchcal.geometry.ransac`: the one seeded RANSAC (estimator, residual and refit are callables; uniform
+  or confidence-weighted samples).
 - :mod:`pitchcal.geometry.rotations`: batched Rodrigues conversions, nearest rotation.
-- :mod:`pitchcal.geometry.projection`: the one batched projection (NaN behind the camera), lens distortion.
+- :mod:`pitchcal.geometry.projection`: the one camera-frame transform and depth test, the one batched
+  projection (NaN behind the camera), lens distortion.
 - :mod:`pitchcal.geometry.least_squares`: batched forward-difference Jacobians for scipy's ``least_squares``.
 """
 
