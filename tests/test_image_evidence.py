@@ -219,7 +219,7 @@ def test_min_confidence_drops_cameras_with_the_reason(tmp_path) -> None:  # type
         if r["found"]:
             assert r["confidence"] >= 0.95 and r["image_refinement"]["final"]["on_marking"] > 0
     for r in low:
-        assert not r["found"] and r["confidence"] < 0.95
+        assert not r["found"] and r["confidence"] <= 0.95  # the record rounds to 4 digits
 
 
 def test_k1_is_held_at_zero_unless_the_image_determines_it() -> None:
