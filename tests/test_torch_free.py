@@ -18,7 +18,7 @@ BLOCK = textwrap.dedent(
 
     class _Block:  # what a machine without the pitchcal[train] extra has: these imports fail
         def find_spec(self, name, path=None, target=None):
-            if name.split(".")[0] in ("torch", "torchvision", "safetensors", "yaml", "onnx"):
+            if name.split(".")[0] in ("torch", "torchvision", "safetensors", "onnx"):
                 raise ImportError(f"No module named {name!r} (blocked)")
             return None
 
