@@ -31,6 +31,7 @@ nav:
       - pitchcal.camera: reference/camera.md
       - pitchcal.pitch: reference/pitch.md
       - pitchcal.calibrate: reference/calibrate.md
+      - pitchcal.evidence: reference/evidence.md
       - pitchcal.geometry: reference/geometry.md
       - pitchcal.evaluate: reference/evaluate.md
       - pitchcal.video: reference/video.md

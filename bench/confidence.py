@@ -6,7 +6,7 @@
 A camera is *right* when every labelled point of its frame is within 10 px. Each frame is calibrated as
 ``pitchcal calibrate`` does (the engine with the image judging its candidate cameras, then the marking-pixel
 refinement); the features of the returned
-camera (:attr:`pitchcal.image_evidence.ImageRefineOutcome.features` and the engine's confidence) are mapped to a
+camera (:attr:`pitchcal.evidence.ImageRefineOutcome.features` and the engine's confidence) are mapped to a
 probability by a logistic regression fitted on ``--fit-split`` with the ``--fit-weights`` model (default: the
 synthetic-only model of an earlier commit, which never saw those frames, so its mistakes are real ones). The
 reliability table (predicted vs observed, 10 bins) and the share of right cameras among those with p >= 0.9 are
@@ -63,7 +63,7 @@ def _rows(det: dict, frames: Path, labels: list) -> tuple[np.ndarray, np.ndarray
     image judging its candidates, then the marking-pixel refinement of the camera it returns."""
 
     from pitchcal.calibrate import calibrate
-    from pitchcal.image_evidence import ImageJudge, confidence_features
+    from pitchcal.evidence import ImageJudge, confidence_features
     from pitchcal.pipeline import DETECTOR_SOLVER
     from pitchcal.pipeline.images import read_image
     from pitchcal.point_metric import frame_distances
@@ -113,7 +113,7 @@ def main() -> int:
 
     import torch
 
-    from pitchcal.image_evidence import CONFIDENCE_FEATURES, image_confidence
+    from pitchcal.evidence import CONFIDENCE_FEATURES, image_confidence
     from pitchcal.kp32 import read_labels
 
     torch.set_num_threads(1)

@@ -4,7 +4,7 @@
         [--synthetic 200] [--seed 990001] [--threads 1] [--markdown F]
 
 Each frame goes through ``Calibrator(refine_image=False)`` (model, flip test, calibration); the camera is then
-refined against the frame's marking pixels (:func:`pitchcal.image_evidence.refine_with_image`), and, from the same
+refined against the frame's marking pixels (:func:`pitchcal.evidence.refine_with_image`), and, from the same
 keypoints, the default path runs (``Calibrator.calibrate_keypoints``: the refinement, and the image judging the
 engine's candidate cameras). Prints, without and with the refinement: on the real frames the labelled-point metric
 (completeness, pck@5, pck@10, all@10, median px), on the synthetic frames (a seed never used in training) the
@@ -41,7 +41,7 @@ def main() -> int:
     import torch
 
     from pitchcal.evaluate import evaluate_camera
-    from pitchcal.image_evidence import (
+    from pitchcal.evidence import (
         confidence_features,
         image_confidence,
         marking_evidence,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pitchcal.camera import Camera
-from pitchcal.image_evidence import (
+from pitchcal.evidence import (
     GROUND_MARKINGS,
     ImageRefineConfig,
     alignment,
@@ -142,7 +142,7 @@ def test_the_image_judge_prefers_the_camera_the_markings_show() -> None:
     a camera half-way between them): the judge scores the true camera far above one shifted a goal-area depth
     along the pitch (measured 0.78 / 0.21 and 0.82 / 0.21), refines each candidate once, and the final
     refinement reuses its outcome."""
-    from pitchcal.image_evidence import ImageJudge
+    from pitchcal.evidence import ImageJudge
 
     for f in _frames_with_markings(2):
         judge = ImageJudge(_keypoints_of(_moved_along(f.camera, 2.75), 0.8), f.image)
@@ -178,7 +178,7 @@ def test_evidence_rejects_wrong_shapes() -> None:
 
 
 def test_confidence_is_high_for_the_true_camera_and_low_without_markings() -> None:
-    from pitchcal.image_evidence import confidence_features, image_confidence
+    from pitchcal.evidence import confidence_features, image_confidence
 
     f = _frames_with_markings(1)[0]
     kp = _keypoints_of(f.camera)

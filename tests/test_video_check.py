@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from pitchcal.camera import Camera
-from pitchcal.image_evidence import projected_samples
+from pitchcal.evidence import projected_samples
 from pitchcal.synth import render_frame
 from pitchcal.video import FrameCalibration, StableFrame, check_with_images
 

@@ -6,7 +6,7 @@ cameras against the pose prior -> gates -> confidence
 
 Where the keypoints leave several candidate cameras about equally good (label conflicts of the symmetric
 pitch, the rescue starts, a recheck), an optional *judge* (a camera -> score from other evidence, e.g.
-:class:`pitchcal.image_evidence.ImageJudge`) picks among them; without one the lowest keypoint error wins.
+:class:`pitchcal.evidence.ImageJudge`) picks among them; without one the lowest keypoint error wins.
 """
 
 from __future__ import annotations

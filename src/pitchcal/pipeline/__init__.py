@@ -3,7 +3,7 @@
 ::
 
     images.load_image -> detector.Detector.detect -> solver.FrameSolver.solve -> result.ImageResult
-          (BGR)          (networks.py, tta.py,       (calibrate/, image_evidence)    (camera, confidence)
+          (BGR)          (networks.py, tta.py,       (calibrate/, evidence/)         (camera, confidence)
                           heatmaps' decoding)
 
 :class:`~pitchcal.pipeline.calibrator.Calibrator` runs the two halves on one image, a batch or a stream; the

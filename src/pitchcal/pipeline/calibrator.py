@@ -64,12 +64,12 @@ class Calibrator:
             right (test-time augmentation as in mmpose's ``flip_test``): twice the model time, measured
             +0.02 Score and lower keypoint L2 on held-out synthetic frames.
         refine_image: refine each camera against the image's own marking pixels
-            (:func:`pitchcal.image_evidence.refine_with_image`), kept only when the alignment improves, the
+            (:func:`pitchcal.evidence.refine_with_image`), kept only when the alignment improves, the
             keypoints still agree and no marking jumps to a neighbouring line. The result's ``confidence`` is
-            then the image confidence (:func:`pitchcal.image_evidence.image_confidence`: the probability that
+            then the image confidence (:func:`pitchcal.evidence.image_confidence`: the probability that
             the camera is right, from its alignment with the markings and the keypoints' agreement); without it,
             the engine's. The same score judges the engine's candidate cameras where the keypoints cannot tell
-            them apart (:class:`pitchcal.image_evidence.ImageJudge`: symmetric label splits, rescue starts).
+            them apart (:class:`pitchcal.evidence.ImageJudge`: symmetric label splits, rescue starts).
         min_confidence: cameras with a lower confidence are not returned (reason ``LOW_CONFIDENCE``).
         backend: ``onnx`` (ONNX Runtime's CPU provider; no torch: the embedded model's export ships in the package,
             another safetensors file is exported once into the user cache, an ``.onnx`` file runs as it is),

@@ -13,14 +13,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from pitchcal.calibrate import CalibrationResult, SolverConfig, calibrate
-from pitchcal.heatmaps import resize_points
-from pitchcal.image_evidence import (
+from pitchcal.evidence import (
     ImageJudge,
     calibration_size,
     confidence_features,
     image_confidence,
     to_calibration_frame,
 )
+from pitchcal.heatmaps import resize_points
 from pitchcal.pipeline.result import ImageResult
 from pitchcal.pitch import LINE_MODEL_CLASSES, Marking
 

@@ -2,7 +2,7 @@
 
 The stabiliser (:func:`pitchcal.video.stabilise`) smooths and fills cameras from their neighbours; it never
 looks at the pixels. This pass does, frame by frame, with the marking evidence of
-:mod:`pitchcal.image_evidence`: a stabilised camera whose projected markings sit clearly worse on the frame's
+:mod:`pitchcal.evidence`: a stabilised camera whose projected markings sit clearly worse on the frame's
 marking pixels than the frame's own per-frame camera gives way to it (so stabilising never does worse than the
 frames it stabilises), and a filled camera whose markings land off the frame's markings (a centre circle drawn
 in the stands) is written as null instead of as a camera.
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from pitchcal.camera import Camera
-from pitchcal.image_evidence import (
+from pitchcal.evidence import (
     MarkingEvidence,
     alignment,
     calibration_size,

@@ -25,7 +25,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pitchcal._io import atomic_write, open_append
-from pitchcal.image_evidence import MarkingEvidence
+from pitchcal.evidence import MarkingEvidence
 from pitchcal.run import batched, ordered_map
 from pitchcal.video.check import EvidenceStore, check_evidence, check_with_evidence
 from pitchcal.video.config import VideoConfig
