@@ -73,8 +73,8 @@ def _configs(rev: str, base_src: Path) -> list[tuple[str, Path, list[str]]]:
     """label, src, extra calibrate arguments; the first is the baseline's default."""
     return [
         (f"{rev} (starting commit), default", base_src, []),
-        ("this tree, default (int8)", REPO / "src", []),
-        ("this tree, `--precision fp32`", REPO / "src", ["--precision", "fp32"]),
+        ("this tree, default (fp32)", REPO / "src", []),
+        ("this tree, `--precision int8`", REPO / "src", ["--precision", "int8"]),
     ]
 
 

@@ -16,8 +16,8 @@ BACKEND_HELP = (
     "or CUDA) or auto (onnx on the CPU, torch on CUDA)."
 )
 PRECISION_HELP = (
-    "auto (the default: int8 for the embedded model on the CPU, fp32 for other weights, fp16 on CUDA), fp32, "
-    "int8 (the shipped statically quantised model) or fp16 (torch on CUDA). The README gives the trade-off."
+    "auto (the default: fp32 on the CPU, fp16 on CUDA), fp32, int8 (the shipped statically quantised model: "
+    "faster where the CPU has int8 dot products, PCK@5 -0.008 on held-out real frames) or fp16 (torch on CUDA)."
 )
 BATCH_HELP = "Images per model batch (32-128 on a GPU)."
 WORKERS_HELP = (

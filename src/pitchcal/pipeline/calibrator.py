@@ -77,9 +77,9 @@ class Calibrator:
         batch_size: at most this many images per model pass (a larger :meth:`calibrate_batch` goes through the
             model in slices of it; None: the whole batch at once). 32-128 suits a GPU.
         precision: ``fp32``, ``fp16`` (torch autocast on CUDA; ignored with a warning on the CPU), ``int8`` (the
-            shipped statically quantised ONNX model, CPU) or ``auto``: fp16 on CUDA; on the CPU int8 for the
-            embedded default model (its held-out figures are within 0.01 of fp32's: real frames PCK@5 0.916
-            against 0.924, all@10 0.956 both; synthetic Score 0.878 against 0.879), fp32 for other weights.
+            shipped statically quantised ONNX model, CPU: held-out real frames PCK@5 0.916 against fp32's 0.924,
+            all@10 0.956 both, synthetic Score 0.878 against 0.879; its model pass 10-20% faster on an AVX2 CPU
+            without VNNI, more where the CPU has int8 dot products) or ``auto``: fp16 on CUDA, fp32 on the CPU.
             The heatmaps are decoded in fp32 either way.
         threads: the model's intra-op threads (None: ``PITCHCAL_THREADS`` or the CPUs this process may use).
 

@@ -25,7 +25,6 @@ from pitchcal.pipeline.networks import (
     default_weights,
     open_network,
     resolve_backend,
-    serves_int8,
     torch_available,
 )
 from pitchcal.pipeline.tta import flipped_batch, merge_keypoint_flip, merge_line_flip
@@ -91,8 +90,6 @@ class Detector:
             raise WeightsError("no keypoint weights given and no embedded default model is shipped")
         self.weights_keypoints = kp_path
         self.backend = resolve_backend(backend, self.device, kp_path)
-        if precision == "auto" and self.backend == "onnx" and serves_int8(kp_path):
-            self.precision = "int8"  # the shipped quantised default: within 0.01 of fp32 on every gate, faster
         if self.precision == "int8" and self.backend != "onnx":
             raise WeightsError("--precision int8 runs on the ONNX backend (CPU) only")
         self.keypoint_net: Network = self._open_keypoints(kp_path, backend)

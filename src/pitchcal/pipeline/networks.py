@@ -22,7 +22,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-__all__ = ["BACKENDS", "PRECISIONS", "ExportError", "NetOutput", "serves_int8", "Network", "WeightsError", "default_weights", "open_network",
+__all__ = ["BACKENDS", "PRECISIONS", "ExportError", "NetOutput", "Network", "WeightsError", "default_weights", "open_network",
            "shipped_onnx"]  # fmt: skip
 
 BACKENDS = ("auto", "torch", "onnx")
@@ -67,12 +67,6 @@ def shipped_onnx(task: str = "keypoints", precision: str = "fp32") -> Path | Non
     suffix = ".int8.onnx" if precision == "int8" else ".onnx"
     p = _data_file(f"default_{task}{suffix}")
     return p if p.is_file() else None
-
-
-def serves_int8(weights: Path, task: str = "keypoints") -> bool:
-    """Whether ``weights`` are the embedded default of ``task`` and its int8 export is shipped."""
-    default = default_weights(task)
-    return default is not None and weights.resolve() == default.resolve() and shipped_onnx(task, "int8") is not None
 
 
 def _data_file(name: str) -> Path:
