@@ -113,9 +113,9 @@ def main() -> int:
     autogroup = Path("/proc/sys/kernel/sched_autogroup_enabled")
     if autogroup.exists() and autogroup.read_text().strip() == "1":
         lines.append(
-            "This kernel shares the CPUs between sessions, not processes (sched_autogroup_enabled = 1): while "
-            "other sessions keep the CPUs busy, more workers in this one get no more CPU in all (the last column), "
-            "so the ratio measures the machine's load as much as the engine."
+            "This kernel shares the CPUs between process groups (autogroup scheduling, sched_autogroup_enabled = 1), "
+            "not processes: while other process groups keep the CPUs busy, more workers in this one get no more CPU "
+            "in all (the last column), so the ratio measures the machine's load as much as the engine."
         )
     emit(lines, args.markdown)
     return 0

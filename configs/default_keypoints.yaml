@@ -6,7 +6,7 @@
 #   then: pitchcal export-weights runs/default_keypoints/best.safetensors src/pitchcal/data/default_keypoints.safetensors
 # How the shipped weights were actually made (2 CPU cores, mostly shared with other jobs, 1-2 threads): epochs 0-2
 # with plain `ce` (150 steps), then resumed (--resume) with this file's `wce` stages (the second stage replaced an
-# `awl` stage before it started; the third, lr 1e-4, was added in session 3 before it started), resumed four more
+# `awl` stage before it started; the third, lr 1e-4, was added after 666ed05 shipped epoch 38, before it started), resumed four more
 # times as the time limits were raised to the values below; stopped by hand after epoch 94. Shipped: epoch 93
 # (4,700 steps of batch 8, 37,600 frames, 213 minutes of training), the best of epochs 79/85/93/94 by the camera
 # Score on 200 frames of seed 2000003 (0.812; epoch 38, shipped before: 0.769).

@@ -7,8 +7,8 @@
 #       --out runs/real_keypoints            # validation: runs/data/real-kp32/valid (held-out clips)
 #   pitchcal export-weights runs/real_keypoints/last.safetensors src/pitchcal/data/default_keypoints.safetensors
 # Starts from the embedded synthetic-only model (init_weights: default), same architecture and input size.
-# How the shipped weights were made (session 5, 2 CPU cores shared with other jobs, 1 torch thread, 10-17 s a
-# step): this file as it is, stopped by hand during epoch 8 at 110 minutes (the session's time); shipped: the
+# How the shipped weights were made (2026-12-17, 2 CPU cores shared with other jobs, 1 torch thread, 10-17 s a
+# step): this file as it is, stopped by hand during epoch 8 at 110 minutes (the time available); shipped: the
 # last completed epoch, 7 (464 steps of batch 8, 60% real frames), chosen in advance (no checkpoint was picked
 # on the held-out clips). Validation scores per epoch are in bench/results/real.md.
 # Real frames of 13 training clips (279 frames) only; the 7 held-out clips (90 frames) never seen.

@@ -52,7 +52,7 @@ REFERENCE_PNLCALIB = {"acc@5": 0.81271, "acc@10": 0.92558, "acc@20": 0.94819, "s
 
 @functools.lru_cache(maxsize=2)
 def _dev(method: str) -> tuple[Summary, list[FrameRecord]]:
-    """The dev set evaluated once per test session (each run is 400 frames)."""
+    """The dev set evaluated once per pytest process (each run is 400 frames)."""
     dev = require_shared(SN22_DEV)
     return evaluate_folder(dev / "gt", dev / method)
 

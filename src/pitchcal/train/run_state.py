@@ -32,7 +32,7 @@ class TrainState:
         epoch, step: epochs and optimizer steps done in the run.
         best: the best selection value so far (``TrainConfig.select``; lower is better): ``best.safetensors``.
         stale: epochs since the stage's monitored loss last improved (early stop). best_stage_loss: that loss.
-        elapsed, stage_elapsed: seconds of the run and of the stage, over all its sessions.
+        elapsed, stage_elapsed: seconds of the run and of the stage, summed over every resume.
     """
 
     stage: int = 0
