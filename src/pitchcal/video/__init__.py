@@ -47,7 +47,7 @@ from pitchcal.video.config import VideoConfig
 from pitchcal.video.consensus import consensus_frames
 from pitchcal.video.cuts import detect_cuts, frame_signature, signature_distance, view_displacement_px
 from pitchcal.video.io import VideoError, VideoInfo, VideoWriter, finish_mp4, iter_video, probe_video
-from pitchcal.video.metrics import cut_precision_recall, projected_jitter_px
+from pitchcal.video.metrics import cut_precision_recall, projected_jitter_px, second_difference_px
 from pitchcal.video.overlay import write_overlay_video
 from pitchcal.video.pipeline import RAW_NAME, Detector, VideoSummary, process_video
 from pitchcal.video.records import FrameCalibration, Shot, StableFrame, read_cameras_jsonl
@@ -78,6 +78,7 @@ __all__ = [
     "process_video",
     "projected_jitter_px",
     "read_cameras_jsonl",
+    "second_difference_px",
     "signature_distance",
     "stabilise",
     "stabilise_shot",

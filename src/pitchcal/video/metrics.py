@@ -1,4 +1,4 @@
-"""Bench figures of a stabilised video against its ground truth: projected jitter and cut precision / recall."""
+"""Figures of a stabilised video: jitter against the ground truth, label-free jitter, cut precision / recall."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 
 from pitchcal.camera import Camera
 
-__all__ = ["cut_precision_recall", "projected_jitter_px"]
+__all__ = ["cut_precision_recall", "projected_jitter_px", "second_difference_px"]
 
 
 def projected_jitter_px(
@@ -62,3 +62,39 @@ def cut_precision_recall(
     precision = tp / len(found) if found else 1.0
     recall = tp / len(truth) if truth else 1.0
     return precision, recall
+
+
+def _pitch_grid(step_m: float) -> np.ndarray:
+    x, y = np.meshgrid(np.arange(-55.0, 55.0 + 1e-9, step_m), np.arange(-35.0, 35.0 + 1e-9, step_m))
+    return np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+
+
+def second_difference_px(
+    cameras: Sequence[Camera | None],
+    shots: Sequence[int],
+    image_wh: tuple[int, int],
+    step_m: float = 5.0,
+) -> np.ndarray:
+    """Label-free jitter per frame (px): for frame t with cameras at t-1, t and t+1 of one shot, the median over
+    the pitch grid points (every ``step_m``, z = 0) inside frame t of ``|p(t-1) - 2 p(t) + p(t+1)|``.
+
+    A smooth pan or zoom has a small second difference; a camera that shakes from frame to frame a large one,
+    so no ground truth is needed. Returns (T,) values, NaN where a frame has no such neighbours or no grid point
+    in view.
+    """
+    g = _pitch_grid(step_m)
+    w, h = image_wh
+    out = np.full(len(cameras), np.nan)
+    for t in range(1, len(cameras) - 1):
+        a, b, c = cameras[t - 1], cameras[t], cameras[t + 1]
+        if a is None or b is None or c is None or not (shots[t - 1] == shots[t] == shots[t + 1]):
+            continue
+        pb = b.pitch_to_image(g)
+        vis = np.isfinite(pb).all(1) & (pb[:, 0] >= 0) & (pb[:, 0] < w) & (pb[:, 1] >= 0) & (pb[:, 1] < h)
+        if not vis.any():
+            continue
+        d = np.linalg.norm(a.pitch_to_image(g[vis]) - 2 * pb[vis] + c.pitch_to_image(g[vis]), axis=1)
+        d = d[np.isfinite(d)]
+        if len(d):
+            out[t] = float(np.median(d))
+    return out
