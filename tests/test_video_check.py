@@ -36,7 +36,7 @@ def test_filled_camera_off_the_markings_becomes_null_and_a_good_one_stays() -> N
     out, summary = check_with_images(frames, results, [(0, bad.image), (1, good.image)], (960, 540))
     assert out[0].camera is None and out[0].source == "none" and "off the markings" in str(out[0].reason)
     assert out[1].camera is good.camera and out[1].source == "filled"
-    assert summary.to_dict() == {"checked": 2, "replaced": 0, "dropped": 1}
+    assert summary.to_dict() == {"checked": 2, "replaced": 0, "dropped": 1, "parameter_shots": []}
 
 
 def test_a_stabilised_camera_worse_than_the_frames_own_gives_way() -> None:

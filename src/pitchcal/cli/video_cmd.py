@@ -464,8 +464,15 @@ def make_detector(
                     confidence=r.confidence,
                     keypoints=r.keypoints_used,
                     reason=None if r.camera is not None else r.reason,
+                    on_marking=_on_marking(r.image_refinement),
                 )
             )
         return out
 
     return detect, run_key(cal, None)
+
+
+def _on_marking(refinement: dict[str, Any] | None) -> float | None:
+    """The returned camera's share on the marking pixels, from an ImageResult's ``image_refinement``."""
+    final = (refinement or {}).get("final")
+    return None if not final else float(final["on_marking"])

@@ -11,7 +11,8 @@ in the stands) is written as null instead of as a camera.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -45,14 +46,17 @@ class ImageCheckConfig:
 
 @dataclass
 class ImageCheckSummary:
-    """What the check changed: frames checked, stabilised cameras replaced by the per-frame ones, fills dropped."""
+    """What the check changed: frames checked, stabilised cameras replaced by the per-frame ones, fills dropped,
+    and the shots whose parameter-smoothed track fitted the markings better than the ground track (kept)."""
 
     checked: int = 0
     replaced: int = 0
     dropped: int = 0
+    parameter_shots: list[int] = field(default_factory=list)
 
-    def to_dict(self) -> dict[str, int]:
-        return {"checked": self.checked, "replaced": self.replaced, "dropped": self.dropped}
+    def to_dict(self) -> dict[str, Any]:
+        return {"checked": self.checked, "replaced": self.replaced, "dropped": self.dropped,
+                "parameter_shots": list(self.parameter_shots)}  # fmt: skip
 
 
 def _share(
@@ -60,6 +64,43 @@ def _share(
 ) -> tuple[float, int]:
     a = alignment(camera.rescaled(calib_wh, from_wh=image_wh), ev, explained=False)
     return a.on_marking, a.samples
+
+
+_Shares = dict[str, tuple[float, int]]
+"""A frame's shares on the marking pixels (and samples in view): ``stab``, ``alt`` (the alternative track),
+``own`` (the per-frame camera)."""
+
+
+def _frame_shares(
+    f: StableFrame, mine: FrameCalibration | None, image: np.ndarray, image_wh: tuple[int, int]
+) -> _Shares:
+    calib_wh = calibration_size(image_wh)
+    ev = marking_evidence(to_calibration_frame(image))
+    out: _Shares = {}
+    if f.camera is not None:
+        out["stab"] = _share(f.camera, image_wh, ev, calib_wh)
+    if f.alternative is not None and f.alternative.camera is not None:
+        out["alt"] = _share(f.alternative.camera, image_wh, ev, calib_wh)
+    if mine is not None and mine.camera is not None and mine.camera is not f.camera:
+        out["own"] = _share(mine.camera, image_wh, ev, calib_wh)
+    return out
+
+
+def _pick_tracks(out: list[StableFrame], shares: dict[int, _Shares], summary: ImageCheckSummary) -> None:
+    """Per shot, the alternative (parameter-smoothed) track where it fits the markings better in all than the
+    ground track: switching whole shots, not frames, keeps the track smooth."""
+    gain: dict[int, float] = {}
+    for k, f in enumerate(out):
+        sh = shares.get(k, {})
+        if "stab" in sh and "alt" in sh:
+            gain[f.shot] = gain.get(f.shot, 0.0) + sh["alt"][0] - sh["stab"][0]
+    for shot in sorted(s for s, g in gain.items() if g > 0):
+        summary.parameter_shots.append(shot)
+        for k, f in enumerate(out):
+            if f.shot == shot and f.alternative is not None:
+                out[k] = f.alternative
+                if k in shares and "alt" in shares[k]:
+                    shares[k]["stab"] = shares[k]["alt"]
 
 
 def check_with_images(
@@ -82,22 +123,25 @@ def check_with_images(
     out = list(frames)
     pos = {f.index: k for k, f in enumerate(out)}
     own = {r.index: r for r in results}
-    calib_wh = calibration_size(image_wh)
     summary = ImageCheckSummary()
+    shares: dict[int, _Shares] = {}
     for index, image in images:
         k = pos.get(index)
-        if k is None or out[k].camera is None:
+        if k is not None and out[k].camera is not None:
+            shares[k] = _frame_shares(out[k], own.get(index), image, image_wh)
+    _pick_tracks(out, shares, summary)
+    for k, sh in sorted(shares.items()):
+        f = replace(out[k], alternative=None)
+        out[k] = f
+        if "stab" not in sh:
             continue
-        f = out[k]
-        ev = marking_evidence(to_calibration_frame(image))
-        assert f.camera is not None
-        share, samples = _share(f.camera, image_wh, ev, calib_wh)
+        share, samples = sh["stab"]
         summary.checked += 1
         if samples < config.min_samples:
             continue
-        mine = own.get(index)
-        if mine is not None and mine.camera is not None and mine.camera is not f.camera:
-            own_share, _ = _share(mine.camera, image_wh, ev, calib_wh)
+        mine = own.get(f.index)
+        if mine is not None and mine.camera is not None and "own" in sh and mine.camera is not f.camera:
+            own_share = sh["own"][0]
             if share < own_share - config.margin:
                 out[k] = replace(f, camera=mine.camera, confidence=mine.confidence, source="measured",
                                  reason=f"image: own camera fits better ({own_share:.2f} vs {share:.2f} on markings)")  # fmt: skip

@@ -47,6 +47,15 @@ class VideoConfig:
         plausible_confidence: in a shot without a consensus, only per-frame cameras at least this confident fill
             the other frames (below 0.05 the default model's cameras were wrong 94 % of the time, from 0.1 right
             81 %); a shot with none is filled from the cameras it has.
+        ground: stabilise the image of the pitch (:mod:`pitchcal.video.ground`): smooth the projected pitch
+            grid over the shot and fit each frame's camera to it (off: the smoothed camera parameters as they are;
+            on real broadcast footage those trade centre, zoom and lens and fit the markings worse).
+        ground_step_m: spacing of that pitch grid.
+        ground_window: half-width in frames of that smoother (0: ``window``).
+        ground_degree: its local polynomial's degree (1 or 2).
+        ground_alignment_scale: in that smoothing, a frame whose share of markings on marking pixels is this far
+            below the best within the window weighs e^-1 of it (:func:`pitchcal.video.ground.alignment_weights`;
+            0: confidences only).
         check_images: after stabilising, judge every camera by the frame's own marking pixels
             (:func:`pitchcal.video.check.check_with_images`): a stabilised camera that fits clearly worse than the
             frame's per-frame camera gives way to it, a filled camera off the markings becomes null.
@@ -76,4 +85,9 @@ class VideoConfig:
     consensus_candidates: int = 12
     plausible_confidence: float = 0.1
     extrapolate_frames: float = 16.0
+    ground: bool = True
+    ground_step_m: float = 4.0
+    ground_window: int = 0
+    ground_degree: int = 2
+    ground_alignment_scale: float = 0.04
     check_images: bool = True

@@ -24,6 +24,7 @@ from pitchcal.video.io import VideoError, VideoInfo, iter_video, probe_video
 from pitchcal.video.overlay import write_overlay_video
 from pitchcal.video.records import FrameCalibration, Shot, StableFrame
 from pitchcal.video.shots import stabilise
+from pitchcal.video.timeline import write_timeline
 
 log = logging.getLogger(__name__)
 
@@ -148,6 +149,8 @@ def process_video(
     frames, shots = _stabilise_and_check(input_path, info, every, results, sig_arr, config, summary)
     atomic_write(out / "cameras.jsonl", "".join(json.dumps(f.to_record()) + "\n" for f in frames))
     _count(summary, results, frames, shots, order)
+    if frames:
+        write_timeline(out / "timeline.png", frames, results, shots, summary.image_wh, info.fps / every)
     if overlay and frames:
         write_overlay_video(
             input_path, out / "overlay.mp4", frames, every, info.fps / every if info.fps else 25.0
@@ -299,6 +302,14 @@ def _stabilise_and_check(
         decoded_again = ((idx, img) for idx, _, img in iter_video(input_path, every, info))
         frames, checked = check_with_images(frames, results, decoded_again, wh)
         summary.image_check = checked.to_dict()
+        for s in shots:
+            if s.id in checked.parameter_shots:
+                s.smoothing = "parameters: that track fits the markings better than the ground track"
+    else:
+        frames = [replace(f, alternative=None) for f in frames]
+    for s in shots:
+        if s.smoothing == "ground":  # the written cameras are free: no shared centre to report
+            s.centre, s.fixed_centre = None, False
     return frames, shots
 
 

@@ -38,6 +38,8 @@ class FrameCalibration:
             not used), or None when the detector gives none.
         reason: why there is no camera (free text or an enum name), None when there is one.
         timestamp: seconds from the start of the video.
+        on_marking: the share of the camera's projected markings on the frame's marking pixels
+            (:class:`pitchcal.image_evidence.Alignment`), None when the detector does not say.
     """
 
     index: int
@@ -46,6 +48,7 @@ class FrameCalibration:
     keypoints: FloatArray | None = None
     reason: str | None = None
     timestamp: float | None = None
+    on_marking: float | None = None
 
     def to_record(self) -> dict[str, Any]:
         kp = None
@@ -58,6 +61,7 @@ class FrameCalibration:
             "confidence": float(self.confidence),
             "reason": self.reason,
             "keypoints": kp,
+            "on_marking": None if self.on_marking is None else round(float(self.on_marking), 4),
         }
 
     @classmethod
@@ -74,6 +78,7 @@ class FrameCalibration:
             keypoints=kpa,
             reason=rec.get("reason"),
             timestamp=rec.get("timestamp"),
+            on_marking=rec.get("on_marking"),
         )
 
 
@@ -87,6 +92,9 @@ class StableFrame:
         shot: shot id (0-based, in order). source: ``"measured"`` (had a per-frame camera, kept), ``"filled"``
             (no usable per-frame camera; interpolated inside its shot) or ``"none"``.
         reason: why there is no camera, or why a measured camera was replaced (``"outlier"``).
+        alternative: the parameter smoother's frame where this one came from the ground step
+            (:mod:`pitchcal.video.ground`); the image check keeps, per shot, the track that fits the markings
+            better. Not written.
     """
 
     index: int
@@ -96,6 +104,7 @@ class StableFrame:
     shot: int
     source: str
     reason: str | None = None
+    alternative: StableFrame | None = None
 
     def to_record(self) -> dict[str, Any]:
         return {
@@ -124,6 +133,9 @@ class Shot:
     residual_px: float = float("nan")
     reliable: bool = True
     consensus: int | None = None
+    smoothing: str = "none"
+    """How the shot was stabilised: ``ground`` (its pitch image smoothed, :mod:`pitchcal.video.ground`),
+    ``parameters`` (camera parameters smoothed), or ``none: why`` (the per-frame cameras kept)."""
 
     def to_dict(self, indices: Sequence[int]) -> dict[str, Any]:
         return {
@@ -137,6 +149,7 @@ class Shot:
             "fixed_centre": self.fixed_centre,
             "reliable": self.reliable,
             "consensus": self.consensus,
+            "smoothing": self.smoothing,
             "centre_m": None if self.centre is None else [round(float(v), 3) for v in self.centre],
             "residual_px": None if not math.isfinite(self.residual_px) else round(self.residual_px, 3),
         }

@@ -23,6 +23,7 @@ from pitchcal.video.config import VideoConfig
 from pitchcal.video.consensus import consensus_frames
 from pitchcal.video.cuts import detect_cuts, view_displacement_px
 from pitchcal.video.fill import fill_from_neighbours
+from pitchcal.video.ground import stabilise_ground
 from pitchcal.video.records import FloatArray, FrameCalibration, Shot, StableFrame
 from pitchcal.video.smooth import extrapolate_ends, interp_fill, smooth_series
 
@@ -73,11 +74,16 @@ def stabilise_shot(
         )
         shot.reliable = False
         shot.measured = len(meas)
+        shot.smoothing = "none: the cameras do not agree with one smooth track"
         return _as_measured(results, shot_id), shot
     out = _stable_frames(results, track, np.where(outlier, 0.0, w), outlier, fit, config, shot_id)
+    shot.smoothing = "parameters"
+    if config.ground:
+        out, g = stabilise_ground(results, out, image_wh, config)
+        shot.smoothing = "ground" if g.fitted else f"parameters ({g.note})"
     shot.measured = int(sum(1 for f in out if f.source == "measured"))
     shot.filled = int(sum(1 for f in out if f.source == "filled"))
-    shot.outliers = int(outlier.sum())
+    shot.outliers = int(sum(1 for f in out if f.reason == "outlier"))
     return out, shot
 
 
@@ -344,7 +350,8 @@ def _stabilise_from_consensus(
         out = fill_from_neighbours(results, image_wh, config, shot_id)
         for f in out:
             f.confidence *= share
-        shot = Shot(shot_id, 0, len(results), reliable=False, consensus=len(keep), measured=n_meas)
+        shot = Shot(shot_id, 0, len(results), reliable=False, consensus=len(keep), measured=n_meas,
+                    smoothing="none: too few cameras agree; per-frame cameras kept, the others filled from them")
         shot.filled = sum(f.source == "filled" for f in out)
         return out, shot
     kept = set(keep)

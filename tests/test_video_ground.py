@@ -1,0 +1,75 @@
+"""The ground stabiliser: pitch-image smoothing, the image's verdict between alternating modes, the timeline."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from _video_helpers import WH, gt_sequence, per_frame_results
+from pitchcal.video import FrameCalibration, StableFrame, VideoConfig, second_difference_px, stabilise
+from pitchcal.video import view_displacement_px as shift
+from pitchcal.video.ground import alignment_weights, smooth_points
+
+
+def test_smooth_points_keeps_a_quadratic_track():
+    t = np.arange(30.0)
+    uv = np.stack([np.stack([5 + 2 * t + 0.1 * t**2, 3 - t], -1)] * 4, 1)  # (T, 4, 2)
+    sm, sup = smooth_points(uv, np.ones(30), 8)
+    assert (sup > 0).all()
+    assert np.allclose(sm[2:-2], uv[2:-2], atol=1e-6)  # two frames each side: the quadratic is exact
+    assert np.abs(sm - uv).max() < 1.0  # the ends: a local line
+
+
+def test_alignment_weights_favour_the_better_fitting_frames():
+    res = [FrameCalibration(i, None, 0.5) for i in range(4)]
+    assert (alignment_weights(res, 8, 0.04) == 1).all()  # no camera, no share: confidences only
+    cams, _ = gt_sequence(4, shots=((0.0, 50.0, -14.0, 8.0),))
+    res = [FrameCalibration(i, c, 0.5, on_marking=a) for i, (c, a) in enumerate(zip(cams, (0.9, 0.86, 0.9, None)))]
+    w = alignment_weights(res, 8, 0.04)
+    assert w[0] == w[2] == w[3] == 1.0 and w[1] == pytest.approx(np.exp(-1.0))
+
+
+def test_alternating_modes_follow_the_one_on_the_markings():
+    """Per-frame cameras alternating between the truth and a 1.5 % zoomed-in mode (as the lens / zoom trade-off
+    of real footage does): the stabilised track follows the frames whose markings fit better, smoothly."""
+    cams, sid = gt_sequence(40, shots=((0.0, 50.0, -14.0, 8.0),))
+    res = []
+    for i, c in enumerate(cams):
+        mode = c if i % 2 == 0 else replace(c, fx=c.fx * 1.015, fy=c.fy * 1.015)
+        res.append(FrameCalibration(i, mode, 0.8, None, on_marking=0.9 if i % 2 == 0 else 0.8))
+    assert np.median([shift(cams[i], res[i].camera, WH) for i in range(1, 40, 2)]) > 3.0
+    frames, shots = stabilise(res, None, WH)
+    mixed, _ = stabilise(res, None, WH, VideoConfig(ground_alignment_scale=0.0))
+    err = [shift(cams[i], f.camera, WH) for i, f in enumerate(frames)]
+    err_mixed = [shift(cams[i], f.camera, WH) for i, f in enumerate(mixed)]
+    assert shots[0].smoothing == "ground"
+    assert np.median(err) < 0.3 < np.median(err_mixed)  # averaging the modes draws a pitch between them
+    j = second_difference_px([f.camera for f in frames], sid, WH)
+    j_raw = second_difference_px([r.camera for r in res], sid, WH)
+    assert np.nanpercentile(j, 90) < 0.1 * np.nanpercentile(j_raw, 90)
+    assert all(isinstance(f.alternative, StableFrame) for f in frames)  # the check may still pick that track
+
+
+def test_ground_track_is_smoother_than_the_per_frame_cameras():
+    cams, sid = gt_sequence(50, shots=((0.0, 50.0, -14.0, 8.0),))
+    res = per_frame_results(cams, seed=2, miss=0.0)
+    frames, _ = stabilise(res, None, WH)
+    j = second_difference_px([f.camera for f in frames], sid, WH)
+    j_raw = second_difference_px([r.camera for r in res], sid, WH)
+    assert np.nanpercentile(j, 90) < 0.5 * np.nanpercentile(j_raw, 90)
+    assert np.median([shift(cams[i], f.camera, WH) for i, f in enumerate(frames)]) < np.median(
+        [shift(cams[i], r.camera, WH) for i, r in enumerate(res)]
+    )
+
+
+def test_timeline_png(tmp_path):
+    pytest.importorskip("matplotlib")
+    from pitchcal.video.timeline import write_timeline
+
+    cams, sid = gt_sequence(20, shots=((0.0, 50.0, -14.0, 8.0),))
+    res = per_frame_results(cams, seed=4, miss=0.2)
+    frames, shots = stabilise(res, None, WH)
+    assert write_timeline(tmp_path / "timeline.png", frames, res, shots, WH, 25.0)
+    assert (tmp_path / "timeline.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
