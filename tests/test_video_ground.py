@@ -26,7 +26,7 @@ def test_alignment_weights_favour_the_better_fitting_frames():
     res = [FrameCalibration(i, None, 0.5) for i in range(4)]
     assert (alignment_weights(res, 8, 0.04) == 1).all()  # no camera, no share: confidences only
     cams, _ = gt_sequence(4, shots=((0.0, 50.0, -14.0, 8.0),))
-    res = [FrameCalibration(i, c, 0.5, on_marking=a) for i, (c, a) in enumerate(zip(cams, (0.9, 0.86, 0.9, None)))]
+    res = [FrameCalibration(i, c, 0.5, on_marking=a) for i, (c, a) in enumerate(zip(cams, (0.9, 0.86, 0.9, None), strict=True))]
     w = alignment_weights(res, 8, 0.04)
     assert w[0] == w[2] == w[3] == 1.0 and w[1] == pytest.approx(np.exp(-1.0))
 

@@ -328,6 +328,11 @@ def video_cmd(
         "(default 1: calibration in a thread of this process; more: processes; the same files either way). Ray: workers, one video each "
         "(default: one per CPU)."
     ),
+    keyframes: int = typer.Option(
+        4, "--keyframes", min=1, help="Run the keypoint model at least every K-th frame (and at cuts, or where "
+        "following the markings fails); in between, the camera is followed on the frame's marking pixels. 1: the "
+        "model on every frame."
+    ),
     engine: str = typer.Option("local", "--engine", help="local or ray (one task per video; needs pitchcal[ray])."),
     address: str | None = typer.Option(
         None, "--address", help="The Ray cluster (default: start a local Ray on this machine)."
@@ -351,7 +356,7 @@ def video_cmd(
     outs = [out] if len(inputs) == 1 else [out / s for s in stems]
     detect, key = make_detector(weights_keypoints, weights_lines, device, workers if engine == "local" else 1)
     cfg = VideoConfig(smooth=not no_smooth, window=window)
-    opts = {"every": every, "batch": batch, "overlay": overlay, "config": cfg}
+    opts = {"every": every, "batch": batch, "overlay": overlay, "config": cfg, "keyframes": keyframes}
     jobs = list(zip(inputs, outs, strict=True))
     if engine == "ray":
         setup = functools.partial(detector_state, weights_keypoints, weights_lines, device)
@@ -380,12 +385,14 @@ def _run_video(
     ``workers``: the local run's calibration workers (batches in flight: :func:`pitchcal.run.pipeline_threads`);
     None, one batch at a time (a Ray task: its actor holds one CPU, and the actors are the parallelism)."""
     from pitchcal.run import pipeline_threads
-    from pitchcal.video import VideoError, process_video
+    from pitchcal.video import FollowConfig, VideoError, process_video
 
     threads = 1 if workers is None else pipeline_threads(workers, int(opts["batch"]))
+    follow = FollowConfig(every=int(opts.get("keyframes", 1)))
     try:
         s = process_video(input, out, detect, opts["config"], every=opts["every"], batch=opts["batch"],
-                          overlay=opts["overlay"], progress=progress, run_key=key, workers=threads)  # fmt: skip
+                          overlay=opts["overlay"], progress=progress, run_key=key, workers=threads,
+                          keyframes=follow)  # fmt: skip
     except VideoError as e:
         return str(input), None, str(e)
     return str(input), s.to_dict(), None

@@ -46,6 +46,7 @@ from pitchcal.video.check import ImageCheckConfig, ImageCheckSummary, check_with
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.consensus import consensus_frames
 from pitchcal.video.cuts import detect_cuts, frame_signature, signature_distance, view_displacement_px
+from pitchcal.video.follow import FollowConfig, KeyframeDetector
 from pitchcal.video.io import VideoError, VideoInfo, VideoWriter, finish_mp4, iter_video, probe_video
 from pitchcal.video.metrics import cut_precision_recall, projected_jitter_px, second_difference_px
 from pitchcal.video.overlay import write_overlay_video
@@ -56,9 +57,11 @@ from pitchcal.video.shots import stabilise, stabilise_shot
 __all__ = [
     "RAW_NAME",
     "Detector",
+    "FollowConfig",
     "FrameCalibration",
     "ImageCheckConfig",
     "ImageCheckSummary",
+    "KeyframeDetector",
     "Shot",
     "StableFrame",
     "VideoConfig",

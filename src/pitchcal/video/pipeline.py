@@ -20,6 +20,7 @@ from pitchcal.run import batched, ordered_map
 from pitchcal.video.check import check_with_images
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature
+from pitchcal.video.follow import FollowConfig, KeyframeDetector
 from pitchcal.video.io import VideoError, VideoInfo, iter_video, probe_video
 from pitchcal.video.overlay import write_overlay_video
 from pitchcal.video.records import FrameCalibration, Shot, StableFrame
@@ -58,7 +59,8 @@ class VideoSummary:
     frames_per_second: float = 0.0
     smoothed: bool = True
     config: dict[str, Any] = field(default_factory=dict)
-    image_check: dict[str, int] | None = None
+    image_check: dict[str, Any] | None = None
+    keyframes: dict[str, int] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
@@ -107,6 +109,7 @@ def process_video(
     progress: Callable[[int, int | None], None] | None = None,
     run_key: str = "",
     workers: int = 1,
+    keyframes: FollowConfig | None = None,
 ) -> VideoSummary:
     """Calibrate a video frame by frame, stabilise the cameras and write ``cameras.jsonl`` and ``summary.json``.
 
@@ -124,6 +127,9 @@ def process_video(
             matches, with the input, its size and ``every``. workers: batches in flight (:func:`pitchcal.run.ordered_map`): above 1, ``detect`` runs in
             that many threads (it must allow it, as :class:`pitchcal.inference.Calibrator` does) while this
             thread decodes the next frames and writes the results in frame order; the files are the same.
+        keyframes: run ``detect`` on keyframes only and follow the camera on the marking pixels in between
+            (:class:`pitchcal.video.follow.KeyframeDetector`; None or ``every`` 1: every frame). The frames are
+            then calibrated one batch at a time, in order.
 
     Returns:
         The summary (also written to ``summary.json``).
@@ -138,10 +144,17 @@ def process_video(
     st = os.stat(input_path)
     # the run key is "detector" in raw.jsonl's meta line (its name since the first version: old runs resume)
     meta = {"input": os.path.abspath(input_path), "size": st.st_size, "every": every, "detector": run_key}
+    follower = None
+    if keyframes is not None and keyframes.every > 1:
+        follower = KeyframeDetector(detect, keyframes)
+        detect, workers = follower, 1  # stateful: the frames in order, one batch at a time
+        meta["keyframes"] = dict(keyframes.__dict__)
     raw = _RawLog.open(out / RAW_NAME, meta)
     summary.frames_resumed = len(raw.results)
     order, decoded = _calibrate_frames(input_path, info, every, batch, detect, raw, workers, progress)
     summary.frames_decoded = decoded
+    if follower is not None:
+        summary.keyframes = {"model": follower.keyframes, "followed": follower.followed}
     _note_truncation(summary, info, decoded, every, len(order))
     results = [raw.results[i] for i in order if i in raw.results]
     sig_arr = np.array([raw.signatures[i] for i in order if i in raw.results], dtype=np.float64) if results else None

@@ -1,0 +1,127 @@
+"""Keyframes: the keypoint model on some frames, the camera followed on the marking pixels in between.
+
+A broadcast camera moves a few pixels from one frame to the next, and the per-frame calibration ends with a
+refinement against the frame's own marking pixels anyway (:func:`pitchcal.image_evidence.refine_with_image`).
+So between keyframes the previous frame's camera is refined on the new frame's markings, with no keypoint model
+and no solver: a fraction of a model pass. A frame is a keyframe (the detector runs on it) when
+
+- it is the first one, or ``every`` frames have passed since the last keyframe,
+- its signature is far from the previous frame's (a cut: :func:`pitchcal.video.cuts.signature_distance`),
+- the previous frame has no camera, or
+- following fails: the followed camera's share of markings on marking pixels drops more than ``max_drop`` below
+  the last keyframe's, or it sees fewer than ``min_samples`` marking samples.
+
+Followed frames carry no keypoints (the stabiliser fits pseudo-points from their cameras), the share they were
+judged by (``on_marking``) and the keyframe's confidence scaled by how much of its share they keep.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from pitchcal.camera import Camera
+from pitchcal.image_evidence import (
+    ImageRefineConfig,
+    calibration_size,
+    marking_evidence,
+    refine_with_image,
+    to_calibration_frame,
+)
+from pitchcal.video.cuts import frame_signature, signature_distance
+from pitchcal.video.records import FrameCalibration
+
+__all__ = ["FollowConfig", "KeyframeDetector"]
+
+_NO_KEYPOINTS = np.full((57, 3), np.nan)
+
+
+@dataclass(frozen=True)
+class FollowConfig:
+    """Keyframe settings.
+
+    Attributes:
+        every: at most this many frames from one keyframe to the next (1: the model on every frame).
+        max_drop: a followed camera whose share of markings on marking pixels is lower than the last keyframe's
+            by more is not kept; the frame becomes a keyframe.
+        min_samples: ... and so is one with fewer projected marking samples in view.
+        cut_distance: a signature distance to the previous frame above this makes a keyframe (a cut).
+        max_shift_px: how far (960-wide px, median over the view) the refinement may move the pitch in one frame.
+    """
+
+    every: int = 4
+    max_drop: float = 0.05
+    min_samples: int = 30
+    cut_distance: float = 0.25
+    max_shift_px: float = 30.0
+
+
+@dataclass
+class _State:
+    camera: Camera | None = None
+    key_share: float = 0.0
+    key_confidence: float = 0.0
+    since_key: int = 0
+    signature: np.ndarray | None = None
+
+
+class KeyframeDetector:
+    """A video detector (:data:`pitchcal.video.Detector`) that runs ``detect`` on keyframes only (module
+    docstring). Stateful: it must see the frames in order, one batch at a time."""
+
+    def __init__(self, detect: Callable[[list[np.ndarray]], list[FrameCalibration]], config: FollowConfig) -> None:
+        self.detect = detect
+        self.config = config
+        self.refine = ImageRefineConfig(max_shift_px=config.max_shift_px, min_gain=0.0)
+        self.state = _State()
+        self.keyframes = 0
+        self.followed = 0
+
+    def __call__(self, frames: list[np.ndarray]) -> list[FrameCalibration]:
+        return [self._one(img) for img in frames]
+
+    def _one(self, image: np.ndarray) -> FrameCalibration:
+        st, cfg = self.state, self.config
+        sig = frame_signature(image)
+        cut = st.signature is not None and signature_distance(st.signature, sig) > cfg.cut_distance
+        st.signature = sig
+        if st.camera is not None and not cut and st.since_key + 1 < cfg.every:
+            followed = self._follow(st.camera, image)
+            if followed is not None:
+                st.since_key += 1
+                st.camera = followed.camera
+                self.followed += 1
+                return followed
+        return self._keyframe(image)
+
+    def _keyframe(self, image: np.ndarray) -> FrameCalibration:
+        st = self.state
+        r = self.detect([image])[0]
+        self.keyframes += 1
+        st.since_key = 0
+        st.camera = r.camera
+        st.key_confidence = r.confidence
+        st.key_share = r.on_marking if r.on_marking is not None else 0.0
+        if r.camera is not None and r.on_marking is None:  # a detector that does not say: measure it
+            ev = marking_evidence(to_calibration_frame(image))
+            calib_wh = calibration_size((image.shape[1], image.shape[0]))
+            out = refine_with_image(r.camera.rescaled(calib_wh, from_wh=(image.shape[1], image.shape[0])),
+                                    _NO_KEYPOINTS, evidence=ev, config=replace(self.refine, windows_px=()))  # fmt: skip
+            st.key_share = out.final.on_marking if out.final is not None else 0.0
+        return r
+
+    def _follow(self, prev: Camera, image: np.ndarray) -> FrameCalibration | None:
+        """``prev`` refined on ``image``'s marking pixels, or None when that does not hold (a keyframe is due)."""
+        wh = (image.shape[1], image.shape[0])
+        calib_wh = calibration_size(wh)
+        ev = marking_evidence(to_calibration_frame(image))
+        out = refine_with_image(prev.rescaled(calib_wh, from_wh=wh), _NO_KEYPOINTS, evidence=ev, config=self.refine)
+        final = out.final
+        st, cfg = self.state, self.config
+        if final is None or final.samples < cfg.min_samples or final.on_marking < st.key_share - cfg.max_drop:
+            return None
+        keep = min(1.0, final.on_marking / st.key_share) if st.key_share > 0 else 1.0
+        return FrameCalibration(-1, out.camera.rescaled(wh, from_wh=calib_wh), st.key_confidence * keep,
+                                None, None, on_marking=final.on_marking)  # fmt: skip
