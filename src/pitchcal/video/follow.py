@@ -69,7 +69,8 @@ class _State:
 
 class KeyframeDetector:
     """A video detector (:data:`pitchcal.video.Detector`) that runs ``detect`` on keyframes only (module
-    docstring). Stateful: it must see the frames in order, one batch at a time."""
+    docstring). Stateful: it must see the frames in order, one batch at a time. A batch's keyframes go through
+    the model together, and so do the frames where following failed (a view without pitch stays batched)."""
 
     def __init__(self, detect: Callable[[list[np.ndarray]], list[FrameCalibration]], config: FollowConfig) -> None:
         self.detect = detect
@@ -80,37 +81,69 @@ class KeyframeDetector:
         self.followed = 0
 
     def __call__(self, frames: list[np.ndarray]) -> list[FrameCalibration]:
-        return [self._one(img) for img in frames]
-
-    def _one(self, image: np.ndarray) -> FrameCalibration:
-        st, cfg = self.state, self.config
-        sig = frame_signature(image)
-        cut = st.signature is not None and signature_distance(st.signature, sig) > cfg.cut_distance
-        st.signature = sig
-        if st.camera is not None and not cut and st.since_key + 1 < cfg.every:
-            followed = self._follow(st.camera, image)
-            if followed is not None:
-                st.since_key += 1
+        """One batch, in order: the model on its scheduled keyframes in one call, the others followed; the
+        frames where following fails (and those after them up to the next keyframe) in a second model call."""
+        keys = self._schedule(frames)
+        out: list[FrameCalibration | None] = [None] * len(frames)
+        for k, r in zip(keys, self._model([frames[k] for k in keys]), strict=True):
+            out[k] = r
+        late: list[int] = []
+        st = self.state
+        for i, img in enumerate(frames):
+            r = out[i]
+            if r is not None:  # a keyframe
+                self._start_from(r, img)
+                continue
+            followed = self._follow(st.camera, img) if st.camera is not None else None
+            if followed is None:
+                late.append(i)
+                st.camera = None  # the frames up to the next keyframe go to the model too
+            else:
                 st.camera = followed.camera
                 self.followed += 1
-                return followed
-        return self._keyframe(image)
+                out[i] = followed
+        for i, r in zip(late, self._model([frames[i] for i in late]), strict=True):
+            out[i] = r
+        if late and late[-1] == len(frames) - 1:
+            self._start_from(out[-1], frames[-1])  # type: ignore[arg-type]
+        return [r for r in out if r is not None]
 
-    def _keyframe(self, image: np.ndarray) -> FrameCalibration:
+    def _schedule(self, frames: list[np.ndarray]) -> list[int]:
+        """Positions of the batch's keyframes: the first without a camera to follow, every ``every``-th since the
+        last keyframe, and cuts (a signature jump from the previous frame)."""
+        st, cfg = self.state, self.config
+        keys = []
+        since = st.since_key
+        for i, img in enumerate(frames):
+            sig = frame_signature(img)
+            cut = st.signature is not None and signature_distance(st.signature, sig) > cfg.cut_distance
+            st.signature = sig
+            since += 1
+            if (i == 0 and st.camera is None) or cut or since >= cfg.every:
+                keys.append(i)
+                since = 0
+        st.since_key = since
+        return keys
+
+    def _model(self, images: list[np.ndarray]) -> list[FrameCalibration]:
+        if not images:
+            return []
+        self.keyframes += len(images)
+        return self.detect(images)
+
+    def _start_from(self, r: FrameCalibration, image: np.ndarray) -> None:
+        """A model result becomes what the next frames follow (with its share on the markings)."""
         st = self.state
-        r = self.detect([image])[0]
-        self.keyframes += 1
-        st.since_key = 0
         st.camera = r.camera
         st.key_confidence = r.confidence
         st.key_share = r.on_marking if r.on_marking is not None else 0.0
         if r.camera is not None and r.on_marking is None:  # a detector that does not say: measure it
+            wh = (image.shape[1], image.shape[0])
+            calib_wh = calibration_size(wh)
             ev = marking_evidence(to_calibration_frame(image))
-            calib_wh = calibration_size((image.shape[1], image.shape[0]))
-            out = refine_with_image(r.camera.rescaled(calib_wh, from_wh=(image.shape[1], image.shape[0])),
-                                    _NO_KEYPOINTS, evidence=ev, config=replace(self.refine, windows_px=()))  # fmt: skip
+            out = refine_with_image(r.camera.rescaled(calib_wh, from_wh=wh), _NO_KEYPOINTS, evidence=ev,
+                                    config=replace(self.refine, windows_px=()))  # fmt: skip
             st.key_share = out.final.on_marking if out.final is not None else 0.0
-        return r
 
     def _follow(self, prev: Camera, image: np.ndarray) -> FrameCalibration | None:
         """``prev`` refined on ``image``'s marking pixels, or None when that does not hold (a keyframe is due)."""
