@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -64,21 +65,26 @@ def first_frames(src: Path, n: int, out: Path) -> Path:
 
 
 def run_video(video: Path, run_dir: Path, src_tree: Path, extra: list[str]) -> tuple[float, float, int]:
-    """``pitchcal video`` from ``src_tree`` -> (frames/s from its summary, wall seconds, exit code)."""
+    """``pitchcal video`` from ``src_tree`` -> (frames/s from its summary, CPU seconds of the whole process
+    (start-up included), exit code). CPU seconds compare codes on a machine whose load changes (wall-clock
+    frames/s then depend on the other jobs)."""
     path = [str(src_tree / "src")] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(path))  # the tree first; the rest (e.g. matplotlib) after
     cmd = [sys.executable, "-c", "from pitchcal.cli import main; main()", "video", str(video), "--out", str(run_dir)]
     t0 = time.perf_counter()
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     p = subprocess.run(cmd + extra, env=env, capture_output=True, text=True)
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     wall = time.perf_counter() - t0
+    cpu = (ru1.ru_utime + ru1.ru_stime) - (ru0.ru_utime + ru0.ru_stime)
     if p.returncode not in (0, 3):
         print(p.stderr[-3000:], file=sys.stderr)
     summ = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
     fps_file = run_dir / "bench_fps.json"
     if summ.get("frames_resumed", 1) == 0 and summ.get("frames_processed", 0) > 0:
-        fps_file.write_text(json.dumps({"fps": summ["frames_per_second"], "wall": wall}))
+        fps_file.write_text(json.dumps({"fps": summ["frames_per_second"], "wall": wall, "cpu": cpu}))
     fps = json.loads(fps_file.read_text())["fps"] if fps_file.exists() else float("nan")
-    return fps, wall, p.returncode
+    return fps, cpu, p.returncode
 
 
 def load_tracks(run_dir: Path) -> tuple[dict[int, object], dict[int, object], dict[int, int]]:
@@ -214,14 +220,14 @@ def main() -> int:
             import shutil
 
             shutil.rmtree(run_dir)
-        fps, wall, rc = (float("nan"), 0.0, 0)
+        fps, cpu, rc = (float("nan"), float("nan"), 0)
         if not args.measure_only:
-            fps, wall, rc = run_video(video, run_dir, args.src, args.extra.split())
+            fps, cpu, rc = run_video(video, run_dir, args.src, args.extra.split())
         else:
             f = run_dir / "bench_fps.json"
             fps = json.loads(f.read_text())["fps"] if f.exists() else float("nan")
         row = {"label": args.label, "clip": clip.stem, "max_frames": args.max_frames, "rc": rc, "fps": fps,
-               "wall": wall, "when": time.strftime("%Y-%m-%d %H:%M"), "load": os.getloadavg()[0],
+               "cpu_s": cpu, "when": time.strftime("%Y-%m-%d %H:%M"), "load": os.getloadavg()[0],
                **measure(video, run_dir)}  # fmt: skip
         print(json.dumps(row), flush=True)
         with open(args.out / "rows.jsonl", "a") as f:

@@ -180,6 +180,10 @@ log-focal, centre m, k1): weak, so that only what the image cannot tell (centre 
 held where it was."""
 
 
+_FIT_POINTS = 64
+"""Smoothed grid points a frame's camera is fitted to at most."""
+
+
 def _camera_at(base: Camera, x: FloatArray) -> Camera:
     rot = Rotation.from_rotvec(x[:3]).as_matrix() @ base.rotation
     g = math.exp(float(x[3]))
@@ -249,9 +253,12 @@ def stabilise_ground(
         starts = [c for c in (prev, own, out[i].camera) if c is not None]
         if not starts:
             continue
+        pick = np.flatnonzero(use)
+        if len(pick) > _FIT_POINTS:  # evenly thinned: the fit's cost, not its answer (a smooth field)
+            pick = pick[np.linspace(0, len(pick) - 1, _FIT_POINTS).astype(int)]
         best: tuple[Camera, float] | None = None
         for k, st in enumerate(starts):
-            cam, err = fit_camera(st, grid[use], sm[i][use])
+            cam, err = fit_camera(st, grid[pick], sm[i][pick])
             if best is None or err < best[1]:
                 best = (cam, err)
             if k == 0 and err < 0.5 * scale:

@@ -162,8 +162,6 @@ def process_video(
     frames, shots = _stabilise_and_check(input_path, info, every, results, sig_arr, config, summary)
     atomic_write(out / "cameras.jsonl", "".join(json.dumps(f.to_record()) + "\n" for f in frames))
     _count(summary, results, frames, shots, order)
-    if frames:
-        write_timeline(out / "timeline.png", frames, results, shots, summary.image_wh, info.fps / every)
     if overlay and frames:
         write_overlay_video(
             input_path, out / "overlay.mp4", frames, every, info.fps / every if info.fps else 25.0
@@ -172,6 +170,8 @@ def process_video(
     new = summary.frames_processed - summary.frames_resumed
     summary.frames_per_second = new / summary.seconds if summary.seconds > 0 else 0.0
     atomic_write(out / "summary.json", json.dumps(summary.to_dict(), indent=2))
+    if frames:  # after the timing: frames_per_second is the calibration's and the stabiliser's
+        write_timeline(out / "timeline.png", frames, results, shots, summary.image_wh, info.fps / every)
     return summary
 
 

@@ -81,7 +81,7 @@ def write_timeline(
     ax[3].set_xlabel("time s")
     fig.suptitle(f"{len(frames)} frames, {len(shots)} shots; jitter = |p(t-1) - 2p(t) + p(t+1)| of the pitch grid",
                  fontsize=9)  # fmt: skip
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.08, top=0.93, hspace=0.15)
     fig.savefig(str(path))
     return True
 
