@@ -140,7 +140,8 @@ def check_with_images(
         if samples < config.min_samples:
             continue
         mine = own.get(f.index)
-        if mine is not None and mine.camera is not None and "own" in sh and mine.camera is not f.camera:
+        independent = mine is not None and mine.reason != "followed"  # keyframes only (video.follow)
+        if independent and mine is not None and mine.camera is not None and "own" in sh and mine.camera is not f.camera:
             own_share = sh["own"][0]
             if share < own_share - config.margin:
                 out[k] = replace(f, camera=mine.camera, confidence=mine.confidence, source="measured",

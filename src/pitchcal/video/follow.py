@@ -11,8 +11,10 @@ and no solver: a fraction of a model pass. A frame is a keyframe (the detector r
 - following fails: the followed camera's share of markings on marking pixels drops more than ``max_drop`` below
   the last keyframe's, or it sees fewer than ``min_samples`` marking samples.
 
-Followed frames carry no keypoints (the stabiliser fits pseudo-points from their cameras), the share they were
-judged by (``on_marking``) and the keyframe's confidence scaled by how much of its share they keep.
+Followed frames carry no keypoints (the stabiliser fits pseudo-points from their cameras), the reason
+``"followed"``, the share they were judged by (``on_marking``) and the keyframe's confidence scaled by how much of
+its share they keep. The image check does not put a followed camera in place of a stabilised one: fitted to one
+frame's markings alone, it always fits them a little better, and it is no independent measurement.
 """
 
 from __future__ import annotations
@@ -157,4 +159,4 @@ class KeyframeDetector:
             return None
         keep = min(1.0, final.on_marking / st.key_share) if st.key_share > 0 else 1.0
         return FrameCalibration(-1, out.camera.rescaled(wh, from_wh=calib_wh), st.key_confidence * keep,
-                                None, None, on_marking=final.on_marking)  # fmt: skip
+                                None, "followed", on_marking=final.on_marking)  # fmt: skip

@@ -36,7 +36,8 @@ class FrameCalibration:
         confidence: in [0, 1].
         keypoints: (57, 3) float64 x, y px and confidence of the keypoints the camera was fitted on (NaN =
             not used), or None when the detector gives none.
-        reason: why there is no camera (free text or an enum name), None when there is one.
+        reason: why there is no camera (free text or an enum name), None when there is one; ``"followed"``
+            for a camera followed on the markings from the previous frame (:mod:`pitchcal.video.follow`).
         timestamp: seconds from the start of the video.
         on_marking: the share of the camera's projected markings on the frame's marking pixels
             (:class:`pitchcal.image_evidence.Alignment`), None when the detector does not say.
