@@ -196,6 +196,53 @@ def report(rows: list[dict[str, object]], path: Path) -> None:
     path.write_text(text)
 
 
+def _keyframes(run_dir: Path) -> str:
+    """"model / followed" frames of a timed run (its summary as timed: a re-stabilised folder keeps it)."""
+    for name in ("summary_timed.json", "summary.json"):
+        f = run_dir / name
+        if f.exists():
+            k = json.loads(f.read_text()).get("keyframes")
+            return f"{k['model']} / {k['followed']}" if k else "all / 0"
+    return "?"
+
+
+def pair_report(rows: list[dict[str, object]], base: str, tree: str, out: Path, stab: str = "") -> str:
+    """The side-by-side table of two labels run clip by clip: speed from their timed runs (CPU seconds less the
+    start-up, a 2-frame run of label ``startup-<name>`` with the ``pair-`` prefix dropped), the cameras, jitter
+    and alignment of ``base`` and of ``stab`` (default ``tree``: a label whose folders re-stabilise tree's
+    per-frame results with later code)."""
+
+    def startup(label: str) -> float:
+        r = [x for x in rows if x["label"] == "startup-" + label.removeprefix("pair-")]
+        return float(r[-1]["cpu_s"]) if r else 0.0  # type: ignore[arg-type]
+
+    s0, s1 = startup(base), startup(tree)
+    by = {(r["label"], r["clip"]): r for r in rows}
+    lines = [
+        f"Start-up CPU (a 2-frame run, subtracted): {base} {s0:.1f} s, {tree} {s1:.1f} s.\n",
+        "| clip | cameras per-frame / stab: base -> tree | CPU ms/frame base -> tree (speed-up) | frames/s (wall) "
+        "base -> tree | jitter p90 per-frame -> stab px: base; tree (ratio) | alignment per-frame -> stab: base; "
+        "tree | model / followed frames |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for (label, clip), b in sorted(by.items(), key=lambda kv: str(kv[0][1])):
+        t, f = by.get((tree, clip)), by.get((stab or tree, clip))
+        if label != base or t is None or f is None:
+            continue
+        n = int(b["frames"] or 0)  # type: ignore[call-overload]
+        cb = (float(b["cpu_s"]) - s0) / max(n, 1) * 1e3  # type: ignore[arg-type]
+        ct = (float(t["cpu_s"]) - s1) / max(n, 1) * 1e3  # type: ignore[arg-type]
+        rt = f["j_stab_p90"] / f["j_raw_p90"] if f["j_raw_p90"] else float("nan")  # type: ignore[operator]
+        kf = _keyframes(out / str(stab or tree) / f"{clip}_first{t['max_frames']}")
+        lines.append(
+            f"| {clip} | {b['cam_raw']}/{b['cam_stab']} -> {f['cam_raw']}/{f['cam_stab']} | {cb:.0f} -> {ct:.0f} "
+            f"({cb / ct:.2f}x) | {b['fps']:.2f} -> {t['fps']:.2f} | {b['j_raw_p90']:.2f} -> {b['j_stab_p90']:.2f}; "
+            f"{f['j_raw_p90']:.2f} -> {f['j_stab_p90']:.2f} ({rt:.2f}) | {b['a_raw']:.4f} -> {b['a_stab']:.4f}; "
+            f"{f['a_raw']:.4f} -> {f['a_stab']:.4f} | {kf} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--clips", default="", help="comma-separated clip stems (default: all)")
@@ -207,6 +254,7 @@ def main() -> int:
     ap.add_argument("--fresh", action="store_true", help="remove the run folder first (time the model again)")
     ap.add_argument("--report", type=Path, default=None, help="write the markdown table of every row here")
     ap.add_argument("--measure-only", action="store_true", help="do not run pitchcal video")
+    ap.add_argument("--pair", default="", help="with --report: BASE,TREE[,STAB] labels: the side-by-side table")
     args = ap.parse_args()
     clips = sorted(CLIPS.glob("*.mp4"))
     if args.clips:
@@ -237,7 +285,14 @@ def main() -> int:
         latest: dict[tuple[str, str, int], dict[str, object]] = {}
         for r in rows:
             latest[(r["label"], r["clip"], r["max_frames"])] = r
-        report(list(latest.values()), args.report)
+        if args.pair:
+            base, tree, *stab = args.pair.split(",")
+            text = args.report.read_text() if args.report.exists() else ""
+            marker = "<!-- pair -->"
+            table = marker + "\n" + pair_report(list(latest.values()), base, tree, args.out, *stab)
+            args.report.write_text(text.split(marker)[0] + table if marker in text else text + "\n" + table)
+        else:
+            report(list(latest.values()), args.report)
     return 0
 
 

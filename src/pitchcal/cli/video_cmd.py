@@ -329,9 +329,10 @@ def video_cmd(
         "(default: one per CPU)."
     ),
     keyframes: int = typer.Option(
-        4, "--keyframes", min=1, help="Run the keypoint model at least every K-th frame (and at cuts, or where "
-        "following the markings fails); in between, the camera is followed on the frame's marking pixels. 1: the "
-        "model on every frame."
+        1, "--keyframes", min=1, help="Run the keypoint model at least every K-th frame (and at cuts, or where "
+        "following the markings fails); in between, the camera is followed on the frame's marking pixels. 1 (the "
+        "default): the model on every frame. 4: about 2x less CPU per frame on main-camera shots, but on clips "
+        "with close-ups and cuts the followed cameras fit the markings worse (bench/results/real_video.md)."
     ),
     engine: str = typer.Option("local", "--engine", help="local or ray (one task per video; needs pitchcal[ray])."),
     address: str | None = typer.Option(
