@@ -87,8 +87,8 @@ class KeyframeDetector:
         frames where following fails (and those after them up to the next keyframe) in a second model call."""
         keys = self._schedule(frames)
         out: list[FrameCalibration | None] = [None] * len(frames)
-        for k, r in zip(keys, self._model([frames[k] for k in keys]), strict=True):
-            out[k] = r
+        for k, kr in zip(keys, self._model([frames[k] for k in keys]), strict=True):
+            out[k] = kr
         late: list[int] = []
         st = self.state
         for i, img in enumerate(frames):
@@ -104,8 +104,8 @@ class KeyframeDetector:
                 st.camera = followed.camera
                 self.followed += 1
                 out[i] = followed
-        for i, r in zip(late, self._model([frames[i] for i in late]), strict=True):
-            out[i] = r
+        for i, lr in zip(late, self._model([frames[i] for i in late]), strict=True):
+            out[i] = lr
         if late and late[-1] == len(frames) - 1:
             self._start_from(out[-1], frames[-1])  # type: ignore[arg-type]
         return [r for r in out if r is not None]
