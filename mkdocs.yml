@@ -22,6 +22,7 @@ nav:
   - "Video: frame counts and files": video_io.md
   - "Homography IoU (WC14)": homography-iou.md
   - "Reliability: locks, exit codes, fuzzing": reliability.md
+  - "Video: the stabiliser, keyframes, summary.json": video.md
   - Training: training.md
   - Known limits: limits.md
   - Layout and design: layout.md

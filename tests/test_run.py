@@ -450,7 +450,7 @@ def test_a_ray_video_task_runs_one_batch_at_a_time(tmp_path, monkeypatch) -> Non
     monkeypatch.setattr(video_pkg, "process_video", fake_process_video)
     opts = {"every": 1, "batch": 4, "overlay": False, "config": VideoConfig()}
     task = (str(tmp_path / "a.mp4"), str(tmp_path / "out"), opts)
-    assert video_cmd.video_task((None, "key"), task) == (task[0], {}, None)
+    assert video_cmd.video_task((None, "key"), task) == (task[0], {"interpolated": 0}, None)
     video_cmd._run_video(tmp_path / "a.mp4", tmp_path / "out", None, "key", opts, None)  # the local run
     video_cmd._run_video(tmp_path / "a.mp4", tmp_path / "out", None, "key", opts, None, workers=3)
     assert seen == [1, 2, 3]

@@ -78,6 +78,12 @@ def video_cmd(
         "(default 1: calibration in a thread of this process; more: processes; the same files either way). Ray: workers, one video each "
         "(default: one per CPU)."
     ),
+    keyframes: int = typer.Option(
+        1, "--keyframes", min=1, help="Run the keypoint model at least every K-th frame (and at cuts, or where "
+        "following the markings fails); in between, the camera is followed on the frame's marking pixels. 1 (the "
+        "default): the model on every frame. 4: about 2x less CPU per frame on main-camera shots, but on clips "
+        "with close-ups and cuts the followed cameras fit the markings worse (bench/results/real_video.md)."
+    ),
     engine: str = typer.Option("local", "--engine", help="local or ray (one task per video; needs pitchcal[ray])."),
     address: str | None = typer.Option(
         None, "--address", help="The Ray cluster (default: start a local Ray on this machine)."
@@ -104,7 +110,7 @@ def video_cmd(
     detect, key = make_detector(weights_keypoints, weights_lines, device, workers if engine == "local" else 1,
                                 **settings)  # fmt: skip
     cfg = VideoConfig(smooth=not no_smooth, window=window)
-    opts = {"every": every, "batch": batch, "overlay": overlay, "config": cfg}
+    opts = {"every": every, "batch": batch, "overlay": overlay, "config": cfg, "keyframes": keyframes}
     jobs = list(zip(inputs, outs, strict=True))
     if engine == "ray":
         setup = functools.partial(detector_state, weights_keypoints, weights_lines, device, settings)
@@ -134,12 +140,14 @@ def _run_video(
     None, one batch at a time (a Ray task: its actor holds one CPU, and the actors are the parallelism)."""
     from pitchcal.players.video import complete_cameras_file
     from pitchcal.run import pipeline_threads
-    from pitchcal.video import VideoError, process_video
+    from pitchcal.video import FollowConfig, VideoError, process_video
 
     threads = 1 if workers is None else pipeline_threads(workers, int(opts["batch"]))
+    follow = FollowConfig(every=int(opts.get("keyframes", 1)))
     try:
         s = process_video(input, out, detect, opts["config"], every=opts["every"], batch=opts["batch"],
-                          overlay=opts["overlay"], progress=progress, run_key=key, workers=threads)  # fmt: skip
+                          overlay=opts["overlay"], progress=progress, run_key=key, workers=threads,
+                          keyframes=follow)  # fmt: skip
     except VideoError as e:
         return str(input), None, str(e)
     n = complete_cameras_file(out, input, int(opts["every"]))

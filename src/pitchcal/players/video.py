@@ -73,6 +73,13 @@ def complete_cameras_file(
     return added
 
 
+def _on_marking(refinement: dict[str, Any] | None) -> float | None:
+    """The returned camera's share on the marking pixels, from an ImageResult's ``image_refinement`` (the video
+    stabiliser weights each frame by it)."""
+    final = (refinement or {}).get("final")
+    return None if not final else float(final["on_marking"])
+
+
 def calibrator_detector(calibrator: Any, workers: int = 1) -> Callable[[list[Any]], list[Any]]:
     """A :data:`pitchcal.video.Detector` around a :class:`pitchcal.Calibrator`: a batch of BGR frames -> one
     :class:`pitchcal.video.FrameCalibration` each. With ``workers`` > 1 the per-frame solves run in that many
@@ -93,6 +100,7 @@ def calibrator_detector(calibrator: Any, workers: int = 1) -> Callable[[list[Any
                 confidence=r.confidence,
                 keypoints=r.keypoints_used,
                 reason=None if r.camera is not None else r.reason,
+                on_marking=_on_marking(r.image_refinement),
             )  # fmt: skip
             for r in calibrator.calibrate_batch(frames, solve_pool=pool)
         ]

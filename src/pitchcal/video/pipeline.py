@@ -30,10 +30,12 @@ from pitchcal.run import batched, ordered_map
 from pitchcal.video.check import EvidenceStore, check_evidence, check_with_evidence
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature
+from pitchcal.video.follow import FollowConfig, KeyframeDetector
 from pitchcal.video.io import VideoError, VideoInfo, VideoReader, probe_video
 from pitchcal.video.overlay import write_overlay_video
 from pitchcal.video.records import FrameCalibration, Shot, StableFrame
 from pitchcal.video.shots import stabilise
+from pitchcal.video.timeline import write_timeline
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +69,8 @@ class VideoSummary:
     frames_per_second: float = 0.0
     smoothed: bool = True
     config: dict[str, Any] = field(default_factory=dict)
-    image_check: dict[str, int] | None = None
+    image_check: dict[str, Any] | None = None
+    keyframes: dict[str, int] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
@@ -116,6 +119,7 @@ def process_video(
     progress: Callable[[int, int | None], None] | None = None,
     run_key: str = "",
     workers: int = 1,
+    keyframes: FollowConfig | None = None,
 ) -> VideoSummary:
     """Calibrate a video frame by frame, stabilise the cameras and write ``cameras.jsonl`` and ``summary.json``.
 
@@ -134,6 +138,9 @@ def process_video(
             matches, with the input, its size and ``every``. workers: batches in flight (:func:`pitchcal.run.ordered_map`): above 1, ``detect`` runs in
             that many threads (it must allow it, as :class:`pitchcal.Calibrator` does) while this
             thread decodes the next frames and writes the results in frame order; the files are the same.
+        keyframes: run ``detect`` on keyframes only and follow the camera on the marking pixels in between
+            (:class:`pitchcal.video.follow.KeyframeDetector`; None or ``every`` 1: every frame). The frames are
+            then calibrated one batch at a time, in order.
 
     Returns:
         The summary (also written to ``summary.json``).
@@ -151,6 +158,11 @@ def process_video(
     st = os.stat(input_path)
     # the run key is "detector" in raw.jsonl's meta line (its name since the first version: old runs resume)
     meta = {"input": os.path.abspath(input_path), "size": st.st_size, "every": every, "detector": run_key}
+    follower = None
+    if keyframes is not None and keyframes.every > 1:
+        follower = KeyframeDetector(detect, keyframes)
+        detect, workers = follower, 1  # stateful: the frames in order, one batch at a time
+        meta["keyframes"] = dict(keyframes.__dict__)
     raw = _RawLog.open(out / RAW_NAME, meta)
     summary.frames_resumed = len(raw.results)
     reader = VideoReader(input_path, info)
@@ -162,6 +174,8 @@ def process_video(
             atomic_write(out / "summary.json", json.dumps(summary.to_dict(), indent=2))
             raise
         summary.frames_decoded = reader.decoded
+        if follower is not None:
+            summary.keyframes = {"model": follower.keyframes, "followed": follower.followed}
         _note_truncation(summary, reader)
         results = [raw.results[i] for i in order if i in raw.results]
         sig_arr = (np.array([raw.signatures[i] for i in order if i in raw.results], dtype=np.float64)
@@ -177,6 +191,8 @@ def process_video(
     new = summary.frames_processed - summary.frames_resumed
     summary.frames_per_second = new / summary.seconds if summary.seconds > 0 else 0.0
     atomic_write(out / "summary.json", json.dumps(summary.to_dict(), indent=2))
+    if frames:  # after the timing: frames_per_second is the calibration's and the stabiliser's
+        write_timeline(out / "timeline.png", frames, results, shots, summary.image_wh, info.fps / every)
     return summary
 
 
@@ -320,6 +336,14 @@ def _stabilise_and_check(
     if store is not None and frames:
         frames, checked = check_with_evidence(frames, results, store.items(), wh)
         summary.image_check = checked.to_dict()
+        for s in shots:
+            if s.id in checked.parameter_shots:
+                s.smoothing = "parameters: that track fits the markings better than the ground track"
+    else:
+        frames = [replace(f, alternative=None) for f in frames]
+    for s in shots:
+        if s.smoothing == "ground":  # the written cameras are free: no shared centre to report
+            s.centre, s.fixed_centre = None, False
     return frames, shots
 
 
