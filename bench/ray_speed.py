@@ -29,7 +29,7 @@ from _report import emit  # noqa: E402
 
 def _timed_task(state: object, task: tuple) -> tuple:
     """A video task and the CPU seconds its worker spent on it (the CPU the machine granted it)."""
-    from pitchcal.cli.video_cmd import video_task
+    from pitchcal.players.jobs import video_task
 
     t0 = time.process_time()
     r = video_task(state, task)  # type: ignore[arg-type]
@@ -49,7 +49,9 @@ def main() -> int:
     ap.add_argument("--markdown", type=Path, default=None, help="also write the results here")
     args = ap.parse_args()
 
-    from pitchcal.cli.video_cmd import detector_state
+    from pitchcal.pipeline import Calibrator
+    from pitchcal.pipeline.runs import calibrator_spec
+    from pitchcal.players.jobs import detector_state
     from pitchcal.run import EngineError, ray_init, ray_map
     from pitchcal.synth.sequence import SequenceConfig, write_sequence
     from pitchcal.video import VideoConfig
@@ -74,7 +76,7 @@ def main() -> int:
             runs = args.out / f"run{w}"
             shutil.rmtree(runs, ignore_errors=True)
             tasks = [(str(s), str(runs / s.parent.name), opts) for s in seqs]
-            setup = functools.partial(detector_state, None, None, "cpu")
+            setup = functools.partial(detector_state, calibrator_spec(Calibrator()))
             before = os.getloadavg()
             t0 = time.perf_counter()
             timed = list(ray_map(_timed_task, tasks, setup, workers=w))

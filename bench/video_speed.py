@@ -27,17 +27,14 @@ def main() -> int:
     ap.add_argument("--weights-keypoints", default=None)
     ap.add_argument("--weights-lines", default=None)
     ap.add_argument("--out", type=Path, default=Path("/tmp/pitchcal-vspeed"))
-    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--threads", type=int, default=0, help="model threads (0: the CPUs this process may use)")
     ap.add_argument("--workers", type=int, default=1, help="as `pitchcal video --workers N`")
     args = ap.parse_args()
-    if args.threads > 0:
-        import torch
-
-        torch.set_num_threads(args.threads)
 
     import numpy as np
 
-    from pitchcal.cli.video_cmd import make_detector
+    from pitchcal.pipeline import Calibrator
+    from pitchcal.players.jobs import detector_for
     from pitchcal.run import pipeline_threads
     from pitchcal.synth.sequence import SequenceConfig, write_sequence
     from pitchcal.video import FrameCalibration, process_video, stabilise
@@ -49,12 +46,8 @@ def main() -> int:
         )
     run = args.out / "run"
     shutil.rmtree(run, ignore_errors=True)
-    detect, key = make_detector(
-        Path(args.weights_keypoints) if args.weights_keypoints else None,
-        Path(args.weights_lines) if args.weights_lines else None,
-        args.device,
-        args.workers,
-    )
+    cal = Calibrator(args.weights_keypoints, args.weights_lines, device=args.device, threads=args.threads or None)
+    detect, key = detector_for(cal, args.workers)
     threads = pipeline_threads(args.workers, args.batch)  # as `pitchcal video --workers`
     t0 = time.perf_counter()
     s = process_video(seq / "sequence.mp4", run, detect, every=args.every, batch=args.batch, run_key=key,

@@ -434,7 +434,7 @@ def test_a_ray_video_task_runs_one_batch_at_a_time(tmp_path, monkeypatch) -> Non
     """A Ray actor holds one CPU: its video goes through one batch at a time, where the local run keeps two (or
     more with --workers) in flight."""
     import pitchcal.video as video_pkg
-    from pitchcal.cli import video_cmd
+    from pitchcal.players import jobs
     from pitchcal.video import VideoConfig
 
     seen: list[int] = []
@@ -450,7 +450,7 @@ def test_a_ray_video_task_runs_one_batch_at_a_time(tmp_path, monkeypatch) -> Non
     monkeypatch.setattr(video_pkg, "process_video", fake_process_video)
     opts = {"every": 1, "batch": 4, "overlay": False, "config": VideoConfig()}
     task = (str(tmp_path / "a.mp4"), str(tmp_path / "out"), opts)
-    assert video_cmd.video_task((None, "key"), task) == (task[0], {"interpolated": 0}, None)
-    video_cmd._run_video(tmp_path / "a.mp4", tmp_path / "out", None, "key", opts, None)  # the local run
-    video_cmd._run_video(tmp_path / "a.mp4", tmp_path / "out", None, "key", opts, None, workers=3)
+    assert jobs.video_task((None, "key"), task) == (task[0], {"interpolated": 0}, None)
+    jobs.run_video(tmp_path / "a.mp4", tmp_path / "out", None, "key", opts, None)  # the local run
+    jobs.run_video(tmp_path / "a.mp4", tmp_path / "out", None, "key", opts, None, workers=3)
     assert seen == [1, 2, 3]

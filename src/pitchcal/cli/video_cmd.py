@@ -5,7 +5,6 @@ from __future__ import annotations
 import functools
 import json
 import logging
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -15,32 +14,6 @@ from pitchcal.cli.app import app, fail, hold_output
 from pitchcal.cli.options import BACKEND_HELP, FLIP_TEST_HELP, PRECISION_HELP, build_calibrator, check_engine
 
 log = logging.getLogger(__name__)
-
-
-# ---------------------------------------------------------------------------------------------- video
-VideoOutcome = tuple[str, dict[str, Any] | None, str | None]
-"""A video's input, its summary as a dict (None: not opened) and its error."""
-
-
-def _videos_on_ray(
-    jobs: list[tuple[Path, Path]], opts: dict[str, Any], setup: Callable[[], Any], workers: int | None,
-    address: str | None,
-) -> list[VideoOutcome]:  # fmt: skip
-    """(input, output folder) jobs as Ray tasks, one video each, on workers built by ``setup`` (a progress bar
-    counts videos); an engine that cannot start is a clean exit."""
-    from pitchcal.run import EngineError, rate_progress, ray_map
-
-    tasks = [(str(i), str(o), opts) for i, o in jobs]
-    done: list[VideoOutcome] = []
-    try:
-        with rate_progress("videos", "videos") as tick:
-            tick(0, len(jobs))
-            for r in ray_map(video_task, tasks, setup, workers=workers, address=address):
-                done.append(r)
-                tick(len(done), len(jobs))
-    except EngineError as e:
-        fail(str(e))
-    return done
 
 
 @app.command("video")
@@ -98,6 +71,7 @@ def video_cmd(
     An mp4 cut short can be decoded only when it was written fast-start (its index first), as pitchcal's own mp4s are.
     """  # one line per paragraph: typer keeps the line breaks of help text
     hold_output(out)
+    from pitchcal.players.jobs import run_video
     from pitchcal.run import rate_progress
     from pitchcal.video import VideoConfig
 
@@ -106,21 +80,28 @@ def video_cmd(
     if len(set(stems)) != len(stems):
         fail("two videos have the same file name; their output folders would clash")
     outs = [out] if len(inputs) == 1 else [out / s for s in stems]
-    settings = {"flip_test": flip_test, "backend": backend, "precision": precision}
-    detect, key = make_detector(weights_keypoints, weights_lines, device, workers if engine == "local" else 1,
-                                **settings)  # fmt: skip
+    cal = build_calibrator(weights_keypoints, weights_lines, device, flip_test=flip_test, backend=backend,
+                           precision=precision)  # fmt: skip
+    detect, key = make_detector(cal, workers if engine == "local" else 1)
     cfg = VideoConfig(smooth=not no_smooth, window=window)
     opts = {"every": every, "batch": batch, "overlay": overlay, "config": cfg, "keyframes": keyframes}
     jobs = list(zip(inputs, outs, strict=True))
     if engine == "ray":
-        setup = functools.partial(detector_state, weights_keypoints, weights_lines, device, settings)
-        results = _videos_on_ray(jobs, opts, setup, workers, address)
+        from pitchcal.pipeline.runs import calibrator_spec
+        from pitchcal.players.jobs import detector_state, videos_on_ray
+        from pitchcal.run import EngineError
+
+        try:
+            results = videos_on_ray(jobs, opts, functools.partial(detector_state, calibrator_spec(cal)), workers,
+                                    address)  # fmt: skip
+        except EngineError as e:
+            fail(str(e))
     else:
         results = []
         for i, o in jobs:
             label = "video" if len(jobs) == 1 else f"video {len(results) + 1}/{len(jobs)}"
             with rate_progress(label, "frames") as tick:
-                results.append(_run_video(i, o, detect, key, opts, tick, workers or 1))
+                results.append(run_video(i, o, detect, key, opts, tick, workers or 1))
     codes = [_report_video(inp, summ, err, o, many=len(jobs) > 1) for (inp, summ, err), (_, o) in zip(results, jobs, strict=True)]
     if len(jobs) == 1 and results[0][1] is not None:
         typer.echo(json.dumps({"cameras": str(out / "cameras.jsonl"), "summary": str(out / "summary.json")}))
@@ -128,47 +109,6 @@ def video_cmd(
         raise typer.Exit(1)
     if EXIT_TRUNCATED in codes:
         raise typer.Exit(EXIT_TRUNCATED)
-
-
-def _run_video(
-    input: Path, out: Path, detect: Any, key: str, opts: dict[str, Any],
-    progress: Callable[[int, int | None], None] | None, workers: int | None = 1,
-) -> VideoOutcome:  # fmt: skip
-    """One video -> (input, its summary as a dict or None, the error of a video that cannot be opened).
-
-    ``workers``: the local run's calibration workers (batches in flight: :func:`pitchcal.run.pipeline_threads`);
-    None, one batch at a time (a Ray task: its actor holds one CPU, and the actors are the parallelism)."""
-    from pitchcal.players.video import complete_cameras_file
-    from pitchcal.run import pipeline_threads
-    from pitchcal.video import FollowConfig, VideoError, process_video
-
-    threads = 1 if workers is None else pipeline_threads(workers, int(opts["batch"]))
-    follow = FollowConfig(every=int(opts.get("keyframes", 1)))
-    try:
-        s = process_video(input, out, detect, opts["config"], every=opts["every"], batch=opts["batch"],
-                          overlay=opts["overlay"], progress=progress, run_key=key, workers=threads,
-                          keyframes=follow)  # fmt: skip
-    except VideoError as e:
-        return str(input), None, str(e)
-    n = complete_cameras_file(out, input, int(opts["every"]))
-    return str(input), {**s.to_dict(), "interpolated": n}, None
-
-
-def detector_state(
-    weights_keypoints: Path | None, weights_lines: Path | None, device: str, settings: dict[str, Any] | None = None
-) -> tuple[Any, str]:
-    """A Ray worker's state: its detector and run key (built once per worker)."""
-    return make_detector(weights_keypoints, weights_lines, device, **(settings or {}))
-
-
-def video_task(
-    state: tuple[Any, str], task: tuple[str, str, dict[str, Any]]
-) -> VideoOutcome:
-    """A Ray task: one video with the worker's detector, one batch at a time (the actor holds one CPU: measured
-    on 2 cores, two workers 1.72x one, where two batches in flight per task gave 1.34x), no progress bar (the
-    driver counts videos)."""
-    input, out, opts = task
-    return _run_video(Path(input), Path(out), state[0], state[1], opts, None, workers=None)
 
 
 def _report_video(input: str, summary: dict[str, Any] | None, error: str | None, out: Path, many: bool) -> int:
@@ -193,15 +133,9 @@ EXIT_TRUNCATED = 3
 """Exit code of ``pitchcal video`` for a truncated or corrupt video (what was decoded is written)."""
 
 
-def make_detector(
-    weights_keypoints: Path | None, weights_lines: Path | None, device: str, workers: int | None = 1,
-    **settings: Any,
-) -> tuple[Any, str]:
-    """A video detector around :class:`pitchcal.Calibrator` (built from the command's options, ``settings``: flip
-    test, backend, precision) and its run key (a resumed run reuses only results of the same one). With
-    ``workers`` > 1 its per-frame calibrations run in that many processes."""
-    from pitchcal.pipeline.runs import run_key
-    from pitchcal.players.video import calibrator_detector
+def make_detector(cal: Any, workers: int | None = 1) -> tuple[Any, str]:
+    """The video detector of the command's Calibrator and its run key (:func:`pitchcal.players.jobs.detector_for`;
+    a name of this module so that tests can stand in for the model)."""
+    from pitchcal.players.jobs import detector_for
 
-    cal = build_calibrator(weights_keypoints, weights_lines, device, **settings)
-    return calibrator_detector(cal, workers or 1), run_key(cal, None)
+    return detector_for(cal, workers)
