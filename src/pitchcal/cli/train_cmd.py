@@ -2,11 +2,8 @@
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import logging
 import os
-from collections.abc import Iterator
 from enum import Enum
 from pathlib import Path
 
@@ -133,7 +130,9 @@ def train_command(
         for f in existing:
             (out / f).unlink(missing_ok=True)
     try:
-        with _train_log(out, progress, rank):
+        from pitchcal.train.run_log import run_log
+
+        with run_log(out, progress, rank):
             summary = train(
                 cfg,
                 data[0] if len(data) == 1 else data,
@@ -168,36 +167,6 @@ def _usable_device(device: str, rank: int) -> str:
                 typer.echo("warning: CUDA is not available to this torch; training on the CPU", err=True)
             return "cpu"
     return device
-
-
-@contextlib.contextmanager
-def _train_log(out: Path, progress: bool, rank: int) -> Iterator[None]:
-    """The ``pitchcal.train`` log into ``out/train.log`` (rank 0 only) and, without the progress bar, onto the
-    console, for the time of a run."""
-    log = logging.getLogger("pitchcal.train")
-    log.setLevel(logging.INFO)
-    handler: logging.Handler = logging.FileHandler(out / "train.log") if rank == 0 else logging.NullHandler()
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-    log.addHandler(handler)
-    console: logging.Handler | None = None
-    if not progress and rank == 0 and not _has_stream_handler():  # progress lines instead of the bar
-        console = logging.StreamHandler()
-        console.setFormatter(logging.Formatter("%(message)s"))
-        log.addHandler(console)
-    try:
-        yield
-    finally:
-        log.removeHandler(handler)
-        handler.close()
-        if console is not None:
-            log.removeHandler(console)
-
-
-def _has_stream_handler() -> bool:
-    """Whether the root logger already prints to a terminal stream (then the INFO lines reach it)."""
-    return any(
-        type(h) is logging.StreamHandler and h.level <= logging.INFO for h in logging.getLogger().handlers
-    )
 
 
 @app.command("export-weights")
