@@ -78,3 +78,20 @@ def test_weights_files_are_readable_by_all(tmp_path: Path) -> None:
 
     save_weights(tmp_path / "w.safetensors", torch.nn.Linear(2, 2), {"model": {}})
     assert stat.S_IMODE((tmp_path / "w.safetensors").stat().st_mode) == 0o644
+
+
+def test_the_one_jsonl_reader_and_its_two_policies(tmp_path):
+    """A cut last line, a non-object line and a bad byte: skipped by ``skip`` (a resume file), named with their
+    line number by ``raise`` (a user's input); ``iter_jsonl`` gives every line's fate to readers of their own."""
+    from pitchcal._io import JsonlError, iter_jsonl, read_jsonl
+
+    p = tmp_path / "r.jsonl"
+    p.write_bytes(b'{"id": 1}\n\n[1, 2]\n{"id": "\xff"}\n{"id": 3, "cut')
+    assert [r["id"] for r in read_jsonl(p)] == [1, "\ufffd"]
+    lines = list(iter_jsonl(p))
+    assert [n for n, _, _ in lines] == [1, 3, 4, 5]
+    assert lines[1][1] == [1, 2] and lines[3][1] is None and lines[3][2].startswith("not JSON")
+    with pytest.raises(JsonlError, match=r"r\.jsonl:3: not a JSON object"):
+        read_jsonl(p, bad_lines="raise")
+    with pytest.raises(ValueError):
+        read_jsonl(p, bad_lines="ignore")

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import IO, Any
 
 __all__ = ["DISK_ERRNOS", "JsonlError", "append_jsonl", "atomic_path", "atomic_write", "commit", "is_disk_error",
-           "open_append", "read_jsonl", "remove_orphans", "temp_beside"]  # fmt: skip
+           "iter_jsonl", "open_append", "read_jsonl", "remove_orphans", "temp_beside"]  # fmt: skip
 
 FILE_MODE = 0o644
 """Mode of every file written here (``mkstemp`` alone makes 0600 files, which other users could not read)."""
@@ -109,8 +109,26 @@ class JsonlError(ValueError):
     """A JSON Lines file with a line that is not a JSON object (the message names the file and line)."""
 
 
+def iter_jsonl(path: str | Path) -> Iterator[tuple[int, Any, str | None]]:
+    """The lines of a JSON Lines file: (line number, the parsed value, None) or (line number, None, why it is not
+    JSON); blank lines are passed over, bytes that are not UTF-8 spoil their line only. Each reader applies its
+    own policy to what it gets (:func:`read_jsonl` for the two common ones).
+
+    Raises:
+        OSError: the file cannot be read.
+    """
+    with open(path, encoding="utf-8", errors="replace") as f:
+        for n, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                yield n, json.loads(line), None
+            except json.JSONDecodeError as e:
+                yield n, None, f"not JSON ({e.msg})"
+
+
 def read_jsonl(path: str | Path, bad_lines: str = "skip") -> list[dict[str, Any]]:
-    """The JSON objects of a JSON Lines file, in order; blank lines are passed over.
+    """The JSON objects of a JSON Lines file, in order (:func:`iter_jsonl`).
 
     Args:
         bad_lines: what a line that is not a JSON object does: ``skip`` (a resume file whose last line an
@@ -123,20 +141,11 @@ def read_jsonl(path: str | Path, bad_lines: str = "skip") -> list[dict[str, Any]
     if bad_lines not in ("skip", "raise"):
         raise ValueError(f"bad_lines must be 'skip' or 'raise', got {bad_lines!r}")
     out: list[dict[str, Any]] = []
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for n, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError as e:
-                rec, why = None, f"not JSON ({e.msg})"
-            else:
-                why = "not a JSON object"
-            if isinstance(rec, dict):
-                out.append(rec)
-            elif bad_lines == "raise":
-                raise JsonlError(f"{path}:{n}: {why}")
+    for n, rec, why in iter_jsonl(path):
+        if isinstance(rec, dict):
+            out.append(rec)
+        elif bad_lines == "raise":
+            raise JsonlError(f"{path}:{n}: {why or 'not a JSON object'}")
     return out
 
 

@@ -33,7 +33,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from pitchcal._io import atomic_write
+from pitchcal._io import atomic_write, iter_jsonl
 from pitchcal.annotator import simulate_annotation
 from pitchcal.calibrate import SolverConfig, calibrate
 from pitchcal.camera import Camera
@@ -323,15 +323,11 @@ def write_frame(out: Path, frame: ImportedFrame, image: np.ndarray) -> None:
 def read_labels(path: Path) -> list[dict[str, Any]]:
     """``labels.jsonl`` -> records; a malformed line raises :class:`LabelError` naming its line number."""
     out = []
-    for n, line in enumerate(Path(path).read_text().splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-            if not isinstance(rec, dict) or "id" not in rec or not isinstance(rec.get("points"), list):
-                raise ValueError("needs 'id' and a 'points' list")
-        except ValueError as e:
-            raise LabelError(f"{path}:{n}: {e}") from None
+    for n, rec, why in iter_jsonl(path):
+        if why is not None:
+            raise LabelError(f"{path}:{n}: {why}")
+        if not isinstance(rec, dict) or "id" not in rec or not isinstance(rec.get("points"), list):
+            raise LabelError(f"{path}:{n}: needs 'id' and a 'points' list")
         out.append(rec)
     return out
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from pitchcal._io import atomic_write
+from pitchcal._io import atomic_write, read_jsonl
 from pitchcal.camera import Camera
 from pitchcal.players.cameras import CameraSeries, load_cameras, video_fingerprint
 from pitchcal.video.interpolate import MAX_GAP, interpolate_cameras
@@ -40,12 +40,9 @@ def complete_cameras_file(
     path = Path(out_dir) / "cameras.jsonl"
     if not path.is_file():  # a run that wrote none (nothing decoded)
         return 0
-    entries: dict[int, tuple[Camera | None, dict[str, Any]]] = {}
-    for line in path.read_text().splitlines():
-        if line.strip():
-            rec = json.loads(line)
-            cam = rec.get("camera")
-            entries[int(rec["index"])] = (None if cam is None else Camera.from_dict(cam), rec)
+    from pitchcal.video import read_cameras_jsonl
+
+    entries = read_cameras_jsonl(path)
     filled = interpolate_cameras(entries, max(max_gap, every))
     lines = []
     for n, f in enumerate(sorted(filled)):
@@ -116,11 +113,13 @@ def _read_raw(out: Path) -> dict[int, Any]:
     path = out / RAW_NAME
     if not path.is_file():
         return res
-    for line in path.read_text().splitlines()[1:]:
+    for rec in read_jsonl(path, bad_lines="skip"):  # a line cut by an interruption is passed over
+        if "meta" in rec:
+            continue
         try:
-            r = FrameCalibration.from_record(json.loads(line))
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            continue  # a line cut by an interruption
+            r = FrameCalibration.from_record(rec)
+        except (KeyError, TypeError, ValueError):
+            continue
         res[r.index] = r
     return res
 

@@ -7,7 +7,6 @@ entry of ``summary.json``'s shots.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from collections.abc import Sequence
@@ -17,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from pitchcal._io import iter_jsonl
 from pitchcal.camera import Camera
 
 log = logging.getLogger(__name__)
@@ -159,13 +159,12 @@ class Shot:
 def read_cameras_jsonl(path: str | Path) -> dict[int, tuple[Camera | None, dict[str, Any]]]:
     """``cameras.jsonl`` (of :func:`pitchcal.video.process_video`) -> frame index -> (camera or None, the record)."""
     out: dict[int, tuple[Camera | None, dict[str, Any]]] = {}
-    for n, line in enumerate(Path(path).read_text(errors="replace").splitlines(), 1):  # bad bytes: a bad line
-        if not line.strip():
-            continue
+    for n, rec, why in iter_jsonl(path):  # bad bytes: a bad line
         try:
-            rec = json.loads(line)
+            if why is not None or not isinstance(rec, dict):
+                raise ValueError(why or "not a JSON object")
             cam = rec.get("camera")
             out[int(rec["index"])] = (None if cam is None else Camera.from_dict(cam), rec)
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:  # Attr.: not an object
+        except (KeyError, TypeError, ValueError) as e:
             log.warning("%s line %d: %s", path, n, e)
     return out
