@@ -24,7 +24,7 @@ from typing import IO, Any
 import numpy as np
 import numpy.typing as npt
 
-from pitchcal._io import atomic_write, open_append
+from pitchcal._io import atomic_write, iter_jsonl, open_append
 from pitchcal.evidence import MarkingEvidence
 from pitchcal.run import batched, ordered_map
 from pitchcal.video.check import EvidenceStore, check_evidence, check_with_evidence
@@ -87,21 +87,18 @@ def _load_raw(path: Path, meta: dict[str, Any]) -> tuple[dict[int, FrameCalibrat
     sigs: dict[int, list[float]] = {}
     if not path.exists():
         return results, sigs
-    lines = path.read_text(errors="replace").splitlines()  # a corrupt byte spoils its line only
-    if not lines:
+    lines = iter_jsonl(path)  # a corrupt byte spoils its line only
+    first = next(lines, None)
+    if first is None or first[2] is not None:
         return results, sigs
-    try:
-        head = json.loads(lines[0])
-    except json.JSONDecodeError:
-        return results, sigs
+    head = first[1]
     if not isinstance(head, dict) or head.get("meta") != meta:
         log.warning("%s belongs to another run; starting again", path)
         return results, sigs
-    for line in lines[1:]:
+    for _n, rec, _why in lines:
         try:
-            rec = json.loads(line)
             r = FrameCalibration.from_record(rec)
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError):  # AttributeError: no object
+        except (KeyError, TypeError, ValueError, AttributeError):  # not JSON (None), not an object, incomplete
             continue  # a line cut by the interruption
         results[r.index] = r
         sigs[r.index] = rec.get("signature")
