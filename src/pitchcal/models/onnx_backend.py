@@ -28,7 +28,7 @@ OPSET = 17
 
 
 def onnx_available() -> bool:
-    """Whether onnxruntime and onnx are importable (the ``pitchcal[onnx]`` extra)."""
+    """Whether onnxruntime and onnx are importable (onnx comes with the ``pitchcal[train]`` extra)."""
     try:
         import onnx  # noqa: F401
         import onnxruntime  # noqa: F401
