@@ -91,8 +91,17 @@ time.sleep(60)
         OutputLock(tmp_path).acquire()
     p.kill()
     p.wait(10)
-    with OutputLock(tmp_path):  # the orphaned child (still sleeping) holds nothing
-        pass
+    # the orphaned child (still sleeping) holds nothing: it closed its copy right after the fork, which under a
+    # heavy load it may not have been scheduled to run yet; give it a few seconds, far less than its 30 s sleep
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            with OutputLock(tmp_path):
+                break
+        except OutputBusy:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
 
 
 @pytest.mark.slow

@@ -88,12 +88,12 @@ def calibrate_cmd(
     failures, unexpected errors and (with --overlay) cameras without pictures are done again. A bad image is
     reported in summary.json and never stops the batch.
     """
+    hold_output(out)  # first: a second run on a busy --out is refused before anything heavy is imported
     wh = parse_wh(size)
     items = _inputs(inputs)
     if not items:
         fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
     check_engine(engine, address)
-    hold_output(out)
     cal = build_calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence,
                            backend, batch_size=batch, use_lines=lines, precision=precision)  # fmt: skip
     from pitchcal.pipeline.folder import calibrate_folder
