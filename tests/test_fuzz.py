@@ -103,3 +103,17 @@ def test_a_resumed_video_passes_over_raw_lines_that_are_no_object(tmp_path: Path
         (out / "raw.jsonl").write_bytes(text)
         s = process_video(video, out, fuzz.fake_detector(cam), batch=4)
         assert s.frames_decoded == 12 and s.with_camera == 12
+
+
+def test_a_results_line_whose_id_no_file_can_be_named_after_is_passed_over(tmp_path: Path) -> None:
+    """results.jsonl with an id holding a NUL byte (a corrupt resume file): no camera file can exist for it, so
+    the record is not kept as done, and nothing raises."""
+    import json
+
+    from pitchcal.pipeline.runs import done_records, read_records
+
+    (tmp_path / "results.jsonl").write_text(
+        json.dumps({"id": "a\x00b", "found": True, "run_key": "k"}) + "\n"
+        + json.dumps({"id": "c", "found": False, "reason": "TOO_FEW_POINTS", "run_key": "k"}) + "\n"
+    )
+    assert list(done_records(read_records(tmp_path), tmp_path, "k")) == ["c"]

@@ -87,13 +87,21 @@ def done_records(records: list[dict[str, Any]], out: Path, key: str | None = Non
         fid = rec["id"]
         if key is not None and rec.get("run_key", rec.get("signature")) != key:  # "signature": before 2026-12
             continue
-        if rec.get("found") and not (out / f"camera_{fid}.json").exists():
+        if rec.get("found") and not _camera_file_exists(out, fid):
             continue
         if not rec.get("found") and str(rec.get("reason") or "").startswith(RETRIED_REASONS):
             done.pop(fid, None)
             continue
         done[fid] = rec
     return done
+
+
+def _camera_file_exists(out: Path, fid: str) -> bool:
+    """Whether an id's camera file exists; an id no file can be named after (a NUL byte) has none."""
+    try:
+        return (out / f"camera_{fid}.json").exists()
+    except (ValueError, OSError):
+        return False
 
 
 def resumable(
