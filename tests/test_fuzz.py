@@ -117,3 +117,13 @@ def test_a_results_line_whose_id_no_file_can_be_named_after_is_passed_over(tmp_p
         + json.dumps({"id": "c", "found": False, "reason": "TOO_FEW_POINTS", "run_key": "k"}) + "\n"
     )
     assert list(done_records(read_records(tmp_path), tmp_path, "k")) == ["c"]
+
+
+def test_a_minimap_csv_with_a_header_alone_draws_an_empty_diagram(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from pitchcal.cli import app
+
+    (tmp_path / "p.csv").write_text("pitch_x,pitch_y,frame\n")
+    r = CliRunner().invoke(app, ["minimap", "--points", str(tmp_path / "p.csv"), "--out", str(tmp_path / "m.png")])
+    assert "Traceback" not in r.output and r.exception is None or isinstance(r.exception, SystemExit), r.output

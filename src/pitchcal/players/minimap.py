@@ -124,7 +124,7 @@ def render_minimaps(
     png = write_png or _write_png
     mm = Minimap(style=MinimapStyle(px_per_m=px_per_m))
     per_frame: dict[int, np.ndarray] = {}
-    if points is not None and points.frame is not None:
+    if points is not None and points.frame is not None and len(points.frame):  # a header alone: no frames
         order = np.argsort(points.frame, kind="stable")
         keys, starts = np.unique(points.frame[order], return_index=True)
         per_frame = {int(k): i for k, i in zip(keys, np.split(order, starts[1:]), strict=True)}

@@ -202,6 +202,8 @@ def _open(p: Path) -> Any:
 def _info(p: Path, container: Any) -> VideoInfo:
     s = container.streams.video[0]
     cc = s.codec_context
+    if cc is None:  # a video stream FFmpeg has no decoder for (seen on a corrupt Matroska file)
+        raise VideoError(_unopenable_reason(p, "its video stream has no codec FFmpeg can decode"))
     rate = s.average_rate or s.guessed_rate or s.base_rate
     fmt = container.format.name or ""
     return VideoInfo(str(p), float(rate) if rate else 0.0, int(s.frames or 0), int(cc.width or 0),
