@@ -21,6 +21,7 @@ import contextlib
 import logging
 import math
 import multiprocessing as mp
+import os
 import sys
 import time
 from collections import deque
@@ -36,6 +37,15 @@ R = TypeVar("R")
 
 START_METHOD = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
 ENGINES = ("local", "ray")
+
+
+def usable_cpus() -> int:
+    """The cores this process may run on (its CPU affinity where the OS has one; a container may allow fewer than
+    the machine has)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def mp_context() -> Any:

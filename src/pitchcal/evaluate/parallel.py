@@ -3,7 +3,6 @@ each hold the ground-truth and prediction sources once (what ``pitchcal evaluate
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 from pitchcal.evaluate.discovery import Source
@@ -34,11 +33,10 @@ def _work(tasks: list[tuple[str, str | None]]) -> list[FrameRecord]:
 
 
 def default_workers() -> int:
-    """All the cores this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
+    """All the cores this process may run on (:func:`pitchcal.run.usable_cpus`)."""
+    from pitchcal.run import usable_cpus
+
+    return usable_cpus()
 
 
 def run_evaluation(

@@ -254,4 +254,6 @@ def default_threads() -> int:
     env = os.environ.get("PITCHCAL_THREADS")
     if env:
         return max(1, int(env))
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    from pitchcal.run import usable_cpus
+
+    return usable_cpus()
