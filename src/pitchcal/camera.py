@@ -25,7 +25,7 @@ import numpy.typing as npt
 
 from pitchcal._io import atomic_write
 from pitchcal.geometry.projection import camera_frame, distort, project_points
-from pitchcal.geometry.rotations import nearest_rotation
+from pitchcal.geometry.rotations import nearest_rotation, opencv_rotation_matrix, opencv_rotation_vector
 
 FloatArray = np.ndarray  # float64; shapes are given in docstrings
 BoolArray = np.ndarray
@@ -240,9 +240,7 @@ class Camera:
         dist: npt.ArrayLike | None = None,
     ) -> Camera:
         """From OpenCV extrinsics (world->camera ``rvec, tvec``), K and distortion (4 to 14 coefficients)."""
-        import cv2
-
-        r, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
+        r = opencv_rotation_matrix(rvec)
         t = np.asarray(tvec, dtype=np.float64).reshape(3)
         km = np.asarray(camera_matrix, dtype=np.float64)
         return cls(
@@ -257,10 +255,7 @@ class Camera:
 
     def to_opencv(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """``(rvec (3,), tvec (3,), K (3, 3), dist (12,))`` in OpenCV's layout ``(k1,k2,p1,p2,k3..k6,s1..s4)``."""
-        import cv2
-
-        rvec, _ = cv2.Rodrigues(self.rotation)
-        return rvec.reshape(3), self.tvec, self.K, soccernet_to_opencv_distortion(self.distortion)
+        return opencv_rotation_vector(self.rotation), self.tvec, self.K, soccernet_to_opencv_distortion(self.distortion)
 
     # ------------------------------------------------------------------ properties
     @property

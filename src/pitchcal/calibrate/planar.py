@@ -20,6 +20,7 @@ from pitchcal.calibrate.sanity import camera_problem, ground_homography
 from pitchcal.camera import Camera, focal_from_homography
 from pitchcal.geometry.homography import dlt, dlt_points_lines
 from pitchcal.geometry.ransac import ransac, weighted_samples
+from pitchcal.geometry.rotations import opencv_rotation_matrix, opencv_rotation_vector
 from pitchcal.pitch import SOCCERNET_PITCH, Plane
 
 BoolArray = np.ndarray
@@ -141,7 +142,7 @@ def fit_planar_views(
         return FailReason.DEGENERATE_PLANE
     k = np.array([[f, 0.0, w / 2], [0.0, f, h / 2], [0.0, 0.0, 1.0]])
     plane0 = views[0][0]
-    r_view, _ = cv2.Rodrigues(np.asarray(rvecs[0], dtype=np.float64))
+    r_view = opencv_rotation_matrix(rvecs[0])
     a, o = _plane_to_world(plane0)
     r = r_view @ a.T
     t = np.asarray(tvecs[0], dtype=np.float64).reshape(3) - r @ o
@@ -150,11 +151,11 @@ def fit_planar_views(
         used |= v.mask
     if points.count > views[0][1].count:
         used = points.mask.copy()
-        rvec, _ = cv2.Rodrigues(r)
         rvec, tvec = cv2.solvePnPRefineLM(
-            points.world.astype(np.float64), points.image.astype(np.float64), k, None, rvec, t.reshape(3, 1)
-        )
-        r, _ = cv2.Rodrigues(rvec)
+            points.world.astype(np.float64), points.image.astype(np.float64), k, None,
+            opencv_rotation_vector(r).reshape(3, 1), t.reshape(3, 1),
+        )  # fmt: skip
+        r = opencv_rotation_matrix(rvec)
         t = tvec.reshape(3)
     cam = Camera(fx=f, fy=f, cx=w / 2, cy=h / 2, rotation=r, position=-r.T @ t)
     return Fit(cam, name, mean_error(cam, points.with_mask(used)), used)

@@ -8,7 +8,9 @@
   covariance.
 - :mod:`pitchcal.geometry.ransac`: the one seeded RANSAC (estimator, residual and refit are callables; uniform
   or confidence-weighted samples).
-- :mod:`pitchcal.geometry.rotations`: batched Rodrigues conversions, nearest rotation.
+- :mod:`pitchcal.geometry.rotations`: the one rotation module (the only caller of ``cv2.Rodrigues`` and SciPy's
+  ``Rotation``): batched Rodrigues conversions and OpenCV's own at its boundary, nearest rotation, slerp over a
+  time series, a weighted mean and rotations about it, the angle of a rotation.
 - :mod:`pitchcal.geometry.projection`: the one camera-frame transform and depth test, the one batched
   projection (NaN behind the camera), lens distortion.
 - :mod:`pitchcal.geometry.least_squares`: batched forward-difference Jacobians for scipy's ``least_squares``.

@@ -15,11 +15,10 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
-from scipy.spatial.transform import Rotation
 
 from pitchcal.camera import Camera
 from pitchcal.geometry.projection import project_points
-from pitchcal.geometry.rotations import rotation_matrices
+from pitchcal.geometry.rotations import rotation_matrices, rotation_vectors, rotations_about
 from pitchcal.pitch import SOCCERNET_PITCH
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.records import FloatArray, FrameCalibration
@@ -96,7 +95,7 @@ def bundle_adjust_shot(
         [
             np.asarray(centre0, float),
             [float(distortion[0]) * rc2],
-            np.concatenate([Rotation.from_matrix(c.rotation).as_rotvec() for c in cams]),
+            np.concatenate([rotation_vectors(c.rotation) for c in cams]),
             np.log([0.5 * (c.fx + c.fy) for c in cams]),
         ]
     )
@@ -127,7 +126,7 @@ def bundle_adjust_shot(
     if not refine_k1:
         dist = np.asarray(distortion, dtype=np.float64)
     out = [
-        Camera(fx=f[i], fy=f[i], cx=cx, cy=cy, rotation=Rotation.from_rotvec(rv[i]).as_matrix(), position=c,
+        Camera(fx=f[i], fy=f[i], cx=cx, cy=cy, rotation=rotations_about(rv[i]), position=c,
                distortion=dist)
         for i in range(nf)
     ]  # fmt: skip

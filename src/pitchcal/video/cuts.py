@@ -12,9 +12,9 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.transform import Rotation
 
 from pitchcal.camera import Camera
+from pitchcal.geometry.rotations import rotation_angle
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.records import FloatArray
 
@@ -78,7 +78,7 @@ def view_displacement_px(
         d = np.linalg.norm(uv - px[ok], axis=1)
         d[~front | ~np.isfinite(d)] = 10.0 * w
         return float(np.median(d))
-    ang = Rotation.from_matrix(a.rotation @ b.rotation.T).magnitude()
+    ang = rotation_angle(a.rotation @ b.rotation.T)
     return float(ang * 0.5 * (a.fx + b.fx) + 20.0 * np.linalg.norm(a.position - b.position))
 
 

@@ -7,8 +7,8 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
+from pitchcal.geometry.rotations import interpolate_rotation
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import view_displacement_px
 from pitchcal.video.records import FrameCalibration, StableFrame
@@ -48,14 +48,12 @@ def fill_from_neighbours(
             assert a.camera is not None and b.camera is not None
             if view_displacement_px(a.camera, b.camera, image_wh) < thr:
                 u = (i - prev) / (nxt - prev)
-                rot = Slerp(
-                    [0.0, 1.0], Rotation.from_matrix(np.array([a.camera.rotation, b.camera.rotation]))
-                )(u)
+                rot = interpolate_rotation(a.camera.rotation, b.camera.rotation, u)
                 fi = math.exp((1 - u) * math.log(a.camera.fx) + u * math.log(b.camera.fx))
                 near = a if u <= 0.5 else b
                 assert near.camera is not None
                 cam = replace(
-                    near.camera, fx=fi, fy=fi * near.camera.fy / near.camera.fx, rotation=rot.as_matrix(),
+                    near.camera, fx=fi, fy=fi * near.camera.fy / near.camera.fx, rotation=rot,
                     position=(1 - u) * a.camera.position + u * b.camera.position,
                 )  # fmt: skip
                 conf = (1 - u) * a.confidence + u * b.confidence

@@ -28,9 +28,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from pitchcal.camera import Camera
+from pitchcal.geometry.rotations import rotations_about
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.records import FloatArray, FrameCalibration, StableFrame
 
@@ -185,7 +185,7 @@ _FIT_POINTS = 64
 
 
 def _camera_at(base: Camera, x: FloatArray) -> Camera:
-    rot = Rotation.from_rotvec(x[:3]).as_matrix() @ base.rotation
+    rot = rotations_about(x[:3]) @ base.rotation
     g = math.exp(float(x[3]))
     dist = np.array(base.distortion)
     dist[0] += x[7]

@@ -15,9 +15,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.transform import Rotation
 
 from pitchcal.camera import Camera
+from pitchcal.geometry.rotations import mean_rotation, rotation_vectors_about, rotations_about
 from pitchcal.video.bundle import bundle_adjust_shot, own_residual, robust_centre, shot_observations
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.consensus import consensus_frames
@@ -206,7 +206,7 @@ class _Track:
     log-focal and (free poses) the centre; ``y`` holds them side by side (N, 4 or 7)."""
 
     t: FloatArray
-    ref: Rotation
+    ref: FloatArray  # the mean rotation's unit quaternion (geometry.rotations.mean_rotation)
     rv: FloatArray
     lf: FloatArray
     pos: FloatArray
@@ -214,9 +214,9 @@ class _Track:
 
     @classmethod
     def of(cls, meas: list[int], cams: list[Camera], conf: FloatArray, fixed: bool) -> _Track:
-        rots = Rotation.from_matrix(np.array([c.rotation for c in cams]))
-        ref = rots.mean(weights=conf)
-        rv = (rots * ref.inv()).as_rotvec()
+        rots = np.array([c.rotation for c in cams])
+        ref = mean_rotation(rots, conf)
+        rv = rotation_vectors_about(rots, ref)
         lf = np.log([0.5 * (c.fx + c.fy) for c in cams])
         pos = np.array([c.position for c in cams])
         y = np.column_stack([rv, lf] + ([] if fixed else [pos]))
@@ -254,14 +254,14 @@ def _robust_weights(
 
 
 def _free_pose_residuals(
-    ys: FloatArray, ref: Rotation, cams: list[Camera], image_wh: tuple[int, int], resid: FloatArray
+    ys: FloatArray, ref: FloatArray, cams: list[Camera], image_wh: tuple[int, int], resid: FloatArray
 ) -> None:
     """Free poses: each frame's residual is its image motion to the smoothed camera (a centre moved along the
     view is mostly undone by the focal, which a comparison of parameters would count twice); in place."""
     for k in range(len(cams)):
         if np.all(np.isfinite(ys[k])):
             fk = float(np.exp(ys[k, 3]))
-            sm = Camera(fk, fk, cams[0].cx, cams[0].cy, (Rotation.from_rotvec(ys[k, :3]) * ref).as_matrix(),
+            sm = Camera(fk, fk, cams[0].cx, cams[0].cy, rotations_about(ys[k, :3], ref),
                         ys[k, 4:7], cams[k].distortion)  # fmt: skip
             resid[k] = view_displacement_px(cams[k], sm, image_wh)
 
@@ -298,11 +298,11 @@ def _stable_frames(
             rvi, lfi = ys_all[i, :3], ys_all[i, 3]
             posi = fit.centre if fit.centre is not None else ys_all[i, 4:7]
         else:
-            rvi, lfi = r_int[i].as_rotvec(), lf_int[i]
+            rvi, lfi = r_int[i], lf_int[i]
             posi = fit.centre if fit.centre is not None else pos_int[i]
         fi = float(np.exp(lfi))
         cam = Camera(fx=fi, fy=fi, cx=fit.cams[0].cx, cy=fit.cams[0].cy,
-                     rotation=(Rotation.from_rotvec(rvi) * track.ref).as_matrix(), position=posi,
+                     rotation=rotations_about(rvi, track.ref), position=posi,
                      distortion=fit.distortion)  # fmt: skip
         if is_meas:
             out.append(_frame(results[i], shot_id, cam, results[i].confidence, "measured", None))
@@ -313,14 +313,14 @@ def _stable_frames(
 
 def _track_at(
     track: _Track, w: FloatArray, t_all: FloatArray, config: VideoConfig
-) -> tuple[FloatArray, FloatArray, Rotation, FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     """The track at every frame time: (smoothed values (T, D) with their support (T,), extended past the ends
     with the end velocity; and the interpolation between inliers: rotations, log-focals (T,), centres (T, 3))."""
     ys_all, sup = smooth_series(track.t, track.y, w, t_all, config.window)
     good = w > 0
     t_good = track.t[good] if good.any() else track.t
-    rot_good = Rotation.from_rotvec(track.rv[good] if good.any() else track.rv)
-    r_int, lf_int = interp_fill(t_good, rot_good, (track.lf[good] if good.any() else track.lf), t_all)
+    rv_good = track.rv[good] if good.any() else track.rv
+    r_int, lf_int = interp_fill(t_good, rv_good, (track.lf[good] if good.any() else track.lf), t_all)
     pos_good = track.pos[good] if good.any() else track.pos
     pos_int = np.column_stack(
         [np.interp(np.clip(t_all, t_good[0], t_good[-1]), t_good, pos_good[:, k]) for k in range(3)]

@@ -8,8 +8,8 @@ last inlier the track goes on with its end velocity, damped (:func:`extrapolate_
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
 
+from pitchcal.geometry.rotations import slerp
 from pitchcal.video.records import FloatArray
 
 __all__ = ["extrapolate_ends", "interp_fill", "smooth_series"]
@@ -84,12 +84,10 @@ def extrapolate_ends(
 
 
 def interp_fill(
-    t: FloatArray, rots: Rotation, lf: FloatArray, t_out: FloatArray
-) -> tuple[Rotation, FloatArray]:
-    """Slerp / linear log-focal between the nearest samples; constant beyond the ends."""
-    tc = np.clip(t_out, t[0], t[-1])
+    t: FloatArray, rvecs: FloatArray, lf: FloatArray, t_out: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Slerp of (N, 3) rotation vectors / linear log-focal between the nearest samples; constant beyond the
+    ends -> ((T, 3) rotation vectors, (T,) log-focals)."""
     if len(t) == 1:
-        return Rotation.from_quat(np.repeat(rots.as_quat()[:1], len(t_out), axis=0)), np.full(
-            len(t_out), lf[0]
-        )
-    return Slerp(t, rots)(tc), np.interp(tc, t, lf)
+        return slerp(t, rvecs, t_out), np.full(len(t_out), lf[0])
+    return slerp(t, rvecs, t_out), np.interp(np.clip(t_out, t[0], t[-1]), t, lf)
