@@ -195,18 +195,12 @@ def calibrate(
         A :class:`CalibrationResult`: the camera, or None with the :class:`FailReason`. Never raises for data
         problems; wrong shapes or key types (caller bugs) raise ``ValueError``.
 
-    The engine's one sequence, kept in one place (~70 lines of code) so that every exit (invalid input, the
+    The engine's one sequence, kept in one place (~60 lines of code) so that every exit (invalid input, the
     symmetric split, a reflection, a strategy's failure and its rescue, the recheck) can be read in order; its
     steps are the named functions it calls.
     """
     t0 = time.perf_counter()
-    kp = np.asarray(keypoints, dtype=np.float64)
-    if kp.shape != (NUM_KEYPOINTS, 3):
-        raise ValueError(f"keypoints must have shape ({NUM_KEYPOINTS}, 3), got {kp.shape}")
-    if len(image_size) != 2 or min(image_size) <= 0:
-        raise ValueError(f"image_size must be (W, H) > 0, got {image_size}")
-    w, h = int(image_size[0]), int(image_size[1])
-    image_wh = (w, h)
+    kp, image_wh = _checked_arguments(keypoints, image_size)
     algo = config.algorithm
     line_obs = _as_observations(lines, "lines")
     conic_obs = _as_observations(conics, "conics")
@@ -232,13 +226,9 @@ def calibrate(
         if not config.repair_reflected:
             return _fail(FailReason.REFLECTED, algo, diag, t0)
         given = (usable, line_obs, markings)
-        points, markings = _relabel_top_bottom(points, markings)
-        line_obs = {m: p for m, p in markings.items() if not m.is_conic}
-        relabelled_filled = np.zeros_like(filled_mask)
-        relabelled_filled[_TB_KEYPOINTS] = filled_mask
-        filled_mask = relabelled_filled
-        diag["relabelled"] = "top-bottom"
-        usable = _usable(points, config)
+        points, markings, line_obs, filled_mask, usable = _relabelled_top_bottom(
+            points, markings, filled_mask, config, diag
+        )
         if is_reflected(usable, config):  # a mix, not a swap: the camera RANSAC may find a consistent subset
             return _rescue_or_fail(FailReason.REFLECTED, *given, image_wh, config, diag, t0, judge)
 
@@ -248,14 +238,9 @@ def calibrate(
     if isinstance(outcome, FailReason):
         return _rescue_or_fail(outcome, usable, line_obs, markings, image_wh, config, diag, t0, judge)
     fit: Fit = outcome
-    camera = fit.camera
-    name = fit.name
-    used = points.with_mask(fit.used)
-    # keypoints of the selection that the fit left out may still be right: refine on everything it explains
-    pool = usable.with_mask(np.array([g in config.refine_keypoint_groups for g in GROUP_OF]))
-    if markings:  # the line points themselves enter the refinement; their intersections need not
-        pool = usable.with_mask(~filled_mask)
     timings = {"prepare": t_prep - t0, "solve": t_solve - t_prep}
+    pool = _refinement_pool(usable, markings, filled_mask, config)
+    camera, name, used = fit.camera, fit.name, points.with_mask(fit.used)
     if config.refine:
         outcome_r = refine_camera(
             camera, pool.world, pool.image, markings, image_wh, config, pool.confidence[pool.mask]
@@ -274,6 +259,46 @@ def calibrate(
             camera, name, used = better
             pool = used
     return _finish(camera, name, used, pool, markings, image_wh, config, diag, timings, t0)
+
+
+def _checked_arguments(
+    keypoints: FloatArray, image_size: tuple[int, int]
+) -> tuple[FloatArray, tuple[int, int]]:
+    """The keypoints as float64 and the image size as ints; a wrong shape or size (a caller's bug) raises."""
+    kp = np.asarray(keypoints, dtype=np.float64)
+    if kp.shape != (NUM_KEYPOINTS, 3):
+        raise ValueError(f"keypoints must have shape ({NUM_KEYPOINTS}, 3), got {kp.shape}")
+    if len(image_size) != 2 or min(image_size) <= 0:
+        raise ValueError(f"image_size must be (W, H) > 0, got {image_size}")
+    return kp, (int(image_size[0]), int(image_size[1]))
+
+
+def _relabelled_top_bottom(
+    points: PointSet,
+    markings: dict[Marking, FloatArray],
+    filled_mask: np.ndarray,
+    config: SolverConfig,
+    diag: dict[str, Any],
+) -> tuple[PointSet, dict[Marking, FloatArray], dict[Marking, FloatArray], np.ndarray, PointSet]:
+    """A reflected labelling repaired by swapping top and bottom -> (points, markings, line markings, filled mask,
+    usable points), all relabelled; noted in ``diag``."""
+    points, markings = _relabel_top_bottom(points, markings)
+    line_obs = {m: p for m, p in markings.items() if not m.is_conic}
+    relabelled_filled = np.zeros_like(filled_mask)
+    relabelled_filled[_TB_KEYPOINTS] = filled_mask
+    diag["relabelled"] = "top-bottom"
+    return points, markings, line_obs, relabelled_filled, _usable(points, config)
+
+
+def _refinement_pool(
+    usable: PointSet, markings: Mapping[Marking, FloatArray], filled_mask: np.ndarray, config: SolverConfig
+) -> PointSet:
+    """The points the refinement and the recheck see: keypoints of the selection that the fit left out may still
+    be right, so everything usable of the refinement's groups; with markings, every usable point but those
+    filled from the lines (the line points themselves enter the refinement; their intersections need not)."""
+    if markings:
+        return usable.with_mask(~filled_mask)
+    return usable.with_mask(np.array([g in config.refine_keypoint_groups for g in GROUP_OF]))
 
 
 def _prepared_points(
