@@ -12,7 +12,9 @@ Each kill comes after a random delay, uniform between 0 and the start-up time (u
 result) plus twice the rest of its length divided by the number of kills: the kills land in start-up, mid-batch
 and mid-write, and together they cover most of the run; after the last kill one more run goes to the end. A kill
 counts as "mid-run" when its run had written results (results.jsonl / raw.jsonl grew), "before a result"
-otherwise, "after the end" when the run had finished. The files compared, byte for byte:
+otherwise, "after the end" when the run had finished. After every kill, what the killed run left is checked too:
+each camera and picture file already written, and each whole line of results.jsonl / raw.jsonl, must equal the
+uninterrupted run's (a line the kill cut is allowed: the next run trims it). The files compared, byte for byte:
 
 - calibrate: every ``camera_<id>.json``, every overlay and minimap PNG, the last ``results.jsonl`` record of each id
   (without its ``timings``), ``summary.json`` without what says how the run went; no temporary file left;
@@ -93,10 +95,16 @@ def run_once(cmd: list[str], log: Path | None = None, head: int = 0) -> tuple[fl
 
 
 def kill_and_resume(cmd: list[str], log: Path, full_s: float, startup_s: float, kills: int,
-                    rng: random.Random) -> dict:  # fmt: skip
+                    rng: random.Random, consistent: Callable[[], list[str]]) -> dict:  # fmt: skip
     """``kills`` runs of ``cmd``, each SIGKILLed after a random delay (see the module docstring), then one to the
-    end. Returns counts: killed before writing a result / after writing some, missed (the run had finished)."""
-    counts = {"killed_before_results": 0, "killed_mid_run": 0, "missed": 0}
+    end. Returns counts: killed before writing a result / after writing some, missed (the run had finished), and
+    the kills after which ``consistent`` found a written file that differs from the uninterrupted run's."""
+    counts: dict = {
+        "killed_before_results": 0,
+        "killed_mid_run": 0,
+        "missed": 0,
+        "inconsistent_after_kill": [],
+    }
     span = startup_s + 2.0 * (full_s - startup_s) / kills
     for _ in range(kills):
         before = lines_in(log)
@@ -108,6 +116,8 @@ def kill_and_resume(cmd: list[str], log: Path, full_s: float, startup_s: float, 
             p.kill()
             p.wait()
             counts["killed_mid_run" if lines_in(log) > before else "killed_before_results"] += 1
+        if bad := consistent():
+            counts["inconsistent_after_kill"].append(bad[:3])
     counts["final_run_s"] = round(run_once(cmd)[0], 1)
     counts["left_for_final_run"] = None
     return counts
@@ -129,6 +139,38 @@ def last_records(path: Path) -> dict[str, dict]:
         if "id" in r:
             recs[str(r["id"])] = without_run_keys(r)
     return recs
+
+
+def complete_lines(path: Path) -> list[dict]:
+    """The whole lines of a log a kill may have cut (its last line may be partial: the next run trims it)."""
+    if not path.exists():
+        return []
+    text = path.read_text()
+    return [json.loads(line) for line in text[: text.rfind("\n") + 1].splitlines()]
+
+
+def calibrate_so_far(a: Path, b: Path) -> list[str]:
+    """What a killed calibrate run left in ``b`` that differs from the uninterrupted run ``a``: a camera or picture
+    file not byte-identical, a whole results.jsonl line unlike ``a``'s record of that id."""
+    bad = [f.name for f in b.iterdir() if (f.name.startswith("camera_") or f.suffix == ".png")
+           and (not (a / f.name).exists() or (a / f.name).read_bytes() != f.read_bytes())]  # fmt: skip
+    final = last_records(a / "results.jsonl")
+    bad += [f"record {r['id']}" for r in map(without_run_keys, complete_lines(b / "results.jsonl"))
+            if final.get(str(r["id"])) != r]  # fmt: skip
+    return bad
+
+
+def video_so_far(a: Path, b: Path) -> list[str]:
+    """The same for a killed video run: raw.jsonl's whole lines against the uninterrupted run's; cameras.jsonl, when
+    there, byte-identical."""
+    final = {r.get("index", "meta"): r for r in complete_lines(a / "raw.jsonl")}
+    bad = [f"raw {r.get('index', 'meta')}" for r in complete_lines(b / "raw.jsonl")
+           if final.get(r.get("index", "meta")) != r]  # fmt: skip
+    if (b / "cameras.jsonl").exists() and (b / "cameras.jsonl").read_bytes() != (
+        a / "cameras.jsonl"
+    ).read_bytes():
+        bad.append("cameras.jsonl")
+    return bad
 
 
 def compare_calibrate(a: Path, b: Path) -> dict:
@@ -156,13 +198,15 @@ def compare_video(a: Path, b: Path) -> dict:
 
 
 def trial(name: str, cmd: Callable[[Path], list[str]], log: str, head: int, work: Path, kills: int,
-          rng: random.Random, compare: Callable[[Path, Path], dict]) -> dict:  # fmt: skip
+          rng: random.Random, compare: Callable[[Path, Path], dict],
+          so_far: Callable[[Path, Path], list[str]]) -> dict:  # fmt: skip
     """One uninterrupted run, then the killed and resumed one, compared."""
     full, resumed = work / f"{name}-full", work / f"{name}-resumed"
     for d in (full, resumed):
         shutil.rmtree(d, ignore_errors=True)
     full_s, first = run_once(cmd(full), full / log, head)
-    counts = kill_and_resume(cmd(resumed), resumed / log, full_s, first or 0.0, kills, rng)
+    counts = kill_and_resume(cmd(resumed), resumed / log, full_s, first or 0.0, kills, rng,
+                             lambda: so_far(full, resumed) if resumed.is_dir() else [])  # fmt: skip
     s = json.loads((resumed / "summary.json").read_text())
     counts["left_for_final_run"] = s.get(
         "processed_now", s.get("frames_processed", 0) - s.get("frames_resumed", 0)
@@ -187,12 +231,12 @@ def main() -> None:
     if args.only in (None, "calibrate"):
         images = make_images(args.work / f"images{args.images}", args.images, 900 + args.seed)
         rows.append(trial("calibrate", lambda o: [*py, "calibrate", str(images), "--overlay", "--out", str(o)],
-                          "results.jsonl", 0, args.work, args.kills, rng, compare_calibrate))  # fmt: skip
+                          "results.jsonl", 0, args.work, args.kills, rng, compare_calibrate, calibrate_so_far))  # fmt: skip
         print(json.dumps(rows[-1]), flush=True)
     if args.only in (None, "video"):
         video = make_video(args.work / f"video{args.frames}", args.frames, 40 + args.seed)
         rows.append(trial("video", lambda o: [*py, "video", str(video), "--out", str(o)],
-                          "raw.jsonl", 1, args.work, args.kills, rng, compare_video))  # fmt: skip
+                          "raw.jsonl", 1, args.work, args.kills, rng, compare_video, video_so_far))  # fmt: skip
         print(json.dumps(rows[-1]), flush=True)
     lines = [
         "# Kill-and-resume at scale",
@@ -202,8 +246,8 @@ def main() -> None:
         "random delays, each run resuming the last; files compared byte for byte with one uninterrupted run).",
         "",
         "| run | uninterrupted s (first result) | kills before a result | kills mid-run | kills after the end | "
-        "left for the last run | identical | temporary files left |",
-        "|---|---|---|---|---|---|---|---|",
+        "left for the last run | files differing after a kill | identical at the end | temporary files left |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         same = all(v for k, v in r.items() if k.endswith("_identical"))
@@ -211,10 +255,14 @@ def main() -> None:
                 else f"{r['frames']} frames, {r['cameras_lines']} cameras.jsonl lines")  # fmt: skip
         lines.append(f"| {r['name']} ({what}) | {r['uninterrupted_s']} ({r['first_result_s']}) | "
                      f"{r['killed_before_results']} | {r['killed_mid_run']} | {r['missed']} | "
-                     f"{r['left_for_final_run']} | {'yes' if same else 'NO'} | {len(r['temporary_left'])} |")  # fmt: skip
+                     f"{r['left_for_final_run']} | {len(r['inconsistent_after_kill'])} of {args.kills} kills | "
+                     f"{'yes' if same else 'NO'} | {len(r['temporary_left'])} |")  # fmt: skip
     emit(lines, args.report)
     if not all(
-        all(v for k, v in r.items() if k.endswith("_identical")) and not r["temporary_left"] for r in rows
+        all(v for k, v in r.items() if k.endswith("_identical"))
+        and not r["temporary_left"]
+        and not r["inconsistent_after_kill"]
+        for r in rows
     ):
         raise SystemExit(1)
 
