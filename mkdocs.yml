@@ -37,6 +37,8 @@ nav:
       - pitchcal.evaluate: reference/evaluate.md
       - pitchcal.video: reference/video.md
       - pitchcal.synth: reference/synth.md
+      - pitchcal.datasets: reference/datasets.md
+      - pitchcal.models: reference/models.md
       - pitchcal.players: reference/players.md
 
 validation:

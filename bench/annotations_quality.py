@@ -269,9 +269,9 @@ def synthetic_truth(
     import dataclasses
     import json
 
-    from pitchcal.annotator import simulate_annotation, true_keypoints
     from pitchcal.camera import Camera
     from pitchcal.pitch import Marking
+    from pitchcal.synth.annotator import simulate_annotation, true_keypoints
 
     path = ROOT.parent / "shared" / "data" / "broadcast-cameras-sn23.jsonl"
     if not path.exists():

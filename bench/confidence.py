@@ -63,10 +63,10 @@ def _rows(det: dict, frames: Path, labels: list) -> tuple[np.ndarray, np.ndarray
     image judging its candidates, then the marking-pixel refinement of the camera it returns."""
 
     from pitchcal.calibrate import calibrate
+    from pitchcal.evaluate.point_metric import frame_distances
     from pitchcal.evidence import ImageJudge, confidence_features
     from pitchcal.pipeline import DETECTOR_SOLVER
     from pitchcal.pipeline.images import read_image
-    from pitchcal.point_metric import frame_distances
 
     feats, right = [], []
     for rec in labels:
@@ -113,8 +113,8 @@ def main() -> int:
 
     import torch
 
+    from pitchcal.datasets.kp32 import read_labels
     from pitchcal.evidence import CONFIDENCE_FEATURES, image_confidence
-    from pitchcal.kp32 import read_labels
 
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp_s:

@@ -209,9 +209,9 @@ def make_bases(work: Path) -> Bases:
     import cv2
     import numpy as np
 
-    from pitchcal.annotator import true_keypoints
     from pitchcal.calibrate import SolverConfig
     from pitchcal.camera import Camera
+    from pitchcal.synth.annotator import true_keypoints
 
     cam_path = DATA / "cameras" / "nbjw_01610.json"
     cam = Camera.from_json(cam_path)

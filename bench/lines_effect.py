@@ -42,11 +42,11 @@ def main() -> int:
 
     import torch
 
+    from pitchcal.datasets.kp32 import read_labels
     from pitchcal.evaluate import evaluate_camera
-    from pitchcal.kp32 import read_labels
+    from pitchcal.evaluate.point_metric import frame_distances, summarise
     from pitchcal.pipeline import Calibrator
     from pitchcal.pipeline.images import read_image
-    from pitchcal.point_metric import frame_distances, summarise
     from pitchcal.synth import render_frame
 
     torch.set_num_threads(args.threads)

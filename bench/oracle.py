@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 from pitchcal.annotations import load_annotation  # noqa: E402
 from pitchcal.calibrate import SolverConfig  # noqa: E402
-from pitchcal.oracle import FrameInput, Perturbation, calibrate_input, oracle_input  # noqa: E402
+from pitchcal.evaluate.oracle import FrameInput, Perturbation, calibrate_input, oracle_input  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEV = ROOT.parent / "shared" / "data" / "sn22-dev" / "gt"

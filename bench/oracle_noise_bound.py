@@ -31,7 +31,7 @@ from pitchcal.annotations import load_annotation  # noqa: E402
 from pitchcal.calibrate import SolverConfig, calibrate  # noqa: E402
 from pitchcal.calibrate.refine import refine_camera  # noqa: E402
 from pitchcal.evaluate import evaluate_camera  # noqa: E402
-from pitchcal.oracle import Perturbation, oracle_input  # noqa: E402
+from pitchcal.evaluate.oracle import Perturbation, oracle_input  # noqa: E402
 from pitchcal.pitch import SOCCERNET_PITCH  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,7 +43,7 @@ PRIOR_SIGMA_M = 2.0
 
 
 def perturbed(fid: str, kp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The CLI's draws for this frame (see ``pitchcal.oracle.perturb``): (perturbed, moved mask)."""
+    """The CLI's draws for this frame (see ``pitchcal.evaluate.oracle.perturb``): (perturbed, moved mask)."""
     rng = PERTURBATION.rng(fid)
     out = np.array(kp, dtype=np.float64)
     present = np.isfinite(out[:, 0])

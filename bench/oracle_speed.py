@@ -37,7 +37,7 @@ def _child(args: argparse.Namespace) -> int:
     from pitchcal.annotations import load_annotation
     from pitchcal.calibrate import SolverConfig
     try:
-        from pitchcal.oracle import Perturbation, calibrate_input, oracle_input
+        from pitchcal.evaluate.oracle import Perturbation, calibrate_input, oracle_input
     except ImportError:  # a revision from before the module left the solver package
         from pitchcal.calibrate.batch import Perturbation, calibrate_input, oracle_input  # type: ignore[no-redef]
     from pitchcal.evaluate import evaluate_camera

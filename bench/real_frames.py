@@ -37,7 +37,7 @@ METRICS = ("completeness", "pck@5", "pck@10", "all@5", "all@10", "all@20", "medi
 
 
 def _prepare(data: Path) -> None:
-    from pitchcal.kp32 import split_by_clip
+    from pitchcal.datasets.kp32 import split_by_clip
 
     imported = data.parent / f"{data.name}-all"
     if not (imported / "labels.jsonl").is_file():
@@ -63,9 +63,9 @@ def weights_from_spec(spec: str, tmp: Path) -> Path:
 def _run(name: str, weights: Path | None, frames: Path, labels: list, out: Path, refine: bool = True,
          backend: str = "auto", precision: str = "auto", threads: int | None = None,
          flip_test: bool = True) -> dict:  # fmt: skip
+    from pitchcal.evaluate.point_metric import evaluate_points, summarise
     from pitchcal.pipeline import Calibrator
     from pitchcal.pipeline.folder import calibrate_folder, collect_inputs
-    from pitchcal.point_metric import evaluate_points, summarise
 
     t0 = time.perf_counter()  # what `pitchcal calibrate FRAMES --out OUT` runs, from the Calibrator's creation on
     cal = Calibrator(weights, refine_image=refine, backend=backend, precision=precision, threads=threads,
@@ -110,7 +110,7 @@ def main() -> int:
     ap.add_argument("--markdown", type=Path, default=None, help="also write the tables here")
     args = ap.parse_args()
 
-    from pitchcal.kp32 import read_labels
+    from pitchcal.datasets.kp32 import read_labels
 
     if not (args.data / args.split / "labels.jsonl").is_file():
         if not SHARED.is_dir():

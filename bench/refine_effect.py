@@ -40,17 +40,17 @@ def main() -> int:
 
     import torch
 
+    from pitchcal.datasets.kp32 import read_labels
     from pitchcal.evaluate import evaluate_camera
+    from pitchcal.evaluate.point_metric import frame_distances, summarise
     from pitchcal.evidence import (
         confidence_features,
         image_confidence,
         marking_evidence,
         refine_with_image,
     )
-    from pitchcal.kp32 import read_labels
     from pitchcal.pipeline import Calibrator
     from pitchcal.pipeline.images import read_image
-    from pitchcal.point_metric import frame_distances, summarise
     from pitchcal.synth import render_frame
 
     torch.set_num_threads(args.threads)

@@ -15,8 +15,8 @@ import time
 import numpy as np
 import torch
 
-from pitchcal.heatmaps import KeypointCodec, resize_points
 from pitchcal.models.checkpoint import load_model
+from pitchcal.models.heatmaps import KeypointCodec, resize_points
 from pitchcal.train.data import SyntheticSource, to_sample
 from pitchcal.train.loop import camera_score, collate, match_metrics
 

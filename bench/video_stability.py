@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pitchcal.annotator import true_keypoints
 from pitchcal.calibrate import calibrate
 from pitchcal.evaluate import evaluate_camera
-from pitchcal.oracle import Perturbation, perturb
+from pitchcal.evaluate.oracle import Perturbation, perturb
+from pitchcal.synth.annotator import true_keypoints
 from pitchcal.synth.sequence import SequenceConfig, read_sequence_truth, write_sequence
 from pitchcal.video import (
     FrameCalibration,
@@ -62,7 +62,7 @@ def _fingerprint(path) -> str:
     root = Path(pitchcal.__file__).parent
     p = Path(path) if path else root / "data" / "default_keypoints.safetensors"
     h = hashlib.sha256(p.read_bytes() if p.is_file() else b"missing")
-    code = [root / n for n in ("inference.py", "heatmaps.py", "camera.py", "pitch.py")]
+    code = [root / n for n in ("inference.py", "camera.py", "pitch.py")]  # the codecs: models/heatmaps.py
     for sub in ("calibrate", "geometry", "models"):
         code += sorted((root / sub).rglob("*.py"))
     for f in code:

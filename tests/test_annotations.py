@@ -17,10 +17,10 @@ from pitchcal.annotations import (
     derive,
     load_annotation,
 )
-from pitchcal.annotator import simulate_annotation, true_keypoints, true_lines
 from pitchcal.camera import Camera
 from pitchcal.cli import app
 from pitchcal.pitch import LINE_MODEL_CLASSES, MIRROR, SOCCERNET_PITCH, Marking
+from pitchcal.synth.annotator import simulate_annotation, true_keypoints, true_lines
 
 W, H = 960, 540
 CAMS = broadcast_cameras()

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from factories import broadcast_cameras
-from pitchcal.annotator import simulate_annotation, true_keypoints, true_lines
 from pitchcal.pitch import LINE_MODEL_CLASSES, SOCCERNET_PITCH, Marking
 from pitchcal.polylines import project_polylines
+from pitchcal.synth.annotator import simulate_annotation, true_keypoints, true_lines
 
 W, H = 960, 540
 CAMS = broadcast_cameras(20)

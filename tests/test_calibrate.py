@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from factories import broadcast_cameras
-from pitchcal.annotator import simulate_annotation
 from pitchcal.calibrate import ALGORITHMS, CalibrationResult, FailReason, SolverConfig, calibrate
 from pitchcal.calibrate import voter as voter_mod
 from pitchcal.calibrate.config import load_solver_config
 from pitchcal.calibrate.sanity import camera_problem
 from pitchcal.camera import Camera
 from pitchcal.pitch import SOCCERNET_PITCH, Keypoint, Marking
+from pitchcal.synth.annotator import simulate_annotation
 
 WH = (960, 540)
 CAMERAS = broadcast_cameras()
@@ -526,7 +526,7 @@ def test_annotation_keypoints_never_look_symmetric() -> None:
     from pitchcal.annotations import load_annotation
     from pitchcal.calibrate._points import PointSet
     from pitchcal.calibrate.core import _symmetric_conflicts
-    from pitchcal.oracle import oracle_input
+    from pitchcal.evaluate.oracle import oracle_input
 
     files = sorted((Path(__file__).parent / "data" / "annotations").glob("*.json"))
     assert len(files) >= 8

@@ -11,12 +11,12 @@ import pytest
 from typer.testing import CliRunner
 
 from factories import TESTS_DATA
-from pitchcal import oracle as oracle_mod
 from pitchcal.annotations import derive, load_annotation
 from pitchcal.calibrate import FailReason, SolverConfig
 from pitchcal.camera import Camera
 from pitchcal.cli import app
-from pitchcal.oracle import (
+from pitchcal.evaluate import oracle as oracle_mod
+from pitchcal.evaluate.oracle import (
     FrameInput,
     Perturbation,
     calibrate_input,

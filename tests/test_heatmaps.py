@@ -8,7 +8,13 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pitchcal.heatmaps import CodecConfig, KeypointCodec, LineCodec, refine_log_quadratic, resize_points
+from pitchcal.models.heatmaps import (
+    CodecConfig,
+    KeypointCodec,
+    LineCodec,
+    refine_log_quadratic,
+    resize_points,
+)
 
 WH = (480, 270)
 

@@ -17,9 +17,9 @@ from factories import broadcast_cameras
 
 torch = pytest.importorskip("torch")
 
-from pitchcal.annotator import true_keypoints  # noqa: E402
 from pitchcal.cli import app  # noqa: E402
 from pitchcal.pipeline import Calibrator, WeightsError, default_weights  # noqa: E402
+from pitchcal.synth.annotator import true_keypoints  # noqa: E402
 
 runner = CliRunner()
 
@@ -31,9 +31,9 @@ def _plain(text: str) -> str:
 @pytest.fixture(scope="module")
 def tiny_weights(tmp_path_factory) -> tuple[Path, Path]:
     """A tiny randomly initialised keypoint model and line model (fp16 safetensors with pitchcal metadata)."""
-    from pitchcal.heatmaps import CodecConfig
     from pitchcal.models.checkpoint import save_weights
     from pitchcal.models.heads import ModelConfig, build_model
+    from pitchcal.models.heatmaps import CodecConfig
 
     d = tmp_path_factory.mktemp("weights")
     torch.manual_seed(0)

@@ -14,10 +14,10 @@ import pytest
 from typer.testing import CliRunner
 
 from factories import TESTS_DATA, broadcast_cameras
-from pitchcal import kp32
 from pitchcal.camera import Camera
 from pitchcal.cli import app
-from pitchcal.point_metric import evaluate_points, frame_distances
+from pitchcal.datasets import kp32
+from pitchcal.evaluate.point_metric import evaluate_points, frame_distances
 
 REAL = TESTS_DATA / "real_kp32"
 runner = CliRunner()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from pitchcal.heatmaps import CodecConfig, LineRidgeCodec, line_codec
+from pitchcal.models.heatmaps import CodecConfig, LineRidgeCodec, line_codec
 from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_LINES
 
 WH = (480, 270)

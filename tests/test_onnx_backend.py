@@ -111,9 +111,9 @@ def test_export_has_no_softmax_node_and_the_cache_follows_the_code(tmp_path: Pat
     cached export is remade when the model code changes (a stale, slower graph is never served)."""
     import onnx
 
-    from pitchcal.heatmaps import CodecConfig
     from pitchcal.models.checkpoint import save_weights
     from pitchcal.models.heads import ModelConfig, build_model
+    from pitchcal.models.heatmaps import CodecConfig
 
     weights = tmp_path / "kp.safetensors"
     model = build_model(ModelConfig(head_channels=8))

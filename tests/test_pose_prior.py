@@ -15,7 +15,7 @@ from pitchcal.calibrate._points import PointSet
 from pitchcal.calibrate.pose_prior import fit_camera_pose_prior, prior_positions
 from pitchcal.camera import Camera
 from pitchcal.evaluate import evaluate_camera
-from pitchcal.oracle import Perturbation, oracle_input, perturb
+from pitchcal.evaluate.oracle import Perturbation, oracle_input, perturb
 from pitchcal.pitch import SOCCERNET_PITCH, Keypoint, Plane
 from test_calibrate import project_keypoints
 

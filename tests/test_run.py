@@ -100,16 +100,16 @@ def test_track_progress_counts_each_item_after_its_loop_body(monkeypatch) -> Non
 
 torch = pytest.importorskip("torch")
 
-from pitchcal.annotator import true_keypoints  # noqa: E402
 from pitchcal.cli import app  # noqa: E402
 from pitchcal.pipeline import Calibrator, WeightsError  # noqa: E402
+from pitchcal.synth.annotator import true_keypoints  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def tiny_kp(tmp_path_factory) -> Path:
-    from pitchcal.heatmaps import CodecConfig
     from pitchcal.models.checkpoint import save_weights
     from pitchcal.models.heads import ModelConfig, build_model
+    from pitchcal.models.heatmaps import CodecConfig
 
     torch.manual_seed(0)
     kp = build_model(ModelConfig(task="keypoints", backbone="w18_small", head_channels=8))

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from factories import SHARED_DATA, require_shared
-from pitchcal.annotator import simulate_annotation
 from pitchcal.evaluate import evaluate_camera
 from pitchcal.pitch import LINE_LINE_SOURCES, SOCCERNET_PITCH, Marking
 from pitchcal.polylines import project_polylines
 from pitchcal.synth import SynthConfig, SynthFrame, iter_frames, render_frame, sample_camera
+from pitchcal.synth.annotator import simulate_annotation
 from pitchcal.synth.cameras import CameraSamplerConfig, ViewKind, load_pose_table, pitch_coverage
 from pitchcal.synth.frames import frame_rngs, occlusion_test
 from pitchcal.synth.scene import SceneConfig

@@ -10,9 +10,9 @@ import pytest
 import torch
 
 from factories import broadcast_cameras
-from pitchcal.annotator import true_keypoints, true_lines
 from pitchcal.camera import Camera
 from pitchcal.pitch import FLIP_KEYPOINTS, FLIP_LINES, LINE_MODEL_CLASSES, Keypoint, Marking
+from pitchcal.synth.annotator import true_keypoints, true_lines
 from pitchcal.train.data import AugmentConfig, Record, augment, flip_record
 from pitchcal.train.loop import config_from_dict, load_config
 from pitchcal.train.losses import adaptive_wing, awl_weight_map, gmse, heatmap_loss, mse

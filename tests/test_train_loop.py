@@ -13,9 +13,9 @@ import pytest
 import torch
 
 from factories import TINY_TRAIN
-from pitchcal.heatmaps import KeypointCodec
 from pitchcal.models.checkpoint import load_model
 from pitchcal.models.heads import KeypointModel, ModelConfig
+from pitchcal.models.heatmaps import KeypointCodec
 from pitchcal.train.data import SyntheticSource, to_sample
 from pitchcal.train.loop import collate, config_from_dict, train
 from pitchcal.train.losses import heatmap_loss

@@ -76,9 +76,9 @@ def test_write_sequence_files(tmp_path):
 @pytest.fixture(scope="module")
 def tiny_keypoints(tmp_path_factory):
     torch = pytest.importorskip("torch")
-    from pitchcal.heatmaps import CodecConfig
     from pitchcal.models.checkpoint import save_weights
     from pitchcal.models.heads import ModelConfig, build_model
+    from pitchcal.models.heatmaps import CodecConfig
 
     torch.manual_seed(1)
     kp = build_model(ModelConfig(task="keypoints", backbone="w18_small", head_channels=8))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pitchcal.kp32 import split_by_clip
+from pitchcal.datasets.kp32 import split_by_clip
 
 
 def main() -> None:

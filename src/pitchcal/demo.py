@@ -160,9 +160,9 @@ def _real_step(console: object, out: Path = OUT / "real") -> bool:
     from rich.console import Console
     from rich.table import Table
 
-    from pitchcal.kp32 import read_labels
+    from pitchcal.datasets.kp32 import read_labels
+    from pitchcal.evaluate.point_metric import evaluate_points
     from pitchcal.pipeline import default_weights
-    from pitchcal.point_metric import evaluate_points
 
     assert isinstance(console, Console)
     if default_weights("keypoints") is None:

@@ -1,5 +1,5 @@
 """``pitchcal calibrate-annotations``, ``calibrate-keypoints`` and ``tune``: thin wrappers over
-:mod:`pitchcal.calibrate` and :mod:`pitchcal.oracle`."""
+:mod:`pitchcal.calibrate` and :mod:`pitchcal.evaluate.oracle`."""
 
 from __future__ import annotations
 
@@ -117,7 +117,7 @@ def calibrate_annotations(
 ) -> None:
     """Oracle mode: calibrate from annotation-derived keypoints (confidence 1), optionally with the annotated
     lines and conics, optionally perturbed like a detector. A bad file never stops the batch."""
-    from pitchcal.oracle import OracleTask, Perturbation, run_oracle_task, summarise, write_summary
+    from pitchcal.evaluate.oracle import OracleTask, Perturbation, run_oracle_task, summarise, write_summary
 
     files = _annotation_files(annotations)
     cfg = _solver_config(config_file, algorithm, refine, distortion)
@@ -150,7 +150,7 @@ def calibrate_keypoints(
 ) -> None:
     """Calibrate from any detector's keypoints: one JSONL record per frame (``id``, ``keypoints`` 57 x [x, y]
     or null, optional ``lines`` 23 segments and ``confidence`` 57 floats). A bad record never stops the run."""
-    from pitchcal.oracle import KeypointTask, run_keypoint_task, summarise, write_summary
+    from pitchcal.evaluate.oracle import KeypointTask, run_keypoint_task, summarise, write_summary
 
     if not keypoints.is_file():
         fail(f"--keypoints {keypoints}: no such file (expected a keypoints JSONL, one record per frame)")
@@ -197,7 +197,7 @@ def tune(
         )
         raise typer.Exit(code=2) from None
     from pitchcal.annotations import load_annotation
-    from pitchcal.oracle import oracle_input, oracle_score
+    from pitchcal.evaluate.oracle import oracle_input, oracle_score
 
     base = _solver_config(config_file, None, None, None)
     files = _annotation_files(annotations)

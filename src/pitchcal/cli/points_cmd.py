@@ -24,7 +24,7 @@ def _import_frames(
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[float]]:
     """Fit and write each (image, label file) -> (the written frames' labels records, skipped records with their
     reason, the written frames' fit RMSE in px). One bad frame never stops the batch."""
-    from pitchcal import kp32
+    from pitchcal.datasets import kp32
     from pitchcal.run import track_progress
 
     labels: list[dict[str, Any]] = []
@@ -76,7 +76,7 @@ def import_keypoints(
     """
     import numpy as np
 
-    from pitchcal import kp32
+    from pitchcal.datasets import kp32
 
     wh = parse_wh(size)
     assert wh is not None
@@ -144,8 +144,8 @@ def evaluate_points_cmd(
     from rich.table import Table
 
     from pitchcal._io import atomic_write
-    from pitchcal.kp32 import LabelError, read_labels
-    from pitchcal.point_metric import evaluate_points, summarise
+    from pitchcal.datasets.kp32 import LabelError, read_labels
+    from pitchcal.evaluate.point_metric import evaluate_points, summarise
 
     if not labels.is_file():
         fail(f"labels file {labels} does not exist")

@@ -19,7 +19,9 @@ Modules, in data-flow order: :mod:`~pitchcal.evaluate.thresholds` (defaults, the
 (the data-set figures), :mod:`~pitchcal.evaluate.discovery` (GT and prediction files in folders, zips,
 ``cameras.jsonl``), :mod:`~pitchcal.evaluate.folder` (discovered frames -> records -> summary) and
 :mod:`~pitchcal.evaluate.keypoint_metric`; :mod:`~pitchcal.evaluate.homography_iou` is the WorldCup 2014 benchmark's
-IoU_part / IoU_whole of field homographies.
+IoU_part / IoU_whole of field homographies, :mod:`~pitchcal.evaluate.point_metric` the labelled-point metric of real
+frames, and :mod:`~pitchcal.evaluate.oracle` the engine over annotation folders (oracle inputs, the simulated
+detector); these two are imported by name (``from pitchcal.evaluate.oracle import ...``), not re-exported here.
 """
 
 from pitchcal.evaluate.discovery import (

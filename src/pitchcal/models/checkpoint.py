@@ -1,7 +1,7 @@
 """Model weights as safetensors with their configs embedded (metadata key ``pitchcal``, a JSON object).
 
 The metadata holds ``model`` (:class:`~pitchcal.models.heads.ModelConfig` fields), ``codec``
-(:class:`~pitchcal.heatmaps.CodecConfig` fields), ``input_wh`` (the training input size) and, for training
+(:class:`~pitchcal.models.heatmaps.CodecConfig` fields), ``input_wh`` (the training input size) and, for training
 checkpoints, the resolved training ``config`` and the ``epoch``/``val`` figures.
 """
 
@@ -16,8 +16,8 @@ from typing import Any
 import torch
 
 from pitchcal._io import FILE_MODE, atomic_path
-from pitchcal.heatmaps import CodecConfig
 from pitchcal.models.heads import KeypointModel, LineModel, ModelConfig, build_model
+from pitchcal.models.heatmaps import CodecConfig
 
 __all__ = ["export_half", "load_model", "read_metadata", "save_weights"]
 

@@ -3,7 +3,7 @@
 Both models take (B, 3, H, W) float RGB in [0, 1] of any size: the input is normalised with the ImageNet
 mean/std inside the model, padded at the bottom/right to a multiple of 32 and the output cropped back, so the
 output has exactly ``ceil(H / stride) x ceil(W / stride)`` cells. They return raw heatmaps; decoding (cells to
-pixels) belongs to :mod:`pitchcal.heatmaps`.
+pixels) belongs to :mod:`pitchcal.models.heatmaps`.
 """
 
 from __future__ import annotations
@@ -194,7 +194,7 @@ class LineOutput(NamedTuple):
 
 
 class LineHead(nn.Module):
-    """Line ridges (:class:`pitchcal.heatmaps.LineRidgeCodec`) from a backbone's branches at 1/4 resolution:
+    """Line ridges (:class:`pitchcal.models.heatmaps.LineRidgeCodec`) from a backbone's branches at 1/4 resolution:
     each branch reduced by a 1x1 convolution at its own resolution and the reductions upsampled and summed (the
     same as reducing the upsampled concatenation, at a fraction of the cost), then two 3x3 convolutions (a
     ridge is a local structure along the marking; the deep branches already say which marking it is) and a

@@ -2,7 +2,7 @@
 
 The activations' ranges are calibrated on frames of the kind the model meets: synthetic frames (their own
 renderer, any number) and real broadcast frames of the training clips only (``real-kp32``'s clips that
-:func:`pitchcal.kp32.valid_clip` does not hold out), so the held-out real-frame figures measure the int8 model as
+:func:`pitchcal.datasets.kp32.valid_clip` does not hold out), so the held-out real-frame figures measure the int8 model as
 they measure the fp32 one. ``make models`` runs :func:`main`. Needs ``onnx`` and ``onnxruntime``
 (``pitchcal[train]``).
 """
@@ -20,7 +20,7 @@ __all__ = ["calibration_images", "quantize_int8"]
 
 
 def _real_training_frames(root: Path, limit: int) -> list[Path]:
-    from pitchcal.kp32 import clip_of, valid_clip
+    from pitchcal.datasets.kp32 import clip_of, valid_clip
 
     paths = sorted(p for p in root.rglob("*.jpg") if not valid_clip(clip_of(p.name)))
     step = max(1, len(paths) // max(1, limit))

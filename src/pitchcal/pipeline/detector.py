@@ -15,7 +15,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pitchcal.heatmaps import CodecConfig, KeypointCodec, LineCodec, LineRidgeCodec, line_codec, resize_points
+from pitchcal.models.heatmaps import (
+    CodecConfig,
+    KeypointCodec,
+    LineCodec,
+    LineRidgeCodec,
+    line_codec,
+    resize_points,
+)
 from pitchcal.pipeline.networks import (
     PRECISIONS,
     ExportError,

@@ -20,7 +20,7 @@ from pitchcal.evidence import (
     image_confidence,
     to_calibration_frame,
 )
-from pitchcal.heatmaps import resize_points
+from pitchcal.models.heatmaps import resize_points
 from pitchcal.pipeline.result import ImageResult
 from pitchcal.pitch import LINE_MODEL_CLASSES, Marking
 

@@ -4,6 +4,8 @@
 (image, SoccerNet annotation, true camera, exact keypoints and lines); ``write_split`` writes a SoccerNet-style
 folder. Cameras come from a sampler fitted to real broadcast poses (:mod:`pitchcal.synth.cameras`), scenes from
 :mod:`pitchcal.synth.scene`, and :func:`render_camera` renders any camera with a scene (e.g. a sequence).
+:mod:`pitchcal.synth.annotator` simulates what a SoccerNet annotator would click for a known camera (the frames'
+annotations, and the labels of fitted real frames).
 """
 
 from __future__ import annotations

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pitchcal.annotator import simulate_annotation, true_keypoints, true_lines
 from pitchcal.camera import Camera
+from pitchcal.synth.annotator import simulate_annotation, true_keypoints, true_lines
 from pitchcal.synth.cameras import CameraSamplerConfig, ViewKind, sample_camera
 from pitchcal.synth.render import render_camera
 from pitchcal.synth.scene import SceneConfig, sample_scene

@@ -199,7 +199,7 @@ def write_sequence(
         The ``sequence.json`` content: ``{"seed", "fps", "image_wh", "frames", "cuts", "shots": [...]}``; a cut
         ``p`` means frame ``p`` starts a new shot.
     """
-    from pitchcal.annotator import simulate_annotation
+    from pitchcal.synth.annotator import simulate_annotation
     from pitchcal.synth.frames import occlusion_test
     from pitchcal.video import VideoWriter
 

@@ -16,8 +16,8 @@ from typing import Any
 
 import yaml
 
-from pitchcal.heatmaps import TARGETS, CodecConfig
 from pitchcal.models.heads import ModelConfig
+from pitchcal.models.heatmaps import TARGETS, CodecConfig
 from pitchcal.train.data import AugmentConfig, DataConfig
 from pitchcal.typed_config import from_dict as _from_dict
 
@@ -36,7 +36,7 @@ class TrainStageConfig:
         plateau_patience, plateau_factor: ReduceLROnPlateau on the validation loss.
         early_stop: stale epochs (no validation-loss improvement) that end the stage.
         target: the heatmap target of this stage, ``gaussian`` or ``blob``
-            (:attr:`pitchcal.heatmaps.CodecConfig.target`); empty = the run's codec target. The line model's
+            (:attr:`pitchcal.models.heatmaps.CodecConfig.target`); empty = the run's codec target. The line model's
             first stage uses ``blob``, as the paper. Decoding (validation, the saved codec) is unaffected.
     """
 

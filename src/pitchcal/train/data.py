@@ -7,7 +7,7 @@ A sample (what :meth:`FrameDataset.__getitem__` returns) is a dict of tensors at
   not annotated, as opposed to absent);
 - ``lines``: (23, 2, 2) float32 input pixels, NaN = absent; ``lines_known``: (23,) bool;
 - ``image_wh``: (2,) int64 size of the source frame (keypoints in its pixels come from
-  :func:`pitchcal.heatmaps.resize_points`).
+  :func:`pitchcal.models.heatmaps.resize_points`).
 
 Targets (heatmaps) are made in the training loop, batched, by the codec of the run's config.
 
@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 import torch
 
-from pitchcal.heatmaps import resize_points
+from pitchcal.models.heatmaps import resize_points
 from pitchcal.pipeline.images import read_image
 from pitchcal.pitch import (
     FLIP_KEYPOINTS,

@@ -4,7 +4,7 @@ The backbone stays as it is (the keypoint model's outputs are bit-identical with
 branch features are computed once per augmented training frame and cached (fp16, ~0.5 MB a frame at 480x270),
 and the head (:class:`pitchcal.models.heads.LineHead`, ~0.1 M parameters) trains for many passes over them: on
 two CPU cores a few thousand steps take minutes, where training a whole line model takes hours. Targets are the
-ridge codec's (:class:`pitchcal.heatmaps.LineRidgeCodec`) from each frame's visible line segments (synthetic
+ridge codec's (:class:`pitchcal.models.heatmaps.LineRidgeCodec`) from each frame's visible line segments (synthetic
 frames: the renderer's; imported real frames: their fitted cameras').
 
 Files of a run folder: ``features_<k>.npz`` (the cache, one per chunk of frames), ``history.jsonl`` (loss and
@@ -28,9 +28,9 @@ import torch
 import torch.nn.functional as F
 
 from pitchcal._io import atomic_path
-from pitchcal.heatmaps import CodecConfig, LineRidgeCodec
 from pitchcal.models.checkpoint import load_model, save_weights
 from pitchcal.models.heads import KeypointModel, ModelConfig, line_head_grid
+from pitchcal.models.heatmaps import CodecConfig, LineRidgeCodec
 from pitchcal.pitch import NUM_LINES
 from pitchcal.train.data import AugmentConfig, DataConfig, FrameDataset, make_source, make_train_dataset
 from pitchcal.typed_config import from_dict

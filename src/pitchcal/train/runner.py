@@ -12,7 +12,7 @@ from typing import Any
 
 import torch
 
-from pitchcal.heatmaps import CodecConfig, KeypointCodec, LineCodec
+from pitchcal.models.heatmaps import CodecConfig, KeypointCodec, LineCodec
 from pitchcal.train.config import TrainConfig
 from pitchcal.train.losses import heatmap_loss, mse
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from pitchcal.heatmaps import KeypointCodec, resize_points
+from pitchcal.models.heatmaps import KeypointCodec, resize_points
 from pitchcal.train.data import DataConfig, FrameDataset, make_source
 from pitchcal.train.runner import Runner, collate
 

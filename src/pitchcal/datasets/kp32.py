@@ -34,11 +34,11 @@ import cv2
 import numpy as np
 
 from pitchcal._io import atomic_write, iter_jsonl
-from pitchcal.annotator import simulate_annotation
 from pitchcal.calibrate import SolverConfig, calibrate
 from pitchcal.camera import Camera
 from pitchcal.pipeline.images import read_image
 from pitchcal.pitch import NUM_KEYPOINTS, SOCCERNET_PITCH, Keypoint
+from pitchcal.synth.annotator import simulate_annotation
 
 log = logging.getLogger(__name__)
 

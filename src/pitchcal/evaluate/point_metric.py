@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from pitchcal.camera import Camera, CameraFormatError
-from pitchcal.kp32 import pitch_points
+from pitchcal.datasets.kp32 import pitch_points
 
 __all__ = ["DEFAULT_THRESHOLDS", "frame_distances", "evaluate_points", "summarise"]
 
