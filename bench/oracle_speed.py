@@ -38,8 +38,11 @@ def _child(args: argparse.Namespace) -> int:
     from pitchcal.calibrate import SolverConfig
     try:
         from pitchcal.evaluate.oracle import Perturbation, calibrate_input, oracle_input
-    except ImportError:  # a revision from before the module left the solver package
-        from pitchcal.calibrate.batch import Perturbation, calibrate_input, oracle_input  # type: ignore[no-redef]
+    except ImportError:  # a revision from before the module moved into evaluate/
+        try:
+            from pitchcal.oracle import Perturbation, calibrate_input, oracle_input  # type: ignore[no-redef]
+        except ImportError:  # a revision from before the module left the solver package
+            from pitchcal.calibrate.batch import Perturbation, calibrate_input, oracle_input  # type: ignore[no-redef]
     from pitchcal.evaluate import evaluate_camera
 
     files = sorted(args.gt.glob("*.json"))[: args.limit or None]

@@ -103,3 +103,23 @@ def test_import_pitchcal_loads_no_heavy_module() -> None:
     )
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == ""
+
+
+def test_the_heatmap_codecs_decode_without_torch() -> None:
+    """The codecs live in ``pitchcal.models`` beside the torch networks; the package loads its names lazily, so
+    inference's numpy decoding imports no torch."""
+    res = _run(
+        """
+        import sys
+        import numpy as np
+        from pitchcal.models import KeypointCodec
+        from pitchcal.models.heatmaps import CodecConfig
+        maps = np.zeros((1, 58, 20, 30), np.float32)
+        maps[0, 3, 5, 7] = 1.0
+        pts, conf = KeypointCodec(CodecConfig(stride=2, refine="none")).decode(maps)
+        assert "torch" not in sys.modules
+        print(pts[0, 3].tolist(), float(conf[0, 3]))
+        """
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[14.5, 10.5] 1.0"

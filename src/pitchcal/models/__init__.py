@@ -15,7 +15,7 @@ if TYPE_CHECKING:
     from pitchcal.models.checkpoint import export_half, load_model, read_metadata, save_weights
     from pitchcal.models.heads import KeypointModel, LineModel, LineOutput, ModelConfig, build_model
     from pitchcal.models.heatmaps import CodecConfig, KeypointCodec, LineCodec, LineRidgeCodec, line_codec
-    from pitchcal.models.hrnet import HRNET_VARIANTS, HRNetBackbone, hrnet, load_backbone_weights
+    from pitchcal.models.hrnet import HRNET_VARIANTS, HRNetBackbone, load_backbone_weights
 
 _WHERE = {
     "export_half": ".checkpoint",
@@ -34,10 +34,10 @@ _WHERE = {
     "line_codec": ".heatmaps",
     "HRNET_VARIANTS": ".hrnet",
     "HRNetBackbone": ".hrnet",
-    "hrnet": ".hrnet",
     "load_backbone_weights": ".hrnet",
 }
-"""Names loaded from their module on first use (the torch modules import torch then; the codecs do not)."""
+"""Names loaded from their module on first use (the torch modules import torch then; the codecs do not). The
+``hrnet`` builder is ``pitchcal.models.hrnet.hrnet``: a lazy name would clash with its submodule."""
 
 __getattr__, __dir__ = attach(__name__, _WHERE)
 
@@ -54,7 +54,6 @@ __all__ = [
     "ModelConfig",
     "build_model",
     "export_half",
-    "hrnet",
     "line_codec",
     "load_backbone_weights",
     "load_model",
