@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pitchcal._io import atomic_write
+from pitchcal._io import atomic_write, read_jsonl
 from pitchcal.annotations import (
     CONIC_DERIVED_INDICES,
     SOURCE_LINE_CONIC,
@@ -154,14 +154,13 @@ def independent_cameras(derived: dict[str, Derived], dev: Path) -> tuple[list[st
     official metric scores Acc@5 >= 0.8 against these annotations (per-image file shipped with the data). The
     label mirror (the metric forgives the 180 degree relabelling) is chosen per camera by our line-line points.
     """
-    import json
 
     from pitchcal.camera import Camera
 
     per_img = dev / "nbjw_per_image.jsonl"
     if not per_img.exists():
         return [f"(no {per_img}: independent-camera check skipped)"], {}
-    good = {r["id"] for r in map(json.loads, per_img.read_text().splitlines()) if r.get("acc@5", 0) >= 0.8}
+    good = {r["id"] for r in read_jsonl(per_img, bad_lines="raise") if r.get("acc@5", 0) >= 0.8}
     world = SOCCERNET_PITCH.keypoints
     perm = SOCCERNET_PITCH.keypoint_permutation(-1.0, -1.0)
     per_src: dict[str, list[float]] = {}
@@ -267,7 +266,6 @@ def synthetic_truth(
     mislabel). ``variants``: derive() options compared with the defaults on the same annotations.
     """
     import dataclasses
-    import json
 
     from pitchcal.annotator import simulate_annotation, true_keypoints
     from pitchcal.camera import Camera
@@ -276,7 +274,7 @@ def synthetic_truth(
     path = ROOT.parent / "shared" / "data" / "broadcast-cameras-sn23.jsonl"
     if not path.exists():
         return [f"(no {path}: synthetic check skipped)"]
-    rows = path.read_text().splitlines()
+    rows = read_jsonl(path, bad_lines="raise")
     pick = np.random.default_rng(0).choice(len(rows), min(n_cameras, len(rows)), replace=False)
     straight = [m.value for m in Marking if not m.is_conic and not m.is_goal]
     runs = {"defaults": {}, **(variants or {})}
@@ -286,7 +284,7 @@ def synthetic_truth(
     n_img = 0
     rng = np.random.default_rng(1)
     for j, i in enumerate(pick):
-        cam = Camera.from_dict(json.loads(rows[i]))
+        cam = Camera.from_dict(rows[i])
         if k1 is not None:
             dist = np.zeros(12)
             dist[0] = float(np.clip(rng.normal(*k1), -0.15, 0.5))

@@ -11,13 +11,14 @@ computed (``val_score_every``), with that epoch's step in brackets.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 
+from pitchcal._io import read_jsonl
+
 
 def _history(run: Path) -> list[dict]:
-    return [json.loads(line) for line in (run / "history.jsonl").read_text().splitlines() if line.strip()]
+    return read_jsonl(run / "history.jsonl", bad_lines="raise")
 
 
 def _at(history: list[dict], key: str, limit: float) -> dict | None:

@@ -20,7 +20,6 @@ frames' exact ground truth (completeness x Acc@5 at 960x540).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -51,7 +50,9 @@ def _pitchcal(src: Path, args: list[str], env_extra: dict[str, str]) -> float:
 def _stages(out: Path) -> dict[str, float]:
     import numpy as np
 
-    timings = [json.loads(x)["timings"] for x in (out / "results.jsonl").read_text().splitlines() if x.strip()]
+    from pitchcal._io import read_jsonl
+
+    timings = [r["timings"] for r in read_jsonl(out / "results.jsonl", bad_lines="raise")]
     return {k: 1000 * float(np.mean([t.get(k, 0.0) for t in timings])) for k in ("model", "calibrate", "refine_image")}
 
 

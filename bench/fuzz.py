@@ -259,6 +259,7 @@ def _video_bases(work: Path, cam: Any) -> tuple[list[bytes], list[Any], list[Any
     import cv2
     import numpy as np
 
+    from pitchcal._io import read_jsonl
     from pitchcal.video import VideoWriter, process_video
 
     frames = [np.full((36, 64, 3), (40, 120 + 5 * i, 40), np.uint8) for i in range(12)]
@@ -274,8 +275,8 @@ def _video_bases(work: Path, cam: Any) -> tuple[list[bytes], list[Any], list[Any
     vw.release()
     out = work / "run"
     process_video(ours, out, fake_detector(cam), batch=4)
-    raw = [json.loads(x) for x in (out / "raw.jsonl").read_text().splitlines()]
-    cams = [json.loads(x) for x in (out / "cameras.jsonl").read_text().splitlines()]
+    raw = read_jsonl(out / "raw.jsonl", bad_lines="raise")
+    cams = read_jsonl(out / "cameras.jsonl", bad_lines="raise")
     no_video = ours.read_bytes().replace(b"vide", b"soun")  # its one track declared a sound track: no video stream
     return [ours.read_bytes(), theirs.read_bytes(), no_video], raw, cams
 

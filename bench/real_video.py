@@ -34,6 +34,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from pitchcal._io import read_jsonl
+
 CLIPS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real-clips"
 if not CLIPS.is_dir():
     CLIPS = Path("/work/shared/data/real-clips")
@@ -96,10 +98,10 @@ def load_tracks(run_dir: Path) -> tuple[dict[int, object], dict[int, object], di
         stab[i] = cam
         shot[i] = int(rec.get("shot", 0))
     raw = {}
-    for line in (run_dir / "raw.jsonl").read_text().splitlines()[1:]:
+    for rec in read_jsonl(run_dir / "raw.jsonl"):  # the head line (the run's settings) is no frame
         try:
-            r = FrameCalibration.from_record(json.loads(line))
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            r = FrameCalibration.from_record(rec)
+        except (KeyError, TypeError, ValueError):
             continue
         raw[r.index] = r.camera
     return stab, raw, shot
@@ -281,7 +283,7 @@ def main() -> int:
         with open(args.out / "rows.jsonl", "a") as f:
             f.write(json.dumps(row) + "\n")
     if args.report:
-        rows = [json.loads(x) for x in (args.out / "rows.jsonl").read_text().splitlines()]
+        rows = read_jsonl(args.out / "rows.jsonl", bad_lines="raise")
         latest: dict[tuple[str, str, int], dict[str, object]] = {}
         for r in rows:
             latest[(r["label"], r["clip"], r["max_frames"])] = r

@@ -54,9 +54,9 @@ def main() -> int:
                       workers=threads)  # fmt: skip
     wall = time.perf_counter() - t0
     # the stabiliser alone, on the raw results just written
-    import json
+    from pitchcal._io import read_jsonl
 
-    recs = [json.loads(x) for x in (run / "raw.jsonl").read_text().splitlines()[1:]]
+    recs = [r for r in read_jsonl(run / "raw.jsonl") if "meta" not in r]  # the frames, not the head line
     res = [FrameCalibration.from_record(r) for r in recs]
     sig = np.array([r["signature"] for r in recs])
     t1 = time.perf_counter()

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pitchcal._io import read_jsonl
 from pitchcal.annotator import true_keypoints
 from pitchcal.calibrate import calibrate
 from pitchcal.evaluate import evaluate_camera
@@ -76,7 +77,7 @@ def model_results(
 ) -> tuple[list[FrameCalibration], float]:
     """The default (or given) Calibrator on every frame; cached per weights file in ``cache`` (JSONL)."""
     if cache is not None and cache.exists():
-        recs = [json.loads(x) for x in cache.read_text().splitlines()]
+        recs = read_jsonl(cache, bad_lines="raise")
         return [FrameCalibration.from_record(r) for r in recs], float("nan")
     from pitchcal.pipeline import Calibrator
 

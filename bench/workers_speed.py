@@ -14,7 +14,6 @@ same as the first count's.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import sys
@@ -25,10 +24,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "bench"))
 
 from _report import emit  # noqa: E402
+from pitchcal._io import read_jsonl  # noqa: E402
 
 
 def _files(out: Path) -> tuple[list[dict], dict[str, bytes]]:
-    recs = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines()]
+    recs = read_jsonl(out / "results.jsonl", bad_lines="raise")
     for r in recs:
         r.pop("timings", None)
     cams = {p.name: p.read_bytes() for p in sorted(out.glob("camera_*.json"))}
@@ -80,7 +80,7 @@ def main() -> int:
             same = "(reference)" if first is None else ("yes" if files == first else "**no**")
             if first is None:
                 first = files
-                t = [json.loads(x)["timings"] for x in (out / "results.jsonl").read_text().splitlines()]
+                t = [r["timings"] for r in read_jsonl(out / "results.jsonl", bad_lines="raise")]
                 model = 1000 * float(np.mean([x.get("model", 0.0) for x in t]))
                 solve = 1000 * float(np.mean([x.get("calibrate", 0.0) + x.get("refine_image", 0.0) for x in t]))
                 stages = (

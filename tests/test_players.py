@@ -276,6 +276,25 @@ def test_read_detections_errors(tmp_path):
         read_detections(p, format="json")
 
 
+
+def test_load_cameras_refuses_what_is_no_cameras_jsonl_and_skips_bad_lines(tmp_path, caplog):
+    """Each refusal names what was given instead; lines that are no camera record are passed over with a count."""
+    cases = {"summary.json": json.dumps({"frames_processed": 3, "shots": []}, indent=2),
+             "camera.jsonl": json.dumps({"pan_degrees": 1.0}), "image.jsonl": b"\x89PNG\xff\xfe\n",
+             "list.jsonl": "[1]\nnot json\n"}  # fmt: skip
+    why = {"summary.json": "run's summary", "camera.jsonl": "single camera", "image.jsonl": "not text",
+           "list.jsonl": "has no camera records"}  # fmt: skip
+    for name, content in cases.items():
+        f = tmp_path / name
+        f.write_bytes(content if isinstance(content, bytes) else content.encode())
+        with pytest.raises(PlayersInputError, match=why[name]):
+            load_cameras(f)
+    f = tmp_path / "cameras.jsonl"
+    f.write_bytes(b"[1]\n\xff\xfe\n" + json.dumps({"index": 4, "camera": None}).encode() + b"\n{cut")
+    with caplog.at_level("WARNING"):
+        assert list(load_cameras(f, max_gap=0).cameras) == [4]
+    assert "3 lines are not camera records" in caplog.text
+
 # ---------------------------------------------------------------------------------------------- pictures
 def test_minimap_png_is_a_file_and_the_view_reaches_the_far_edge(clip, tmp_path):
     import cv2

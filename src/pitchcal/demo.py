@@ -14,10 +14,11 @@
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
+
+from pitchcal._io import read_jsonl
 
 REPO = Path(__file__).resolve().parents[2]
 FIXTURE = REPO / "tests" / "data" / "sn22"
@@ -46,10 +47,7 @@ def main() -> int:
     summary, records = evaluate_folder(FIXTURE / "gt", FIXTURE / "nbjw")
     elapsed = time.perf_counter() - t0
     print_summary(summary, "pitchcal demo: SoccerNet camera metric, NBJW cameras on the shipped SN22 fixture")
-    official = {
-        r["id"]: r
-        for r in (json.loads(line) for line in (FIXTURE / "nbjw_per_image.jsonl").read_text().splitlines())
-    }
+    official = {r["id"]: r for r in read_jsonl(FIXTURE / "nbjw_per_image.jsonl", bad_lines="raise")}
     deviation, agree = 0.0, 0
     for rec in records:
         ref = official.get(rec.id, {})

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from pitchcal._io import atomic_write, is_disk_error
+from pitchcal._io import atomic_write, is_disk_error, iter_jsonl
 from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.core import calibrate
 from pitchcal.calibrate.result import CalibrationResult, FailReason
@@ -311,9 +311,9 @@ def run_oracle_task(task: OracleTask) -> FrameOutcome:
 
 @dataclass(frozen=True)
 class KeypointTask:
-    """One record of ``calibrate-keypoints`` (picklable)."""
+    """One record of ``calibrate-keypoints`` (picklable): its line's JSON value (None: the line is not JSON)."""
 
-    line: str
+    record: Any
     line_no: int
     image_wh: tuple[int, int]
     use_lines: bool
@@ -321,13 +321,22 @@ class KeypointTask:
     out_dir: Path | None
 
 
+def keypoint_tasks(
+    path: Path, image_wh: tuple[int, int], use_lines: bool, config: SolverConfig, out_dir: Path | None
+) -> list[KeypointTask]:
+    """One task per non-blank line of a keypoints JSONL (:func:`pitchcal._io.iter_jsonl`); a line that is not a
+    record becomes a task that fails with its reason, so a bad record never stops the run.
+
+    Raises:
+        OSError: the file cannot be read.
+    """
+    return [KeypointTask(rec, n, image_wh, use_lines, config, out_dir) for n, rec, _why in iter_jsonl(path)]
+
+
 def run_keypoint_task(task: KeypointTask) -> FrameOutcome:
-    """Parse one JSONL record, calibrate and write the camera. Never raises."""
-    try:
-        record = json.loads(task.line)
-        frame_id = str(record["id"]) if isinstance(record, dict) and "id" in record else f"line{task.line_no}"
-    except json.JSONDecodeError:
-        record, frame_id = None, f"line{task.line_no}"
+    """Calibrate one JSONL record and write the camera. Never raises."""
+    record = task.record
+    frame_id = str(record["id"]) if isinstance(record, dict) and "id" in record else f"line{task.line_no}"
 
     def make() -> FrameInput:
         if not isinstance(record, dict):

@@ -150,21 +150,18 @@ def calibrate_keypoints(
 ) -> None:
     """Calibrate from any detector's keypoints: one JSONL record per frame (``id``, ``keypoints`` 57 x [x, y]
     or null, optional ``lines`` 23 segments and ``confidence`` 57 floats). A bad record never stops the run."""
-    from pitchcal.oracle import KeypointTask, run_keypoint_task, summarise, write_summary
+    from pitchcal.oracle import keypoint_tasks, run_keypoint_task, summarise, write_summary
 
     if not keypoints.is_file():
         fail(f"--keypoints {keypoints}: no such file (expected a keypoints JSONL, one record per frame)")
-    try:
-        text_lines = keypoints.read_text().splitlines()
-    except (OSError, UnicodeDecodeError) as e:
-        fail(f"--keypoints {keypoints}: cannot read it: {e}")
-    if not any(line.strip() for line in text_lines):
-        fail(f"--keypoints {keypoints} is empty (expected a keypoints JSONL, one record per frame)")
     cfg = _solver_config(config_file, algorithm, refine, distortion)
+    try:
+        tasks = keypoint_tasks(keypoints, (width, height), lines, cfg, out)
+    except OSError as e:
+        fail(f"--keypoints {keypoints}: cannot read it: {e}")
+    if not tasks:
+        fail(f"--keypoints {keypoints} is empty (expected a keypoints JSONL, one record per frame)")
     hold_output(out)
-    tasks = [
-        KeypointTask(line, i + 1, (width, height), lines, cfg, out) for i, line in enumerate(text_lines) if line.strip()
-    ]  # fmt: skip
     outcomes = map_with_progress(run_keypoint_task, tasks, workers, "calibrating")
     options = {
         "keypoints": str(keypoints), "algorithm": cfg.algorithm, "refine": cfg.refine,

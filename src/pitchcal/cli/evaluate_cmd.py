@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 import typer
 
@@ -84,36 +83,6 @@ def evaluate(
         atomic_write(per_image, lines)
 
 
-def _keypoint_records(path: Path, role: str, errors: list[dict[str, str]]) -> dict[str, tuple[Any, Any]]:
-    """A keypoints JSONL -> {id: (keypoints, confidences)}; a record that cannot be read is added to ``errors``
-    (with its file and line, or its id) and passed over. A file that cannot be read at all exits with code 2."""
-    from pitchcal.evaluate import keypoints_from_record
-
-    out: dict[str, tuple[Any, Any]] = {}
-    try:
-        lines = path.read_text().splitlines()
-    except (OSError, UnicodeDecodeError) as e:
-        typer.echo(f"error: cannot read {role} file {path}: {e}", err=True)
-        raise typer.Exit(code=2) from None
-    for n, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-            frame_id = str(rec["id"])
-        except (ValueError, TypeError, KeyError):
-            errors.append({"id": f"{path.name}:{n}", "error": f"{role}: not a JSON record with an id"})
-            continue
-        if "error" in rec:
-            errors.append({"id": frame_id, "error": f"{role}: {rec['error']}"})
-            continue
-        try:
-            out[frame_id] = keypoints_from_record(rec)
-        except ValueError as e:
-            errors.append({"id": frame_id, "error": f"{role}: {e}"})
-    return out
-
-
 @app.command("evaluate-keypoints")
 def evaluate_keypoints_cmd(
     truth: Path = typer.Option(
@@ -133,18 +102,15 @@ def evaluate_keypoints_cmd(
     from rich.table import Table
 
     from pitchcal._io import atomic_write
-    from pitchcal.evaluate import evaluate_keypoints
+    from pitchcal.evaluate import KeypointFileError, evaluate_keypoint_files
     from pitchcal.evaluate.report import percent
 
-    errors: list[dict[str, str]] = []
-    truths = _keypoint_records(truth, "truth", errors)
-    preds = _keypoint_records(pred, "prediction", errors)
-    pairs = []
-    for frame_id in sorted(truths):
-        t_kp, _ = truths[frame_id]
-        p = preds.get(frame_id)
-        pairs.append((t_kp, None, None) if p is None else (t_kp, p[0], p[1]))
-    m = evaluate_keypoints(pairs, threshold)
+    try:
+        report = evaluate_keypoint_files(truth, pred, threshold)
+    except KeypointFileError as e:
+        typer.echo(f"error: {e}", err=True)
+        raise typer.Exit(code=2) from None
+    m, errors, unmatched = report.metrics, report.errors, report.unmatched
     console = Console()
     table = Table(title=f"Keypoints: {truth.name} vs {pred.name} (confidence >= {threshold:g})")
     table.add_column("figure")
@@ -164,7 +130,6 @@ def evaluate_keypoints_cmd(
     for name, value in rows:
         table.add_row(name, value)
     console.print(table)
-    unmatched = sorted(set(preds) - set(truths))
     if unmatched:
         console.print(f"{len(unmatched)} predicted id(s) have no truth and are ignored, e.g. {unmatched[0]}")
     if errors:

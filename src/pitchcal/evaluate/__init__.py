@@ -39,7 +39,10 @@ from pitchcal.evaluate.homography_iou import (
     homography_ious,
 )
 from pitchcal.evaluate.keypoint_metric import (
+    KeypointFileError,
+    KeypointFileReport,
     KeypointMetrics,
+    evaluate_keypoint_files,
     evaluate_keypoints,
     keypoint_errors,
     keypoints_from_record,
@@ -72,6 +75,8 @@ __all__ = [
     "GroundTruthError",
     "HomographyFileError",
     "IouSummary",
+    "KeypointFileError",
+    "KeypointFileReport",
     "KeypointMetrics",
     "Source",
     "Summary",
@@ -82,6 +87,7 @@ __all__ = [
     "evaluate_homography_folders",
     "evaluate_json",
     "evaluate_json_batch",
+    "evaluate_keypoint_files",
     "evaluate_keypoints",
     "evaluate_polylines",
     "evaluate_sources",

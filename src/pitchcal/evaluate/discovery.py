@@ -10,6 +10,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pitchcal._io import iter_jsonl
+
 
 class DiscoveryError(ValueError):
     """The GT or prediction location cannot be used (absent, empty, or ambiguous split folders)."""
@@ -178,24 +180,20 @@ def cameras_jsonl_predictions(
     Raises:
         DiscoveryError: unreadable, or no line is a frame record.
     """
-    try:
-        lines = path.read_text().splitlines()
-    except (OSError, UnicodeDecodeError) as e:
-        raise DiscoveryError(f"cannot read {path}: {e}") from None
     texts: dict[str, bytes] = {}
     frames = 0
-    for line in lines:
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-            index = int(rec["index"])
-        except (ValueError, TypeError, KeyError):
-            continue  # a line cut by an interruption
-        frames += 1
-        cam = rec.get("camera")
-        if cam is not None:
-            texts[f"frame_{index}"] = json.dumps(cam).encode()
+    try:
+        for _n, rec, _why in iter_jsonl(path):  # a line that is no frame record is passed over (cut by a kill)
+            try:
+                index = int(rec["index"])
+            except (ValueError, TypeError, KeyError, OverflowError):  # OverflowError: "index": Infinity
+                continue
+            frames += 1
+            cam = rec.get("camera")
+            if cam is not None:
+                texts[f"frame_{index}"] = json.dumps(cam).encode()
+    except OSError as e:
+        raise DiscoveryError(f"cannot read {path}: {e}") from None
     if not frames:
         raise DiscoveryError(
             f"{path} holds no frame records (expected the cameras.jsonl of `pitchcal video`)"

@@ -7,11 +7,13 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from pitchcal._io import iter_jsonl
 from pitchcal.pitch import NUM_KEYPOINTS
 
 FloatArray = np.ndarray  # float64 unless stated; shapes are given in docstrings
@@ -176,3 +178,64 @@ def keypoints_from_record(record: Mapping[str, Any]) -> tuple[FloatArray, FloatA
     except (TypeError, ValueError):
         raise ValueError("'confidence' holds a non-number") from None
     return out, conf
+
+
+class KeypointFileError(ValueError):
+    """A keypoints JSONL that cannot be read at all (the message names its role and path)."""
+
+
+def read_keypoint_file(
+    path: Path, role: str, errors: list[dict[str, str]]
+) -> dict[str, tuple[FloatArray, FloatArray | None]]:
+    """A keypoints JSONL -> {id: (keypoints, confidences)} (:func:`keypoints_from_record`). A line that cannot be
+    read is added to ``errors`` (``{"id": "<file>:<line>" or the record's id, "error": "<role>: why"}``) and passed
+    over, so one bad record does not lose the others.
+
+    Raises:
+        KeypointFileError: the file cannot be read at all.
+    """
+    out: dict[str, tuple[FloatArray, FloatArray | None]] = {}
+    try:
+        for n, rec, _why in iter_jsonl(path):
+            if not isinstance(rec, dict) or "id" not in rec:
+                errors.append({"id": f"{path.name}:{n}", "error": f"{role}: not a JSON record with an id"})
+                continue
+            frame_id = str(rec["id"])
+            if "error" in rec:
+                errors.append({"id": frame_id, "error": f"{role}: {rec['error']}"})
+                continue
+            try:
+                out[frame_id] = keypoints_from_record(rec)
+            except ValueError as e:
+                errors.append({"id": frame_id, "error": f"{role}: {e}"})
+    except OSError as e:
+        raise KeypointFileError(f"cannot read {role} file {path}: {e}") from None
+    return out
+
+
+@dataclass
+class KeypointFileReport:
+    """:func:`evaluate_keypoint_files`' answer: the metric, the records passed over (``errors``, as
+    :func:`read_keypoint_file` lists them) and the predicted ids without a truth (``unmatched``, sorted; ignored)."""
+
+    metrics: KeypointMetrics
+    errors: list[dict[str, str]]
+    unmatched: list[str]
+
+
+def evaluate_keypoint_files(truth: Path, pred: Path, threshold: float = 0.5) -> KeypointFileReport:
+    """The keypoint metric of a predicted keypoints JSONL against a truth one (``pitchcal evaluate-keypoints``):
+    every truth id counts, a truth id without a prediction is a missing prediction.
+
+    Raises:
+        KeypointFileError: either file cannot be read at all.
+    """
+    errors: list[dict[str, str]] = []
+    truths = read_keypoint_file(truth, "truth", errors)
+    preds = read_keypoint_file(pred, "prediction", errors)
+    pairs: list[tuple[npt.ArrayLike, npt.ArrayLike | None, npt.ArrayLike | None]] = []
+    for frame_id in sorted(truths):
+        t_kp, _ = truths[frame_id]
+        p = preds.get(frame_id)
+        pairs.append((t_kp, None, None) if p is None else (t_kp, p[0], p[1]))
+    return KeypointFileReport(evaluate_keypoints(pairs, threshold), errors, sorted(set(preds) - set(truths)))

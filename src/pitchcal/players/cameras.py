@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pitchcal._io import iter_jsonl
 from pitchcal.camera import Camera, CameraFormatError
 from pitchcal.players.detections import PlayersInputError
 from pitchcal.video.interpolate import MAX_GAP, interpolate_cameras
@@ -88,39 +89,36 @@ def _refuse_video(p: Path) -> None:
 
 
 def _records(p: Path) -> list[dict[str, Any]]:
-    """The JSON objects of a cameras.jsonl; a summary.json, a single camera or a non-JSON file is refused."""
-    try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise PlayersInputError(f"{p} is not a cameras.jsonl (not text)") from None
-    stripped = text.strip()
-    if stripped.startswith("{") and "\n{" not in stripped:
-        try:
-            whole = json.loads(stripped)
-        except json.JSONDecodeError:
-            whole = None
-        if isinstance(whole, dict) and "index" not in whole:
-            if "frames_processed" in whole or "shots" in whole:
-                raise PlayersInputError(f"{p} is a run's summary: give the cameras.jsonl beside it")
-            raise PlayersInputError(f"{p} is a single camera, not a cameras.jsonl: give it with --camera")
+    """The JSON objects of a cameras.jsonl (lines that are no camera record are passed over with a warning); a
+    file with none (a summary.json, a single camera, a file that is not JSON Lines) is refused with what it is."""
     recs, bad = [], 0
-    for line in text.splitlines():
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            bad += 1
-            continue
+    for _n, rec, _why in iter_jsonl(p):
         if isinstance(rec, dict) and "index" in rec:
             recs.append(rec)
         else:
             bad += 1
     if not recs:
+        _refuse_other_file(p)
         raise PlayersInputError(f"{p} has no camera records (lines with an index): not a cameras.jsonl")
     if bad:
         log.warning("%s: %d lines are not camera records; skipped", p, bad)
     return recs
+
+
+def _refuse_other_file(p: Path) -> None:
+    """A file without camera records that is something else users give by mistake: say which."""
+    try:
+        stripped = p.read_bytes().decode("utf-8").strip()
+    except UnicodeDecodeError:
+        raise PlayersInputError(f"{p} is not a cameras.jsonl (not text)") from None
+    try:
+        whole = json.loads(stripped)
+    except json.JSONDecodeError:
+        return
+    if isinstance(whole, dict) and "index" not in whole:
+        if "frames_processed" in whole or "shots" in whole:
+            raise PlayersInputError(f"{p} is a run's summary: give the cameras.jsonl beside it")
+        raise PlayersInputError(f"{p} is a single camera, not a cameras.jsonl: give it with --camera")
 
 
 def _fingerprint(recs: list[dict[str, Any]], p: Path) -> dict[str, Any] | None:

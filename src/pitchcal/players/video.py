@@ -44,6 +44,7 @@ def complete_cameras_file(
 
     entries = read_cameras_jsonl(path)
     filled = interpolate_cameras(entries, max(max_gap, every))
+    fingerprint = video_fingerprint(video)
     lines = []
     for n, f in enumerate(sorted(filled)):
         cam, rec = filled[f]
@@ -55,7 +56,7 @@ def complete_cameras_file(
                 rec["timestamp"] = round(ta + (tb - ta) * (f - fa) / (fb - fa), 6)
             rec["camera"] = cam.to_dict()
         if n == 0:
-            rec["video"] = video_fingerprint(video)
+            rec["video"] = fingerprint
         else:
             rec.pop("video", None)
         lines.append(json.dumps(rec) + "\n")
@@ -65,7 +66,7 @@ def complete_cameras_file(
     if summary.is_file():  # the run's counts say how many frames got a camera this way
         d = json.loads(summary.read_text())
         d["interpolated"] = added
-        d["video"] = json.loads(lines[0])["video"] if lines else video_fingerprint(video)
+        d["video"] = fingerprint
         atomic_write(summary, json.dumps(d, indent=2))
     return added
 
