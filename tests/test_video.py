@@ -232,6 +232,26 @@ def test_process_video_does_not_resume_another_detectors_results(tmp_path, clip)
     assert summary.frames_resumed == len(cams) and det.seen == []
 
 
+
+def test_raw_jsonl_as_written_before_the_one_digest_resumes(tmp_path, clip):
+    """raw.jsonl's meta line as the code before the one digest wrote it (the Calibrator's earlier key as
+    "detector"): a run whose key accepts that earlier key resumes every frame; one that does not recomputes."""
+    import os
+
+    from pitchcal.pipeline.runs import RunKey
+
+    path, cams, sid, res = clip
+    process_video(path, tmp_path, OracleDetector(res), batch=8, run_key="old-key")
+    head = json.loads((tmp_path / "raw.jsonl").read_text().splitlines()[0])
+    assert head == {"meta": {"input": os.path.abspath(path), "size": os.stat(path).st_size, "every": 1,
+                             "detector": "old-key"}}  # fmt: skip
+    det = OracleDetector(res)
+    summary = process_video(path, tmp_path, det, batch=8, run_key=RunKey("new-key", ("old-key",)))
+    assert summary.frames_resumed == len(cams) and det.seen == []
+    det = OracleDetector(res)
+    summary = process_video(path, tmp_path, det, batch=8, run_key=RunKey("new-key"))
+    assert summary.frames_resumed == 0 and sorted(det.seen) == list(range(len(cams)))
+
 def test_truncated_faststart_mp4_keeps_what_was_decoded(tmp_path, clip):
     from _video_helpers import read_stamp
     from pitchcal.video import VideoReader

@@ -6,12 +6,15 @@ import functools
 import json
 import logging
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from pitchcal.cli.app import app, fail, hold_output
 from pitchcal.cli.options import BACKEND_HELP, FLIP_TEST_HELP, PRECISION_HELP, build_calibrator, check_engine
+
+if TYPE_CHECKING:
+    from pitchcal.pipeline.runs import RunKey
 
 log = logging.getLogger(__name__)
 
@@ -133,7 +136,7 @@ EXIT_TRUNCATED = 3
 """Exit code of ``pitchcal video`` for a truncated or corrupt video (what was decoded is written)."""
 
 
-def make_detector(cal: Any, workers: int | None = 1) -> tuple[Any, str]:
+def make_detector(cal: Any, workers: int | None = 1) -> tuple[Any, RunKey | str]:
     """The video detector of the command's Calibrator and its run key (:func:`pitchcal.players.jobs.detector_for`;
     a name of this module so that tests can stand in for the model)."""
     from pitchcal.players.jobs import detector_for

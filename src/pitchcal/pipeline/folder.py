@@ -23,7 +23,14 @@ import numpy as np
 from pitchcal._io import append_jsonl, atomic_write, is_disk_error, open_append
 from pitchcal.pipeline.images import load_image, write_png
 from pitchcal.pipeline.result import ImageResult
-from pitchcal.pipeline.runs import RESULTS_NAME, build_calibrator, calibrator_spec, resumable, run_key
+from pitchcal.pipeline.runs import (
+    RESULTS_NAME,
+    build_calibrator,
+    calibrator_spec,
+    resumable,
+    run_key,
+    take_over,
+)
 
 log = logging.getLogger(__name__)
 
@@ -122,10 +129,11 @@ def calibrate_folder(
     this_run = run_key(calibrator, size)
     done = resumable(out, this_run, inputs, overlay, keypoints_out is not None, None if quiet else _stderr)
     todo = [(fid, p) for fid, p in inputs.items() if fid not in done]
-    writer = _ResultWriter(out, this_run, size, Minimap() if overlay else None, keypoints_out is not None)
+    writer = _ResultWriter(out, this_run.value, size, Minimap() if overlay else None, keypoints_out is not None)
     t0 = time.perf_counter()
     n_new = 0
     with rate_progress("calibrate", "frames", quiet) as tick, open_append(out / RESULTS_NAME) as results:
+        append_jsonl(results, take_over(done, this_run))  # an earlier pitchcal's records, under this run's key
         tick(0, len(todo))
         chunks = [todo[k : k + batch] for k in range(0, len(todo), batch)]
         if engine == "ray":
@@ -142,7 +150,7 @@ def calibrate_folder(
             n_new += len(recs)
             tick(n_new, len(todo))
     recs = [done[fid] for fid in inputs if fid in done]
-    summary = _summary(recs, len(inputs), n_new, time.perf_counter() - t0, size, this_run, calibrator)
+    summary = _summary(recs, len(inputs), n_new, time.perf_counter() - t0, size, this_run.value, calibrator)
     atomic_write(out / "summary.json", json.dumps(summary, indent=2))
     if keypoints_out is not None:
         _write_keypoints(keypoints_out, recs)

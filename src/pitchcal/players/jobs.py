@@ -9,7 +9,10 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from pitchcal.pipeline.runs import RunKey
 
 __all__ = ["VideoOutcome", "detector_for", "detector_state", "run_video", "video_task", "videos_on_ray"]
 
@@ -17,9 +20,9 @@ VideoOutcome = tuple[str, dict[str, Any] | None, str | None]
 """A video's input, its summary as a dict (None: not opened) and its error."""
 
 
-def detector_for(calibrator: Any, workers: int | None = 1) -> tuple[Callable[[list[Any]], list[Any]], str]:
+def detector_for(calibrator: Any, workers: int | None = 1) -> tuple[Callable[[list[Any]], list[Any]], RunKey]:
     """The video detector of a Calibrator (:func:`pitchcal.players.video.calibrator_detector`) and its run key
-    (a resumed run reuses only results of the same one)."""
+    (:class:`pitchcal.pipeline.runs.RunKey`: a resumed run reuses only results of the same one)."""
     from pitchcal.pipeline.runs import run_key
     from pitchcal.players.video import calibrator_detector
 
@@ -27,7 +30,7 @@ def detector_for(calibrator: Any, workers: int | None = 1) -> tuple[Callable[[li
 
 
 def run_video(
-    input: Path, out: Path, detect: Any, key: str, opts: dict[str, Any],
+    input: Path, out: Path, detect: Any, key: RunKey | str, opts: dict[str, Any],
     progress: Callable[[int, int | None], None] | None, workers: int | None = 1,
 ) -> VideoOutcome:  # fmt: skip
     """One video -> (input, its summary as a dict or None, the error of a video that cannot be opened).
@@ -51,7 +54,7 @@ def run_video(
     return str(input), {**s.to_dict(), "interpolated": n}, None
 
 
-def detector_state(spec: dict[str, Any]) -> tuple[Any, str]:
+def detector_state(spec: dict[str, Any]) -> tuple[Any, RunKey]:
     """A Ray worker's state, built once per worker: the detector of the Calibrator ``spec`` describes
     (:func:`pitchcal.pipeline.runs.calibrator_spec`) and its run key."""
     from pitchcal.pipeline.runs import build_calibrator
@@ -59,7 +62,7 @@ def detector_state(spec: dict[str, Any]) -> tuple[Any, str]:
     return detector_for(build_calibrator(spec), 1)
 
 
-def video_task(state: tuple[Any, str], task: tuple[str, str, dict[str, Any]]) -> VideoOutcome:
+def video_task(state: tuple[Any, RunKey], task: tuple[str, str, dict[str, Any]]) -> VideoOutcome:
     """A Ray task: one video with the worker's detector, one batch at a time (the actor holds one CPU: measured
     on 2 cores, two workers 1.72x one, where two batches in flight per task gave 1.34x), no progress bar (the
     driver counts videos)."""

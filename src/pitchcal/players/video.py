@@ -15,7 +15,7 @@ import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from pitchcal._io import atomic_write, read_jsonl
 from pitchcal.camera import Camera
 from pitchcal.players.cameras import CameraSeries, load_cameras, video_fingerprint
 from pitchcal.video.interpolate import MAX_GAP, interpolate_cameras
+
+if TYPE_CHECKING:
+    from pitchcal.pipeline.runs import RunKey
 
 log = logging.getLogger(__name__)
 
@@ -197,7 +200,7 @@ def calibrate_video(
     """
     from pitchcal.video import VideoConfig, process_video
 
-    key = ""
+    key: RunKey | str = ""  # a detector of the caller's: no key of its settings
     if detector is None:
         if calibrator is None:
             from pitchcal.pipeline import Calibrator

@@ -12,16 +12,15 @@ Every file is written atomically (temp file + rename) and the annotation last, s
 exist is complete; a rerun skips complete frames. Frame ``i`` depends only on ``(seed, i)``, so the bytes are
 the same whatever the number of workers or the order of completion.
 
-``DIR/.synth-run`` (JSON; no ``.json`` ending, so the top level keeps only annotations) holds the run key: the
-seed, the whole :class:`~pitchcal.synth.frames.SynthConfig` and the version. A rerun resumes only a folder of the
-same key; frames of another seed or settings (or of a pitchcal before the key) are written again, and frames of
+``DIR/.synth-run`` (JSON; no ``.json`` ending, so the top level keeps only annotations) holds the run key
+(:mod:`pitchcal.pipeline.runs`: the digest of the seed, the whole :class:`~pitchcal.synth.frames.SynthConfig` and
+the version) and that document. A rerun resumes only a folder of the same key; frames of another seed or settings (or of a pitchcal before the key) are written again, and frames of
 that other set beyond this run's ``n`` are removed, so a folder never mixes two sets.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 import math
@@ -35,6 +34,7 @@ import cv2
 import numpy as np
 
 from pitchcal._io import atomic_write, is_disk_error
+from pitchcal.pipeline.runs import RunKey, digest
 from pitchcal.run import mp_context
 from pitchcal.synth.frames import SynthConfig, SynthFrame, render_frame
 
@@ -110,8 +110,7 @@ def split_run_key(seed: int, config: SynthConfig) -> dict[str, object]:
     from pitchcal import __version__
 
     doc: dict[str, object] = {"seed": int(seed), "config": dataclasses.asdict(config), "version": __version__}
-    text = json.dumps(doc, sort_keys=True, default=list)
-    return {"run_key": hashlib.sha256(text.encode()).hexdigest()[:16], **doc}
+    return {"run_key": digest(doc), **doc}
 
 
 def _frame_indices(out: Path) -> list[int]:
@@ -124,13 +123,13 @@ def _frame_indices(out: Path) -> list[int]:
     return sorted(found)
 
 
-def _stale_frames(out: Path, key: dict[str, object]) -> list[int]:
+def _stale_frames(out: Path, key: RunKey) -> list[int]:
     """The frames in ``out`` that another run key made (all of them when the folder has none or another one)."""
     try:
         earlier = json.loads((out / RUN_FILE).read_text()).get("run_key")
     except (OSError, ValueError, AttributeError):
         earlier = None
-    return [] if earlier == key["run_key"] else _frame_indices(out)
+    return [] if key.owns(earlier) else _frame_indices(out)
 
 
 def _remove_frame(out: Path, index: int) -> None:
@@ -186,7 +185,7 @@ def write_split(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     key = split_run_key(seed, config)
-    stale = set(_stale_frames(out, key))
+    stale = set(_stale_frames(out, RunKey(str(key["run_key"]))))
     for i in stale:  # another set's frames: none is kept, so the folder never mixes two sets
         _remove_frame(out, i)
     if stale:

@@ -26,6 +26,7 @@ import numpy.typing as npt
 
 from pitchcal._io import atomic_write, iter_jsonl, open_append
 from pitchcal.evidence import MarkingEvidence
+from pitchcal.pipeline.runs import RunKey, digest
 from pitchcal.run import batched, ordered_map
 from pitchcal.video.check import EvidenceStore, check_evidence, check_with_evidence
 from pitchcal.video.config import VideoConfig
@@ -81,8 +82,8 @@ class VideoSummary:
 RAW_NAME = "raw.jsonl"
 
 
-def _load_raw(path: Path, meta: dict[str, Any]) -> tuple[dict[int, FrameCalibration], dict[int, list[float]]]:
-    """Results and signatures of an interrupted run (only when its meta line matches ours)."""
+def _load_raw(path: Path, key: RunKey) -> tuple[dict[int, FrameCalibration], dict[int, list[float]]]:
+    """Results and signatures of an interrupted run (only when ``key`` owns its meta line: the same settings)."""
     results: dict[int, FrameCalibration] = {}
     sigs: dict[int, list[float]] = {}
     if not path.exists():
@@ -91,8 +92,8 @@ def _load_raw(path: Path, meta: dict[str, Any]) -> tuple[dict[int, FrameCalibrat
     first = next(lines, None)
     if first is None or first[2] is not None:
         return results, sigs
-    head = first[1]
-    if not isinstance(head, dict) or head.get("meta") != meta:
+    meta = first[1].get("meta") if isinstance(first[1], dict) else None
+    if not isinstance(meta, dict) or not key.owns(digest(meta)):
         log.warning("%s belongs to another run; starting again", path)
         return results, sigs
     for _n, rec, _why in lines:
@@ -114,7 +115,7 @@ def process_video(
     batch: int = 8,
     overlay: bool = False,
     progress: Callable[[int, int | None], None] | None = None,
-    run_key: str = "",
+    run_key: RunKey | str = "",
     workers: int = 1,
     keyframes: FollowConfig | None = None,
 ) -> VideoSummary:
@@ -131,8 +132,8 @@ def process_video(
             results). every: process every N-th frame. batch: frames per detector call. progress: called with
             (frames processed, expected total or None) after each batch. run_key: what the per-frame results
             depend on (the weights, the Calibrator's settings, the version: ``pitchcal calibrate``'s
-            :func:`~pitchcal.pipeline.runs.run_key`); a resumed run reuses ``raw.jsonl`` only when it
-            matches, with the input, its size and ``every``. workers: batches in flight (:func:`pitchcal.run.ordered_map`): above 1, ``detect`` runs in
+            :func:`~pitchcal.pipeline.runs.run_key`; a string is taken as a key of its own); a resumed run
+            reuses ``raw.jsonl`` only when its meta line holds the same, with the input, its size and ``every``. workers: batches in flight (:func:`pitchcal.run.ordered_map`): above 1, ``detect`` runs in
             that many threads (it must allow it, as :class:`pitchcal.Calibrator` does) while this
             thread decodes the next frames and writes the results in frame order; the files are the same.
         keyframes: run ``detect`` on keyframes only and follow the camera on the marking pixels in between
@@ -153,14 +154,16 @@ def process_video(
     )
     info = _probe(input_path, out, summary)
     st = os.stat(input_path)
-    # the run key is "detector" in raw.jsonl's meta line (its name since the first version: old runs resume)
-    meta = {"input": os.path.abspath(input_path), "size": st.st_size, "every": every, "detector": run_key}
+    # raw.jsonl's meta line is the run's settings document, the Calibrator's key as "detector" (its name since the
+    # first version: old runs resume); the run key is its digest (pipeline.runs)
+    calibrator_key = run_key if isinstance(run_key, RunKey) else RunKey(run_key)
+    meta = {"input": os.path.abspath(input_path), "size": st.st_size, "every": every, "detector": calibrator_key.value}
     follower = None
     if keyframes is not None and keyframes.every > 1:
         follower = KeyframeDetector(detect, keyframes)
         detect, workers = follower, 1  # stateful: the frames in order, one batch at a time
         meta["keyframes"] = dict(keyframes.__dict__)
-    raw = _RawLog.open(out / RAW_NAME, meta)
+    raw = _RawLog.open(out / RAW_NAME, meta, calibrator_key.holding(meta, "detector"))
     summary.frames_resumed = len(raw.results)
     reader = VideoReader(input_path, info)
     with EvidenceStore(out) if config.check_images and config.smooth else nullcontext() as store:
@@ -219,9 +222,10 @@ class _RawLog:
     signatures: dict[int, list[float]]
 
     @classmethod
-    def open(cls, path: Path, meta: dict[str, Any]) -> _RawLog:
-        """The frames of an interrupted run with the same ``meta``; a new log (the meta line only) otherwise."""
-        results, sigs = _load_raw(path, meta)
+    def open(cls, path: Path, meta: dict[str, Any], key: RunKey) -> _RawLog:
+        """The frames of an interrupted run ``key`` owns; a new log (the meta line, this run's ``meta``, only)
+        otherwise."""
+        results, sigs = _load_raw(path, key)
         if not results:
             atomic_write(path, json.dumps({"meta": meta}) + "\n")
         return cls(path, results, sigs)
