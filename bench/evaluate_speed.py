@@ -76,10 +76,11 @@ def time_cli(folder: Path, workers: int | None, repeat: int) -> tuple[list[float
 
 
 def time_startup(repeat: int) -> float:
+    """Best wall time of ``python -m pitchcal --help``: what a user waits for before any command runs."""
     walls = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "import pitchcal.cli"], check=True)
+        subprocess.run([sys.executable, "-m", "pitchcal", "--help"], check=True, stdout=subprocess.DEVNULL)
         walls.append(time.perf_counter() - t0)
     return min(walls)
 
@@ -140,7 +141,7 @@ def main() -> None:
         f"{1e3 * min(cpus) / n:.3f} ms/frame |",
         f"| speed-up vs the official ~{OFFICIAL_S_PER_FRAME} s/frame (best run) | "
         f"{OFFICIAL_S_PER_FRAME * n / best:.0f}x (the issue asks >= 50x) |",
-        f"| Python start-up + `import pitchcal.cli` | {1e3 * startup:.0f} ms |",
+        f"| start-up: `python -m pitchcal --help` (Python, the command line, its help) | {1e3 * startup:.0f} ms |",
         f"| in-process evaluator, one frame at a time (`evaluate_sources`: read, parse, project, score; {n_in} frames, 1 core) | "
         f"mean {1e3 * mean_s:.3f} ms, median {1e3 * median_s:.3f} ms |",
         "",

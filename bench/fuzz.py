@@ -5,7 +5,8 @@ results.jsonl and raw.jsonl resume files, keypoint JSONL, YOLO/Roboflow label fi
 solver configs, images, videos, the CSVs of ``project`` / ``minimap``): structural edits of the JSON/YAML (a value
 replaced by a hostile one, a key deleted), byte edits (cut at a random offset, bytes flipped or inserted), random
 bytes, empty files, images whose header claims huge dimensions. Each case runs in-process in a worker process under
-a per-case time limit and ends as one of
+a per-case time limit (a command through the ``pitchcal`` console script of the installed distribution, the
+program users run) and ends as one of
 
 - ``ok``: a result;
 - ``rejected``: the reader's documented error (or the command's exit code with its ``error:`` line);
@@ -299,25 +300,54 @@ def _files(**strategies: st.SearchStrategy[bytes]) -> st.SearchStrategy[Case]:
     return st.fixed_dictionaries({"files": st.fixed_dictionaries(strategies)})
 
 
+def _entry_point() -> Callable[[], Any]:
+    """The ``pitchcal`` program users run: the console script of the installed distribution's metadata."""
+    from importlib.metadata import entry_points
+
+    (ep,) = entry_points(group="console_scripts", name="pitchcal")
+    return ep.load()
+
+
+def _invoke(args: list[str]) -> tuple[int, str, BaseException | None]:
+    """Run the ``pitchcal`` entry point in this process as ``pitchcal ARGS`` would run: (exit code, what it wrote
+    to stdout and stderr, the exception that escaped it or None). Nothing on stdin, as from a closed terminal."""
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    argv, stdin = sys.argv, sys.stdin
+    sys.argv, sys.stdin = ["pitchcal", *args], io.StringIO("")
+    code: int | str | None = 0
+    escaped: BaseException | None = None
+    try:
+        with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+            _entry_point()()
+    except SystemExit as e:
+        code = e.code
+    except Exception as e:  # noqa: BLE001 - the harness reports it
+        code, escaped = 1, e
+    finally:
+        sys.argv, sys.stdin = argv, stdin
+    if isinstance(code, str):  # sys.exit("message"): the message on stderr, exit 1
+        buf.write(code + "\n")
+        code = 1
+    return int(code or 0), buf.getvalue(), escaped
+
+
 def _cli(args: list[str]) -> str:
     """Run a command in-process; its exit code and error line, or CommandCrash with the traceback's last line."""
-    from typer.testing import CliRunner
-
-    from pitchcal.cli import app
-
-    r = CliRunner().invoke(app, args)
-    if r.exception is not None and not isinstance(r.exception, SystemExit):
-        raise CommandCrash(_where(r.exception)) from r.exception
-    text = r.output
+    exit_code, text, escaped = _invoke(args)
+    if escaped is not None:
+        raise CommandCrash(_where(escaped)) from escaped
     if "Traceback" in text:
         raise CommandCrash("traceback in the output: " + text.strip().splitlines()[-1][:200])
-    if r.exit_code not in (0, 1, 2, 3, 74):
-        raise CommandCrash(f"undocumented exit code {r.exit_code}")
+    if exit_code not in (0, 1, 2, 3, 74):
+        raise CommandCrash(f"undocumented exit code {exit_code}")
     errors = [line for line in text.splitlines() if line.startswith("error")]
-    if r.exit_code == 0:
+    if exit_code == 0:
         return "exit 0"
     reason = errors[-1] if errors else " ".join(text.split())[-160:]
-    raise CommandRejected(f"exit {r.exit_code}: {reason}")
+    raise CommandRejected(f"exit {exit_code}: {reason}")
 
 
 class CommandRejected(Exception):

@@ -72,7 +72,7 @@ def run_video(video: Path, run_dir: Path, src_tree: Path, extra: list[str]) -> t
     frames/s then depend on the other jobs)."""
     path = [str(src_tree / "src")] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(path))  # the tree first; the rest (e.g. matplotlib) after
-    cmd = [sys.executable, "-c", "from pitchcal.cli import main; main()", "video", str(video), "--out", str(run_dir)]
+    cmd = [sys.executable, "-m", "pitchcal", "video", str(video), "--out", str(run_dir)]
     t0 = time.perf_counter()
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     p = subprocess.run(cmd + extra, env=env, capture_output=True, text=True)

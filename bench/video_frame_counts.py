@@ -58,8 +58,7 @@ def _ffprobe_count(path: Path) -> str:
 
 def _cli(path: Path, every: int, out: Path) -> tuple[int, bool, bool | None]:
     """``pitchcal video`` on the clip: (exit code, a warning printed, summary's truncated)."""
-    code = "from pitchcal.cli import main; main()"
-    r = subprocess.run([sys.executable, "-c", code, "video", str(path), "--out", str(out), "--every", str(every)],
+    r = subprocess.run([sys.executable, "-m", "pitchcal", "video", str(path), "--out", str(out), "--every", str(every)],
                        capture_output=True, text=True)  # fmt: skip
     summary = out / "summary.json"
     truncated = json.loads(summary.read_text())["truncated"] if summary.exists() else None

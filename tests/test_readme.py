@@ -100,3 +100,15 @@ def test_layout_names_every_module_and_package() -> None:
     present |= {f"{p.name}/" for p in pkg.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
     assert present - listed == set(), f"not in the README's Layout: {sorted(present - listed)}"
     assert listed - present == set(), f"in the Layout but not in src/pitchcal: {sorted(listed - present)}"
+
+
+def test_nothing_but_the_command_line_imports_cli() -> None:
+    """DESIGN.md: only cli/ and __main__.py import pitchcal.cli; benches run the program users run
+    (``python -m pitchcal``, or the console script's entry point) and the library everything else."""
+    importers = [p.relative_to(ROOT).as_posix() for d in ("src", "bench") for p in (ROOT / d).rglob("*.py")
+                 if re.search(r"^\s*(from pitchcal\.cli\b|import pitchcal\.cli\b|from pitchcal import cli\b)",
+                              p.read_text(), flags=re.M)]  # fmt: skip
+    assert sorted(importers) == ["src/pitchcal/__main__.py"] + sorted(
+        i for i in importers if i.startswith("src/pitchcal/cli/")
+    ), importers
+    assert not any("pitchcal.cli" in p.read_text() for p in (ROOT / "bench").glob("*.py"))
