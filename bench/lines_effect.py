@@ -26,6 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "bench"))
 
 from _report import emit  # noqa: E402
+from _variants import real_frames_table, synthetic_table  # noqa: E402
 
 
 def main() -> int:
@@ -42,12 +43,7 @@ def main() -> int:
 
     import torch
 
-    from pitchcal.evaluate import evaluate_camera
-    from pitchcal.kp32 import read_labels
     from pitchcal.pipeline import Calibrator
-    from pitchcal.pipeline.images import read_image
-    from pitchcal.point_metric import frame_distances, summarise
-    from pitchcal.synth import render_frame
 
     torch.set_num_threads(args.threads)
     cal = Calibrator(args.weights)
@@ -57,54 +53,25 @@ def main() -> int:
         return 0
     lines_out = [f"weights: {cal.weights_keypoints} (line head: {cal.shared_lines})", ""]
     images: list[np.ndarray] = []
+    used: list[int] = []
+    names = ("keypoints only (--no-lines)", "keypoints + lines (default)")
 
-    def both(img: np.ndarray):  # type: ignore[no-untyped-def]
+    def both(img: np.ndarray) -> tuple[object, object]:
+        """The keypoint-only camera and the default one of a frame, from one model pass."""
         if len(images) < args.speed:  # kept for the timing pass
             images.append(img)
         r = cal.calibrate(img)
         k = plain.calibrate_keypoints(img, r.keypoints) if r.keypoints is not None else r
-        return k, r, len(r.lines)
+        used.append(len(r.lines))
+        return k.camera, r.camera
 
-    if (args.data / args.split / "labels.jsonl").is_file():
-        labels = read_labels(args.data / args.split / "labels.jsonl")
-        rows: dict[str, list[dict]] = {"keypoints only (--no-lines)": [], "keypoints + lines (default)": []}
-        used = []
-
-        def row(camera, rec):  # type: ignore[no-untyped-def]
-            if camera is None:
-                return {"predicted": False, "distances": []}
-            return {"predicted": True, "distances": frame_distances(camera, rec)}
-
-        for rec in labels:
-            img = read_image(str(args.data / args.split / f"{rec['id']}.jpg"))
-            k, r, n = both(img)
-            used.append(n)
-            for name, res in zip(rows, (k, r), strict=True):
-                rows[name].append(row(res.camera, rec))
-        keys = ("completeness", "pck@5", "pck@10", "all@10", "median_px")
-        lines_out += [
-            f"real frames ({args.split}, {len(labels)}; lines used per frame: median {np.median(used):.0f}): | "
-            + " | ".join(keys) + " |",
-            "|---" * (len(keys) + 1) + "|",
-        ]  # fmt: skip
-        for name, rs in rows.items():
-            s = summarise(rs, (5, 10))
-            lines_out.append(f"| {name} | " + " | ".join(f"{s[k]:.3f}" for k in keys) + " |")
-        lines_out.append("")
+    split = args.data / args.split
+    if (split / "labels.jsonl").is_file():
+        lines_out += real_frames_table(
+            split, names, both, lambda n: f"{args.split}, {n}; lines used per frame: median {np.median(used):.0f}"
+        )
     if args.synthetic:
-        acc: dict[str, list[float]] = {"keypoints only (--no-lines)": [], "keypoints + lines (default)": []}
-        for i in range(args.synthetic):
-            f = render_frame(args.seed, i)
-            k, r, _ = both(f.image)
-            for name, res in zip(acc, (k, r), strict=True):
-                if res.camera is not None:
-                    acc[name].append(float(evaluate_camera(res.camera, f.annotation, (960, 540), (5.0,)).accuracy[0]))
-        lines_out += [f"synthetic frames (seed {args.seed}, {args.synthetic}): | Score | Acc@5 | completeness |",
-                      "|---|---|---|---|"]  # fmt: skip
-        for name, a in acc.items():
-            comp = len(a) / args.synthetic
-            lines_out.append(f"| {name} | {comp * np.mean(a):.4f} | {np.mean(a):.4f} | {comp:.3f} |")
-        lines_out.append("")
+        lines_out += synthetic_table(args.seed, args.synthetic, names, both)
     if args.speed and images:
         t_lines, t_plain = [], []
         for img in images:

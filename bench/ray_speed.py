@@ -24,7 +24,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "bench"))
 
-from _report import emit  # noqa: E402
+from _report import emit, speed_rows  # noqa: E402
 
 
 def _timed_task(state: object, task: tuple) -> tuple:
@@ -85,14 +85,7 @@ def main() -> int:
             frames = sum(r[1]["frames_processed"] for r in results if r[1] is not None)
             cams = sum(r[1]["with_camera"] for r in results if r[1] is not None)
             runs_by_w[w].append((frames, wall, cams, before, sum(c for _, c in timed) / wall))
-    rows = []
-    for w, rs in runs_by_w.items():
-        fps = sorted(r[0] / r[1] for r in rs)
-        frames, cams = rs[0][0], rs[0][2]
-        med = fps[(len(fps) - 1) // 2]  # the lower median: no run is favoured
-        cpu = ", ".join(f"{r[4]:.2f}" for r in rs)
-        rows.append((w, frames, frames / med, cams, ", ".join(f"{x:.2f}" for x in fps), max(r[3][0] for r in rs), cpu))
-    base = rows[0][1] / rows[0][2]
+    speeds = speed_rows({w: [(r[0], r[1]) for r in rs] for w, rs in runs_by_w.items()})
     lines = [
         "# `pitchcal video --engine ray`: 1 vs 2 Ray workers (`bench/ray_speed.py`)",
         "",
@@ -105,11 +98,9 @@ def main() -> int:
         "cameras after stabilising | load average before a run (max) | CPUs the tasks got (CPU s / wall s) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for w, frames, wall, cams, each, ld, cpu in rows:
-        fps = frames / wall
-        lines.append(
-            f"| {w} | {frames} | {wall:.1f} | {fps:.2f} | {fps / base:.2f}x | {each} | {cams} | {ld:.2f} | {cpu} |"
-        )
+    for (w, frames, wall, fps, ratio, each), rs in zip(speeds, runs_by_w.values(), strict=True):
+        cams, ld, cpu = rs[0][2], max(r[3][0] for r in rs), ", ".join(f"{r[4]:.2f}" for r in rs)
+        lines.append(f"| {w} | {frames} | {wall:.1f} | {fps:.2f} | {ratio:.2f}x | {each} | {cams} | {ld:.2f} | {cpu} |")
     lines.append("")
     lines.append(f"load average after the runs: {os.getloadavg()[0]:.2f}")
     autogroup = Path("/proc/sys/kernel/sched_autogroup_enabled")

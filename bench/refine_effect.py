@@ -25,6 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "bench"))
 
 from _report import emit  # noqa: E402
+from _variants import real_frames_table, synthetic_table  # noqa: E402
 
 
 def main() -> int:
@@ -40,18 +41,13 @@ def main() -> int:
 
     import torch
 
-    from pitchcal.evaluate import evaluate_camera
     from pitchcal.evidence import (
         confidence_features,
         image_confidence,
         marking_evidence,
         refine_with_image,
     )
-    from pitchcal.kp32 import read_labels
     from pitchcal.pipeline import Calibrator
-    from pitchcal.pipeline.images import read_image
-    from pitchcal.point_metric import frame_distances, summarise
-    from pitchcal.synth import render_frame
 
     torch.set_num_threads(args.threads)
     cal = Calibrator(args.weights_keypoints, refine_image=False)
@@ -89,48 +85,18 @@ def main() -> int:
         return {k: 1e3 * np.array(v) for k, v in out.items()}
 
     lines = [f"weights: {cal.weights_keypoints}", ""]
-    if (args.data / args.split / "labels.jsonl").is_file():
-        labels = read_labels(args.data / args.split / "labels.jsonl")
-        rows0, rows1, rows2 = [], [], []
+    names = ("keypoint camera", "+ image refinement", "+ image judge (default)")
 
-        def row(camera):  # type: ignore[no-untyped-def]
-            if camera is None:
-                return {"predicted": False, "distances": []}
-            return {"predicted": True, "distances": frame_distances(camera, rec)}
+    def three(img: np.ndarray) -> tuple[object, object, object]:
+        """The keypoint camera, it refined against the image, and the default path's, from one model pass."""
+        r = cal.calibrate(img)
+        return r.camera, refined(r, img) if r.camera is not None else None, judged(r, img)
 
-        for rec in labels:
-            img = read_image(str(args.data / args.split / f"{rec['id']}.jpg"))
-            r = cal.calibrate(img)
-            rows0.append(row(r.camera))
-            rows1.append(row(refined(r, img) if r.camera is not None else None))
-            rows2.append(row(judged(r, img)))
-        keys = ("completeness", "pck@5", "pck@10", "all@10", "median_px")
-        lines += [f"real frames ({args.split}, {len(labels)}): | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
-        for name, rows in (("keypoint camera", rows0), ("+ image refinement", rows1), ("+ image judge (default)", rows2)):
-            s = summarise(rows, (5, 10))
-            lines.append(f"| {name} | " + " | ".join(f"{s[k]:.3f}" for k in keys) + " |")
-        lines.append("")
+    split = args.data / args.split
+    if (split / "labels.jsonl").is_file():
+        lines += real_frames_table(split, names, three, lambda n: f"{args.split}, {n}")
     if args.synthetic:
-        acc: dict[str, list[float]] = {"keypoint camera": [], "+ image refinement": [], "+ image judge (default)": []}
-
-        def acc5(camera, f):  # type: ignore[no-untyped-def]
-            if camera is None:  # a missed frame counts against completeness, not accuracy
-                return None
-            return float(evaluate_camera(camera, f.annotation, (960, 540), (5.0,)).accuracy[0])
-
-        for i in range(args.synthetic):
-            f = render_frame(args.seed, i)
-            r = cal.calibrate(f.image)
-            cams = (r.camera, refined(r, f.image) if r.camera is not None else None, judged(r, f.image))
-            for name, cam in zip(acc, cams, strict=True):
-                a = acc5(cam, f)
-                if a is not None:
-                    acc[name].append(a)
-        lines += [f"synthetic frames (seed {args.seed}, {args.synthetic}): | Score | Acc@5 | completeness |", "|---|---|---|---|"]
-        for name, a in acc.items():
-            comp = len(a) / args.synthetic
-            lines.append(f"| {name} | {comp * np.mean(a):.4f} | {np.mean(a):.4f} | {comp:.3f} |")
-        lines.append("")
+        lines += synthetic_table(args.seed, args.synthetic, names, three)
     ms = cost_pass()
 
     def fig(key: str) -> str:

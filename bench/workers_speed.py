@@ -23,7 +23,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "bench"))
 
-from _report import emit  # noqa: E402
+from _report import emit, speed_rows  # noqa: E402
 from pitchcal._io import read_jsonl  # noqa: E402
 
 
@@ -89,14 +89,7 @@ def main() -> int:
                     "(at that run's load)."
                 )
             runs[w].append((s["processed_now"], wall, s["found"], same))
-    rows = []
-    for w, rs in runs.items():
-        fps = sorted(n / wall for n, wall, _, _ in rs)
-        med = fps[(len(fps) - 1) // 2]  # the lower median
-        n, _, found, _ = rs[0]
-        same = "(reference)" if w == args.workers[0] else ("yes" if all(r[3] == "yes" for r in rs) else "**no**")
-        rows.append((w, n, n / med, found, same, ", ".join(f"{x:.2f}" for x in fps)))
-    base = rows[0][1] / rows[0][2]
+    speeds = speed_rows({w: [(n, wall) for n, wall, _, _ in rs] for w, rs in runs.items()})
     lines = [
         "# `pitchcal calibrate --workers N` (`bench/workers_speed.py`)",
         "",
@@ -108,10 +101,10 @@ def main() -> int:
         "same files as the first |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for w, n, wall, found, same, each in rows:
-        lines.append(
-            f"| {w} | {n} | {wall:.1f} | {n / wall:.2f} | {n / wall / base:.2f}x | {each} | {found} | {same} |"
-        )
+    for (w, n, wall, fps, ratio, each), rs in zip(speeds, runs.values(), strict=True):
+        found = rs[0][2]
+        same = "(reference)" if w == args.workers[0] else ("yes" if all(r[3] == "yes" for r in rs) else "**no**")
+        lines.append(f"| {w} | {n} | {wall:.1f} | {fps:.2f} | {ratio:.2f}x | {each} | {found} | {same} |")
     lines += ["", stages, f"load average after the runs: {os.getloadavg()[0]:.2f}"]
     emit(lines, args.markdown)
     return 0
