@@ -202,3 +202,6 @@ def test_help_shows_no_value_placeholder_for_flags_and_keeps_the_tune_extra() ->
     assert "<path>" in out  # options that take a value still show it
     code, out = run("tune", "--help")
     assert code == 0 and "pitchcal[tune]" in " ".join(out.split()) and "``" not in out
+    for cmd in ("calibrate", "video", "export-onnx"):  # the extras an option needs are named, not eaten as markup
+        code, out = run(cmd, "--help")
+        assert code == 0 and "pitchcal[train]" in "".join(out.split()), cmd

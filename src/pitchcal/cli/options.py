@@ -1,5 +1,6 @@
 """Options shared by the commands that run the models (calibrate, submit, video): help texts and the one place a
-Calibrator is built from them, with a one-line error for a bad weights file or a missing extra."""
+Calibrator is built from them, with a one-line error for a bad weights file or a missing extra. A ``[`` in a help
+text is escaped (``\\[train]``): the help is rich markup, which would drop ``[train]`` as a tag."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from pitchcal.cli.app import fail
 
 FLIP_TEST_HELP = "Average the models' output with the mirrored image's (2x model time, more accurate)."
 BACKEND_HELP = (
-    "Model runtime: onnx (ONNX Runtime, CPU; the default model ships as ONNX), torch (needs pitchcal[train]; CPU "
+    r"Model runtime: onnx (ONNX Runtime, CPU; the default model ships as ONNX), torch (needs pitchcal\[train]; CPU "
     "or CUDA) or auto (onnx on the CPU, torch on CUDA)."
 )
 PRECISION_HELP = (
@@ -25,7 +26,7 @@ WORKERS_HELP = (
     "(default 1: calibration in a thread of this process; more: processes; the same files either way). "
     "Ray: workers (default: one per CPU)."
 )
-ENGINE_HELP = "local (this process) or ray (one task per batch on Ray workers; needs pitchcal[ray])."
+ENGINE_HELP = r"local (this process) or ray (one task per batch on Ray workers; needs pitchcal\[ray])."
 ADDRESS_HELP = "The Ray cluster (ray://HOST:10001 or HOST:6379; default: start a local Ray on this machine)."
 MIN_CONFIDENCE_HELP = "Write no camera whose confidence is below this (reported as LOW_CONFIDENCE)."
 REFINE_IMAGE_HELP = (
@@ -33,7 +34,7 @@ REFINE_IMAGE_HELP = (
     "keypoints still agree; before/after alignment in results.jsonl)."
 )
 WEIGHTS_KEYPOINTS_HELP = "Keypoint model: safetensors or an exported .onnx (default: the embedded model)."
-DEVICE_HELP = "cpu or cuda (cuda needs pitchcal[train]; fp16 there)."
+DEVICE_HELP = r"cpu or cuda (cuda needs pitchcal\[train]; fp16 there)."
 
 
 def check_engine(engine: str, address: str | None) -> None:

@@ -201,8 +201,8 @@ def export_onnx_command(
     out: Path = typer.Option(..., "--out", help="Output .onnx (dynamic batch, float32, written atomically)."),
     opset: int = typer.Option(17, "--opset", min=17, help="ONNX opset."),
 ) -> None:
-    """Export a keypoint or line model to ONNX for ONNX Runtime (the codec, input size and model config go into the
-    file's metadata, key 'pitchcal'). Needs the pitchcal[train] extra."""
+    r"""Export a keypoint or line model to ONNX for ONNX Runtime (the codec, input size and model config go into the
+    file's metadata, key 'pitchcal'). Needs the pitchcal\[train] extra."""
     require_torch("export-onnx")
     from pitchcal.models.checkpoint import read_metadata
     from pitchcal.models.onnx_backend import export_onnx, onnx_available

@@ -11,7 +11,15 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from pitchcal.cli.app import app, fail, hold_output
-from pitchcal.cli.options import BACKEND_HELP, FLIP_TEST_HELP, PRECISION_HELP, build_calibrator, check_engine
+from pitchcal.cli.options import (
+    BACKEND_HELP,
+    DEVICE_HELP,
+    FLIP_TEST_HELP,
+    PRECISION_HELP,
+    WEIGHTS_KEYPOINTS_HELP,
+    build_calibrator,
+    check_engine,
+)
 
 if TYPE_CHECKING:
     from pitchcal.pipeline.runs import RunKey
@@ -39,13 +47,11 @@ def video_cmd(
     window: int = typer.Option(
         8, "--window", min=1, help="Smoother half-width in processed frames (the maximum lag)."
     ),
-    weights_keypoints: Path | None = typer.Option(
-        None, "--weights-keypoints", help="Keypoint model safetensors (default: the embedded model)."
-    ),
+    weights_keypoints: Path | None = typer.Option(None, "--weights-keypoints", help=WEIGHTS_KEYPOINTS_HELP),
     weights_lines: Path | None = typer.Option(
         None, "--weights-lines", help="Line model safetensors (optional)."
     ),
-    device: str = typer.Option("cpu", "--device", help="cpu or cuda (fp16 on CUDA)."),
+    device: str = typer.Option("cpu", "--device", help=DEVICE_HELP),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
     backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
     precision: str = typer.Option("auto", "--precision", help=PRECISION_HELP),
@@ -60,7 +66,7 @@ def video_cmd(
         "default): the model on every frame. 4: about 2x less CPU per frame on main-camera shots, but on clips "
         "with close-ups and cuts the followed cameras fit the markings worse (bench/results/real_video.md)."
     ),
-    engine: str = typer.Option("local", "--engine", help="local or ray (one task per video; needs pitchcal[ray])."),
+    engine: str = typer.Option("local", "--engine", help=r"local or ray (one task per video; needs pitchcal\[ray])."),
     address: str | None = typer.Option(
         None, "--address", help="The Ray cluster (default: start a local Ray on this machine)."
     ),
