@@ -14,7 +14,6 @@ same as the first count's.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import sys
@@ -24,11 +23,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "bench"))
 
-from _report import emit  # noqa: E402
+from _report import emit, speed_rows  # noqa: E402
+from pitchcal._io import read_jsonl  # noqa: E402
 
 
 def _files(out: Path) -> tuple[list[dict], dict[str, bytes]]:
-    recs = [json.loads(x) for x in (out / "results.jsonl").read_text().splitlines()]
+    recs = read_jsonl(out / "results.jsonl", bad_lines="raise")
     for r in recs:
         r.pop("timings", None)
     cams = {p.name: p.read_bytes() for p in sorted(out.glob("camera_*.json"))}
@@ -80,7 +80,7 @@ def main() -> int:
             same = "(reference)" if first is None else ("yes" if files == first else "**no**")
             if first is None:
                 first = files
-                t = [json.loads(x)["timings"] for x in (out / "results.jsonl").read_text().splitlines()]
+                t = [r["timings"] for r in read_jsonl(out / "results.jsonl", bad_lines="raise")]
                 model = 1000 * float(np.mean([x.get("model", 0.0) for x in t]))
                 solve = 1000 * float(np.mean([x.get("calibrate", 0.0) + x.get("refine_image", 0.0) for x in t]))
                 stages = (
@@ -89,14 +89,7 @@ def main() -> int:
                     "(at that run's load)."
                 )
             runs[w].append((s["processed_now"], wall, s["found"], same))
-    rows = []
-    for w, rs in runs.items():
-        fps = sorted(n / wall for n, wall, _, _ in rs)
-        med = fps[(len(fps) - 1) // 2]  # the lower median
-        n, _, found, _ = rs[0]
-        same = "(reference)" if w == args.workers[0] else ("yes" if all(r[3] == "yes" for r in rs) else "**no**")
-        rows.append((w, n, n / med, found, same, ", ".join(f"{x:.2f}" for x in fps)))
-    base = rows[0][1] / rows[0][2]
+    speeds = speed_rows({w: [(n, wall) for n, wall, _, _ in rs] for w, rs in runs.items()})
     lines = [
         "# `pitchcal calibrate --workers N` (`bench/workers_speed.py`)",
         "",
@@ -108,10 +101,10 @@ def main() -> int:
         "same files as the first |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for w, n, wall, found, same, each in rows:
-        lines.append(
-            f"| {w} | {n} | {wall:.1f} | {n / wall:.2f} | {n / wall / base:.2f}x | {each} | {found} | {same} |"
-        )
+    for (w, n, wall, fps, ratio, each), rs in zip(speeds, runs.values(), strict=True):
+        found = rs[0][2]
+        same = "(reference)" if w == args.workers[0] else ("yes" if all(r[3] == "yes" for r in rs) else "**no**")
+        lines.append(f"| {w} | {n} | {wall:.1f} | {fps:.2f} | {ratio:.2f}x | {each} | {found} | {same} |")
     lines += ["", stages, f"load average after the runs: {os.getloadavg()[0]:.2f}"]
     emit(lines, args.markdown)
     return 0

@@ -41,7 +41,10 @@ from pitchcal.evaluate.homography_iou import (
     homography_ious,
 )
 from pitchcal.evaluate.keypoint_metric import (
+    KeypointFileError,
+    KeypointFileReport,
     KeypointMetrics,
+    evaluate_keypoint_files,
     evaluate_keypoints,
     keypoint_errors,
     keypoints_from_record,
@@ -74,6 +77,8 @@ __all__ = [
     "GroundTruthError",
     "HomographyFileError",
     "IouSummary",
+    "KeypointFileError",
+    "KeypointFileReport",
     "KeypointMetrics",
     "Source",
     "Summary",
@@ -84,6 +89,7 @@ __all__ = [
     "evaluate_homography_folders",
     "evaluate_json",
     "evaluate_json_batch",
+    "evaluate_keypoint_files",
     "evaluate_keypoints",
     "evaluate_polylines",
     "evaluate_sources",

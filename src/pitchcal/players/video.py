@@ -15,7 +15,7 @@ import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from pitchcal._io import atomic_write, read_jsonl
 from pitchcal.camera import Camera
 from pitchcal.players.cameras import CameraSeries, load_cameras, video_fingerprint
 from pitchcal.video.interpolate import MAX_GAP, interpolate_cameras
+
+if TYPE_CHECKING:
+    from pitchcal.pipeline.runs import RunKey
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +47,7 @@ def complete_cameras_file(
 
     entries = read_cameras_jsonl(path)
     filled = interpolate_cameras(entries, max(max_gap, every))
+    fingerprint = video_fingerprint(video)
     lines = []
     for n, f in enumerate(sorted(filled)):
         cam, rec = filled[f]
@@ -55,7 +59,7 @@ def complete_cameras_file(
                 rec["timestamp"] = round(ta + (tb - ta) * (f - fa) / (fb - fa), 6)
             rec["camera"] = cam.to_dict()
         if n == 0:
-            rec["video"] = video_fingerprint(video)
+            rec["video"] = fingerprint
         else:
             rec.pop("video", None)
         lines.append(json.dumps(rec) + "\n")
@@ -65,7 +69,7 @@ def complete_cameras_file(
     if summary.is_file():  # the run's counts say how many frames got a camera this way
         d = json.loads(summary.read_text())
         d["interpolated"] = added
-        d["video"] = json.loads(lines[0])["video"] if lines else video_fingerprint(video)
+        d["video"] = fingerprint
         atomic_write(summary, json.dumps(d, indent=2))
     return added
 
@@ -196,7 +200,7 @@ def calibrate_video(
     """
     from pitchcal.video import VideoConfig, process_video
 
-    key = ""
+    key: RunKey | str = ""  # a detector of the caller's: no key of its settings
     if detector is None:
         if calibrator is None:
             from pitchcal.pipeline import Calibrator
