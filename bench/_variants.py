@@ -26,8 +26,8 @@ def real_frames_table(split: Path, names: Sequence[str], cameras: Cameras, title
     writes them) scored per variant: a markdown table headed by ``title(number of frames)`` (called after the
     frames are done), then a blank line."""
     from pitchcal.datasets.kp32 import read_labels
-    from pitchcal.pipeline.images import read_image
     from pitchcal.evaluate.point_metric import frame_distances, summarise
+    from pitchcal.pipeline.images import read_image
 
     labels = read_labels(split / "labels.jsonl")
     rows: dict[str, list[dict[str, Any]]] = {name: [] for name in names}
