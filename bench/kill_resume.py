@@ -8,9 +8,11 @@ The inputs are synthetic (made once under ``--work``): ``--images`` rendered fra
 ``--frames``-frame sequence of four shots (960x540 H.264). Both commands run as users run them (``python -m
 pitchcal``, the shipped model, default settings; calibrate with ``--overlay`` so that pictures are checked too).
 
-Each kill comes after a random delay, uniform between 0 and the start-up time (until the uninterrupted run's first
-result) plus twice the rest of its length divided by the number of kills: the kills land in start-up, mid-batch
-and mid-write, and together they cover most of the run; after the last kill one more run goes to the end. A kill
+Each kill lands at a random moment: a fifth of them (at random) within the start-up (a delay uniform up to the
+uninterrupted run's time to its first result: loading the model, taking the lock, reading what to resume), the
+others once the run has written a result of its own, after a further delay uniform up to 1.6 times its share of
+the work (the uninterrupted run's working time over the number of such kills): mid-batch, mid-write, between
+batches, so that together they cover most of the run; after the last kill one more run goes to the end. A kill
 counts as "mid-run" when its run had written results (results.jsonl / raw.jsonl grew), "before a result"
 otherwise, "after the end" when the run had finished. After every kill, what the killed run left is checked too:
 each camera and picture file already written, and each whole line of results.jsonl / raw.jsonl, must equal the
@@ -40,6 +42,8 @@ from _report import emit  # noqa: E402
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 ENV = {**os.environ, "PYTHONPATH": str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+STARTUP_SHARE = 0.2
+"""The share of kills aimed at a run's start-up; the others land after the run's first result of its own."""
 THIS_RUN_KEYS = ("seconds", "frames_per_second", "frames_resumed", "timings", "processed_now", "resumed")
 """What says how a run went (its timings, what it computed now and what it resumed), not what it found."""
 
@@ -105,12 +109,18 @@ def kill_and_resume(cmd: list[str], log: Path, full_s: float, startup_s: float, 
         "missed": 0,
         "inconsistent_after_kill": [],
     }
-    span = startup_s + 2.0 * (full_s - startup_s) / kills
+    working = max(full_s - startup_s, 0.1)
     for _ in range(kills):
         before = lines_in(log)
         p = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if rng.random() < STARTUP_SHARE:  # in start-up: loading, the lock, the resume scan
+            deadline = time.perf_counter() + rng.uniform(0.0, startup_s)
+        else:  # once the run has written a result of its own, within its share of the work
+            while p.poll() is None and lines_in(log) <= before:
+                time.sleep(0.02)
+            deadline = time.perf_counter() + rng.uniform(0.0, 1.6 * working / (kills * (1 - STARTUP_SHARE)))
         try:
-            p.wait(rng.uniform(0.0, span))
+            p.wait(max(deadline - time.perf_counter(), 0.0))
             counts["missed"] += 1
         except subprocess.TimeoutExpired:
             p.kill()
