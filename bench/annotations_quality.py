@@ -32,8 +32,8 @@ from pitchcal.annotations import (
     ground_line_line_indices,
     load_annotation,
 )
-from pitchcal.geometry.homography import apply, dlt, refine_homography
-from pitchcal.geometry.homography_refine import prediction_std
+from pitchcal.geometry.homography import apply, dlt
+from pitchcal.geometry.homography_refine import prediction_std, refine_points
 from pitchcal.pitch import SOCCERNET_PITCH
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,7 +45,7 @@ def lsq_homography(world: np.ndarray, image: np.ndarray) -> np.ndarray | None:
     d = dlt(world, image)
     if d is None:
         return None
-    return refine_homography(d[0], world, image) if len(world) > 4 else d[0]
+    return refine_points(d[0], world, image) if len(world) > 4 else d[0]
 
 
 def consistency_errors(d: Derived) -> dict[int, float] | None:

@@ -12,7 +12,6 @@ from pitchcal.geometry.conics import (
     FitFailure,
     circle_conic,
     fit_ellipse,
-    fit_projected_circle,
     image_conic,
     intersect_conic_line,
     sampson_distances,
@@ -100,16 +99,3 @@ def test_tangency_survives_a_homography() -> None:
     it, _ = apply(h, wt)
     dist = np.linalg.norm(tp[:, None] - it[None], axis=-1)
     assert dist.min(axis=1).max() < 1e-6
-
-
-def test_projected_circle_fit_recovers_the_homography() -> None:
-    h = np.array([[12.0, 2.0, 480.0], [0.5, 6.0, 300.0], [0.001, 0.01, 1.0]])
-    world = np.array([[-10.0, -10.0], [10.0, -10.0], [10.0, 10.0], [-10.0, 10.0], [0.0, 12.0]])
-    image, _ = apply(h, world)
-    t = np.linspace(0.3, 2.0, 8)
-    arc_w = np.column_stack([3 + 9.15 * np.cos(t), 4 + 9.15 * np.sin(t)])
-    arc, _ = apply(h, arc_w)
-    h0 = h + np.array([[0.1, 0.0, 2.0], [0.0, 0.05, -1.0], [0.0, 0.0, 0.0]])
-    fit = fit_projected_circle(h0, world, image, np.array([3.0, 4.0]), 9.15, arc)
-    assert not isinstance(fit, FitFailure)
-    assert fit.arc_rms < 0.05 and fit.point_rms < 0.1

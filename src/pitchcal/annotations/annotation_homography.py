@@ -21,7 +21,7 @@ from pitchcal.geometry.conics import circle_conic
 from pitchcal.geometry.homography import HomographyFit, apply, dlt_points_lines, orientation_signs
 from pitchcal.geometry.homography_refine import (
     AnnotationHomography,
-    annotation_residuals,
+    curve_residuals,
     fit_annotation_homography,
     line_through,
 )
@@ -198,7 +198,7 @@ def class_residuals(
         one = {m: pts}
         lines_obs, conics_obs = annotation_evidence(one, pitch)
         if lines_obs or conics_obs:
-            r = annotation_residuals(hom, lines_obs, conics_obs)
+            r = curve_residuals(hom, lines_obs, conics_obs)
             out[m] = float(np.median(r)) if len(r) else math.nan
     return out
 

@@ -16,10 +16,10 @@ from pitchcal.geometry.conics import (
     circle_conic,
     ellipse_from_conic,
     fit_ellipse,
-    fit_projected_circle,
     image_conic,
     intersect_conic_line,
 )
+from pitchcal.geometry.homography_refine import fit_projected_circle
 from pitchcal.geometry.lines import LineFit
 from pitchcal.pitch import CONIC_MARKINGS, Marking, Pitch
 

@@ -3,9 +3,10 @@
 - :mod:`pitchcal.geometry.lines`: homogeneous total-least-squares lines, intersections, the two-step refinement.
 - :mod:`pitchcal.geometry.conics`: Halir-Flusser ellipse fits, conic-line intersections, tangents via polars.
 - :mod:`pitchcal.geometry.homography`: normalised DLT (points, points + lines), the seeded homography RANSAC,
-  orientation and trust checks, the refiners' shared parameterisation and transfer residual;
-  :mod:`pitchcal.geometry.homography_refine`: refinements on annotated points, lines and arcs with their
-  covariance.
+  orientation and trust checks;
+  :mod:`pitchcal.geometry.homography_refine`: the one homography refinement (``refine_homography``: points,
+  line points and conic points in one residual vector), its parameterisation, the settings built on it (points
+  alone, an annotation with its covariance, a known circle's arc).
 - :mod:`pitchcal.geometry.ransac`: the one seeded RANSAC (estimator, residual and refit are callables; uniform
   or confidence-weighted samples).
 - :mod:`pitchcal.geometry.rotations`: the one rotation module (the only caller of ``cv2.Rodrigues`` and SciPy's

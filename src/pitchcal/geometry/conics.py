@@ -8,15 +8,12 @@ real part (one of the reference implementation's failure modes).
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from pitchcal.geometry.homography import homography_params, transfer_residuals, unparam, unparam_batch
-from pitchcal.geometry.least_squares import fd_problem
 from pitchcal.geometry.lines import unique_points
 
 FloatArray = np.ndarray
@@ -29,11 +26,11 @@ __all__ = [
     "intersect_conic_line",
     "tangent_points",
     "sampson_distances",
+    "SampsonArithmetic",
     "ellipse_points",
     "ConicLineRoots",
     "ellipse_from_conic",
-    "fit_projected_circle",
-    "ProjectedCircleFit",
+    "ellipse_geometry",
     "circle_conic",
     "image_conic",
 ]
@@ -88,16 +85,23 @@ def conic_from_coefficients(coef: FloatArray) -> FloatArray:
     return np.array([[a, b / 2, d / 2], [b / 2, c, e / 2], [d / 2, e / 2, f]])
 
 
-def sampson_distances(conic: FloatArray, points: FloatArray) -> FloatArray:
-    """(N,) first-order geometric distances (px) of (N, 2) points to a conic: the one Sampson distance of the
-    ellipse fit, the annotation homography's arcs and the projected-circle fit."""
+SampsonArithmetic = Literal["einsum", "matmul"]
+"""Two float orders of the one Sampson distance ``|pᵀ C p| / |∇(pᵀ C p)|``: ``"einsum"`` (the value as one
+einsum, the gradient's norm: the ellipse fit's and the known-circle fit's) or ``"matmul"`` (``C p`` first, then
+its products with ``p`` and twice the hypot of its first two: the annotation homography's). They agree up to
+rounding; each keeps its callers' numbers bit for bit."""
+
+
+def sampson_distances(conic: FloatArray, points: FloatArray, arithmetic: SampsonArithmetic = "einsum") -> FloatArray:
+    """First-order geometric distances (px) of (N, 2) points to a conic: (N,) for a (3, 3) conic, (B, N) for
+    (B, 3, 3) conics (per conic the same products and sums as one at a time). The one Sampson distance of the
+    ellipse fit and the homography refinement's conic term (``arithmetic``: :data:`SampsonArithmetic`)."""
     p = np.column_stack([np.asarray(points, dtype=np.float64).reshape(-1, 2), np.ones(len(points))])
-    return _sampson(conic, p)
-
-
-def _sampson(conic: FloatArray, p: FloatArray) -> FloatArray:
-    """:func:`sampson_distances` of (N, 3) homogeneous points (w = 1): (N,) for a (3, 3) conic, (B, N) for
-    (B, 3, 3) conics (per conic the same products and sums as one at a time)."""
+    if arithmetic == "matmul":
+        pc = p @ conic
+        val = np.sum(pc * p, axis=-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.abs(val) / (2.0 * np.hypot(pc[..., 0], pc[..., 1]))
     if conic.ndim == 2:
         val = np.einsum("ni,ij,nj->n", p, conic, p)
     else:
@@ -107,7 +111,9 @@ def _sampson(conic: FloatArray, p: FloatArray) -> FloatArray:
         return np.abs(val) / np.linalg.norm(grad, axis=-1)
 
 
-def _ellipse_geometry(conic: FloatArray) -> tuple[FloatArray, FloatArray, float] | None:
+def ellipse_geometry(conic: FloatArray) -> tuple[FloatArray, FloatArray, float] | None:
+    """``(centre (2,), semi-axes (2,) major first, major-axis angle rad)`` of an ellipse's conic, None when the
+    conic is not a real ellipse."""
     a2 = conic[:2, :2]
     try:
         centre = np.linalg.solve(a2, -conic[:2, 2])
@@ -174,7 +180,7 @@ def ellipse_from_conic(conic: FloatArray, points: FloatArray) -> EllipseFit | Fi
     """An :class:`EllipseFit` for a given conic and the (N, 2) points it was fitted to (rms, arc span)."""
     p = unique_points(points)
     conic = conic / np.linalg.norm(conic)
-    geo = _ellipse_geometry(conic)
+    geo = ellipse_geometry(conic)
     if geo is None:
         return FitFailure("degenerate conic")
     centre, axes, angle = geo
@@ -222,7 +228,7 @@ def intersect_conic_line(
         return "degenerate line"
     n = n / nn
     d = np.array([-n[1], n[0], 0.0])
-    geo = _ellipse_geometry(conic)
+    geo = ellipse_geometry(conic)
     ref = geo[0] if geo is not None else np.zeros(2)
     foot = ref - (float(n[:2] @ ref) + n[2]) * n[:2]
     p0 = np.array([foot[0], foot[1], 1.0])
@@ -256,7 +262,7 @@ def tangent_points(conic: FloatArray, point: FloatArray, min_separation_px: floa
     p = np.array([point[0], point[1], 1.0])
     if not np.all(np.isfinite(p)):
         return "external point is not finite"
-    geo = _ellipse_geometry(conic)
+    geo = ellipse_geometry(conic)
     if geo is None:
         return "conic is not an ellipse"
     c = np.array([*geo[0], 1.0])
@@ -295,101 +301,3 @@ def image_conic(h: FloatArray, plane_conic: FloatArray) -> FloatArray | None:
     if not np.isfinite(n) or n == 0:
         return None
     return c / n
-
-
-@dataclass(frozen=True)
-class ProjectedCircleFit:
-    """A known circle's image, fitted jointly with plane point correspondences.
-
-    Attributes:
-        h: (3, 3) refined plane -> image homography. conic: (3, 3) image conic of the circle (negative inside).
-        arc_rms: RMS Sampson distance (px) of the arc points. point_rms: RMS residual (px) of the points.
-    """
-
-    h: FloatArray
-    conic: FloatArray
-    arc_rms: float
-    point_rms: float
-
-
-def _circle_residuals_batch(
-    xs: FloatArray, k: int, srch: FloatArray, dst: FloatArray, arch: FloatArray, wc: FloatArray
-) -> FloatArray:
-    """(B, 8) homography parameters (entry ``k`` fixed to 1) -> (B, 2N + M) residuals of
-    :func:`fit_projected_circle`: the points' reprojection errors (px), then the arc points' Sampson distances to
-    the circle's image (1e3 where it has none). Batched, element for element the same arithmetic as
-    :func:`image_conic` + :func:`sampson_distances` per homography."""
-    hb = unparam_batch(xs, k)
-    r1 = transfer_residuals(hb, srch, dst)
-    r2 = np.full((len(hb), len(arch)), 1e3)
-    try:
-        hi = np.linalg.inv(hb)
-    except np.linalg.LinAlgError:
-        for b, hh in enumerate(hb):
-            c1 = image_conic(hh, wc)
-            if c1 is not None:
-                r2[b] = _sampson(c1, arch)
-    else:
-        c = np.transpose(hi, (0, 2, 1)) @ wc @ hi
-        flat = c.reshape(len(c), 9)  # Frobenius norms, bit for bit np.linalg.norm of each (3, 3)
-        norms = np.sqrt((flat[:, None, :] @ flat[:, :, None])[:, 0, 0])
-        ok = np.isfinite(norms) & (norms != 0)
-        if ok.any():
-            r2[ok] = _sampson(c[ok] / norms[ok, None, None], arch)
-    out = np.concatenate([r1, r2], axis=1)
-    return np.where(np.isfinite(out), out, 1e3)
-
-
-def fit_projected_circle(
-    h0: FloatArray,
-    plane_points: FloatArray,
-    image_points: FloatArray,
-    centre: FloatArray,
-    radius: float,
-    arc: FloatArray,
-    f_scale_px: float = 3.0,
-) -> ProjectedCircleFit | FitFailure:
-    """Refine a plane homography on point correspondences and an arc of a known circle together.
-
-    A general ellipse has 5 free parameters, which a short, noisy arc does not determine; the arc of a known
-    circle (radius, centre on the pitch) under a homography that must also map the known points is far better
-    constrained. Robust (soft-L1) least squares on the point residuals and the arc points' Sampson distances.
-
-    Args:
-        h0: (3, 3) initial homography (plane -> image). plane_points / image_points: (N, 2) correspondences.
-        centre, radius: the circle on the plane. arc: (M, 2) annotated image points of the circle.
-    """
-    wc = circle_conic(centre, radius)
-    src = np.asarray(plane_points, dtype=np.float64)
-    dst = np.asarray(image_points, dtype=np.float64)
-    arc = np.asarray(arc, dtype=np.float64)
-    x0, k = homography_params(h0)
-    srch = np.column_stack([src, np.ones(len(src))])
-    arch = np.column_stack([arc, np.ones(len(arc))])
-
-    resid, jac = fd_problem(functools.partial(_circle_residuals_batch, k=k, srch=srch, dst=dst, arch=arch, wc=wc))
-
-    try:
-        r = least_squares(
-            resid, x0, jac=jac, method="trf", tr_solver="exact", loss="soft_l1",
-            f_scale=f_scale_px, max_nfev=200,
-        )  # fmt: skip
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        return FitFailure(f"joint fit failed: {exc}")
-    h = unparam(r.x, k)
-    c = image_conic(h, wc)
-    if c is None or _ellipse_geometry(c) is None:
-        return FitFailure("the circle's image is not an ellipse")
-    geo = _ellipse_geometry(c)
-    assert geo is not None
-    if float(np.array([*geo[0], 1.0]) @ c @ np.array([*geo[0], 1.0])) > 0:
-        c = -c
-    res = resid(r.x)
-    n1 = 2 * len(src)
-    pr = res[:n1].reshape(-1, 2)
-    return ProjectedCircleFit(
-        h=h / np.linalg.norm(h),
-        conic=c,
-        arc_rms=float(np.sqrt(np.mean(res[n1:] ** 2))),
-        point_rms=float(np.sqrt(np.mean(np.sum(pr**2, axis=1)))),
-    )

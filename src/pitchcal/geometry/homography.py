@@ -1,7 +1,8 @@
 """Plane homographies that can be trusted: normalised DLT (points, and points with lines), a seeded RANSAC,
 the orientation of a real camera, and the checks before any use.
 
-The one homography module of pitchcal: the annotation pipeline and the solver both estimate here. The reference
+The one homography estimation module of pitchcal: the annotation pipeline and the solver both estimate here (and
+refine through :func:`pitchcal.geometry.homography_refine.refine_homography`, the one refinement). The reference
 implementation projects pitch points through an unchecked ``cv2.findHomography`` and, when the fit collapses,
 piles many keypoints onto one pixel. Here a homography is only used when it passes every check of
 :func:`fit_trusted_homography`: enough inliers, spread in both planes, a low residual on its own inputs, a
@@ -16,9 +17,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from pitchcal.geometry.least_squares import fd_jacobian
+from pitchcal.geometry.homography_refine import refine_points
 from pitchcal.geometry.ransac import minimal_samples, ransac
 
 FloatArray = np.ndarray
@@ -39,15 +39,10 @@ __all__ = [
     "dlt",
     "dlt_points_lines",
     "fit_trusted_homography",
-    "homography_params",
     "orientation_sign",
     "orientation_signs",
     "ransac_homography",
-    "refine_homography",
-    "transfer_residuals",
     "triangle_orientation_vote",
-    "unparam",
-    "unparam_batch",
 ]
 
 
@@ -227,68 +222,6 @@ def triangle_orientation_vote(
     return int(same.sum()), int((~same).sum())
 
 
-def refine_homography(h: FloatArray, src: FloatArray, dst: FloatArray) -> FloatArray:
-    """Levenberg-Marquardt refinement of the geometric (image-side) error of ``h`` on (N, 2) correspondences
-    (the DLT minimises an algebraic error); the largest element is held fixed. Unit norm; ``h`` on failure."""
-    x0, k = homography_params(h)
-    srch = np.column_stack([src, np.ones(len(src))])
-
-    def resid_batch(xs: FloatArray) -> FloatArray:
-        r = transfer_residuals(unparam_batch(xs, k), srch, dst)
-        return np.where(np.isfinite(r), r, 1e3)
-
-    def resid(x: FloatArray) -> FloatArray:
-        return resid_batch(x[None, :])[0]
-
-    def jac(x: FloatArray) -> FloatArray:
-        return fd_jacobian(resid_batch, x)
-
-    try:
-        r = least_squares(resid, x0, jac=jac, method="lm", max_nfev=200)
-    except (ValueError, np.linalg.LinAlgError):
-        return h
-    out = unparam(r.x, k)
-    if not np.all(np.isfinite(out)):
-        return h
-    out = out / np.linalg.norm(out)
-    return out
-
-
-def homography_params(h: FloatArray) -> tuple[FloatArray, int]:
-    """The refiners' parameterisation: ``h`` scaled so that its largest element is 1, that element's flat index
-    ``k`` held fixed, the other 8 free -> ``((8,) free parameters, k)``."""
-    hs = h / h.flat[int(np.argmax(np.abs(h)))]
-    k = int(np.argmax(np.abs(hs)))
-    return np.delete(hs.ravel(), k), k
-
-
-def unparam(x: FloatArray, k: int) -> FloatArray:
-    """(8,) free parameters -> (3, 3) homography with element ``k`` fixed to 1 (inverse of :func:`homography_params`)."""
-    return np.insert(x, k, 1.0).reshape(3, 3)
-
-
-def transfer_residuals(hs: FloatArray, srch: FloatArray, dst: FloatArray) -> FloatArray:
-    """(B, 2N) transfer residuals ``H src - dst`` (x, y per point) of (B, 3, 3) homographies, the refiners' point
-    term; element for element the arithmetic of :func:`apply` per homography (non-finite where w = 0).
-
-    Args:
-        hs: (B, 3, 3). srch: (N, 3) homogeneous source points (w = 1). dst: (N, 2) target points.
-    """
-    p = srch @ np.transpose(hs, (0, 2, 1))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return (p[..., :2] / p[..., 2:3] - dst).reshape(len(hs), -1)
-
-
-def unparam_batch(xs: FloatArray, k: int) -> FloatArray:
-    """(B, 8) free parameters -> (B, 3, 3) homographies with element ``k`` fixed to 1 (batched :func:`unparam`)."""
-    xs = np.asarray(xs, dtype=np.float64).reshape(-1, 8)
-    out = np.empty((len(xs), 9))
-    out[:, :k] = xs[:, :k]
-    out[:, k] = 1.0
-    out[:, k + 1 :] = xs[:, k:]
-    return out.reshape(-1, 3, 3)
-
-
 def _minimal_homographies(
     sn: FloatArray, dn: FloatArray, samples: np.ndarray, min_gap: float
 ) -> tuple[FloatArray, BoolArray]:
@@ -311,7 +244,8 @@ def ransac_homography(
 
     Two settings of the one RANSAC (:func:`pitchcal.geometry.ransac.ransac`):
 
-    - the annotation pipeline (default): 3 refits on the inliers, each polished by :func:`refine_homography`;
+    - the annotation pipeline (default): 3 refits on the inliers, each polished by
+      :func:`~pitchcal.geometry.homography_refine.refine_points`;
       ``"mean"`` spread, the ``"choice"`` sample stream;
     - ``solver=True``: first the DLT of all points, the answer when it explains every point (clean data needs no
       sampling); else 2 refits, plain DLTs (the camera refinement follows); ``"rms"`` spread, the
@@ -334,7 +268,7 @@ def ransac_homography(
         res = dlt(src[mask], dst[mask], min_gap=_MIN_REFIT_GAP if solver else 0.0, spread=spread)
         if res is None:
             return None
-        return res[0] if solver or mask.sum() <= 4 else refine_homography(res[0], src[mask], dst[mask])
+        return res[0] if solver or mask.sum() <= 4 else refine_points(res[0], src[mask], dst[mask])
 
     def errors(h: FloatArray) -> FloatArray:
         e = np.linalg.norm(apply(h, src)[0] - dst, axis=1)

@@ -1,41 +1,313 @@
-"""Homographies refined on everything an annotation holds: points, line points and arc points, with the
-first-order covariance of the result (prediction standard deviations for the keypoints it fills in).
+"""The one homography refinement: :func:`refine_homography` fits a plane -> image homography to points, points on
+known lines and points on known conics in one residual vector (:class:`RefinementTerms`), one SciPy
+``least_squares`` call, and reports the result by term (:class:`HomographyRefinement`).
+
+Every refinement of pitchcal is a setting of it:
+
+- :func:`refine_points`: points alone, Levenberg-Marquardt (the annotation RANSAC's refits);
+- :func:`fit_annotation_homography`: points, annotated line points and arc points, soft-L1, with the first-order
+  covariance of the result (prediction standard deviations for the keypoints it fills in);
+- :func:`fit_projected_circle`: points and the arc of one known circle, soft-L1.
+
+The parameterisation (:func:`homography_params`: the largest element held at 1, the other 8 free) and the
+forward-difference Jacobian (:func:`pitchcal.geometry.least_squares.fd_problem`) are shared by all of them.
 """
 
 from __future__ import annotations
 
-import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from pitchcal.geometry.conics import sampson_distances
-from pitchcal.geometry.homography import apply, homography_params, transfer_residuals, unparam, unparam_batch
+from pitchcal.geometry.conics import (
+    FitFailure,
+    circle_conic,
+    ellipse_geometry,
+    image_conic,
+    sampson_distances,
+)
 from pitchcal.geometry.least_squares import fd_problem
 
 FloatArray = np.ndarray
+LineEvidence = tuple[FloatArray, FloatArray]
+"""(world line (3,) ``a x + b y + c = 0``, image points (M, 2) px on its image)."""
+ConicEvidence = tuple[FloatArray, FloatArray]
+"""(world conic (3, 3), image points (M, 2) px on its image)."""
 
 __all__ = [
     "AnnotationHomography",
-    "annotation_residuals",
+    "ConicEvidence",
+    "HomographyRefinement",
+    "LineEvidence",
+    "ProjectedCircleFit",
+    "RefinementTerms",
+    "curve_residuals",
     "fit_annotation_homography",
+    "fit_projected_circle",
+    "homography_params",
     "line_through",
     "prediction_std",
+    "refine_homography",
+    "refine_points",
+    "transfer_residuals",
+    "unparam",
+    "unparam_batch",
 ]
+
+UNDEFINED_RESIDUAL_PX = 1e3
+"""What the solver sees for a residual that is not finite (a point mapped to infinity, a singular homography)."""
+
+
+def homography_params(h: FloatArray) -> tuple[FloatArray, int]:
+    """The refiners' parameterisation: ``h`` scaled so that its largest element is 1, that element's flat index
+    ``k`` held fixed, the other 8 free -> ``((8,) free parameters, k)``."""
+    hs = h / h.flat[int(np.argmax(np.abs(h)))]
+    k = int(np.argmax(np.abs(hs)))
+    return np.delete(hs.ravel(), k), k
+
+
+def unparam(x: FloatArray, k: int) -> FloatArray:
+    """(8,) free parameters -> (3, 3) homography with element ``k`` fixed to 1 (inverse of :func:`homography_params`)."""
+    return np.insert(x, k, 1.0).reshape(3, 3)
+
+
+def unparam_batch(xs: FloatArray, k: int) -> FloatArray:
+    """(B, 8) free parameters -> (B, 3, 3) homographies with element ``k`` fixed to 1 (batched :func:`unparam`)."""
+    xs = np.asarray(xs, dtype=np.float64).reshape(-1, 8)
+    out = np.empty((len(xs), 9))
+    out[:, :k] = xs[:, :k]
+    out[:, k] = 1.0
+    out[:, k + 1 :] = xs[:, k:]
+    return out.reshape(-1, 3, 3)
+
+
+def transfer_residuals(hs: FloatArray, srch: FloatArray, dst: FloatArray) -> FloatArray:
+    """(B, 2N) transfer residuals ``H src - dst`` (x, y per point) of (B, 3, 3) homographies, the point term;
+    element for element the arithmetic of :func:`pitchcal.geometry.homography.apply` per homography (non-finite
+    where w = 0).
+
+    Args:
+        hs: (B, 3, 3). srch: (N, 3) homogeneous source points (w = 1). dst: (N, 2) target points.
+    """
+    p = srch @ np.transpose(hs, (0, 2, 1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (p[..., :2] / p[..., 2:3] - dst).reshape(len(hs), -1)
+
+
+def line_through(a: FloatArray, b: FloatArray) -> FloatArray:
+    """(3,) homogeneous line through two (2,) points."""
+    return np.cross([a[0], a[1], 1.0], [b[0], b[1], 1.0])
+
+
+def _inverses(hs: FloatArray) -> tuple[FloatArray, np.ndarray | None]:
+    """(B, 3, 3) inverses and the (B,) mask of singular homographies (None when none is; their rows are NaN)."""
+    try:
+        return np.linalg.inv(hs), None
+    except np.linalg.LinAlgError:
+        out = np.full(hs.shape, np.nan)
+        singular = np.zeros(len(hs), dtype=bool)
+        for b, h in enumerate(hs):
+            try:
+                out[b] = np.linalg.inv(h)
+            except np.linalg.LinAlgError:
+                singular[b] = True
+        return out, singular
+
+
+class RefinementTerms:
+    """What a homography is fitted to, stacked once for fast batched residuals: the residual vector is the points'
+    transfer residuals (x, y per point, px), then every line point's distance to its line's image, then every
+    conic point's Sampson distance to its conic's image, in the order given.
+
+    Args:
+        points: (plane (N, 2), image (N, 2)) correspondences, or None. lines, conics: :data:`LineEvidence`,
+            :data:`ConicEvidence`.
+        normalise_conics: scale each image conic to unit Frobenius norm before its Sampson distance, in the
+            ``"einsum"`` arithmetic (the known-circle fit's); otherwise the raw image conic's, in the ``"matmul"``
+            one (the annotation fit's; :data:`~pitchcal.geometry.conics.SampsonArithmetic`). The two agree up to
+            rounding; each keeps its callers' numbers bit for bit.
+    """
+
+    def __init__(
+        self,
+        points: tuple[FloatArray, FloatArray] | None = None,
+        lines: Sequence[LineEvidence] = (),
+        conics: Sequence[ConicEvidence] = (),
+        normalise_conics: bool = False,
+    ) -> None:
+        src, dst = (np.zeros((0, 2)), np.zeros((0, 2))) if points is None else points
+        src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
+        self.dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
+        self.srch = np.column_stack([src, np.ones(len(src))])
+        self.wl = np.array([wl for wl, _ in lines]).reshape(-1, 3)
+        pts = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for _, p in lines]
+        self.lp = np.concatenate(pts) if pts else np.zeros((0, 2))
+        self.lidx = np.concatenate([np.full(len(p), i) for i, p in enumerate(pts)]) if pts else np.zeros(0, int)
+        self.conics = [(wc, np.asarray(p, dtype=np.float64).reshape(-1, 2)) for wc, p in conics]
+        self.normalise_conics = normalise_conics
+
+    @property
+    def n_points(self) -> int:
+        return len(self.srch)
+
+    @property
+    def n_line_points(self) -> int:
+        return len(self.lp)
+
+    def residuals(self, hs: FloatArray) -> FloatArray:
+        """(B, R) residuals of (B, 3, 3) homographies, :data:`UNDEFINED_RESIDUAL_PX` where not finite."""
+        parts = [transfer_residuals(hs, self.srch, self.dst)]
+        if len(self.lp) or self.conics:
+            parts.append(self.curve_residuals(hs))
+        r = np.concatenate(parts, axis=1)
+        return np.where(np.isfinite(r), r, UNDEFINED_RESIDUAL_PX)
+
+    def curve_residuals(self, hs: FloatArray) -> FloatArray:
+        """(B, L + M) distances (px) of the line and conic points under (B, 3, 3) homographies (inf or NaN where
+        undefined: a singular homography, a line or conic mapped to infinity)."""
+        hi, singular = _inverses(hs)
+        out = []
+        if len(self.lp):
+            li = self.wl @ hi  # rows: (H^-T l)^T = l^T H^-1
+            li = li / np.hypot(li[..., 0], li[..., 1])[..., None]
+            g = li[:, self.lidx]
+            out.append(np.abs(self.lp[:, 0] * g[..., 0] + self.lp[:, 1] * g[..., 1] + g[..., 2]))
+        for wc, p in self.conics:
+            c = np.transpose(hi, (0, 2, 1)) @ wc @ hi
+            out.append(_unit_conic_distances(c, p) if self.normalise_conics else sampson_distances(c, p, "matmul"))
+        r = np.concatenate(out, axis=1) if out else np.zeros((len(hs), 0))
+        if singular is not None:
+            r[singular] = np.inf
+        return r
+
+
+def _unit_conic_distances(c: FloatArray, p: FloatArray) -> FloatArray:
+    """(B, M) Sampson distances of (M, 2) points to (B, 3, 3) conics scaled to unit Frobenius norm (inf where
+    the norm is 0 or not finite); per conic the arithmetic of :func:`~pitchcal.geometry.conics.image_conic`."""
+    flat = c.reshape(len(c), 9)  # Frobenius norms, bit for bit np.linalg.norm of each (3, 3)
+    norms = np.sqrt((flat[:, None, :] @ flat[:, :, None])[:, 0, 0])
+    ok = np.isfinite(norms) & (norms != 0)
+    out = np.full((len(c), len(p)), np.inf)
+    if ok.any():
+        out[ok] = sampson_distances(c[ok] / norms[ok, None, None], p)
+    return out
+
+
+def curve_residuals(
+    h: FloatArray, lines: Sequence[LineEvidence] = (), conics: Sequence[ConicEvidence] = ()
+) -> FloatArray:
+    """(sum M,) distances (px) of annotated points to the images of known plane lines and conics under ``h``
+    (the line and conic terms of :class:`RefinementTerms`; inf where undefined)."""
+    r = RefinementTerms(lines=lines, conics=conics).curve_residuals(np.asarray(h, dtype=np.float64)[None])[0]
+    return np.where(np.isfinite(r), r, np.inf)
+
+
+@dataclass(frozen=True)
+class HomographyRefinement:
+    """What :func:`refine_homography` found.
+
+    Attributes:
+        h: (3, 3) the refined homography, element ``k`` = 1 (not unit norm). x: (8,) its free parameters.
+        residuals: (R,) at ``x`` in the order of :class:`RefinementTerms` (px), None when ``x`` is not finite.
+        jac: (R, 8) the solver's Jacobian at ``x`` (with a robust loss, scaled by it: ``JᵀJ`` approximates the
+            cost's Hessian). n_points: N. n_line_points: the line points' count.
+    """
+
+    h: FloatArray
+    x: FloatArray
+    k: int
+    residuals: FloatArray | None
+    jac: FloatArray
+    n_points: int
+    n_line_points: int
+
+    @property
+    def finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.x)))
+
+    def _residuals(self) -> FloatArray:
+        if self.residuals is None:
+            raise ValueError("the refinement did not converge to finite parameters")
+        return self.residuals
+
+    @property
+    def point_residuals(self) -> FloatArray:
+        """(N, 2) the points' transfer residuals (px)."""
+        return self._residuals()[: 2 * self.n_points].reshape(-1, 2)
+
+    @property
+    def curve_residuals(self) -> FloatArray:
+        """(L + M,) the line points' then the conic points' distances (px)."""
+        return self._residuals()[2 * self.n_points :]
+
+
+def refine_homography(
+    h0: FloatArray,
+    points: tuple[FloatArray, FloatArray] | None = None,
+    lines: Sequence[LineEvidence] = (),
+    conics: Sequence[ConicEvidence] = (),
+    *,
+    normalise_conics: bool = False,
+    method: str = "trf",
+    loss: str = "linear",
+    f_scale: float = 1.0,
+    max_nfev: int | None = None,
+    x_scale: float | str | None = None,
+) -> HomographyRefinement | FitFailure:
+    """Refine the plane -> image homography ``h0`` on point correspondences, line points and conic points together.
+
+    The geometric (image-side) errors of :class:`RefinementTerms` are minimised by SciPy's ``least_squares``
+    (``method``, ``loss``, ``f_scale``, ``max_nfev``, ``x_scale`` passed on; None: SciPy's default) over the 8
+    free parameters of :func:`homography_params`, with a batched forward-difference Jacobian.
+
+    Args:
+        h0: (3, 3) start. points: (plane (N, 2), image (N, 2)) or None. lines, conics: known plane lines and
+            conics with the image points on their images. normalise_conics: see :class:`RefinementTerms`.
+
+    Returns:
+        :class:`HomographyRefinement` (check ``finite``), or :class:`~pitchcal.geometry.conics.FitFailure` with
+        the solver's error message when it raised.
+    """
+    terms = RefinementTerms(points, lines, conics, normalise_conics)
+    x0, k = homography_params(h0)
+    resid, jac = fd_problem(lambda xs: terms.residuals(unparam_batch(xs, k)))
+    try:
+        r = least_squares(
+            resid, x0, jac=jac, method=method, loss=loss, f_scale=f_scale, max_nfev=max_nfev, x_scale=x_scale
+        )
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return FitFailure(str(exc))
+    finite = bool(np.all(np.isfinite(r.x)))
+    return HomographyRefinement(
+        h=unparam(r.x, k),
+        x=r.x,
+        k=k,
+        residuals=resid(r.x) if finite else None,
+        jac=r.jac,
+        n_points=terms.n_points,
+        n_line_points=terms.n_line_points,
+    )
+
+
+def refine_points(h: FloatArray, src: FloatArray, dst: FloatArray) -> FloatArray:
+    """Levenberg-Marquardt refinement of the geometric (image-side) error of ``h`` on (N, 2) correspondences
+    (the DLT minimises an algebraic error). Unit norm; ``h`` on failure."""
+    fit = refine_homography(h, (src, dst), method="lm", max_nfev=200)
+    if isinstance(fit, FitFailure) or not fit.finite:
+        return h
+    return fit.h / np.linalg.norm(fit.h)
 
 
 def _jac(x: FloatArray, k: int, pts: FloatArray, eps: float = 1e-7) -> FloatArray:
-    """(2N, 8) Jacobian of the mapped points with respect to the 8 free homography parameters."""
-    base, _ = apply(unparam(x, k), pts)
-    cols = []
-    for j in range(len(x)):
-        step = eps * max(1.0, abs(x[j]))
-        xp = x.copy()
-        xp[j] += step
-        mp, _ = apply(unparam(xp, k), pts)
-        cols.append(((mp - base) / step).ravel())
-    return np.column_stack(cols)
+    """(2N, 8) Jacobian of the mapped points with respect to the 8 free homography parameters (forward steps
+    ``eps max(1, |x|)``)."""
+    steps = eps * np.maximum(1.0, np.abs(x))
+    xs = np.repeat(x[None, :], len(x) + 1, axis=0)
+    xs[np.arange(1, len(x) + 1), np.arange(len(x))] += steps
+    mapped = transfer_residuals(unparam_batch(xs, k), np.column_stack([pts, np.ones(len(pts))]), np.zeros_like(pts))
+    return ((mapped[1:] - mapped[0]) / steps[:, None]).T
 
 
 def prediction_std(
@@ -51,8 +323,7 @@ def prediction_std(
     dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
     x, k = homography_params(h)
     j = _jac(x, k, src)
-    m, _ = apply(h, src)
-    res = (m - dst).ravel()
+    res = transfer_residuals(h[None], np.column_stack([src, np.ones(len(src))]), dst)[0]
     dof = len(res) - 8
     sigma2 = float(res @ res / dof) if dof > 0 else 0.0
     sigma2 = max(sigma2, min_sigma_px**2)
@@ -60,45 +331,14 @@ def prediction_std(
         cov = sigma2 * np.linalg.pinv(j.T @ j)
     except np.linalg.LinAlgError:
         return np.full(len(query), np.inf)
+    return _std(x, k, cov, query)
+
+
+def _std(x: FloatArray, k: int, cov: FloatArray, query: FloatArray) -> FloatArray:
+    """(M,) larger principal std (px) of the mapped (M, 2) query points under parameter covariance ``cov``."""
     jq = _jac(x, k, np.asarray(query, dtype=np.float64).reshape(-1, 2)).reshape(-1, 2, 8)
     pc = np.einsum("nij,jk,nlk->nil", jq, cov, jq)
-    ev = np.linalg.eigvalsh(pc)
-    return np.sqrt(np.maximum(ev[:, -1], 0.0))
-
-
-def line_through(a: FloatArray, b: FloatArray) -> FloatArray:
-    """(3,) homogeneous line through two (2,) points."""
-    return np.cross([a[0], a[1], 1.0], [b[0], b[1], 1.0])
-
-
-def annotation_residuals(
-    h: FloatArray,
-    lines: list[tuple[FloatArray, FloatArray]],
-    conics: list[tuple[FloatArray, FloatArray]],
-) -> FloatArray:
-    """Distances (px) of annotated image points to the images of known plane lines and conics under ``h``.
-
-    Args:
-        h: (3, 3) plane -> image. lines: (world line (3,), image points (N, 2)) pairs. conics: (world conic
-            (3, 3), image points (M, 2)) pairs.
-
-    Returns:
-        (sum N + sum M,) point-to-line distances and Sampson distances, px (inf when ``h`` is singular).
-    """
-    try:
-        hi = np.linalg.inv(h)
-    except np.linalg.LinAlgError:
-        n = sum(len(p) for _, p in lines) + sum(len(p) for _, p in conics)
-        return np.full(n, np.inf)
-    out = []
-    for wl, pts in lines:
-        li = hi.T @ wl
-        nn = math.hypot(li[0], li[1])
-        p = np.asarray(pts, dtype=np.float64)
-        out.append(np.abs(p @ li[:2] + li[2]) / nn if nn > 0 else np.full(len(p), np.inf))
-    for wc, pts in conics:
-        out.append(sampson_distances(hi.T @ wc @ hi, pts))
-    return np.concatenate(out) if out else np.zeros(0)
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(pc)[:, -1], 0.0))
 
 
 @dataclass
@@ -119,73 +359,16 @@ class AnnotationHomography:
 
     def std(self, query: FloatArray) -> FloatArray:
         """(M,) prediction std (px, larger principal axis) at (M, 2) plane points."""
-        x, _ = _param_fixed(self.h, self.k)
-        jq = _jac(x, self.k, np.asarray(query, dtype=np.float64).reshape(-1, 2)).reshape(-1, 2, 8)
-        pc = np.einsum("nij,jk,nlk->nil", jq, self.cov, jq)
-        return np.sqrt(np.maximum(np.linalg.eigvalsh(pc)[:, -1], 0.0))
-
-
-def _param_fixed(h: FloatArray, k: int) -> tuple[FloatArray, int]:
-    hs = h / h.flat[k]
-    return np.delete(hs.ravel(), k), k
-
-
-class _Evidence:
-    """Annotated lines and conics stacked once, for fast residuals in the refinement loop."""
-
-    def __init__(self, lines: list[tuple[FloatArray, FloatArray]], conics: list[tuple[FloatArray, FloatArray]]):
-        self.wl = np.array([wl for wl, _ in lines]).reshape(-1, 3)
-        pts = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for _, p in lines]
-        self.lp = np.concatenate(pts) if pts else np.zeros((0, 2))
-        self.lidx = np.concatenate([np.full(len(p), i) for i, p in enumerate(pts)]) if pts else np.zeros(0, int)
-        self.conics = [(wc, np.column_stack([np.asarray(p, float), np.ones(len(p))])) for wc, p in conics]
-
-    def residuals(self, h: FloatArray) -> FloatArray:
-        try:
-            hi = np.linalg.inv(h)
-        except np.linalg.LinAlgError:
-            return np.full(len(self.lp) + sum(len(p) for _, p in self.conics), np.inf)
-        out = []
-        if len(self.lp):
-            li = self.wl @ hi  # rows: (H^-T l)^T = l^T H^-1
-            li = li / np.hypot(li[:, 0], li[:, 1])[:, None]
-            g = li[self.lidx]
-            out.append(np.abs(self.lp[:, 0] * g[:, 0] + self.lp[:, 1] * g[:, 1] + g[:, 2]))
-        for wc, p in self.conics:
-            c = hi.T @ wc @ hi
-            pc = p @ c
-            val = np.sum(pc * p, axis=1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                out.append(np.abs(val) / (2.0 * np.hypot(pc[:, 0], pc[:, 1])))
-        return np.concatenate(out) if out else np.zeros(0)
-
-    def residuals_batch(self, hs: FloatArray) -> FloatArray:
-        """(B, R) :meth:`residuals` of (B, 3, 3) homographies at once (falls back per item when one is singular)."""
-        try:
-            hi = np.linalg.inv(hs)
-        except np.linalg.LinAlgError:
-            return np.stack([self.residuals(h) for h in hs])
-        out = []
-        if len(self.lp):
-            li = self.wl @ hi
-            li = li / np.hypot(li[..., 0], li[..., 1])[..., None]
-            g = li[:, self.lidx]
-            out.append(np.abs(self.lp[:, 0] * g[..., 0] + self.lp[:, 1] * g[..., 1] + g[..., 2]))
-        for wc, p in self.conics:
-            c = np.transpose(hi, (0, 2, 1)) @ wc @ hi
-            pc = p @ c
-            val = np.sum(pc * p, axis=2)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                out.append(np.abs(val) / (2.0 * np.hypot(pc[..., 0], pc[..., 1])))
-        return np.concatenate(out, axis=1) if out else np.zeros((len(hs), 0))
+        hs = self.h / self.h.flat[self.k]
+        return _std(np.delete(hs.ravel(), self.k), self.k, self.cov, query)
 
 
 def fit_annotation_homography(
     h0: FloatArray,
     src: FloatArray,
     dst: FloatArray,
-    lines: list[tuple[FloatArray, FloatArray]],
-    conics: list[tuple[FloatArray, FloatArray]],
+    lines: Sequence[LineEvidence],
+    conics: Sequence[ConicEvidence],
     f_scale_px: float = 2.0,
     min_sigma_px: float = 1.0,
 ) -> AnnotationHomography | None:
@@ -199,41 +382,77 @@ def fit_annotation_homography(
         h0: (3, 3) start. src, dst: (N, 2) points. lines: (world line (3,), image points (M, 2)) pairs. conics:
             (world conic (3, 3), image points (M, 2)) pairs.
     """
-    src = np.asarray(src, dtype=np.float64).reshape(-1, 2)
-    dst = np.asarray(dst, dtype=np.float64).reshape(-1, 2)
-    ev = _Evidence(lines, conics)
-    x0, k = homography_params(h0)
-    srch = np.column_stack([src, np.ones(len(src))])
-
-    def resid_batch(xs: FloatArray) -> FloatArray:
-        hs = unparam_batch(xs, k)
-        r = np.concatenate([transfer_residuals(hs, srch, dst), ev.residuals_batch(hs)], axis=1)
-        return np.where(np.isfinite(r), r, 1e3)
-
-    resid, jac = fd_problem(resid_batch)
-
-    try:
-        r = least_squares(
-            resid, x0, jac=jac, method="trf", tr_solver="exact", loss="soft_l1", f_scale=f_scale_px, max_nfev=60,
-            x_scale="jac",
-        )  # fmt: skip
-    except (ValueError, np.linalg.LinAlgError):
+    fit = refine_homography(
+        h0, (src, dst), lines, conics, loss="soft_l1", f_scale=f_scale_px, max_nfev=60, x_scale="jac"
+    )
+    if isinstance(fit, FitFailure) or fit.residuals is None:
         return None
-    if not np.all(np.isfinite(r.x)):
-        return None
-    h = unparam(r.x, k)
-    res = resid(r.x)
-    n_pt = 2 * len(src)
-    pt = res[:n_pt].reshape(-1, 2)
+    res = fit.residuals
+    pt = fit.point_residuals
     point_mean = float(np.mean(np.linalg.norm(pt, axis=1))) if len(pt) else 0.0
-    curve = np.abs(res[n_pt:])
+    curve = np.abs(fit.curve_residuals)
     curve_mean = float(np.mean(np.minimum(curve, 50.0))) if len(curve) else 0.0
     dof = len(res) - 8
     robust = np.minimum(np.abs(res), 3 * f_scale_px)
     sigma = max(float(np.sqrt(robust @ robust / dof)) if dof > 0 else 0.0, min_sigma_px)
-    j = r.jac
     try:
-        cov = sigma**2 * np.linalg.pinv(j.T @ j)
+        cov = sigma**2 * np.linalg.pinv(fit.jac.T @ fit.jac)
     except np.linalg.LinAlgError:
         return None
-    return AnnotationHomography(h=h, point_mean=point_mean, curve_mean=curve_mean, sigma=sigma, cov=cov, k=k)
+    return AnnotationHomography(h=fit.h, point_mean=point_mean, curve_mean=curve_mean, sigma=sigma, cov=cov, k=fit.k)
+
+
+@dataclass(frozen=True)
+class ProjectedCircleFit:
+    """A known circle's image, fitted jointly with plane point correspondences.
+
+    Attributes:
+        h: (3, 3) refined plane -> image homography. conic: (3, 3) image conic of the circle (negative inside).
+        arc_rms: RMS Sampson distance (px) of the arc points. point_rms: RMS residual (px) of the points.
+    """
+
+    h: FloatArray
+    conic: FloatArray
+    arc_rms: float
+    point_rms: float
+
+
+def fit_projected_circle(
+    h0: FloatArray,
+    plane_points: FloatArray,
+    image_points: FloatArray,
+    centre: FloatArray,
+    radius: float,
+    arc: FloatArray,
+    f_scale_px: float = 3.0,
+) -> ProjectedCircleFit | FitFailure:
+    """Refine a plane homography on point correspondences and an arc of a known circle together.
+
+    A general ellipse has 5 free parameters, which a short, noisy arc does not determine; the arc of a known
+    circle (radius, centre on the plane) under a homography that must also map the known points is far better
+    constrained. Robust (soft-L1) least squares on the point residuals and the arc points' Sampson distances to
+    the circle's unit-norm image conic.
+
+    Args:
+        h0: (3, 3) initial homography (plane -> image). plane_points / image_points: (N, 2) correspondences.
+        centre, radius: the circle on the plane. arc: (M, 2) annotated image points of the circle.
+    """
+    wc = circle_conic(centre, radius)
+    fit = refine_homography(
+        h0, (plane_points, image_points), conics=[(wc, np.asarray(arc, dtype=np.float64))], normalise_conics=True,
+        loss="soft_l1", f_scale=f_scale_px, max_nfev=200,
+    )  # fmt: skip
+    if isinstance(fit, FitFailure):
+        return FitFailure(f"joint fit failed: {fit.reason}")
+    c = image_conic(fit.h, wc)
+    geo = ellipse_geometry(c) if c is not None else None
+    if c is None or geo is None or fit.residuals is None:
+        return FitFailure("the circle's image is not an ellipse")
+    if float(np.array([*geo[0], 1.0]) @ c @ np.array([*geo[0], 1.0])) > 0:
+        c = -c
+    return ProjectedCircleFit(
+        h=fit.h / np.linalg.norm(fit.h),
+        conic=c,
+        arc_rms=float(np.sqrt(np.mean(fit.curve_residuals**2))),
+        point_rms=float(np.sqrt(np.mean(np.sum(fit.point_residuals**2, axis=1)))),
+    )
