@@ -46,6 +46,7 @@ def test_points_lines_and_conics_recover_the_homography_and_report_each_term() -
         np.testing.assert_allclose(apply(fit.h, grid)[0], apply(H, grid)[0], atol=1.0)  # px, from up to 6 px off
         n = 0 if points is None else len(WORLD)
         assert fit.point_residuals.shape == (n, 2) and fit.curve_residuals.shape == (4 * 6 + 8,)
+        assert fit.line_residuals.shape == (4 * 6,) and fit.conic_residuals.shape == (8,)
         assert fit.jac.shape == (2 * n + 32, 8) and np.abs(fit.residuals).max() < 0.1
 
 

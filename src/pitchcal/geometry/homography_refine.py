@@ -242,6 +242,16 @@ class HomographyRefinement:
         """(L + M,) the line points' then the conic points' distances (px)."""
         return self._residuals()[2 * self.n_points :]
 
+    @property
+    def line_residuals(self) -> FloatArray:
+        """(L,) the line points' distances to their lines' images (px)."""
+        return self.curve_residuals[: self.n_line_points]
+
+    @property
+    def conic_residuals(self) -> FloatArray:
+        """(M,) the conic points' Sampson distances to their conics' images (px), conic after conic."""
+        return self.curve_residuals[self.n_line_points :]
+
 
 def refine_homography(
     h0: FloatArray,
@@ -273,10 +283,9 @@ def refine_homography(
     terms = RefinementTerms(points, lines, conics, normalise_conics)
     x0, k = homography_params(h0)
     resid, jac = fd_problem(lambda xs: terms.residuals(unparam_batch(xs, k)))
+    scale = {} if x_scale is None else {"x_scale": x_scale}  # SciPy < 1.16 takes no None
     try:
-        r = least_squares(
-            resid, x0, jac=jac, method=method, loss=loss, f_scale=f_scale, max_nfev=max_nfev, x_scale=x_scale
-        )
+        r = least_squares(resid, x0, jac=jac, method=method, loss=loss, f_scale=f_scale, max_nfev=max_nfev, **scale)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return FitFailure(str(exc))
     finite = bool(np.all(np.isfinite(r.x)))
