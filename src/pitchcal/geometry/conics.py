@@ -93,10 +93,13 @@ rounding; each keeps its callers' numbers bit for bit."""
 
 
 def sampson_distances(conic: FloatArray, points: FloatArray, arithmetic: SampsonArithmetic = "einsum") -> FloatArray:
-    """First-order geometric distances (px) of (N, 2) points to a conic: (N,) for a (3, 3) conic, (B, N) for
-    (B, 3, 3) conics (per conic the same products and sums as one at a time). The one Sampson distance of the
-    ellipse fit and the homography refinement's conic term (``arithmetic``: :data:`SampsonArithmetic`)."""
-    p = np.column_stack([np.asarray(points, dtype=np.float64).reshape(-1, 2), np.ones(len(points))])
+    """First-order geometric distances (px) of (N, 2) points (or (N, 3) homogeneous ones, w = 1) to a conic: (N,)
+    for a (3, 3) conic, (B, N) for (B, 3, 3) conics (per conic the same products and sums as one at a time). The
+    one Sampson distance of the ellipse fit and the homography refinement's conic term (``arithmetic``:
+    :data:`SampsonArithmetic`)."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        p = np.column_stack([p.reshape(-1, 2), np.ones(len(p))])
     if arithmetic == "matmul":
         pc = p @ conic
         val = np.sum(pc * p, axis=-1)

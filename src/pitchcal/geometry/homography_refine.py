@@ -15,8 +15,9 @@ forward-difference Jacobian (:func:`pitchcal.geometry.least_squares.fd_problem`)
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -145,7 +146,7 @@ class RefinementTerms:
         pts = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for _, p in lines]
         self.lp = np.concatenate(pts) if pts else np.zeros((0, 2))
         self.lidx = np.concatenate([np.full(len(p), i) for i, p in enumerate(pts)]) if pts else np.zeros(0, int)
-        self.conics = [(wc, np.asarray(p, dtype=np.float64).reshape(-1, 2)) for wc, p in conics]
+        self.conics = [(wc, np.column_stack([np.asarray(p, float), np.ones(len(p))])) for wc, p in conics]
         self.normalise_conics = normalise_conics
 
     @property
@@ -161,7 +162,7 @@ class RefinementTerms:
         parts = [transfer_residuals(hs, self.srch, self.dst)]
         if len(self.lp) or self.conics:
             parts.append(self.curve_residuals(hs))
-        r = np.concatenate(parts, axis=1)
+        r = np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]
         return np.where(np.isfinite(r), r, UNDEFINED_RESIDUAL_PX)
 
     def curve_residuals(self, hs: FloatArray) -> FloatArray:
@@ -184,7 +185,7 @@ class RefinementTerms:
 
 
 def _unit_conic_distances(c: FloatArray, p: FloatArray) -> FloatArray:
-    """(B, M) Sampson distances of (M, 2) points to (B, 3, 3) conics scaled to unit Frobenius norm (inf where
+    """(B, M) Sampson distances of (M, 3) homogeneous points to (B, 3, 3) conics scaled to unit Frobenius norm (inf where
     the norm is 0 or not finite); per conic the arithmetic of :func:`~pitchcal.geometry.conics.image_conic`."""
     flat = c.reshape(len(c), 9)  # Frobenius norms, bit for bit np.linalg.norm of each (3, 3)
     norms = np.sqrt((flat[:, None, :] @ flat[:, :, None])[:, 0, 0])
@@ -210,22 +211,28 @@ class HomographyRefinement:
 
     Attributes:
         h: (3, 3) the refined homography, element ``k`` = 1 (not unit norm). x: (8,) its free parameters.
-        residuals: (R,) at ``x`` in the order of :class:`RefinementTerms` (px), None when ``x`` is not finite.
         jac: (R, 8) the solver's Jacobian at ``x`` (with a robust loss, scaled by it: ``JᵀJ`` approximates the
-            cost's Hessian). n_points: N. n_line_points: the line points' count.
+            cost's Hessian). n_points: N. n_line_points: the line points' count. evaluate: ``x`` -> (R,)
+            residuals (the solver's).
     """
 
     h: FloatArray
     x: FloatArray
     k: int
-    residuals: FloatArray | None
     jac: FloatArray
     n_points: int
     n_line_points: int
+    evaluate: Callable[[FloatArray], FloatArray] = field(repr=False, compare=False)
 
     @property
     def finite(self) -> bool:
         return bool(np.all(np.isfinite(self.x)))
+
+    @cached_property
+    def residuals(self) -> FloatArray | None:
+        """(R,) at ``x`` in the order of :class:`RefinementTerms` (px), None when ``x`` is not finite (computed
+        when first asked for)."""
+        return self.evaluate(self.x) if self.finite else None
 
     def _residuals(self) -> FloatArray:
         if self.residuals is None:
@@ -288,16 +295,10 @@ def refine_homography(
         r = least_squares(resid, x0, jac=jac, method=method, loss=loss, f_scale=f_scale, max_nfev=max_nfev, **scale)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return FitFailure(str(exc))
-    finite = bool(np.all(np.isfinite(r.x)))
     return HomographyRefinement(
-        h=unparam(r.x, k),
-        x=r.x,
-        k=k,
-        residuals=resid(r.x) if finite else None,
-        jac=r.jac,
-        n_points=terms.n_points,
-        n_line_points=terms.n_line_points,
-    )
+        h=unparam(r.x, k), x=r.x, k=k, jac=r.jac, n_points=terms.n_points, n_line_points=terms.n_line_points,
+        evaluate=resid,
+    )  # fmt: skip
 
 
 def refine_points(h: FloatArray, src: FloatArray, dst: FloatArray) -> FloatArray:
