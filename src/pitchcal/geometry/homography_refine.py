@@ -185,8 +185,9 @@ class RefinementTerms:
 
 
 def _unit_conic_distances(c: FloatArray, p: FloatArray) -> FloatArray:
-    """(B, M) Sampson distances of (M, 3) homogeneous points to (B, 3, 3) conics scaled to unit Frobenius norm (inf where
-    the norm is 0 or not finite); per conic the arithmetic of :func:`~pitchcal.geometry.conics.image_conic`."""
+    """(B, M) Sampson distances of (M, 3) homogeneous points to (B, 3, 3) conics scaled to unit Frobenius norm
+    (inf where the norm is 0 or not finite); per conic the arithmetic of
+    :func:`~pitchcal.geometry.conics.image_conic`."""
     flat = c.reshape(len(c), 9)  # Frobenius norms, bit for bit np.linalg.norm of each (3, 3)
     norms = np.sqrt((flat[:, None, :] @ flat[:, :, None])[:, 0, 0])
     ok = np.isfinite(norms) & (norms != 0)
