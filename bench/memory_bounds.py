@@ -14,9 +14,8 @@ folders of 1,000 and 10,000 images, at two lengths each, so that growth with the
   tenths of a second an image. ``--no-flip-test``, since the stand-in's maps are not mirror-consistent. The
   folder sizes of ``--full-images`` run with the default solver, those of ``--images`` with :data:`LEAN`.
 
-Peak RSS is the kernel's (``ru_maxrss`` of the finished process, from ``wait4``); RSS is also sampled every 0.25 s
-(``/proc/PID/status``) and reported at 10% and at 90% of the run's length, whose difference is the growth over most
-of the run.
+Peak RSS is the process's high-water mark (``VmHWM`` of ``/proc/PID/status``, sampled every 0.1 s to the end); RSS
+(``VmRSS``) is reported at 10% and at 90% of the run's length, whose difference is the growth over most of the run.
 """
 
 from __future__ import annotations
@@ -45,38 +44,42 @@ LEAN = ["--no-refine-image", "--no-lines"]
 third of the default's time an image, so that 10,000 images run in minutes."""
 
 
-def rss_mb(pid: int) -> float | None:
+def rss_mb(pid: int) -> tuple[float, float] | None:
+    """(resident, its high-water mark) of process ``pid`` in MB, from /proc/PID/status."""
     try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
+        fields = dict(line.split(":", 1) for line in Path(f"/proc/{pid}/status").read_text().splitlines())
+        return int(fields["VmRSS"].split()[0]) / 1024.0, int(fields["VmHWM"].split()[0]) / 1024.0
+    except (OSError, KeyError, ValueError):
         return None
-    return None
 
 
 def measure(cmd: list[str]) -> dict:
-    """Run ``cmd``; its peak RSS (MB), wall time and RSS sampled at 10% / 90% of the run."""
+    """Run ``cmd``; its peak RSS (MB), wall time and RSS sampled at 10% / 90% of the run.
+
+    The peak is the process's own high-water mark (VmHWM, sampled to its end), not ``wait4``'s ``ru_maxrss``:
+    Linux carries the latter across ``exec`` from the forked copy of this script, which is larger than a small
+    command."""
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     samples: list[tuple[float, float]] = []
+    peak = [0.0]
     done = threading.Event()
 
     def sample() -> None:
         while not done.is_set():
             r = rss_mb(p.pid)
             if r is not None:
-                samples.append((time.perf_counter() - t0, r))
-            done.wait(0.25)
+                samples.append((time.perf_counter() - t0, r[0]))
+                peak[0] = max(peak[0], r[1])
+            done.wait(0.1)
 
     th = threading.Thread(target=sample, daemon=True)
     th.start()
-    _, status, usage = os.wait4(p.pid, 0)
+    err = p.stderr.read() if p.stderr else ""
+    code = p.wait()
     done.set()
     th.join()
     wall = time.perf_counter() - t0
-    err = p.stderr.read() if p.stderr else ""
-    code = os.waitstatus_to_exitcode(status)
     if code != 0:
         raise SystemExit(f"{' '.join(cmd)} exited {code}: {err[-2000:]}")
 
@@ -84,7 +87,7 @@ def measure(cmd: list[str]) -> dict:
         ts = np.array([t for t, _ in samples])
         return float(np.array([r for _, r in samples])[int(np.argmin(np.abs(ts - frac * wall)))])
 
-    return {"peak_mb": round(usage.ru_maxrss / 1024.0, 1), "wall_s": round(wall, 1),
+    return {"peak_mb": round(peak[0], 1), "wall_s": round(wall, 1),
             "rss10_mb": round(at(0.1), 1), "rss90_mb": round(at(0.9), 1)}  # fmt: skip
 
 

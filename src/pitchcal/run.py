@@ -48,6 +48,36 @@ def usable_cpus() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+HEAP_MMAP_THRESHOLD = 4 << 20
+"""Allocations of this size or more (a decoded HD or 4K frame, a model batch) get their own memory map."""
+_heap_bounded = False
+
+
+def bound_heap() -> bool:
+    """Keep a long run's resident memory from growing with its length (glibc only; elsewhere a no-op).
+
+    glibc raises its mmap threshold each time a large block mapped on its own is freed, so that after the first
+    frames every decoded frame and model batch is carved from the heaps of the threads that allocate them, whose
+    freed space fragments and is not returned: on a 3840x2160 video the resident memory grew by about 10 MB a frame
+    (3.8 GB peak at 120 frames, 6.2 GB at 360, ``bench/memory_bounds.py``). A fixed threshold (``mallopt``) keeps
+    large blocks mapped on their own, returned to the system when freed. Returns whether it was set."""
+    global _heap_bounded
+    if _heap_bounded:
+        return True
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        m_mmap_threshold = -3  # <malloc.h>
+        _heap_bounded = bool(libc.mallopt(m_mmap_threshold, HEAP_MMAP_THRESHOLD))
+    except (OSError, AttributeError):  # not glibc (musl has no mallopt)
+        return False
+    return _heap_bounded
+
+
 def mp_context() -> Any:
     """The multiprocessing context of every pitchcal process pool (:data:`START_METHOD`)."""
     return mp.get_context(START_METHOD)

@@ -87,6 +87,9 @@ def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="Log debug
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s"
     )
+    from pitchcal.run import bound_heap
+
+    bound_heap()  # before the first frame or image: the resident memory of a long run stays bounded
 
 
 def fail(message: str, code: int = 2) -> NoReturn:

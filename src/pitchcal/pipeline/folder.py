@@ -123,8 +123,9 @@ def calibrate_folder(
         pitchcal.run.EngineError: the Ray engine cannot start.
     """
     from pitchcal.draw import Minimap
-    from pitchcal.run import rate_progress
+    from pitchcal.run import bound_heap, rate_progress
 
+    bound_heap()
     out.mkdir(parents=True, exist_ok=True)
     this_run = run_key(calibrator, size)
     done = resumable(out, this_run, inputs, overlay, keypoints_out is not None, None if quiet else _stderr)

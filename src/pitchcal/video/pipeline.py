@@ -27,7 +27,7 @@ import numpy.typing as npt
 from pitchcal._io import atomic_write, iter_jsonl, open_append
 from pitchcal.evidence import MarkingEvidence
 from pitchcal.pipeline.runs import RunKey, digest
-from pitchcal.run import batched, ordered_map
+from pitchcal.run import batched, bound_heap, ordered_map
 from pitchcal.video.check import EvidenceStore, check_evidence, check_with_evidence
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature
@@ -147,6 +147,7 @@ def process_video(
         VideoError: the video cannot be opened or no frame of it decodes (``summary.json`` holds the error).
     """
     t0 = time.perf_counter()
+    bound_heap()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = VideoSummary(
