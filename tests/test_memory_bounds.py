@@ -120,3 +120,14 @@ def test_a_video_run_holds_a_few_frames_at_a_time(tmp_path: Path) -> None:
     long = peak_mb(lambda: process_video(long_v, tmp_path / "long", detect, overlay=True))
     assert (tmp_path / "long" / "cameras.jsonl").read_text().count("\n") == 80
     assert long - short < 15.0, (short, long)  # 60 more frames held would be 41 MB more (69 MB at 960 wide)
+
+
+def test_the_heap_threshold_is_fixed_where_glibc_runs() -> None:
+    """glibc's adaptive mmap threshold let a 4K video's resident memory grow ~10 MB a frame (bench/memory_bounds.py):
+    every command fixes it (run.bound_heap), idempotently."""
+    import platform
+
+    from pitchcal.run import bound_heap
+
+    glibc = platform.libc_ver()[0] == "glibc"
+    assert bound_heap() is glibc and bound_heap() is glibc
