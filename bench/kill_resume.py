@@ -12,7 +12,7 @@ Each kill lands at a random moment: a fifth of them (at random) within the start
 uninterrupted run's time to its first result: loading the model, taking the lock, reading what to resume), the
 others once the run has written a result of its own, after a further delay uniform up to its share of
 the work (the uninterrupted run's working time over the number of such kills): mid-batch, mid-write, between
-batches, so that together they cover about half of it; after the last kill one more run goes to the end. A kill
+batches, so that together they cover about a third of it; after the last kill one more run goes to the end. A kill
 counts as "mid-run" when its run had written results (results.jsonl / raw.jsonl grew), "before a result"
 otherwise, "after the end" when the run had finished. After every kill, what the killed run left is checked too:
 each camera and picture file already written, and each whole line of results.jsonl / raw.jsonl, must equal the
@@ -44,10 +44,10 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 ENV = {**os.environ, "PYTHONPATH": str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", "")}
 STARTUP_SHARE = 0.2
 """The share of kills aimed at a run's start-up; the others land after the run's first result of its own."""
-KILL_SPREAD = 1.0
+KILL_SPREAD = 0.6
 """A mid-run kill's delay after the run's first result is uniform up to this times the run's share of the work:
-the kills then cover about half of the run on average, so that each lands before the end (at 1.6, 6 of 20 came
-after the run had finished)."""
+the kills then cover about a third of the run on average, so that each lands before the end (at 1.6, 6 of 20 came
+after the run had finished, at 1.0 2 of 20 on the 200-image run)."""
 THIS_RUN_KEYS = ("seconds", "frames_per_second", "frames_resumed", "timings", "processed_now", "resumed")
 """What says how a run went (its timings, what it computed now and what it resumed), not what it found."""
 
