@@ -122,7 +122,9 @@ def kill_and_resume(cmd: list[str], log: Path, full_s: float, startup_s: float, 
         else:  # once the run has written a result of its own, within its share of the work
             while p.poll() is None and lines_in(log) <= before:
                 time.sleep(0.02)
-            deadline = time.perf_counter() + rng.uniform(0.0, KILL_SPREAD * working / (kills * (1 - STARTUP_SHARE)))
+            deadline = time.perf_counter() + rng.uniform(
+                0.0, KILL_SPREAD * working / (kills * (1 - STARTUP_SHARE))
+            )
         try:
             p.wait(max(deadline - time.perf_counter(), 0.0))
             counts["missed"] += 1
@@ -239,18 +241,23 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=Path("/tmp/pitchcal-killresume"))
     ap.add_argument("--report", type=Path, default=None)
     args = ap.parse_args()
-    rng = random.Random(args.seed)
+
+    # one stream per run, so that --only gives each the kills of the full bench (seed 0 made the first 20
+    # draws of one shared stream all mid-run kills: none in the 200-image run's start-up)
+    def rng(name: str) -> random.Random:
+        return random.Random(f"{args.seed}:{name}")
+
     rows = []
     py = [sys.executable, "-m", "pitchcal"]
     if args.only in (None, "calibrate"):
         images = make_images(args.work / f"images{args.images}", args.images, 900 + args.seed)
         rows.append(trial("calibrate", lambda o: [*py, "calibrate", str(images), "--overlay", "--out", str(o)],
-                          "results.jsonl", 0, args.work, args.kills, rng, compare_calibrate, calibrate_so_far))  # fmt: skip
+                          "results.jsonl", 0, args.work, args.kills, rng("calibrate"), compare_calibrate, calibrate_so_far))  # fmt: skip
         print(json.dumps(rows[-1]), flush=True)
     if args.only in (None, "video"):
         video = make_video(args.work / f"video{args.frames}", args.frames, 40 + args.seed)
         rows.append(trial("video", lambda o: [*py, "video", str(video), "--out", str(o)],
-                          "raw.jsonl", 1, args.work, args.kills, rng, compare_video, video_so_far))  # fmt: skip
+                          "raw.jsonl", 1, args.work, args.kills, rng("video"), compare_video, video_so_far))  # fmt: skip
         print(json.dumps(rows[-1]), flush=True)
     lines = [
         "# Kill-and-resume at scale",
