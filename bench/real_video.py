@@ -40,6 +40,10 @@ CLIPS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real-c
 if not CLIPS.is_dir():
     CLIPS = Path("/work/shared/data/real-clips")
 ALIGN_PX_1280 = 3.0
+PITCHCAL = [sys.executable, "-c", "from importlib.metadata import entry_points as e; "
+            "(p,) = e(group='console_scripts', name='pitchcal'); p.load()()"]  # fmt: skip
+"""The `pitchcal` program of the tree first on PYTHONPATH, through the installed console script's entry point:
+also for an older tree (``--src``) that has no ``python -m pitchcal``."""
 
 
 def first_frames(src: Path, n: int, out: Path) -> Path:
@@ -72,7 +76,7 @@ def run_video(video: Path, run_dir: Path, src_tree: Path, extra: list[str]) -> t
     frames/s then depend on the other jobs)."""
     path = [str(src_tree / "src")] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(path))  # the tree first; the rest (e.g. matplotlib) after
-    cmd = [sys.executable, "-m", "pitchcal", "video", str(video), "--out", str(run_dir)]
+    cmd = [*PITCHCAL, "video", str(video), "--out", str(run_dir)]
     t0 = time.perf_counter()
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     p = subprocess.run(cmd + extra, env=env, capture_output=True, text=True)
