@@ -135,7 +135,6 @@ def kill_and_resume(cmd: list[str], log: Path, full_s: float, startup_s: float, 
         if bad := consistent():
             counts["inconsistent_after_kill"].append(bad[:3])
     counts["final_run_s"] = round(run_once(cmd)[0], 1)
-    counts["left_for_final_run"] = None
     return counts
 
 

@@ -67,10 +67,9 @@ def bound_heap() -> bool:
     if not sys.platform.startswith("linux"):
         return False
     import ctypes
-    import ctypes.util
 
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        libc = ctypes.CDLL(None)  # the process's own symbols, libc's among them: no library search at start-up
         m_mmap_threshold = -3  # <malloc.h>
         _heap_bounded = bool(libc.mallopt(m_mmap_threshold, HEAP_MMAP_THRESHOLD))
     except (OSError, AttributeError):  # not glibc (musl has no mallopt)
