@@ -75,6 +75,7 @@ def _configs(rev: str, base_src: Path) -> list[tuple[str, Path, list[str]]]:
     return [
         (f"{rev} (starting commit), default", base_src, []),
         ("this tree, default (fp32)", REPO / "src", []),
+        ("this tree, `--flip-below 1` (the flip test on every image)", REPO / "src", ["--flip-below", "1"]),
         ("this tree, `--precision int8`", REPO / "src", ["--precision", "int8"]),
     ]
 

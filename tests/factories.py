@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -49,3 +52,31 @@ TINY_TRAIN: dict = {
     "log_every": 1,
 }
 """A training config a CPU runs in seconds: 128x72 synthetic frames, 2 steps per epoch, 1 epoch."""
+
+
+Detect = Callable[[Any, list[np.ndarray]], tuple[np.ndarray, Any]]
+
+
+def detector_methods(detect: Detect) -> dict[str, Callable[..., Any]]:
+    """A Detector's model methods all made of one ``detect(self, imgs) -> (keypoints, lines)`` (a test's oracle):
+    the plain pass, and both passes of the adaptive flip test (the mirrored pass detects the images again)."""
+    return {
+        "detect": detect,
+        "detect_direct": lambda self, imgs: (*detect(self, imgs), None),
+        "detect_mirrored": lambda self, imgs, direct, which: detect(self, [imgs[i] for i in which]),
+    }
+
+
+@contextmanager
+def every_detector(detect: Detect) -> Iterator[None]:
+    """Every Detector (the CLI builds its own) detects with ``detect`` meanwhile."""
+    from pitchcal.pipeline.detector import Detector
+
+    saved = {name: getattr(Detector, name) for name in ("detect", "detect_direct", "detect_mirrored")}
+    for name, fn in detector_methods(detect).items():
+        setattr(Detector, name, fn)
+    try:
+        yield
+    finally:
+        for name, fn in saved.items():
+            setattr(Detector, name, fn)

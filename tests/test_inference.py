@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import zipfile
 from collections.abc import Iterator
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from factories import broadcast_cameras
+from factories import broadcast_cameras, detector_methods, every_detector
 
 torch = pytest.importorskip("torch")
 
@@ -100,7 +101,7 @@ def test_bad_inputs_are_reported_per_item(tiny_weights, bad_inputs):
 def _oracle(cal: Calibrator, cams_by_size: dict[tuple[int, int], object]) -> None:
     """Replace the models by the true keypoints of the image's camera (tests the pixel frames and the solver)."""
 
-    def detect(imgs):
+    def detect(_self, imgs):
         kps = []
         for im in imgs:
             cam = cams_by_size[(im.shape[1], im.shape[0])]
@@ -108,25 +109,24 @@ def _oracle(cal: Calibrator, cams_by_size: dict[tuple[int, int], object]) -> Non
             kps.append(np.column_stack([kp, np.where(np.isfinite(kp[:, 0]), 0.9, 0.0)]))
         return np.array(kps), None
 
-    getattr(cal, "detector", cal).detect = detect  # type: ignore[method-assign]
+    det = getattr(cal, "detector", cal)
+    for name, fn in detector_methods(detect).items():
+        setattr(det, name, functools.partial(fn, det))
 
 
 @contextmanager
 def _every_calibrator_sees(cam) -> Iterator[None]:
     """Every Calibrator built meanwhile (the CLI builds its own) detects the true keypoints of ``cam``."""
-    from pitchcal.pipeline.detector import Detector
+    def detect(_self, imgs):
+        kps = []
+        for im in imgs:
+            c = {(960, 540): cam, (480, 270): cam.rescaled((480, 270))}[(im.shape[1], im.shape[0])]
+            kp = true_keypoints(c, (im.shape[1], im.shape[0]))
+            kps.append(np.column_stack([kp, np.where(np.isfinite(kp[:, 0]), 0.9, 0.0)]))
+        return np.array(kps), None
 
-    orig = Detector.detect
-
-    def patched(self, imgs):
-        _oracle(self, {(960, 540): cam, (480, 270): cam.rescaled((480, 270))})
-        return self.detect(imgs)
-
-    Detector.detect = patched  # type: ignore[method-assign]
-    try:
+    with every_detector(detect):
         yield
-    finally:
-        Detector.detect = orig  # type: ignore[method-assign]
 
 
 @pytest.mark.parametrize("wh", [(960, 540), (1280, 720), (640, 480)])
@@ -271,10 +271,6 @@ def test_soccernet_folder_to_evaluation(tmp_path, tiny_weights):
     truth = {
         p.stem.removeprefix("camera_"): Camera.from_json(p) for p in (split / "cameras").glob("camera_*.json")
     }
-    from pitchcal.pipeline.detector import Detector
-
-    orig = Detector.detect
-
     def oracle(self, imgs):  # the true keypoints of each frame, found by its pixels' identity
         out = []
         for im in imgs:
@@ -284,14 +280,11 @@ def test_soccernet_folder_to_evaluation(tmp_path, tiny_weights):
         return np.array(out), None
 
     frames = {p.stem: cv2.imread(str(p)) for p in split.glob("*.jpg")}
-    Detector.detect = oracle  # type: ignore[method-assign]
-    try:
+    with every_detector(oracle):
         pred = tmp_path / "pred"
         r = runner.invoke(app, ["calibrate", str(tmp_path / "data"), "--out", str(pred), "--size", "960x540",
                                 "--weights-keypoints", str(tiny_weights[0])])  # fmt: skip
         assert r.exit_code == 0, r.output
-    finally:
-        Detector.detect = orig  # type: ignore[method-assign]
     assert len(list(pred.glob("camera_*.json"))) == 3
     js = tmp_path / "eval.json"
     r = runner.invoke(app, ["evaluate", "--gt", str(split), "--pred", str(pred), "--json", str(js), "--no-progress",
@@ -325,6 +318,20 @@ def test_flip_test_is_exactly_mirror_equivariant(tiny_weights, task):
         plain = det.line_net(both).line_maps
     np.testing.assert_allclose(mirrored, out[:1], rtol=1e-4, atol=1e-5)
     assert not np.allclose(plain[:1], plain[1:, :, :, ::-1], atol=1e-5)  # the plain model is not symmetric
+
+
+def test_the_mirrored_pass_gives_the_flip_tests_maps_with_a_line_model(tiny_weights):
+    """The adaptive flip test's second pass (the mirrors of some images of a direct pass) gives the maps of the
+    flip test in one pass, for the keypoint and the line network."""
+    det = Calibrator(*tiny_weights, flip_test=True, backend="torch").detector
+    imgs = [np.random.default_rng(k).integers(0, 255, (54, 96, 3), dtype=np.uint8) for k in range(3)]
+    x, lx = det._inputs(imgs)
+    want = det._forward(x[[0, 2]], None if lx is None else lx[[0, 2]])
+    _, _, direct = det.detect_direct(imgs)
+    got = det.mirrored_maps(direct, [0, 2])
+    assert want[1] is not None and got[1] is not None and got[2] is not None and want[2] is not None
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-5)
 
 
 def test_flip_merge_picks_the_relabelling_that_agrees():

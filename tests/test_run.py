@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from factories import every_detector
 from pitchcal.run import EngineError, ordered_map
 
 runner = CliRunner()
@@ -137,10 +138,7 @@ def frames(tmp_path_factory) -> tuple[Path, dict]:
 @pytest.fixture
 def oracle(frames):
     """Every Calibrator detects the true keypoints of each frame (found by its pixels), in the model's thread."""
-    from pitchcal.pipeline.detector import Detector
-
     truth = frames[1]
-    orig = Detector.detect
 
     def detect(self, imgs):
         out = []
@@ -150,9 +148,8 @@ def oracle(frames):
             out.append(np.column_stack([kp, np.where(np.isfinite(kp[:, 0]), 0.9, 0.0)]))
         return np.array(out), None
 
-    Detector.detect = detect  # type: ignore[method-assign]
-    yield
-    Detector.detect = orig  # type: ignore[method-assign]
+    with every_detector(detect):
+        yield
 
 
 def _outputs(out: Path) -> tuple[list[dict], dict[str, str]]:

@@ -32,7 +32,7 @@ def _key_as_written_until_2026_12_24(calibrator: Any, size: tuple[int, int] | No
         h.update(attr.encode())
         if w and Path(w).is_file():
             h.update(hashlib.sha256(Path(w).read_bytes()).digest())
-    for attr in RESULT_SETTINGS:
+    for attr in (a for a in RESULT_SETTINGS if a != "flip_below"):  # flip_below came after
         h.update(f"{attr}={getattr(calibrator, attr, None)!r}".encode())
     h.update(f"size={size!r}".encode())
     return h.hexdigest()[:16]
@@ -56,6 +56,16 @@ def test_run_key_follows_weights_bytes_settings_and_size_and_accepts_the_earlier
         assert other.value != key.value and not other.owns(key.value)
     Path(cal.weights_keypoints).write_bytes(b"other weights")
     assert run_key(cal, (960, 540)).value != key.value
+
+
+def test_flip_below_is_in_the_key_only_where_it_selects_images(tmp_path: Path) -> None:
+    """The adaptive flip test's results have keys of their own (one per threshold); the flip test on every image
+    (or on none) keeps the key pitchcal wrote before the threshold existed, so those runs still resume."""
+    every = run_key(_calibrator(tmp_path, flip_below=1.0, flip_adaptive=False), None)
+    assert every.owns(_key_as_written_until_2026_12_24(_calibrator(tmp_path), None))
+    adaptive = {t: run_key(_calibrator(tmp_path, flip_below=t, flip_adaptive=True), None) for t in (0.5, 0.9)}
+    assert len({every.value, *(k.value for k in adaptive.values())}) == 3
+    assert not adaptive[0.9].owns(every.value) and not every.owns(adaptive[0.9].value)
 
 
 def test_results_jsonl_of_the_earlier_key_resumes_and_is_taken_over(tmp_path: Path) -> None:

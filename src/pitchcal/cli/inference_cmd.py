@@ -17,6 +17,7 @@ from pitchcal.cli.options import (
     BATCH_HELP,
     DEVICE_HELP,
     ENGINE_HELP,
+    FLIP_BELOW_HELP,
     FLIP_TEST_HELP,
     MIN_CONFIDENCE_HELP,
     PRECISION_HELP,
@@ -67,6 +68,7 @@ def calibrate_cmd(
     ),
     list_results: bool = typer.Option(False, "--list", help="Print one line per image (camera or reason)."),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
+    flip_below: float = typer.Option(0.9, "--flip-below", min=0.0, max=1.0, help=FLIP_BELOW_HELP),
     refine_image: bool = typer.Option(True, "--refine-image/--no-refine-image", help=REFINE_IMAGE_HELP),
     min_confidence: float = typer.Option(0.0, "--min-confidence", min=0.0, max=1.0, help=MIN_CONFIDENCE_HELP),
     backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
@@ -95,7 +97,8 @@ def calibrate_cmd(
         fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
     check_engine(engine, address)
     cal = build_calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence,
-                           backend, batch_size=batch, use_lines=lines, precision=precision)  # fmt: skip
+                           backend, batch_size=batch, use_lines=lines, precision=precision,
+                           flip_below=flip_below)  # fmt: skip
     from pitchcal.pipeline.folder import calibrate_folder
     from pitchcal.pipeline.runs import done_records, read_records
     from pitchcal.run import EngineError
@@ -134,6 +137,7 @@ def submit_cmd(
     batch: int = typer.Option(4, "--batch", "--batch-size", min=1, help=BATCH_HELP),
     device: str = typer.Option("cpu", "--device", help=DEVICE_HELP),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
+    flip_below: float = typer.Option(0.9, "--flip-below", min=0.0, max=1.0, help=FLIP_BELOW_HELP),
     refine_image: bool = typer.Option(True, "--refine-image/--no-refine-image", help=REFINE_IMAGE_HELP),
     min_confidence: float = typer.Option(0.0, "--min-confidence", min=0.0, max=1.0, help=MIN_CONFIDENCE_HELP),
     backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
@@ -148,7 +152,7 @@ def submit_cmd(
     work_dir = work or out.with_name(out.stem + "_cameras")
     hold_output(work_dir)
     cal = build_calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend,
-                           precision=precision)  # fmt: skip
+                           precision=precision, flip_below=flip_below)  # fmt: skip
     from pitchcal.pipeline.folder import calibrate_folder
 
     s = calibrate_folder(items, work_dir, cal, batch=batch, size=(960, 540))

@@ -11,7 +11,13 @@ import typer
 
 from pitchcal.cli.app import fail
 
-FLIP_TEST_HELP = "Average the models' output with the mirrored image's (2x model time, more accurate)."
+FLIP_TEST_HELP = (
+    "Average the models' output with the mirrored image's, on the images --flip-below selects (more accurate)."
+)
+FLIP_BELOW_HELP = (
+    "The flip test runs on the images whose camera from the image alone has an image confidence below this "
+    "(0.9: 12-24% of the frames measured, for the flip test's accuracy); 1: every image (2x model time)."
+)
 BACKEND_HELP = (
     r"Model runtime: onnx (ONNX Runtime, CPU; the default model ships as ONNX), torch (needs pitchcal\[train]; CPU "
     "or CUDA) or auto (onnx on the CPU, torch on CUDA)."
@@ -63,6 +69,7 @@ def build_calibrator(
     batch_size: int | None = None,
     use_lines: bool = True,
     precision: str = "auto",
+    flip_below: float = 0.9,
 ) -> Any:
     """The Calibrator of a command's options; a bad weights file or a missing extra is one line and exit 1, a
     bad ``--backend`` / ``--precision`` exit 2."""
@@ -74,6 +81,7 @@ def build_calibrator(
             weights_lines=weights_lines,
             device=device,
             flip_test=flip_test,
+            flip_below=flip_below,
             refine_image=refine_image,
             min_confidence=min_confidence,
             backend=backend,

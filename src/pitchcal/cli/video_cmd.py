@@ -14,6 +14,7 @@ from pitchcal.cli.app import app, fail, hold_output
 from pitchcal.cli.options import (
     BACKEND_HELP,
     DEVICE_HELP,
+    FLIP_BELOW_HELP,
     FLIP_TEST_HELP,
     PRECISION_HELP,
     WEIGHTS_KEYPOINTS_HELP,
@@ -53,6 +54,7 @@ def video_cmd(
     ),
     device: str = typer.Option("cpu", "--device", help=DEVICE_HELP),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
+    flip_below: float = typer.Option(0.9, "--flip-below", min=0.0, max=1.0, help=FLIP_BELOW_HELP),
     backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
     precision: str = typer.Option("auto", "--precision", help=PRECISION_HELP),
     workers: int | None = typer.Option(
@@ -90,7 +92,7 @@ def video_cmd(
         fail("two videos have the same file name; their output folders would clash")
     outs = [out] if len(inputs) == 1 else [out / s for s in stems]
     cal = build_calibrator(weights_keypoints, weights_lines, device, flip_test=flip_test, backend=backend,
-                           precision=precision)  # fmt: skip
+                           precision=precision, flip_below=flip_below)  # fmt: skip
     detect, key = make_detector(cal, workers if engine == "local" else 1)
     cfg = VideoConfig(smooth=not no_smooth, window=window)
     opts = {"every": every, "batch": batch, "overlay": overlay, "config": cfg, "keyframes": keyframes}

@@ -61,8 +61,13 @@ class Calibrator:
             camera). Lines of a few pixels' error would otherwise pull cameras the keypoints got right. Without
             ``refine_image`` (no image to judge) the lines are used only where the keypoints give no camera.
         flip_test: also run the models on the mirrored image and average the heatmaps, relabelled left <->
-            right (test-time augmentation as in mmpose's ``flip_test``): twice the model time, measured
-            +0.02 Score and lower keypoint L2 on held-out synthetic frames.
+            right (test-time augmentation as in mmpose's ``flip_test``), on the images ``flip_below`` selects.
+        flip_below: with ``flip_test`` and ``refine_image``, the mirrored pass runs only for the images whose
+            camera from the image alone has an image confidence below this (or no camera); their cameras are
+            then computed again from the averaged maps. 0.9 (the default) mirrors 12-24% of the frames of the
+            synthetic and real sets measured, for the flip test's accuracy (``bench/results/flip_below.md``);
+            1.0: every image, in one pass with its mirror (twice the model time). Without ``refine_image`` every
+            image is mirrored (no image confidence to select with).
         refine_image: refine each camera against the image's own marking pixels
             (:func:`pitchcal.evidence.refine_with_image`), kept only when the alignment improves, the
             keypoints still agree and no marking jumps to a neighbouring line. The result's ``confidence`` is
@@ -99,6 +104,7 @@ class Calibrator:
         use_lines: bool = True,
         lines_below: float = 0.9,
         flip_test: bool = True,
+        flip_below: float = 0.9,
         refine_image: bool = True,
         min_confidence: float = 0.0,
         backend: str = "auto",
@@ -110,6 +116,7 @@ class Calibrator:
             weights_keypoints, weights_lines, device, input_wh, use_lines, flip_test, backend, batch_size,
             precision, threads,
         )  # fmt: skip
+        self.flip_below = float(flip_below)
         self.frame_solver = FrameSolver(
             solver or DETECTOR_SOLVER, float(min_keypoint_confidence), float(min_line_confidence),
             float(lines_below), bool(refine_image), float(min_confidence),
@@ -121,6 +128,11 @@ class Calibrator:
         if part is not None and part in self.__dict__:
             return getattr(self.__dict__[part], name)
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    @property
+    def flip_adaptive(self) -> bool:
+        """Whether the mirrored pass runs only where the camera from the image alone is in doubt (``flip_below``)."""
+        return self.detector.flip_test and self.frame_solver.refine_image and self.flip_below < 1.0
 
     # ------------------------------------------------------------------------------------------ running
     def calibrate(self, image: ImageInput, color_order: str = "bgr", id: str | None = None) -> ImageResult:
@@ -203,17 +215,47 @@ class Calibrator:
                 continue
             good.append(i)
             imgs.append(img)
-        if imgs:
-            t0 = time.perf_counter()
-            self.detector.take_lock_wait()
-            kps, lines = self.detector.detect(imgs)
-            t_model = (time.perf_counter() - t0 - self.detector.take_lock_wait()) / len(imgs)  # not another batch's turn
-            calls = [(names[i], imgs[k], kps[k], lines[k] if lines is not None else None) for k, i in enumerate(good)]
-            solved = solve_pool.solve(calls) if solve_pool is not None else [self.frame_solver.solve(*c) for c in calls]
-            for i, res in zip(good, solved, strict=True):
-                res.timings["model"] = t_model
+        step = self.detector.batch_size or max(1, len(imgs))
+        for k in range(0, len(imgs), step):  # the kept maps of the adaptive flip test: one model batch at a time
+            part = self._detect_and_solve(imgs[k : k + step], [names[i] for i in good[k : k + step]], solve_pool)
+            for i, res in zip(good[k : k + step], part, strict=True):
                 out[i] = res
         return [r for r in out if r is not None]
+
+    def _detect_and_solve(self, imgs: list[np.ndarray], names: list[str], solve_pool: Any) -> list[ImageResult]:
+        """One model batch -> its results; with :attr:`flip_adaptive`, the images in doubt get the flip test."""
+        det = self.detector
+
+        def solve(ks: list[int], kps: np.ndarray, lines: np.ndarray | None) -> list[ImageResult]:
+            calls = [(names[i], imgs[i], kps[j], lines[j] if lines is not None else None) for j, i in enumerate(ks)]
+            return solve_pool.solve(calls) if solve_pool is not None else [self.frame_solver.solve(*c) for c in calls]
+
+        t0 = time.perf_counter()
+        det.take_lock_wait()
+        everyone = list(range(len(imgs)))
+        if not self.flip_adaptive:
+            kps, lines = det.detect(imgs)
+            t_model = (time.perf_counter() - t0 - det.take_lock_wait()) / len(imgs)  # not another batch's turn
+            results = solve(everyone, kps, lines)
+            for res in results:
+                res.timings["model"] = t_model
+                res.mirrored = det.flip_test
+            return results
+        kps, lines, direct = det.detect_direct(imgs)
+        t_model = (time.perf_counter() - t0 - det.take_lock_wait()) / len(imgs)
+        results = solve(everyone, kps, lines)
+        for res in results:
+            res.timings["model"] = t_model
+        doubt = [i for i, r in enumerate(results) if r.camera is None or r.confidence < self.flip_below]
+        if doubt:
+            t1 = time.perf_counter()
+            kps_m, lines_m = det.detect_mirrored(imgs, direct, doubt)
+            t_mirror = (time.perf_counter() - t1 - det.take_lock_wait()) / len(doubt)
+            for i, res in zip(doubt, solve(doubt, kps_m, lines_m), strict=True):
+                res.timings["model"] = t_model + t_mirror
+                res.mirrored = True
+                results[i] = res
+        return results
 
     def calibrate_keypoints(
         self,

@@ -9,7 +9,8 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -39,7 +40,7 @@ from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Detector", "model_input"]
+__all__ = ["Detector", "DirectPass", "model_input"]
 
 
 def model_input(imgs: Sequence[np.ndarray], wh: tuple[int, int]) -> np.ndarray:
@@ -47,6 +48,22 @@ def model_input(imgs: Sequence[np.ndarray], wh: tuple[int, int]) -> np.ndarray:
     batch = np.stack([cv2.cvtColor(cv2.resize(im, wh, interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
                       for im in imgs])  # fmt: skip
     return np.ascontiguousarray(batch.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
+
+
+_Maps = tuple[np.ndarray, np.ndarray | None, np.ndarray | None]
+"""A pass's keypoint maps, line maps (or None) and line presence logits (or None)."""
+
+
+@dataclass
+class DirectPass:
+    """A batch's pass on the images alone (their model inputs and maps), kept so that the flip test's mirrored
+    pass can be added later for the images whose cameras need it (:meth:`Detector.detect_mirrored`)."""
+
+    x: np.ndarray
+    lx: np.ndarray | None
+    heat: np.ndarray
+    line_heat: np.ndarray | None
+    presence: np.ndarray | None
 
 
 class _LockWait(threading.local):
@@ -154,20 +171,66 @@ class Detector:
 
     def detect(self, imgs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
         """BGR images -> ((B, 57, 3) x, y, confidence and (B, 23, 2, 3) line points + confidence, or None), all in
-        each *input image's* pixels. More than ``batch_size`` images go through the networks in slices."""
+        each *input image's* pixels, with the flip test on every image when it is on. More than ``batch_size``
+        images go through the networks in slices."""
         step = self.batch_size or max(1, len(imgs))
         if len(imgs) > step:
             parts = [self.detect(imgs[k : k + step]) for k in range(0, len(imgs), step)]
             ln_parts = [p[1] for p in parts if p[1] is not None]
             return np.concatenate([p[0] for p in parts]), np.concatenate(ln_parts) if ln_parts else None
+        x, lx = self._inputs(imgs)
+        heat, line_heat, presence = self._locked(lambda: self._forward(x, lx))
+        return self._decode(imgs, heat, line_heat, presence)
+
+    def detect_direct(self, imgs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None, DirectPass]:
+        """:meth:`detect` without the mirror, and the pass itself, to which :meth:`detect_mirrored` adds the mirror
+        for the images that need it (the adaptive flip test). One pass for the batch: the caller slices."""
+        x, lx = self._inputs(imgs)
+        heat, line_heat, presence = self._locked(lambda: self._forward(x, lx, mirror=False))
+        kps, lines = self._decode(imgs, heat, line_heat, presence)
+        return kps, lines, DirectPass(x, lx, heat, line_heat, presence)
+
+    def detect_mirrored(
+        self, imgs: Sequence[np.ndarray], direct: DirectPass, which: Sequence[int]
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """The flip test's result for ``imgs[which]`` (as :meth:`detect` gives it with the flip test on): their
+        mirrors through the networks, merged with their maps of the ``direct`` pass."""
+        return self._decode([imgs[i] for i in which], *self.mirrored_maps(direct, which))
+
+    def mirrored_maps(self, direct: DirectPass, which: Sequence[int]) -> _Maps:
+        """The flip test's maps of the images ``which`` of a direct pass (what :meth:`_forward` gives with the
+        mirror in the same pass): the mirrors' pass, flipped back, relabelled and averaged with the direct maps."""
+        idx = np.asarray(which, dtype=int)
+        x_m = np.ascontiguousarray(direct.x[idx][..., ::-1])
+        lx_m = None if direct.lx is None else np.ascontiguousarray(direct.lx[idx][..., ::-1])
+        heat_m, line_m, pres_m = self._locked(lambda: self._forward(x_m, lx_m, mirror=False))
+        n = len(idx)
+        heat = merge_keypoint_flip(np.concatenate([direct.heat[idx], heat_m]), n)
+        if direct.line_heat is None or line_m is None:
+            return heat, None, None
+        pres = None if direct.presence is None or pres_m is None else np.concatenate([direct.presence[idx], pres_m])
+        line_heat, presence = merge_line_flip(np.concatenate([direct.line_heat[idx], line_m]), pres, n)
+        return heat, line_heat, presence
+
+    def _inputs(self, imgs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+        """The model inputs of the keypoint network and, when it has another size, of the line network."""
         x = model_input(imgs, self.input_wh)  # resizing (cv2, GIL released) overlaps another thread's model pass
         lx = None
         if self.line_net is not None and self.line_input_wh is not None:
             lx = x if self.line_input_wh == self.input_wh else model_input(imgs, self.line_input_wh)
+        return x, lx
+
+    def _locked(self, run: Callable[[], _Maps]) -> _Maps:
+        """A model pass, one at a time; the wait for another thread's pass is counted apart."""
         t_wait = time.perf_counter()
         with self._model_lock:
             self._lock_wait.seconds += time.perf_counter() - t_wait
-            heat, line_heat, presence = self._forward(x, lx)
+            return run()
+
+    def _decode(
+        self, imgs: Sequence[np.ndarray], heat: np.ndarray, line_heat: np.ndarray | None, presence: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Maps -> keypoints and line points in each input image's pixels (see :meth:`detect`)."""
         pts, conf = self.keypoint_codec.decode(heat)
         kps = np.empty((len(imgs), NUM_KEYPOINTS, 3))
         for b, im in enumerate(imgs):
@@ -189,19 +252,19 @@ class Detector:
         s, self._lock_wait.seconds = self._lock_wait.seconds, 0.0
         return s
 
-    def _forward(
-        self, x: np.ndarray, lx: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """Networks on the batch (and its mirror with the flip test) -> keypoint maps, line maps, presence."""
+    def _forward(self, x: np.ndarray, lx: np.ndarray | None, mirror: bool | None = None) -> _Maps:
+        """Networks on the batch (and its mirror with the flip test, in the same pass) -> keypoint maps, line maps,
+        presence. ``mirror`` None: as ``flip_test`` says."""
         n = len(x)
-        out = self.keypoint_net(flipped_batch(x) if self.flip_test else x)
+        flip = self.flip_test if mirror is None else mirror
+        out = self.keypoint_net(flipped_batch(x) if flip else x)
         assert out.keypoints is not None
-        heat = merge_keypoint_flip(out.keypoints, n) if self.flip_test else out.keypoints
+        heat = merge_keypoint_flip(out.keypoints, n) if flip else out.keypoints
         line_heat, presence = (out.line_maps, out.presence) if self.shared_lines else (None, None)
         if self.line_net is not None and lx is not None:
-            lo = self.line_net(flipped_batch(lx) if self.flip_test else lx)
+            lo = self.line_net(flipped_batch(lx) if flip else lx)
             line_heat, presence = lo.line_maps, lo.presence
-        if line_heat is not None and self.flip_test:
+        if line_heat is not None and flip:
             line_heat, presence = merge_line_flip(line_heat, presence, n)
         return heat, line_heat, presence
 

@@ -187,7 +187,7 @@ class _ResultWriter:
         rec: dict[str, Any] = {"id": fid, "run_key": self.this_run, "input": str(path),
                                "found": r.camera is not None,
                                "reason": r.reason, "confidence": round(float(r.confidence), 4),
-                               "image_wh": list(r.image_wh) if r.image_wh else None,
+                               "image_wh": list(r.image_wh) if r.image_wh else None, "mirrored": r.mirrored,
                                "timings": {k2: round(v, 5) for k2, v in r.timings.items()}}  # fmt: skip
         if r.image_refinement is not None:
             rec["image_refinement"] = r.image_refinement

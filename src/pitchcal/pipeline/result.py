@@ -36,6 +36,8 @@ class ImageResult:
         image_refinement: the marking-pixel refinement's outcome (``accepted``, ``reason``, ``matches`` and the
             alignment ``before`` / ``after``: share of projected marking samples on a marking, share of marking
             pixels explained), None when it did not run.
+        mirrored: whether the flip test's mirrored pass ran for this image (with the adaptive flip test, only for
+            the images whose camera from the image alone was in doubt: ``Calibrator(flip_below=...)``).
     """
 
     id: str
@@ -49,6 +51,7 @@ class ImageResult:
     calibration: CalibrationResult | None = None
     timings: dict[str, float] = field(default_factory=dict)
     image_refinement: dict[str, Any] | None = None
+    mirrored: bool = False
 
     def __bool__(self) -> bool:
         return self.camera is not None

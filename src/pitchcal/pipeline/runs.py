@@ -43,7 +43,7 @@ RETRIED_REASONS = ("UNEXPECTED", "WRITE_FAILED", "UNREADABLE_IMAGE")
 
 CALIBRATOR_SETTINGS = ("weights_keypoints", "weights_lines", "solver", "input_wh", "min_keypoint_confidence",
                        "min_line_confidence", "use_lines", "lines_below", "flip_test", "refine_image",
-                       "min_confidence", "backend", "batch_size", "precision")  # fmt: skip
+                       "min_confidence", "backend", "batch_size", "precision", "flip_below")  # fmt: skip
 """The Calibrator's arguments that are also its attributes: what rebuilds it elsewhere (a Ray worker)."""
 RESULT_SETTINGS = tuple(k for k in CALIBRATOR_SETTINGS if k not in ("weights_keypoints", "weights_lines", "batch_size"))
 """Those a result depends on besides the weights' bytes (the model-batch size does not): the run key's."""
@@ -93,7 +93,9 @@ def calibrator_settings(calibrator: Any, size: tuple[int, int] | None) -> dict[s
 
     doc: dict[str, Any] = {"version": pitchcal.__version__}
     doc.update((attr, _file_sha256(getattr(calibrator, attr, None))) for attr in WEIGHTS)
-    doc.update((attr, repr(getattr(calibrator, attr, None))) for attr in RESULT_SETTINGS)
+    doc.update((attr, repr(getattr(calibrator, attr, None))) for attr in RESULT_SETTINGS if attr != "flip_below")
+    if getattr(calibrator, "flip_adaptive", False):  # else the results are those of the flip test on every image
+        doc["flip_below"] = repr(calibrator.flip_below)  # (or of none): their key stays the one pitchcal wrote
     doc["size"] = list(size) if size else None
     return doc
 
@@ -119,7 +121,8 @@ def _key_before_digest(settings: Mapping[str, Any], size: tuple[int, int] | None
         if settings[attr] is not None:
             h.update(bytes.fromhex(settings[attr]))
     for attr in RESULT_SETTINGS:
-        h.update(f"{attr}={settings[attr]}".encode())
+        if attr != "flip_below":  # a later setting
+            h.update(f"{attr}={settings[attr]}".encode())
     h.update(f"size={size!r}".encode())
     return h.hexdigest()[:16]
 

@@ -1,0 +1,92 @@
+"""The adaptive flip test (``Calibrator(flip_below=...)``): the mirrored pass runs only for the images whose camera
+from the image alone is in doubt, and for those it gives the flip test's own result."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pitchcal.pipeline import Calibrator, load_image
+
+FRAMES = sorted((Path(__file__).resolve().parent / "data" / "real_kp32" / "valid" / "images").glob("*.jpg"))
+
+
+@pytest.fixture(scope="module")
+def images() -> list[np.ndarray]:
+    from pitchcal.synth import render_frame
+
+    real = [load_image(p) for p in FRAMES[:3]]
+    return real + [render_frame(990001, i).image for i in range(3)] + [np.full((540, 960, 3), 90, np.uint8)]
+
+
+@pytest.fixture(scope="module")
+def every() -> Calibrator:
+    return Calibrator(flip_below=1.0)
+
+
+def test_the_mirrored_pass_completes_the_flip_test(every: Calibrator, images: list[np.ndarray]) -> None:
+    """The direct pass and, later, the mirrors of some images give what one pass of the images with their mirrors
+    gives (the same maps: ONNX Runtime's batch size moves them by rounding only)."""
+    det = every.detector
+    imgs = images[:4]
+    both, _ = det.detect(imgs)
+    kps, _, direct = det.detect_direct(imgs)
+    assert len(direct.heat) == 4
+    some, _ = det.detect_mirrored(imgs, direct, [1, 3])
+    assert some.shape == (2, 57, 3)
+    found = np.isfinite(both[[1, 3]])
+    assert (np.isfinite(some) == found).all()
+    np.testing.assert_allclose(some[found], both[[1, 3]][found], atol=2e-3)
+    assert np.nanmax(np.abs(kps[:, :, :2] - both[:, :, :2])) > 0.01  # the mirror does change the points
+
+
+def _homographies(results: list) -> list:  # type: ignore[type-arg]
+    return [None if r.camera is None else r.camera.homography() / r.camera.homography()[2, 2] for r in results]
+
+
+def test_only_the_images_in_doubt_are_mirrored_and_they_get_the_flip_tests_result(
+    every: Calibrator, images: list[np.ndarray]
+) -> None:
+    alone = Calibrator(flip_test=False).calibrate_batch(images)
+    conf = np.array([r.confidence for r in alone])
+    assert alone[-1].camera is None  # the grey frame
+    cut = float(np.median(conf[:-1]))  # a threshold with images on both sides of it
+    adaptive = Calibrator(flip_below=cut)
+    assert adaptive.flip_adaptive
+    got = adaptive.calibrate_batch(images)
+    flipped = every.calibrate_batch(images)
+    assert [r.mirrored for r in got] == [bool(c < cut) or r.camera is None for c, r in zip(conf, alone, strict=True)]
+    assert 0 < sum(r.mirrored for r in got) < len(images) and got[-1].mirrored and got[-1].camera is None
+    for g, a, f, h_g, h_a, h_f in zip(got, alone, flipped, _homographies(got), _homographies(alone),
+                                      _homographies(flipped), strict=True):  # fmt: skip
+        ref, h_ref = (f, h_f) if g.mirrored else (a, h_a)
+        assert (g.camera is None) == (ref.camera is None) and g.confidence == pytest.approx(ref.confidence, abs=2e-3)
+        if h_g is not None:
+            np.testing.assert_allclose(h_g, h_ref, rtol=1e-3, atol=1e-3)
+    assert all(r.mirrored for r in flipped) and not any(r.mirrored for r in alone)
+
+
+def test_flip_below_bounds_and_no_image_refinement(images: list[np.ndarray]) -> None:
+    """0: only the images without a camera are mirrored; without the image refinement there is no image confidence
+    to select with, so every image is."""
+    none = Calibrator(flip_below=0.0).calibrate_batch(images)
+    assert [r.mirrored for r in none] == [r.camera is None for r in none]
+    plain = Calibrator(refine_image=False)
+    assert not plain.flip_adaptive and all(r.mirrored for r in plain.calibrate_batch(images[:2]))
+
+
+def test_calibrate_records_which_images_were_mirrored(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from pitchcal.cli import app
+
+    out = tmp_path / "out"
+    r = CliRunner().invoke(app, ["calibrate", *map(str, FRAMES[:2]), "--out", str(out), "--flip-below", "1"])
+    assert r.exit_code == 0, r.output
+    recs = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert [rec["mirrored"] for rec in recs] == [True, True]
+    r = CliRunner().invoke(app, ["calibrate", *map(str, FRAMES[:2]), "--out", str(out), "--flip-below", "2"])
+    assert r.exit_code == 2 and "--flip-below" in r.output
