@@ -62,14 +62,14 @@ def weights_from_spec(spec: str, tmp: Path) -> Path:
 
 def _run(name: str, weights: Path | None, frames: Path, labels: list, out: Path, refine: bool = True,
          backend: str = "auto", precision: str = "auto", threads: int | None = None,
-         flip_test: bool = True) -> dict:  # fmt: skip
+         flip_test: bool = True, flip_below: float = 0.9) -> dict:  # fmt: skip
     from pitchcal.evaluate.point_metric import evaluate_points, summarise
     from pitchcal.pipeline import Calibrator
     from pitchcal.pipeline.folder import calibrate_folder, collect_inputs
 
     t0 = time.perf_counter()  # what `pitchcal calibrate FRAMES --out OUT` runs, from the Calibrator's creation on
     cal = Calibrator(weights, refine_image=refine, backend=backend, precision=precision, threads=threads,
-                     flip_test=flip_test)  # fmt: skip
+                     flip_test=flip_test, flip_below=flip_below)  # fmt: skip
     calibrate_folder(collect_inputs([frames]), out, cal, quiet=True)
     wall = time.perf_counter() - t0
     summary, rows = evaluate_points(labels, out)
@@ -107,6 +107,7 @@ def main() -> int:
     ap.add_argument("--backend", default="auto", help="pitchcal calibrate --backend (auto, torch, onnx)")
     ap.add_argument("--precision", default="auto", help="pitchcal calibrate --precision (auto, fp32, int8)")
     ap.add_argument("--no-flip-test", action="store_true", help="pitchcal calibrate --no-flip-test")
+    ap.add_argument("--flip-below", type=float, default=0.9, help="pitchcal calibrate --flip-below (1: every frame)")
     ap.add_argument("--markdown", type=Path, default=None, help="also write the tables here")
     args = ap.parse_args()
 
@@ -128,7 +129,7 @@ def main() -> int:
             spec = None if spec is None else spec.removesuffix("+norefine")
             weights = None if spec is None else weights_from_spec(spec, tmp)
             r = _run(name, weights, frames, labels, tmp / f"cams_{name}", refine, args.backend, args.precision,
-                     args.threads or None, not args.no_flip_test)  # fmt: skip
+                     args.threads or None, not args.no_flip_test, args.flip_below)  # fmt: skip
             s = r["summary"]
             print(
                 f"{name}: {s['frames']} frames, completeness {s['completeness']:.3f}, pck@5 {s['pck@5']:.3f}, "
