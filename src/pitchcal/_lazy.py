@@ -5,10 +5,11 @@ come with the first call that needs them."""
 from __future__ import annotations
 
 import importlib
+import threading
 from collections.abc import Callable, Mapping
 from typing import Any
 
-__all__ = ["attach"]
+__all__ = ["attach", "prefetch"]
 
 
 def attach(package: str, where: Mapping[str, str]) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
@@ -26,3 +27,20 @@ def attach(package: str, where: Mapping[str, str]) -> tuple[Callable[[str], Any]
         return sorted({*vars(importlib.import_module(package)), *where})
 
     return __getattr__, __dir__
+
+
+def prefetch(*modules: str) -> threading.Thread:
+    """Import ``modules`` in a daemon thread, so that their import overlaps work that releases the GIL (the
+    model's first pass): a Calibrator's first calibration needs SciPy's optimiser (0.4 s to import on this
+    project's CPU), which no module imports at its top. A module missing here fails later, where it is used."""
+
+    def load() -> None:
+        for name in modules:
+            try:
+                importlib.import_module(name)
+            except ImportError:
+                return
+
+    thread = threading.Thread(target=load, name="pitchcal-prefetch", daemon=True)
+    thread.start()
+    return thread

@@ -20,7 +20,6 @@ import math
 from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from pitchcal.calibrate._points import PointSet
 from pitchcal.calibrate.camera_params import camera_from_params, param_rotations, project_params, roll_sines
@@ -158,6 +157,7 @@ def _refine(
 ) -> tuple[float, FloatArray]:
     """Least squares over [f, rvec, C] with the table position as a Gaussian prior, on the points the start
     explains within 3 ``rescue_inlier_px`` (a soft loss still follows far outliers); (total cost, x)."""
+    from scipy.optimize import least_squares  # imported here: `import pitchcal` stays light
     pp = np.array([image_wh[0] / 2, image_wh[1] / 2])
     err0 = np.nan_to_num(np.linalg.norm(project_params(x0[None], 0, pp, world)[0] - pixels, axis=1), nan=np.inf)
     keep = err0 < 3 * config.rescue_inlier_px

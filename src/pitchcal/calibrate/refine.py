@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from pitchcal.calibrate.camera_params import (
     camera_from_params,
@@ -294,6 +293,7 @@ def refine_camera(
     Returns:
         A :class:`RefineOutcome`; ``accepted`` False means ``camera`` is returned unchanged.
     """
+    from scipy.optimize import least_squares  # imported here: `import pitchcal` stays light
     n_dist = _N_DIST[config.distortion]
     n_marking_given = sum(len(p) for p in markings.values())
     if n_marking_given == 0 and len(world) < config.distortion_min_keypoints:

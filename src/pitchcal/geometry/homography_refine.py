@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from pitchcal.geometry.conics import (
     FitFailure,
@@ -288,6 +287,7 @@ def refine_homography(
         :class:`HomographyRefinement` (check ``finite``), or :class:`~pitchcal.geometry.conics.FitFailure` with
         the solver's error message when it raised.
     """
+    from scipy.optimize import least_squares  # imported here: `import pitchcal` stays light
     terms = RefinementTerms(points, lines, conics, normalise_conics)
     x0, k = homography_params(h0)
     resid, jac = fd_problem(lambda xs: terms.residuals(unparam_batch(xs, k)))

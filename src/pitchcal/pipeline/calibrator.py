@@ -23,6 +23,7 @@ from typing import Any, overload
 
 import numpy as np
 
+from pitchcal._lazy import prefetch
 from pitchcal.calibrate import SolverConfig
 from pitchcal.pipeline.detector import Detector
 from pitchcal.pipeline.images import MIN_IMAGE_SIDE, ImageInput, default_id, load_image
@@ -112,6 +113,7 @@ class Calibrator:
         precision: str = "auto",
         threads: int | None = None,
     ) -> None:
+        prefetch("scipy.optimize")  # for the first calibration, while the model loads and runs
         self.detector = Detector(
             weights_keypoints, weights_lines, device, input_wh, use_lines, flip_test, backend, batch_size,
             precision, threads,

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
 
 from pitchcal.camera import Camera
 from pitchcal.geometry.projection import project_points
@@ -22,6 +21,9 @@ from pitchcal.geometry.rotations import rotation_matrices, rotation_vectors, rot
 from pitchcal.pitch import SOCCERNET_PITCH
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.records import FloatArray, FrameCalibration
+
+if TYPE_CHECKING:
+    from scipy.sparse import lil_matrix
 
 __all__ = ["bundle_adjust_shot", "own_residual", "robust_centre", "shot_observations"]
 
@@ -81,6 +83,7 @@ def bundle_adjust_shot(
     Returns:
         (centre (3,), F cameras (with the shot's distortion), (F,) median residual px per frame).
     """
+    from scipy.optimize import least_squares  # imported here: `import pitchcal` stays light
     nf = len(cams)
     cx, cy = cams[0].cx, cams[0].cy
     counts = np.array([len(o[0]) for o in obs])
@@ -138,6 +141,7 @@ def bundle_adjust_shot(
 def _jacobian_sparsity(owner: npt.NDArray[np.int_], nf: int, ng: int, n_params: int) -> lil_matrix:
     """Which parameters each residual depends on: the ``ng`` global ones and its own frame's rotation and focal
     (the parameters are ``ng`` globals, then 3 rotation-vector entries per frame, then one log-focal per frame)."""
+    from scipy.sparse import lil_matrix  # imported here: `import pitchcal` stays light
     m = len(owner)
     sp = lil_matrix((2 * m, n_params), dtype=np.int8)
     rows = np.arange(2 * m)

@@ -27,7 +27,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from pitchcal.camera import Camera
 from pitchcal.geometry.rotations import rotations_about
@@ -196,6 +195,7 @@ def _camera_at(base: Camera, x: FloatArray) -> Camera:
 def fit_camera(start: Camera, world: FloatArray, target: FloatArray, prior_scale: float = 1.0) -> tuple[Camera, float]:
     """The camera near ``start`` whose projection of ``world`` best matches ``target`` -> (camera, median px)."""
 
+    from scipy.optimize import least_squares  # imported here: `import pitchcal` stays light
     def res(x: FloatArray) -> FloatArray:
         uv = _camera_at(start, x).pitch_to_image(world)
         r = np.nan_to_num(uv - target, nan=1e3).ravel()
