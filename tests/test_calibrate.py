@@ -407,7 +407,7 @@ def test_refine_keeps_start_when_it_cannot_improve(monkeypatch: pytest.MonkeyPat
     """A refinement that raises the robust cost is dropped: the camera is the strategy's own."""
     import types
 
-    from pitchcal.calibrate import refine as refine_mod
+    import scipy.optimize
 
     rng = np.random.default_rng(7)
     kp = project_keypoints(well_covered(1)[0])
@@ -419,7 +419,7 @@ def test_refine_keeps_start_when_it_cannot_improve(monkeypatch: pytest.MonkeyPat
             x=np.asarray(x0) + np.r_[50.0, 0.01, 0.0, 0.0, 1.0, 0.0, 0.0, np.zeros(len(x0) - 7)], nfev=1
         )
 
-    monkeypatch.setattr(refine_mod, "least_squares", worse)
+    monkeypatch.setattr(scipy.optimize, "least_squares", worse)  # refine_camera imports it where it runs
     r = calibrate(kp)
     assert r and plain
     assert r.diagnostics["refine"]["accepted"] is False
