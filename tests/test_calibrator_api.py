@@ -28,6 +28,22 @@ def test_import_pitchcal_does_not_import_torch_and_calibrator_is_lazy() -> None:
     assert proc.returncode == 0, proc.stderr
 
 
+def test_scipy_optimize_comes_with_the_calibrator_not_with_the_imports() -> None:
+    """No module imports SciPy's optimiser at its top (its 0.4 s import would delay every command's start); a
+    Calibrator prefetches it in a thread, and a missing module does not raise there."""
+    code = (
+        "import sys\n"
+        "import pitchcal, pitchcal.cli.app, pitchcal.pipeline.folder, pitchcal.video.pipeline, pitchcal.calibrate.core\n"
+        "assert 'scipy.optimize' not in sys.modules, 'an import pulled scipy.optimize'\n"
+        "from pitchcal._lazy import prefetch\n"
+        "prefetch('no_such_module_pitchcal', 'json').join(10)\n"
+        "prefetch('scipy.optimize').join(60)\n"
+        "assert 'scipy.optimize' in sys.modules\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+
+
 @pytest.fixture(scope="module")
 def cal():  # type: ignore[no-untyped-def]
     pytest.importorskip("torch")

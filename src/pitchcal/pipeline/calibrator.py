@@ -65,9 +65,9 @@ class Calibrator:
             right (test-time augmentation as in mmpose's ``flip_test``), on the images ``flip_below`` selects.
         flip_below: with ``flip_test`` and ``refine_image``, the mirrored pass runs only for the images whose
             camera from the image alone has an image confidence below this (or no camera); their cameras are
-            then computed again from the averaged maps. 0.9 (the default) mirrors 12-24% of the frames of the
-            synthetic and real sets measured, for the flip test's accuracy (``bench/results/flip_below.md``);
-            1.0: every image, in one pass with its mirror (twice the model time). Without ``refine_image`` every
+            then computed again from the averaged maps. 0.9 (the default) mirrors 7-24% of the frames of the
+            synthetic and real sets measured, for the flip test's accuracy (``bench/results/flip_below.md``), and
+            13-53% of broadcast video frames, whose confidences lie near 0.9; 1.0: every image, in one pass with its mirror (twice the model time). Without ``refine_image`` every
             image is mirrored (no image confidence to select with).
         refine_image: refine each camera against the image's own marking pixels
             (:func:`pitchcal.evidence.refine_with_image`), kept only when the alignment improves, the
