@@ -98,8 +98,8 @@ def test_bad_inputs_are_reported_per_item(tiny_weights, bad_inputs):
     assert res[0].keypoints.shape == (57, 3) and res[0].image_wh == (480, 270)
 
 
-def _oracle(cal: Calibrator, cams_by_size: dict[tuple[int, int], object]) -> None:
-    """Replace the models by the true keypoints of the image's camera (tests the pixel frames and the solver)."""
+def _true_keypoints_of(cams_by_size: dict[tuple[int, int], object]):  # type: ignore[no-untyped-def]
+    """A Detector's ``detect`` that returns the true keypoints of the camera of each image's size."""
 
     def detect(_self, imgs):
         kps = []
@@ -109,23 +109,20 @@ def _oracle(cal: Calibrator, cams_by_size: dict[tuple[int, int], object]) -> Non
             kps.append(np.column_stack([kp, np.where(np.isfinite(kp[:, 0]), 0.9, 0.0)]))
         return np.array(kps), None
 
+    return detect
+
+
+def _oracle(cal: Calibrator, cams_by_size: dict[tuple[int, int], object]) -> None:
+    """Replace the models by the true keypoints of the image's camera (tests the pixel frames and the solver)."""
     det = getattr(cal, "detector", cal)
-    for name, fn in detector_methods(detect).items():
+    for name, fn in detector_methods(_true_keypoints_of(cams_by_size)).items():
         setattr(det, name, functools.partial(fn, det))
 
 
 @contextmanager
 def _every_calibrator_sees(cam) -> Iterator[None]:
     """Every Calibrator built meanwhile (the CLI builds its own) detects the true keypoints of ``cam``."""
-    def detect(_self, imgs):
-        kps = []
-        for im in imgs:
-            c = {(960, 540): cam, (480, 270): cam.rescaled((480, 270))}[(im.shape[1], im.shape[0])]
-            kp = true_keypoints(c, (im.shape[1], im.shape[0]))
-            kps.append(np.column_stack([kp, np.where(np.isfinite(kp[:, 0]), 0.9, 0.0)]))
-        return np.array(kps), None
-
-    with every_detector(detect):
+    with every_detector(_true_keypoints_of({(960, 540): cam, (480, 270): cam.rescaled((480, 270))})):
         yield
 
 

@@ -32,7 +32,7 @@ def _key_as_written_until_2026_12_24(calibrator: Any, size: tuple[int, int] | No
         h.update(attr.encode())
         if w and Path(w).is_file():
             h.update(hashlib.sha256(Path(w).read_bytes()).digest())
-    for attr in (a for a in RESULT_SETTINGS if a != "flip_below"):  # flip_below came after
+    for attr in RESULT_SETTINGS:
         h.update(f"{attr}={getattr(calibrator, attr, None)!r}".encode())
     h.update(f"size={size!r}".encode())
     return h.hexdigest()[:16]

@@ -234,20 +234,18 @@ class Calibrator:
 
         t0 = time.perf_counter()
         det.take_lock_wait()
-        everyone = list(range(len(imgs)))
-        if not self.flip_adaptive:
+        direct = None
+        if self.flip_adaptive:
+            kps, lines, direct = det.detect_direct(imgs)
+        else:
             kps, lines = det.detect(imgs)
-            t_model = (time.perf_counter() - t0 - det.take_lock_wait()) / len(imgs)  # not another batch's turn
-            results = solve(everyone, kps, lines)
-            for res in results:
-                res.timings["model"] = t_model
-                res.mirrored = det.flip_test
-            return results
-        kps, lines, direct = det.detect_direct(imgs)
-        t_model = (time.perf_counter() - t0 - det.take_lock_wait()) / len(imgs)
-        results = solve(everyone, kps, lines)
+        t_model = (time.perf_counter() - t0 - det.take_lock_wait()) / len(imgs)  # not another batch's turn
+        results = solve(list(range(len(imgs))), kps, lines)
         for res in results:
             res.timings["model"] = t_model
+            res.mirrored = direct is None and det.flip_test
+        if direct is None:
+            return results
         doubt = [i for i, r in enumerate(results) if r.camera is None or r.confidence < self.flip_below]
         if doubt:
             t1 = time.perf_counter()

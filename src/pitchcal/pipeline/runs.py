@@ -45,8 +45,10 @@ CALIBRATOR_SETTINGS = ("weights_keypoints", "weights_lines", "solver", "input_wh
                        "min_line_confidence", "use_lines", "lines_below", "flip_test", "refine_image",
                        "min_confidence", "backend", "batch_size", "precision", "flip_below")  # fmt: skip
 """The Calibrator's arguments that are also its attributes: what rebuilds it elsewhere (a Ray worker)."""
-RESULT_SETTINGS = tuple(k for k in CALIBRATOR_SETTINGS if k not in ("weights_keypoints", "weights_lines", "batch_size"))
-"""Those a result depends on besides the weights' bytes (the model-batch size does not): the run key's."""
+RESULT_SETTINGS = tuple(k for k in CALIBRATOR_SETTINGS
+                        if k not in ("weights_keypoints", "weights_lines", "batch_size", "flip_below"))  # fmt: skip
+"""Those a result depends on besides the weights' bytes (the model-batch size does not): the run key's.
+``flip_below`` joins them only where it selects images (:func:`calibrator_settings`)."""
 WEIGHTS = ("weights_keypoints", "weights_lines")
 
 
@@ -93,7 +95,7 @@ def calibrator_settings(calibrator: Any, size: tuple[int, int] | None) -> dict[s
 
     doc: dict[str, Any] = {"version": pitchcal.__version__}
     doc.update((attr, _file_sha256(getattr(calibrator, attr, None))) for attr in WEIGHTS)
-    doc.update((attr, repr(getattr(calibrator, attr, None))) for attr in RESULT_SETTINGS if attr != "flip_below")
+    doc.update((attr, repr(getattr(calibrator, attr, None))) for attr in RESULT_SETTINGS)
     if getattr(calibrator, "flip_adaptive", False):  # else the results are those of the flip test on every image
         doc["flip_below"] = repr(calibrator.flip_below)  # (or of none): their key stays the one pitchcal wrote
     doc["size"] = list(size) if size else None
@@ -121,8 +123,7 @@ def _key_before_digest(settings: Mapping[str, Any], size: tuple[int, int] | None
         if settings[attr] is not None:
             h.update(bytes.fromhex(settings[attr]))
     for attr in RESULT_SETTINGS:
-        if attr != "flip_below":  # a later setting
-            h.update(f"{attr}={settings[attr]}".encode())
+        h.update(f"{attr}={settings[attr]}".encode())
     h.update(f"size={size!r}".encode())
     return h.hexdigest()[:16]
 
