@@ -90,3 +90,30 @@ def test_calibrate_records_which_images_were_mirrored(tmp_path: Path) -> None:
     assert [rec["mirrored"] for rec in recs] == [True, True]
     r = CliRunner().invoke(app, ["calibrate", *map(str, FRAMES[:2]), "--out", str(out), "--flip-below", "2"])
     assert r.exit_code == 2 and "--flip-below" in r.output
+
+
+def test_evidence_given_to_calibrate_batch_is_not_made_again(
+    images: list[np.ndarray], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The video pipeline gives each frame's marking evidence: the same results, with none made in the solver (also
+    not for the second solve of an image the adaptive flip test doubts)."""
+    import pitchcal.evidence.judge as judge
+    from pitchcal.evidence import marking_evidence, to_calibration_frame
+
+    cal = Calibrator(flip_below=0.95)
+    plain = cal.calibrate_batch(images)
+    assert any(r.mirrored for r in plain)
+    given = [marking_evidence(to_calibration_frame(im)) for im in images]
+
+    def refused(*a: object, **k: object) -> None:
+        raise AssertionError("marking evidence made again")
+
+    monkeypatch.setattr(judge, "marking_evidence", refused)
+    got = cal.calibrate_batch(images, evidence=given)
+    for g, p in zip(got, plain, strict=True):
+        assert g.reason == p.reason and g.confidence == p.confidence and g.mirrored == p.mirrored
+        assert (g.camera is None) == (p.camera is None)
+        if g.camera is not None:
+            assert g.camera.to_dict() == p.camera.to_dict()
+    with pytest.raises(ValueError, match="evidence"):
+        cal.calibrate_batch(images, evidence=given[:2])

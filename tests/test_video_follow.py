@@ -39,3 +39,68 @@ def test_a_frame_without_pitch_is_a_keyframe(tmp_path):
     assert 6 in oracle.seen  # following found no markings there: the model was asked
     assert summary.keyframes is not None and summary.keyframes["model"] == len(oracle.seen)
     assert summary.with_camera_per_frame == 6
+
+
+def test_a_keyframe_the_model_doubts_is_not_followed(tmp_path):
+    """Below ``min_confidence`` the model's cameras are mostly wrong: the next frames go to the model too."""
+    cams, _ = gt_sequence(12, shots=((0.0, 50.0, -14.0, 8.0),))
+    path = write_video(tmp_path / "doubt.mp4", cams)
+    for confidence, model_frames in ((0.05, 12), (0.9, 3)):
+        res = [FrameCalibration(i, c, confidence, None, None, on_marking=0.9) for i, c in enumerate(cams)]
+        oracle = OracleDetector(res)
+        det = KeyframeDetector(oracle, FollowConfig(every=4, min_confidence=0.1))
+        for _, _, img in iter_video(path):
+            det([img])
+        assert det.keyframes == len(oracle.seen) == model_frames
+
+
+class _TakesEvidence(OracleDetector):
+    """The oracle as a detector that is given the pipeline's marking evidence of each frame."""
+
+    takes_evidence = True
+
+    def __init__(self, results: list[FrameCalibration]) -> None:
+        super().__init__(results)
+        self.evidence: dict[int, object] = {}
+
+    def __call__(self, frames, evidence=None):  # type: ignore[override]
+        out = super().__call__(frames)
+        assert evidence is not None and len(evidence) == len(frames)
+        self.evidence.update({r.index: ev for r, ev in zip(out, evidence, strict=True)})
+        return out
+
+
+def test_each_frames_marking_evidence_is_made_once_and_given_to_the_model(tmp_path, monkeypatch):
+    import pitchcal.evidence.markings as markings
+    import pitchcal.video.check as check
+    import pitchcal.video.follow as follow
+
+    made: list[tuple[int, int]] = []
+    real = markings.marking_evidence
+
+    def counted(image, *a, **k):
+        made.append(image.shape[:2])
+        return real(image, *a, **k)
+
+    for mod in (check, follow):
+        monkeypatch.setattr(mod, "marking_evidence", counted)
+    cams, _ = gt_sequence(12, shots=((0.0, 50.0, -14.0, 8.0),))
+    path = write_video(tmp_path / "pan.mp4", cams)
+    oracle = _TakesEvidence([FrameCalibration(i, c, 0.9, None, None, on_marking=0.9) for i, c in enumerate(cams)])
+    summary = process_video(path, tmp_path / "out", oracle, keyframes=FollowConfig(every=4), batch=4)
+    assert summary.keyframes == {"model": 3, "followed": 9}
+    assert len(made) == 12  # following, the image check and the model's frames share one evidence each
+    frames = [img for _, _, img in iter_video(path)]
+    for i, ev in oracle.evidence.items():
+        expect = real(check.to_calibration_frame(frames[i]))
+        assert ev.threshold == expect.threshold and np.array_equal(ev.strength, expect.strength)
+
+
+def test_keyframes_are_the_default_of_the_cli_and_the_python_api():
+    import inspect
+
+    from pitchcal.cli.video_cmd import video_cmd
+    from pitchcal.players import calibrate_video
+
+    assert inspect.signature(video_cmd).parameters["keyframes"].default.default == FollowConfig.every == 8
+    assert inspect.signature(calibrate_video).parameters["keyframes"].default == FollowConfig.every

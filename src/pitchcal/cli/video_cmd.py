@@ -63,10 +63,10 @@ def video_cmd(
         "(default: one per CPU)."
     ),
     keyframes: int = typer.Option(
-        1, "--keyframes", min=1, help="Run the keypoint model at least every K-th frame (and at cuts, or where "
-        "following the markings fails); in between, the camera is followed on the frame's marking pixels. 1 (the "
-        "default): the model on every frame. 4: about 2x less CPU per frame on main-camera shots, but on clips "
-        "with close-ups and cuts the followed cameras fit the markings worse (bench/results/real_video.md)."
+        8, "--keyframes", min=1, help="Run the keypoint model at least every K-th frame, and at cuts, after a "
+        "frame without a confident camera, or where following the markings fails; in between, the camera is "
+        "followed on the frame's marking pixels. 1: the model on every frame (about 2x slower on main-camera "
+        "shots; bench/results/real_video.md)."
     ),
     engine: str = typer.Option("local", "--engine", help=r"local or ray (one task per video; needs pitchcal\[ray])."),
     address: str | None = typer.Option(

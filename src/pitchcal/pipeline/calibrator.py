@@ -25,6 +25,7 @@ import numpy as np
 
 from pitchcal._lazy import prefetch
 from pitchcal.calibrate import SolverConfig
+from pitchcal.evidence import MarkingEvidence
 from pitchcal.pipeline.detector import Detector
 from pitchcal.pipeline.images import MIN_IMAGE_SIDE, ImageInput, default_id, load_image
 from pitchcal.pipeline.result import ImageResult
@@ -195,6 +196,7 @@ class Calibrator:
         color_order: str = "bgr",
         ids: Sequence[str] | None = None,
         solve_pool: Any = None,
+        evidence: Sequence[MarkingEvidence] | None = None,
     ) -> list[ImageResult]:
         """A batch of images (arrays and/or paths, any sizes) -> one :class:`ImageResult` each, in order.
 
@@ -202,11 +204,16 @@ class Calibrator:
         (in slices of ``batch_size``). ``solve_pool`` (a :class:`pitchcal.run.SolvePool` of this Calibrator's
         :attr:`frame_solver`) runs the per-image calibration in worker processes, with the same results; several threads may call this method on one
         Calibrator at once (the model passes take turns), which is how :mod:`pitchcal.run` pipelines batches.
+        ``evidence``: each image's marking evidence (:func:`pitchcal.evidence.marking_evidence` of its calibration
+        frame) when the caller made it already, so that the image refinement does not make it again (once for
+        both solves of an image the adaptive flip test doubts).
         """
         n = len(images)
         names = list(ids) if ids is not None else [default_id(im, i) for i, im in enumerate(images)]
         if len(names) != n:
             raise ValueError(f"got {n} images and {len(names)} ids")
+        if evidence is not None and len(evidence) != n:
+            raise ValueError(f"got {n} images and {len(evidence)} evidence maps")
         out: list[ImageResult | None] = [None] * n
         good: list[int] = []
         imgs: list[np.ndarray] = []
@@ -219,17 +226,25 @@ class Calibrator:
             imgs.append(img)
         step = self.detector.batch_size or max(1, len(imgs))
         for k in range(0, len(imgs), step):  # the kept maps of the adaptive flip test: one model batch at a time
-            part = self._detect_and_solve(imgs[k : k + step], [names[i] for i in good[k : k + step]], solve_pool)
+            part = self._detect_and_solve(imgs[k : k + step], [names[i] for i in good[k : k + step]], solve_pool,
+                                          None if evidence is None else [evidence[i] for i in good[k : k + step]])
             for i, res in zip(good[k : k + step], part, strict=True):
                 out[i] = res
         return [r for r in out if r is not None]
 
-    def _detect_and_solve(self, imgs: list[np.ndarray], names: list[str], solve_pool: Any) -> list[ImageResult]:
+    def _detect_and_solve(
+        self,
+        imgs: list[np.ndarray],
+        names: list[str],
+        solve_pool: Any,
+        evidence: list[MarkingEvidence] | None = None,
+    ) -> list[ImageResult]:
         """One model batch -> its results; with :attr:`flip_adaptive`, the images in doubt get the flip test."""
         det = self.detector
 
         def solve(ks: list[int], kps: np.ndarray, lines: np.ndarray | None) -> list[ImageResult]:
-            calls = [(names[i], imgs[i], kps[j], lines[j] if lines is not None else None) for j, i in enumerate(ks)]
+            calls = [(names[i], imgs[i], kps[j], lines[j] if lines is not None else None,
+                      evidence[i] if evidence is not None else None) for j, i in enumerate(ks)]  # fmt: skip
             return solve_pool.solve(calls) if solve_pool is not None else [self.frame_solver.solve(*c) for c in calls]
 
         t0 = time.perf_counter()

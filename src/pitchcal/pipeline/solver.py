@@ -15,6 +15,7 @@ import numpy as np
 from pitchcal.calibrate import CalibrationResult, SolverConfig, calibrate
 from pitchcal.evidence import (
     ImageJudge,
+    MarkingEvidence,
     calibration_size,
     confidence_features,
     image_confidence,
@@ -60,11 +61,20 @@ class FrameSolver:
     refine_image: bool = True
     min_confidence: float = 0.0
 
-    def solve(self, id: str, img: np.ndarray, kp: np.ndarray, lines: np.ndarray | None) -> ImageResult:
+    def solve(
+        self,
+        id: str,
+        img: np.ndarray,
+        kp: np.ndarray,
+        lines: np.ndarray | None,
+        evidence: MarkingEvidence | None = None,
+    ) -> ImageResult:
         """Threshold, map to the calibration frame, calibrate, and bring the camera back to the image's pixels.
 
         Args:
             img: (H, W, 3) uint8 BGR. kp: (57, 3) x, y (image px), confidence. lines: (23, 2, 3) or None.
+            evidence: the image's marking evidence when the caller has it already (the video pipeline makes it
+                once per frame for following and the image check): not made again here.
         """
         h, w = img.shape[:2]
         src = (w, h)
@@ -85,7 +95,9 @@ class FrameSolver:
                     line_obs[m] = resize_points(seg[:, :2], src, calib_wh)
         t0 = time.perf_counter()
         # the image is resized here; its marking evidence is made when the engine first asks the judge
-        judge = ImageJudge(kp_c, to_calibration_frame(img)) if self.refine_image else None
+        judge = None
+        if self.refine_image:
+            judge = ImageJudge(kp_c, to_calibration_frame(img) if evidence is None else None, evidence=evidence)
         t_resize = time.perf_counter() - t0
         try:
             res, confidence, with_lines = self._calibrate_judged(kp_c, line_obs, calib_wh, judge)

@@ -43,7 +43,7 @@ def run_video(
     from pitchcal.video import FollowConfig, VideoError, process_video
 
     threads = 1 if workers is None else pipeline_threads(workers, int(opts["batch"]))
-    follow = FollowConfig(every=int(opts.get("keyframes", 1)))
+    follow = FollowConfig(every=int(opts.get("keyframes", FollowConfig.every)))
     try:
         s = process_video(input, out, detect, opts["config"], every=opts["every"], batch=opts["batch"],
                           overlay=opts["overlay"], progress=progress, run_key=key, workers=threads,

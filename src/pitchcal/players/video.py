@@ -22,6 +22,7 @@ import numpy as np
 from pitchcal._io import atomic_write, read_jsonl
 from pitchcal.camera import Camera
 from pitchcal.players.cameras import CameraSeries, load_cameras, video_fingerprint
+from pitchcal.video.follow import FollowConfig
 from pitchcal.video.interpolate import MAX_GAP, interpolate_cameras
 
 if TYPE_CHECKING:
@@ -81,19 +82,30 @@ def _on_marking(refinement: dict[str, Any] | None) -> float | None:
     return None if not final else float(final["on_marking"])
 
 
-def calibrator_detector(calibrator: Any, workers: int = 1) -> Callable[[list[Any]], list[Any]]:
+def calibrator_detector(calibrator: Any, workers: int = 1) -> CalibratorDetector:
     """A :data:`pitchcal.video.Detector` around a :class:`pitchcal.Calibrator`: a batch of BGR frames -> one
     :class:`pitchcal.video.FrameCalibration` each. With ``workers`` > 1 the per-frame solves run in that many
     processes (:class:`pitchcal.run.SolvePool`); the detector may then be called from several threads."""
-    from pitchcal.video import FrameCalibration
-
     pool = None
     if workers > 1:
         from pitchcal.run import SolvePool
 
         pool = SolvePool(calibrator, workers)
+    return CalibratorDetector(calibrator, pool)
 
-    def detect(frames: list[Any]) -> list[FrameCalibration]:
+
+@dataclass
+class CalibratorDetector:
+    """:func:`calibrator_detector`'s detector. It takes the frames' marking evidence when the video pipeline has
+    made it (``takes_evidence``), so the image refinement does not make it again."""
+
+    calibrator: Any
+    pool: Any = None
+    takes_evidence: bool = True
+
+    def __call__(self, frames: list[Any], evidence: list[Any] | None = None) -> list[Any]:
+        from pitchcal.video import FrameCalibration
+
         return [
             FrameCalibration(
                 index=-1,
@@ -103,10 +115,8 @@ def calibrator_detector(calibrator: Any, workers: int = 1) -> Callable[[list[Any
                 reason=None if r.camera is not None else r.reason,
                 on_marking=_on_marking(r.image_refinement),
             )  # fmt: skip
-            for r in calibrator.calibrate_batch(frames, solve_pool=pool)
+            for r in self.calibrator.calibrate_batch(frames, solve_pool=self.pool, evidence=evidence)
         ]
-
-    return detect
 
 
 def _read_raw(out: Path) -> dict[int, Any]:
@@ -184,6 +194,7 @@ def calibrate_video(
     workers: int = 1,
     max_gap: int = MAX_GAP,
     progress: Callable[[int, int | None], None] | None = None,
+    keyframes: int = FollowConfig.every,
 ) -> VideoCameras:
     """Calibrate a video as ``pitchcal video`` does; the cameras per frame index, frames between calibrated ones
     interpolated.
@@ -194,6 +205,8 @@ def calibrate_video(
         calibrator: a :class:`pitchcal.Calibrator` (default: one with the embedded model on the CPU).
         detector: instead of a calibrator, any :data:`pitchcal.video.Detector` (frames -> FrameCalibration).
         workers: per-frame solves in that many processes. max_gap: the longest gap filled (at least ``every``).
+        keyframes: the model at least every K-th frame, the camera followed on the marking pixels in between
+            (``--keyframes``; :class:`pitchcal.video.FollowConfig`); 1: the model on every frame.
 
     Raises:
         pitchcal.video.VideoError: the video cannot be opened.
@@ -213,7 +226,7 @@ def calibrate_video(
     with tempfile.TemporaryDirectory(prefix="pitchcal-video-") as tmp:
         out = Path(out_dir) if out_dir is not None else Path(tmp)
         summary = process_video(path, out, detector, cfg, every=every, batch=batch, overlay=overlay,
-                                progress=progress, run_key=key)  # fmt: skip
+                                progress=progress, run_key=key, keyframes=FollowConfig(every=keyframes))  # fmt: skip
         n = complete_cameras_file(out, path, every, max_gap)
         series = load_cameras(out / "cameras.jsonl", max(max_gap, every))
         per_frame = _read_raw(out)

@@ -51,11 +51,18 @@ class ImageCheckConfig:
 
     Attributes:
         margin: a stabilised camera is replaced by the frame's own camera when its share is lower by more.
+        followed_margin: ... by more than this where the own camera was followed (keyframes, reason
+            ``"followed"``): fitted to the frame's markings alone, a followed camera always fits them a little
+            better and is no independent measurement (with ``margin`` the check put 19 of 60 followed cameras
+            back into a main-camera track, and its jitter with them), but a stabilised camera this far off the
+            markings is wrong (a smoother's end of shot that lags a pan: shares 0.48 and 0.09 against 0.99 on a
+            synthetic pan; on the first 60 frames of six real clips the largest such gap was 0.23).
         filled_min_on_marking: a filled camera with a lower share (and ``min_samples`` in view) becomes null.
         min_samples: projected marking samples in view below which a frame shows too little pitch to judge.
     """
 
     margin: float = 0.05
+    followed_margin: float = 0.25
     filled_min_on_marking: float = 0.25
     min_samples: int = 30
 
@@ -215,10 +222,10 @@ def check_with_evidence(
         if samples < config.min_samples:
             continue
         mine = own.get(f.index)
-        independent = mine is not None and mine.reason != "followed"  # keyframes only (video.follow)
-        if independent and mine is not None and mine.camera is not None and "own" in sh and mine.camera is not f.camera:
+        if mine is not None and mine.camera is not None and "own" in sh and mine.camera is not f.camera:
             own_share = sh["own"][0]
-            if share < own_share - config.margin:
+            margin = config.followed_margin if mine.reason == "followed" else config.margin  # keyframes (video.follow)
+            if share < own_share - margin:
                 out[k] = replace(f, camera=mine.camera, confidence=mine.confidence, source="measured",
                                  reason=f"image: own camera fits better ({own_share:.2f} vs {share:.2f} on markings)")  # fmt: skip
                 summary.replaced += 1

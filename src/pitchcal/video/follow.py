@@ -7,13 +7,16 @@ and no solver: a fraction of a model pass. A frame is a keyframe (the detector r
 
 - it is the first one, or ``every`` frames have passed since the last keyframe,
 - its signature is far from the previous frame's (a cut: :func:`pitchcal.video.cuts.signature_distance`),
-- the previous frame has no camera, or
+- the previous frame has no camera, or its camera is a model camera less confident than ``min_confidence``
+  (such cameras are mostly wrong: following one keeps a wrong camera on the frames the model would have given
+  none or a better one), or
 - following fails: the followed camera's share of markings on marking pixels drops more than ``max_drop`` below
   the last keyframe's, or it sees fewer than ``min_samples`` marking samples.
 
 Followed frames carry no keypoints (the stabiliser fits pseudo-points from their cameras), the reason
 ``"followed"``, the share they were judged by (``on_marking``) and the keyframe's confidence scaled by how much of
-its share they keep. The image check does not put a followed camera in place of a stabilised one: fitted to one
+its share they keep. The image check puts a followed camera in place of a stabilised one only when the stabilised
+one is far off the markings (:attr:`pitchcal.video.check.ImageCheckConfig.followed_margin`): fitted to one
 frame's markings alone, it always fits them a little better, and it is no independent measurement.
 """
 
@@ -27,13 +30,15 @@ import numpy as np
 from pitchcal.camera import Camera
 from pitchcal.evidence import (
     ImageRefineConfig,
+    MarkingEvidence,
     calibration_size,
     marking_evidence,
     refine_with_image,
     to_calibration_frame,
 )
+from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature, signature_distance
-from pitchcal.video.records import FrameCalibration
+from pitchcal.video.records import FrameCalibration, takes_evidence
 
 __all__ = ["FollowConfig", "KeyframeDetector"]
 
@@ -51,13 +56,17 @@ class FollowConfig:
         min_samples: ... and so is one with fewer projected marking samples in view.
         cut_distance: a signature distance to the previous frame above this makes a keyframe (a cut).
         max_shift_px: how far (960-wide px, median over the view) the refinement may move the pitch in one frame.
+        min_confidence: a keyframe's camera less confident than this is not followed (the default is the
+            stabiliser's :attr:`pitchcal.video.VideoConfig.plausible_confidence`: below it the default model's
+            cameras are mostly wrong).
     """
 
-    every: int = 4
+    every: int = 8
     max_drop: float = 0.05
     min_samples: int = 30
     cut_distance: float = 0.25
     max_shift_px: float = 30.0
+    min_confidence: float = VideoConfig.plausible_confidence
 
 
 @dataclass
@@ -74,6 +83,8 @@ class KeyframeDetector:
     docstring). Stateful: it must see the frames in order, one batch at a time. A batch's keyframes go through
     the model together, and so do the frames where following failed (a view without pitch stays batched)."""
 
+    takes_evidence = True  # the video pipeline's marking evidence of each frame (pitchcal.video.pipeline.Detector)
+
     def __init__(self, detect: Callable[[list[np.ndarray]], list[FrameCalibration]], config: FollowConfig) -> None:
         self.detect = detect
         self.config = config
@@ -82,21 +93,26 @@ class KeyframeDetector:
         self.keyframes = 0
         self.followed = 0
 
-    def __call__(self, frames: list[np.ndarray]) -> list[FrameCalibration]:
+    def __call__(
+        self, frames: list[np.ndarray], evidence: list[MarkingEvidence] | None = None
+    ) -> list[FrameCalibration]:
         """One batch, in order: the model on its scheduled keyframes in one call, the others followed; the
-        frames where following fails (and those after them up to the next keyframe) in a second model call."""
+        frames where following fails (and those after them up to the next keyframe) in a second model call.
+        ``evidence``: each frame's marking evidence (:func:`pitchcal.video.check.check_evidence`), made here when
+        not given."""
+        ev = list(evidence) if evidence else [marking_evidence(to_calibration_frame(f)) for f in frames]
         keys = self._schedule(frames)
         out: list[FrameCalibration | None] = [None] * len(frames)
-        for k, kr in zip(keys, self._model([frames[k] for k in keys]), strict=True):
+        for k, kr in zip(keys, self._model(frames, ev, keys), strict=True):
             out[k] = kr
         late: list[int] = []
         st = self.state
         for i, img in enumerate(frames):
             r = out[i]
             if r is not None:  # a keyframe
-                self._start_from(r, img)
+                self._start_from(r, img, ev[i])
                 continue
-            followed = self._follow(st.camera, img) if st.camera is not None else None
+            followed = self._follow(st.camera, img, ev[i]) if st.camera is not None else None
             if followed is None:
                 late.append(i)
                 st.camera = None  # the frames up to the next keyframe go to the model too
@@ -104,10 +120,10 @@ class KeyframeDetector:
                 st.camera = followed.camera
                 self.followed += 1
                 out[i] = followed
-        for i, lr in zip(late, self._model([frames[i] for i in late]), strict=True):
+        for i, lr in zip(late, self._model(frames, ev, late), strict=True):
             out[i] = lr
         if late and late[-1] == len(frames) - 1:
-            self._start_from(out[-1], frames[-1])  # type: ignore[arg-type]
+            self._start_from(out[-1], frames[-1], ev[-1])  # type: ignore[arg-type]
         return [r for r in out if r is not None]
 
     def _schedule(self, frames: list[np.ndarray]) -> list[int]:
@@ -127,31 +143,34 @@ class KeyframeDetector:
         st.since_key = since
         return keys
 
-    def _model(self, images: list[np.ndarray]) -> list[FrameCalibration]:
-        if not images:
+    def _model(self, frames: list[np.ndarray], evidence: list[MarkingEvidence], which: list[int]) -> list[FrameCalibration]:
+        """The model's results for ``frames[which]`` (given their evidence when the detector takes it)."""
+        if not which:
             return []
-        self.keyframes += len(images)
+        self.keyframes += len(which)
+        images = [frames[i] for i in which]
+        if takes_evidence(self.detect):
+            return self.detect(images, [evidence[i] for i in which])  # type: ignore[call-arg]
         return self.detect(images)
 
-    def _start_from(self, r: FrameCalibration, image: np.ndarray) -> None:
+    def _start_from(self, r: FrameCalibration, image: np.ndarray, ev: MarkingEvidence) -> None:
         """A model result becomes what the next frames follow (with its share on the markings)."""
         st = self.state
-        st.camera = r.camera
+        st.camera = r.camera if r.confidence >= self.config.min_confidence else None
         st.key_confidence = r.confidence
         st.key_share = r.on_marking if r.on_marking is not None else 0.0
         if r.camera is not None and r.on_marking is None:  # a detector that does not say: measure it
             wh = (image.shape[1], image.shape[0])
             calib_wh = calibration_size(wh)
-            ev = marking_evidence(to_calibration_frame(image))
             out = refine_with_image(r.camera.rescaled(calib_wh, from_wh=wh), _NO_KEYPOINTS, evidence=ev,
                                     config=replace(self.refine, windows_px=()))  # fmt: skip
             st.key_share = out.final.on_marking if out.final is not None else 0.0
 
-    def _follow(self, prev: Camera, image: np.ndarray) -> FrameCalibration | None:
-        """``prev`` refined on ``image``'s marking pixels, or None when that does not hold (a keyframe is due)."""
+    def _follow(self, prev: Camera, image: np.ndarray, ev: MarkingEvidence) -> FrameCalibration | None:
+        """``prev`` refined on ``image``'s marking pixels (``ev``), or None when that does not hold (a keyframe
+        is due)."""
         wh = (image.shape[1], image.shape[0])
         calib_wh = calibration_size(wh)
-        ev = marking_evidence(to_calibration_frame(image))
         out = refine_with_image(prev.rescaled(calib_wh, from_wh=wh), _NO_KEYPOINTS, evidence=ev, config=self.refine)
         final = out.final
         st, cfg = self.state, self.config

@@ -34,7 +34,7 @@ from pitchcal.video.cuts import frame_signature
 from pitchcal.video.follow import FollowConfig, KeyframeDetector
 from pitchcal.video.io import VideoError, VideoInfo, VideoReader, probe_video
 from pitchcal.video.overlay import write_overlay_video
-from pitchcal.video.records import FrameCalibration, Shot, StableFrame
+from pitchcal.video.records import FrameCalibration, Shot, StableFrame, takes_evidence
 from pitchcal.video.shots import stabilise
 from pitchcal.video.timeline import write_timeline
 
@@ -44,7 +44,10 @@ __all__ = ["Detector", "RAW_NAME", "VideoSummary", "process_video"]
 
 
 Detector = Callable[[list[np.ndarray]], list[FrameCalibration]]
-"""Calibrates a batch of BGR frames; returns one result per frame (index/timestamp are set by the caller)."""
+"""Calibrates a batch of BGR frames; returns one result per frame (index/timestamp are set by the caller). A
+detector whose ``takes_evidence`` attribute is true is called as ``detect(frames, evidence)`` with each frame's
+marking evidence (:func:`pitchcal.video.check.check_evidence`), which the pipeline makes once per frame for the
+image check: the Calibrator's image refinement and the keyframe follower use it instead of making it again."""
 
 
 @dataclass
@@ -169,7 +172,8 @@ def process_video(
     reader = VideoReader(input_path, info)
     with EvidenceStore(out) if config.check_images and config.smooth else nullcontext() as store:
         try:
-            order = _calibrate_frames(reader, every, batch, detect, raw, workers, progress, store)
+            order = _calibrate_frames(reader, every, batch, detect, raw, workers, progress, store,
+                                      stateful=follower is not None)
         except VideoError as e:
             summary.error = str(e)
             atomic_write(out / "summary.json", json.dumps(summary.to_dict(), indent=2))
@@ -234,10 +238,10 @@ class _RawLog:
     def has(self, index: int) -> bool:
         return index in self.results and self.signatures.get(index) is not None
 
-    def append(self, raw: IO[str], result: FrameCalibration, image: np.ndarray) -> None:
-        """Log ``result``; this run goes on with the result as the log holds it (read back from its record), so
-        that a resumed run, which reads it from there, writes the same files to the last bit."""
-        sig = frame_signature(image)
+    def append(self, raw: IO[str], result: FrameCalibration, sig: npt.NDArray[np.float32]) -> None:
+        """Log ``result`` and its frame's signature (:func:`pitchcal.video.cuts.frame_signature`); this run goes on
+        with the result as the log holds it (read back from its record), so that a resumed run, which reads it
+        from there, writes the same files to the last bit."""
         self.signatures[result.index] = [round(float(v), 5) for v in sig]
         rec = result.to_record()
         self.results[result.index] = FrameCalibration.from_record(json.loads(json.dumps(rec)))
@@ -257,10 +261,13 @@ def _calibrate_frames(
     workers: int,
     progress: Callable[[int, int | None], None] | None,
     store: EvidenceStore | None = None,
+    stateful: bool = False,
 ) -> list[int]:
     """Decode every ``every``-th frame (one pass of ``reader``) and calibrate those not in ``raw`` yet, ``batch``
     at a time, ``workers`` batches in flight; the results go to ``raw.jsonl`` in frame order and, with ``store``,
     every processed frame's marking evidence to it (the image check's input: the frames are not decoded again).
+    A ``stateful`` detector (the keyframe follower: the frames in order, one batch at a time) runs in this thread,
+    while a worker thread makes the next batch's evidence and signatures.
 
     Returns:
         The indices of the decoded sampled frames, in order (``reader.decoded``: all frames decoded).
@@ -278,13 +285,20 @@ def _calibrate_frames(
             elif store is not None:
                 store.append(idx, check_evidence(img))
 
-    work = functools.partial(_detect_batch, detect, store is not None)
+    needs_evidence = store is not None or takes_evidence(detect)
+    batches = batched(fresh(), batch)
+    if stateful:
+        ready = ordered_map(functools.partial(_prepare, needs_evidence), batches, 2)
+        done: Iterator[_Done] = (_detect_batch(detect, p) for p in ready)
+    else:
+        work = functools.partial(_detect_prepared, detect, needs_evidence)
+        done = ordered_map(work, batches, workers)
     with open_append(raw.path) as f:
-        for pending, res, evidence in ordered_map(work, batched(fresh(), batch), workers):
-            for (idx, ts, img), r in zip(pending, res, strict=True):
-                raw.append(f, replace(r, index=idx, timestamp=ts), img)
+        for prep, res in done:
+            for (idx, ts, _), r, sig in zip(prep.frames, res, prep.signatures, strict=True):
+                raw.append(f, replace(r, index=idx, timestamp=ts), sig)
             if store is not None:
-                for (idx, _, _), ev in zip(pending, evidence, strict=True):
+                for (idx, _, _), ev in zip(prep.frames, prep.evidence, strict=True):
                     store.append(idx, ev)
             f.flush()
             os.fsync(f.fileno())
@@ -293,14 +307,36 @@ def _calibrate_frames(
     return order
 
 
-def _detect_batch(
-    detect: Detector, with_evidence: bool, pending: Pending
-) -> tuple[Pending, list[FrameCalibration], list[MarkingEvidence]]:
-    """``detect`` on one batch (and, ``with_evidence``, the frames' evidence for the image check, in the same
-    worker thread); a batch it fails on (or answers with the wrong count) gets ``UNEXPECTED`` results instead of
-    ending the video."""
+@dataclass
+class _Prepared:
+    """A batch of decoded frames with what the pipeline makes of each before the detector: the cut signature
+    and (for the image check and the detector) the marking evidence."""
+
+    frames: Pending
+    signatures: list[npt.NDArray[np.float32]]
+    evidence: list[MarkingEvidence]
+
+
+_Done = tuple[_Prepared, list[FrameCalibration]]
+
+
+def _prepare(with_evidence: bool, pending: Pending) -> _Prepared:
+    return _Prepared(pending, [frame_signature(p[2]) for p in pending],
+                     [check_evidence(p[2]) for p in pending] if with_evidence else [])  # fmt: skip
+
+
+def _detect_prepared(detect: Detector, with_evidence: bool, pending: Pending) -> _Done:
+    """:func:`_prepare` and :func:`_detect_batch` of one batch in one worker thread."""
+    return _detect_batch(detect, _prepare(with_evidence, pending))
+
+
+def _detect_batch(detect: Detector, prep: _Prepared) -> _Done:
+    """``detect`` on one batch (given the frames' evidence when it takes it); a batch it fails on (or answers with
+    the wrong count) gets ``UNEXPECTED`` results instead of ending the video."""
+    pending = prep.frames
+    frames = [p[2] for p in pending]
     try:
-        res = detect([p[2] for p in pending])
+        res = detect(frames, prep.evidence) if takes_evidence(detect) else detect(frames)  # type: ignore[call-arg]
     except Exception as e:  # noqa: BLE001 - one failing batch must not lose the video
         log.exception("detector failed on frames %d..%d", pending[0][0], pending[-1][0])
         res = [
@@ -309,8 +345,7 @@ def _detect_batch(
     if len(res) != len(pending):
         log.error("detector returned %d results for %d frames", len(res), len(pending))
         res = [FrameCalibration(p[0], None, 0.0, None, "UNEXPECTED: detector result count") for p in pending]
-    evidence = [check_evidence(p[2]) for p in pending] if with_evidence else []
-    return pending, res, evidence
+    return prep, res
 
 
 def _note_truncation(summary: VideoSummary, reader: VideoReader) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 
 FloatArray = np.ndarray
 
-__all__ = ["FloatArray", "FrameCalibration", "Shot", "StableFrame", "read_cameras_jsonl"]
+__all__ = ["FloatArray", "FrameCalibration", "Shot", "StableFrame", "read_cameras_jsonl", "takes_evidence"]
 
 
 @dataclass
@@ -168,3 +168,9 @@ def read_cameras_jsonl(path: str | Path) -> dict[int, tuple[Camera | None, dict[
         except (KeyError, TypeError, ValueError) as e:
             log.warning("%s line %d: %s", path, n, e)
     return out
+
+
+def takes_evidence(detect: Callable[..., Any]) -> bool:
+    """Whether a video detector is to be given the frames' marking evidence too
+    (:data:`pitchcal.video.pipeline.Detector`)."""
+    return bool(getattr(detect, "takes_evidence", False))
