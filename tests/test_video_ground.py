@@ -22,6 +22,31 @@ def test_smooth_points_keeps_a_quadratic_track():
     assert np.abs(sm - uv).max() < 1.0  # the ends: a local line
 
 
+def test_fit_camera_is_the_fit_with_scipys_own_differences():
+    """The batched Jacobian takes SciPy's '2-point' steps: the same camera as SciPy's differences, and the truth
+    back from a distorted, shifted start."""
+    from scipy.optimize import least_squares
+
+    from pitchcal.video.ground import _PRIOR, _camera_at, fit_camera, ground_grid
+
+    cams, _ = gt_sequence(2, shots=((0.0, 50.0, -14.0, 8.0),))
+    truth = replace(cams[1], distortion=np.r_[0.05, 0.01, np.zeros(10)])
+    start = replace(cams[0], distortion=np.r_[0.02, 0.01, np.zeros(10)])
+    world = ground_grid(8.0)
+    target = truth.pitch_to_image(world)
+    keep = np.isfinite(target).all(1) & (target[:, 0] > 0) & (target[:, 0] < WH[0]) & (target[:, 1] > 0) & (target[:, 1] < WH[1])
+    world, target = world[keep], target[keep]
+    cam, err = fit_camera(start, world, target)
+
+    def res(x):
+        r = np.nan_to_num(_camera_at(start, x).pitch_to_image(world) - target, nan=1e3).ravel()
+        return np.concatenate([r, _PRIOR * x])
+
+    ref = _camera_at(start, least_squares(res, np.zeros(8), method="lm", max_nfev=200, x_scale=1.0 / _PRIOR).x)
+    assert np.abs(cam.pitch_to_image(world) - ref.pitch_to_image(world)).max() < 1e-6
+    assert err < 0.5 and cam.distortion[0] == pytest.approx(0.05, abs=0.02)
+
+
 def test_alignment_weights_favour_the_better_fitting_frames():
     res = [FrameCalibration(i, None, 0.5) for i in range(4)]
     assert (alignment_weights(res, 8, 0.04) == 1).all()  # no camera, no share: confidences only
