@@ -117,3 +117,35 @@ def test_evidence_given_to_calibrate_batch_is_not_made_again(
             assert g.camera.to_dict() == p.camera.to_dict()
     with pytest.raises(ValueError, match="evidence"):
         cal.calibrate_batch(images, evidence=given[:2])
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_model_passes_take_turns_only_when_their_threads_would_share_cpus(
+    threads: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two threads' model passes run side by side when each pass's threads leave the other a CPU (``threads=1`` on
+    two CPUs), one after the other when a pass takes the CPUs."""
+    import threading
+
+    import pitchcal.run
+    from pitchcal.pipeline import Detector
+
+    monkeypatch.setattr(pitchcal.run, "usable_cpus", lambda: 2)
+    det = Detector(threads=threads)
+    both_in = threading.Barrier(2, timeout=2.0)
+    met: list[bool] = []
+
+    def run() -> object:
+        try:
+            both_in.wait()
+            met.append(True)
+        except threading.BrokenBarrierError:
+            met.append(False)
+        return None
+
+    workers = [threading.Thread(target=det._locked, args=(run,)) for _ in range(2)]  # type: ignore[arg-type]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    assert met == ([True, True] if threads == 1 else [False, False])

@@ -104,3 +104,41 @@ def test_keyframes_are_the_default_of_the_cli_and_the_python_api():
 
     assert inspect.signature(video_cmd).parameters["keyframes"].default.default == FollowConfig.every == 8
     assert inspect.signature(calibrate_video).parameters["keyframes"].default == FollowConfig.every
+
+
+class _Concurrent(OracleDetector):
+    """The oracle as a detector that may be called from two threads at once (as the Calibrator's is)."""
+
+    concurrent = True
+
+    def __init__(self, results: list[FrameCalibration]) -> None:
+        super().__init__(results)
+        self.calls: list[tuple[str, list[int]]] = []
+
+    def __call__(self, frames):  # type: ignore[override]
+        import threading
+
+        out = super().__call__(frames)
+        self.calls.append((threading.current_thread().name, [r.index for r in out]))
+        return out
+
+
+def test_a_stretch_without_a_camera_goes_to_the_model_as_one_batch_in_two_threads(tmp_path):
+    """After a frame with no camera to follow, the whole next batch is keyframes; its model call is split in two
+    halves, one in a second thread (one half's model pass overlaps the other's calibration), the results in
+    order."""
+    cams, _ = gt_sequence(16, shots=((0.0, 50.0, -14.0, 8.0),))
+    path = write_video(tmp_path / "lost.mp4", cams)
+    res = [FrameCalibration(i, c if i >= 8 else None, 0.9 if i >= 8 else 0.0, None, None if i >= 8 else "TOO_FEW_POINTS",
+                            on_marking=0.9 if i >= 8 else None) for i, c in enumerate(cams)]  # fmt: skip
+    oracle = _Concurrent(res)
+    det = KeyframeDetector(oracle, FollowConfig(every=8))
+    frames = [img for _, _, img in iter_video(path)]
+    first = det(frames[:8])
+    assert [r.index for r in first] == list(range(8))
+    assert oracle.calls[0][1] == [0] and sorted(ix for _, ix in oracle.calls[1:]) == [[1, 2, 3, 4], [5, 6, 7]]
+    oracle.calls.clear()
+    second = det(frames[8:])  # frame 7 had no camera: all eight are keyframes, in one split call
+    assert [r.index for r in second] == list(range(8, 16)) and det.followed == 0
+    assert sorted(ix for _, ix in oracle.calls) == [[8, 9, 10, 11], [12, 13, 14, 15]]
+    assert len({name for name, _ in oracle.calls}) == 2

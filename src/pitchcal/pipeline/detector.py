@@ -106,7 +106,11 @@ class Detector:
         self.flip_test = bool(flip_test)
         self.use_lines = bool(use_lines)
         self.threads = default_threads() if threads is None else int(threads)
-        self._model_lock = threading.Lock()  # one model pass at a time when pipelined batches share a Detector
+        from pitchcal.run import usable_cpus  # as default_threads: imported where used
+
+        # pipelined batches sharing a Detector take turns for the model, as many passes at once as their threads
+        # leave CPUs for (one with the default threads; two with PITCHCAL_THREADS=1 on two CPUs)
+        self._model_lock = threading.BoundedSemaphore(1 if cuda else max(1, usable_cpus() // max(1, self.threads)))
         self._lock_wait = _LockWait()
 
         kp_path = Path(weights_keypoints) if weights_keypoints is not None else default_weights("keypoints")
@@ -221,7 +225,7 @@ class Detector:
         return x, lx
 
     def _locked(self, run: Callable[[], _Maps]) -> _Maps:
-        """A model pass, one at a time; the wait for another thread's pass is counted apart."""
+        """A model pass, taking turns with other threads' (``_model_lock``); the wait is counted apart."""
         t_wait = time.perf_counter()
         with self._model_lock:
             self._lock_wait.seconds += time.perf_counter() - t_wait

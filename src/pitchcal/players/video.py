@@ -97,11 +97,13 @@ def calibrator_detector(calibrator: Any, workers: int = 1) -> CalibratorDetector
 @dataclass
 class CalibratorDetector:
     """:func:`calibrator_detector`'s detector. It takes the frames' marking evidence when the video pipeline has
-    made it (``takes_evidence``), so the image refinement does not make it again."""
+    made it (``takes_evidence``), so the image refinement does not make it again, and it may be called from
+    several threads at once (``concurrent``: :meth:`pitchcal.Calibrator.calibrate_batch`)."""
 
     calibrator: Any
     pool: Any = None
     takes_evidence: bool = True
+    concurrent: bool = True
 
     def __call__(self, frames: list[Any], evidence: list[Any] | None = None) -> list[Any]:
         from pitchcal.video import FrameCalibration

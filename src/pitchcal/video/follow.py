@@ -23,6 +23,7 @@ frame's markings alone, it always fits them a little better, and it is no indepe
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -127,27 +128,41 @@ class KeyframeDetector:
         return [r for r in out if r is not None]
 
     def _schedule(self, frames: list[np.ndarray]) -> list[int]:
-        """Positions of the batch's keyframes: the first without a camera to follow, every ``every``-th since the
-        last keyframe, and cuts (a signature jump from the previous frame)."""
+        """Positions of the batch's keyframes: the video's first frame, every ``every``-th since the last keyframe
+        and cuts (a signature jump from the previous frame); all of them when there is no camera to follow into
+        the batch (a stretch the model gave no confident camera on mostly goes on: one model call for the batch,
+        whose halves overlap, instead of its first frame alone and then the rest)."""
         st, cfg = self.state, self.config
         keys = []
         since = st.since_key
+        lost = st.camera is None and st.signature is not None  # the video's first frame: nothing is known yet
         for i, img in enumerate(frames):
             sig = frame_signature(img)
             cut = st.signature is not None and signature_distance(st.signature, sig) > cfg.cut_distance
             st.signature = sig
             since += 1
-            if (i == 0 and st.camera is None) or cut or since >= cfg.every:
+            if lost or (i == 0 and st.camera is None) or cut or since >= cfg.every:
                 keys.append(i)
                 since = 0
         st.since_key = since
         return keys
 
     def _model(self, frames: list[np.ndarray], evidence: list[MarkingEvidence], which: list[int]) -> list[FrameCalibration]:
-        """The model's results for ``frames[which]`` (given their evidence when the detector takes it)."""
+        """The model's results for ``frames[which]`` (given their evidence when the detector takes it). Several
+        frames for a detector that may be called from two threads at once (``concurrent``, as the Calibrator's is)
+        go in two halves, one in a second thread, so that one half's model pass overlaps the other's calibration
+        (what two batches in flight do for a run without keyframes)."""
         if not which:
             return []
         self.keyframes += len(which)
+        if len(which) < 2 or not getattr(self.detect, "concurrent", False):
+            return self._call(frames, evidence, which)
+        half = (len(which) + 1) // 2
+        with ThreadPoolExecutor(1, thread_name_prefix="pitchcal-keyframes") as ex:
+            second = ex.submit(self._call, frames, evidence, which[half:])
+            return self._call(frames, evidence, which[:half]) + second.result()
+
+    def _call(self, frames: list[np.ndarray], evidence: list[MarkingEvidence], which: list[int]) -> list[FrameCalibration]:
         images = [frames[i] for i in which]
         if takes_evidence(self.detect):
             return self.detect(images, [evidence[i] for i in which])  # type: ignore[call-arg]
