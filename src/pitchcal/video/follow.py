@@ -9,7 +9,7 @@ and no solver: a fraction of a model pass. A frame is a keyframe (the detector r
 - its signature is far from the previous frame's (a cut: :func:`pitchcal.video.cuts.signature_distance`),
 - the previous frame has no camera, or its camera is a model camera less confident than ``min_confidence``
   (such cameras are mostly wrong: following one keeps a wrong camera on the frames the model would have given
-  none or a better one), or
+  none or a better one); when that is so at the start of a batch, every frame of the batch is a keyframe, or
 - following fails: the followed camera's share of markings on marking pixels drops more than ``max_drop`` below
   the last keyframe's, or it sees fewer than ``min_samples`` marking samples.
 
@@ -82,7 +82,8 @@ class _State:
 class KeyframeDetector:
     """A video detector (:data:`pitchcal.video.Detector`) that runs ``detect`` on keyframes only (module
     docstring). Stateful: it must see the frames in order, one batch at a time. A batch's keyframes go through
-    the model together, and so do the frames where following failed (a view without pitch stays batched)."""
+    the model together, and so do the frames where following failed (a view without pitch stays batched); a
+    ``concurrent`` detector gets such a call in two halves, one in a second thread (:meth:`_model`)."""
 
     takes_evidence = True  # the video pipeline's marking evidence of each frame (pitchcal.video.pipeline.Detector)
 
