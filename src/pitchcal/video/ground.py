@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pitchcal.camera import Camera
+from pitchcal.geometry.least_squares import fd_problem
 from pitchcal.geometry.projection import project_points
 from pitchcal.geometry.rotations import rotations_about
 from pitchcal.video.config import VideoConfig
@@ -205,15 +206,11 @@ def _project_at(base: Camera, xs: FloatArray, world: FloatArray) -> FloatArray:
     return uv
 
 
-_STEP = float(np.sqrt(np.finfo(np.float64).eps))
-"""Relative step of the forward differences: SciPy's ``'2-point'`` default."""
-
-
 def fit_camera(start: Camera, world: FloatArray, target: FloatArray, prior_scale: float = 1.0) -> tuple[Camera, float]:
     """The camera near ``start`` whose projection of ``world`` best matches ``target`` -> (camera, median px).
 
-    The Jacobian is SciPy's forward differences with its own steps, but its 8 shifted cameras are projected in one
-    batched call (4x faster than one projection per column, which SciPy's ``'2-point'`` makes)."""
+    The Jacobian is SciPy's forward differences with its own steps, its 8 shifted cameras projected in one batched
+    call (:func:`pitchcal.geometry.least_squares.fd_problem`: 2.4x faster than SciPy's ``'2-point'``)."""
     from scipy.optimize import least_squares  # imported here: `import pitchcal` stays light
 
     prior = prior_scale * _PRIOR
@@ -222,14 +219,8 @@ def fit_camera(start: Camera, world: FloatArray, target: FloatArray, prior_scale
         r = np.nan_to_num(_project_at(start, xs, world) - target, nan=1e3).reshape(len(xs), -1)
         return np.concatenate([r, prior * xs], axis=1)
 
-    def jac(x: FloatArray) -> FloatArray:
-        h = _STEP * np.where(x >= 0, 1.0, -1.0) * np.maximum(1.0, np.abs(x))
-        h = (x + h) - x
-        rows = residuals(np.vstack([x, x + np.diag(h)]))
-        return np.asarray(((rows[1:] - rows[0]) / h[:, None]).T)
-
-    sol = least_squares(lambda x: residuals(x[None])[0], np.zeros(8), jac=jac, method="lm", max_nfev=200,
-                        x_scale=1.0 / _PRIOR)  # fmt: skip
+    fun, jac = fd_problem(residuals)
+    sol = least_squares(fun, np.zeros(8), jac=jac, method="lm", max_nfev=200, x_scale=1.0 / _PRIOR)
     cam = _camera_at(start, sol.x)
     err = np.linalg.norm(cam.pitch_to_image(world) - target, axis=1)
     return cam, float(np.median(err)) if len(err) else float("inf")
