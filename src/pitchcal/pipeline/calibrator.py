@@ -5,7 +5,8 @@ batch (numpy arrays in BGR or RGB, or file paths; any resolution) and a
 :class:`~pitchcal.pipeline.solver.FrameSolver` on each image (the iterative voter, line intersections, refinement
 and the image's own marking pixels).
 
-Pixel frames: the model sees the image resized to its training input size; decoded points are mapped to a
+Pixel frames: the model sees the image resized to its training input size (letterboxed when its shape is far from
+the input's: :class:`~pitchcal.pipeline.detector.Placement`); decoded points are mapped to a
 *calibration frame* of width 960 with the image's aspect ratio (the solver's pixel thresholds are tuned for
 960 x 540), and the camera found there is rescaled to the input image's own pixels. Every returned camera,
 keypoint and line is in the input image's pixels.

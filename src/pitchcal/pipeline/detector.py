@@ -40,13 +40,57 @@ from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Detector", "DirectPass", "model_input"]
+__all__ = ["ASPECT_TOLERANCE", "Detector", "DirectPass", "Placement", "model_input"]
+
+
+ASPECT_TOLERANCE = float(np.log(1.5))
+"""Images whose aspect ratio is within a factor ``exp(ASPECT_TOLERANCE)`` (1.5) of the model input's are stretched
+to it, as before; others are letterboxed. A portrait phone crop stretched 3x across shows the model markings at
+angles it never saw: letterboxed, the default model calibrated 18 of 30 portrait crops of synthetic frames (37 % to
+5 px) against 11 (27 %), and on a real portrait clip its cameras went from 74 to 195 of 414 frames at a far better
+alignment. 4:3 and 2.2:1 crops calibrated the same either way (``bench/results/real_video.md``, "Letterboxed
+model input")."""
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where an image lies in the model input: resized to ``size`` (w, h) with its top-left corner at ``offset``
+    (x, y) of a black ``input_wh`` canvas; ``size == input_wh`` and ``offset == (0, 0)`` when it is stretched."""
+
+    size: tuple[int, int]
+    offset: tuple[int, int]
+
+    @classmethod
+    def of(cls, image_wh: tuple[int, int], input_wh: tuple[int, int]) -> Placement:
+        """The placement of a ``image_wh`` image in a ``input_wh`` input (see :data:`ASPECT_TOLERANCE`)."""
+        (w, h), (iw, ih) = image_wh, input_wh
+        if abs(np.log((w / h) / (iw / ih))) <= ASPECT_TOLERANCE:
+            return cls((iw, ih), (0, 0))
+        s = min(iw / w, ih / h)
+        # the margins equal on both sides (the same parity as the input), so that the flip test's mirror of the
+        # input mirrors the image in place
+        rw, rh = (_same_parity(round(w * s), iw), _same_parity(round(h * s), ih))
+        return cls((rw, rh), ((iw - rw) // 2, (ih - rh) // 2))
+
+    def to_image(self, points: np.ndarray, image_wh: tuple[int, int]) -> np.ndarray:
+        """(..., 2) model-input pixels -> the image's own pixels (NaN stays NaN)."""
+        return resize_points(np.asarray(points, dtype=np.float64) - np.array(self.offset), self.size, image_wh)
+
+
+def _same_parity(n: int, total: int) -> int:
+    n = max(2, min(n, total))
+    return n if (total - n) % 2 == 0 else n - 1
 
 
 def model_input(imgs: Sequence[np.ndarray], wh: tuple[int, int]) -> np.ndarray:
-    """BGR uint8 images of any sizes -> (B, 3, h, w) float32 RGB in [0, 1] at the model's input size ``wh``."""
-    batch = np.stack([cv2.cvtColor(cv2.resize(im, wh, interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2RGB)
-                      for im in imgs])  # fmt: skip
+    """BGR uint8 images of any sizes -> (B, 3, h, w) float32 RGB in [0, 1] at the model's input size ``wh``, each
+    stretched or letterboxed as :meth:`Placement.of` says."""
+    batch = np.zeros((len(imgs), wh[1], wh[0], 3), dtype=np.uint8)
+    for b, im in enumerate(imgs):
+        p = Placement.of((im.shape[1], im.shape[0]), wh)
+        (x, y), (w, h) = p.offset, p.size
+        batch[b, y : y + h, x : x + w] = cv2.cvtColor(cv2.resize(im, p.size, interpolation=cv2.INTER_AREA),
+                                                      cv2.COLOR_BGR2RGB)  # fmt: skip
     return np.ascontiguousarray(batch.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
 
 
@@ -238,7 +282,8 @@ class Detector:
         pts, conf = self.keypoint_codec.decode(heat)
         kps = np.empty((len(imgs), NUM_KEYPOINTS, 3))
         for b, im in enumerate(imgs):
-            kps[b, :, :2] = resize_points(pts[b], self.input_wh, (im.shape[1], im.shape[0]))
+            wh = (im.shape[1], im.shape[0])
+            kps[b, :, :2] = Placement.of(wh, self.input_wh).to_image(pts[b], wh)
             kps[b, :, 2] = conf[b]
         if line_heat is None or self.line_codec is None or self.line_input_wh is None:
             return kps, None
@@ -247,7 +292,8 @@ class Detector:
         lines = np.empty((len(imgs), len(LINE_MODEL_CLASSES), 2, 3))
         for b, im in enumerate(imgs):
             src = (im.shape[1], im.shape[0])
-            lines[b, :, :, :2] = resize_points(ends[b].reshape(-1, 2), self.line_input_wh, src).reshape(-1, 2, 2)
+            place = Placement.of(src, self.line_input_wh)
+            lines[b, :, :, :2] = place.to_image(ends[b].reshape(-1, 2), src).reshape(-1, 2, 2)
             lines[b, :, :, 2] = lconf[b][:, None]
         return kps, lines
 
