@@ -382,19 +382,23 @@ def test_shot_of_disagreeing_cameras_is_filled_with_low_confidence():
             assert 0 < f.confidence < frames[src.index].confidence
 
 
-def test_shot_without_a_plausible_camera_is_filled_from_what_it_has():
-    """Disagreeing cameras that the calibrator itself doubts (confidence < 0.1): kept as they are, and the frames
-    without a camera filled from them (a complete shot), at a lower confidence than theirs; a confident camera
-    among them is preferred as the source."""
+def test_shot_without_a_plausible_camera_is_neither_smoothed_nor_filled():
+    """Cameras that the calibrator itself doubts (confidence < 0.1: a close-up, a view without markings) make no
+    track: whether they disagree or agree with each other, they are kept as they are and no other frame gets a
+    camera from them (real slow-motion close-ups had got wrong fills); a confident camera among them is the only
+    source of the fills."""
     res = _disagreeing_shot(0.05)
-    frames, shots = stabilise(res, None, WH)
-    assert not shots[0].reliable and shots[0].filled == 10
-    assert all(f.camera is not None for f in frames)
-    for f, r in zip(frames, res, strict=True):
-        if r.camera is not None:
-            assert f.camera is r.camera or np.allclose(f.camera.rotation, r.camera.rotation)
-        else:
-            assert f.reason == "TOO_FEW_POINTS" and f.confidence < 0.05
+    cams, _ = gt_sequence(30, shots=((0.0, 50.0, -14.0, 8.0),))
+    agreeing = [replace(r, confidence=0.05) for r in per_frame_results(cams, seed=4, miss=0.3)]
+    assert sum(r.camera is None for r in agreeing) >= 5
+    for shot_results in (res, agreeing):
+        frames, shots = stabilise(shot_results, None, WH)
+        assert not shots[0].reliable and shots[0].filled == 0
+        assert shots[0].smoothing.startswith("none: no camera of confidence 0.1")
+        for f, r in zip(frames, shot_results, strict=True):
+            assert f.camera is r.camera and f.source == ("measured" if r.camera is not None else "none")
+            assert f.confidence == (r.confidence if r.camera is not None else 0.0)
+    assert stabilise(agreeing, None, WH, VideoConfig(plausible_confidence=0.05))[1][0].filled >= 5  # else smoothed
     # one confident camera among them: it is the only source of the fills
     res[4] = replace(res[4], confidence=0.6)
     frames, _ = stabilise(res, None, WH)

@@ -21,16 +21,13 @@ def fill_from_neighbours(
 ) -> list[StableFrame]:
     """Per-frame cameras kept; a frame without one gets the interpolation of its previous and next plausible
     (``plausible_confidence``) measured frames when those two agree (view displacement under ``outlier_px``),
-    else the nearer one's camera. A shot with no plausible camera is filled from whatever cameras it has (the
-    issue asks for complete shots; their low confidences, already scaled by the missing consensus, say how
-    little to trust them); nothing only when the shot has no camera at all."""
+    else the nearer one's camera. A shot without a plausible camera gets no fills (nothing to fill from: its
+    frames keep their own cameras or none; :func:`pitchcal.video.shots.stabilise_shot` does not smooth it)."""
     meas = [
         i
         for i, r in enumerate(results)
         if r.camera is not None and r.confidence >= config.plausible_confidence
     ]
-    if not meas:
-        meas = [i for i, r in enumerate(results) if r.camera is not None]
     thr = config.outlier_px * image_wh[0] / 960.0
     out = []
     for i, r in enumerate(results):

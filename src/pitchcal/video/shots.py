@@ -52,6 +52,14 @@ def stabilise_shot(
     if not config.smooth or not meas:
         shot.measured = len(meas)
         return _as_measured(results, shot_id), shot
+    if all(results[i].confidence < config.plausible_confidence for i in meas):
+        # only cameras the calibrator itself doubts (a close-up, a view without markings): a track through them
+        # would give the other frames wrong cameras; the per-frame ones stay, with their low confidences
+        log.info("shot %d: no camera of confidence %.2f or more; nothing smoothed or filled", shot_id,
+                 config.plausible_confidence)  # fmt: skip
+        shot.measured, shot.reliable = len(meas), False
+        shot.smoothing = f"none: no camera of confidence {config.plausible_confidence:g} or more; nothing filled"
+        return _as_measured(results, shot_id), shot
     cams0: list[Camera] = [results[i].camera for i in meas]  # type: ignore[misc]
     conf = np.array([max(results[i].confidence, 0.05) for i in meas])
     fit = _fit_centre(results, meas, cams0, conf, image_wh, config, shot_id)
