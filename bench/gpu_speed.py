@@ -1,7 +1,7 @@
 """Keypoint model on a GPU: images/s at batch 1 and 128, model only and end to end (fp16 autocast).
 
     .venv/bin/python bench/gpu_speed.py [--batches 1 128] [--frames 256] [--workers N] [--no-flip-test]
-        [--weights-keypoints F] [--markdown F]
+        [--weights-keypoints F] [--video CLIP ...] [--video-frames N] [--markdown F]
 
 Needs CUDA; on a machine without it this prints that no GPU is present and exits 0 (no figure is made up).
 
@@ -12,14 +12,22 @@ Needs CUDA; on a machine without it this prints that no GPU is present and exits
   ``Calibrator(device="cuda", batch_size=B)`` and the pipelined run of ``pitchcal calibrate --workers N``
   (decoding ahead, the GPU model, the per-image calibration in N CPU processes; default: all cores but one),
   timed after a warm-up batch (cuDNN autotuning, the workers' start).
+- video (``--video CLIP ...``): ``pitchcal video CLIP --device cuda --batch B`` as a user runs it (a whole
+  process: decoding once with PyAV, the model in fp16 on batches of B frames, following between keyframes, the
+  stabiliser and the image check), for each batch size and with ``--keyframes 1`` (the model on every frame) and
+  the default keyframes, and the same command on the CPU for the ratio; frames/s from its ``summary.json``.
+  Real clips: ``../shared/data/real-clips/*.mp4`` (measured there, never copied).
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -36,6 +44,8 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2) - 1))
     ap.add_argument("--no-flip-test", action="store_true")
     ap.add_argument("--weights-keypoints", default=None)
+    ap.add_argument("--video", type=Path, nargs="*", default=[], help="clips for `pitchcal video` on the GPU")
+    ap.add_argument("--video-frames", type=int, default=300, help="first N frames of each clip (0: all)")
     ap.add_argument("--markdown", type=Path, default=None)
     args = ap.parse_args()
 
@@ -88,8 +98,69 @@ def main() -> int:
         lines.append(f"| {b} | {b / model_s:.1f} | {1000 * model_s:.2f} | {e2e:.1f} |")
         del cal
         torch.cuda.empty_cache()
+    if args.video:
+        lines += ["", *video_rows(args.video, args.batches, args.video_frames)]
     emit(lines, args.markdown)
     return 0
+
+
+def _first_frames(src: Path, n: int, out: Path) -> Path:
+    """The first ``n`` frames of ``src`` as a lossless FFV1 file (all of it when ``n`` is 0)."""
+    if n <= 0:
+        return src
+    import cv2
+
+    dst = out / f"{src.stem}_first{n}.avi"
+    cap = cv2.VideoCapture(str(src))
+    fps = cap.get(cv2.CAP_PROP_FPS) or 25.0
+    writer = None
+    for _ in range(n):
+        ok, img = cap.read()
+        if not ok:
+            break
+        if writer is None:
+            writer = cv2.VideoWriter(str(dst), cv2.VideoWriter_fourcc(*"FFV1"), fps, (img.shape[1], img.shape[0]))
+        writer.write(img)
+    cap.release()
+    if writer is None:
+        raise SystemExit(f"{src}: no frame decodes")
+    writer.release()
+    return dst
+
+
+def _video_fps(clip: Path, out: Path, options: list[str]) -> tuple[float, int]:
+    """``pitchcal video`` on ``clip`` (a whole process, a fresh output folder) -> (frames/s, cameras written)."""
+    script = Path(sys.executable).with_name("pitchcal")
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    res = subprocess.run([str(script), "video", str(clip), "--out", str(out), *options], env=env,
+                         capture_output=True, text=True, check=False)  # fmt: skip
+    if res.returncode not in (0, 3):
+        raise RuntimeError(f"pitchcal video {clip.name} {' '.join(options)} failed:\n{res.stderr[-3000:]}")
+    summary = json.loads((out / "summary.json").read_text())
+    return float(summary["frames_per_second"]), int(summary["with_camera"])
+
+
+def video_rows(clips: list[Path], batches: list[int], max_frames: int) -> list[str]:
+    """The video table: frames/s of ``pitchcal video`` on the GPU per batch size, keyframes 1 and the default,
+    against the CPU's default run of the same frames."""
+    rows = [
+        f"`pitchcal video` (whole processes; first {max_frames or 'all'} frames of each clip):",
+        "",
+        "| clip | run | frames/s | vs CPU default | cameras |",
+        "|---|---|---|---|---|",
+    ]
+    with tempfile.TemporaryDirectory(prefix="pitchcal-gpu-video-") as tmp:
+        for clip in clips:
+            src = _first_frames(clip, max_frames, Path(tmp))
+            cpu_fps, cpu_cams = _video_fps(src, Path(tmp) / f"{clip.stem}-cpu", [])
+            rows.append(f"| {clip.stem} | CPU, default | {cpu_fps:.2f} | 1.00x | {cpu_cams} |")
+            for b in batches:
+                for keyframes in ("1", None):
+                    opts = ["--device", "cuda", "--batch", str(b)] + (["--keyframes", keyframes] if keyframes else [])
+                    fps, cams = _video_fps(src, Path(tmp) / f"{clip.stem}-gpu-{b}-{keyframes}", opts)
+                    label = f"cuda fp16, batch {b}, " + ("every frame" if keyframes else "default keyframes")
+                    rows.append(f"| {clip.stem} | {label} | {fps:.2f} | {fps / cpu_fps:.2f}x | {cams} |")
+    return rows
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from pitchcal._lazy import attach
 
 if TYPE_CHECKING:
     from pitchcal.pipeline.calibrator import Calibrator
-    from pitchcal.pipeline.detector import Detector, model_input
+    from pitchcal.pipeline.detector import Detector, Placement, model_input
     from pitchcal.pipeline.images import MIN_IMAGE_SIDE, ImageInput, default_id, load_image, read_image
     from pitchcal.pipeline.networks import BACKENDS, PRECISIONS, WeightsError, default_weights, shipped_onnx
     from pitchcal.pipeline.result import ImageResult
@@ -29,6 +29,7 @@ _WHERE = {name: f".{module}" for name, module in {
     "Calibrator": "calibrator",
     "Detector": "detector",
     "model_input": "detector",
+    "Placement": "detector",
     "MIN_IMAGE_SIDE": "images",
     "ImageInput": "images",
     "default_id": "images",
@@ -57,6 +58,7 @@ __all__ = [
     "FrameSolver",
     "ImageInput",
     "ImageResult",
+    "Placement",
     "WeightsError",
     "default_id",
     "default_weights",
