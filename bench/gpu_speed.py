@@ -104,30 +104,6 @@ def main() -> int:
     return 0
 
 
-def _first_frames(src: Path, n: int, out: Path) -> Path:
-    """The first ``n`` frames of ``src`` as a lossless FFV1 file (all of it when ``n`` is 0)."""
-    if n <= 0:
-        return src
-    import cv2
-
-    dst = out / f"{src.stem}_first{n}.avi"
-    cap = cv2.VideoCapture(str(src))
-    fps = cap.get(cv2.CAP_PROP_FPS) or 25.0
-    writer = None
-    for _ in range(n):
-        ok, img = cap.read()
-        if not ok:
-            break
-        if writer is None:
-            writer = cv2.VideoWriter(str(dst), cv2.VideoWriter_fourcc(*"FFV1"), fps, (img.shape[1], img.shape[0]))
-        writer.write(img)
-    cap.release()
-    if writer is None:
-        raise SystemExit(f"{src}: no frame decodes")
-    writer.release()
-    return dst
-
-
 def _video_fps(clip: Path, out: Path, options: list[str]) -> tuple[float, int]:
     """``pitchcal video`` on ``clip`` (a whole process, a fresh output folder) -> (frames/s, cameras written)."""
     script = Path(sys.executable).with_name("pitchcal")
@@ -149,9 +125,11 @@ def video_rows(clips: list[Path], batches: list[int], max_frames: int) -> list[s
         "| clip | run | frames/s | vs CPU default | cameras |",
         "|---|---|---|---|---|",
     ]
+    from real_video import first_frames  # the same lossless first-N-frames copy as the CPU video bench
+
     with tempfile.TemporaryDirectory(prefix="pitchcal-gpu-video-") as tmp:
         for clip in clips:
-            src = _first_frames(clip, max_frames, Path(tmp))
+            src = first_frames(clip, max_frames, Path(tmp)) if max_frames > 0 else clip
             cpu_fps, cpu_cams = _video_fps(src, Path(tmp) / f"{clip.stem}-cpu", [])
             rows.append(f"| {clip.stem} | CPU, default | {cpu_fps:.2f} | 1.00x | {cpu_cams} |")
             for b in batches:
