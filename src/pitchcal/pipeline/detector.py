@@ -62,7 +62,7 @@ class Placement:
 
     @classmethod
     def of(cls, image_wh: tuple[int, int], input_wh: tuple[int, int]) -> Placement:
-        """The placement of a ``image_wh`` image in a ``input_wh`` input (see :data:`ASPECT_TOLERANCE`)."""
+        """The placement of an ``image_wh`` image in an ``input_wh`` input (see :data:`ASPECT_TOLERANCE`)."""
         (w, h), (iw, ih) = image_wh, input_wh
         if abs(np.log((w / h) / (iw / ih))) <= ASPECT_TOLERANCE:
             return cls((iw, ih), (0, 0))

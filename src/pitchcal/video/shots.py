@@ -52,7 +52,7 @@ def stabilise_shot(
     if not config.smooth or not meas:
         shot.measured = len(meas)
         return _as_measured(results, shot_id), shot
-    if all(results[i].confidence < config.plausible_confidence for i in meas):
+    if not _consensus and all(results[i].confidence < config.plausible_confidence for i in meas):
         # only cameras the calibrator itself doubts (a close-up, a view without markings): a track through them
         # would give the other frames wrong cameras; the per-frame ones stay, with their low confidences
         log.info("shot %d: no camera of confidence %.2f or more; nothing smoothed or filled", shot_id,
