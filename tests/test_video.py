@@ -406,6 +406,31 @@ def test_shot_without_a_plausible_camera_is_neither_smoothed_nor_filled():
     assert all(np.allclose(f.camera.rotation, res[4].camera.rotation) for f in filled)
 
 
+def test_gaps_between_doubted_cameras_are_not_filled():
+    """Inside a shot with confident cameras, a gap whose measured neighbours are both doubted (confidence below
+    0.1: the stretch where the view turns to the stands) stays without a camera; gaps next to confident cameras are
+    filled as before, and no frame with a camera of its own loses it."""
+    cams, _ = gt_sequence(40, shots=((0.0, 50.0, -14.0, 8.0),))
+    res = per_frame_results(cams, seed=5, miss=0.0)
+    gap_doubted, gap_confident = [24, 25, 26], [8, 9]
+    for i in range(22, 30):
+        res[i] = replace(res[i], confidence=0.04)
+    for i in gap_doubted + gap_confident:
+        res[i] = FrameCalibration(i, None, 0.0, None, "TOO_FEW_POINTS")
+    frames, shots = stabilise(res, None, WH)
+    assert shots[0].reliable
+    for i in gap_doubted:
+        assert frames[i].camera is None and frames[i].source == "none" and frames[i].reason == "TOO_FEW_POINTS"
+    for i in gap_confident:
+        assert frames[i].source == "filled" and frames[i].camera is not None
+        assert _err([frames[i].camera], [cams[i]])[0] < 5.0
+    assert all(f.camera is not None for f, r in zip(frames, res, strict=True) if r.camera is not None)
+    assert all(f.camera is not None for f in frames[:22])
+    # with gap filling off, the ground step fills nothing either
+    frames, _ = stabilise(res, None, WH, VideoConfig(fill_gaps=False))
+    assert [f.camera is None for f in frames] == [r.camera is None for r in res]
+
+
 def test_consensus_recovers_the_right_minority():
     """40 % right (noisy) cameras, 60 % wrong ones all over the place: the tripod consensus finds the right ones."""
     cams, _ = gt_sequence(50, shots=((0.0, 50.0, -14.0, 8.0),))

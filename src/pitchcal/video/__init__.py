@@ -22,7 +22,8 @@ zoom change smoothly. This module uses that:
    big enough; otherwise the per-frame cameras are kept and the other frames filled from the plausible ones.
    Either way every frame of a shot with a plausible camera gets one, and the shot's confidences are scaled by
    the consensus share (``Shot.reliable`` False, ``Shot.consensus``). A shot whose cameras are all below
-   ``plausible_confidence`` (close-ups, views without markings) is neither smoothed nor filled.
+   ``plausible_confidence`` (close-ups, views without markings) is neither smoothed nor filled, and inside a shot
+   no gap between such cameras is filled.
 
 5. **The image check** (:mod:`pitchcal.video.check`): every stabilised camera judged by the frame's own marking
    pixels; one clearly worse than the frame's per-frame camera gives way to it, a filled one off the markings

@@ -46,7 +46,8 @@ class VideoConfig:
             damped with this time constant (frames; 0: held constant).
         plausible_confidence: in a shot without a consensus, only per-frame cameras at least this confident fill
             the other frames (below 0.05 the default model's cameras were wrong 94 % of the time, from 0.1 right
-            81 %); a shot with none is neither smoothed nor filled (its per-frame cameras kept as they are).
+            81 %); a shot with none is neither smoothed nor filled (its per-frame cameras kept as they are), and a
+            frame without a camera whose nearest measured neighbours are below it (interpolated) is not filled.
         ground: stabilise the image of the pitch (:mod:`pitchcal.video.ground`): smooth the projected pitch
             grid over the shot and fit each frame's camera to it (off: the smoothed camera parameters as they are;
             on real broadcast footage those trade centre, zoom and lens and fit the markings worse).

@@ -268,6 +268,8 @@ def stabilise_ground(
         if use.sum() < 6 or not first <= i <= last:  # beyond the shot's ends: the parameter extrapolation
             prev = out[i].camera if out[i].camera is not None else prev
             continue
+        if results[i].camera is None and out[i].camera is None:  # left without a camera by the step before
+            continue
         own = results[i].camera if obs[i] and not outlier[i] else None
         starts = [c for c in (prev, own, out[i].camera) if c is not None]
         if not starts:

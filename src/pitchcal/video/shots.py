@@ -285,7 +285,8 @@ def _stable_frames(
 ) -> list[StableFrame]:
     """Every frame of the shot from the track smoothed with weights ``w`` (0 for outliers): the smoother's value
     where it has support, else the interpolation between the nearest inliers; outliers and frames without a
-    camera are ``filled`` (or none, without ``fill_gaps``)."""
+    camera are ``filled`` (or none: without ``fill_gaps``, and for a frame without a camera whose measured
+    neighbours' interpolated confidence is below ``plausible_confidence``)."""
     n = len(results)
     t_all = np.arange(n, dtype=np.float64)
     ys_all, sup, r_int, lf_int, pos_int = _track_at(track, w, t_all, config)
@@ -300,6 +301,10 @@ def _stable_frames(
         is_meas = mk is not None and not outlier[mk]
         reason = "outlier" if mk is not None else results[i].reason
         if not is_meas and not config.fill_gaps:
+            out.append(_frame(results[i], shot_id, None, 0.0, "none", reason))
+            continue
+        if results[i].camera is None and conf_int[i] < config.plausible_confidence:
+            # its nearest measured neighbours are cameras the calibrator doubts: no camera is made from them
             out.append(_frame(results[i], shot_id, None, 0.0, "none", reason))
             continue
         if sup[i] > 0 and np.all(np.isfinite(ys_all[i])):
