@@ -73,7 +73,6 @@ class _TakesEvidence(OracleDetector):
 def test_each_frames_marking_evidence_is_made_once_and_given_to_the_model(tmp_path, monkeypatch):
     import pitchcal.evidence.markings as markings
     import pitchcal.video.check as check
-    import pitchcal.video.follow as follow
 
     made: list[tuple[int, int]] = []
     real = markings.marking_evidence
@@ -82,8 +81,7 @@ def test_each_frames_marking_evidence_is_made_once_and_given_to_the_model(tmp_pa
         made.append(image.shape[:2])
         return real(image, *a, **k)
 
-    for mod in (check, follow):
-        monkeypatch.setattr(mod, "marking_evidence", counted)
+    monkeypatch.setattr(check, "marking_evidence", counted)  # the follower makes its own through check_evidence
     cams, _ = gt_sequence(12, shots=((0.0, 50.0, -14.0, 8.0),))
     path = write_video(tmp_path / "pan.mp4", cams)
     oracle = _TakesEvidence([FrameCalibration(i, c, 0.9, None, None, on_marking=0.9) for i, c in enumerate(cams)])

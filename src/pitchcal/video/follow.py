@@ -33,13 +33,12 @@ from pitchcal.evidence import (
     ImageRefineConfig,
     MarkingEvidence,
     calibration_size,
-    marking_evidence,
     refine_with_image,
-    to_calibration_frame,
 )
+from pitchcal.video.check import check_evidence
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature, signature_distance
-from pitchcal.video.records import FrameCalibration, takes_evidence
+from pitchcal.video.records import FrameCalibration, runs_concurrently, takes_evidence
 
 __all__ = ["FollowConfig", "KeyframeDetector"]
 
@@ -102,7 +101,7 @@ class KeyframeDetector:
         frames where following fails (and those after them up to the next keyframe) in a second model call.
         ``evidence``: each frame's marking evidence (:func:`pitchcal.video.check.check_evidence`), made here when
         not given."""
-        ev = list(evidence) if evidence else [marking_evidence(to_calibration_frame(f)) for f in frames]
+        ev = list(evidence) if evidence else [check_evidence(f) for f in frames]
         keys = self._schedule(frames)
         out: list[FrameCalibration | None] = [None] * len(frames)
         for k, kr in zip(keys, self._model(frames, ev, keys), strict=True):
@@ -156,7 +155,7 @@ class KeyframeDetector:
         if not which:
             return []
         self.keyframes += len(which)
-        if len(which) < 2 or not getattr(self.detect, "concurrent", False):
+        if len(which) < 2 or not runs_concurrently(self.detect):
             return self._call(frames, evidence, which)
         half = (len(which) + 1) // 2
         with ThreadPoolExecutor(1, thread_name_prefix="pitchcal-keyframes") as ex:

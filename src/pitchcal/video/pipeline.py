@@ -47,7 +47,9 @@ Detector = Callable[[list[np.ndarray]], list[FrameCalibration]]
 """Calibrates a batch of BGR frames; returns one result per frame (index/timestamp are set by the caller). A
 detector whose ``takes_evidence`` attribute is true is called as ``detect(frames, evidence)`` with each frame's
 marking evidence (:func:`pitchcal.video.check.check_evidence`), which the pipeline makes once per frame for the
-image check: the Calibrator's image refinement and the keyframe follower use it instead of making it again."""
+image check: the Calibrator's image refinement and the keyframe follower use it instead of making it again. One
+whose ``concurrent`` attribute is true may be called from two threads at once (the keyframe follower splits its
+model calls then)."""
 
 
 @dataclass

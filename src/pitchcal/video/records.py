@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 
 FloatArray = np.ndarray
 
-__all__ = ["FloatArray", "FrameCalibration", "Shot", "StableFrame", "read_cameras_jsonl", "takes_evidence"]
+__all__ = ["FloatArray", "FrameCalibration", "Shot", "StableFrame", "read_cameras_jsonl", "runs_concurrently", "takes_evidence"]
 
 
 @dataclass
@@ -174,3 +174,9 @@ def takes_evidence(detect: Callable[..., Any]) -> bool:
     """Whether a video detector is to be given the frames' marking evidence too
     (:data:`pitchcal.video.pipeline.Detector`)."""
     return bool(getattr(detect, "takes_evidence", False))
+
+
+def runs_concurrently(detect: Callable[..., Any]) -> bool:
+    """Whether a video detector may be called from two threads at once (its ``concurrent`` attribute,
+    :data:`pitchcal.video.pipeline.Detector`)."""
+    return bool(getattr(detect, "concurrent", False))

@@ -300,11 +300,9 @@ def _stable_frames(
         mk = meas_set.get(i)
         is_meas = mk is not None and not outlier[mk]
         reason = "outlier" if mk is not None else results[i].reason
-        if not is_meas and not config.fill_gaps:
-            out.append(_frame(results[i], shot_id, None, 0.0, "none", reason))
-            continue
-        if results[i].camera is None and conf_int[i] < config.plausible_confidence:
-            # its nearest measured neighbours are cameras the calibrator doubts: no camera is made from them
+        # no filling wanted, or a gap whose nearest measured neighbours the calibrator doubts: no camera is made
+        doubted_gap = results[i].camera is None and conf_int[i] < config.plausible_confidence
+        if not is_meas and (not config.fill_gaps or doubted_gap):
             out.append(_frame(results[i], shot_id, None, 0.0, "none", reason))
             continue
         if sup[i] > 0 and np.all(np.isfinite(ys_all[i])):
