@@ -31,14 +31,15 @@ from pitchcal.synth.sequence import SequenceConfig, read_sequence_truth, write_s
 from pitchcal.video import (
     FrameCalibration,
     VideoConfig,
-    check_with_images,
     cut_precision_recall,
     detect_cuts,
     frame_signature,
     iter_video,
     projected_jitter_px,
     stabilise,
+    stabilise_checked,
 )
+from pitchcal.video.check import check_evidence
 
 
 def oracle_results(cams, wh, seed: int) -> list[FrameCalibration]:
@@ -162,11 +163,12 @@ def main() -> int:
             res, fps = model_results(
                 d / "sequence.mp4", wh, args.weights_keypoints, args.weights_lines, cache
             )
-        frames, shots = stabilise(res, sigs, wh, VideoConfig())
         checked = None
-        if not args.no_image_check:
-            decoded = ((i, img) for i, _, img in iter_video(d / "sequence.mp4"))
-            frames, checked = check_with_images(frames, res, decoded, wh)
+        if args.no_image_check:
+            frames, shots = stabilise(res, sigs, wh, VideoConfig())
+        else:  # as `pitchcal video` does: the check, with the smoother narrowed where it would step in
+            evidence = [(i, check_evidence(img)) for i, _, img in iter_video(d / "sequence.mp4")]
+            frames, shots, checked = stabilise_checked(res, sigs, wh, evidence.copy, VideoConfig())
         shot_of = np.zeros(len(cams), int)
         for k, st in enumerate(meta["cuts"]):
             shot_of[st:] = k + 1

@@ -27,7 +27,9 @@ zoom change smoothly. This module uses that:
 
 5. **The image check** (:mod:`pitchcal.video.check`): every stabilised camera judged by the frame's own marking
    pixels; one clearly worse than the frame's per-frame camera gives way to it, a filled one off the markings
-   becomes null.
+   becomes null. Where it would put per-frame cameras back, the shot is first stabilised again with the ground
+   smoother narrowed around those frames (:func:`stabilise_checked`, :mod:`pitchcal.video.narrow`): there the
+   camera moved faster than the smoother could follow.
 
 Video I/O (:mod:`pitchcal.video.io`, PyAV): :class:`VideoReader` decodes once and tells a file cut short (its
 data ends early) from one whose header overstates its frames; :class:`VideoWriter` writes fast-start H.264 mp4s,
@@ -36,8 +38,9 @@ so that a copy of one cut short still decodes. :func:`process_video` is the resu
 The stages, one module each: :mod:`~pitchcal.video.records` (what the stages pass on and write),
 :mod:`~pitchcal.video.config`, :mod:`~pitchcal.video.cuts`, :mod:`~pitchcal.video.bundle` (observations and the
 bundle adjustment), :mod:`~pitchcal.video.consensus`, :mod:`~pitchcal.video.smooth`, :mod:`~pitchcal.video.fill`,
-:mod:`~pitchcal.video.shots` (one shot, then the video), :mod:`~pitchcal.video.check`, :mod:`~pitchcal.video.io`,
-:mod:`~pitchcal.video.overlay`, :mod:`~pitchcal.video.pipeline` and :mod:`~pitchcal.video.metrics` (bench figures).
+:mod:`~pitchcal.video.shots` (one shot, then the video), :mod:`~pitchcal.video.check`,
+:mod:`~pitchcal.video.narrow` (the two together), :mod:`~pitchcal.video.io`, :mod:`~pitchcal.video.overlay`,
+:mod:`~pitchcal.video.pipeline` and :mod:`~pitchcal.video.metrics` (bench figures).
 
 It works on :class:`FrameCalibration` lists from any detector (camera or None, keypoints used, confidence), and on
 per-frame signatures from :func:`frame_signature`. numpy/scipy; PyAV to decode and encode, OpenCV to judge the frames.
@@ -59,6 +62,7 @@ from pitchcal.video.io import (
     probe_video,
 )
 from pitchcal.video.metrics import cut_precision_recall, projected_jitter_px, second_difference_px
+from pitchcal.video.narrow import narrowed_frames, stabilise_checked
 from pitchcal.video.overlay import write_overlay_video
 from pitchcal.video.pipeline import RAW_NAME, Detector, VideoSummary, process_video
 from pitchcal.video.records import FrameCalibration, Shot, StableFrame, read_cameras_jsonl
@@ -83,6 +87,8 @@ __all__ = [
     "bundle_adjust_shot",
     "check_with_evidence",
     "check_with_images",
+    "narrowed_frames",
+    "stabilise_checked",
     "consensus_frames",
     "cut_precision_recall",
     "detect_cuts",

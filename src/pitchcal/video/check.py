@@ -69,13 +69,15 @@ class ImageCheckConfig:
 
 @dataclass
 class ImageCheckSummary:
-    """What the check changed: frames checked, stabilised cameras replaced by the per-frame ones, fills dropped,
-    and the shots whose parameter-smoothed track fitted the markings better than the ground track (kept)."""
+    """What the check changed: frames checked, stabilised cameras replaced by the per-frame ones (and the indices
+    of those frames, ``replaced_frames``, not written to summary.json), fills dropped, and the shots whose
+    parameter-smoothed track fitted the markings better than the ground track (kept)."""
 
     checked: int = 0
     replaced: int = 0
     dropped: int = 0
     parameter_shots: list[int] = field(default_factory=list)
+    replaced_frames: list[int] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {"checked": self.checked, "replaced": self.replaced, "dropped": self.dropped,
@@ -229,6 +231,7 @@ def check_with_evidence(
                 out[k] = replace(f, camera=mine.camera, confidence=mine.confidence, source="measured",
                                  reason=f"image: own camera fits better ({own_share:.2f} vs {share:.2f} on markings)")  # fmt: skip
                 summary.replaced += 1
+                summary.replaced_frames.append(f.index)
                 continue
         if f.source == "filled" and share < config.filled_min_on_marking:
             out[k] = replace(f, camera=None, confidence=0.0, source="none",

@@ -60,6 +60,9 @@ class VideoConfig:
         check_images: after stabilising, judge every camera by the frame's own marking pixels
             (:func:`pitchcal.video.check.check_with_images`): a stabilised camera that fits clearly worse than the
             frame's per-frame camera gives way to it, a filled camera off the markings becomes null.
+        narrow_window: the ground smoother's half-width within ``±window`` frames of a frame where that check
+            would put the per-frame camera back (the smoother lags a fast pan or zoom there): such shots are
+            stabilised once more with it before the check (:mod:`pitchcal.video.narrow`; 0: off).
     """
 
     cut_distance: float = 0.25
@@ -92,3 +95,4 @@ class VideoConfig:
     ground_degree: int = 2
     ground_alignment_scale: float = 0.04
     check_images: bool = True
+    narrow_window: int = 4

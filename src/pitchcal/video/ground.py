@@ -34,6 +34,7 @@ from pitchcal.geometry.projection import project_points
 from pitchcal.geometry.rotations import rotations_about
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.records import FloatArray, FrameCalibration, StableFrame
+from pitchcal.video.smooth import window_at
 
 __all__ = ["GroundOutcome", "alignment_weights", "ground_grid", "smooth_points", "stabilise_ground"]
 
@@ -46,11 +47,15 @@ def ground_grid(step_m: float = 4.0, margin_m: float = 4.0) -> FloatArray:
     return np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
 
 
-def smooth_points(uv: FloatArray, w: FloatArray, window: int, degree: int = 2) -> tuple[FloatArray, FloatArray]:
+def smooth_points(
+    uv: FloatArray, w: FloatArray, window: int | FloatArray, degree: int = 2
+) -> tuple[FloatArray, FloatArray]:
     """Local-quadratic weighted regression of every point's image track (tricube kernel over ``±window`` frames).
 
     Args:
         uv: (T, P, 2) image positions, NaN where the point is not observed. w: (T,) frame weights.
+        window: the kernel's half-width in frames, one for all or (T,) one per frame smoothed (narrower where
+            the camera moves faster than the kernel can follow: :mod:`pitchcal.video.narrow`).
 
     Returns:
         ((T, P, 2) smoothed positions, NaN without support; (T, P) support: the kernel weight sum). A point is
@@ -61,18 +66,20 @@ def smooth_points(uv: FloatArray, w: FloatArray, window: int, degree: int = 2) -
     valid = np.isfinite(uv).all(axis=2)
     m = np.where(valid, w[:, None], 0.0)
     y = np.where(valid[..., None], uv, 0.0)
-    hw = float(window) + 1.0
+    win = np.broadcast_to(np.asarray(window, dtype=np.float64), (t_n,))
+    hw = win + 1.0  # per frame smoothed
     s = np.zeros((5, t_n, p_n))
     b = np.zeros((3, t_n, p_n, 2))
     n_left = np.zeros((t_n, p_n))
     n_right = np.zeros((t_n, p_n))
-    for o in range(-window, window + 1):
-        k = (1 - abs(o / hw) ** 3) ** 3
+    reach = int(win.max()) if t_n else 0
+    for o in range(-reach, reach + 1):
         lo, hi = max(0, -o), min(t_n, t_n - o)  # frames t with t + o inside
         if lo >= hi:
             continue
+        k = np.where(abs(o) <= win[lo:hi], (1 - np.abs(o / hw[lo:hi]) ** 3) ** 3, 0.0)[:, None]
         mk = k * m[lo + o : hi + o]
-        u = o / hw
+        u = (o / hw[lo:hi])[:, None]
         for j in range(5):
             s[j, lo:hi] += mk * u**j
         for j in range(3):
@@ -146,18 +153,25 @@ def _in_box(uv: FloatArray, wh: tuple[int, int], margin: float) -> np.ndarray:
 
 
 def _robust_track(
-    uv: FloatArray, conf: FloatArray, obs: np.ndarray, image_wh: tuple[int, int], config: VideoConfig
+    uv: FloatArray,
+    conf: FloatArray,
+    obs: np.ndarray,
+    image_wh: tuple[int, int],
+    config: VideoConfig,
+    narrow: np.ndarray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
-    """Three rounds of bisquare reweighting of the frames against the smoothed pitch.
+    """Three rounds of bisquare reweighting of the frames against the smoothed pitch (the smoother's half-width
+    ``narrow_window`` at the ``narrow`` frames, :func:`pitchcal.video.narrow.window_at`).
 
     Returns:
         (smoothed (T, P, 2), support (T, P), final weights (T,), outlier frames (T,) bool).
     """
     scale = image_wh[0] / 960.0
+    win = window_at(config.ground_window or config.window, narrow, config)
     w = np.where(obs, conf, 0.0)
     resid = np.full(len(uv), np.inf)
     for _ in range(3):
-        sm, sup = smooth_points(uv, w, config.ground_window or config.window, config.ground_degree)
+        sm, sup = smooth_points(uv, w, win, config.ground_degree)
         d = np.linalg.norm(uv - sm, axis=2)
         inside = _in_box(uv, image_wh, 0.0) & np.isfinite(d)
         resid = np.array([float(np.median(d[i][inside[i]])) if inside[i].any() else np.inf for i in range(len(uv))])
@@ -171,7 +185,7 @@ def _robust_track(
         if not (w > 0).any():
             w = np.where(obs, conf, 0.0)
             break
-    sm, sup = smooth_points(uv, w, config.ground_window or config.window, config.ground_degree)
+    sm, sup = smooth_points(uv, w, win, config.ground_degree)
     return sm, sup, w, obs & (w <= 0)
 
 
@@ -231,12 +245,14 @@ def stabilise_ground(
     frames: list[StableFrame],
     image_wh: tuple[int, int],
     config: VideoConfig,
+    narrow: np.ndarray | None = None,
 ) -> tuple[list[StableFrame], GroundOutcome]:
     """Replace one shot's stabilised cameras by cameras fitted to its smoothed pitch image (module docstring).
 
     Args:
         results: the shot's per-frame results. frames: what the parameter smoother made of them (same order);
-            frames the ground step cannot reach keep these.
+            frames the ground step cannot reach keep these. narrow: (T,) bool, the frames smoothed with
+            ``narrow_window`` (:mod:`pitchcal.video.narrow`; default none).
 
     Returns:
         (the frames, what the step did).
@@ -255,7 +271,7 @@ def stabilise_ground(
             uv[i] = np.where(_in_box(p, image_wh, 0.5)[:, None], p, np.nan)
     conf = np.array([max(r.confidence, 0.05) if r.camera is not None else 0.0 for r in results])
     conf = conf * alignment_weights(results, config.window, config.ground_alignment_scale)
-    sm, sup, w, outlier = _robust_track(uv, conf, obs, image_wh, config)
+    sm, sup, w, outlier = _robust_track(uv, conf, obs, image_wh, config, narrow)
     outcome.outliers = int(outlier.sum())
     out = list(frames)
     prev: Camera | None = None

@@ -28,11 +28,12 @@ from pitchcal._io import atomic_write, iter_jsonl, open_append
 from pitchcal.evidence import MarkingEvidence
 from pitchcal.pipeline.runs import RunKey, digest
 from pitchcal.run import batched, bound_heap, ordered_map
-from pitchcal.video.check import EvidenceStore, check_evidence, check_with_evidence
+from pitchcal.video.check import EvidenceStore, check_evidence
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature
 from pitchcal.video.follow import FollowConfig, KeyframeDetector
 from pitchcal.video.io import VideoError, VideoInfo, VideoReader, probe_video
+from pitchcal.video.narrow import stabilise_checked
 from pitchcal.video.overlay import write_overlay_video
 from pitchcal.video.records import FrameCalibration, Shot, StableFrame, takes_evidence
 from pitchcal.video.shots import stabilise
@@ -371,14 +372,14 @@ def _stabilise_and_check(
     """Stabilise the frames, then (``store``: ``check_images``, when smoothing) judge them by the evidence kept
     from their images."""
     wh = (info.width, info.height)
-    frames, shots = stabilise(results, signatures, wh, config) if results else ([], [])
-    if store is not None and frames:
-        frames, checked = check_with_evidence(frames, results, store.items(), wh)
+    if store is not None and results:
+        frames, shots, checked = stabilise_checked(results, signatures, wh, store.items, config)
         summary.image_check = checked.to_dict()
         for s in shots:
             if s.id in checked.parameter_shots:
                 s.smoothing = "parameters: that track fits the markings better than the ground track"
     else:
+        frames, shots = stabilise(results, signatures, wh, config) if results else ([], [])
         frames = [replace(f, alternative=None) for f in frames]
     for s in shots:
         if s.smoothing == "ground":  # the written cameras are free: no shared centre to report

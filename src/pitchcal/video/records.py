@@ -137,6 +137,9 @@ class Shot:
     smoothing: str = "none"
     """How the shot was stabilised: ``ground`` (its pitch image smoothed, :mod:`pitchcal.video.ground`),
     ``parameters`` (camera parameters smoothed), or ``none: why`` (the per-frame cameras kept)."""
+    narrowed: int = 0
+    """Frames smoothed with the narrower window, where the image check preferred the per-frame cameras
+    (:mod:`pitchcal.video.narrow`)."""
 
     def to_dict(self, indices: Sequence[int]) -> dict[str, Any]:
         return {
@@ -151,6 +154,7 @@ class Shot:
             "reliable": self.reliable,
             "consensus": self.consensus,
             "smoothing": self.smoothing,
+            "narrowed": self.narrowed,
             "centre_m": None if self.centre is None else [round(float(v), 3) for v in self.centre],
             "residual_px": None if not math.isfinite(self.residual_px) else round(self.residual_px, 3),
         }

@@ -38,8 +38,11 @@ def stabilise_shot(
     config: VideoConfig = VideoConfig(),
     shot_id: int = 0,
     _consensus: bool = False,
+    narrow: npt.NDArray[np.bool_] | None = None,
 ) -> tuple[list[StableFrame], Shot]:
     """Stabilise the frames of one shot (see the module docstring). Frames keep their order and count.
+    ``narrow``: (len(results),) the frames the ground smoother treats with ``narrow_window``
+    (:mod:`pitchcal.video.narrow`).
 
     A shot whose cameras do not agree with one smooth track (fewer inliers than ``min_shot_inliers`` /
     ``min_inlier_share``) is stabilised again from its :func:`consensus_frames` alone (the others are treated
@@ -75,7 +78,8 @@ def stabilise_shot(
         config.min_shot_inliers, config.min_inlier_share * len(meas)
     ):
         if config.fill_gaps:
-            return _stabilise_from_consensus(results, image_wh, config, shot_id, int((~outlier).sum()))
+            agreeing = int((~outlier).sum())
+            return _stabilise_from_consensus(results, image_wh, config, shot_id, agreeing, narrow)
         # the frames do not agree with each other and no filling is wanted: keep them as they are
         log.info(
             "shot %d: only %d of %d cameras agree; kept as they are", shot_id, (~outlier).sum(), len(meas)
@@ -87,7 +91,7 @@ def stabilise_shot(
     out = _stable_frames(results, track, np.where(outlier, 0.0, w), outlier, fit, config, shot_id)
     shot.smoothing = "parameters"
     if config.ground:
-        out, g = stabilise_ground(results, out, image_wh, config)
+        out, g = stabilise_ground(results, out, image_wh, config, narrow)
         shot.smoothing = "ground" if g.fitted else f"parameters ({g.note})"
     shot.measured = int(sum(1 for f in out if f.source == "measured"))
     shot.filled = int(sum(1 for f in out if f.source == "filled"))
@@ -346,6 +350,7 @@ def _stabilise_from_consensus(
     config: VideoConfig,
     shot_id: int,
     agreeing: int,
+    narrow: npt.NDArray[np.bool_] | None = None,
 ) -> tuple[list[StableFrame], Shot]:
     """A low-agreement shot: stabilise from its consensus frames only when they are enough (``min_shot_inliers``
     and ``min_inlier_share``), else keep the per-frame cameras and fill the others from their nearest measured
@@ -370,7 +375,7 @@ def _stabilise_from_consensus(
         r if i in kept or r.camera is None else replace(r, camera=None, keypoints=None, reason="outlier")
         for i, r in enumerate(results)
     ]
-    out, shot = stabilise_shot(sub, image_wh, config, shot_id, _consensus=True)
+    out, shot = stabilise_shot(sub, image_wh, config, shot_id, _consensus=True, narrow=narrow)
     log.info(
         "shot %d: only %d of %d cameras agreed with a smooth track; stabilised from a consensus of %d",
         shot_id, agreeing, n_meas, len(keep),

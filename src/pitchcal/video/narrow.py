@@ -1,0 +1,102 @@
+"""Stabilise, then let the image judge, with the ground smoother narrowed where it cannot follow the camera.
+
+The ground smoother (:mod:`pitchcal.video.ground`) fits a quadratic to each pitch point's image track over
+``±window`` frames. A camera that whips round or zooms faster than such a quadratic over that span leaves the
+smoothed pitch behind the markings, and the image check (:mod:`pitchcal.video.check`) then puts the frame's
+own camera back: the written track jumps from the smooth camera to the jittery per-frame one and back (11 of
+the 117 frames of one real main-camera clip, whose stabilised jitter p90 that held at half the per-frame one).
+
+So :func:`stabilise_checked` runs the check once without keeping its verdicts, stabilises again each shot where
+it would replace a camera of the ground track, with the ground smoother's half-width ``narrow_window`` within
+``±window`` frames of each such frame (the rest of the shot as before), and then checks that track. Shots the
+check gives the parameter track (a tripod's fixed centre, which fits the synthetic sequences) are left as they
+are: narrowed, they lost accuracy there. A half-width of 2 frames followed the per-frame cameras' own jitter on
+the real clips; the figures are in ``bench/results/real_video.md``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from pitchcal.evidence import MarkingEvidence
+from pitchcal.video.check import ImageCheckConfig, ImageCheckSummary, check_with_evidence
+from pitchcal.video.config import VideoConfig
+from pitchcal.video.records import FrameCalibration, Shot, StableFrame
+from pitchcal.video.shots import stabilise, stabilise_shot
+
+__all__ = ["narrowed_frames", "stabilise_checked"]
+
+EvidenceSource = Callable[[], Iterable[tuple[int, MarkingEvidence]]]
+"""Gives the (frame index, marking evidence) pairs afresh each time it is called (the check reads them twice)."""
+
+
+def narrowed_frames(n: int, positions: Iterable[int], config: VideoConfig) -> npt.NDArray[np.bool_]:
+    """(n,) bool: the positions of a shot within ``±window`` of any of ``positions``, where the ground smoother
+    uses ``narrow_window`` (:func:`pitchcal.video.smooth.window_at`)."""
+    out = np.zeros(n, dtype=bool)
+    reach = config.ground_window or config.window
+    for k in positions:
+        out[max(0, k - reach) : min(n, k + reach + 1)] = True
+    return out
+
+
+def stabilise_checked(
+    results: Sequence[FrameCalibration],
+    signatures: npt.ArrayLike | None,
+    image_wh: tuple[int, int],
+    evidence: EvidenceSource,
+    config: VideoConfig = VideoConfig(),
+    check: ImageCheckConfig = ImageCheckConfig(),
+) -> tuple[list[StableFrame], list[Shot], ImageCheckSummary]:
+    """:func:`pitchcal.video.stabilise` and :func:`pitchcal.video.check_with_evidence`, narrowing the ground
+    smoother where the check would put per-frame cameras back (module docstring).
+
+    Args:
+        results: the per-frame results in frame order. signatures: their (N, D) cut signatures, or None.
+        evidence: the frames' marking evidence (:func:`pitchcal.video.check.check_evidence`), afresh per call.
+
+    Returns:
+        (the checked frames, the shots (``Shot.narrowed``: frames smoothed with the narrow window), the check's
+        summary).
+    """
+    frames, shots = stabilise(results, signatures, image_wh, config)
+    if not frames:
+        return frames, shots, ImageCheckSummary()
+    if config.smooth and config.ground and 0 < config.narrow_window < (config.ground_window or config.window):
+        _, dry = check_with_evidence(frames, results, evidence(), image_wh, check)
+        # the shots the check gives the parameter (tripod) track stay as they are: narrowing them cost the
+        # synthetic tripod sequences accuracy
+        shot_of = {f.index: f.shot for f in frames}
+        replaced = [i for i in dry.replaced_frames if shot_of[i] not in dry.parameter_shots]
+        if replaced:
+            frames, shots = _narrow(results, frames, shots, replaced, image_wh, config)
+    frames, summary = check_with_evidence(frames, results, evidence(), image_wh, check)
+    return frames, shots, summary
+
+
+def _narrow(
+    results: Sequence[FrameCalibration],
+    frames: list[StableFrame],
+    shots: list[Shot],
+    replaced: list[int],
+    image_wh: tuple[int, int],
+    config: VideoConfig,
+) -> tuple[list[StableFrame], list[Shot]]:
+    """The shots holding a ``replaced`` frame (frame indices) stabilised again, narrowed around those frames."""
+    pos = {r.index: k for k, r in enumerate(results)}
+    where = sorted(pos[i] for i in replaced if i in pos)
+    frames, shots = list(frames), list(shots)
+    for s_k, shot in enumerate(shots):
+        mine = [k - shot.start for k in where if shot.start <= k < shot.stop]
+        if not mine:
+            continue
+        narrow = narrowed_frames(shot.stop - shot.start, mine, config)
+        out, again = stabilise_shot(results[shot.start : shot.stop], image_wh, config, shot.id, narrow=narrow)
+        again.start, again.stop = shot.start, shot.stop
+        again.narrowed = int(narrow.sum())
+        frames[shot.start : shot.stop] = out
+        shots[s_k] = again
+    return frames, shots
