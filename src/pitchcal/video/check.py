@@ -69,15 +69,30 @@ class ImageCheckConfig:
 
 @dataclass
 class ImageCheckSummary:
-    """What the check changed: frames checked, stabilised cameras replaced by the per-frame ones (and the indices
-    of those frames, ``replaced_frames``, not written to summary.json), fills dropped, and the shots whose
-    parameter-smoothed track fitted the markings better than the ground track (kept)."""
+    """What the check changed: frames checked, stabilised cameras replaced by the per-frame ones, fills dropped,
+    and the shots whose parameter-smoothed track fitted the markings better than the ground track (kept). The
+    ``*_frames`` lists hold the frame indices of each count (not written to summary.json)."""
 
     checked: int = 0
     replaced: int = 0
     dropped: int = 0
     parameter_shots: list[int] = field(default_factory=list)
+    checked_frames: list[int] = field(default_factory=list)
     replaced_frames: list[int] = field(default_factory=list)
+    dropped_frames: list[int] = field(default_factory=list)
+
+    def merged(self, other: ImageCheckSummary, frames: set[int], shots: set[int]) -> ImageCheckSummary:
+        """This summary with its verdicts on ``frames`` (and on the ``shots``' track choice) replaced by
+        ``other``'s: a check run again on some shots only."""
+
+        def keep(mine: list[int], theirs: list[int], out: set[int]) -> list[int]:
+            return sorted([i for i in mine if i not in out] + theirs)
+
+        c = keep(self.checked_frames, other.checked_frames, frames)
+        r = keep(self.replaced_frames, other.replaced_frames, frames)
+        d = keep(self.dropped_frames, other.dropped_frames, frames)
+        p = keep(self.parameter_shots, other.parameter_shots, shots)
+        return ImageCheckSummary(len(c), len(r), len(d), p, c, r, d)
 
     def to_dict(self) -> dict[str, Any]:
         return {"checked": self.checked, "replaced": self.replaced, "dropped": self.dropped,
@@ -221,6 +236,7 @@ def check_with_evidence(
             continue
         share, samples = sh["stab"]
         summary.checked += 1
+        summary.checked_frames.append(f.index)
         if samples < config.min_samples:
             continue
         mine = own.get(f.index)
@@ -237,4 +253,5 @@ def check_with_evidence(
             out[k] = replace(f, camera=None, confidence=0.0, source="none",
                              reason=f"image: filled camera off the markings ({share:.2f} on markings)")  # fmt: skip
             summary.dropped += 1
+            summary.dropped_frames.append(f.index)
     return out, summary

@@ -6,10 +6,9 @@ smoothed pitch behind the markings, and the image check (:mod:`pitchcal.video.ch
 own camera back: the written track jumps from the smooth camera to the jittery per-frame one and back (11 of
 the 117 frames of one real main-camera clip, whose stabilised jitter p90 that held at half the per-frame one).
 
-So :func:`stabilise_checked` runs the check once without keeping its verdicts, stabilises again each shot where
-it would replace a camera of the ground track, with the ground smoother's half-width ``narrow_window`` within
-``±window`` frames of each such frame (the rest of the shot as before), and then checks that track. Shots the
-check gives the parameter track (a tripod's fixed centre, which fits the synthetic sequences) are left as they
+So :func:`stabilise_checked` checks, stabilises again each shot where the check replaced a camera of the ground
+track, with the ground smoother's half-width ``narrow_window`` within ``±window`` frames of each such frame (the
+rest of the shot as before), and checks those shots again. Shots the check gives the parameter track (a tripod's fixed centre, which fits the synthetic sequences) are left as they
 are: narrowed, they lost accuracy there. A half-width of 2 frames followed the per-frame cameras' own jitter on
 the real clips; the figures are in ``bench/results/real_video.md``.
 """
@@ -65,16 +64,24 @@ def stabilise_checked(
     frames, shots = stabilise(results, signatures, image_wh, config)
     if not frames:
         return frames, shots, ImageCheckSummary()
-    if config.smooth and config.ground and 0 < config.narrow_window < (config.ground_window or config.window):
-        _, dry = check_with_evidence(frames, results, evidence(), image_wh, check)
-        # the shots the check gives the parameter (tripod) track stay as they are: narrowing them cost the
-        # synthetic tripod sequences accuracy
-        shot_of = {f.index: f.shot for f in frames}
-        replaced = [i for i in dry.replaced_frames if shot_of[i] not in dry.parameter_shots]
-        if replaced:
-            frames, shots = _narrow(results, frames, shots, replaced, image_wh, config)
-    frames, summary = check_with_evidence(frames, results, evidence(), image_wh, check)
-    return frames, shots, summary
+    checked, summary = check_with_evidence(frames, results, evidence(), image_wh, check)
+    if not (config.smooth and config.ground and 0 < config.narrow_window < (config.ground_window or config.window)):
+        return checked, shots, summary
+    # the shots the check gives the parameter (tripod) track stay as they are: narrowing them cost the
+    # synthetic tripod sequences accuracy
+    shot_of = {f.index: f.shot for f in frames}
+    replaced = [i for i in summary.replaced_frames if shot_of[i] not in summary.parameter_shots]
+    if not replaced:
+        return checked, shots, summary
+    frames, shots, again = _narrow(results, frames, shots, replaced, image_wh, config)
+    # only the narrowed shots are checked again; the others keep their verdicts
+    sub = [k for k, f in enumerate(frames) if f.shot in again]
+    rechecked, sub_summary = check_with_evidence(
+        [frames[k] for k in sub], [results[k] for k in sub], evidence(), image_wh, check
+    )
+    for k, f in zip(sub, rechecked, strict=True):
+        checked[k] = f
+    return checked, shots, summary.merged(sub_summary, {results[k].index for k in sub}, again)
 
 
 def _narrow(
@@ -84,19 +91,22 @@ def _narrow(
     replaced: list[int],
     image_wh: tuple[int, int],
     config: VideoConfig,
-) -> tuple[list[StableFrame], list[Shot]]:
-    """The shots holding a ``replaced`` frame (frame indices) stabilised again, narrowed around those frames."""
+) -> tuple[list[StableFrame], list[Shot], set[int]]:
+    """The shots holding a ``replaced`` frame (frame indices) stabilised again, narrowed around those frames
+    -> (frames, shots, the ids of the shots stabilised again)."""
     pos = {r.index: k for k, r in enumerate(results)}
     where = sorted(pos[i] for i in replaced if i in pos)
     frames, shots = list(frames), list(shots)
+    again: set[int] = set()
     for s_k, shot in enumerate(shots):
         mine = [k - shot.start for k in where if shot.start <= k < shot.stop]
         if not mine:
             continue
         narrow = narrowed_frames(shot.stop - shot.start, mine, config)
-        out, again = stabilise_shot(results[shot.start : shot.stop], image_wh, config, shot.id, narrow=narrow)
-        again.start, again.stop = shot.start, shot.stop
-        again.narrowed = int(narrow.sum())
+        out, redone = stabilise_shot(results[shot.start : shot.stop], image_wh, config, shot.id, narrow=narrow)
+        redone.start, redone.stop = shot.start, shot.stop
+        redone.narrowed = int(narrow.sum())
         frames[shot.start : shot.stop] = out
-        shots[s_k] = again
-    return frames, shots
+        shots[s_k] = redone
+        again.add(shot.id)
+    return frames, shots, again
