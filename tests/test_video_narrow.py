@@ -18,8 +18,7 @@ from pitchcal.video import (
 )
 from pitchcal.video import view_displacement_px as shift
 from pitchcal.video.check import check_evidence
-from pitchcal.video.ground import smooth_points
-from pitchcal.video.smooth import window_at
+from pitchcal.video.ground import ground_window, smooth_points
 
 
 def test_per_frame_windows_equal_to_one_window_give_the_same_track() -> None:
@@ -39,9 +38,9 @@ def test_a_narrower_window_follows_a_sudden_turn() -> None:
     uv = np.stack([track, np.zeros(40)], -1)[:, None, :]
     wide, _ = smooth_points(uv, np.ones(40), 8)
     cfg = VideoConfig()
-    win = window_at(cfg.window, narrowed_frames(40, [20], cfg), cfg)
+    win = ground_window(cfg, narrowed_frames(40, [20], cfg))
     assert isinstance(win, np.ndarray) and win[12] == win[28] == 4.0 and win[11] == win[29] == 8.0
-    assert window_at(cfg.window, np.zeros(40, bool), cfg) == 8
+    assert ground_window(cfg, np.zeros(40, bool)) == 8
     narrow, _ = smooth_points(uv, np.ones(40), win)
     err_wide, err_narrow = np.abs(wide[:, 0, 0] - track), np.abs(narrow[:, 0, 0] - track)
     assert err_narrow[16:25].max() < 0.6 * err_wide[16:25].max()

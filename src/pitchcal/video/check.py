@@ -69,17 +69,26 @@ class ImageCheckConfig:
 
 @dataclass
 class ImageCheckSummary:
-    """What the check changed: frames checked, stabilised cameras replaced by the per-frame ones, fills dropped,
-    and the shots whose parameter-smoothed track fitted the markings better than the ground track (kept). The
-    ``*_frames`` lists hold the frame indices of each count (not written to summary.json)."""
+    """What the check changed, by frame index: frames checked, stabilised cameras replaced by the per-frame ones,
+    fills dropped; and the shots whose parameter-smoothed track fitted the markings better than the ground track
+    (kept). summary.json gets the counts (:meth:`to_dict`)."""
 
-    checked: int = 0
-    replaced: int = 0
-    dropped: int = 0
-    parameter_shots: list[int] = field(default_factory=list)
     checked_frames: list[int] = field(default_factory=list)
     replaced_frames: list[int] = field(default_factory=list)
     dropped_frames: list[int] = field(default_factory=list)
+    parameter_shots: list[int] = field(default_factory=list)
+
+    @property
+    def checked(self) -> int:
+        return len(self.checked_frames)
+
+    @property
+    def replaced(self) -> int:
+        return len(self.replaced_frames)
+
+    @property
+    def dropped(self) -> int:
+        return len(self.dropped_frames)
 
     def merged(self, other: ImageCheckSummary, frames: set[int], shots: set[int]) -> ImageCheckSummary:
         """This summary with its verdicts on ``frames`` (and on the ``shots``' track choice) replaced by
@@ -88,11 +97,12 @@ class ImageCheckSummary:
         def keep(mine: list[int], theirs: list[int], out: set[int]) -> list[int]:
             return sorted([i for i in mine if i not in out] + theirs)
 
-        c = keep(self.checked_frames, other.checked_frames, frames)
-        r = keep(self.replaced_frames, other.replaced_frames, frames)
-        d = keep(self.dropped_frames, other.dropped_frames, frames)
-        p = keep(self.parameter_shots, other.parameter_shots, shots)
-        return ImageCheckSummary(len(c), len(r), len(d), p, c, r, d)
+        return ImageCheckSummary(
+            keep(self.checked_frames, other.checked_frames, frames),
+            keep(self.replaced_frames, other.replaced_frames, frames),
+            keep(self.dropped_frames, other.dropped_frames, frames),
+            keep(self.parameter_shots, other.parameter_shots, shots),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {"checked": self.checked, "replaced": self.replaced, "dropped": self.dropped,
@@ -235,7 +245,6 @@ def check_with_evidence(
         if "stab" not in sh:
             continue
         share, samples = sh["stab"]
-        summary.checked += 1
         summary.checked_frames.append(f.index)
         if samples < config.min_samples:
             continue
@@ -246,12 +255,10 @@ def check_with_evidence(
             if share < own_share - margin:
                 out[k] = replace(f, camera=mine.camera, confidence=mine.confidence, source="measured",
                                  reason=f"image: own camera fits better ({own_share:.2f} vs {share:.2f} on markings)")  # fmt: skip
-                summary.replaced += 1
                 summary.replaced_frames.append(f.index)
                 continue
         if f.source == "filled" and share < config.filled_min_on_marking:
             out[k] = replace(f, camera=None, confidence=0.0, source="none",
                              reason=f"image: filled camera off the markings ({share:.2f} on markings)")  # fmt: skip
-            summary.dropped += 1
             summary.dropped_frames.append(f.index)
     return out, summary

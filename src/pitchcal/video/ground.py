@@ -34,9 +34,8 @@ from pitchcal.geometry.projection import project_points
 from pitchcal.geometry.rotations import rotations_about
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.records import FloatArray, FrameCalibration, StableFrame
-from pitchcal.video.smooth import window_at
 
-__all__ = ["GroundOutcome", "alignment_weights", "ground_grid", "smooth_points", "stabilise_ground"]
+__all__ = ["GroundOutcome", "alignment_weights", "ground_grid", "ground_window", "smooth_points", "stabilise_ground"]
 
 
 def ground_grid(step_m: float = 4.0, margin_m: float = 4.0) -> FloatArray:
@@ -152,6 +151,16 @@ def _in_box(uv: FloatArray, wh: tuple[int, int], margin: float) -> np.ndarray:
     )  # fmt: skip
 
 
+def ground_window(config: VideoConfig, narrow: np.ndarray | None = None) -> int | FloatArray:
+    """The ground smoother's half-width (``ground_window``, or ``window`` when 0); with ``narrow`` (T,) bool, per
+    frame: ``narrow_window`` (where narrower) at the frames it marks, where the image check would put the per-frame
+    camera back (:mod:`pitchcal.video.narrow`)."""
+    base = config.ground_window or config.window
+    if narrow is None or not narrow.any():
+        return base
+    return np.where(narrow, float(min(config.narrow_window, base)), float(base))
+
+
 def _robust_track(
     uv: FloatArray,
     conf: FloatArray,
@@ -161,13 +170,13 @@ def _robust_track(
     narrow: np.ndarray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, np.ndarray]:
     """Three rounds of bisquare reweighting of the frames against the smoothed pitch (the smoother's half-width
-    ``narrow_window`` at the ``narrow`` frames, :func:`pitchcal.video.narrow.window_at`).
+    ``narrow_window`` at the ``narrow`` frames, :func:`ground_window`).
 
     Returns:
         (smoothed (T, P, 2), support (T, P), final weights (T,), outlier frames (T,) bool).
     """
     scale = image_wh[0] / 960.0
-    win = window_at(config.ground_window or config.window, narrow, config)
+    win = ground_window(config, narrow)
     w = np.where(obs, conf, 0.0)
     resid = np.full(len(uv), np.inf)
     for _ in range(3):

@@ -8,9 +8,10 @@ the 117 frames of one real main-camera clip, whose stabilised jitter p90 that he
 
 So :func:`stabilise_checked` checks, stabilises again each shot where the check replaced a camera of the ground
 track, with the ground smoother's half-width ``narrow_window`` within ``±window`` frames of each such frame (the
-rest of the shot as before), and checks those shots again. Shots the check gives the parameter track (a tripod's fixed centre, which fits the synthetic sequences) are left as they
-are: narrowed, they lost accuracy there. A half-width of 2 frames followed the per-frame cameras' own jitter on
-the real clips; the figures are in ``bench/results/real_video.md``.
+rest of the shot as before), and checks those shots again. Shots the check gives the parameter track (a tripod's
+fixed centre, which fits the synthetic sequences) are left as they are: narrowed, they lost accuracy there. A
+half-width of 2 frames followed the per-frame cameras' own jitter on the real clips; the figures are in
+``bench/results/real_video.md``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy.typing as npt
 from pitchcal.evidence import MarkingEvidence
 from pitchcal.video.check import ImageCheckConfig, ImageCheckSummary, check_with_evidence
 from pitchcal.video.config import VideoConfig
+from pitchcal.video.ground import ground_window
 from pitchcal.video.records import FrameCalibration, Shot, StableFrame
 from pitchcal.video.shots import stabilise, stabilise_shot
 
@@ -34,9 +36,9 @@ EvidenceSource = Callable[[], Iterable[tuple[int, MarkingEvidence]]]
 
 def narrowed_frames(n: int, positions: Iterable[int], config: VideoConfig) -> npt.NDArray[np.bool_]:
     """(n,) bool: the positions of a shot within ``±window`` of any of ``positions``, where the ground smoother
-    uses ``narrow_window`` (:func:`pitchcal.video.smooth.window_at`)."""
+    uses ``narrow_window`` (:func:`pitchcal.video.ground.ground_window`)."""
     out = np.zeros(n, dtype=bool)
-    reach = config.ground_window or config.window
+    reach = int(ground_window(config))
     for k in positions:
         out[max(0, k - reach) : min(n, k + reach + 1)] = True
     return out
@@ -65,7 +67,7 @@ def stabilise_checked(
     if not frames:
         return frames, shots, ImageCheckSummary()
     checked, summary = check_with_evidence(frames, results, evidence(), image_wh, check)
-    if not (config.smooth and config.ground and 0 < config.narrow_window < (config.ground_window or config.window)):
+    if not (config.smooth and config.ground and 0 < config.narrow_window < int(ground_window(config))):
         return checked, shots, summary
     # the shots the check gives the parameter (tripod) track stay as they are: narrowing them cost the
     # synthetic tripod sequences accuracy

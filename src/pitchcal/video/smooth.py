@@ -10,10 +10,9 @@ from __future__ import annotations
 import numpy as np
 
 from pitchcal.geometry.rotations import slerp
-from pitchcal.video.config import VideoConfig
 from pitchcal.video.records import FloatArray
 
-__all__ = ["extrapolate_ends", "interp_fill", "smooth_series", "window_at"]
+__all__ = ["extrapolate_ends", "interp_fill", "smooth_series"]
 
 
 def smooth_series(
@@ -45,15 +44,6 @@ def smooth_series(
         out[k] = coef[0]
         support[k] = kw.sum()
     return out, support
-
-
-def window_at(base: int, narrow: np.ndarray | None, config: VideoConfig) -> int | FloatArray:
-    """The ground smoother's half-width: ``base`` everywhere, or (T,) with ``narrow_window`` (where narrower) at the
-    frames ``narrow`` (bool) marks: those where the image check would put the per-frame camera back
-    (:mod:`pitchcal.video.narrow`)."""
-    if narrow is None or not narrow.any():
-        return base
-    return np.where(narrow, float(min(config.narrow_window, base)), float(base))
 
 
 _VELOCITY_FRAMES = 3  # the end velocity: smoothed track difference over this many frames
