@@ -11,6 +11,7 @@ from pitchcal.video import (
     VideoConfig,
     check_with_evidence,
     narrowed_frames,
+    restabilise_ground,
     second_difference_px,
     stabilise,
     stabilise_checked,
@@ -70,6 +71,21 @@ def test_the_narrowed_ground_track_follows_a_whip_pan() -> None:
     assert out["wide"][0] >= 5 and out["wide"][2] > 20.0  # the wide smoother lags: the whip's frames are outliers
     assert out["narrow"][0] == 0 and out["narrow"][2] < 3.0
     assert out["narrow"][1] < 0.2 * out["wide"][1]
+
+
+def test_running_the_ground_step_again_is_stabilising_the_shot_again() -> None:
+    """restabilise_ground reuses the parameter track: the same frames as stabilise_shot with the same ``narrow``."""
+    cams = _whip_pan()
+    res = per_frame_results(cams, seed=3, miss=0.1, noise_px=1.0)
+    cfg = VideoConfig()
+    narrow = narrowed_frames(len(cams), [30], cfg)
+    frames, shot = stabilise_shot(res, WH, cfg)
+    again, shot_again = restabilise_ground(res, frames, shot, WH, cfg, narrow)
+    whole, shot_whole = stabilise_shot(res, WH, cfg, narrow=narrow)
+    assert max(shift(a.camera, b.camera, WH) for a, b in zip(again, whole, strict=True)) < 1e-9
+    assert [(f.source, f.reason, f.confidence) for f in again] == [(f.source, f.reason, f.confidence) for f in whole]
+    assert shot_again.to_dict(list(range(60))) == shot_whole.to_dict(list(range(60)))
+    assert shot_whole.outliers < shot.outliers  # narrowing changed the shot, so the comparison means something
 
 
 @pytest.fixture(scope="module")

@@ -66,7 +66,7 @@ from pitchcal.video.narrow import narrowed_frames, stabilise_checked
 from pitchcal.video.overlay import write_overlay_video
 from pitchcal.video.pipeline import RAW_NAME, Detector, VideoSummary, process_video
 from pitchcal.video.records import FrameCalibration, Shot, StableFrame, read_cameras_jsonl
-from pitchcal.video.shots import stabilise, stabilise_shot
+from pitchcal.video.shots import restabilise_ground, stabilise, stabilise_shot
 
 __all__ = [
     "RAW_NAME",
@@ -89,6 +89,7 @@ __all__ = [
     "check_with_images",
     "narrowed_frames",
     "stabilise_checked",
+    "restabilise_ground",
     "consensus_frames",
     "cut_precision_recall",
     "detect_cuts",

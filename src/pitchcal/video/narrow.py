@@ -26,7 +26,7 @@ from pitchcal.video.check import ImageCheckConfig, ImageCheckSummary, check_with
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.ground import ground_window
 from pitchcal.video.records import FrameCalibration, Shot, StableFrame
-from pitchcal.video.shots import stabilise, stabilise_shot
+from pitchcal.video.shots import restabilise_ground, stabilise
 
 __all__ = ["narrowed_frames", "stabilise_checked"]
 
@@ -105,7 +105,8 @@ def _narrow(
         if not mine:
             continue
         narrow = narrowed_frames(shot.stop - shot.start, mine, config)
-        out, redone = stabilise_shot(results[shot.start : shot.stop], image_wh, config, shot.id, narrow=narrow)
+        span = slice(shot.start, shot.stop)
+        out, redone = restabilise_ground(results[span], frames[span], shot, image_wh, config, narrow)
         redone.start, redone.stop = shot.start, shot.stop
         redone.narrowed = int(narrow.sum())
         frames[shot.start : shot.stop] = out

@@ -29,7 +29,7 @@ from pitchcal.video.smooth import extrapolate_ends, interp_fill, smooth_series
 
 log = logging.getLogger(__name__)
 
-__all__ = ["stabilise", "stabilise_shot"]
+__all__ = ["restabilise_ground", "stabilise", "stabilise_shot"]
 
 
 def stabilise_shot(
@@ -93,10 +93,36 @@ def stabilise_shot(
     if config.ground:
         out, g = stabilise_ground(results, out, image_wh, config, narrow)
         shot.smoothing = "ground" if g.fitted else f"parameters ({g.note})"
+    _count_sources(shot, out)
+    return out, shot
+
+
+def restabilise_ground(
+    results: Sequence[FrameCalibration],
+    frames: Sequence[StableFrame],
+    shot: Shot,
+    image_wh: tuple[int, int],
+    config: VideoConfig,
+    narrow: npt.NDArray[np.bool_],
+) -> tuple[list[StableFrame], Shot]:
+    """:func:`stabilise_shot` again with ``narrow`` for a shot it stabilised (``frames``, ``shot``; before the
+    image check): where the ground step smoothed a shot of agreeing cameras, only that step runs again, on the
+    parameter track it started from (kept on each frame as ``alternative``; ``narrow`` changes nothing before it:
+    the bundle adjustment and the parameter smoother were two fifths of a shot's stabilising time); any other
+    shot is stabilised again whole."""
+    if shot.smoothing != "ground" or shot.consensus is not None:
+        return stabilise_shot(results, image_wh, config, shot.id, narrow=narrow)
+    start = [f.alternative if f.alternative is not None else f for f in frames]
+    out, g = stabilise_ground(results, start, image_wh, config, narrow)
+    again = replace(shot, smoothing="ground" if g.fitted else f"parameters ({g.note})")
+    _count_sources(again, out)
+    return out, again
+
+
+def _count_sources(shot: Shot, out: Sequence[StableFrame]) -> None:
     shot.measured = int(sum(1 for f in out if f.source == "measured"))
     shot.filled = int(sum(1 for f in out if f.source == "filled"))
     shot.outliers = int(sum(1 for f in out if f.reason == "outlier"))
-    return out, shot
 
 
 def _frame(
