@@ -48,9 +48,9 @@ def test_a_narrower_window_follows_a_sudden_turn() -> None:
     np.testing.assert_allclose(narrow[:8, 0, 0], wide[:8, 0, 0])  # far from the turn: as before
 
 
-def _whip_pan() -> list[Camera]:
+def _whip_pan(n: int = 60) -> list[Camera]:
     """A main camera that pans slowly, then 10 degrees in about a second around frame 30."""
-    t = np.arange(60)
+    t = np.arange(n)
     pan = 8 + 0.05 * t + 10.0 / (1 + np.exp(-(t - 30) / 2.0))
     return [Camera.from_pan_tilt_roll(p, 75.0, 0.0, [0.0, 50.0, -14.0], 1600.0) for p in pan]
 
@@ -73,19 +73,24 @@ def test_the_narrowed_ground_track_follows_a_whip_pan() -> None:
     assert out["narrow"][1] < 0.2 * out["wide"][1]
 
 
-def test_running_the_ground_step_again_is_stabilising_the_shot_again() -> None:
-    """restabilise_ground reuses the parameter track: the same frames as stabilise_shot with the same ``narrow``."""
-    cams = _whip_pan()
+def test_the_ground_step_run_again_around_the_narrowed_frames_is_stabilising_the_shot_again() -> None:
+    """restabilise_ground reruns the ground step on the parameter track, over the narrowed frames and their
+    context only: it gives what stabilising the whole shot again gives, within a fifth of a pixel, and leaves
+    the frames outside that context as they were."""
+    cams = _whip_pan(150)  # a long shot: the context of the narrowed frames ends inside it
     res = per_frame_results(cams, seed=3, miss=0.1, noise_px=1.0)
     cfg = VideoConfig()
     narrow = narrowed_frames(len(cams), [30], cfg)
     frames, shot = stabilise_shot(res, WH, cfg)
-    again, shot_again = restabilise_ground(res, frames, shot, WH, cfg, narrow)
-    whole, shot_whole = stabilise_shot(res, WH, cfg, narrow=narrow)
-    assert max(shift(a.camera, b.camera, WH) for a, b in zip(again, whole, strict=True)) < 1e-9
-    assert [(f.source, f.reason, f.confidence) for f in again] == [(f.source, f.reason, f.confidence) for f in whole]
-    assert shot_again.to_dict(list(range(60))) == shot_whole.to_dict(list(range(60)))
-    assert shot_whole.outliers < shot.outliers  # narrowing changed the shot, so the comparison means something
+    again, shot_again, taken = restabilise_ground(res, frames, shot, WH, cfg, narrow)
+    full, shot_full = stabilise_shot(res, WH, cfg, narrow=narrow)
+    assert taken is not None and taken[narrow].all() and not taken[60:].any()
+    assert shot_full.outliers < shot.outliers  # narrowing changed the shot
+    assert max(shift(a.camera, b.camera, WH) for a, b in zip(again, full, strict=True)) < 0.2
+    assert all(again[k] is frames[k] for k in np.flatnonzero(~taken))
+    far = [shift(a.camera, b.camera, WH) for a, b in zip(frames[70:], full[70:], strict=True)]
+    assert max(far) < 0.01  # far from the whip, stabilising the whole shot again gives the first pass
+    assert shot_again.outliers == sum(f.reason == "outlier" for f in again)
 
 
 @pytest.fixture(scope="module")

@@ -17,6 +17,7 @@ half-width of 2 frames followed the per-frame cameras' own jitter on the real cl
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import replace
 
 import numpy as np
 import numpy.typing as npt
@@ -75,15 +76,16 @@ def stabilise_checked(
     replaced = [i for i in summary.replaced_frames if shot_of[i] not in summary.parameter_shots]
     if not replaced:
         return checked, shots, summary
-    frames, shots, again = _narrow(results, frames, shots, replaced, image_wh, config)
-    # only the narrowed shots are checked again; the others keep their verdicts
-    sub = [k for k, f in enumerate(frames) if f.shot in again]
+    frames, shots, redo = _narrow(results, frames, shots, replaced, image_wh, config)
+    # only what was stabilised again is checked again; the rest keeps its verdicts
+    sub = sorted(redo)
     rechecked, sub_summary = check_with_evidence(
         [frames[k] for k in sub], [results[k] for k in sub], evidence(), image_wh, check
     )
     for k, f in zip(sub, rechecked, strict=True):
         checked[k] = f
-    return checked, shots, summary.merged(sub_summary, {results[k].index for k in sub}, again)
+    whole = {frames[k].shot for k in sub if frames[k].alternative is not None}
+    return checked, shots, summary.merged(sub_summary, {results[k].index for k in sub}, whole)
 
 
 def _narrow(
@@ -94,22 +96,26 @@ def _narrow(
     image_wh: tuple[int, int],
     config: VideoConfig,
 ) -> tuple[list[StableFrame], list[Shot], set[int]]:
-    """The shots holding a ``replaced`` frame (frame indices) stabilised again, narrowed around those frames
-    -> (frames, shots, the ids of the shots stabilised again)."""
+    """The shots holding a ``replaced`` frame (frame indices) with the ground smoother narrowed around those
+    frames (:func:`pitchcal.video.shots.restabilise_ground`) -> (frames, shots, the positions to check again).
+    Frames of a shot stabilised again whole keep their alternative track, so that the check chooses the shot's
+    track again; the frames spliced into a shot lose it: the shot keeps the track the first check chose."""
     pos = {r.index: k for k, r in enumerate(results)}
     where = sorted(pos[i] for i in replaced if i in pos)
     frames, shots = list(frames), list(shots)
-    again: set[int] = set()
+    redo: set[int] = set()
     for s_k, shot in enumerate(shots):
         mine = [k - shot.start for k in where if shot.start <= k < shot.stop]
         if not mine:
             continue
         narrow = narrowed_frames(shot.stop - shot.start, mine, config)
         span = slice(shot.start, shot.stop)
-        out, redone = restabilise_ground(results[span], frames[span], shot, image_wh, config, narrow)
+        out, redone, taken = restabilise_ground(results[span], frames[span], shot, image_wh, config, narrow)
         redone.start, redone.stop = shot.start, shot.stop
         redone.narrowed = int(narrow.sum())
-        frames[shot.start : shot.stop] = out
+        for k, f in enumerate(out):
+            if taken is None or taken[k]:
+                frames[shot.start + k] = f if taken is None else replace(f, alternative=None)
+                redo.add(shot.start + k)
         shots[s_k] = redone
-        again.add(shot.id)
-    return frames, shots, again
+    return frames, shots, redo
