@@ -76,7 +76,7 @@ def stabilise_checked(
     replaced = [i for i in summary.replaced_frames if shot_of[i] not in summary.parameter_shots]
     if not replaced:
         return checked, shots, summary
-    frames, shots, redo = _narrow(results, frames, shots, replaced, image_wh, config)
+    frames, shots, redo, whole = _narrow(results, frames, shots, replaced, image_wh, config)
     # only what was stabilised again is checked again; the rest keeps its verdicts
     sub = sorted(redo)
     rechecked, sub_summary = check_with_evidence(
@@ -84,7 +84,6 @@ def stabilise_checked(
     )
     for k, f in zip(sub, rechecked, strict=True):
         checked[k] = f
-    whole = {frames[k].shot for k in sub if frames[k].alternative is not None}
     return checked, shots, summary.merged(sub_summary, {results[k].index for k in sub}, whole)
 
 
@@ -95,15 +94,17 @@ def _narrow(
     replaced: list[int],
     image_wh: tuple[int, int],
     config: VideoConfig,
-) -> tuple[list[StableFrame], list[Shot], set[int]]:
+) -> tuple[list[StableFrame], list[Shot], set[int], set[int]]:
     """The shots holding a ``replaced`` frame (frame indices) with the ground smoother narrowed around those
-    frames (:func:`pitchcal.video.shots.restabilise_ground`) -> (frames, shots, the positions to check again).
+    frames (:func:`pitchcal.video.shots.restabilise_ground`) -> (frames, shots, the positions to check again,
+    the ids of the shots stabilised again whole).
     Frames of a shot stabilised again whole keep their alternative track, so that the check chooses the shot's
     track again; the frames spliced into a shot lose it: the shot keeps the track the first check chose."""
     pos = {r.index: k for k, r in enumerate(results)}
     where = sorted(pos[i] for i in replaced if i in pos)
     frames, shots = list(frames), list(shots)
     redo: set[int] = set()
+    whole: set[int] = set()
     for s_k, shot in enumerate(shots):
         mine = [k - shot.start for k in where if shot.start <= k < shot.stop]
         if not mine:
@@ -113,9 +114,11 @@ def _narrow(
         out, redone, taken = restabilise_ground(results[span], frames[span], shot, image_wh, config, narrow)
         redone.start, redone.stop = shot.start, shot.stop
         redone.narrowed = int(narrow.sum())
+        if taken is None:
+            whole.add(shot.id)
         for k, f in enumerate(out):
             if taken is None or taken[k]:
                 frames[shot.start + k] = f if taken is None else replace(f, alternative=None)
                 redo.add(shot.start + k)
         shots[s_k] = redone
-    return frames, shots, redo
+    return frames, shots, redo, whole

@@ -112,8 +112,9 @@ def restabilise_ground(
     Where the ground step smoothed a shot of agreeing cameras, only that step runs again, and only over each run
     of ``narrow`` frames with twice the smoother's reach on either side, on the parameter track it started from
     (kept on each frame as ``alternative``; narrowing changes nothing before the ground step); the frames within
-    one reach of the ``narrow`` ones take the result (their kernel lies inside the run), the others keep theirs. Stabilising the whole shot again had cost one 817-frame
-    main-camera shot 30 ms a frame for 2 lagging frames. Any other shot is stabilised again whole.
+    one reach of the ``narrow`` ones take the result (their kernel lies inside the run), the others keep theirs.
+    Stabilising the whole shot again had cost one 817-frame main-camera shot 30 ms a frame for 2 lagging frames.
+    Any other shot is stabilised again whole.
     """
     if shot.smoothing != "ground" or shot.consensus is not None:
         out, again = stabilise_shot(results, image_wh, config, shot.id, narrow=narrow)
@@ -124,8 +125,10 @@ def restabilise_ground(
     taken = np.zeros(len(frames), dtype=bool)
     for lo, hi in _runs(narrow, 2 * reach):
         sub, _ = stabilise_ground(results[lo:hi], start[lo:hi], image_wh, config, narrow[lo:hi])
-        for k in range(max(lo, lo + reach if lo > 0 else 0), min(hi, hi - reach if hi < len(frames) else hi)):
-            out[k], taken[k] = sub[k - lo], True  # the kernel's whole reach inside the run
+        first = lo + reach if lo > 0 else 0  # the kernel's whole reach inside the run, or the shot's end
+        stop = hi - reach if hi < len(frames) else hi
+        for k in range(first, stop):
+            out[k], taken[k] = sub[k - lo], True
     again = replace(shot)
     _count_sources(again, out)
     return out, again, taken
