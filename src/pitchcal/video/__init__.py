@@ -27,8 +27,8 @@ zoom change smoothly. This module uses that:
 
 5. **The image check** (:mod:`pitchcal.video.check`): every stabilised camera judged by the frame's own marking
    pixels; one clearly worse than the frame's per-frame camera gives way to it, a filled one off the markings
-   becomes null. Where it would put per-frame cameras back, the shot is first stabilised again with the ground
-   smoother narrowed around those frames (:func:`stabilise_checked`, :mod:`pitchcal.video.narrow`): there the
+   becomes null. Where it puts per-frame cameras back, the ground smoother runs again, narrowed around those
+   frames, and they are checked again (:func:`stabilise_checked`, :mod:`pitchcal.video.narrow`): there the
    camera moved faster than the smoother could follow.
 
 Video I/O (:mod:`pitchcal.video.io`, PyAV): :class:`VideoReader` decodes once and tells a file cut short (its

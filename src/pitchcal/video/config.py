@@ -61,8 +61,8 @@ class VideoConfig:
             (:func:`pitchcal.video.check.check_with_images`): a stabilised camera that fits clearly worse than the
             frame's per-frame camera gives way to it, a filled camera off the markings becomes null.
         narrow_window: the ground smoother's half-width within ``±window`` frames of a frame where that check
-            would put the per-frame camera back (the smoother lags a fast pan or zoom there): such shots are
-            stabilised once more with it before the check (:mod:`pitchcal.video.narrow`; 0: off).
+            puts the per-frame camera back (the smoother lags a fast pan or zoom there): the ground step runs again
+            with it around them, and the check judges them again (:mod:`pitchcal.video.narrow`; 0: off).
     """
 
     cut_distance: float = 0.25

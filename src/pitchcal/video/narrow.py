@@ -6,9 +6,10 @@ smoothed pitch behind the markings, and the image check (:mod:`pitchcal.video.ch
 own camera back: the written track jumps from the smooth camera to the jittery per-frame one and back (11 of
 the 117 frames of one real main-camera clip, whose stabilised jitter p90 that held at half the per-frame one).
 
-So :func:`stabilise_checked` checks, stabilises again each shot where the check replaced a camera of the ground
-track, with the ground smoother's half-width ``narrow_window`` within ``±window`` frames of each such frame (the
-rest of the shot as before), and checks those shots again. Shots the check gives the parameter track (a tripod's
+So :func:`stabilise_checked` checks, then, in each shot where the check replaced a camera of the ground track,
+runs the ground step again with the smoother's half-width ``narrow_window`` within ``±window`` frames of each such
+frame, over those frames and their context only (:func:`pitchcal.video.shots.restabilise_ground`), and checks the
+frames it changed again; the rest of the shot keeps its cameras and verdicts. Shots the check gives the parameter track (a tripod's
 fixed centre, which fits the synthetic sequences) are left as they are: narrowed, they lost accuracy there. A
 half-width of 2 frames followed the per-frame cameras' own jitter on the real clips; the figures are in
 ``bench/results/real_video.md``.
