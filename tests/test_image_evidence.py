@@ -244,3 +244,16 @@ def test_k1_is_held_at_zero_unless_the_image_determines_it() -> None:
     out = refine_with_image(start, _keypoints_of(wide.camera), wide.image)
     assert out.accepted and out.distortion_estimated is True
     assert float(out.camera.distortion[0]) == pytest.approx(-0.141, abs=0.02)
+
+
+def test_hold_k1_keeps_the_start_lens_and_still_brings_the_pose_back() -> None:
+    # the follower's setting: a keyframe's k1 (here 0.3, on narrow views whose true k1 is 0) stays as it is,
+    # pose and focal move onto the markings; left free with no evidence test, k1 moves off the start's value
+    for f in _frames_with_markings(3):
+        start = _perturbed(f.camera, 2.0).with_distortion(np.r_[0.3, np.zeros(11)])
+        held = refine_with_image(start, NO_KEYPOINTS, f.image, config=ImageRefineConfig(hold_k1=True, min_gain=0.0))
+        assert held.accepted, held.reason
+        assert float(held.camera.distortion[0]) == 0.3 and held.distortion_estimated is False
+        assert _sample_error(f.camera, held.camera) < 0.5 * _sample_error(f.camera, start)
+        free = refine_with_image(start, NO_KEYPOINTS, f.image, config=ImageRefineConfig(k1_evidence_z=0, min_gain=0.0))
+        assert abs(float(free.camera.distortion[0]) - 0.3) > 1e-3

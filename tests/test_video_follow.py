@@ -28,6 +28,29 @@ def test_followed_cameras_track_a_pan_between_keyframes(tmp_path):
     assert np.median(held) > 3.0
 
 
+def test_followed_frames_keep_the_keyframes_lens(tmp_path):
+    """A narrow view cannot tell k1 from the focal length: a followed frame keeps its keyframe's k1 (on a real
+    zoomed-in view a free k1 drifted from 0 to 2.5 within seven followed frames)."""
+    cams, _ = gt_sequence(12, shots=((0.0, 50.0, -14.0, 8.0),))
+    path = write_video(tmp_path / "lens.mp4", cams)
+    lens = np.r_[0.2, np.zeros(11)]  # the model's k1, a little off the true 0
+    res = [FrameCalibration(i, c.with_distortion(lens), 0.9, None, None, on_marking=0.9) for i, c in enumerate(cams)]
+    k1 = {}
+    for hold in (True, False):
+        oracle = OracleDetector(res)
+        det = KeyframeDetector(oracle, FollowConfig(every=6, hold_lens=hold))
+        out = []
+        for _, _, img in iter_video(path):
+            out += det([img])
+        followed = [r for i, r in enumerate(out) if i not in oracle.seen]
+        assert followed and all(r.camera is not None for r in followed)
+        k1[hold] = np.array([float(r.camera.distortion[0]) for r in followed])
+        if hold:
+            assert np.median([shift(cams[i], out[i].camera, WH) for i in range(12) if i not in oracle.seen]) < 2.0
+    assert np.all(k1[True] == 0.2)
+    assert np.any(k1[False] != 0.2)
+
+
 def test_a_frame_without_pitch_is_a_keyframe(tmp_path):
     cams, _ = gt_sequence(12, shots=((0.0, 50.0, -14.0, 8.0),))
     shown = [c if i < 6 else None for i, c in enumerate(cams)]  # grass only from frame 6

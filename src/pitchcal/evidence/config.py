@@ -44,6 +44,10 @@ class ImageRefineConfig:
             each keypoint) as one cluster of correlated residuals; otherwise the last round is solved again with
             k1 = 0 (a zoom lens on a narrow view bends the markings too little to tell k1 from the focal length).
             0 leaves k1 free in every frame (the behaviour before).
+        hold_k1: k1 held at the start camera's value (no prior, no evidence test): following a keyframe's
+            camera from frame to frame (:mod:`pitchcal.video.follow`), where a free k1 drifted by 0.1-1.5 a frame
+            on a real zoomed-in view, trading against the focal length, and the followed track jumped between
+            lens modes.
         max_iterations: Levenberg-Marquardt iterations per round. max_samples: matched samples used per round at most
             (evenly thinned). keypoint_inlier_px: keypoints further than this from the start
             camera are left out. limits: the sanity limits a refined camera must pass. agree_px: a keypoint
@@ -69,6 +73,7 @@ class ImageRefineConfig:
     k1_prior_sigma: float = 0.05
     k1_evidence_z: float = 3.0
     k1_cell_m: float = 15.0
+    hold_k1: bool = False
     max_iterations: int = 6
     max_samples: int = 200
     keypoint_inlier_px: float = 10.0

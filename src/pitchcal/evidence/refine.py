@@ -57,7 +57,8 @@ class ImageRefineOutcome:
             ``on_marking``, ``explained``, ``samples``, ``keypoints`` (detections used), ``keypoints_agree`` (their
             share within ``agree_px``).
         distortion_estimated: whether the returned camera's k1 was estimated from this image (False: the
-            refinement held it at 0, the image does not determine it); None when the refinement was not kept
+            refinement held it at 0, the image does not determine it, or at the start's value,
+            :attr:`~pitchcal.evidence.ImageRefineConfig.hold_k1`); None when the refinement was not kept
             (the start camera's k1 is the solver's).
     """
 
@@ -174,16 +175,17 @@ def _solve(
     weight_kp: np.ndarray,
     image_wh: tuple[int, int],
     config: ImageRefineConfig,
-    fix_k1: bool = False,
+    k1_held: float | None = None,
 ) -> tuple[Camera, float]:
     """Point-to-line refinement by a robust (IRLS soft-L1) Levenberg-Marquardt with analytic derivatives: each
     matched sample's projection moves along its (fixed) normal onto its marking pixel, keypoints pull with their
-    confidence, k1 has a prior towards the start's value (``fix_k1``: k1 held at 0). Returns the camera and the
-    data's standard error of k1
-    (:func:`~pitchcal.geometry.least_squares.cluster_robust_standard_error`; inf with ``fix_k1``)."""
+    confidence, k1 has a prior towards the start's value (``k1_held``: k1 held at that value). Returns the camera
+    and the data's standard error of k1
+    (:func:`~pitchcal.geometry.least_squares.cluster_robust_standard_error`; inf with ``k1_held``)."""
     pp = np.array([image_wh[0] / 2, image_wh[1] / 2])
     rows = _rows(smp, matched, world_kp, pixels_kp, np.sqrt(config.keypoint_weight * weight_kp), pp)
-    k1_0 = 0.0 if fix_k1 else float(camera.distortion[0])
+    fix_k1 = k1_held is not None
+    k1_0 = float(camera.distortion[0]) if k1_held is None else k1_held
     sigma = config.k1_prior_sigma
     prior_jac = np.zeros((1, 8))
     prior_jac[0, 7] = 0.0 if fix_k1 else 1.0 / sigma
@@ -352,15 +354,18 @@ def refine_with_image(
             pick = np.linspace(0, n_matches - 1, config.max_samples).astype(int)
             smp = smp.take(pick)
             matched = matched[pick]
-        cam, k1_se = _solve(cam, smp, matched, world[inl], pixels[inl], conf[inl], image_wh, config)
+        held = float(camera.distortion[0]) if config.hold_k1 else None
+        cam, k1_se = _solve(cam, smp, matched, world[inl], pixels[inl], conf[inl], image_wh, config, held)
         last = (smp, matched)
         if camera_problem(cam, config.limits) is not None:
             return finish(camera, False, before, "implausible camera", n_matches)
     if cam is camera or last is None:
         return finish(camera, False, before, f"too few matches ({n_matches})", n_matches)
-    k1_free = config.k1_evidence_z <= 0 or abs(float(cam.distortion[0])) > config.k1_evidence_z * k1_se
-    if not k1_free:  # the image does not determine k1: the last round again, k1 held at 0
-        cam, _ = _solve(cam, *last, world[inl], pixels[inl], conf[inl], image_wh, config, fix_k1=True)
+    k1_free = not config.hold_k1 and (
+        config.k1_evidence_z <= 0 or abs(float(cam.distortion[0])) > config.k1_evidence_z * k1_se
+    )
+    if not k1_free and not config.hold_k1:  # the image does not determine k1: the last round again, k1 held at 0
+        cam, _ = _solve(cam, *last, world[inl], pixels[inl], conf[inl], image_wh, config, k1_held=0.0)
         if camera_problem(cam, config.limits) is not None:
             return finish(camera, False, before, "implausible camera", n_matches)
     after = alignment(cam, evidence, config)

@@ -59,6 +59,11 @@ class FollowConfig:
         min_confidence: a keyframe's camera less confident than this is not followed (the default is the
             stabiliser's :attr:`pitchcal.video.VideoConfig.plausible_confidence`: below it the default model's
             cameras are mostly wrong).
+        hold_lens: followed frames keep the keyframe's k1 (:attr:`pitchcal.evidence.ImageRefineConfig.hold_k1`)
+            and refine pose and focal only. A narrow view bends the markings too little to tell k1 from the focal
+            length: left free, k1 drifted from frame to frame (0 to 1.5 in one frame, then to 2.5 over six on a
+            real zoomed-in main camera), the followed track switched lens modes, and the image check put those
+            cameras into the stabilised track (``bench/results/real_video.md``).
     """
 
     every: int = 8
@@ -67,6 +72,7 @@ class FollowConfig:
     cut_distance: float = 0.25
     max_shift_px: float = 30.0
     min_confidence: float = VideoConfig.plausible_confidence
+    hold_lens: bool = True
 
 
 @dataclass
@@ -89,7 +95,7 @@ class KeyframeDetector:
     def __init__(self, detect: Callable[[list[np.ndarray]], list[FrameCalibration]], config: FollowConfig) -> None:
         self.detect = detect
         self.config = config
-        self.refine = ImageRefineConfig(max_shift_px=config.max_shift_px, min_gain=0.0)
+        self.refine = ImageRefineConfig(max_shift_px=config.max_shift_px, min_gain=0.0, hold_k1=config.hold_lens)
         self.state = _State()
         self.keyframes = 0
         self.followed = 0
