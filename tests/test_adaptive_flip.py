@@ -58,8 +58,10 @@ def test_only_the_images_in_doubt_are_mirrored_and_they_get_the_flip_tests_resul
     assert adaptive.flip_adaptive
     got = adaptive.calibrate_batch(images)
     flipped = every.calibrate_batch(images)
-    assert [r.mirrored for r in got] == [bool(c < cut) or r.camera is None for c, r in zip(conf, alone, strict=True)]
-    assert 0 < sum(r.mirrored for r in got) < len(images) and got[-1].mirrored and got[-1].camera is None
+    doubt = [r.reason != "TOO_FEW_POINTS" and (bool(c < cut) or r.camera is None) for c, r in zip(conf, alone, strict=True)]
+    assert [r.mirrored for r in got] == doubt
+    # the grey frame: too few keypoints for any camera, not mirrored
+    assert 0 < sum(r.mirrored for r in got) < len(images) and not got[-1].mirrored and got[-1].reason == "TOO_FEW_POINTS"
     for g, a, f, h_g, h_a, h_f in zip(got, alone, flipped, _homographies(got), _homographies(alone),
                                       _homographies(flipped), strict=True):  # fmt: skip
         ref, h_ref = (f, h_f) if g.mirrored else (a, h_a)
@@ -70,12 +72,27 @@ def test_only_the_images_in_doubt_are_mirrored_and_they_get_the_flip_tests_resul
 
 
 def test_flip_below_bounds_and_no_image_refinement(images: list[np.ndarray]) -> None:
-    """0: only the images without a camera are mirrored; without the image refinement there is no image confidence
-    to select with, so every image is."""
+    """0: only the images without a camera are mirrored (not those with too few keypoints for one); without the
+    image refinement there is no image confidence to select with, so every image is."""
     none = Calibrator(flip_below=0.0).calibrate_batch(images)
-    assert [r.mirrored for r in none] == [r.camera is None for r in none]
+    assert [r.mirrored for r in none] == [r.camera is None and r.reason != "TOO_FEW_POINTS" for r in none]
     plain = Calibrator(refine_image=False)
     assert not plain.flip_adaptive and all(r.mirrored for r in plain.calibrate_batch(images[:2]))
+
+
+def test_a_failed_solve_is_mirrored_but_too_few_keypoints_are_not(
+    images: list[np.ndarray], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The mirror rescued some cameras the solver rejected (RMSE, focal, below the pitch: 3 of 200 synthetic
+    frames) but hardly any image whose direct pass found too few keypoints (``bench/results/flip_below.md``)."""
+    from pitchcal.pipeline import ImageResult
+    from pitchcal.pipeline.solver import FrameSolver
+
+    cal = Calibrator()
+    fails = {"a": "RMSE_TOO_HIGH", "b": "TOO_FEW_POINTS"}
+    monkeypatch.setattr(FrameSolver, "solve", lambda self, name, *_: ImageResult(name, None, reason=fails[name]))
+    got = cal.calibrate_batch(images[:2], ids=["a", "b"])
+    assert [(r.id, r.mirrored) for r in got] == [("a", True), ("b", False)]
 
 
 def test_calibrate_records_which_images_were_mirrored(tmp_path: Path) -> None:

@@ -16,8 +16,8 @@ FLIP_TEST_HELP = (
 )
 FLIP_BELOW_HELP = (
     "The flip test runs on the images whose camera from the image alone has an image confidence below this "
-    "(0.9: 7-24% of the image sets measured, 13-53% of broadcast video frames, for the flip test's accuracy); "
-    "1: every image (2x model time)."
+    "(0.9: 7-24% of the image sets measured, 13-53% of broadcast video frames, for the flip test's accuracy; "
+    "and those without a camera, unless too few keypoints were found for one); 1: every image (2x model time)."
 )
 BACKEND_HELP = (
     r"Model runtime: onnx (ONNX Runtime, CPU; the default model ships as ONNX), torch (needs pitchcal\[train]; CPU "

@@ -25,7 +25,7 @@ from typing import Any, overload
 import numpy as np
 
 from pitchcal._lazy import prefetch
-from pitchcal.calibrate import SolverConfig
+from pitchcal.calibrate import FailReason, SolverConfig
 from pitchcal.evidence import MarkingEvidence
 from pitchcal.pipeline.detector import Detector
 from pitchcal.pipeline.images import MIN_IMAGE_SIDE, ImageInput, default_id, load_image
@@ -66,11 +66,14 @@ class Calibrator:
         flip_test: also run the models on the mirrored image and average the heatmaps, relabelled left <->
             right (test-time augmentation as in mmpose's ``flip_test``), on the images ``flip_below`` selects.
         flip_below: with ``flip_test`` and ``refine_image``, the mirrored pass runs only for the images whose
-            camera from the image alone has an image confidence below this (or no camera); their cameras are
-            then computed again from the averaged maps. 0.9 (the default) mirrors 7-24% of the frames of the
-            synthetic and real sets measured, for the flip test's accuracy (``bench/results/flip_below.md``), and
-            13-53% of broadcast video frames, whose confidences lie near 0.9; 1.0: every image, in one pass with its mirror (twice the model time). Without ``refine_image`` every
-            image is mirrored (no image confidence to select with).
+            camera from the image alone has an image confidence below this; their cameras are then computed
+            again from the averaged maps. 0.9 (the default) mirrors 7-24% of the frames of the synthetic and
+            real sets measured, for the flip test's accuracy (``bench/results/flip_below.md``), and 13-53% of
+            broadcast video frames, whose confidences lie near 0.9; and the images without a camera, except
+            where the direct pass finds too few keypoints for one (``TOO_FEW_POINTS``: close-ups, crowds, views
+            without a pitch), which the mirror hardly ever rescued (``bench/results/flip_below.md``). 1.0: every
+            image, in one pass with its mirror (twice the model time). Without ``refine_image`` every image is
+            mirrored (no image confidence to select with).
         refine_image: refine each camera against the image's own marking pixels
             (:func:`pitchcal.evidence.refine_with_image`), kept only when the alignment improves, the
             keypoints still agree and no marking jumps to a neighbouring line. The result's ``confidence`` is
@@ -262,7 +265,8 @@ class Calibrator:
             res.mirrored = direct is None and det.flip_test
         if direct is None:
             return results
-        doubt = [i for i, r in enumerate(results) if r.camera is None or r.confidence < self.flip_below]
+        doubt = [i for i, r in enumerate(results)
+                 if r.reason != FailReason.TOO_FEW_POINTS.name and (r.camera is None or r.confidence < self.flip_below)]  # fmt: skip
         if doubt:
             t1 = time.perf_counter()
             kps_m, lines_m = det.detect_mirrored(imgs, direct, doubt)
