@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from _video_helpers import WH, OracleDetector, gt_sequence, write_video
@@ -49,6 +51,30 @@ def test_followed_frames_keep_the_keyframes_lens(tmp_path):
             assert np.median([shift(cams[i], out[i].camera, WH) for i in range(12) if i not in oracle.seen]) < 2.0
     assert np.all(k1[True] == 0.2)
     assert np.any(k1[False] != 0.2)
+
+
+def test_a_stretch_without_a_pitch_is_sampled_until_the_model_finds_one(tmp_path):
+    """After a batch of model frames without a plausible camera the model runs on every 4th frame; the first
+    batch where one of those finds a camera goes to the model whole, so no camera is lost where the pitch comes
+    back; the skipped frames say why they have none."""
+    cams, _ = gt_sequence(40, shots=((0.0, 50.0, -14.0, 8.0),))
+    path = write_video(tmp_path / "closeup.mp4", cams)
+    res = [FrameCalibration(i, c if i >= 29 else None, 0.9 if i >= 29 else 0.0, None,
+                            None if i >= 29 else "TOO_FEW_POINTS", on_marking=0.9 if i >= 29 else None)
+           for i, c in enumerate(cams)]  # fmt: skip  # the model finds the pitch from frame 29 on
+    oracle = OracleDetector(res)
+    summary = process_video(path, tmp_path / "out", oracle, keyframes=FollowConfig(every=8))
+    assert sorted(oracle.seen) == [*range(8), 11, 15, 19, 23, *range(24, 32), 39]
+    assert summary.keyframes == {"model": 21, "followed": 7, "skipped": 12}
+    assert summary.with_camera_per_frame == 11 and summary.reasons["SKIPPED_NO_PITCH"] == 12
+    raw = [json.loads(line) for line in (tmp_path / "out" / "raw.jsonl").read_text().splitlines()][1:]
+    assert [r["index"] for r in raw if r["camera"] is not None] == list(range(29, 40))
+    assert [r["index"] for r in raw if (r["reason"] or "").startswith("SKIPPED_NO_PITCH")] == [
+        8, 9, 10, 12, 13, 14, 16, 17, 18, 20, 21, 22]
+    # no_pitch_every=1: the model on every frame of the stretch, as before
+    every = OracleDetector(res)
+    process_video(path, tmp_path / "out1", every, keyframes=FollowConfig(every=8, no_pitch_every=1))
+    assert set(range(32)) <= set(every.seen)
 
 
 def test_a_frame_without_pitch_is_a_keyframe(tmp_path):
@@ -109,7 +135,7 @@ def test_each_frames_marking_evidence_is_made_once_and_given_to_the_model(tmp_pa
     path = write_video(tmp_path / "pan.mp4", cams)
     oracle = _TakesEvidence([FrameCalibration(i, c, 0.9, None, None, on_marking=0.9) for i, c in enumerate(cams)])
     summary = process_video(path, tmp_path / "out", oracle, keyframes=FollowConfig(every=4), batch=4)
-    assert summary.keyframes == {"model": 3, "followed": 9}
+    assert summary.keyframes == {"model": 3, "followed": 9, "skipped": 0}
     assert len(made) == 12  # following, the image check and the model's frames share one evidence each
     frames = [img for _, _, img in iter_video(path)]
     for i, ev in oracle.evidence.items():
@@ -153,7 +179,7 @@ def test_a_stretch_without_a_camera_goes_to_the_model_as_one_batch_in_two_thread
     res = [FrameCalibration(i, c if i >= 8 else None, 0.9 if i >= 8 else 0.0, None, None if i >= 8 else "TOO_FEW_POINTS",
                             on_marking=0.9 if i >= 8 else None) for i, c in enumerate(cams)]  # fmt: skip
     oracle = _Concurrent(res)
-    det = KeyframeDetector(oracle, FollowConfig(every=8))
+    det = KeyframeDetector(oracle, FollowConfig(every=8, no_pitch_every=1))  # not sampled (the test above)
     frames = [img for _, _, img in iter_video(path)]
     first = det(frames[:8])
     assert [r.index for r in first] == list(range(8))

@@ -13,6 +13,12 @@ and no solver: a fraction of a model pass. A frame is a keyframe (the detector r
 - following fails: the followed camera's share of markings on marking pixels drops more than ``max_drop`` below
   the last keyframe's, or it sees fewer than ``min_samples`` marking samples.
 
+A stretch without a pitch (close-ups, crowds, replays' graphics: ``no_pitch_after`` model frames in a row
+without a plausible camera) is sampled instead: the model runs on every ``no_pitch_every``-th frame of a batch,
+and on the whole batch again as soon as one of those finds a plausible camera or the batch holds a cut; the
+frames between get no camera, with the reason ``SKIPPED_NO_PITCH``. On such views most model passes find nothing,
+and every frame of them was a keyframe.
+
 Followed frames carry no keypoints (the stabiliser fits pseudo-points from their cameras), the reason
 ``"followed"``, the share they were judged by (``on_marking``) and the keyframe's confidence scaled by how much of
 its share they keep. The image check puts a followed camera in place of a stabilised one only when the stabilised
@@ -40,7 +46,10 @@ from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature, signature_distance
 from pitchcal.video.records import FrameCalibration, runs_concurrently, takes_evidence
 
-__all__ = ["FollowConfig", "KeyframeDetector"]
+__all__ = ["SKIPPED_NO_PITCH", "FollowConfig", "KeyframeDetector"]
+
+SKIPPED_NO_PITCH = "SKIPPED_NO_PITCH: not calibrated, inside a stretch where the model found no plausible camera"
+"""The reason of a frame the model skipped in a stretch without a pitch (module docstring)."""
 
 _NO_KEYPOINTS = np.full((57, 3), np.nan)
 
@@ -64,6 +73,9 @@ class FollowConfig:
             length: left free, k1 drifted from frame to frame (0 to 1.5 in one frame, then to 2.5 over six on a
             real zoomed-in main camera), the followed track switched lens modes, and the image check put those
             cameras into the stabilised track (``bench/results/real_video.md``).
+        no_pitch_after, no_pitch_every: after this many model frames in a row without a plausible camera
+            (``min_confidence``), the model runs on every ``no_pitch_every``-th frame only, until one finds a
+            plausible camera or a cut comes (module docstring); ``no_pitch_every=1``: on every frame.
     """
 
     every: int = 8
@@ -73,6 +85,8 @@ class FollowConfig:
     max_shift_px: float = 30.0
     min_confidence: float = VideoConfig.plausible_confidence
     hold_lens: bool = True
+    no_pitch_after: int = 8
+    no_pitch_every: int = 4
 
 
 @dataclass
@@ -82,6 +96,7 @@ class _State:
     key_confidence: float = 0.0
     since_key: int = 0
     signature: np.ndarray | None = None
+    without_pitch: int = 0  # model frames in a row without a plausible camera (skipped ones included)
 
 
 class KeyframeDetector:
@@ -99,6 +114,7 @@ class KeyframeDetector:
         self.state = _State()
         self.keyframes = 0
         self.followed = 0
+        self.skipped = 0
 
     def __call__(
         self, frames: list[np.ndarray], evidence: list[MarkingEvidence] | None = None
@@ -108,15 +124,18 @@ class KeyframeDetector:
         ``evidence``: each frame's marking evidence (:func:`pitchcal.video.check.check_evidence`), made here when
         not given."""
         ev = list(evidence) if evidence else [check_evidence(f) for f in frames]
-        keys = self._schedule(frames)
+        st, cfg = self.state, self.config
+        sampled = st.without_pitch >= cfg.no_pitch_after and cfg.no_pitch_every > 1
+        keys, cut = self._schedule(frames)
         out: list[FrameCalibration | None] = [None] * len(frames)
+        if sampled and not cut and len(keys) == len(frames):  # a stretch without a pitch goes on: sample it
+            keys = self._sample(frames, ev, out)
         for k, kr in zip(keys, self._model(frames, ev, keys), strict=True):
             out[k] = kr
         late: list[int] = []
-        st = self.state
         for i, img in enumerate(frames):
             r = out[i]
-            if r is not None:  # a keyframe
+            if r is not None:  # a keyframe (or a frame skipped in a stretch without a pitch)
                 self._start_from(r, img, ev[i])
                 continue
             followed = self._follow(st.camera, img, ev[i]) if st.camera is not None else None
@@ -131,10 +150,30 @@ class KeyframeDetector:
             out[i] = lr
         if late and late[-1] == len(frames) - 1:
             self._start_from(out[-1], frames[-1], ev[-1])  # type: ignore[arg-type]
-        return [r for r in out if r is not None]
+        done = [r for r in out if r is not None]
+        for r in done:  # the stretch without a plausible camera, in frame order
+            plausible = r.camera is not None and r.confidence >= cfg.min_confidence
+            st.without_pitch = 0 if plausible or r.reason == "followed" else st.without_pitch + 1
+        return done
 
-    def _schedule(self, frames: list[np.ndarray]) -> list[int]:
-        """Positions of the batch's keyframes: the video's first frame, every ``every``-th since the last keyframe
+    def _sample(self, frames: list[np.ndarray], ev: list[MarkingEvidence], out: list[FrameCalibration | None]) -> list[int]:
+        """A batch inside a stretch without a pitch: the model on every ``no_pitch_every``-th frame; when none of
+        them finds a plausible camera the others are skipped (written into ``out``), else they are keyframes
+        too -> the positions still to run through the model."""
+        cfg = self.config
+        probe = list(range(cfg.no_pitch_every - 1, len(frames), cfg.no_pitch_every)) or [len(frames) - 1]
+        rest = [i for i in range(len(frames)) if i not in probe]
+        for k, r in zip(probe, self._model(frames, ev, probe), strict=True):
+            out[k] = r
+        if any(r is not None and r.camera is not None and r.confidence >= cfg.min_confidence for r in out):
+            return rest
+        for i in rest:
+            out[i] = FrameCalibration(-1, None, 0.0, None, SKIPPED_NO_PITCH)
+        self.skipped += len(rest)
+        return []
+
+    def _schedule(self, frames: list[np.ndarray]) -> tuple[list[int], bool]:
+        """Positions of the batch's keyframes (and whether the batch holds a cut): the video's first frame, every ``every``-th since the last keyframe
         and cuts (a signature jump from the previous frame); all of them when there is no camera to follow into
         the batch (a stretch the model gave no confident camera on mostly goes on: one model call for the batch,
         whose halves overlap, instead of its first frame alone and then the rest)."""
@@ -142,16 +181,18 @@ class KeyframeDetector:
         keys = []
         since = st.since_key
         lost = st.camera is None and st.signature is not None  # the video's first frame: nothing is known yet
+        any_cut = False
         for i, img in enumerate(frames):
             sig = frame_signature(img)
             cut = st.signature is not None and signature_distance(st.signature, sig) > cfg.cut_distance
+            any_cut |= cut
             st.signature = sig
             since += 1
             if lost or (i == 0 and st.camera is None) or cut or since >= cfg.every:
                 keys.append(i)
                 since = 0
         st.since_key = since
-        return keys
+        return keys, any_cut
 
     def _model(self, frames: list[np.ndarray], evidence: list[MarkingEvidence], which: list[int]) -> list[FrameCalibration]:
         """The model's results for ``frames[which]`` (given their evidence when the detector takes it). Several
