@@ -173,10 +173,11 @@ class KeyframeDetector:
         return []
 
     def _schedule(self, frames: list[np.ndarray]) -> tuple[list[int], bool]:
-        """Positions of the batch's keyframes (and whether the batch holds a cut): the video's first frame, every ``every``-th since the last keyframe
-        and cuts (a signature jump from the previous frame); all of them when there is no camera to follow into
-        the batch (a stretch the model gave no confident camera on mostly goes on: one model call for the batch,
-        whose halves overlap, instead of its first frame alone and then the rest)."""
+        """Positions of the batch's keyframes, and whether the batch holds a cut: the video's first frame, every
+        ``every``-th since the last keyframe and cuts (a signature jump from the previous frame); all of them when
+        there is no camera to follow into the batch (a stretch the model gave no confident camera on mostly goes
+        on: one model call for the batch, whose halves overlap, instead of its first frame alone and then the
+        rest)."""
         st, cfg = self.state, self.config
         keys = []
         since = st.since_key
