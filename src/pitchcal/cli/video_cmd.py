@@ -65,8 +65,9 @@ def video_cmd(
     keyframes: int = typer.Option(
         8, "--keyframes", min=1, help="Run the keypoint model at least every K-th frame, and at cuts, after a "
         "frame without a confident camera, or where following the markings fails; in between, the camera is "
-        "followed on the frame's marking pixels. 1: the model on every frame (about 2x slower on main-camera "
-        "shots; bench/results/real_video.md)."
+        "followed on the frame's marking pixels (keeping the keyframe's lens); a stretch without a pitch gets the "
+        "model on every 4th frame until it finds one. 1: the model on every frame (slower: "
+        "bench/results/real_video.md)."
     ),
     engine: str = typer.Option("local", "--engine", help=r"local or ray (one task per video; needs pitchcal\[ray])."),
     address: str | None = typer.Option(
