@@ -342,6 +342,7 @@ def refine_with_image(
     n_matches = 0
     k1_se = float("inf")
     last: tuple[Samples, np.ndarray] | None = None
+    held = float(camera.distortion[0]) if config.hold_k1 else None  # k1 of every round, when held
     for window in config.windows_px:
         if cam is camera and shared:
             smp, matched = _matched(start_samples, start_table, window)
@@ -354,17 +355,16 @@ def refine_with_image(
             pick = np.linspace(0, n_matches - 1, config.max_samples).astype(int)
             smp = smp.take(pick)
             matched = matched[pick]
-        held = float(camera.distortion[0]) if config.hold_k1 else None
         cam, k1_se = _solve(cam, smp, matched, world[inl], pixels[inl], conf[inl], image_wh, config, held)
         last = (smp, matched)
         if camera_problem(cam, config.limits) is not None:
             return finish(camera, False, before, "implausible camera", n_matches)
     if cam is camera or last is None:
         return finish(camera, False, before, f"too few matches ({n_matches})", n_matches)
-    k1_free = not config.hold_k1 and (
+    k1_free = held is None and (
         config.k1_evidence_z <= 0 or abs(float(cam.distortion[0])) > config.k1_evidence_z * k1_se
     )
-    if not k1_free and not config.hold_k1:  # the image does not determine k1: the last round again, k1 held at 0
+    if held is None and not k1_free:  # the image does not determine k1: the last round again, k1 held at 0
         cam, _ = _solve(cam, *last, world[inl], pixels[inl], conf[inl], image_wh, config, k1_held=0.0)
         if camera_problem(cam, config.limits) is not None:
             return finish(camera, False, before, "implausible camera", n_matches)

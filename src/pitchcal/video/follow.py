@@ -152,9 +152,12 @@ class KeyframeDetector:
             self._start_from(out[-1], frames[-1], ev[-1])  # type: ignore[arg-type]
         done = [r for r in out if r is not None]
         for r in done:  # the stretch without a plausible camera, in frame order
-            plausible = r.camera is not None and r.confidence >= cfg.min_confidence
-            st.without_pitch = 0 if plausible or r.reason == "followed" else st.without_pitch + 1
+            st.without_pitch = 0 if self._plausible(r) or r.reason == "followed" else st.without_pitch + 1
         return done
+
+    def _plausible(self, r: FrameCalibration) -> bool:
+        """A model camera confident enough to follow (``min_confidence``)."""
+        return r.camera is not None and r.confidence >= self.config.min_confidence
 
     def _sample(self, frames: list[np.ndarray], ev: list[MarkingEvidence], out: list[FrameCalibration | None]) -> list[int]:
         """A batch inside a stretch without a pitch: the model on every ``no_pitch_every``-th frame; when none of
@@ -163,9 +166,10 @@ class KeyframeDetector:
         cfg = self.config
         probe = list(range(cfg.no_pitch_every - 1, len(frames), cfg.no_pitch_every)) or [len(frames) - 1]
         rest = [i for i in range(len(frames)) if i not in probe]
-        for k, r in zip(probe, self._model(frames, ev, probe), strict=True):
+        found = self._model(frames, ev, probe)
+        for k, r in zip(probe, found, strict=True):
             out[k] = r
-        if any(r is not None and r.camera is not None and r.confidence >= cfg.min_confidence for r in out):
+        if any(self._plausible(r) for r in found):
             return rest
         for i in rest:
             out[i] = FrameCalibration(-1, None, 0.0, None, SKIPPED_NO_PITCH)
@@ -219,7 +223,7 @@ class KeyframeDetector:
     def _start_from(self, r: FrameCalibration, image: np.ndarray, ev: MarkingEvidence) -> None:
         """A model result becomes what the next frames follow (with its share on the markings)."""
         st = self.state
-        st.camera = r.camera if r.confidence >= self.config.min_confidence else None
+        st.camera = r.camera if self._plausible(r) else None
         st.key_confidence = r.confidence
         st.key_share = r.on_marking if r.on_marking is not None else 0.0
         if r.camera is not None and r.on_marking is None:  # a detector that does not say: measure it
