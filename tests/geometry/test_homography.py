@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from factories import broadcast_cameras
 from pitchcal.geometry.homography import (
     apply,
     dlt,
     dlt_points_lines,
+    dlt_samples,
     fit_trusted_homography,
     orientation_sign,
     orientation_signs,
@@ -16,6 +18,7 @@ from pitchcal.geometry.homography import (
     triangle_orientation_vote,
 )
 from pitchcal.geometry.homography_refine import prediction_std
+from pitchcal.geometry.ransac import minimal_samples
 from pitchcal.pitch import SOCCERNET_PITCH
 
 CAM = broadcast_cameras(1)[0]
@@ -124,6 +127,29 @@ def test_dlt_rejects_degenerate_points_by_gap() -> None:
     res = dlt(src, dst)
     assert res is not None and res[1] < 1e-10
     assert dlt(src, dst, min_gap=1e-10) is None
+
+
+@pytest.mark.parametrize("spread", ["mean", "rms"])
+def test_dlt_of_many_samples_equals_one_dlt_per_sample_bit_for_bit(spread: str) -> None:
+    """The camera rescue's batched DLT gives what ``dlt`` gives on each sample: the same bits where it finds a
+    homography (noisy points, the true one's neighbourhood), no homography where ``dlt`` finds none (a sample
+    with three collinear points, below ``min_gap``; a sample with a NaN point)."""
+    src, dst = visible_ground()
+    dst = dst + np.random.default_rng(4).normal(0, 2.0, dst.shape)
+    src = np.vstack([src, [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]], [[np.nan, 1.0]]])
+    dst = np.vstack([dst, apply(H_TRUE, src[-4:-1])[0], [[5.0, 5.0]]])
+    samples = minimal_samples(len(src), 4, 400, 7)
+    hs, found = dlt_samples(src, dst, samples, min_gap=1e-6, spread=spread)  # type: ignore[arg-type]
+    for h, ok, pick in zip(hs, found, samples, strict=True):
+        one = dlt(src[pick], dst[pick], min_gap=1e-6, spread=spread)  # type: ignore[arg-type]
+        assert ok == (one is not None)
+        if one is not None:
+            assert np.array_equal(h, one[0])
+        else:
+            assert np.all(np.isnan(h))
+    assert 0 < found.sum() < len(samples)  # both kinds of sample were drawn
+    degenerate = [i for i, p in enumerate(samples) if {len(src) - 4, len(src) - 3, len(src) - 2} <= set(p)]
+    assert degenerate and not found[degenerate].any()
 
 
 def test_orientation_sign_of_a_set() -> None:

@@ -5,6 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pitchcal.geometry.ransac import minimal_samples, ransac, weighted_samples
 
@@ -81,17 +84,46 @@ def test_no_model_when_too_few_inliers() -> None:
     assert out is None
 
 
+def _choice_stream(p: np.ndarray, size: int, iterations: int, seed: int) -> list[tuple[int, ...]]:
+    """What ``weighted_samples`` stands for: one weighted ``rng.choice`` per iteration, sorted, repeats left out."""
+    rng = np.random.default_rng(seed)
+    expected: list[tuple[int, ...]] = []
+    for _ in range(iterations):
+        pick = tuple(int(i) for i in sorted(rng.choice(len(p), size, replace=False, p=p)))
+        if pick not in expected:
+            expected.append(pick)
+    return expected
+
+
 def test_weighted_samples_follow_one_choice_per_draw_without_repeats() -> None:
     """The camera rescue's stream: one weighted ``rng.choice`` per iteration, sorted, the first of repeats kept."""
     p = np.array([0.5, 0.2, 0.1, 0.1, 0.05, 0.05])
     s = weighted_samples(p, 4, 40, 3)
-    rng = np.random.default_rng(3)
-    expected: list[tuple[int, ...]] = []
-    for _ in range(40):
-        pick = tuple(int(i) for i in sorted(rng.choice(6, 4, replace=False, p=p)))
-        if pick not in expected:
-            expected.append(pick)
-    assert [tuple(r) for r in s.tolist()] == expected
+    assert [tuple(r) for r in s.tolist()] == _choice_stream(p, 4, 40, 3)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    weights=st.lists(st.floats(1e-3, 1.0), min_size=4, max_size=40),
+    size=st.integers(1, 5),
+    iterations=st.integers(1, 300),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_weighted_samples_equal_numpy_choice_bit_for_bit(
+    weights: list[float], size: int, iterations: int, seed: int
+) -> None:
+    """The replayed ``Generator.choice`` draws the same samples as NumPy's, whatever the weights: skewed ones
+    (repeats within a draw, so extra rounds of uniforms) and uniform ones, few points and many."""
+    w = np.array(weights)
+    p = w / w.sum()
+    size = min(size, len(p))
+    s = weighted_samples(p, size, iterations, seed)
+    assert [tuple(r) for r in s.tolist()] == _choice_stream(p, size, iterations, seed)
+
+
+def test_weighted_samples_refuse_fewer_weighted_points_than_a_sample() -> None:
+    with pytest.raises(ValueError, match="non-zero"):
+        weighted_samples(np.array([0.5, 0.5, 0.0, 0.0]), 3, 10, 0)
 
 
 def test_rounds_zero_keeps_the_best_samples_model_ranked_by_mean_error() -> None:

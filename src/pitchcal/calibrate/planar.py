@@ -18,7 +18,7 @@ from pitchcal.calibrate.config import SolverConfig
 from pitchcal.calibrate.result import FailReason
 from pitchcal.calibrate.sanity import camera_problem, ground_homography
 from pitchcal.camera import Camera, focal_from_homography
-from pitchcal.geometry.homography import dlt, dlt_points_lines
+from pitchcal.geometry.homography import dlt, dlt_points_lines, dlt_samples
 from pitchcal.geometry.ransac import ransac, weighted_samples
 from pitchcal.geometry.rotations import opencv_rotation_matrix, opencv_rotation_vector
 from pitchcal.pitch import SOCCERNET_PITCH, Plane
@@ -223,11 +223,10 @@ def fit_camera_ransac(
     world, image = points.world, points.image
 
     def cameras(picks: np.ndarray) -> tuple[list[Camera | None], BoolArray]:
+        hs, found = dlt_samples(WORLD[:, :2], points.pixels, gi[picks], min_gap=_MIN_GAP, spread="rms")
         out: list[Camera | None] = []
-        for pick in picks:
-            idx = gi[pick]
-            d = dlt(WORLD[idx, :2], points.pixels[idx], min_gap=_MIN_GAP, spread="rms")
-            cam = None if d is None else Camera.from_homography(d[0], image_wh)
+        for h, ok in zip(hs, found, strict=True):
+            cam = Camera.from_homography(h, image_wh) if ok else None
             out.append(None if cam is None or camera_problem(cam, config) is not None else cam)
         return out, np.array([c is not None for c in out], dtype=bool)
 

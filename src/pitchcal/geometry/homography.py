@@ -23,6 +23,7 @@ from pitchcal.geometry.ransac import minimal_samples, ransac
 
 FloatArray = np.ndarray
 BoolArray = np.ndarray
+IntArray = np.ndarray
 Spread = Literal["mean", "rms"]
 """Hartley scaling of the DLT: the mean or the RMS distance to the centroid becomes sqrt(2). The DLT minimises
 an algebraic error, which is not invariant to this choice: on noisy, overdetermined data the two give different
@@ -38,6 +39,7 @@ __all__ = [
     "apply",
     "dlt",
     "dlt_points_lines",
+    "dlt_samples",
     "fit_trusted_homography",
     "orientation_sign",
     "orientation_signs",
@@ -49,42 +51,67 @@ __all__ = [
 def _normaliser(p: FloatArray, spread: Spread = "mean") -> FloatArray:
     """(N, 2) -> (3, 3) Hartley normalisation: the similarity moving the centroid to 0 and the mean (``spread``
     ``"mean"``) or the root-mean-square (``"rms"``) distance from it to sqrt(2)."""
-    c = p.mean(axis=0)
+    return _normalisers(p[None], spread)[0]
+
+
+def _normalisers(p: FloatArray, spread: Spread) -> FloatArray:
+    """(S, N, 2) -> (S, 3, 3): :func:`_normaliser` of each of S point sets at once (the same float operations,
+    so the same bits as one at a time)."""
+    c = p.mean(axis=1)
     if spread == "mean":
-        d = float(np.mean(np.linalg.norm(p - c, axis=1)))
+        d = np.mean(np.linalg.norm(p - c[:, None], axis=2), axis=1)
     else:
-        d = float(np.sqrt(np.mean(np.sum((p - c) ** 2, axis=1))))
-    s = math.sqrt(2.0) / d if d > 1e-12 else 1.0
-    return np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
+        d = np.sqrt(np.mean(np.sum((p - c[:, None]) ** 2, axis=2), axis=1))
+    wide = d > 1e-12
+    s = np.where(wide, math.sqrt(2.0) / np.where(wide, d, 1.0), 1.0)
+    t = np.zeros((len(p), 3, 3))
+    t[:, 0, 0] = t[:, 1, 1] = s
+    t[:, 0, 2], t[:, 1, 2], t[:, 2, 2] = -s * c[:, 0], -s * c[:, 1], 1.0
+    return t
 
 
 def _design(src: FloatArray, dst: FloatArray) -> FloatArray:
-    n = len(src)
-    a = np.zeros((2 * n, 9))
-    x, y = src[:, 0], src[:, 1]
-    u, v = dst[:, 0], dst[:, 1]
-    a[0::2, 0:3] = np.column_stack([x, y, np.ones(n)])
-    a[0::2, 6:9] = -u[:, None] * np.column_stack([x, y, np.ones(n)])
-    a[1::2, 3:6] = np.column_stack([x, y, np.ones(n)])
-    a[1::2, 6:9] = -v[:, None] * np.column_stack([x, y, np.ones(n)])
+    """(N, 2) correspondences -> the (2N, 9) DLT design matrix."""
+    return _designs(src[None], dst[None])[0]
+
+
+def _designs(src: FloatArray, dst: FloatArray) -> FloatArray:
+    """(S, N, 2) correspondences -> (S, 2N, 9): :func:`_design` of each set."""
+    xy1 = np.concatenate([src, np.ones(src.shape[:2] + (1,))], axis=2)
+    a = np.zeros((len(src), 2 * src.shape[1], 9))
+    a[:, 0::2, 0:3] = xy1
+    a[:, 0::2, 6:9] = -dst[..., 0:1] * xy1
+    a[:, 1::2, 3:6] = xy1
+    a[:, 1::2, 6:9] = -dst[..., 1:2] * xy1
     return a
 
 
 def _normalised(points: FloatArray, t: FloatArray) -> FloatArray:
-    """(N, 2) points mapped by the (3, 3) similarity ``t``."""
-    return (np.column_stack([points, np.ones(len(points))]) @ t.T)[:, :2]
+    """(N, 2) points mapped by the (3, 3) similarity ``t`` (or (S, N, 2) points by (S, 3, 3) similarities)."""
+    return (np.concatenate([points, np.ones(points.shape[:-1] + (1,))], axis=-1) @ np.swapaxes(t, -1, -2))[..., :2]
 
 
 def _solve(a: FloatArray, ts: FloatArray, td: FloatArray) -> tuple[FloatArray, float] | None:
     """The null vector of the normalised design ``a`` (R, 9), de-normalised: ``(H unit norm, gap)`` or None."""
+    h, gap, found = _solve_all(a[None], ts[None], td[None])
+    return (h[0], float(gap[0])) if found[0] else None
+
+
+def _solve_all(a: FloatArray, ts: FloatArray, td: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """:func:`_solve` of S designs (S, R, 9) with their (S, 3, 3) similarities -> ((S, 3, 3) H, (S,) gap,
+    (S,) found); one batched SVD and solve (LAPACK runs per matrix: the same bits as one at a time)."""
     _, s, vt = np.linalg.svd(a)
-    if len(s) < 9:  # 8 rows: the null space is the 9th right vector
-        s = np.concatenate([s, np.zeros(9 - len(s))])
-    hn = vt[-1].reshape(3, 3)
-    h = np.linalg.solve(td, hn @ ts)
-    if not np.all(np.isfinite(h)) or np.linalg.norm(h) < 1e-300:
-        return None
-    return h / np.linalg.norm(h), float(s[7] / s[0]) if s[0] > 0 else 0.0
+    if s.shape[1] < 9:  # 8 rows: the null space is the 9th right vector
+        s = np.concatenate([s, np.zeros((len(s), 9 - s.shape[1]))], axis=1)
+    h = np.linalg.solve(td, vt[:, -1].reshape(-1, 3, 3) @ ts)
+    found = np.zeros(len(h), dtype=bool)
+    gap = np.zeros(len(h))
+    for i, hi in enumerate(h):
+        norm = np.linalg.norm(hi) if np.all(np.isfinite(hi)) else 0.0  # per matrix: its BLAS dot, as before
+        if norm >= 1e-300:
+            h[i], found[i] = hi / norm, True
+            gap[i] = float(s[i, 7] / s[i, 0]) if s[i, 0] > 0 else 0.0
+    return h, gap, found
 
 
 def dlt(
@@ -104,6 +131,23 @@ def dlt(
     ts, td = _normaliser(src, spread), _normaliser(dst, spread)
     out = _solve(_design(_normalised(src, ts), _normalised(dst, td)), ts, td)
     return None if out is None or out[1] < min_gap else out
+
+
+def dlt_samples(
+    src: FloatArray, dst: FloatArray, samples: IntArray, min_gap: float = 0.0, spread: Spread = "mean"
+) -> tuple[FloatArray, BoolArray]:
+    """:func:`dlt` of each (S, k) index sample of (N, 2) correspondences at once: ((S, 3, 3) H, (S,) valid),
+    H where :func:`dlt` gives one (bit for bit), NaN elsewhere. For a RANSAC's minimal samples: one per
+    sample took ~0.2 ms, most of it NumPy's per-call overhead."""
+    src = np.asarray(src, dtype=np.float64)[samples]
+    dst = np.asarray(dst, dtype=np.float64)[samples]
+    finite = np.all(np.isfinite(src), axis=(1, 2)) & np.all(np.isfinite(dst), axis=(1, 2))
+    src, dst = np.where(finite[:, None, None], src, 0.0), np.where(finite[:, None, None], dst, 0.0)
+    ts, td = _normalisers(src, spread), _normalisers(dst, spread)
+    h, gap, found = _solve_all(_designs(_normalised(src, ts), _normalised(dst, td)), ts, td)
+    valid = finite & found & (gap >= min_gap) & (samples.shape[1] >= 4)
+    h[~valid] = np.nan
+    return h, valid
 
 
 def _line_feet(lines: FloatArray) -> FloatArray:

@@ -8,9 +8,10 @@ vectorised: every minimal sample is estimated and scored at once.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections.abc import Callable
 from functools import lru_cache
-from itertools import combinations
+from itertools import accumulate, combinations
 from typing import Literal, TypeVar
 
 import numpy as np
@@ -49,14 +50,68 @@ def minimal_samples(n: int, size: int, iterations: int, seed: int, draw: Draw = 
 def weighted_samples(p: FloatArray, size: int, iterations: int, seed: int) -> IntArray:
     """(S, size) sorted index samples drawn with probability ``p`` (sums to 1), repeats left out (the first kept).
 
-    One ``rng.choice(n, size, replace=False, p=p)`` per iteration from ``default_rng(seed)``: the camera
-    rescue's stream (confident points are drawn more often), which is why it is not :func:`minimal_samples`.
+    The samples of one ``rng.choice(n, size, replace=False, p=p)`` per iteration from ``default_rng(seed)``: the
+    camera rescue's stream (confident points are drawn more often), which is why it is not
+    :func:`minimal_samples`. ``Generator.choice`` costs ~60 us a call, 20-60 ms for the rescue's 300 draws: so
+    its algorithm is replayed here on one block of the same uniforms (:func:`_choice_without_replacement`),
+    which gives the same samples (``tests/geometry/test_ransac.py`` pins them against ``rng.choice``).
     """
+    n = len(p)
+    if size > n or int(np.count_nonzero(np.asarray(p) > 0)) < size:
+        raise ValueError("Fewer non-zero entries in p than size")
     rng = np.random.default_rng(seed)
+    weights = [float(v) for v in p]
+    first_cdf = _normalised_cdf(weights)
+    stream = _Uniforms(rng, iterations * size)
     drawn: dict[tuple[int, ...], None] = {}  # insertion-ordered set
     for _ in range(iterations):
-        drawn.setdefault(tuple(sorted(rng.choice(len(p), size, replace=False, p=p))), None)
+        drawn.setdefault(tuple(sorted(_choice_without_replacement(weights, first_cdf, size, stream))), None)
     return np.array(list(drawn), dtype=np.intp).reshape(-1, size)
+
+
+class _Uniforms:
+    """``rng.random()``'s doubles one at a time, drawn in blocks (the same stream: each double takes the next
+    64 bits, whatever the block size)."""
+
+    def __init__(self, rng: np.random.Generator, block: int) -> None:
+        self.rng, self.block = rng, max(block, 16)
+        self.buffer: list[float] = []
+        self.pos = 0
+
+    def take(self, k: int) -> list[float]:
+        if self.pos + k > len(self.buffer):
+            self.buffer = self.buffer[self.pos :] + self.rng.random(self.block).tolist()
+            self.pos = 0
+        out = self.buffer[self.pos : self.pos + k]
+        self.pos += k
+        return out
+
+
+def _normalised_cdf(weights: list[float]) -> list[float]:
+    """``np.cumsum(p)`` then ``/= cdf[-1]``, in the same order of float operations (so bit for bit)."""
+    cdf = list(accumulate(weights))
+    last = cdf[-1]
+    return [c / last for c in cdf]
+
+
+def _choice_without_replacement(
+    weights: list[float], first_cdf: list[float], size: int, stream: _Uniforms
+) -> list[int]:
+    """NumPy's ``Generator.choice(n, size, replace=False, p=weights)`` in draw order: ``size - found`` uniforms
+    a round, each placed in the cdf of the weights not yet drawn (``searchsorted(side="right")``), the first of
+    each repeated index kept, until ``size`` are found."""
+    found: list[int] = []
+    cdf = first_cdf
+    while len(found) < size:
+        x = stream.take(size - len(found))
+        if found:
+            left = list(weights)
+            for i in found:
+                left[i] = 0.0
+            cdf = _normalised_cdf(left)
+        for i in dict.fromkeys(bisect_right(cdf, v) for v in x):  # np.unique's first occurrences, in draw order
+            found.append(i)
+    return found
 
 
 def _mean_inlier_error(err: FloatArray, inl: BoolArray) -> FloatArray:
