@@ -12,7 +12,7 @@ from factories import broadcast_cameras
 from pitchcal.annotations import load_annotation
 from pitchcal.calibrate import FailReason, SolverConfig, calibrate
 from pitchcal.calibrate._points import PointSet
-from pitchcal.calibrate.pose_prior import fit_camera_pose_prior, prior_positions
+from pitchcal.calibrate.pose_prior import _pair_angles, fit_camera_pose_prior, prior_positions
 from pitchcal.camera import Camera
 from pitchcal.evaluate import evaluate_camera
 from pitchcal.evaluate.oracle import Perturbation, oracle_input, perturb
@@ -160,3 +160,17 @@ def test_recheck_leaves_good_few_point_cameras_alone() -> None:
         res = calibrate(few_points(kp, rng.choice(vis, min(len(vis), 8), False)), image_size=WH)
         assert res.camera is not None
         assert "recheck" not in res.timings and "rechecked_from" not in res.diagnostics
+
+
+def test_pair_angles_are_those_of_the_summed_dot_products_bit_for_bit() -> None:
+    """The grid search's ray angles, summed coordinate by coordinate, equal NumPy's sum over the coordinates
+    (the search's ranking of table positions must not move with it), from every table position to real points."""
+    world = SOCCERNET_PITCH.keypoints[[0, 3, 9, 14, 20, 27, 31, 40, 44, 52]]
+    rays = world[None] - prior_positions()[:, None]
+    dirs = rays / np.linalg.norm(rays, axis=2, keepdims=True)
+    i, j = np.triu_indices(len(world), 1)
+    expected = np.arccos(np.clip(np.sum(dirs[:, i] * dirs[:, j], axis=2), -1.0, 1.0))
+    got = _pair_angles(dirs, i, j)
+    assert got.shape == (len(dirs), len(i))
+    assert np.array_equal(got, expected)
+    assert 0 < got.min() and got.max() < np.pi
