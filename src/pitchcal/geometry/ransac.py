@@ -109,8 +109,7 @@ def _choice_without_replacement(
             for i in found:
                 left[i] = 0.0
             cdf = _normalised_cdf(left)
-        for i in dict.fromkeys(bisect_right(cdf, v) for v in x):  # np.unique's first occurrences, in draw order
-            found.append(i)
+        found.extend(dict.fromkeys(bisect_right(cdf, v) for v in x))  # np.unique's first occurrences, in draw order
     return found
 
 
