@@ -442,6 +442,12 @@ def test_consensus_recovers_the_right_minority():
     frames, shots = stabilise(res, None, WH)
     assert all(f.camera is not None for f in frames)
     assert not shots[0].reliable and 18 <= shots[0].consensus <= 24
+    # every confidence of the shot is scaled by the consensus share, the parameter track's too (the image check
+    # may write it instead of the ground step's)
+    share = shots[0].consensus / 50
+    alternatives = [f.alternative for f in frames if f.alternative is not None]
+    assert shots[0].smoothing == "ground" and len(alternatives) > 40
+    assert all(f.confidence <= share + 1e-9 for f in [*frames, *alternatives])
     errs = np.array(_err([f.camera for f in frames], cams))
     assert np.median(errs) < 5.0 and np.mean(errs < 15.0) > 0.9  # the right track, through the wrong frames
     assert all(frames[i].source == "filled" and frames[i].reason == "outlier" for i in set(range(50)) - right

@@ -437,6 +437,8 @@ def _stabilise_from_consensus(
     )  # fmt: skip
     for f in out:
         f.confidence *= share
+        if f.alternative is not None:  # the image check may write the parameter track instead: scaled alike
+            f.alternative = replace(f.alternative, confidence=f.alternative.confidence * share)
     shot.reliable = False
     shot.consensus = len(keep)
     shot.outliers += n_meas - len(keep)
