@@ -19,38 +19,70 @@ from pitchcal.models.heatmaps import KeypointCodec
 from pitchcal.train.data import SyntheticSource, to_sample
 from pitchcal.train.loop import collate, config_from_dict, train
 from pitchcal.train.losses import heatmap_loss
+from pitchcal.train.runner import amp_enabled
 
 TINY = TINY_TRAIN
 
 
+def _three_frames() -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], KeypointCodec]:
+    """Three synthetic 256x144 frames, their heatmap targets and the codec."""
+    wh = (256, 144)
+    src = SyntheticSource(0, wh, {"image_wh": list(wh)})
+    batch = collate([to_sample(src.record(i)) for i in range(3)])
+    codec = KeypointCodec()
+    return batch, codec.encode(batch["keypoints"], wh, batch["keypoints_known"]), codec
+
+
+def _fit(batch: dict[str, torch.Tensor], t: dict[str, torch.Tensor], steps: int, bf16: bool) -> tuple[KeypointModel, list[float]]:
+    """``steps`` Adam steps of a w18_small (head 32) on the batch, one thread; the model and the losses."""
+    torch.manual_seed(0)
+    model = KeypointModel(ModelConfig(head_channels=32)).to(memory_format=torch.channels_last)
+    opt = torch.optim.Adam(model.parameters(), lr=2e-3)
+    x = batch["image"].contiguous(memory_format=torch.channels_last)
+    losses = []
+    for _ in range(steps):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            loss = heatmap_loss("ce", model(x), t["heatmaps"], t["weights"])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    return model, losses
+
+
 @pytest.mark.slow
 def test_tiny_model_overfits_small_synthetic_frames() -> None:
-    """w18_small at 256x144 learns 3 frames' keypoints to < 3 px (eval mode) in 100 steps."""
-    torch.manual_seed(0)
+    """w18_small at 256x144 learns 3 frames' keypoints to < 3 px (eval mode) in 100 steps, in the precision
+    training picks on this CPU (:func:`pitchcal.train.runner.amp_enabled`: bf16 autocast only where the CPU has
+    bf16 instructions; emulated, it took this test 290 s instead of 35)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        wh = (256, 144)
-        src = SyntheticSource(0, wh, {"image_wh": list(wh)})
-        batch = collate([to_sample(src.record(i)) for i in range(3)])
-        codec = KeypointCodec()
-        t = codec.encode(batch["keypoints"], wh, batch["keypoints_known"])
+        batch, t, codec = _three_frames()
         assert int(t["visible"].sum()) >= 15
-        model = KeypointModel(ModelConfig(head_channels=32)).to(memory_format=torch.channels_last)
-        opt = torch.optim.Adam(model.parameters(), lr=2e-3)
-        x = batch["image"].contiguous(memory_format=torch.channels_last)
-        for _ in range(100):
-            with torch.autocast("cpu", dtype=torch.bfloat16):
-                loss = heatmap_loss("ce", model(x), t["heatmaps"], t["weights"])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
+        bf16 = amp_enabled(config_from_dict(TINY, "keypoints"), torch.device("cpu"))
+        model, _ = _fit(batch, t, 100, bf16)
         model.eval()
-        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        x = batch["image"].contiguous(memory_format=torch.channels_last)
+        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
             pred, conf = (torch.from_numpy(a) for a in codec.decode(model(x)))  # decoding is numpy
         err = (pred - batch["keypoints"]).norm(dim=-1)[t["visible"]]
         assert float(err.mean()) < 3.0, f"mean L2 {float(err.mean()):.2f} px"
         assert float(conf[t["visible"]].mean()) > float(conf[~t["visible"]].mean())
+    finally:
+        torch.set_num_threads(threads)
+
+
+@pytest.mark.slow
+def test_bf16_autocast_trains() -> None:
+    """The bf16 autocast path (``amp: bf16``, and ``auto`` on CUDA or a CPU with bf16 instructions): finite
+    losses and a first step that lowers the loss, where the CPU emulates it too."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        batch, t, _ = _three_frames()
+        _, losses = _fit(batch, t, 3, bf16=True)
+        assert all(math.isfinite(v) for v in losses) and losses[-1] < losses[0]
     finally:
         torch.set_num_threads(threads)
 
