@@ -54,7 +54,11 @@ def video_cmd(
     ),
     device: str = typer.Option("cpu", "--device", help=DEVICE_HELP),
     flip_test: bool = typer.Option(True, "--flip-test/--no-flip-test", help=FLIP_TEST_HELP),
-    flip_below: float = typer.Option(0.9, "--flip-below", min=0.0, max=1.0, help=FLIP_BELOW_HELP),
+    flip_below: float = typer.Option(
+        0.9, "--flip-below", min=0.0, max=1.0,
+        help=FLIP_BELOW_HELP + " In video, 0 (mirror only the frames without a camera) runs main-camera views "
+        "1.1-1.5x faster with about the same track, but tracks hard views worse (bench/results/real_video.md).",
+    ),
     backend: str = typer.Option("auto", "--backend", help=BACKEND_HELP),
     precision: str = typer.Option("auto", "--precision", help=PRECISION_HELP),
     workers: int | None = typer.Option(
