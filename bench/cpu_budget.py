@@ -52,12 +52,13 @@ def _clock(fn: Callable[[], object], n: int) -> tuple[float, float]:
 
 
 def _session(path: Path, threads: int, profile: str | None = None):  # noqa: ANN202 - onnxruntime's own type
+    """A session with pitchcal's own options (:func:`pitchcal.pipeline.networks.session_options`), profiling when
+    ``profile`` names a file prefix."""
     import onnxruntime as ort
 
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")  # as pitchcal opens it
+    from pitchcal.pipeline.networks import session_options
+
+    opts = session_options(threads)
     if profile:
         opts.enable_profiling = True
         opts.profile_file_prefix = profile
@@ -102,6 +103,10 @@ def _op_shares(path: Path, x) -> tuple[Counter[str], float, float]:  # noqa: ANN
     return ops, backbone, other
 
 
+def _model_label(threads: int, batch: int) -> str:
+    return f"model pass, {threads} thread{'s' if threads > 1 else ''}, batch {batch}"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=48, help="synthetic frames for the solver's stage")
@@ -144,7 +149,7 @@ def main() -> int:
             for b, x in batches.items():
                 n = max(1, 8 // b)
                 w, c = _clock(lambda s=sess, x=x: s.run(None, {"image": x}), n)
-                add(f"model pass, {t} thread{'s' if t > 1 else ''}, batch {b}", w, c, n * b)
+                add(_model_label(t, b), w, c, n * b)
         w, c = _concurrent(sessions[1], batches[4], 2)
         add("model pass, two 1-thread passes at once, batch 4", w, c, 2 * 2 * 4)
         w, c = _clock(lambda: [cv2.imread(str(p)) for p in paths[:4]], 2)
@@ -161,9 +166,7 @@ def main() -> int:
     ops, backbone, other = _op_shares(model, batches[4])
     total_op = sum(ops.values())
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    solver_key = f"solver (calibration + image refinement), {args.frames} frames"
-    rest = sum(med[k][1] for k in ("PNG decoding (cv2.imread, 960x540)", "model input (resize, letterbox)",
-                                   "heatmap decoding", solver_key))  # fmt: skip
+    rest = sum(cpu for k, (_, cpu) in med.items() if not k.startswith("model pass"))  # every stage but the model
     lines = [
         f"Synthetic 960x540 frames (seed {SEED}), the shipped fp32 model; {args.rounds} interleaved rounds, medians; "
         f"machine: {cpus} CPUs, load average {os.getloadavg()[0]:.2f} after the runs.",
@@ -181,7 +184,7 @@ def main() -> int:
     lines += [f"| {op} | {100 * t / total_op:.1f}% |" for op, t in ops.most_common(10)]
     lines.append("")
     for t in (2, 1):
-        model_cpu = med[f"model pass, {t} thread{'s' if t > 1 else ''}, batch 4"][1]
+        model_cpu = med[_model_label(t, 4)][1]
         per = model_cpu + rest
         lines.append(f"- with {t}-thread model passes: {model_cpu:.1f} (model) + {rest:.1f} (the other stages) = "
                      f"{per:.1f} CPU ms a frame: at best {1000 * cpus / per:.2f} frames/s on {cpus} CPUs.")  # fmt: skip

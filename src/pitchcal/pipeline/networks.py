@@ -23,7 +23,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 __all__ = ["BACKENDS", "PRECISIONS", "ExportError", "NetOutput", "Network", "WeightsError", "default_weights", "open_network",
-           "shipped_onnx"]  # fmt: skip
+           "session_options", "shipped_onnx"]  # fmt: skip
 
 BACKENDS = ("auto", "torch", "onnx")
 PRECISIONS = ("auto", "fp32", "fp16", "int8")
@@ -90,6 +90,21 @@ def onnxruntime_available() -> bool:
 
 
 # ------------------------------------------------------------------------------------------------ ONNX Runtime
+def session_options(threads: int = 0) -> Any:
+    """ONNX Runtime's session options for pitchcal's models (``threads`` intra-op threads, 0: all cores): every
+    graph optimisation, and no busy-waiting of the pool threads between runs, because the pipelined batch run
+    calibrates in another thread of this process meanwhile (in one process, 3 interleaved rounds of 48 frames on
+    2 cores: 7.30 / 7.77 / 7.83 frames/s against 7.0 / 7.4 / 7.6 with spinning)."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    if threads > 0:
+        opts.intra_op_num_threads = threads
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return opts
+
+
 @dataclass
 class OnnxNetwork:
     """An exported model on ONNX Runtime's CPU provider. ``threads`` 0: ONNX Runtime's default (all cores)."""
@@ -102,16 +117,9 @@ class OnnxNetwork:
     def __post_init__(self) -> None:
         import onnxruntime as ort
 
-        opts = ort.SessionOptions()
-        if self.threads > 0:
-            opts.intra_op_num_threads = self.threads
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        # no busy-waiting of the pool threads between runs: the pipelined batch run calibrates in another thread
-        # of this process meanwhile (in one process, 3 interleaved rounds of 48 frames on 2 cores: 7.30 / 7.77 /
-        # 7.83 frames/s against 7.0 / 7.4 / 7.6 with spinning)
-        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
-            self.session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
+            self.session = ort.InferenceSession(str(self.path), session_options(self.threads),
+                                                providers=["CPUExecutionProvider"])  # fmt: skip
         except Exception as e:  # noqa: BLE001 - onnxruntime raises its own exception types for a bad file
             raise WeightsError(f"cannot load ONNX model {self.path}: {type(e).__name__}: {e}") from None
         props = self.session.get_modelmeta().custom_metadata_map

@@ -419,8 +419,7 @@ def _stabilise_from_consensus(
             shot_id, agreeing, n_meas, len(keep),
         )  # fmt: skip
         out = fill_from_neighbours(results, image_wh, config, shot_id)
-        for f in out:
-            f.confidence *= share
+        _scale_confidences(out, share)
         shot = Shot(shot_id, 0, len(results), reliable=False, consensus=len(keep), measured=n_meas,
                     smoothing="none: too few cameras agree; per-frame cameras kept, the others filled from them")
         shot.filled = sum(f.source == "filled" for f in out)
@@ -435,14 +434,20 @@ def _stabilise_from_consensus(
         "shot %d: only %d of %d cameras agreed with a smooth track; stabilised from a consensus of %d",
         shot_id, agreeing, n_meas, len(keep),
     )  # fmt: skip
-    for f in out:
-        f.confidence *= share
-        if f.alternative is not None:  # the image check may write the parameter track instead: scaled alike
-            f.alternative = replace(f.alternative, confidence=f.alternative.confidence * share)
+    _scale_confidences(out, share)
     shot.reliable = False
     shot.consensus = len(keep)
     shot.outliers += n_meas - len(keep)
     return out, shot
+
+
+def _scale_confidences(frames: Sequence[StableFrame], share: float) -> None:
+    """A low-agreement shot's confidences times its consensus share, the parameter track's kept beside a frame
+    too: the image check may write that track instead of the ground step's."""
+    for f in frames:
+        f.confidence *= share
+        if f.alternative is not None:
+            f.alternative = replace(f.alternative, confidence=f.alternative.confidence * share)
 
 
 def stabilise(
