@@ -150,19 +150,29 @@ def _upsampled_concat_reference(features: list[torch.Tensor], size: tuple[int, i
     return torch.cat(ups, dim=1)
 
 
+@pytest.mark.parametrize("keep", [None, (-1, -3)])
 @pytest.mark.parametrize("sizes", [[(9, 15), (18, 30), (36, 60), (72, 120)], [(1, 2), (3, 4), (5, 7)], [(8, 8)]])
-def test_reduce_upsampled_equals_conv_of_the_upsampled_concatenation(sizes: list[tuple[int, int]]) -> None:
-    """The factorised head (reduce at each resolution, one product for the upsampling and the sum) is the 1x1
-    convolution of the upsampled concatenation; fails if an interpolation weight, the branch order or the
-    column split were wrong. The last feature is at the target size (the stem's case)."""
-    from pitchcal.models.heads import interp_matrix, reduce_upsampled
+def test_reduce_upsampled_equals_conv_of_the_upsampled_concatenation(
+    sizes: list[tuple[int, int]], keep: tuple[int, int] | None
+) -> None:
+    """The factorised head (reduce at each resolution, one product for the upsampling and the sum; a map with few
+    channels upsampled first) is the 1x1 convolution of the upsampled concatenation, cropped to the kept cells;
+    fails if an interpolation weight, the branch order, the column split or the crop were wrong. The last feature
+    is at the target size (the stem's case)."""
+    from pitchcal.models.heads import _reduce_first, interp_matrix, reduce_upsampled
 
     torch.manual_seed(0)
     size = (2 * sizes[-1][0], 2 * sizes[-1][1]) if len(sizes) > 1 else sizes[-1]
-    feats = [torch.rand(2, 3 + i, *hw) for i, hw in enumerate(sizes)] + [torch.rand(2, 4, *size)]
+    cells = size if keep is None else (size[0] + keep[0], size[1] + keep[1])
+    # channels 1 and 9 against 5 output rows: the widest maps go both ways (see the assertion below)
+    feats = [torch.rand(2, 1 + 8 * (i % 2), *hw) for i, hw in enumerate(sizes)] + [torch.rand(2, 4, *size)]
     weight = torch.randn(5, sum(f.shape[1] for f in feats))
     ref = torch.nn.functional.conv2d(_upsampled_concat_reference(feats, size), weight[..., None, None])
-    torch.testing.assert_close(reduce_upsampled(feats, weight, size), ref, rtol=1e-4, atol=1e-4)
+    got = reduce_upsampled(feats, weight, size, None if keep is None else cells)
+    torch.testing.assert_close(got, ref[..., : cells[0], : cells[1]], rtol=1e-4, atol=1e-4)
+    if len(sizes) == 4:
+        orders = {_reduce_first(f.shape[1], 5, tuple(f.shape[-2:]), cells) for f in feats[:-1]}
+        assert orders == {True, False}, "both orders of reduction and upsampling are tested"
     x = torch.rand(1, 1, 1, 7)  # one row: the matrix is torch's own linear interpolation
     up = torch.nn.functional.interpolate(x, size=(1, 19), mode="bilinear", align_corners=True)
     torch.testing.assert_close(x @ interp_matrix(7, 19, x).T, up)

@@ -126,35 +126,65 @@ def conv1x1(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = N
     return y.view(b, -1, h, w)
 
 
-def reduce_upsampled(features: Sequence[torch.Tensor], weight: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-    """``conv1x1(cat([bilinear_up(f, size) for f in features]), weight)`` (``align_corners=True``, no bias),
-    computed without the upsampled features.
+def _reduce_first(c_in: int, c_out: int, hw_in: tuple[int, int], hw_keep: tuple[int, int]) -> bool:
+    """Whether a (c_in, h, w) map costs fewer multiply-adds reduced to ``c_out`` channels before its upsampling
+    to ``hw_keep`` (columns, then rows) than after it: the deep, wide branches are; a shallow branch with fewer
+    channels than the head (HRNet's 16-channel stride-4 branch) is cheaper upsampled first."""
+    (hi, wi), (kh, kw) = hw_in, hw_keep
+    first = c_out * hi * wi * (c_in + kw) + c_out * kw * hi * kh
+    after = c_in * hi * wi * kw + c_in * kw * hi * kh + c_out * c_in * kh * kw
+    return first <= after
+
+
+def _widen(x: torch.Tensor, width: int, keep: int) -> torch.Tensor:
+    """``x`` (..., w) linearly interpolated to ``width`` columns (``align_corners=True``), the first ``keep``."""
+    if x.shape[-1] == width:
+        return x[..., :keep]
+    return torch.matmul(x, interp_matrix(int(x.shape[-1]), width, x)[:keep].T)
+
+
+def reduce_upsampled(
+    features: Sequence[torch.Tensor],
+    weight: torch.Tensor,
+    size: tuple[int, int],
+    keep: tuple[int, int] | None = None,
+) -> torch.Tensor:
+    """``conv1x1(cat([bilinear_up(f, size) for f in features]), weight)[..., :keep[0], :keep[1]]``
+    (``align_corners=True``, no bias), computed without the upsampled concatenation.
 
     Interpolation is linear and per channel, so it commutes with the 1x1 convolution: each feature map is
-    reduced by its columns of ``weight`` at its own resolution and widened to ``size[1]`` columns, and one matrix
-    product with the stacked row-interpolation matrices upsamples every branch's rows and sums them. The same
-    numbers up to float rounding (about 1e-5 on the heatmap logits), at a fraction of the cost: the concatenation
-    (304 channels at half the input resolution for HRNet-W18-small) is never made.
+    reduced by its columns of ``weight`` at its own resolution and widened to the kept columns, and one matrix
+    product with the stacked row-interpolation matrices upsamples every branch's rows and sums them; a map with
+    fewer channels than ``weight`` has rows is upsampled first and reduced with the full-size maps instead
+    (:func:`_reduce_first`). Only the ``keep`` cells (default: all of ``size``) are computed: the rows of the
+    interpolation matrices past them are dropped. The same numbers up to float rounding (about 1e-5 on the
+    heatmap logits), at a fraction of the cost: the concatenation (304 channels at half the input resolution for
+    HRNet-W18-small) is never made.
     """
     height, width = size
+    kh, kw = keep if keep is not None else size
     parts = torch.split(weight, [f.shape[1] for f in features], dim=1)
-    same: torch.Tensor | None = None
+    out: torch.Tensor | None = None
     rows: list[torch.Tensor] = []
     mats: list[torch.Tensor] = []
     for f, w in zip(features, parts, strict=True):
-        r = conv1x1(f, w)
-        if tuple(f.shape[-2:]) == (height, width):
-            same = r if same is None else same + r
+        hw_in = (int(f.shape[-2]), int(f.shape[-1]))
+        if hw_in == (height, width):
+            r = conv1x1(f[..., :kh, :kw], w)
+        elif _reduce_first(f.shape[1], w.shape[0], hw_in, (kh, kw)):
+            r = _widen(conv1x1(f, w), width, kw)
+            rows.append(r)
+            mats.append(interp_matrix(hw_in[0], height, r)[:kh])
             continue
-        if f.shape[-1] != width:
-            r = torch.matmul(r, interp_matrix(f.shape[-1], width, r).T)
-        rows.append(r)
-        mats.append(interp_matrix(f.shape[-2], height, r))
+        else:
+            up = _widen(f, width, kw)
+            r = conv1x1(torch.matmul(interp_matrix(hw_in[0], height, up)[:kh], up), w)
+        out = r if out is None else out + r
     if rows:
         up = torch.matmul(torch.cat(mats, dim=1), torch.cat(rows, dim=2))
-        same = up if same is None else up + same
-    assert same is not None, "no features"
-    return same
+        out = up if out is None else out + up
+    assert out is not None, "no features"
+    return out
 
 
 def _head(c_in: int, c_hidden: int, c_out: int) -> tuple[nn.Sequential, nn.Conv2d]:
@@ -162,17 +192,22 @@ def _head(c_in: int, c_hidden: int, c_out: int) -> tuple[nn.Sequential, nn.Conv2
     return hidden, nn.Conv2d(c_hidden, c_out, 1)
 
 
-def _hidden_of_upsampled(hidden: nn.Module, features: Sequence[torch.Tensor], size: tuple[int, int]) -> torch.Tensor:
+def _hidden_of_upsampled(
+    hidden: nn.Module, features: Sequence[torch.Tensor], size: tuple[int, int], keep: tuple[int, int]
+) -> torch.Tensor:
     """``hidden`` (1x1 conv, BatchNorm, ReLU of :func:`_head`) applied to the upsampled concatenation of
-    ``features``, by :func:`reduce_upsampled`. In eval mode the BatchNorm is an affine map folded into the
-    convolution's weights (one pass over the full-resolution map fewer)."""
+    ``features``, by :func:`reduce_upsampled`, cropped to the ``keep`` cells. In eval mode the BatchNorm is an
+    affine map folded into the convolution's weights (one pass over the full-resolution map fewer), and only the
+    kept cells are computed; in training its batch statistics are those of the whole ``size`` map, as the model
+    was trained."""
     conv, bn = hidden[0], hidden[1]
     weight, bias = conv.weight[:, :, 0, 0], conv.bias
     if bn.training or bn.running_var is None:
-        return hidden[2](bn(reduce_upsampled(features, weight, size) + bias[:, None, None]))
+        feat = hidden[2](bn(reduce_upsampled(features, weight, size) + bias[:, None, None]))
+        return feat[..., : keep[0], : keep[1]]
     scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
     bias = (bias - bn.running_mean) * scale + bn.bias
-    return torch.relu(reduce_upsampled(features, weight * scale[:, None], size) + bias[:, None, None])
+    return torch.relu(reduce_upsampled(features, weight * scale[:, None], size, keep) + bias[:, None, None])
 
 
 def _channel_softmax(logits: torch.Tensor) -> torch.Tensor:
@@ -248,8 +283,8 @@ class KeypointModel(_Base):
 
     def _keypoint_logits(self, stem: torch.Tensor, branches: list[torch.Tensor], h: int, w: int) -> torch.Tensor:
         size = (int(stem.shape[-2]), int(stem.shape[-1]))
-        feat = _hidden_of_upsampled(self.hidden, [*branches, stem], size)
-        return conv1x1(feat, self.out.weight[:, :, 0, 0], self.out.bias)[..., :h, :w]
+        feat = _hidden_of_upsampled(self.hidden, [*branches, stem], size, (h, w))
+        return conv1x1(feat, self.out.weight[:, :, 0, 0], self.out.bias)
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
         stem, branches, h, w = self._backbone(x)
@@ -288,7 +323,7 @@ class LineModel(_Base):
     def forward(self, x: torch.Tensor) -> LineOutput:
         _, branches, h, w = self._backbone(x)
         size, hk, wk = line_head_grid((h, w))
-        feat = _hidden_of_upsampled(self.hidden, branches, size)[..., :hk, :wk]
+        feat = _hidden_of_upsampled(self.hidden, branches, size, (hk, wk))
         heat = torch.sigmoid(self.out(feat).float())
         pooled = torch.cat([feat.mean(dim=(2, 3)), feat.amax(dim=(2, 3))], dim=1)
         return LineOutput(heat, self.presence(pooled).float())
