@@ -63,8 +63,11 @@ def quantize_int8(
     """An exported fp32 model -> its int8 QDQ model (weights per channel, activations per tensor), calibrated on
     ``images`` (BGR, any size); the pitchcal metadata is kept. Written atomically.
 
-    Only the convolutions are quantised (the bulk of the time), and not the last ``exclude_last`` of them (the
-    heatmap logits, which the softmax turns into the peaks' sub-pixel shape). The default calibration, the
+    Only the convolutions are quantised (the bulk of the time), and not the last ``exclude_last`` of them in the
+    pre-processed graph's order. The heatmap logits, which the softmax turns into the peaks' sub-pixel shape, stay
+    float in any case: the head's 1x1 convolutions are matrix products (``pitchcal.models.heads.conv1x1``), not
+    ``Conv`` nodes, so the one convolution left out by default is a stage-4 fuse convolution of the backbone, as
+    in the shipped int8 file. The default calibration, the
     99.999th percentile of each activation, against MinMax and Entropy on 16 held-out real and synthetic frames:
     median keypoint shift from fp32 0.48 px (p90 2.3) at 960 wide, against 0.62 (2.8) for both others."""
     import onnx
