@@ -55,8 +55,9 @@ def oracle_results(cams, wh, seed: int) -> list[FrameCalibration]:
 
 
 def _fingerprint(path) -> str:
-    """Of the weights file and of the per-frame pipeline's source (inference, decoding, calibration, models):
-    a cached result is reused only while both are unchanged."""
+    """Of the weights file, the shipped ONNX exports the default backend runs instead of it, and the per-frame
+    pipeline's source (the Calibrator, decoding, calibration, image evidence, models): a cached result is reused
+    only while all are unchanged."""
     import hashlib
 
     import pitchcal
@@ -64,8 +65,10 @@ def _fingerprint(path) -> str:
     root = Path(pitchcal.__file__).parent
     p = Path(path) if path else root / "data" / "default_keypoints.safetensors"
     h = hashlib.sha256(p.read_bytes() if p.is_file() else b"missing")
-    code = [root / n for n in ("inference.py", "camera.py", "pitch.py")]  # the codecs: models/heatmaps.py
-    for sub in ("calibrate", "geometry", "models"):
+    code = [root / n for n in ("camera.py", "pitch.py")]  # the codecs: models/heatmaps.py
+    if not path:
+        code += sorted((root / "data").glob("default_keypoints*.onnx"))
+    for sub in ("calibrate", "evidence", "geometry", "models", "pipeline"):
         code += sorted((root / sub).rglob("*.py"))
     for f in code:
         if f.is_file():
