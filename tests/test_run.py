@@ -176,11 +176,20 @@ def test_calibrate_workers_write_the_files_of_one_worker(tmp_path, tiny_kp, fram
     assert s["inputs"] == 7 and s["reasons"] == {"UNREADABLE_IMAGE": 1}
 
 
-def test_one_worker_pipelines_two_chunks_with_the_results_of_one_after_the_other(tiny_kp, frames, oracle, monkeypatch):
+@pytest.mark.parametrize(("model_threads", "in_flight"), [(2, 2), (1, 3)])
+def test_one_worker_pipelines_chunks_with_the_results_of_one_after_the_other(
+    tiny_kp, frames, oracle, monkeypatch, model_threads, in_flight
+):
+    """On 2 CPUs: 2-thread model passes take turns, beside one chunk in calibration (2 chunks in flight);
+    1-thread passes run two at once (3 in flight). Either way the results are those of one chunk after the
+    other."""
+    import pitchcal.run
     from pitchcal.pipeline.folder import calibrate_chunks
     from pitchcal.pipeline.solver import FrameSolver
 
-    cal = Calibrator(tiny_kp)
+    monkeypatch.setattr(pitchcal.run, "usable_cpus", lambda: 2)
+    cal = Calibrator(tiny_kp, threads=model_threads)
+    assert cal.detector.concurrent_passes == 3 - model_threads
     paths = sorted(frames[0].glob("f*.png"))
     chunks = [[(p.stem, p)] for p in paths]
     plain = [cal.calibrate_batch([p], ids=[p.stem]) for p in paths]  # one chunk after the other
@@ -193,13 +202,41 @@ def test_one_worker_pipelines_two_chunks_with_the_results_of_one_after_the_other
 
     monkeypatch.setattr(FrameSolver, "solve", recording)
     piped = list(calibrate_chunks(cal, chunks, 1))
-    assert len(threads) == 2 and threading.get_ident() not in threads  # two pipeline threads, not this one
+    assert len(threads) == in_flight and threading.get_ident() not in threads  # the pipeline's threads, not this one
     assert [[r.id for r in c] for c in piped] == [[p.stem] for p in paths]
     for a, b in zip(plain, piped, strict=True):
         assert a[0].reason == b[0].reason and a[0].confidence == b[0].confidence
         assert (a[0].camera is None) == (b[0].camera is None)
         if a[0].camera is not None:
             assert a[0].camera.to_dict() == b[0].camera.to_dict()
+
+
+def test_batches_in_flight_follow_the_model_passes_at_once() -> None:
+    from pitchcal.run import pipeline_threads
+
+    assert pipeline_threads(1, 4) == 2  # one batch in the model, one in calibration
+    assert pipeline_threads(1, 4, passes=2) == 3
+    assert pipeline_threads(1, 4, passes=0) == 2
+    assert pipeline_threads(4, 4) == 3 and pipeline_threads(4, 4, passes=2) == 4  # + batches for the workers
+    assert pipeline_threads(5, 2, passes=2) == 6
+
+
+def test_folder_runs_of_several_batches_give_each_model_pass_half_the_cpus(monkeypatch) -> None:
+    import pitchcal.run
+    from pitchcal.cli.options import folder_threads
+
+    monkeypatch.delenv("PITCHCAL_THREADS", raising=False)
+    monkeypatch.setattr(pitchcal.run, "usable_cpus", lambda: 2)
+    assert folder_threads(96, 4) == 1
+    assert folder_threads(4, 4) is None and folder_threads(1, 4) is None  # one batch: the pass is the wait
+    assert folder_threads(96, 4, workers=2) is None and folder_threads(96, 4, engine="ray") is None
+    monkeypatch.setattr(pitchcal.run, "usable_cpus", lambda: 16)
+    assert folder_threads(96, 4) == 8
+    monkeypatch.setattr(pitchcal.run, "usable_cpus", lambda: 1)
+    assert folder_threads(96, 4) is None
+    monkeypatch.setattr(pitchcal.run, "usable_cpus", lambda: 2)
+    monkeypatch.setenv("PITCHCAL_THREADS", "2")  # the user's setting wins
+    assert folder_threads(96, 4) is None
 
 
 def test_calibrate_many_streams_lazily_in_order_with_the_results_of_calibrate_batch(tiny_kp, frames, oracle):

@@ -169,13 +169,30 @@ def rate_progress(
         yield ProgressBar(progress, task, time.perf_counter())
 
 
-def pipeline_threads(workers: int, batch: int) -> int:
-    """Batches in flight for ``workers`` calibration workers and ``batch`` images per batch.
+def pipeline_threads(workers: int, batch: int, passes: int = 1) -> int:
+    """Batches in flight for ``workers`` calibration workers, ``batch`` images per batch and up to ``passes``
+    model passes at once (:attr:`pitchcal.pipeline.Detector.concurrent_passes`).
 
-    One worker (the default): two batches, so that one batch's decoding and model pass (OpenCV and ONNX Runtime
-    or torch release the GIL) overlap the other's calibration in this process; more: one being decoded, one in
-    the model, and enough in calibration to keep the worker processes busy."""
-    return 2 if workers <= 1 else 2 + -(-workers // max(1, batch))
+    One worker (the default): one batch in calibration in this process and one for each model pass, so that the
+    decoding and model passes (OpenCV and ONNX Runtime or torch release the GIL) overlap the calibration; more:
+    one being decoded, those in the model, and enough in calibration to keep the worker processes busy."""
+    passes = max(1, passes)
+    return 1 + passes if workers <= 1 else 1 + passes + -(-workers // max(1, batch))
+
+
+def pipelined_model_threads() -> int | None:
+    """The model's intra-op threads for a pipelined run of many batches in one process: half the CPUs, so that
+    two passes run at once (:func:`pipeline_threads` then keeps three batches in flight), or None to keep the
+    default (``PITCHCAL_THREADS`` is set, or there is one CPU).
+
+    On this project's 2-CPU machine a 1-thread pass costs ~20% less CPU than a 2-thread one (ONNX Runtime's
+    threads wait on each other), and two of them beside the calibration keep the CPUs busier: ``pitchcal
+    calibrate`` on 96 frames ran in 13.08 s against 13.78 s (medians of 12 runs each in ABBA order, 10 of the 12
+    pairs faster; ``bench/results/cpu.md``). A single batch (one image) keeps all the threads: its pass is the
+    wait."""
+    if os.environ.get("PITCHCAL_THREADS") or usable_cpus() < 2:
+        return None
+    return max(1, usable_cpus() // 2)
 
 
 def batched(items: Iterable[T], n: int) -> Iterator[list[T]]:

@@ -26,6 +26,7 @@ from pitchcal.cli.options import (
     WORKERS_HELP,
     build_calibrator,
     check_engine,
+    folder_threads,
 )
 
 
@@ -97,8 +98,8 @@ def calibrate_cmd(
         fail(f"no images in {', '.join(map(str, inputs))} (expected image files or folders of images)")
     check_engine(engine, address)
     cal = build_calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence,
-                           backend, batch_size=batch, use_lines=lines, precision=precision,
-                           flip_below=flip_below)  # fmt: skip
+                           backend, batch_size=batch, use_lines=lines, precision=precision, flip_below=flip_below,
+                           threads=folder_threads(len(items), batch, workers, engine))  # fmt: skip
     from pitchcal.pipeline.folder import calibrate_folder
     from pitchcal.pipeline.runs import done_records, read_records
     from pitchcal.run import EngineError
@@ -152,7 +153,8 @@ def submit_cmd(
     work_dir = work or out.with_name(out.stem + "_cameras")
     hold_output(work_dir)
     cal = build_calibrator(weights_keypoints, weights_lines, device, flip_test, refine_image, min_confidence, backend,
-                           precision=precision, flip_below=flip_below)  # fmt: skip
+                           precision=precision, flip_below=flip_below,
+                           threads=folder_threads(len(items), batch))  # fmt: skip
     from pitchcal.pipeline.folder import calibrate_folder
 
     s = calibrate_folder(items, work_dir, cal, batch=batch, size=(960, 540))

@@ -59,6 +59,14 @@ def check_engine(engine: str, address: str | None) -> None:
             fail(str(e))
 
 
+def folder_threads(images: int, batch: int, workers: int | None = None, engine: str = "local") -> int | None:
+    """The model's intra-op threads for a folder run (:func:`pitchcal.run.pipelined_model_threads`) where it
+    pipelines several model batches in this process, else None (the default: one batch, worker processes or Ray)."""
+    from pitchcal.run import pipelined_model_threads
+
+    return pipelined_model_threads() if images > batch and (workers or 1) <= 1 and engine == "local" else None
+
+
 def build_calibrator(
     weights_keypoints: Path | None,
     weights_lines: Path | None,
@@ -71,9 +79,10 @@ def build_calibrator(
     use_lines: bool = True,
     precision: str = "auto",
     flip_below: float = 0.9,
+    threads: int | None = None,
 ) -> Any:
     """The Calibrator of a command's options; a bad weights file or a missing extra is one line and exit 1, a
-    bad ``--backend`` / ``--precision`` exit 2."""
+    bad ``--backend`` / ``--precision`` exit 2. ``threads``: the model's intra-op threads (None: the default)."""
     from pitchcal.pipeline import Calibrator, WeightsError
 
     try:
@@ -89,6 +98,7 @@ def build_calibrator(
             batch_size=batch_size,
             use_lines=use_lines,
             precision=precision,
+            threads=threads,
         )
     except WeightsError as e:
         fail(str(e), 1)

@@ -154,8 +154,9 @@ class Calibrator:
         ids: Iterable[str] | None = None,
     ) -> Iterator[ImageResult]:
         """A stream of images (arrays and/or paths; a generator is read lazily, a few batches ahead) -> one
-        :class:`ImageResult` each, in order, with two batches of ``batch`` images in flight: one batch's decoding
-        and model pass overlap the other's calibration (:func:`pitchcal.run.ordered_map`), as ``pitchcal
+        :class:`ImageResult` each, in order, with batches of ``batch`` images in flight: one in calibration and
+        one for each model pass the Detector runs at once (:func:`pitchcal.run.pipeline_threads`), so that the
+        decoding and model passes overlap the calibration (:func:`pitchcal.run.ordered_map`), as ``pitchcal
         calibrate`` runs. The results are those of :meth:`calibrate_batch` on each batch.
 
         Args:
@@ -169,7 +170,8 @@ class Calibrator:
         def run(chunk: list[tuple[ImageInput, str]]) -> list[ImageResult]:
             return self.calibrate_batch([im for im, _ in chunk], color_order, [n for _, n in chunk])
 
-        for results in ordered_map(run, batched(named, batch), pipeline_threads(1, batch)):
+        threads = pipeline_threads(1, batch, self.detector.concurrent_passes)
+        for results in ordered_map(run, batched(named, batch), threads):
             yield from results
 
     @overload

@@ -154,7 +154,8 @@ class Detector:
 
         # pipelined batches sharing a Detector take turns for the model, as many passes at once as their threads
         # leave CPUs for (one with the default threads; two with PITCHCAL_THREADS=1 on two CPUs)
-        self._model_lock = threading.BoundedSemaphore(1 if cuda else max(1, usable_cpus() // max(1, self.threads)))
+        self.concurrent_passes = 1 if cuda else max(1, usable_cpus() // max(1, self.threads))
+        self._model_lock = threading.BoundedSemaphore(self.concurrent_passes)
         self._lock_wait = _LockWait()
 
         kp_path = Path(weights_keypoints) if weights_keypoints is not None else default_weights("keypoints")

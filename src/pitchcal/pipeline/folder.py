@@ -114,7 +114,7 @@ def calibrate_folder(
     ``"confidence"`` (the input of ``pitchcal evaluate-keypoints`` and ``calibrate-keypoints``), in the pixels
     of the written cameras; an earlier result without them is computed again.
 
-    The local run is a pipeline (:func:`calibrate_chunks`: two batches in flight, ``workers`` > 1 calibration
+    The local run is a pipeline (:func:`calibrate_chunks`: batches in flight, ``workers`` > 1 calibration
     processes; None: 1); ``engine="ray"`` runs one task per batch on Ray workers (``workers`` of them, None: one per
     CPU of the cluster; ``address`` None: a local Ray). The files written are the same either way (only the
     ``timings`` of results.jsonl differ).
@@ -270,15 +270,16 @@ def calibrate_chunks(
 ) -> Iterator[list[ImageResult]]:
     """The ImageResults of each chunk (one model batch of (id, path)), in order.
 
-    A pipeline (:func:`pitchcal.run.ordered_map`): ``workers`` 1, two chunks in flight in two threads of this
-    process, so one chunk's decoding and model pass overlap the other's calibration (the model passes take turns);
+    A pipeline (:func:`pitchcal.run.ordered_map`): ``workers`` 1, a chunk in calibration and one for each model
+    pass the Detector runs at once, in threads of this process, so that decoding and model passes overlap the
+    calibration (the model passes take turns beyond that);
     more, the next chunks' images are decoded and resized while the model runs on one chunk and ``workers``
     processes (:class:`pitchcal.run.SolvePool`) calibrate the images of the chunks before. The results are those
     of one chunk after the other."""
     from pitchcal.run import SolvePool, ordered_map, pipeline_threads
 
     size = max((len(c) for c in chunks), default=1)
-    threads = pipeline_threads(workers, size)
+    threads = pipeline_threads(workers, size, calibrator.detector.concurrent_passes)
     with SolvePool(calibrator, workers) if workers > 1 else contextlib.nullcontext() as pool:
         yield from ordered_map(functools.partial(_calibrate_chunk, calibrator, solve_pool=pool), chunks, threads)
 
