@@ -279,7 +279,8 @@ def calibrate_chunks(
     from pitchcal.run import SolvePool, ordered_map, pipeline_threads
 
     size = max((len(c) for c in chunks), default=1)
-    threads = pipeline_threads(workers, size, calibrator.detector.concurrent_passes)
+    passes = getattr(getattr(calibrator, "detector", None), "concurrent_passes", 1)  # any calibrate_batch will do
+    threads = pipeline_threads(workers, size, passes)
     with SolvePool(calibrator, workers) if workers > 1 else contextlib.nullcontext() as pool:
         yield from ordered_map(functools.partial(_calibrate_chunk, calibrator, solve_pool=pool), chunks, threads)
 
