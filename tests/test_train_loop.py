@@ -50,41 +50,40 @@ def _fit(batch: dict[str, torch.Tensor], t: dict[str, torch.Tensor], steps: int,
     return model, losses
 
 
+@pytest.fixture
+def one_torch_thread():
+    """torch on one thread for the test (the suite runs two workers on two cores), the previous count after."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.mark.slow
-def test_tiny_model_overfits_small_synthetic_frames() -> None:
+def test_tiny_model_overfits_small_synthetic_frames(one_torch_thread) -> None:
     """w18_small at 256x144 learns 3 frames' keypoints to < 3 px (eval mode) in 100 steps, in the precision
     training picks on this CPU (:func:`pitchcal.train.runner.amp_enabled`: bf16 autocast only where the CPU has
     bf16 instructions; emulated, it took this test 290 s instead of 35)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        batch, t, codec = _three_frames()
-        assert int(t["visible"].sum()) >= 15
-        bf16 = amp_enabled(config_from_dict(TINY, "keypoints"), torch.device("cpu"))
-        model, _ = _fit(batch, t, 100, bf16)
-        model.eval()
-        x = batch["image"].contiguous(memory_format=torch.channels_last)
-        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            pred, conf = (torch.from_numpy(a) for a in codec.decode(model(x)))  # decoding is numpy
-        err = (pred - batch["keypoints"]).norm(dim=-1)[t["visible"]]
-        assert float(err.mean()) < 3.0, f"mean L2 {float(err.mean()):.2f} px"
-        assert float(conf[t["visible"]].mean()) > float(conf[~t["visible"]].mean())
-    finally:
-        torch.set_num_threads(threads)
+    batch, t, codec = _three_frames()
+    assert int(t["visible"].sum()) >= 15
+    bf16 = amp_enabled(config_from_dict(TINY, "keypoints"), torch.device("cpu"))
+    model, _ = _fit(batch, t, 100, bf16)
+    model.eval()
+    x = batch["image"].contiguous(memory_format=torch.channels_last)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        pred, conf = (torch.from_numpy(a) for a in codec.decode(model(x)))  # decoding is numpy
+    err = (pred - batch["keypoints"]).norm(dim=-1)[t["visible"]]
+    assert float(err.mean()) < 3.0, f"mean L2 {float(err.mean()):.2f} px"
+    assert float(conf[t["visible"]].mean()) > float(conf[~t["visible"]].mean())
 
 
 @pytest.mark.slow
-def test_bf16_autocast_trains() -> None:
+def test_bf16_autocast_trains(one_torch_thread) -> None:
     """The bf16 autocast path (``amp: bf16``, and ``auto`` on CUDA or a CPU with bf16 instructions): finite
-    losses and a first step that lowers the loss, where the CPU emulates it too."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        batch, t, _ = _three_frames()
-        _, losses = _fit(batch, t, 3, bf16=True)
-        assert all(math.isfinite(v) for v in losses) and losses[-1] < losses[0]
-    finally:
-        torch.set_num_threads(threads)
+    losses, and a loss lower after three steps than at the first, where the CPU emulates it too."""
+    batch, t, _ = _three_frames()
+    _, losses = _fit(batch, t, 3, bf16=True)
+    assert all(math.isfinite(v) for v in losses) and losses[-1] < losses[0]
 
 
 @pytest.mark.slow

@@ -190,9 +190,8 @@ def pipelined_model_threads() -> int | None:
     calibrate`` on 96 frames ran in 13.08 s against 13.78 s (medians of 12 runs each in ABBA order, 10 of the 12
     pairs faster; ``bench/results/cpu.md``). A single batch (one image) keeps all the threads: its pass is the
     wait."""
-    if os.environ.get("PITCHCAL_THREADS") or usable_cpus() < 2:
-        return None
-    return max(1, usable_cpus() // 2)
+    cpus = usable_cpus()
+    return None if os.environ.get("PITCHCAL_THREADS") or cpus < 2 else cpus // 2
 
 
 def batched(items: Iterable[T], n: int) -> Iterator[list[T]]:

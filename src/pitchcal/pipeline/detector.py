@@ -153,7 +153,8 @@ class Detector:
         from pitchcal.run import usable_cpus  # as default_threads: imported where used
 
         # pipelined batches sharing a Detector take turns for the model, as many passes at once as their threads
-        # leave CPUs for (one with the default threads; two with PITCHCAL_THREADS=1 on two CPUs)
+        # leave CPUs for (one with the default threads; two with half the CPUs each, as `pitchcal calibrate` gives
+        # a folder run: pitchcal.run.pipelined_model_threads)
         self.concurrent_passes = 1 if cuda else max(1, usable_cpus() // max(1, self.threads))
         self._model_lock = threading.BoundedSemaphore(self.concurrent_passes)
         self._lock_wait = _LockWait()
