@@ -15,6 +15,7 @@ from pitchcal.models.heatmaps import (
     refine_log_quadratic,
     resize_points,
 )
+from pitchcal.pitch import NUM_KEYPOINTS
 
 WH = (480, 270)
 
@@ -188,3 +189,15 @@ def test_blob_target_decodes_to_the_extremities_within_half_a_pixel(seed: int) -
 def test_codec_rejects_unknown_target() -> None:
     with pytest.raises(ValueError, match="target"):
         CodecConfig(target="box")
+
+
+def test_keypoint_decode_reads_the_maps_in_place() -> None:
+    """The decoder takes the keypoint channels as a view of the model's (N, K + 1, H, W) output, not a copy: the
+    same peaks and values as on a contiguous copy of those channels."""
+    rng = np.random.default_rng(2)
+    maps = rng.random((3, NUM_KEYPOINTS + 1, 20, 30)).astype(np.float32)
+    codec = KeypointCodec()
+    got = codec.decode(maps)
+    want = codec.decode(np.ascontiguousarray(maps[:, :NUM_KEYPOINTS]))
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)

@@ -361,3 +361,43 @@ def test_flip_merge_picks_the_relabelling_that_agrees():
     from pitchcal.pipeline.tta import merge_keypoint_flip
 
     torch.testing.assert_close(torch.from_numpy(merge_keypoint_flip(both.numpy(), 2)), expected)
+
+
+def test_flip_merge_in_place_keeps_the_bits_of_the_whole_map_merge():
+    """The merge flips the mirrored maps back channel by channel and can write over the direct maps (no copy of
+    the whole maps): the result is the same to the last bit as the merge of whole flipped copies it replaced
+    (the same inner products, the same sums), and the mirrored maps are left as they were."""
+    from pitchcal.pipeline.tta import (
+        _FLIP_ALL,
+        _FLIP_ROTATE_ALL,
+        FLIP_ROTATE_KEYPOINTS,
+        merge_flipped,
+        merge_keypoint_flip,
+    )
+    from pitchcal.pitch import FLIP_KEYPOINTS
+
+    rng = np.random.default_rng(5)
+    logits = 4 * rng.standard_normal((6, 58, 9, 16)).astype(np.float32)
+    both = np.exp(logits) / np.exp(logits).sum(axis=1, keepdims=True)
+    both[5] = both[2, _FLIP_ROTATE_ALL, :, ::-1]  # image 2's mirror along the long axis: the 180° remap is chosen
+    n = 3
+
+    direct, back = both[:n], np.ascontiguousarray(both[n:, :, :, ::-1])
+    flat_d, flat_b = direct.reshape(n, 58, -1), back.reshape(n, 58, -1)
+    want = np.empty_like(direct)
+    chosen = []
+    for b in range(n):
+        agree_f = sum(float(np.dot(flat_d[b, i], flat_b[b, j])) for i, j in enumerate(FLIP_KEYPOINTS))
+        agree_r = sum(float(np.dot(flat_d[b, i], flat_b[b, j])) for i, j in enumerate(FLIP_ROTATE_KEYPOINTS))
+        chosen.append(agree_r > agree_f)
+        np.add(direct[b], back[b, _FLIP_ROTATE_ALL if agree_r > agree_f else _FLIP_ALL], out=want[b])
+    want *= np.float32(0.5)
+    assert chosen[2] and not all(chosen)
+
+    mirrored_before = both[n:].copy()
+    np.testing.assert_array_equal(merge_flipped(both[:n].copy(), both[n:]), want)
+    work = both.copy()
+    got = merge_keypoint_flip(work, n, in_place=True)
+    assert np.shares_memory(got, work[:n])
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(work[n:], mirrored_before)

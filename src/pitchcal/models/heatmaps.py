@@ -364,7 +364,7 @@ class KeypointCodec(_Codec):
         maps = as_numpy(heatmaps)
         if maps.ndim != 4 or maps.shape[1] not in (self.num_keypoints, self.num_keypoints + 1):
             raise ValueError(f"heatmaps must be (N, {self.num_keypoints}[+1], H, W), got {tuple(maps.shape)}")
-        return self._peaks(np.ascontiguousarray(maps[:, : self.num_keypoints]))
+        return self._peaks(maps[:, : self.num_keypoints])  # a view: each image's K maps are contiguous
 
 
 def _lines_and_known(

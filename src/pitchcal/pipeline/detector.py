@@ -35,7 +35,7 @@ from pitchcal.pipeline.networks import (
     resolve_backend,
     torch_available,
 )
-from pitchcal.pipeline.tta import flipped_batch, merge_keypoint_flip, merge_line_flip
+from pitchcal.pipeline.tta import flipped_batch, merge_flipped, merge_keypoint_flip, merge_line_flip
 from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS
 
 log = logging.getLogger(__name__)
@@ -91,7 +91,9 @@ def model_input(imgs: Sequence[np.ndarray], wh: tuple[int, int]) -> np.ndarray:
         (x, y), (w, h) = p.offset, p.size
         batch[b, y : y + h, x : x + w] = cv2.cvtColor(cv2.resize(im, p.size, interpolation=cv2.INTER_AREA),
                                                       cv2.COLOR_BGR2RGB)  # fmt: skip
-    return np.ascontiguousarray(batch.transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
+    # one float array, not a cast and then a quotient: each is a fresh 1.5 MB an image (the same bits)
+    out = np.empty((len(imgs), 3, wh[1], wh[0]), dtype=np.float32)
+    return np.divide(batch.transpose(0, 3, 1, 2), np.float32(255.0), out=out)
 
 
 _Maps = tuple[np.ndarray, np.ndarray | None, np.ndarray | None]
@@ -255,7 +257,8 @@ class Detector:
         lx_m = None if direct.lx is None else np.ascontiguousarray(direct.lx[idx][..., ::-1])
         heat_m, line_m, pres_m = self._locked(lambda: self._forward(x_m, lx_m, mirror=False))
         n = len(idx)
-        heat = merge_keypoint_flip(np.concatenate([direct.heat[idx], heat_m]), n)
+        heat = direct.heat[idx]  # a copy: the direct pass keeps its maps
+        heat = merge_flipped(heat, heat_m, out=heat)
         if direct.line_heat is None or line_m is None:
             return heat, None, None
         pres = None if direct.presence is None or pres_m is None else np.concatenate([direct.presence[idx], pres_m])
@@ -311,7 +314,8 @@ class Detector:
         flip = self.flip_test if mirror is None else mirror
         out = self.keypoint_net(flipped_batch(x) if flip else x)
         assert out.keypoints is not None
-        heat = merge_keypoint_flip(out.keypoints, n) if flip else out.keypoints
+        maps = out.keypoints
+        heat = merge_keypoint_flip(maps, n, in_place=maps.flags.writeable) if flip else maps
         line_heat, presence = (out.line_maps, out.presence) if self.shared_lines else (None, None)
         if self.line_net is not None and lx is not None:
             lo = self.line_net(flipped_batch(lx) if flip else lx)

@@ -10,7 +10,7 @@ import numpy as np
 
 from pitchcal.pitch import FLIP_KEYPOINTS, FLIP_LINES, NUM_KEYPOINTS, ROTATE_KEYPOINTS
 
-__all__ = ["FLIP_ROTATE_KEYPOINTS", "flipped_batch", "merge_keypoint_flip", "merge_line_flip"]
+__all__ = ["FLIP_ROTATE_KEYPOINTS", "flipped_batch", "merge_flipped", "merge_keypoint_flip", "merge_line_flip"]
 
 FLIP_ROTATE_KEYPOINTS = FLIP_KEYPOINTS[ROTATE_KEYPOINTS]
 """(57,) the mirror's relabelling under the 180° remap (views along the pitch's long axis)."""
@@ -23,24 +23,33 @@ def flipped_batch(x: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate([x, x[..., ::-1]]))
 
 
-def merge_keypoint_flip(both: np.ndarray, n: int) -> np.ndarray:
+def merge_keypoint_flip(both: np.ndarray, n: int, *, in_place: bool = False) -> np.ndarray:
     """The direct (first ``n``) and mirrored (last ``n``) keypoint maps (2n, 58, h, w) -> their average (n, 58, h, w),
-    relabelled.
+    relabelled (:func:`merge_flipped`); ``in_place``: written over ``both[:n]``, which is returned."""
+    return merge_flipped(both[:n], both[n:], out=both[:n] if in_place else None)
+
+
+def merge_flipped(direct: np.ndarray, mirrored: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Direct keypoint maps (n, 58, h, w) and the maps of their mirrors (the mirrors' pass, not flipped back) ->
+    their average, relabelled, in ``out`` (may be ``direct``; default a new array).
 
     Which relabelling (left <-> right, or the 180° remap on top) agrees better with the direct maps is read from
     the inner products of each direct map with the mirrored map it would be averaged with, summed over the points;
     the maps are then permuted once, by the chosen relabelling, so the two never split one point between two
-    labels. (57 inner products per relabelling, not the full 57 x 57 Gram matrix: the same sums, 30x less work.)"""
+    labels. (57 inner products per relabelling, not the full 57 x 57 Gram matrix: the same sums, 30x less work.)
+    The mirrored maps are flipped back one channel at a time and the sum is made channel by channel: a copy of
+    the whole maps (7.5 MB an image at 480 x 270) lands in fresh memory, whose page faults cost more than the
+    merge (in video, where most keyframes of a hard view get the flip test)."""
     k = NUM_KEYPOINTS
-    direct = np.ascontiguousarray(both[:n])
-    back = np.ascontiguousarray(both[n:, :, :, ::-1])  # the mirrors' maps flipped back
-    flat_d = direct.reshape(n, k + 1, -1)
-    flat_b = back.reshape(n, k + 1, -1)
-    merged = np.empty_like(direct)
-    for b in range(n):
-        agree_f = sum(float(np.dot(flat_d[b, i], flat_b[b, j])) for i, j in enumerate(FLIP_KEYPOINTS))
-        agree_r = sum(float(np.dot(flat_d[b, i], flat_b[b, j])) for i, j in enumerate(FLIP_ROTATE_KEYPOINTS))
-        np.add(direct[b], back[b, _FLIP_ROTATE_ALL if agree_r > agree_f else _FLIP_ALL], out=merged[b])
+    merged = np.empty_like(direct) if out is None else out
+    for b in range(len(direct)):
+        d = direct[b].reshape(k + 1, -1)
+        back = [np.ravel(mirrored[b, j, :, ::-1]) for j in range(k)]
+        agree_f = sum(float(np.dot(d[i], back[j])) for i, j in enumerate(FLIP_KEYPOINTS))
+        agree_r = sum(float(np.dot(d[i], back[j])) for i, j in enumerate(FLIP_ROTATE_KEYPOINTS))
+        perm = _FLIP_ROTATE_ALL if agree_r > agree_f else _FLIP_ALL
+        for i, j in enumerate(perm):
+            np.add(direct[b, i], mirrored[b, j, :, ::-1], out=merged[b, i])
     merged *= np.float32(0.5)
     return merged
 
