@@ -189,3 +189,32 @@ def test_a_stretch_without_a_camera_goes_to_the_model_as_one_batch_in_two_thread
     assert [r.index for r in second] == list(range(8, 16)) and det.followed == 0
     assert sorted(ix for _, ix in oracle.calls) == [[8, 9, 10, 11], [12, 13, 14, 15]]
     assert len({name for name, _ in oracle.calls}) == 2
+
+
+def test_the_follower_takes_the_pipelines_signatures(tmp_path, monkeypatch):
+    """Given the frames' cut signatures (the video pipeline makes them for raw.jsonl), the follower does not make
+    them again, and schedules the same keyframes with the same results; a cut in the signatures makes a keyframe."""
+    import pitchcal.video.follow as follow
+    from pitchcal.video.cuts import frame_signature
+
+    cams, _ = gt_sequence(12, shots=((0.0, 50.0, -14.0, 8.0),))
+    path = write_video(tmp_path / "sig.mp4", cams)
+    imgs = [img for _, _, img in iter_video(path)]
+    truth = [FrameCalibration(i, c, 0.9, None, None, on_marking=0.9) for i, c in enumerate(cams)]
+    own = KeyframeDetector(OracleDetector(truth), FollowConfig(every=6))
+    want = own(imgs[:6]) + own(imgs[6:])
+    sigs = [frame_signature(im) for im in imgs]
+
+    def no_signature(_img):
+        raise AssertionError("signature made again")
+
+    monkeypatch.setattr(follow, "frame_signature", no_signature)
+    oracle = OracleDetector(truth)
+    given = KeyframeDetector(oracle, FollowConfig(every=6))
+    got = given(imgs[:6], None, sigs[:6]) + given(imgs[6:], None, sigs[6:])
+    assert [r.to_record() for r in got] == [r.to_record() for r in want]
+    assert (given.keyframes, given.followed) == (own.keyframes, own.followed)
+    cut = KeyframeDetector(OracleDetector(truth), FollowConfig(every=6))
+    jumped = [*sigs[:3], *(s + 10.0 for s in sigs[3:6])]
+    cut(imgs[:6], None, jumped)
+    assert cut.keyframes == 2  # the first frame and the cut at frame 3

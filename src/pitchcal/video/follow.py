@@ -106,6 +106,7 @@ class KeyframeDetector:
     ``concurrent`` detector gets such a call in two halves, one in a second thread (:meth:`_model`)."""
 
     takes_evidence = True  # the video pipeline's marking evidence of each frame (pitchcal.video.pipeline.Detector)
+    takes_signatures = True  # ... and its cut signatures (made for raw.jsonl anyway: not made twice)
 
     def __init__(self, detect: Callable[[list[np.ndarray]], list[FrameCalibration]], config: FollowConfig) -> None:
         self.detect = detect
@@ -117,16 +118,20 @@ class KeyframeDetector:
         self.skipped = 0
 
     def __call__(
-        self, frames: list[np.ndarray], evidence: list[MarkingEvidence] | None = None
+        self,
+        frames: list[np.ndarray],
+        evidence: list[MarkingEvidence] | None = None,
+        signatures: list[np.ndarray] | None = None,
     ) -> list[FrameCalibration]:
         """One batch, in order: the model on its scheduled keyframes in one call, the others followed; the
         frames where following fails (and those after them up to the next keyframe) in a second model call.
-        ``evidence``: each frame's marking evidence (:func:`pitchcal.video.check.check_evidence`), made here when
-        not given."""
+        ``evidence``: each frame's marking evidence (:func:`pitchcal.video.check.check_evidence`) and
+        ``signatures`` its :func:`~pitchcal.video.cuts.frame_signature`, made here when not given."""
         ev = list(evidence) if evidence else [check_evidence(f) for f in frames]
+        sigs = list(signatures) if signatures else [frame_signature(f) for f in frames]
         st, cfg = self.state, self.config
         sampled = st.without_pitch >= cfg.no_pitch_after and cfg.no_pitch_every > 1
-        keys, cut = self._schedule(frames)
+        keys, cut = self._schedule(sigs)
         out: list[FrameCalibration | None] = [None] * len(frames)
         if sampled and not cut and len(keys) == len(frames):  # a stretch without a pitch goes on: sample it
             keys = self._sample(frames, ev, out)
@@ -176,7 +181,7 @@ class KeyframeDetector:
         self.skipped += len(rest)
         return []
 
-    def _schedule(self, frames: list[np.ndarray]) -> tuple[list[int], bool]:
+    def _schedule(self, signatures: list[np.ndarray]) -> tuple[list[int], bool]:
         """Positions of the batch's keyframes, and whether the batch holds a cut: the video's first frame, every
         ``every``-th since the last keyframe and cuts (a signature jump from the previous frame); all of them when
         there is no camera to follow into the batch (a stretch the model gave no confident camera on mostly goes
@@ -187,8 +192,7 @@ class KeyframeDetector:
         since = st.since_key
         lost = st.camera is None and st.signature is not None  # the video's first frame: nothing is known yet
         any_cut = False
-        for i, img in enumerate(frames):
-            sig = frame_signature(img)
+        for i, sig in enumerate(signatures):
             cut = st.signature is not None and signature_distance(st.signature, sig) > cfg.cut_distance
             any_cut |= cut
             st.signature = sig

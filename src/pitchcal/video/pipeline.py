@@ -48,7 +48,9 @@ Detector = Callable[[list[np.ndarray]], list[FrameCalibration]]
 """Calibrates a batch of BGR frames; returns one result per frame (index/timestamp are set by the caller). A
 detector whose ``takes_evidence`` attribute is true is called as ``detect(frames, evidence)`` with each frame's
 marking evidence (:func:`pitchcal.video.check.check_evidence`), which the pipeline makes once per frame for the
-image check: the Calibrator's image refinement and the keyframe follower use it instead of making it again. One
+image check: the Calibrator's image refinement and the keyframe follower use it instead of making it again; one
+whose ``takes_signatures`` is true too (the follower) is called as ``detect(frames, evidence, signatures)`` with
+their cut signatures (:func:`pitchcal.video.cuts.frame_signature`, made for ``raw.jsonl`` anyway). One
 whose ``concurrent`` attribute is true may be called from two threads at once (the keyframe follower splits its
 model calls then)."""
 
@@ -339,7 +341,10 @@ def _detect_batch(detect: Detector, prep: _Prepared) -> _Done:
     pending = prep.frames
     frames = [p[2] for p in pending]
     try:
-        res = detect(frames, prep.evidence) if takes_evidence(detect) else detect(frames)  # type: ignore[call-arg]
+        if getattr(detect, "takes_signatures", False):  # the keyframe follower: its cuts from the same signatures
+            res = detect(frames, prep.evidence, prep.signatures)  # type: ignore[call-arg]
+        else:
+            res = detect(frames, prep.evidence) if takes_evidence(detect) else detect(frames)  # type: ignore[call-arg]
     except Exception as e:  # noqa: BLE001 - one failing batch must not lose the video
         log.exception("detector failed on frames %d..%d", pending[0][0], pending[-1][0])
         res = [
