@@ -203,6 +203,7 @@ def main() -> int:
         p, r = cut_precision_recall(cuts, meta["cuts"], tolerance=1)
         # per true shot: stabilised vs per-frame Acc@5 on the frames where both have a camera
         shots_ok = shots_n = 0
+        shot_acc: list[str] = []  # per true shot: per-frame -> stabilised Acc@5 on the frames both have a camera
         for k in range(len(meta["cuts"]) + 1):
             idx = [i for i in range(len(cams)) if shot_of[i] == k and raw[i] is not None and smooth[i] is not None]
             if not idx:
@@ -211,6 +212,7 @@ def main() -> int:
             per = np.mean([acc5(raw[i], anns[i], wh) for i in idx])
             stab = np.mean([acc5(smooth[i], anns[i], wh) for i in idx])
             shots_ok += stab >= per - 1e-9
+            shot_acc.append(f"{per:.4f} -> {stab:.4f}")
         tot["shots_ok"].append(shots_ok)
         tot["shots_n"].append(shots_n)
         comp_raw = np.mean([c is not None for c in raw])
@@ -221,7 +223,8 @@ def main() -> int:
             f"Acc@5 per-frame {np.mean(a_raw):.3f} (completeness {comp_raw:.3f}) -> stabilised {np.mean(a_smooth):.3f} "
             f"(same frames {np.mean(a_same):.3f}, filled {np.mean(a_filled) if a_filled else float('nan'):.3f} "
             f"on {len(a_filled)}, completeness {comp_smooth:.3f}, {comp_plaus:.3f} in the shots with a plausible "
-            f"camera; low-agreement shots {low}; stabilised >= per-frame on {shots_ok}/{shots_n} shots"
+            f"camera; low-agreement shots {low}; stabilised >= per-frame on {shots_ok}/{shots_n} shots "
+            f"({', '.join(shot_acc)})"
             + (f"; image check {checked.to_dict()}" if checked is not None else "")
             + ")"
             + (f"; model {fps:.1f} frames/s" if args.detector == "model" else ""),
