@@ -220,7 +220,7 @@ def main() -> int:
         print(
             f"seed {s}: {len(cams)} frames, {len(meta['cuts'])} cuts (found {cuts} vs {meta['cuts']}: P {p:.2f} R {r:.2f}); "
             f"jitter {j_raw:.2f} -> {j_smooth:.2f} px ({100 * (1 - j_smooth / j_raw):.0f} % less); "
-            f"Acc@5 per-frame {np.mean(a_raw):.3f} (completeness {comp_raw:.3f}) -> stabilised {np.mean(a_smooth):.3f} "
+            f"Acc@5 per-frame {np.mean(a_raw):.4f} (completeness {comp_raw:.3f}) -> stabilised {np.mean(a_smooth):.4f} "
             f"(same frames {np.mean(a_same):.3f}, filled {np.mean(a_filled) if a_filled else float('nan'):.3f} "
             f"on {len(a_filled)}, completeness {comp_smooth:.3f}, {comp_plaus:.3f} in the shots with a plausible "
             f"camera; low-agreement shots {low}; stabilised >= per-frame on {shots_ok}/{shots_n} shots "

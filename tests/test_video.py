@@ -272,7 +272,11 @@ def test_truncated_faststart_mp4_keeps_what_was_decoded(tmp_path, clip):
     assert summary.frames_decoded == summary.frames_processed == n_complete
     lines = [json.loads(x) for x in (out / "cameras.jsonl").read_text().splitlines()]
     assert [r["index"] for r in lines] == list(range(n_complete))
-    assert all(r["camera"] is not None for r in lines)  # stabilised and filled like a whole clip
+    # stabilised and filled like a whole clip up to the last decoded frame with a camera: past it nothing is
+    # extrapolated (where the cut falls moves with the encoder's bytes, which differ between runs)
+    last = max(i for i in range(n_complete) if res[i].camera is not None)
+    assert all(r["camera"] is not None for r in lines[: last + 1])
+    assert all(r["camera"] is None for r in lines[last + 1 :])
     s = json.loads((out / "summary.json").read_text())
     assert s["truncated"] is True and s["frames_decoded"] == n_complete and s["error"] == summary.error
 
