@@ -35,7 +35,7 @@ from pitchcal.video.follow import FollowConfig, KeyframeDetector
 from pitchcal.video.io import VideoError, VideoInfo, VideoReader, probe_video
 from pitchcal.video.narrow import stabilise_checked
 from pitchcal.video.overlay import write_overlay_video
-from pitchcal.video.records import FrameCalibration, Shot, StableFrame, takes_evidence
+from pitchcal.video.records import FrameCalibration, Shot, StableFrame, takes_evidence, takes_signatures
 from pitchcal.video.shots import stabilise
 from pitchcal.video.timeline import write_timeline
 
@@ -341,7 +341,7 @@ def _detect_batch(detect: Detector, prep: _Prepared) -> _Done:
     pending = prep.frames
     frames = [p[2] for p in pending]
     try:
-        if getattr(detect, "takes_signatures", False):  # the keyframe follower: its cuts from the same signatures
+        if takes_signatures(detect):  # the keyframe follower: its cuts from the same signatures
             res = detect(frames, prep.evidence, prep.signatures)  # type: ignore[call-arg]
         else:
             res = detect(frames, prep.evidence) if takes_evidence(detect) else detect(frames)  # type: ignore[call-arg]

@@ -23,7 +23,8 @@ log = logging.getLogger(__name__)
 
 FloatArray = np.ndarray
 
-__all__ = ["FloatArray", "FrameCalibration", "Shot", "StableFrame", "read_cameras_jsonl", "runs_concurrently", "takes_evidence"]
+__all__ = ["FloatArray", "FrameCalibration", "Shot", "StableFrame", "read_cameras_jsonl", "runs_concurrently", "takes_evidence",
+           "takes_signatures"]
 
 
 @dataclass
@@ -178,6 +179,12 @@ def takes_evidence(detect: Callable[..., Any]) -> bool:
     """Whether a video detector is to be given the frames' marking evidence too
     (:data:`pitchcal.video.pipeline.Detector`)."""
     return bool(getattr(detect, "takes_evidence", False))
+
+
+def takes_signatures(detect: Callable[..., Any]) -> bool:
+    """Whether a video detector is to be given the frames' cut signatures too, after their evidence (the keyframe
+    follower; :data:`pitchcal.video.pipeline.Detector`)."""
+    return bool(getattr(detect, "takes_signatures", False))
 
 
 def runs_concurrently(detect: Callable[..., Any]) -> bool:
