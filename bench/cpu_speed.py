@@ -8,7 +8,9 @@ flip test, calibration, the marking-pixel refinement, the files written) with th
 
 - **one image**: ``pitchcal calibrate IMG --out OUT``, wall time (what a user waits for one result);
 - **N frames** for each ``--frames`` N: ``pitchcal calibrate DIR --out OUT`` on N synthetic 960x540 frames (seed
-  990001, PNG, not timed), frames/s = N / wall time of the process.
+  990001, PNG, not timed), frames/s = N / wall time of the process;
+- and for each, the CPU seconds of the process (user + system, all its threads), whose ratio to the baseline's
+  moves less with the machine's load than the wall time's does.
 
 Each configuration runs once untimed first (a revision that exports its model to ONNX on first use does it then,
 into its own cache, as a user's second run finds it). Configurations take turns round after round, so a change
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -35,16 +38,21 @@ from _report import emit  # noqa: E402
 SEED = 990001
 
 
-def _pitchcal(src: Path, args: list[str], env_extra: dict[str, str]) -> float:
-    """Run the ``pitchcal`` script with ``src`` first on the path; its wall time (s)."""
+def _pitchcal(src: Path, args: list[str], env_extra: dict[str, str]) -> tuple[float, float]:
+    """Run the ``pitchcal`` script with ``src`` first on the path; its wall time and CPU time (user + system, all
+    its threads; s). The CPU time moves less with the machine's load than the wall time does: a run that waits
+    for a busy CPU spends the same CPU seconds, only later."""
     script = Path(sys.executable).with_name("pitchcal")
     env = {**os.environ, "PYTHONPATH": str(src), **env_extra}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     res = subprocess.run([str(script), *args], env=env, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if res.returncode != 0:
         raise RuntimeError(f"pitchcal {' '.join(args)} failed ({res.returncode}):\n{res.stderr[-3000:]}")
-    return wall
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
 
 
 def _stages(out: Path) -> dict[str, float]:
@@ -115,16 +123,18 @@ def main() -> int:
         _pitchcal(src, ["calibrate", str(one), "--out", str(tmp / "warm"), *extra], env_of[label])
     load = os.getloadavg()
     walls: dict[tuple[str, str], list[float]] = {}
+    cpus: dict[tuple[str, str], list[float]] = {}
     last_out: dict[tuple[str, str], Path] = {}
     jobs = [("1 image", one)] + [(f"{n} frames", dirs[n]) for n in args.frames]
     for r in range(args.rounds):
         for job, inp in jobs:
             for k, (label, src, extra) in enumerate(configs):
                 out = tmp / f"out_{k}_{job.replace(' ', '')}_{r}"
-                w = _pitchcal(src, ["calibrate", str(inp), "--out", str(out), *extra], env_of[label])
+                w, c = _pitchcal(src, ["calibrate", str(inp), "--out", str(out), *extra], env_of[label])
                 walls.setdefault((job, label), []).append(w)
+                cpus.setdefault((job, label), []).append(c)
                 last_out[(job, label)] = out
-                print(f"round {r + 1} {job} {label}: {w:.2f} s", file=sys.stderr)
+                print(f"round {r + 1} {job} {label}: {w:.2f} s, {c:.2f} CPU s", file=sys.stderr)
     lines = [
         f"# `pitchcal calibrate` end to end on the CPU, this tree against {rev} (`bench/cpu_speed.py`)",
         "",
@@ -132,23 +142,26 @@ def main() -> int:
         f"image refinement, batch 4); synthetic 960x540 frames (seed {SEED}, PNG); machine: {os.cpu_count()} CPUs, "
         f"load average {load[0]:.2f} / {load[1]:.2f} before the runs, {os.getloadavg()[0]:.2f} after.",
         "",
-        "| run | job | wall s (median) | each round | frames/s | vs starting commit | model ms/frame "
-        "| calibration + refinement ms/frame | Score | cameras |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| run | job | wall s (median) | each round | frames/s | vs starting commit | CPU s (median; ratio) "
+        "| model ms/frame | calibration + refinement ms/frame | Score | cameras |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for job, _ in jobs:
         n = 1 if job == "1 image" else int(job.split()[0])
         base_wall = float(np.median(walls[(job, configs[0][0])]))
+        base_cpu = float(np.median(cpus[(job, configs[0][0])]))
         for label, *_ in configs:
             ws = walls[(job, label)]
             med = float(np.median(ws))
             out = last_out[(job, label)]
             st = _stages(out)
             ratio = f"{med / base_wall:.2f}x wall" if n == 1 else f"{base_wall / med:.2f}x frames/s"
+            cpu = float(np.median(cpus[(job, label)]))
             score = "-" if n == 1 else f"{_score(out, frames[:n]):.4f}"
             lines.append(
                 f"| {label} | {job} | {med:.2f} | {', '.join(f'{w:.2f}' for w in ws)} | {n / med:.2f} | {ratio} | "
-                f"{st['model']:.0f} | {st['calibrate'] + st['refine_image']:.0f} | {score} | "
+                f"{cpu:.2f} ({cpu / base_cpu:.2f}x) | {st['model']:.0f} | {st['calibrate'] + st['refine_image']:.0f} | "
+                f"{score} | "
                 f"{len(list(out.glob('camera_*.json')))} |"
             )
     emit(lines, args.markdown)
