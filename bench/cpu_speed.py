@@ -10,7 +10,8 @@ flip test, calibration, the marking-pixel refinement, the files written) with th
 - **N frames** for each ``--frames`` N: ``pitchcal calibrate DIR --out OUT`` on N synthetic 960x540 frames (seed
   990001, PNG, not timed), frames/s = N / wall time of the process;
 - and for each, the CPU seconds of the process (user + system, all its threads), whose ratio to the baseline's
-  moves less with the machine's load than the wall time's does.
+  moves less with the machine's load than the wall time's does (the processes of ``--workers`` would be left out:
+  they are children of multiprocessing's fork server; no configuration here uses them).
 
 Each configuration runs once untimed first (a revision that exports its model to ONNX on first use does it then,
 into its own cache, as a user's second run finds it). Configurations take turns round after round, so a change

@@ -73,7 +73,8 @@ def first_frames(src: Path, n: int, out: Path) -> Path:
 def run_video(video: Path, run_dir: Path, src_tree: Path, extra: list[str]) -> tuple[float, float, int]:
     """``pitchcal video`` from ``src_tree`` -> (frames/s from its summary, CPU seconds of the whole process
     (start-up included), exit code). CPU seconds compare codes on a machine whose load changes (wall-clock
-    frames/s then depend on the other jobs)."""
+    frames/s then depend on the other jobs). They leave out the processes of ``--workers``: those are children of
+    multiprocessing's fork server, and ``RUSAGE_CHILDREN`` counts only children that were waited for."""
     path = [str(src_tree / "src")] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(path))  # the tree first; the rest (e.g. matplotlib) after
     cmd = [*PITCHCAL, "video", str(video), "--out", str(run_dir)]
