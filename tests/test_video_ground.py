@@ -22,6 +22,48 @@ def test_smooth_points_keeps_a_quadratic_track():
     assert np.abs(sm - uv).max() < 1.0  # the ends: a local line
 
 
+def _smoothed_by_definition(uv, w, win, degree):
+    """smooth_points point by point: the tricube-weighted polynomial fit over the frame's window, evaluated at it."""
+    t_n, p_n = uv.shape[:2]
+    out = np.full((t_n, p_n, 2), np.nan)
+    for t in range(t_n):
+        for p in range(p_n):
+            os_, ws = [], []
+            for o in range(-int(win[t]), int(win[t]) + 1):
+                if 0 <= t + o < t_n and np.isfinite(uv[t + o, p]).all() and w[t + o] > 0:
+                    os_.append(o)
+                    ws.append((1 - abs(o / (win[t] + 1)) ** 3) ** 3 * w[t + o])
+            if not os_:
+                continue
+            o, k = np.array(os_), np.array(ws)
+            left, right = (o < 0).sum(), (o > 0).sum()
+            deg = 2 if left >= 2 and right >= 2 and degree >= 2 else 1 if left + right >= 2 else 0
+            u = o / (win[t] + 1)
+            a = np.vander(u, deg + 1, increasing=True) * np.sqrt(k)[:, None]
+            coef = np.linalg.lstsq(a, uv[t + o, p] * np.sqrt(k)[:, None], rcond=None)[0]
+            out[t, p] = coef[0]
+    return out
+
+
+@pytest.mark.parametrize("degree", [1, 2])
+def test_smooth_points_is_the_local_weighted_fit_point_by_point(degree):
+    """The moments summed over sliding windows and the closed-form quadratic give each point's weighted fit over its
+    frame's own window: quadratic, line or mean as its neighbours allow, NaN without any (gaps, zero weights)."""
+    rng = np.random.default_rng(7)
+    t_n, p_n = 25, 6
+    uv = rng.normal(size=(t_n, p_n, 2)) * 40 + 200
+    uv[rng.random((t_n, p_n)) < 0.35] = np.nan
+    uv[5:12, 0] = np.nan  # a gap longer than a narrow window
+    w = rng.uniform(0.2, 1.0, t_n)
+    w[[3, 17]] = 0.0
+    win = np.where(rng.random(t_n) < 0.4, 2.0, 5.0)
+    sm, sup = smooth_points(uv, w, win, degree)
+    ref = _smoothed_by_definition(uv, w, win, degree)
+    assert np.array_equal(np.isnan(sm), np.isnan(ref)) and np.isnan(ref).any() and np.isfinite(ref).any()
+    assert np.nanmax(np.abs(sm - ref)) < 1e-8
+    assert np.array_equal(sup > 0, np.isfinite(ref).all(-1))
+
+
 def test_fit_camera_is_the_fit_with_scipys_own_differences():
     """The batched Jacobian takes SciPy's '2-point' steps: the same camera as SciPy's differences, and the truth
     back from a distorted, shifted start."""

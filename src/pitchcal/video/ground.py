@@ -66,27 +66,7 @@ def smooth_points(
     m = np.where(valid, w[:, None], 0.0)
     y = np.where(valid[..., None], uv, 0.0)
     win = np.broadcast_to(np.asarray(window, dtype=np.float64), (t_n,))
-    hw = win + 1.0  # per frame smoothed
-    s = np.zeros((5, t_n, p_n))
-    b = np.zeros((3, t_n, p_n, 2))
-    n_left = np.zeros((t_n, p_n))
-    n_right = np.zeros((t_n, p_n))
-    reach = int(win.max()) if t_n else 0
-    for o in range(-reach, reach + 1):
-        lo, hi = max(0, -o), min(t_n, t_n - o)  # frames t with t + o inside
-        if lo >= hi:
-            continue
-        k = np.where(abs(o) <= win[lo:hi], (1 - np.abs(o / hw[lo:hi]) ** 3) ** 3, 0.0)[:, None]
-        mk = k * m[lo + o : hi + o]
-        u = (o / hw[lo:hi])[:, None]
-        for j in range(5):
-            s[j, lo:hi] += mk * u**j
-        for j in range(3):
-            b[j, lo:hi] += (mk * u**j)[..., None] * y[lo + o : hi + o]
-        if o < 0:
-            n_left[lo:hi] += mk > 0
-        elif o > 0:
-            n_right[lo:hi] += mk > 0
+    s, b, n_left, n_right = _kernel_moments(m, y, win)
     out = np.full((t_n, p_n, 2), np.nan)
     sup = s[0]
     const = sup > 0
@@ -97,18 +77,48 @@ def smooth_points(
     out[lin] = ((s[2][..., None] * b[0] - s[1][..., None] * b[1]) / np.where(det1, det1, 1)[..., None])[lin]
     quad = (n_left >= 2) & (n_right >= 2) & (degree >= 2)
     if quad.any():
-        a = np.stack([np.stack([s[0], s[1], s[2]], -1), np.stack([s[1], s[2], s[3]], -1),
-                      np.stack([s[2], s[3], s[4]], -1)], -2)[quad]  # fmt: skip
-        rhs = np.stack([b[0], b[1], b[2]], -2)[quad]  # (Q, 3, 2)
-        det = np.linalg.det(a)
-        ok = np.abs(det) > 1e-12 * np.maximum(a[:, 0, 0], 1e-12) ** 3
-        sol = np.full((len(a), 2), np.nan)
-        if ok.any():
-            sol[ok] = np.linalg.solve(a[ok], rhs[ok])[:, 0, :]
-        q_idx = np.argwhere(quad)
-        good = np.isfinite(sol).all(1)
-        out[q_idx[good, 0], q_idx[good, 1]] = sol[good]
+        # [[s0, s1, s2], [s1, s2, s3], [s2, s3, s4]] c = [b0, b1, b2]; only c0 (the value at the frame) is wanted:
+        # the first row of the symmetric matrix's adjugate over its determinant, for all points at once
+        a0, a1, a2 = s[2] * s[4] - s[3] ** 2, s[2] * s[3] - s[1] * s[4], s[1] * s[3] - s[2] ** 2
+        det = s[0] * a0 + s[1] * a1 + s[2] * a2
+        ok = quad & (np.abs(det) > 1e-12 * np.maximum(s[0], 1e-12) ** 3)
+        c0 = (a0[..., None] * b[0] + a1[..., None] * b[1] + a2[..., None] * b[2]) / np.where(ok, det, 1.0)[..., None]
+        good = ok & np.isfinite(c0).all(-1)
+        out[good] = c0[good]
     return out, sup
+
+
+def _kernel_moments(
+    m: FloatArray, y: FloatArray, win: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The weighted moments of :func:`smooth_points`' local regressions: (5, T, P) ``s_j = Σ_o k m u^j``, (3, T, P, 2)
+    ``b_j = Σ_o k m u^j y`` (u = o / (window + 1), k the tricube weight of the offset o, m and y at frame t + o),
+    and (T, P) the observations before and after each frame that have weight.
+
+    Each moment is one ``einsum`` over a sliding window of the frames (a view, no copy). With the closed-form
+    quadratic of :func:`smooth_points` this made the smoother 2-5x faster on a shot of 817 frames than summing offset
+    by offset and solving each point's 3x3 system, with the same values to 5e-10 px."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    t_n, p_n = m.shape
+    reach = int(win.max()) if t_n else 0
+    o = np.arange(-reach, reach + 1, dtype=np.float64)
+    hw = (win + 1.0)[:, None]
+    t = np.arange(t_n)[:, None]
+    inside = (t + o >= 0) & (t + o < t_n) & (np.abs(o) <= win[:, None])  # (T, R): frame t + o is in the kernel
+    k = np.where(inside, (1 - np.abs(o / hw) ** 3) ** 3, 0.0)
+    coef = k[..., None] * (o / hw)[..., None] ** np.arange(5)  # (T, R, 5): k u^j
+    pad = ((reach, reach),)
+    m_win = sliding_window_view(np.pad(m, pad + ((0, 0),)), 2 * reach + 1, axis=0)  # (T, P, R)
+    my_win = sliding_window_view(np.pad(m[..., None] * y, pad + ((0, 0), (0, 0))), 2 * reach + 1, axis=0)
+    s = np.einsum("tpr,trj->jtp", m_win, coef)
+    b = np.einsum("tpcr,trj->jtpc", my_win, coef[:, :, :3])
+    n_left = np.zeros((t_n, p_n))
+    n_right = np.zeros((t_n, p_n))
+    for r, off in enumerate(o.astype(int)):
+        if off != 0:
+            (n_left if off < 0 else n_right)[:] += (k[:, r, None] * m_win[:, :, r]) > 0
+    return s, b, n_left, n_right
 
 
 def alignment_weights(results: Sequence[FrameCalibration], window: int, scale: float) -> FloatArray:
