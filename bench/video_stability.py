@@ -203,7 +203,7 @@ def main() -> int:
         p, r = cut_precision_recall(cuts, meta["cuts"], tolerance=1)
         # per true shot: stabilised vs per-frame Acc@5 on the frames where both have a camera
         shots_ok = shots_n = 0
-        shot_acc: list[str] = []  # per true shot: per-frame -> stabilised Acc@5 on the frames both have a camera
+        shot_acc: list[str] = []  # each shot's 'per-frame -> stabilised'
         for k in range(len(meta["cuts"]) + 1):
             idx = [i for i in range(len(cams)) if shot_of[i] == k and raw[i] is not None and smooth[i] is not None]
             if not idx:

@@ -37,16 +37,19 @@ def merge_flipped(direct: np.ndarray, mirrored: np.ndarray, out: np.ndarray | No
     the inner products of each direct map with the mirrored map it would be averaged with, summed over the points;
     the maps are then permuted once, by the chosen relabelling, so the two never split one point between two
     labels. (57 inner products per relabelling, not the full 57 x 57 Gram matrix: the same sums, 30x less work.)
-    The mirrored maps are flipped back one channel at a time and the sum is made channel by channel: a copy of
-    the whole maps (7.5 MB an image at 480 x 270) lands in fresh memory, whose page faults cost more than the
-    merge (in video, where most keyframes of a hard view get the flip test)."""
+    The inner products read each image's mirrored maps flipped back into one buffer that serves the whole batch,
+    and the sum is made channel by channel from views: a copy of the whole maps per image (7.5 MB an image at
+    480 x 270) would land in fresh memory, whose page faults cost more than the merge (in video, where most
+    keyframes of a hard view get the flip test)."""
     k = NUM_KEYPOINTS
     merged = np.empty_like(direct) if out is None else out
+    back = np.empty((k, *mirrored.shape[2:]), dtype=mirrored.dtype)  # one image's maps flipped back, reused
+    flat_back = back.reshape(k, -1)
     for b in range(len(direct)):
         d = direct[b].reshape(k + 1, -1)
-        back = [np.ravel(mirrored[b, j, :, ::-1]) for j in range(k)]
-        agree_f = sum(float(np.dot(d[i], back[j])) for i, j in enumerate(FLIP_KEYPOINTS))
-        agree_r = sum(float(np.dot(d[i], back[j])) for i, j in enumerate(FLIP_ROTATE_KEYPOINTS))
+        np.copyto(back, mirrored[b, :k, :, ::-1])
+        agree_f = sum(float(np.dot(d[i], flat_back[j])) for i, j in enumerate(FLIP_KEYPOINTS))
+        agree_r = sum(float(np.dot(d[i], flat_back[j])) for i, j in enumerate(FLIP_ROTATE_KEYPOINTS))
         perm = _FLIP_ROTATE_ALL if agree_r > agree_f else _FLIP_ALL
         for i, j in enumerate(perm):
             np.add(direct[b, i], mirrored[b, j, :, ::-1], out=merged[b, i])
