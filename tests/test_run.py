@@ -286,6 +286,47 @@ def test_batched_pulls_lazily_and_keeps_the_short_tail() -> None:
         next(batched([1], 0))
 
 
+def test_read_ahead_makes_the_items_in_another_thread_a_bounded_way_ahead() -> None:
+    from pitchcal.run import read_ahead
+
+    made: list[tuple[int, int]] = []
+    closed = threading.Event()
+
+    def items():
+        try:
+            for i in range(50):
+                made.append((i, threading.get_ident()))
+                yield i
+        finally:
+            closed.set()
+
+    it = read_ahead(items(), 3)
+    assert next(it) == 0
+    time.sleep(0.2)  # the producer fills the queue, then waits
+    assert 2 <= len(made) <= 5  # the item given, up to 3 queued and one held by the blocked producer
+    assert {t for _, t in made} == {made[0][1]} and made[0][1] != threading.get_ident()
+    it.close()  # the consumer stops early: the producer stops and its generator is closed
+    assert closed.wait(2.0) and len(made) <= 6
+    assert list(read_ahead(iter(range(20)), 2)) == list(range(20))
+    with pytest.raises(ValueError, match="depth"):
+        next(read_ahead([1], 0))
+
+
+def test_read_ahead_raises_the_producers_error_where_its_item_would_be() -> None:
+    from pitchcal.run import read_ahead
+
+    def items():
+        yield 1
+        yield 2
+        raise OSError("cut short")
+
+    got = []
+    with pytest.raises(OSError, match="cut short"):
+        for x in read_ahead(items(), 4):
+            got.append(x)
+    assert got == [1, 2]
+
+
 def test_the_model_timing_leaves_out_the_wait_for_another_batchs_model_pass(tiny_kp):
     cal = Calibrator(tiny_kp, flip_test=False, backend="torch")
     model = cal.detector.keypoint_net

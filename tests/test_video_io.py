@@ -175,8 +175,9 @@ def test_kept_evidence_checks_as_the_images_do(tmp_path, sound_clip):
     stable, _ = stabilise(res, None, WH)
     images = [(i, img) for i, _, img in VideoReader(path).frames()]
     with EvidenceStore(tmp_path) as store:
-        for i, img in images:
-            store.append(i, check_evidence(img))
+        for i, img in images:  # a record made apart (as the pipeline's worker thread makes it) is the same
+            ev = check_evidence(img)
+            store.append(i, ev) if i % 2 else store.append_record(EvidenceStore.record(i, ev))
         assert store.count == N
         a = check_with_evidence(stable, res, store.items(), WH)
         again = [i for i, _ in store.items()]

@@ -22,7 +22,9 @@ import logging
 import math
 import multiprocessing as mp
 import os
+import queue
 import sys
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -206,6 +208,57 @@ def batched(items: Iterable[T], n: int) -> Iterator[list[T]]:
             chunk = []
     if chunk:
         yield chunk
+
+
+def read_ahead(items: Iterable[T], depth: int) -> Iterator[T]:
+    """``items``, made in a daemon thread up to ``depth`` ahead of the consumer: for a producer that releases the
+    GIL (a video decoder: FFmpeg decodes and converts the frames outside it) while the consuming thread is the
+    slow one. An exception of ``items`` is raised where its next item would have been; a consumer that stops early
+    (``close``, an exception of its own) stops the producer and closes it (its ``finally`` runs, in that thread).
+    """
+    if depth < 1:
+        raise ValueError(f"depth must be >= 1, got {depth}")
+    box: queue.Queue[tuple[int, Any]] = queue.Queue(depth)
+    stop = threading.Event()
+    item_, error_, end_ = 0, 1, 2
+
+    def put(entry: tuple[int, Any]) -> bool:
+        while not stop.is_set():
+            try:
+                box.put(entry, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce() -> None:
+        it = iter(items)
+        try:
+            for x in it:
+                if not put((item_, x)):
+                    break
+            else:
+                put((end_, None))
+        except BaseException as e:  # noqa: BLE001 - handed to the consumer, raised there
+            put((error_, e))
+        finally:
+            close = getattr(it, "close", None)
+            if close is not None:
+                close()
+
+    thread = threading.Thread(target=produce, name="pitchcal-read-ahead", daemon=True)
+    thread.start()
+    try:
+        while True:
+            kind, x = box.get()
+            if kind == end_:
+                break
+            if kind == error_:
+                raise x
+            yield x
+    finally:
+        stop.set()
+        thread.join()
 
 
 def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int) -> Iterator[R]:

@@ -173,9 +173,19 @@ class EvidenceStore:
         self.count = 0
 
     def append(self, index: int, ev: MarkingEvidence) -> None:
+        self.append_record(self.record(index, ev))
+
+    @classmethod
+    def record(cls, index: int, ev: MarkingEvidence) -> bytes:
+        """What :meth:`append` writes for the frame ``index``: made apart, so that another thread can compress it
+        (zlib releases the GIL) while the one appending goes on."""
         data = zlib.compress(np.ascontiguousarray(ev.strength, dtype=np.uint8).tobytes(), 1)
         h, w = ev.strength.shape
-        self._f.write(self._HEAD.pack(index, ev.threshold, h, w, len(data)) + data)
+        return cls._HEAD.pack(index, ev.threshold, h, w, len(data)) + data
+
+    def append_record(self, record: bytes) -> None:
+        """Append a :meth:`record`."""
+        self._f.write(record)
         self.count += 1
 
     def items(self) -> Iterator[tuple[int, MarkingEvidence]]:

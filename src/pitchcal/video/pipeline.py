@@ -27,7 +27,7 @@ import numpy.typing as npt
 from pitchcal._io import atomic_write, iter_jsonl, open_append
 from pitchcal.evidence import MarkingEvidence
 from pitchcal.pipeline.runs import RunKey, digest
-from pitchcal.run import batched, bound_heap, ordered_map
+from pitchcal.run import batched, bound_heap, ordered_map, read_ahead
 from pitchcal.video.check import EvidenceStore, check_evidence
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature
@@ -283,7 +283,7 @@ def _calibrate_frames(
 
     def fresh() -> Iterator[tuple[int, float, np.ndarray]]:
         """The decoded frames not in ``raw`` yet (the evidence of those already there is made here)."""
-        for idx, ts, img in reader.frames(every):
+        for idx, ts, img in read_ahead(reader.frames(every), batch):  # decoding beside this thread's work
             order.append(idx)
             if not raw.has(idx):
                 yield idx, ts, img
@@ -292,19 +292,19 @@ def _calibrate_frames(
 
     needs_evidence = store is not None or takes_evidence(detect)
     batches = batched(fresh(), batch)
+    prepare = functools.partial(_prepare, needs_evidence, store is not None)
     if stateful:
-        ready = ordered_map(functools.partial(_prepare, needs_evidence), batches, 2)
+        ready = ordered_map(prepare, batches, 2)
         done: Iterator[_Done] = (_detect_batch(detect, p) for p in ready)
     else:
-        work = functools.partial(_detect_prepared, detect, needs_evidence)
-        done = ordered_map(work, batches, workers)
+        done = ordered_map(functools.partial(_detect_prepared, detect, prepare), batches, workers)
     with open_append(raw.path) as f:
         for prep, res in done:
             for (idx, ts, _), r, sig in zip(prep.frames, res, prep.signatures, strict=True):
                 raw.append(f, replace(r, index=idx, timestamp=ts), sig)
             if store is not None:
-                for (idx, _, _), ev in zip(prep.frames, prep.evidence, strict=True):
-                    store.append(idx, ev)
+                for record in prep.records:
+                    store.append_record(record)
             f.flush()
             os.fsync(f.fileno())
             if progress is not None:
@@ -320,19 +320,22 @@ class _Prepared:
     frames: Pending
     signatures: list[npt.NDArray[np.float32]]
     evidence: list[MarkingEvidence]
+    records: list[bytes]  # the evidence as the store keeps it (EvidenceStore.record), when there is a store
 
 
 _Done = tuple[_Prepared, list[FrameCalibration]]
 
 
-def _prepare(with_evidence: bool, pending: Pending) -> _Prepared:
-    return _Prepared(pending, [frame_signature(p[2]) for p in pending],
-                     [check_evidence(p[2]) for p in pending] if with_evidence else [])  # fmt: skip
+def _prepare(with_evidence: bool, for_store: bool, pending: Pending) -> _Prepared:
+    """Signatures, evidence and its store records of a batch: in a worker thread, beside the detector's thread."""
+    evidence = [check_evidence(p[2]) for p in pending] if with_evidence else []
+    records = [EvidenceStore.record(p[0], ev) for p, ev in zip(pending, evidence, strict=True)] if for_store else []
+    return _Prepared(pending, [frame_signature(p[2]) for p in pending], evidence, records)
 
 
-def _detect_prepared(detect: Detector, with_evidence: bool, pending: Pending) -> _Done:
-    """:func:`_prepare` and :func:`_detect_batch` of one batch in one worker thread."""
-    return _detect_batch(detect, _prepare(with_evidence, pending))
+def _detect_prepared(detect: Detector, prepare: Callable[[Pending], _Prepared], pending: Pending) -> _Done:
+    """``prepare`` and :func:`_detect_batch` of one batch in one worker thread."""
+    return _detect_batch(detect, prepare(pending))
 
 
 def _detect_batch(detect: Detector, prep: _Prepared) -> _Done:
