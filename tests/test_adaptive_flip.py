@@ -71,6 +71,39 @@ def test_only_the_images_in_doubt_are_mirrored_and_they_get_the_flip_tests_resul
     assert all(r.mirrored for r in flipped) and not any(r.mirrored for r in alone)
 
 
+def test_mirror_first_gives_the_doubted_images_their_flip_test_result_without_the_direct_solve(
+    images: list[np.ndarray], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``mirror_first`` (the keyframe follower's, on views it expects doubt on): the images with enough keypoints
+    are solved once, on the flip test's keypoints, with the same result the adaptive flip test gives them when it
+    doubts them; an image with too few keypoints (the grey frame) is solved on its direct pass as before."""
+    from pitchcal.pipeline.solver import FrameSolver
+
+    cal = Calibrator(flip_below=0.999)  # nearly sure to doubt every image with enough keypoints
+    plain = cal.calibrate_batch(images)
+    assert cal.flip_adaptive and [r.mirrored for r in plain] == [True] * (len(images) - 1) + [False]
+    solves: list[str] = []
+    orig = FrameSolver.solve
+
+    def counted(self, name, *a, **k):  # type: ignore[no-untyped-def]
+        solves.append(name)
+        return orig(self, name, *a, **k)
+
+    monkeypatch.setattr(FrameSolver, "solve", counted)
+    ids = [str(i) for i in range(len(images))]
+    got = cal.calibrate_batch(images, ids=ids, mirror_first=True)
+    assert sorted(solves) == sorted(ids)  # one solve an image: none of a direct pass thrown away
+    assert [r.mirrored for r in got] == [r.mirrored for r in plain] and got[-1].reason == "TOO_FEW_POINTS"
+    for g, p in zip(got, plain, strict=True):
+        assert g.reason == p.reason and g.confidence == p.confidence
+        assert (g.camera is None) == (p.camera is None)
+        if g.camera is not None:
+            assert g.camera.to_dict() == p.camera.to_dict()
+    solves.clear()
+    cal.calibrate_batch(images, ids=ids)
+    assert len(solves) == len(images) + sum(r.mirrored for r in plain)  # without it: the direct solve first
+
+
 def test_flip_below_bounds_and_no_image_refinement(images: list[np.ndarray]) -> None:
     """0: only the images without a camera are mirrored (not those with too few keypoints for one); without the
     image refinement there is no image confidence to select with, so every image is."""

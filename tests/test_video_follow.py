@@ -65,7 +65,7 @@ def test_a_stretch_without_a_pitch_is_sampled_until_the_model_finds_one(tmp_path
     oracle = OracleDetector(res)
     summary = process_video(path, tmp_path / "out", oracle, keyframes=FollowConfig(every=8))
     assert sorted(oracle.seen) == [*range(8), 11, 15, 19, 23, *range(24, 32), 39]
-    assert summary.keyframes == {"model": 21, "followed": 7, "skipped": 12}
+    assert summary.keyframes == {"model": 21, "followed": 7, "skipped": 12, "mirror_first": 0}
     assert summary.with_camera_per_frame == 11 and summary.reasons["SKIPPED_NO_PITCH"] == 12
     raw = [json.loads(line) for line in (tmp_path / "out" / "raw.jsonl").read_text().splitlines()][1:]
     assert [r["index"] for r in raw if r["camera"] is not None] == list(range(29, 40))
@@ -135,7 +135,7 @@ def test_each_frames_marking_evidence_is_made_once_and_given_to_the_model(tmp_pa
     path = write_video(tmp_path / "pan.mp4", cams)
     oracle = _TakesEvidence([FrameCalibration(i, c, 0.9, None, None, on_marking=0.9) for i, c in enumerate(cams)])
     summary = process_video(path, tmp_path / "out", oracle, keyframes=FollowConfig(every=4), batch=4)
-    assert summary.keyframes == {"model": 3, "followed": 9, "skipped": 0}
+    assert summary.keyframes == {"model": 3, "followed": 9, "skipped": 0, "mirror_first": 0}
     assert len(made) == 12  # following, the image check and the model's frames share one evidence each
     frames = [img for _, _, img in iter_video(path)]
     for i, ev in oracle.evidence.items():
@@ -218,3 +218,55 @@ def test_the_follower_takes_the_pipelines_signatures(tmp_path, monkeypatch):
     jumped = [*sigs[:3], *(s + 10.0 for s in sigs[3:6])]
     cut(imgs[:6], None, jumped)
     assert cut.keyframes == 2  # the first frame and the cut at frame 3
+
+
+class _DoubtingOracle(OracleDetector):
+    """An oracle with the Calibrator's adaptive flip test threshold: it records which calls were told to expect
+    doubt (``mirror_first``)."""
+
+    flip_below = 0.9
+
+    def __init__(self, results: list[FrameCalibration]) -> None:
+        super().__init__(results)
+        self.told: list[tuple[list[int], bool]] = []
+
+    def __call__(self, frames: list[np.ndarray], mirror_first: bool = False) -> list[FrameCalibration]:  # type: ignore[override]
+        out = super().__call__(frames)
+        self.told.append((self.seen[-len(frames):], mirror_first))
+        return out
+
+
+def test_after_eight_doubted_model_frames_the_detector_is_told_to_expect_doubt(tmp_path):
+    """Frames 0-15: cameras below flip_below (doubted); 16-19: too few keypoints (not judged, no reset); 20-23: no
+    camera for another reason (doubted); from 24 on: confident cameras, which end it. Every frame is a keyframe here
+    (a camera below min_confidence is not followed), one at a time."""
+    cams, _ = gt_sequence(32, shots=((0.0, 50.0, -14.0, 8.0),))
+    path = write_video(tmp_path / "hard.mp4", cams)
+
+    def result(i: int) -> FrameCalibration:
+        if i < 16:
+            return FrameCalibration(i, cams[i], 0.05, None, None, on_marking=0.5)
+        if i < 20:
+            return FrameCalibration(i, None, 0.0, None, "TOO_FEW_POINTS")
+        if i < 24:
+            return FrameCalibration(i, None, 0.0, None, "RMSE_TOO_HIGH")
+        return FrameCalibration(i, cams[i], 0.95, None, None, on_marking=0.9)
+
+    oracle = _DoubtingOracle([result(i) for i in range(32)])
+    det = KeyframeDetector(oracle, FollowConfig(every=4, no_pitch_after=100))
+    for _, _, img in iter_video(path):
+        det([img])
+    told = {i: first for which, first in oracle.told for i in which}
+    assert sorted(told) == [*range(25), 28]  # the model on every frame up to the first confident one, then followed
+    assert [i for i in sorted(told) if told[i]] == list(range(8, 25))  # from the 9th doubted frame to the sure one
+    assert det.mirror_first == 17
+    plain = OracleDetector([result(i) for i in range(32)])  # no flip_below: never told (and never given the word)
+    det = KeyframeDetector(plain, FollowConfig(every=4, no_pitch_after=100))
+    for _, _, img in iter_video(path):
+        det([img])
+    assert det.mirror_first == 0
+    never = _DoubtingOracle([result(i) for i in range(32)])
+    det = KeyframeDetector(never, FollowConfig(every=4, no_pitch_after=100, mirror_first_after=0))
+    for _, _, img in iter_video(path):
+        det([img])
+    assert not any(first for _, first in never.told)

@@ -201,6 +201,16 @@ class SolverConfig:
         if self.min_focal_px >= self.max_focal_px:
             raise ValueError("min_focal_px must be below max_focal_px")
 
+    @property
+    def usable_confidence(self) -> float:
+        """Keypoints above this confidence are usable: the lowest level any strategy of this config works at."""
+        return min((*self.conf_threshs, self.conf_thresh))
+
+    @property
+    def fewest_points(self) -> int:
+        """Fewer usable keypoints than this (lines filling none in) fail with TOO_FEW_POINTS."""
+        return max(self.min_points, 4)
+
     def with_overrides(self, overrides: Mapping[str, Any]) -> SolverConfig:
         """A copy with some fields replaced, each value type-checked against its field (the strict loader of
         :mod:`pitchcal.typed_config`: ``"55"`` is not a number, ``"no"`` not a bool); unknown keys and wrong types

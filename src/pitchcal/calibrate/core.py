@@ -385,7 +385,7 @@ def _choose(cameras: Sequence[Camera], costs: Sequence[float], judge: Judge | No
 
 def _usable(points: PointSet, config: SolverConfig) -> PointSet:
     """The points above the lowest confidence level any strategy of ``config`` uses."""
-    return points.with_mask(points.confidence > min((*config.conf_threshs, config.conf_thresh)))
+    return points.with_mask(points.confidence > config.usable_confidence)
 
 
 def _refine_diagnostics(outcome: RefineOutcome) -> dict[str, Any]:
@@ -400,7 +400,7 @@ def _refine_diagnostics(outcome: RefineOutcome) -> dict[str, Any]:
 
 def _point_set_problem(usable: PointSet, config: SolverConfig) -> FailReason | None:
     """Too few points, too few ground points, or collinear ground points."""
-    if usable.count < max(config.min_points, 4):
+    if usable.count < config.fewest_points:
         return FailReason.TOO_FEW_POINTS
     if usable.on_plane(Plane.GROUND).count < config.min_ground_points:
         return FailReason.DEGENERATE_PLANE

@@ -18,7 +18,7 @@ never exceptions; a missing or malformed weights file raises :class:`WeightsErro
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, overload
 
@@ -27,7 +27,7 @@ import numpy as np
 from pitchcal._lazy import prefetch
 from pitchcal.calibrate import FailReason, SolverConfig
 from pitchcal.evidence import MarkingEvidence
-from pitchcal.pipeline.detector import Detector
+from pitchcal.pipeline.detector import Detector, DirectPass
 from pitchcal.pipeline.images import MIN_IMAGE_SIDE, ImageInput, default_id, load_image
 from pitchcal.pipeline.result import ImageResult
 from pitchcal.pipeline.solver import DETECTOR_SOLVER, FrameSolver
@@ -203,6 +203,7 @@ class Calibrator:
         ids: Sequence[str] | None = None,
         solve_pool: Any = None,
         evidence: Sequence[MarkingEvidence] | None = None,
+        mirror_first: bool = False,
     ) -> list[ImageResult]:
         """A batch of images (arrays and/or paths, any sizes) -> one :class:`ImageResult` each, in order.
 
@@ -212,7 +213,10 @@ class Calibrator:
         Calibrator at once (the model passes take turns), which is how :mod:`pitchcal.run` pipelines batches.
         ``evidence``: each image's marking evidence (:func:`pitchcal.evidence.marking_evidence` of its calibration
         frame) when the caller made it already, so that the image refinement does not make it again (once for
-        both solves of an image the adaptive flip test doubts).
+        both solves of an image the adaptive flip test doubts). ``mirror_first``: with the adaptive flip test,
+        expect doubt: the images with enough keypoints for a camera get the flip test at once and one solve, of
+        its result, instead of a solve of the direct pass that the doubt would throw away (the keyframe
+        follower's choice on views where nearly every camera is doubted, :mod:`pitchcal.video.follow`).
         """
         n = len(images)
         names = list(ids) if ids is not None else [default_id(im, i) for i, im in enumerate(images)]
@@ -233,7 +237,8 @@ class Calibrator:
         step = self.detector.batch_size or max(1, len(imgs))
         for k in range(0, len(imgs), step):  # the kept maps of the adaptive flip test: one model batch at a time
             part = self._detect_and_solve(imgs[k : k + step], [names[i] for i in good[k : k + step]], solve_pool,
-                                          None if evidence is None else [evidence[i] for i in good[k : k + step]])
+                                          None if evidence is None else [evidence[i] for i in good[k : k + step]],
+                                          mirror_first)  # fmt: skip
             for i, res in zip(good[k : k + step], part, strict=True):
                 out[i] = res
         return [r for r in out if r is not None]
@@ -244,8 +249,10 @@ class Calibrator:
         names: list[str],
         solve_pool: Any,
         evidence: list[MarkingEvidence] | None = None,
+        mirror_first: bool = False,
     ) -> list[ImageResult]:
-        """One model batch -> its results; with :attr:`flip_adaptive`, the images in doubt get the flip test."""
+        """One model batch -> its results; with :attr:`flip_adaptive`, the images in doubt get the flip test
+        (``mirror_first``: the images with enough keypoints get it at once, :meth:`calibrate_batch`)."""
         det = self.detector
 
         def solve(ks: list[int], kps: np.ndarray, lines: np.ndarray | None) -> list[ImageResult]:
@@ -261,23 +268,49 @@ class Calibrator:
         else:
             kps, lines = det.detect(imgs)
         t_model = (time.perf_counter() - t0 - det.take_lock_wait()) / len(imgs)  # not another batch's turn
-        results = solve(list(range(len(imgs))), kps, lines)
-        for res in results:
+        first = self._enough_keypoints(kps) if direct is not None and mirror_first else []
+        rest = [i for i in range(len(imgs)) if i not in first]
+        results: list[ImageResult | None] = [None] * len(imgs)
+        if first:
+            self._mirrored_solve(imgs, direct, first, t_model, solve, results)  # type: ignore[arg-type]
+        direct_results = solve(rest, kps[rest], None if lines is None else lines[rest]) if rest else []
+        for i, res in zip(rest, direct_results, strict=True):
             res.timings["model"] = t_model
             res.mirrored = direct is None and det.flip_test
-        if direct is None:
-            return results
-        doubt = [i for i, r in enumerate(results)
-                 if r.reason != FailReason.TOO_FEW_POINTS.name and (r.camera is None or r.confidence < self.flip_below)]  # fmt: skip
-        if doubt:
-            t1 = time.perf_counter()
-            kps_m, lines_m = det.detect_mirrored(imgs, direct, doubt)
-            t_mirror = (time.perf_counter() - t1 - det.take_lock_wait()) / len(doubt)
-            for i, res in zip(doubt, solve(doubt, kps_m, lines_m), strict=True):
-                res.timings["model"] = t_model + t_mirror
-                res.mirrored = True
-                results[i] = res
-        return results
+            results[i] = res
+        if direct is not None:
+            doubt = [i for i in rest if (r := results[i]) is not None and r.reason != FailReason.TOO_FEW_POINTS.name
+                     and (r.camera is None or r.confidence < self.flip_below)]  # fmt: skip
+            if doubt:
+                self._mirrored_solve(imgs, direct, doubt, t_model, solve, results)
+        return [r for r in results if r is not None]
+
+    def _enough_keypoints(self, kps: np.ndarray) -> list[int]:
+        """The images whose direct pass found enough usable keypoints for the solver not to give up at once
+        (TOO_FEW_POINTS, which the flip test leaves alone; lines may still fill in those images' points)."""
+        cfg, fs = self.frame_solver.solver, self.frame_solver
+        conf = kps[:, :, 2]
+        usable = (conf >= fs.min_keypoint_confidence) & (conf > cfg.usable_confidence)
+        return [int(i) for i in np.flatnonzero(np.count_nonzero(usable, axis=1) >= cfg.fewest_points)]
+
+    def _mirrored_solve(
+        self,
+        imgs: list[np.ndarray],
+        direct: DirectPass,
+        which: list[int],
+        t_model: float,
+        solve: Callable[[list[int], np.ndarray, np.ndarray | None], list[ImageResult]],
+        results: list[ImageResult | None],
+    ) -> None:
+        """The flip test's mirrored pass for ``imgs[which]`` and their solves, into ``results``."""
+        det = self.detector
+        t1 = time.perf_counter()
+        kps_m, lines_m = det.detect_mirrored(imgs, direct, which)
+        t_mirror = (time.perf_counter() - t1 - det.take_lock_wait()) / len(which)
+        for i, res in zip(which, solve(which, kps_m, lines_m), strict=True):
+            res.timings["model"] = t_model + t_mirror
+            res.mirrored = True
+            results[i] = res
 
     def calibrate_keypoints(
         self,

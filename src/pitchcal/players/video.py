@@ -105,7 +105,13 @@ class CalibratorDetector:
     takes_evidence: bool = True
     concurrent: bool = True
 
-    def __call__(self, frames: list[Any], evidence: list[Any] | None = None) -> list[Any]:
+    @property
+    def flip_below(self) -> float | None:
+        """The adaptive flip test's threshold (its doubt: :class:`pitchcal.video.follow.FollowConfig`), or None
+        where the flip test is not adaptive."""
+        return float(self.calibrator.flip_below) if self.calibrator.flip_adaptive else None
+
+    def __call__(self, frames: list[Any], evidence: list[Any] | None = None, mirror_first: bool = False) -> list[Any]:
         from pitchcal.video import FrameCalibration
 
         return [
@@ -117,7 +123,8 @@ class CalibratorDetector:
                 reason=None if r.camera is not None else r.reason,
                 on_marking=_on_marking(r.image_refinement),
             )  # fmt: skip
-            for r in self.calibrator.calibrate_batch(frames, solve_pool=self.pool, evidence=evidence)
+            for r in self.calibrator.calibrate_batch(frames, solve_pool=self.pool, evidence=evidence,
+                                                     mirror_first=mirror_first)  # fmt: skip
         ]
 
 

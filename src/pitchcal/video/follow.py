@@ -28,12 +28,14 @@ frame's markings alone, it always fits them a little better, and it is no indepe
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from pitchcal.calibrate import FailReason
 from pitchcal.camera import Camera
 from pitchcal.evidence import (
     ImageRefineConfig,
@@ -52,6 +54,7 @@ SKIPPED_NO_PITCH = "SKIPPED_NO_PITCH: not calibrated, inside a stretch where the
 """The reason of a frame the model skipped in a stretch without a pitch (module docstring)."""
 
 _NO_KEYPOINTS = np.full((57, 3), np.nan)
+_TOO_FEW = FailReason.TOO_FEW_POINTS.name  # the reason of a model frame with too few keypoints for a camera
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,12 @@ class FollowConfig:
         no_pitch_after, no_pitch_every: after this many model frames in a row without a plausible camera
             (``min_confidence``), the model runs on every ``no_pitch_every``-th frame only, until one finds a
             plausible camera or a cut comes (module docstring); ``no_pitch_every=1``: on every frame.
+        mirror_first_after: after this many model frames in a row that the detector's adaptive flip test doubts
+            (a detector with ``flip_below``: no camera, or one below it), the next model frames get the flip test
+            at once and one solve (``mirror_first`` of :meth:`pitchcal.Calibrator.calibrate_batch`), until one is
+            not in doubt; 0: never. On hard views nearly every keyframe is doubted (338 of the 344 of a real clip
+            with enough keypoints), and the solve of the direct pass, which the doubt throws away, took 14% of
+            the run's CPU time (``bench/results/real_video.md``).
     """
 
     every: int = 8
@@ -87,6 +96,7 @@ class FollowConfig:
     hold_lens: bool = True
     no_pitch_after: int = 8
     no_pitch_every: int = 4
+    mirror_first_after: int = 8
 
 
 @dataclass
@@ -116,6 +126,8 @@ class KeyframeDetector:
         self.keyframes = 0
         self.followed = 0
         self.skipped = 0
+        self.mirror_first = 0  # model frames given the flip test at once
+        self._doubts: deque[bool] = deque(maxlen=max(1, config.mirror_first_after))
 
     def __call__(
         self,
@@ -207,22 +219,47 @@ class KeyframeDetector:
         """The model's results for ``frames[which]`` (given their evidence when the detector takes it). Several
         frames for a detector that may be called from two threads at once (``concurrent``, as the Calibrator's is)
         go in two halves, one in a second thread, so that one half's model pass overlaps the other's calibration
-        (what two batches in flight do for a run without keyframes)."""
+        (what two batches in flight do for a run without keyframes). After ``mirror_first_after`` model frames in
+        doubt, the detector is told to expect doubt (``mirror_first``, :class:`FollowConfig`)."""
         if not which:
             return []
         self.keyframes += len(which)
+        first = self._expect_doubt()
+        self.mirror_first += len(which) if first else 0
         if len(which) < 2 or not runs_concurrently(self.detect):
-            return self._call(frames, evidence, which)
-        half = (len(which) + 1) // 2
-        with ThreadPoolExecutor(1, thread_name_prefix="pitchcal-keyframes") as ex:
-            second = ex.submit(self._call, frames, evidence, which[half:])
-            return self._call(frames, evidence, which[:half]) + second.result()
+            out = self._call(frames, evidence, which, first)
+        else:
+            half = (len(which) + 1) // 2
+            with ThreadPoolExecutor(1, thread_name_prefix="pitchcal-keyframes") as ex:
+                second = ex.submit(self._call, frames, evidence, which[half:], first)
+                out = self._call(frames, evidence, which[:half], first) + second.result()
+        self._note_doubts(out)
+        return out
 
-    def _call(self, frames: list[np.ndarray], evidence: list[MarkingEvidence], which: list[int]) -> list[FrameCalibration]:
+    def _call(
+        self, frames: list[np.ndarray], evidence: list[MarkingEvidence], which: list[int], mirror_first: bool = False
+    ) -> list[FrameCalibration]:
         images = [frames[i] for i in which]
+        kwargs: dict[str, object] = {"mirror_first": True} if mirror_first else {}
         if takes_evidence(self.detect):
-            return self.detect(images, [evidence[i] for i in which])  # type: ignore[call-arg]
-        return self.detect(images)
+            return self.detect(images, [evidence[i] for i in which], **kwargs)  # type: ignore[call-arg]
+        return self.detect(images, **kwargs)  # type: ignore[call-arg]
+
+    def _expect_doubt(self) -> bool:
+        """Whether the last ``mirror_first_after`` model frames judged by the flip test were all in doubt."""
+        n = self.config.mirror_first_after
+        return n > 0 and len(self._doubts) == n and all(self._doubts)
+
+    def _note_doubts(self, results: list[FrameCalibration]) -> None:
+        """The flip test's doubt about each model result, in frame order: no camera (but for too few keypoints to
+        judge by) or a confidence below the detector's ``flip_below``; a detector without one is never told."""
+        below = getattr(self.detect, "flip_below", None)
+        if below is None:
+            return
+        for r in results:
+            if r.camera is None and r.reason == _TOO_FEW:
+                continue  # not judged: too few keypoints for a camera either way
+            self._doubts.append(r.camera is None or r.confidence < below)
 
     def _start_from(self, r: FrameCalibration, image: np.ndarray, ev: MarkingEvidence) -> None:
         """A model result becomes what the next frames follow (with its share on the markings)."""

@@ -185,7 +185,8 @@ def process_video(
             raise
         summary.frames_decoded = reader.decoded
         if follower is not None:
-            summary.keyframes = {"model": follower.keyframes, "followed": follower.followed, "skipped": follower.skipped}
+            summary.keyframes = {"model": follower.keyframes, "followed": follower.followed, "skipped": follower.skipped,
+                                 "mirror_first": follower.mirror_first}  # fmt: skip
         _note_truncation(summary, reader)
         results = [raw.results[i] for i in order if i in raw.results]
         sig_arr = (np.array([raw.signatures[i] for i in order if i in raw.results], dtype=np.float64)
