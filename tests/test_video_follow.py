@@ -7,6 +7,7 @@ import json
 import numpy as np
 
 from _video_helpers import WH, OracleDetector, gt_sequence, write_video
+from pitchcal.pipeline import Calibrator
 from pitchcal.video import FollowConfig, FrameCalibration, KeyframeDetector, iter_video, process_video
 from pitchcal.video import view_displacement_px as shift
 
@@ -221,10 +222,10 @@ def test_the_follower_takes_the_pipelines_signatures(tmp_path, monkeypatch):
 
 
 class _DoubtingOracle(OracleDetector):
-    """An oracle with the Calibrator's adaptive flip test threshold: it records which calls were told to expect
-    doubt (``mirror_first``)."""
+    """An oracle that judges its results as a Calibrator with ``flip_below`` 0.9 does (``in_doubt``) and records
+    which calls were told to expect doubt (``mirror_first``)."""
 
-    flip_below = 0.9
+    in_doubt = Calibrator(flip_below=0.9).in_doubt
 
     def __init__(self, results: list[FrameCalibration]) -> None:
         super().__init__(results)
@@ -260,7 +261,7 @@ def test_after_eight_doubted_model_frames_the_detector_is_told_to_expect_doubt(t
     assert sorted(told) == [*range(25), 28]  # the model on every frame up to the first confident one, then followed
     assert [i for i in sorted(told) if told[i]] == list(range(8, 25))  # from the 9th doubted frame to the sure one
     assert det.mirror_first == 17
-    plain = OracleDetector([result(i) for i in range(32)])  # no flip_below: never told (and never given the word)
+    plain = OracleDetector([result(i) for i in range(32)])  # no in_doubt: never told (and never given the word)
     det = KeyframeDetector(plain, FollowConfig(every=4, no_pitch_after=100))
     for _, _, img in iter_video(path):
         det([img])

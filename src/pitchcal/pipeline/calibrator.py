@@ -271,26 +271,33 @@ class Calibrator:
         first = self._enough_keypoints(kps) if direct is not None and mirror_first else []
         rest = [i for i in range(len(imgs)) if i not in first]
         results: list[ImageResult | None] = [None] * len(imgs)
-        if first:
-            self._mirrored_solve(imgs, direct, first, t_model, solve, results)  # type: ignore[arg-type]
+        if first and direct is not None:
+            self._mirrored_solve(imgs, direct, first, t_model, solve, results)
         direct_results = solve(rest, kps[rest], None if lines is None else lines[rest]) if rest else []
         for i, res in zip(rest, direct_results, strict=True):
             res.timings["model"] = t_model
             res.mirrored = direct is None and det.flip_test
             results[i] = res
         if direct is not None:
-            doubt = [i for i in rest if (r := results[i]) is not None and r.reason != FailReason.TOO_FEW_POINTS.name
-                     and (r.camera is None or r.confidence < self.flip_below)]  # fmt: skip
+            doubt = [i for i in rest if (r := results[i]) is not None and self.in_doubt(r)]
             if doubt:
                 self._mirrored_solve(imgs, direct, doubt, t_model, solve, results)
         return [r for r in results if r is not None]
 
+    def in_doubt(self, result: Any) -> bool | None:
+        """Whether the adaptive flip test doubts a result (anything with ``camera``, ``confidence`` and ``reason``):
+        no camera, or an image confidence below :attr:`flip_below`; None for too few keypoints to judge by (no
+        camera with the reason TOO_FEW_POINTS), which the flip test leaves alone."""
+        if result.camera is None and result.reason == FailReason.TOO_FEW_POINTS.name:
+            return None
+        return result.camera is None or result.confidence < self.flip_below
+
     def _enough_keypoints(self, kps: np.ndarray) -> list[int]:
         """The images whose direct pass found enough usable keypoints for the solver not to give up at once
         (TOO_FEW_POINTS, which the flip test leaves alone; lines may still fill in those images' points)."""
-        cfg, fs = self.frame_solver.solver, self.frame_solver
+        cfg = self.frame_solver.solver
         conf = kps[:, :, 2]
-        usable = (conf >= fs.min_keypoint_confidence) & (conf > cfg.usable_confidence)
+        usable = (conf >= self.frame_solver.min_keypoint_confidence) & (conf > cfg.usable_confidence)
         return [int(i) for i in np.flatnonzero(np.count_nonzero(usable, axis=1) >= cfg.fewest_points)]
 
     def _mirrored_solve(

@@ -105,11 +105,11 @@ class CalibratorDetector:
     takes_evidence: bool = True
     concurrent: bool = True
 
-    @property
-    def flip_below(self) -> float | None:
-        """The adaptive flip test's threshold (its doubt: :class:`pitchcal.video.follow.FollowConfig`), or None
-        where the flip test is not adaptive."""
-        return float(self.calibrator.flip_below) if self.calibrator.flip_adaptive else None
+    def in_doubt(self, result: Any) -> bool | None:
+        """The adaptive flip test's doubt about a result (:meth:`pitchcal.Calibrator.in_doubt`; what the keyframe
+        follower's ``mirror_first_after`` counts), None where it does not judge it or the flip test is not
+        adaptive."""
+        return self.calibrator.in_doubt(result) if self.calibrator.flip_adaptive else None
 
     def __call__(self, frames: list[Any], evidence: list[Any] | None = None, mirror_first: bool = False) -> list[Any]:
         from pitchcal.video import FrameCalibration

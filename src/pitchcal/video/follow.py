@@ -35,7 +35,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from pitchcal.calibrate import FailReason
 from pitchcal.camera import Camera
 from pitchcal.evidence import (
     ImageRefineConfig,
@@ -54,7 +53,6 @@ SKIPPED_NO_PITCH = "SKIPPED_NO_PITCH: not calibrated, inside a stretch where the
 """The reason of a frame the model skipped in a stretch without a pitch (module docstring)."""
 
 _NO_KEYPOINTS = np.full((57, 3), np.nan)
-_TOO_FEW = FailReason.TOO_FEW_POINTS.name  # the reason of a model frame with too few keypoints for a camera
 
 
 @dataclass(frozen=True)
@@ -80,9 +78,10 @@ class FollowConfig:
             (``min_confidence``), the model runs on every ``no_pitch_every``-th frame only, until one finds a
             plausible camera or a cut comes (module docstring); ``no_pitch_every=1``: on every frame.
         mirror_first_after: after this many model frames in a row that the detector's adaptive flip test doubts
-            (a detector with ``flip_below``: no camera, or one below it), the next model frames get the flip test
-            at once and one solve (``mirror_first`` of :meth:`pitchcal.Calibrator.calibrate_batch`), until one is
-            not in doubt; 0: never. On hard views nearly every keyframe is doubted (338 of the 344 of a real clip
+            (a detector with ``in_doubt``, :meth:`pitchcal.Calibrator.in_doubt`: no camera, or one below
+            ``flip_below``), the next model frames are sent with ``mirror_first``
+            (:meth:`pitchcal.Calibrator.calibrate_batch`: those with enough keypoints get the flip test at once and
+            one solve), until one is not in doubt; 0: never. On hard views nearly every keyframe is doubted (338 of the 344 of a real clip
             with enough keypoints), and the solve of the direct pass, which the doubt throws away, took 14% of
             the run's CPU time (``bench/results/real_video.md``).
     """
@@ -126,7 +125,7 @@ class KeyframeDetector:
         self.keyframes = 0
         self.followed = 0
         self.skipped = 0
-        self.mirror_first = 0  # model frames given the flip test at once
+        self.mirror_first = 0  # model frames sent with mirror_first
         self._doubts: deque[bool] = deque(maxlen=max(1, config.mirror_first_after))
 
     def __call__(
@@ -251,15 +250,16 @@ class KeyframeDetector:
         return n > 0 and len(self._doubts) == n and all(self._doubts)
 
     def _note_doubts(self, results: list[FrameCalibration]) -> None:
-        """The flip test's doubt about each model result, in frame order: no camera (but for too few keypoints to
-        judge by) or a confidence below the detector's ``flip_below``; a detector without one is never told."""
-        below = getattr(self.detect, "flip_below", None)
-        if below is None:
+        """The flip test's doubt about each model result, in frame order, as the detector judges it (its
+        ``in_doubt``: :meth:`pitchcal.Calibrator.in_doubt`); results it does not judge are passed over, and a
+        detector without the method is never told."""
+        judge = getattr(self.detect, "in_doubt", None)
+        if judge is None:
             return
         for r in results:
-            if r.camera is None and r.reason == _TOO_FEW:
-                continue  # not judged: too few keypoints for a camera either way
-            self._doubts.append(r.camera is None or r.confidence < below)
+            doubt = judge(r)
+            if doubt is not None:
+                self._doubts.append(bool(doubt))
 
     def _start_from(self, r: FrameCalibration, image: np.ndarray, ev: MarkingEvidence) -> None:
         """A model result becomes what the next frames follow (with its share on the markings)."""
