@@ -302,7 +302,10 @@ def test_read_ahead_makes_the_items_in_another_thread_a_bounded_way_ahead() -> N
 
     it = read_ahead(items(), 3)
     assert next(it) == 0
-    time.sleep(0.2)  # the producer fills the queue, then waits
+    deadline = time.monotonic() + 10.0  # the producer runs ahead on its own (however loaded the machine) ...
+    while len(made) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.2)  # ... fills the queue, then waits
     assert 2 <= len(made) <= 5  # the item given, up to 3 queued and one held by the blocked producer
     assert {t for _, t in made} == {made[0][1]} and made[0][1] != threading.get_ident()
     it.close()  # the consumer stops early: the producer stops and its generator is closed
