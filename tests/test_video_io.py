@@ -186,6 +186,26 @@ def test_kept_evidence_checks_as_the_images_do(tmp_path, sound_clip):
     assert not any(p.name.startswith(".evidence") for p in tmp_path.iterdir())
 
 
+def test_a_cut_between_b_frames_keeps_only_the_frames_before_the_gap(tmp_path, sound_clip):
+    """H.264 stores a reference frame before the B-frames shown ahead of it: cut right after such a frame's data,
+    the decoder still gives that frame, but frames shown before it are missing (0, 2, 4 without 1 and 3). Only
+    the frames before the first gap are kept, and the cut is reported."""
+    import av
+
+    path, _, _ = sound_clip
+    with av.open(str(path)) as c:
+        pk = [(p.pos, p.size, p.pts) for p in c.demux(c.streams.video[0]) if p.size and p.pos is not None]
+    ahead = [k for k in range(len(pk) - 1) if pk[k][2] > min(p[2] for p in pk[k + 1 :])]
+    if not ahead:
+        pytest.skip("this encoder stores no frame ahead of one it shows earlier (no B-frames)")
+    pos, size, _ = pk[ahead[0]]
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(path.read_bytes()[: pos + size])
+    reader, stamps = _decode(cut)
+    assert reader.truncated and stamps == list(range(reader.decoded)) and 0 < reader.decoded < N
+    assert f"the {reader.decoded} frames before it are kept" in (reader.damage or "")
+
+
 def test_plain_mp4_cut_is_one_clear_error(tmp_path):
     plain = write_video(tmp_path / "plain.mp4", [None] * 6)
     cut = tmp_path / "cut.mp4"

@@ -239,6 +239,7 @@ class VideoReader:
         self.info = info if info is not None else probe_video(self.path)
         self.decoded = 0
         self.damage: str | None = None
+        self._next_pts: tuple[int, int] | None = None  # where the last frame shown ends, and its duration
 
     @property
     def truncated(self) -> bool:
@@ -275,7 +276,12 @@ class VideoReader:
 
         A transport stream known to be cut short (:func:`_cut_reason`) has its last packet held back: its demuxer
         returns the part the file holds unflagged, which decodes damaged (measured on 29 of 30 random cuts;
-        Matroska's drops it: 0 of 30)."""
+        Matroska's drops it: 0 of 30).
+
+        After damage, the decoder's last frames stop at a gap in presentation order: with B-frames a cut can leave
+        a later reference frame decodable while frames shown before it were never stored (an mp4 cut after frame
+        4's data, before frames 1 and 3's, decoded as 0, 2, 4)."""
+        self._next_pts = None
         cut = None if self.info.boxed else _cut_reason(self.path, self.info.format)
         hold = cut is not None and "mpegts" in self.info.format.split(",")
         packets, last_end, stop_pts, held = 0, -1, None, None
@@ -291,7 +297,9 @@ class VideoReader:
             if pkt is None:
                 continue
             try:
-                yield from s.codec_context.decode(pkt)
+                for frame in s.codec_context.decode(pkt):
+                    self._shown(frame)
+                    yield frame
             except _ERRORS as e:
                 self.damage = f"decoding failed ({e})"
                 stop_pts = pkt.pts
@@ -299,7 +307,9 @@ class VideoReader:
         if held is not None and self.damage is None:
             stop_pts = held.pts
         self.damage = self.damage or cut
-        yield from self._flush(s, stop_pts)
+        # an mp4 whose data ends inside a box is cut too (_check_end says so), though its packets all read clean
+        cut_short = self.damage is not None or (self.info.boxed and _cut_reason(self.path, self.info.format))
+        yield from self._flush(s, stop_pts, bool(cut_short))
         self._check_end(packets, last_end)
         if self.damage is not None:
             self.damage = f"{self.damage}; the {self.decoded} frames before it are kept"
@@ -319,15 +329,31 @@ class VideoReader:
                 return
             yield pkt
 
-    def _flush(self, s: Any, stop_pts: int | None) -> Iterator[Any]:
-        """The decoder's last frames; after damage only those shown before the damaged one."""
+    def _flush(self, s: Any, stop_pts: int | None, cut_short: bool) -> Iterator[Any]:
+        """The decoder's last frames; after damage only those shown before the damaged one, and in a file cut short
+        (``cut_short``) only those before the first gap (a frame more than half a frame's duration later than the
+        previous one's end: frames are missing)."""
         try:
             for frame in s.codec_context.decode(None):
                 if stop_pts is not None and frame.pts is not None and frame.pts >= stop_pts:
                     break
+                if cut_short and self._after_gap(frame):
+                    break
+                self._shown(frame)
                 yield frame
         except _ERRORS as e:
             self.damage = self.damage or f"decoding failed ({e})"
+
+    def _shown(self, frame: Any) -> None:
+        """Note where ``frame`` ends in presentation order (its pts plus its duration), when both are known."""
+        pts, dur = frame.pts, getattr(frame, "duration", None)
+        self._next_pts = (pts + dur, dur) if pts is not None and dur else None
+
+    def _after_gap(self, frame: Any) -> bool:
+        if self._next_pts is None or frame.pts is None:
+            return False
+        end, dur = self._next_pts
+        return bool(frame.pts - end > dur // 2)
 
     def _check_end(self, packets: int, last_end: int) -> None:
         """A clean end that is still a cut: an mp4 that ends inside a box (between two frames' data), or, for
