@@ -171,7 +171,7 @@ def main() -> int:
             frames, shots = stabilise(res, sigs, wh, VideoConfig())
         else:  # as `pitchcal video` does: the check, with the smoother narrowed where it would step in
             evidence = [(i, check_evidence(img)) for i, _, img in iter_video(d / "sequence.mp4")]
-            frames, shots, checked = stabilise_checked(res, sigs, wh, evidence.copy, VideoConfig())
+            frames, shots, checked = stabilise_checked(res, sigs, wh, lambda wanted, ev=evidence: ev, VideoConfig())
         shot_of = np.zeros(len(cams), int)
         for k, st in enumerate(meta["cuts"]):
             shot_of[st:] = k + 1

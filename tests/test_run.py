@@ -99,6 +99,31 @@ def test_track_progress_counts_each_item_after_its_loop_body(monkeypatch) -> Non
     assert seen == [1, 3] and counted == [1, 1, 2]  # each item counted after its body ran
 
 
+def _blas_threads() -> list[int]:
+    from threadpoolctl import threadpool_info
+
+    return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+
+def test_one_thread_per_call_runs_opencv_and_the_blas_in_the_calling_thread_and_restores_them() -> None:
+    import scipy.linalg  # noqa: F401 - both BLAS libraries loaded (numpy's and scipy's)
+
+    from pitchcal import run
+
+    before_cv = cv2.getNumThreads()
+    cv2.setNumThreads(2)
+    before_blas = _blas_threads()
+    try:
+        with run.one_thread_per_call():
+            assert cv2.getNumThreads() == 1 and _blas_threads() and set(_blas_threads()) == {1}
+        assert cv2.getNumThreads() == 2 and _blas_threads() == before_blas
+        with pytest.raises(KeyError), run.one_thread_per_call():
+            raise KeyError("a run that fails")
+        assert cv2.getNumThreads() == 2 and _blas_threads() == before_blas
+    finally:
+        cv2.setNumThreads(before_cv)
+
+
 torch = pytest.importorskip("torch")
 
 from pitchcal.cli import app  # noqa: E402
@@ -174,6 +199,29 @@ def test_calibrate_workers_write_the_files_of_one_worker(tmp_path, tiny_kp, fram
     assert one == three
     s = json.loads((tmp_path / "w3" / "summary.json").read_text())
     assert s["inputs"] == 7 and s["reasons"] == {"UNREADABLE_IMAGE": 1}
+
+
+def test_a_folder_run_calibrates_with_one_thread_per_opencv_and_blas_call(tmp_path, tiny_kp, frames, oracle, monkeypatch):
+    from pitchcal.pipeline.solver import FrameSolver
+
+    seen: list[tuple[int, list[int]]] = []
+    solve = FrameSolver.solve
+
+    def recording(self, *args):
+        seen.append((cv2.getNumThreads(), _blas_threads()))
+        return solve(self, *args)
+
+    monkeypatch.setattr(FrameSolver, "solve", recording)
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(2)  # whatever an earlier test left
+    try:
+        r = runner.invoke(app, ["calibrate", str(frames[0]), "--weights-keypoints", str(tiny_kp), "--batch", "2",
+                                "--out", str(tmp_path / "o")])  # fmt: skip
+        assert r.exit_code == 0, r.output
+        assert len(seen) == 6 and all(cv == 1 and set(blas) == {1} for cv, blas in seen)
+        assert cv2.getNumThreads() == 2
+    finally:
+        cv2.setNumThreads(before)
 
 
 @pytest.mark.parametrize(("model_threads", "in_flight"), [(2, 2), (1, 3)])

@@ -6,6 +6,7 @@ import json
 import random
 
 import av
+import cv2
 import numpy as np
 import pytest
 
@@ -170,6 +171,24 @@ def test_video_is_decoded_once_without_overlay(tmp_path, monkeypatch, sound_clip
     assert passes == [1, 1, 1]  # the overlay draws on the frames: its own pass
 
 
+def test_a_video_run_calibrates_with_one_thread_per_opencv_call(tmp_path, sound_clip):
+    path, _, res = sound_clip
+    oracle = OracleDetector(res)
+    seen: list[int] = []
+
+    def detect(frames: list[np.ndarray]) -> list:
+        seen.append(cv2.getNumThreads())
+        return oracle(frames)
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(2)  # whatever an earlier test left
+    try:
+        process_video(path, tmp_path / "o", detect)
+        assert seen and set(seen) == {1} and cv2.getNumThreads() == 2
+    finally:
+        cv2.setNumThreads(before)
+
+
 def test_kept_evidence_checks_as_the_images_do(tmp_path, sound_clip):
     path, cams, res = sound_clip
     stable, _ = stabilise(res, None, WH)
@@ -181,8 +200,14 @@ def test_kept_evidence_checks_as_the_images_do(tmp_path, sound_clip):
         assert store.count == N
         a = check_with_evidence(stable, res, store.items(), WH)
         again = [i for i, _ in store.items()]
+        judged = frozenset(f.index for f in stable if f.camera is not None)
+        only = check_with_evidence(stable, res, store.items(judged), WH)  # the others passed over: the same check
+        some = list(store.items({1, N - 2}))
+        whole = dict(store.items())
     b = check_with_images(stable, res, images, WH)
-    assert a == b and again == list(range(N))
+    assert a == b == only and again == list(range(N))
+    assert [i for i, _ in some] == [1, N - 2]
+    assert all(np.array_equal(ev.strength, whole[i].strength) and ev.threshold == whole[i].threshold for i, ev in some)
     assert not any(p.name.startswith(".evidence") for p in tmp_path.iterdir())
 
 

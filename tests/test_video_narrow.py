@@ -106,7 +106,7 @@ def test_a_shot_the_check_gives_the_parameter_track_is_not_narrowed(whip_pan) ->
     """There the tripod model's parameter track fits the markings best; it is not narrowed (on synthetic tripod
     sequences that cost accuracy), and the result is the plain stabilise-and-check one."""
     cams, res, evidence = whip_pan
-    frames, shots, summary = stabilise_checked(res, None, WH, lambda: iter(evidence))
+    frames, shots, summary = stabilise_checked(res, None, WH, lambda wanted: iter(evidence))
     plain, plain_shots = stabilise(res, None, WH)
     plain, plain_summary = check_with_evidence(plain, res, evidence, WH)
     assert summary.parameter_shots == [0] and summary.replaced > 0 and shots[0].narrowed == 0
@@ -117,7 +117,7 @@ def test_a_shot_the_check_gives_the_parameter_track_is_not_narrowed(whip_pan) ->
 
 def test_narrowing_off_is_the_plain_stabilise_and_check(whip_pan) -> None:
     cams, res, evidence = whip_pan
-    frames, shots, summary = stabilise_checked(res, None, WH, lambda: iter(evidence), VideoConfig(narrow_window=0))
+    frames, shots, summary = stabilise_checked(res, None, WH, lambda wanted: iter(evidence), VideoConfig(narrow_window=0))
     plain, _ = stabilise(res, None, WH)
     plain, plain_summary = check_with_evidence(plain, res, evidence, WH)
     assert summary.replaced_frames == plain_summary.replaced_frames

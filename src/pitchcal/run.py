@@ -52,6 +52,8 @@ def usable_cpus() -> int:
 
 HEAP_MMAP_THRESHOLD = 4 << 20
 """Allocations of this size or more (a decoded HD or 4K frame, a model batch) get their own memory map."""
+HEAP_TRIM_THRESHOLD = 64 << 20
+"""Free space at the top of a heap up to this size is kept for the next frame's arrays, not returned."""
 _heap_bounded = False
 
 
@@ -62,7 +64,13 @@ def bound_heap() -> bool:
     frames every decoded frame and model batch is carved from the heaps of the threads that allocate them, whose
     freed space fragments and is not returned: on a 3840x2160 video the resident memory grew by about 10 MB a frame
     (3.8 GB peak at 120 frames, 6.2 GB at 360, ``bench/memory_bounds.py``). A fixed threshold (``mallopt``) keeps
-    large blocks mapped on their own, returned to the system when freed. Returns whether it was set."""
+    large blocks mapped on their own, returned to the system when freed.
+
+    A fixed threshold also leaves glibc's trim threshold at its 128 kB default, so the heaps gave back the space of
+    each frame's smaller arrays (evidence maps, crops, the solver's work) and the kernel zeroed it again for the
+    next frame: 1.3-1.5 million page faults and 5.4-5.9 s of system time on a 414-frame real clip (`pitchcal
+    video`). Up to :data:`HEAP_TRIM_THRESHOLD` of free space at a heap's top is kept instead: 0.4 million faults,
+    2.2-2.5 s, the same peak memory within 7% (``bench/results/real_video.md``). Returns whether it was set."""
     global _heap_bounded
     if _heap_bounded:
         return True
@@ -72,11 +80,38 @@ def bound_heap() -> bool:
 
     try:
         libc = ctypes.CDLL(None)  # the process's own symbols, libc's among them: no library search at start-up
-        m_mmap_threshold = -3  # <malloc.h>
+        m_trim_threshold, m_mmap_threshold = -1, -3  # <malloc.h>
         _heap_bounded = bool(libc.mallopt(m_mmap_threshold, HEAP_MMAP_THRESHOLD))
+        if _heap_bounded:
+            libc.mallopt(m_trim_threshold, HEAP_TRIM_THRESHOLD)
     except (OSError, AttributeError):  # not glibc (musl has no mallopt)
         return False
     return _heap_bounded
+
+
+@contextlib.contextmanager
+def one_thread_per_call() -> Iterator[None]:
+    """While a run keeps the CPUs busy with frames in flight (batches pipelined, model passes beside the
+    calibration), OpenCV's parallel loops and the BLAS run each call in the calling thread: their own thread pools
+    only contend with the run's threads for the same CPUs, and idle OpenBLAS threads spin. The settings before are
+    restored at the end; ONNX Runtime's threads are set apart (:func:`pipelined_model_threads`).
+
+    Measured on this project's 2-CPU machine, in interleaved whole runs (``bench/results/cpu.md``): ``pitchcal
+    calibrate`` on 96 frames spent 6-13% fewer CPU seconds and was faster in 9 of 10 pairs; a real clip's `pitchcal
+    video`, with the heap's trim threshold (:func:`bound_heap`), 14-23% fewer in two of three. The files are the
+    same. Process-wide settings: a run that owns its process uses this, not the :class:`pitchcal.Calibrator`
+    methods that other code calls between batches."""
+    import cv2
+    import scipy.linalg  # noqa: F401 - its BLAS loaded now, so that the limit below reaches it
+    from threadpoolctl import threadpool_limits
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with threadpool_limits(1, user_api="blas"):
+            yield
+    finally:
+        cv2.setNumThreads(before)
 
 
 def mp_context() -> Any:

@@ -123,7 +123,7 @@ def calibrate_folder(
         pitchcal.run.EngineError: the Ray engine cannot start.
     """
     from pitchcal.draw import Minimap
-    from pitchcal.run import bound_heap, rate_progress
+    from pitchcal.run import bound_heap, one_thread_per_call, rate_progress
 
     bound_heap()
     out.mkdir(parents=True, exist_ok=True)
@@ -133,7 +133,8 @@ def calibrate_folder(
     writer = _ResultWriter(out, this_run.value, size, Minimap() if overlay else None, keypoints_out is not None)
     t0 = time.perf_counter()
     n_new = 0
-    with rate_progress("calibrate", "frames", quiet) as tick, open_append(out / RESULTS_NAME) as results:
+    with one_thread_per_call(), rate_progress("calibrate", "frames", quiet) as tick, \
+            open_append(out / RESULTS_NAME) as results:
         append_jsonl(results, take_over(done, this_run))  # an earlier pitchcal's records, under this run's key
         tick(0, len(todo))
         chunks = [todo[k : k + batch] for k in range(0, len(todo), batch)]

@@ -18,7 +18,7 @@ from __future__ import annotations
 import struct
 import tempfile
 import zlib
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Container, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -188,12 +188,17 @@ class EvidenceStore:
         self._f.write(record)
         self.count += 1
 
-    def items(self) -> Iterator[tuple[int, MarkingEvidence]]:
-        """(frame index, evidence) in the order appended."""
+    def items(self, only: Container[int] | None = None) -> Iterator[tuple[int, MarkingEvidence]]:
+        """(frame index, evidence) in the order appended; ``only``: of these frames alone, the others' records
+        passed over undecompressed (the check needs the frames with a camera: on a real clip whose views are
+        mostly without a pitch, decompressing every record was a fifth of the time after the last frame)."""
         self._f.flush()
         self._f.seek(0)
         for _ in range(self.count):
             index, thr, h, w, n = self._HEAD.unpack(self._f.read(self._HEAD.size))
+            if only is not None and index not in only:
+                self._f.seek(n, 1)
+                continue
             strength = np.frombuffer(zlib.decompress(self._f.read(n)), dtype=np.uint8).reshape(h, w)
             yield index, MarkingEvidence(strength, float(thr))
         self._f.seek(0, 2)

@@ -32,8 +32,10 @@ from pitchcal.video.shots import restabilise_ground, stabilise
 
 __all__ = ["narrowed_frames", "stabilise_checked"]
 
-EvidenceSource = Callable[[], Iterable[tuple[int, MarkingEvidence]]]
-"""Gives the (frame index, marking evidence) pairs afresh each time it is called (the check reads them twice)."""
+EvidenceSource = Callable[[frozenset[int]], Iterable[tuple[int, MarkingEvidence]]]
+"""Gives the (frame index, marking evidence) pairs afresh each time it is called (the check reads them twice),
+called with the indices of the frames the check will judge; it may give others too, which are passed over
+(:meth:`pitchcal.video.check.EvidenceStore.items` skips them)."""
 
 
 def narrowed_frames(n: int, positions: Iterable[int], config: VideoConfig) -> npt.NDArray[np.bool_]:
@@ -59,7 +61,8 @@ def stabilise_checked(
 
     Args:
         results: the per-frame results in frame order. signatures: their (N, D) cut signatures, or None.
-        evidence: the frames' marking evidence (:func:`pitchcal.video.check.check_evidence`), afresh per call.
+        evidence: the frames' marking evidence (:func:`pitchcal.video.check.check_evidence`), afresh per call
+            (:data:`EvidenceSource`).
 
     Returns:
         (the checked frames, the shots (``Shot.narrowed``: frames smoothed with the narrow window), the check's
@@ -68,7 +71,7 @@ def stabilise_checked(
     frames, shots = stabilise(results, signatures, image_wh, config)
     if not frames:
         return frames, shots, ImageCheckSummary()
-    checked, summary = check_with_evidence(frames, results, evidence(), image_wh, check)
+    checked, summary = check_with_evidence(frames, results, evidence(_judged(frames)), image_wh, check)
     if not (config.smooth and config.ground and 0 < config.narrow_window < int(ground_window(config))):
         return checked, shots, summary
     # the shots the check gives the parameter (tripod) track stay as they are: narrowing them cost the
@@ -80,12 +83,18 @@ def stabilise_checked(
     frames, shots, redo, whole = _narrow(results, frames, shots, replaced, image_wh, config)
     # only what was stabilised again is checked again; the rest keeps its verdicts
     sub = sorted(redo)
+    again = [frames[k] for k in sub]
     rechecked, sub_summary = check_with_evidence(
-        [frames[k] for k in sub], [results[k] for k in sub], evidence(), image_wh, check
+        again, [results[k] for k in sub], evidence(_judged(again)), image_wh, check
     )
     for k, f in zip(sub, rechecked, strict=True):
         checked[k] = f
     return checked, shots, summary.merged(sub_summary, {results[k].index for k in sub}, whole)
+
+
+def _judged(frames: Sequence[StableFrame]) -> frozenset[int]:
+    """The indices of the frames the check judges: those with a camera."""
+    return frozenset(f.index for f in frames if f.camera is not None)
 
 
 def _narrow(

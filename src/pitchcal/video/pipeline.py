@@ -27,7 +27,7 @@ import numpy.typing as npt
 from pitchcal._io import atomic_write, iter_jsonl, open_append
 from pitchcal.evidence import MarkingEvidence
 from pitchcal.pipeline.runs import RunKey, digest
-from pitchcal.run import batched, bound_heap, ordered_map, read_ahead
+from pitchcal.run import batched, bound_heap, one_thread_per_call, ordered_map, read_ahead
 from pitchcal.video.check import EvidenceStore, check_evidence
 from pitchcal.video.config import VideoConfig
 from pitchcal.video.cuts import frame_signature
@@ -175,7 +175,7 @@ def process_video(
     raw = _RawLog.open(out / RAW_NAME, meta, calibrator_key.holding(meta, "detector"))
     summary.frames_resumed = len(raw.results)
     reader = VideoReader(input_path, info)
-    with EvidenceStore(out) if config.check_images and config.smooth else nullcontext() as store:
+    with one_thread_per_call(), EvidenceStore(out) if config.check_images and config.smooth else nullcontext() as store:
         try:
             order = _calibrate_frames(reader, every, batch, detect, raw, workers, progress, store,
                                       stateful=follower is not None)
