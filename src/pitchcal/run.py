@@ -68,9 +68,10 @@ def bound_heap() -> bool:
 
     A fixed threshold also leaves glibc's trim threshold at its 128 kB default, so the heaps gave back the space of
     each frame's smaller arrays (evidence maps, crops, the solver's work) and the kernel zeroed it again for the
-    next frame: 1.3-1.5 million page faults and 5.4-5.9 s of system time on a 414-frame real clip (`pitchcal
-    video`). Up to :data:`HEAP_TRIM_THRESHOLD` of free space at a heap's top is kept instead: 0.4 million faults,
-    2.2-2.5 s, the same peak memory within 7% (``bench/results/real_video.md``). Returns whether it was set."""
+    next frame: 1.3-1.4 million minor page faults and 5.4-5.9 s of system time on a 414-frame real clip (``pitchcal
+    video``, 24-25 s). Up to :data:`HEAP_TRIM_THRESHOLD` of free space at a heap's top is kept instead: 0.39-0.44
+    million faults and 2.2-2.5 s, with a peak resident memory 3-7% higher (839-866 MB against 808-813;
+    ``bench/results/real_video.md``). Returns whether it was set."""
     global _heap_bounded
     if _heap_bounded:
         return True
@@ -97,10 +98,11 @@ def one_thread_per_call() -> Iterator[None]:
     restored at the end; ONNX Runtime's threads are set apart (:func:`pipelined_model_threads`).
 
     Measured on this project's 2-CPU machine, in interleaved whole runs (``bench/results/cpu.md``): ``pitchcal
-    calibrate`` on 96 frames spent 6-13% fewer CPU seconds and was faster in 9 of 10 pairs; a real clip's `pitchcal
-    video`, with the heap's trim threshold (:func:`bound_heap`), 14-23% fewer in two of three. The files are the
-    same. Process-wide settings: a run that owns its process uses this, not the :class:`pitchcal.Calibrator`
-    methods that other code calls between batches."""
+    calibrate`` on 96 frames spent 1-16% fewer CPU seconds in each of 10 pairs and was faster in 8; ``pitchcal
+    video`` on a real 414-frame clip, with the heap's trim threshold (:func:`bound_heap`), 15-23% fewer in two of
+    three pairs and as many in the third. The files are the same. The settings are the process's: the runs that
+    own it use this (``pitchcal calibrate``'s folder run, :func:`pitchcal.video.process_video`), not the
+    :class:`pitchcal.Calibrator` methods, between whose batches other code runs."""
     import cv2
     import scipy.linalg  # noqa: F401 - its BLAS loaded now, so that the limit below reaches it
     from threadpoolctl import threadpool_limits
