@@ -124,6 +124,29 @@ def test_one_thread_per_call_runs_opencv_and_the_blas_in_the_calling_thread_and_
         cv2.setNumThreads(before_cv)
 
 
+def test_one_thread_per_call_reaches_the_blas_of_a_scipy_imported_during_the_run() -> None:
+    """Where SciPy is not imported yet when a run starts (the Calibrator imports it in the background), its BLAS
+    is limited too, once imported (threadpoolctl's limits reach only the libraries loaded when they are made)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import threading, sys\n"
+        "from threadpoolctl import threadpool_info\n"
+        "from pitchcal import run\n"
+        "assert 'scipy' not in sys.modules\n"
+        "with run.one_thread_per_call():\n"
+        "    import scipy.optimize\n"
+        "    for t in threading.enumerate():\n"
+        "        if t.name == 'pitchcal-blas-limit': t.join()\n"
+        "    inside = sorted({lib['num_threads'] for lib in threadpool_info() if lib['user_api'] == 'blas'})\n"
+        "print(inside, len([lib for lib in threadpool_info() if lib['user_api'] == 'blas']))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    threads, libraries = out.stdout.split("] ")
+    assert threads == "[1" and int(libraries) >= 2  # numpy's BLAS and SciPy's
+
+
 torch = pytest.importorskip("torch")
 
 from pitchcal.cli import app  # noqa: E402
@@ -202,6 +225,8 @@ def test_calibrate_workers_write_the_files_of_one_worker(tmp_path, tiny_kp, fram
 
 
 def test_a_folder_run_calibrates_with_one_thread_per_opencv_and_blas_call(tmp_path, tiny_kp, frames, oracle, monkeypatch):
+    import scipy.linalg  # noqa: F401 - loaded before the run: its BLAS limited at once (else by a thread, soon after)
+
     from pitchcal.pipeline.solver import FrameSolver
 
     seen: list[tuple[int, list[int]]] = []

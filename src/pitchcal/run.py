@@ -95,7 +95,11 @@ def one_thread_per_call() -> Iterator[None]:
     """While a run keeps the CPUs busy with frames in flight (batches pipelined, model passes beside the
     calibration), OpenCV's parallel loops and the BLAS run each call in the calling thread: their own thread pools
     only contend with the run's threads for the same CPUs, and idle OpenBLAS threads spin. The settings before are
-    restored at the end; ONNX Runtime's threads are set apart (:func:`pipelined_model_threads`).
+    restored at the end; ONNX Runtime's threads are set apart (:func:`pipelined_model_threads`). Where SciPy is
+    not imported yet, the BLAS are limited from a thread of its own once it has imported SciPy (threadpoolctl's limit
+    reaches only the libraries loaded when it is made): the Calibrator imports SciPy in the background
+    (:func:`pitchcal._lazy.prefetch`), and waiting here for that import held a 96-frame run's first model pass back
+    by 0.25 s.
 
     Measured on this project's 2-CPU machine, in interleaved whole runs (``bench/results/cpu.md``): ``pitchcal
     calibrate`` on 96 frames spent 1-16% fewer CPU seconds in each of 10 pairs and was faster in 8; ``pitchcal
@@ -104,16 +108,40 @@ def one_thread_per_call() -> Iterator[None]:
     own it use this (``pitchcal calibrate``'s folder run, :func:`pitchcal.video.process_video`), not the
     :class:`pitchcal.Calibrator` methods, between whose batches other code runs."""
     import cv2
-    import scipy.linalg  # noqa: F401 - its BLAS loaded now, so that the limit below reaches it
     from threadpoolctl import threadpool_limits
 
     before = cv2.getNumThreads()
     cv2.setNumThreads(1)
+    limits: list[Any] = []
+
+    def limit_blas() -> None:
+        try:  # SciPy's own BLAS loaded first: a limit made before it loads does not reach it
+            import scipy.linalg  # noqa: F401
+        except ImportError:
+            pass
+        limits.append(threadpool_limits(1, user_api="blas"))
+
+    later = None
+    if _imported("scipy.linalg"):
+        limit_blas()
+    else:
+        later = threading.Thread(target=limit_blas, name="pitchcal-blas-limit", daemon=True)
+        later.start()
     try:
-        with threadpool_limits(1, user_api="blas"):
-            yield
+        yield
     finally:
+        if later is not None:
+            later.join()
+        for limit in limits:
+            limit.restore_original_limits()
         cv2.setNumThreads(before)
+
+
+def _imported(name: str) -> bool:
+    """Whether the module ``name`` is imported whole (another thread may be importing it: then its entry in
+    ``sys.modules`` is there already, marked as initialising)."""
+    module = sys.modules.get(name)
+    return module is not None and not getattr(getattr(module, "__spec__", None), "_initializing", False)
 
 
 def mp_context() -> Any:
