@@ -10,6 +10,9 @@ on how it ran):
   (:class:`pitchcal.pipeline.solver.FrameSolver`, pure numpy/OpenCV/scipy) in worker processes.
 - :func:`ray_map`: a function over a list of tasks on Ray workers (``--engine ray``), one actor per worker.
 
+A run that owns its process keeps the libraries' own thread pools out of the way (:func:`one_thread_per_call`) and
+its heap bounded without giving memory back after every frame (:func:`bound_heap`).
+
 Every process pool uses one start method, :data:`START_METHOD`: ``forkserver`` where the platform has it (a forked
 child of a process whose OpenCV or torch threads have run can deadlock), else ``spawn``; the one exception is
 ``pitchcal evaluate``'s pool, which forks on purpose (its workers run numpy only and skip the re-import).
