@@ -191,7 +191,14 @@ class EvidenceStore:
     def items(self, only: Container[int] | None = None) -> Iterator[tuple[int, MarkingEvidence]]:
         """(frame index, evidence) in the order appended; ``only``: of these frames alone, the others' records
         passed over undecompressed (the check needs the frames with a camera: on a real clip whose views are
-        mostly without a pitch, decompressing every record was a fifth of the time after the last frame)."""
+        mostly without a pitch, decompressing every record was a fifth of the time after the last frame). The
+        records are read and decompressed a few ahead in a thread of their own (zlib releases the GIL), beside the
+        check that judges them."""
+        from pitchcal.run import read_ahead
+
+        return read_ahead(self._records(only), depth=4)
+
+    def _records(self, only: Container[int] | None) -> Iterator[tuple[int, MarkingEvidence]]:
         self._f.flush()
         self._f.seek(0)
         for _ in range(self.count):
