@@ -282,7 +282,7 @@ class VideoReader:
         a later reference frame decodable while frames shown before it were never stored (an mp4 cut after frame
         4's data, before frames 1 and 3's, decoded as 0, 2, 4)."""
         self._next_pts = None
-        cut = None if self.info.boxed else _cut_reason(self.path, self.info.format)
+        cut = _cut_reason(self.path, self.info.format)  # an mp4's is reported after the flush (_check_end)
         hold = cut is not None and "mpegts" in self.info.format.split(",")
         packets, last_end, stop_pts, held = 0, -1, None, None
         for pkt in self._packets(container, s):
@@ -306,11 +306,11 @@ class VideoReader:
                 break
         if held is not None and self.damage is None:
             stop_pts = held.pts
-        self.damage = self.damage or cut
-        # an mp4 whose data ends inside a box is cut too (_check_end says so), though its packets all read clean
-        cut_short = self.damage is not None or (self.info.boxed and _cut_reason(self.path, self.info.format))
-        yield from self._flush(s, stop_pts, bool(cut_short))
-        self._check_end(packets, last_end)
+        if not self.info.boxed:
+            self.damage = self.damage or cut
+        # an mp4 whose data ends inside a box is cut too, though its packets all read clean
+        yield from self._flush(s, stop_pts, self.damage is not None or cut is not None)
+        self._check_end(packets, last_end, cut)
         if self.damage is not None:
             self.damage = f"{self.damage}; the {self.decoded} frames before it are kept"
 
@@ -355,15 +355,16 @@ class VideoReader:
         end, dur = self._next_pts
         return bool(frame.pts - end > dur // 2)
 
-    def _check_end(self, packets: int, last_end: int) -> None:
-        """A clean end that is still a cut: an mp4 that ends inside a box (between two frames' data), or, for
-        containers that state no size (not mp4, Matroska, MPEG-TS), data short of the header's count that runs to
-        the file's last byte (a whole file ends with its index or trailer, as an avi does)."""
+    def _check_end(self, packets: int, last_end: int, cut: str | None) -> None:
+        """A clean end that is still a cut: an mp4 that ends inside a box (between two frames' data: ``cut``,
+        :func:`_cut_reason`), or, for containers that state no size (not mp4, Matroska, MPEG-TS), data short of the
+        header's count that runs to the file's last byte (a whole file ends with its index or trailer, as an avi
+        does)."""
         if self.damage is not None:
             return
         info = self.info
         if info.boxed:
-            self.damage = _cut_reason(self.path, info.format)
+            self.damage = cut
         elif 0 < self.decoded < info.frame_count and last_end >= self.path.stat().st_size:
             self.damage = (f"the file ends inside its data, short of the {info.frame_count} frames its header "
                            "announces")  # fmt: skip
