@@ -14,7 +14,7 @@ kept in ``bench_fps.json``). Figures, for the stabilised track (``cameras.jsonl`
   5 m, z = 0) visible in frame t of |p(t-1) - 2 p(t) + p(t+1)| in the video's pixels; median and p90 over frames.
 - alignment: the share of samples along the projected ground markings (every 6 px at 960 wide) that lie within
   3 px at 1280 wide (2.25 px at 960) of a marking pixel, the marking pixels as
-  :func:`pitchcal.evidence.marking_evidence` finds them on the 960-wide calibration frame; pooled over
+  :func:`pitchcal.evidence.marking_evidence` finds them on the frame resized to 960 wide (:func:`metric_frame`); pooled over
   the frames where the track has a camera ("own"), and over the frames where both tracks have one ("same").
 
 Each run appends its rows to ``--out/rows.jsonl``; ``--report`` writes the markdown table of every row there.
@@ -40,6 +40,7 @@ CLIPS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real-c
 if not CLIPS.is_dir():
     CLIPS = Path("/work/shared/data/real-clips")
 ALIGN_PX_1280 = 3.0
+METRIC_WIDTH = 960
 PITCHCAL = [sys.executable, "-c", "from importlib.metadata import entry_points as e; "
             "(p,) = e(group='console_scripts', name='pitchcal'); p.load()()"]  # fmt: skip
 """The `pitchcal` program of the tree first on PYTHONPATH, through the installed console script's entry point:
@@ -134,9 +135,17 @@ def alignment_counts(cam, ev_dist: np.ndarray, wh: tuple[int, int]) -> tuple[int
     return len(xy), int((ev_dist[xy[:, 1], xy[:, 0]] <= tol).sum())
 
 
+def metric_frame(img: np.ndarray) -> np.ndarray:
+    """The frame the alignment is measured on: 960 wide, whatever the calibration frame (a portrait frame's is
+    540 high: ``pitchcal.evidence.calibration_size``), so that every code's cameras meet one definition."""
+    h, w = img.shape[:2]
+    wh = (METRIC_WIDTH, max(2, round(METRIC_WIDTH * h / w)))
+    return img if (w, h) == wh else cv2.resize(img, wh, interpolation=cv2.INTER_AREA)
+
+
 def measure(video: Path, run_dir: Path) -> dict[str, object]:
     """The figures of one run folder (module docstring)."""
-    from pitchcal.evidence import marking_evidence, to_calibration_frame
+    from pitchcal.evidence import marking_evidence
 
     stab, raw, shot = load_tracks(run_dir)
     cap = cv2.VideoCapture(str(video))
@@ -150,7 +159,7 @@ def measure(video: Path, run_dir: Path) -> dict[str, object]:
             break
         cs, cr = stab.get(i), raw.get(i)
         if cs is not None or cr is not None:
-            ev = marking_evidence(to_calibration_frame(img))
+            ev = marking_evidence(metric_frame(img))
             dist = cv2.distanceTransform(np.where(ev.mask, 0, 255).astype(np.uint8), cv2.DIST_L2, 3)
             rs = alignment_counts(cs, dist, wh) if cs is not None else (0, 0)
             rr = alignment_counts(cr, dist, wh) if cr is not None else (0, 0)

@@ -6,10 +6,12 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
+from pitchcal.evidence import calibration_size
 from pitchcal.pipeline.detector import ASPECT_TOLERANCE, Placement, model_input
+from pitchcal.poses import NARROW_ASPECT, reference_scale
 
 INPUT_WH = (960, 540)
 
@@ -51,12 +53,35 @@ def test_points_come_back_to_the_images_pixels(w: int, h: int, u: float, v: floa
     assert np.isnan(p.to_image(np.array([np.nan, 1.0]), (w, h))[0])
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.integers(40, 4000), st.integers(40, 4000))
+@example(639, 540)
+@example(6399, 5400)  # narrow, but 640 x 540 when rounded
+@example(6401, 5400)
+def test_a_frame_the_model_letterboxes_narrow_is_calibrated_at_its_heights_scale(w: int, h: int) -> None:
+    """Portrait and square-ish frames: a calibration frame 540 high, where a model pixel is two pixels as at
+    960 x 540; every other shape 960 wide, as before. The aspect ratio is kept, and the pose table's focal lengths
+    apply to every calibration frame unscaled."""
+    assume(abs(np.log(w / h / NARROW_ASPECT)) > 1e-6)  # not on the boundary itself
+    cw, ch = calibration_size((w, h))
+    p = Placement.of((w, h), (480, 270))
+    if p.size != (480, 270) and w / h < 16 / 9:
+        assert ch == 540 and abs(ch - 2 * p.size[1]) <= 1
+    else:
+        assert cw == 960
+    assert abs(cw / ch - w / h) <= (w / h) * 2.0 / min(cw, ch) + 1e-9
+    assert reference_scale((cw, ch)) == pytest.approx(1.0, rel=2.0 / min(cw, ch))
+
+
 @pytest.mark.slow
 def test_a_portrait_crop_is_calibrated_letterboxed_and_not_stretched(monkeypatch: pytest.MonkeyPatch) -> None:
     """Portrait crops (304 x 540) of synthetic broadcast frames: the camera of the crop is the frame's camera
     with its principal point moved to the crop's centre. Letterboxed, the default model finds it on several crops
-    to a few pixels; stretched 3x across (the model input before letterboxing), on fewer."""
+    to a few pixels; stretched 3x across (the model input before letterboxing), on fewer; and on fewer too when its
+    calibration frame is 960 wide (upscaled 3.2x) instead of its own 540 high pixels (8, 5 and 4 of the 12)."""
+    import pitchcal.evidence.frame
     import pitchcal.pipeline.detector as detector
+    import pitchcal.poses
     from pitchcal import Calibrator, Camera
     from pitchcal.synth import render_frame
 
@@ -81,6 +106,11 @@ def test_a_portrait_crop_is_calibrated_letterboxed_and_not_stretched(monkeypatch
         return n
 
     letterboxed = good_crops()
+    with monkeypatch.context() as m:  # the calibration frame 960 wide (1705 high) as before: upscaled 3.2x
+        m.setattr(pitchcal.evidence.frame, "NARROW_ASPECT", 0.0)
+        m.setattr(pitchcal.poses, "NARROW_ASPECT", 0.0)
+        width_sized = good_crops()
     monkeypatch.setattr(detector, "ASPECT_TOLERANCE", 10.0)  # every shape stretched
     stretched = good_crops()
     assert letterboxed >= 4 and letterboxed > stretched, (letterboxed, stretched)
+    assert letterboxed > width_sized, (letterboxed, width_sized)

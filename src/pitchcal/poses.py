@@ -17,9 +17,23 @@ FloatArray = np.ndarray
 
 REFERENCE_WH = (960, 540)
 """Image size the pose table's focal lengths refer to; cameras for other sizes are rescaled."""
+ASPECT_FACTOR = 1.5
+"""A frame whose aspect ratio is more than this factor off the model input's is letterboxed into it, not stretched
+(:data:`pitchcal.pipeline.detector.ASPECT_TOLERANCE`)."""
+NARROW_ASPECT = REFERENCE_WH[0] / REFERENCE_WH[1] / ASPECT_FACTOR
+"""Frames narrower than this (width / height, 1.19: portrait and square-ish ones, which the default model
+letterboxes) are sized by their height, not their width: a crop of a broadcast keeps its source's pixel scale
+along the height (:func:`reference_scale`, :func:`pitchcal.evidence.calibration_size`)."""
 POSE_COLUMNS = ("pan_deg", "tilt_deg", "roll_deg", "x_m", "y_m", "z_m", "focal_px")
 
-__all__ = ["POSE_COLUMNS", "REFERENCE_WH", "load_pose_table"]
+__all__ = ["ASPECT_FACTOR", "NARROW_ASPECT", "POSE_COLUMNS", "REFERENCE_WH", "load_pose_table", "reference_scale"]
+
+
+def reference_scale(image_wh: tuple[int, int]) -> float:
+    """Pixels of an ``image_wh`` frame per pixel of the table's 960 x 540 frame: by the width, or for a frame
+    narrower than :data:`NARROW_ASPECT` by the height (the focal length of a portrait crop is its source's)."""
+    w, h = image_wh
+    return h / REFERENCE_WH[1] if w / h < NARROW_ASPECT else w / REFERENCE_WH[0]
 
 
 @lru_cache(maxsize=1)

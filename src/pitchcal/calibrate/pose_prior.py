@@ -31,7 +31,7 @@ from pitchcal.camera import Camera
 from pitchcal.geometry.least_squares import fd_problem
 from pitchcal.geometry.rotations import nearest_rotation, rotation_vectors
 from pitchcal.pitch import Plane
-from pitchcal.poses import REFERENCE_WH, load_pose_table
+from pitchcal.poses import load_pose_table, reference_scale
 
 FloatArray = np.ndarray
 IntArray = np.ndarray
@@ -104,10 +104,9 @@ def _grid_search(
     position and a focal length can be scored without any rotation: the focal length of each position is the
     one that best matches those angles (a grid). Only the best positions get their Kabsch rotation and a
     reprojection score (truncated, plus the roll prior)."""
-    w, _ = image_wh
     pp = np.array([image_wh[0] / 2, image_wh[1] / 2])
     positions = prior_positions()
-    focals = _FOCAL_GRID * (w / REFERENCE_WH[0])
+    focals = _FOCAL_GRID * reference_scale(image_wh)
     rays = world[None] - positions[:, None]  # (P, N, 3)
     world_dirs = rays / np.linalg.norm(rays, axis=2, keepdims=True)
     image_dirs = _image_rays(pixels, pp, focals)  # (F, N, 3)

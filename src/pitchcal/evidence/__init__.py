@@ -2,7 +2,7 @@
 
 One module per job, in the order an image meets them:
 
-- :mod:`~pitchcal.evidence.frame`: the calibration frame (the image at 960 px wide) the other modules' pixels are in.
+- :mod:`~pitchcal.evidence.frame`: the calibration frame (the image at 960 px wide, or 540 high when narrow) the other modules' pixels are in.
 - :mod:`~pitchcal.evidence.markings`: the marking pixels of an image (:func:`marking_evidence`, no trained model).
 - :mod:`~pitchcal.evidence.sampling`: a camera's projected ground markings sampled inside the image, matched to
   marking pixels (:func:`match_markings`), and its :func:`alignment` with them.
@@ -13,7 +13,7 @@ One module per job, in the order an image meets them:
 - :mod:`~pitchcal.evidence.confidence`: :func:`image_confidence`, the probability that a camera is right.
 - :mod:`~pitchcal.evidence.config`: :class:`ImageRefineConfig`, the settings of all of them.
 
-Pure numpy / OpenCV; pixels are those of the image given (the Calibrator's 960-wide calibration frame).
+Pure numpy / OpenCV; pixels are those of the image given (the Calibrator's calibration frame, :mod:`~pitchcal.evidence.frame`).
 """
 
 from __future__ import annotations
@@ -25,7 +25,12 @@ from pitchcal.evidence.confidence import (
     image_confidence,
 )
 from pitchcal.evidence.config import ImageRefineConfig
-from pitchcal.evidence.frame import CALIBRATION_WIDTH, calibration_size, to_calibration_frame
+from pitchcal.evidence.frame import (
+    CALIBRATION_HEIGHT,
+    CALIBRATION_WIDTH,
+    calibration_size,
+    to_calibration_frame,
+)
 from pitchcal.evidence.judge import ImageJudge
 from pitchcal.evidence.markings import MarkingEvidence, marking_evidence
 from pitchcal.evidence.refine import ImageRefineOutcome, refine_with_image
@@ -39,6 +44,7 @@ from pitchcal.evidence.sampling import (
 )
 
 __all__ = [
+    "CALIBRATION_HEIGHT",
     "CALIBRATION_WIDTH",
     "CONFIDENCE_COEFFICIENTS",
     "CONFIDENCE_FEATURES",

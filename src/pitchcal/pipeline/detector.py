@@ -37,13 +37,14 @@ from pitchcal.pipeline.networks import (
 )
 from pitchcal.pipeline.tta import flipped_batch, merge_flipped, merge_keypoint_flip, merge_line_flip
 from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS
+from pitchcal.poses import ASPECT_FACTOR
 
 log = logging.getLogger(__name__)
 
 __all__ = ["ASPECT_TOLERANCE", "Detector", "DirectPass", "Placement", "model_input"]
 
 
-ASPECT_TOLERANCE = float(np.log(1.5))
+ASPECT_TOLERANCE = float(np.log(ASPECT_FACTOR))
 """Images whose aspect ratio is within a factor ``exp(ASPECT_TOLERANCE)`` (1.5) of the model input's are stretched
 to it, as before; others are letterboxed. A portrait phone crop stretched 3x across shows the model markings at
 angles it never saw: letterboxed, the default model calibrated 18 of 30 portrait crops of synthetic frames (37 % to

@@ -9,7 +9,7 @@ in the stands) is written as null instead of as a camera.
 
 The check needs the stabilised cameras, which exist only once every frame is calibrated; to decode the video once,
 the run makes each processed frame's marking evidence as it calibrates it and keeps it in an
-:class:`EvidenceStore` (compressed, on disk: about 25 kB a frame at the 960-wide calibration frame) for
+:class:`EvidenceStore` (compressed, on disk: about 25 kB a frame at a 960 x 540 calibration frame) for
 :func:`check_with_evidence`.
 """
 
