@@ -145,6 +145,7 @@ def main() -> int:
         "plaus_c": [],
         "shots_ok": [],
         "shots_n": [],
+        "scores_ok": [],
     }
     for s in range(args.first_seed, args.first_seed + args.seeds):
         d = args.out / str(s)
@@ -217,8 +218,13 @@ def main() -> int:
         tot["shots_n"].append(shots_n)
         comp_raw = np.mean([c is not None for c in raw])
         comp_smooth = np.mean([c is not None for c in smooth])
+        # the SoccerNet Score: completeness x the mean Acc@5 of the frames with a camera
+        score_raw = comp_raw * (np.mean(a_raw) if a_raw else 0.0)
+        score_smooth = comp_smooth * (np.mean(a_smooth) if a_smooth else 0.0)
+        tot["scores_ok"].append(score_smooth >= score_raw)
         print(
             f"seed {s}: {len(cams)} frames, {len(meta['cuts'])} cuts (found {cuts} vs {meta['cuts']}: P {p:.2f} R {r:.2f}); "
+            f"Score per-frame {score_raw:.4f} -> stabilised {score_smooth:.4f}; "
             f"jitter {j_raw:.2f} -> {j_smooth:.2f} px ({100 * (1 - j_smooth / j_raw):.0f} % less); "
             f"Acc@5 per-frame {np.mean(a_raw):.4f} (completeness {comp_raw:.3f}) -> stabilised {np.mean(a_smooth):.4f} "
             f"(same frames {np.mean(a_same):.3f}, filled {np.mean(a_filled) if a_filled else float('nan'):.3f} "
@@ -251,7 +257,8 @@ def main() -> int:
         f"{np.mean(tot['a_filled']) if tot['a_filled'] else float('nan'):.3f} on {len(tot['a_filled'])}); "
         f"completeness {c_raw:.3f} -> {c_smooth:.3f} ({sum(tot['plaus_c']) / max(sum(tot['plaus_n']), 1):.3f} in the "
         f"{sum(tot['plaus_n'])} frames of shots with a plausible camera); cuts precision {np.mean(tot['p']):.3f} recall {np.mean(tot['r']):.3f}; "
-        f"stabilised Acc@5 >= per-frame on {sum(tot['shots_ok'])}/{sum(tot['shots_n'])} shots"
+        f"stabilised Acc@5 >= per-frame on {sum(tot['shots_ok'])}/{sum(tot['shots_n'])} shots; stabilised Score >= "
+        f"per-frame on {sum(tot['scores_ok'])}/{len(tot['scores_ok'])} sequences"
     )
     return 0
 
