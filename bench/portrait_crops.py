@@ -18,7 +18,7 @@ import argparse
 import sys
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import cv2
@@ -99,12 +99,9 @@ def main() -> int:
         frames = [render_frame(seed, i) for i in range(args.frames)]
         for up in args.upscale:
             size = f"{round(args.width * up)}x{round(540 * up)}"
-            for label, ctx in (("540 high (default)", None), ("960 wide (before)", width_sized)):
-                if ctx is None:
+            for label, frame in (("540 high (default)", nullcontext), ("960 wide (before)", width_sized)):
+                with frame():
                     e, found, cpu = crop_errors(cal, frames, args.width, up)
-                else:
-                    with ctx():
-                        e, found, cpu = crop_errors(cal, frames, args.width, up)
                 within = " / ".join(f"{(e <= t).mean():.2f}" for t in (2, 5, 10))
                 lines.append(f"| {seed} | {size} | {label} | {found} of {len(e)} | {within} "
                              f"| {cpu:.1f} |")  # fmt: skip
