@@ -14,8 +14,8 @@ kept in ``bench_fps.json``). Figures, for the stabilised track (``cameras.jsonl`
   5 m, z = 0) visible in frame t of |p(t-1) - 2 p(t) + p(t+1)| in the video's pixels; median and p90 over frames.
 - alignment: the share of samples along the projected ground markings (every 6 px at 960 wide) that lie within
   3 px at 1280 wide (2.25 px at 960) of a marking pixel, the marking pixels as
-  :func:`pitchcal.evidence.marking_evidence` finds them on the frame resized to 960 wide (:func:`metric_frame`); pooled over
-  the frames where the track has a camera ("own"), and over the frames where both tracks have one ("same").
+  :func:`pitchcal.evidence.marking_evidence` finds them on the frame resized to 960 wide (:func:`metric_frame`);
+  pooled over the frames where the track has a camera ("own"), and over the frames where both tracks have one ("same").
 
 Each run appends its rows to ``--out/rows.jsonl``; ``--report`` writes the markdown table of every row there.
 """

@@ -2,7 +2,8 @@
 
 One module per job, in the order an image meets them:
 
-- :mod:`~pitchcal.evidence.frame`: the calibration frame (the image at 960 px wide, or 540 high when narrow) the other modules' pixels are in.
+- :mod:`~pitchcal.evidence.frame`: the calibration frame (the image at 960 px wide, or 540 high when narrow) the
+  other modules' pixels are in.
 - :mod:`~pitchcal.evidence.markings`: the marking pixels of an image (:func:`marking_evidence`, no trained model).
 - :mod:`~pitchcal.evidence.sampling`: a camera's projected ground markings sampled inside the image, matched to
   marking pixels (:func:`match_markings`), and its :func:`alignment` with them.
@@ -13,7 +14,8 @@ One module per job, in the order an image meets them:
 - :mod:`~pitchcal.evidence.confidence`: :func:`image_confidence`, the probability that a camera is right.
 - :mod:`~pitchcal.evidence.config`: :class:`ImageRefineConfig`, the settings of all of them.
 
-Pure numpy / OpenCV; pixels are those of the image given (the Calibrator's calibration frame, :mod:`~pitchcal.evidence.frame`).
+Pure numpy / OpenCV; pixels are those of the image given (the Calibrator's calibration frame,
+:mod:`~pitchcal.evidence.frame`).
 """
 
 from __future__ import annotations

@@ -13,7 +13,8 @@ __all__ = [
 
 @dataclass(frozen=True)
 class ImageRefineConfig:
-    """Settings of the marking detector, the matching and the acceptance (pixels of the calibration frame: 960 wide, or 540 high for a narrow frame, :mod:`pitchcal.evidence.frame`).
+    """Settings of the marking detector, the matching and the acceptance (pixels of the calibration frame: 960
+    wide, or 540 high for a narrow frame, :mod:`pitchcal.evidence.frame`).
 
     The acceptance limits were chosen on the real frames of the training clips (detections of the synthetic-only
     model, which never saw them), never on the held-out clips the README reports.

@@ -8,7 +8,7 @@ its markings were 2.4 times as thick as the marking detector expects, a model pi
 evidence map held 3.2 times the pixels of a 960 x 540 frame. Sized by the height, on 30 portrait crops (304 x 540)
 of synthetic frames the default Calibrator found 19 cameras (43 % within 2 px) against 16 (27 %), and on a real
 portrait clip the per-frame cameras' alignment on the frames both found rose from 0.58 to 0.70
-(``bench/results/real_video.md``, "Portrait frames")."""
+(``bench/results/portrait.md``)."""
 
 from __future__ import annotations
 

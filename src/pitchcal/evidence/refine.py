@@ -9,7 +9,8 @@ window, like an ICP. The refined camera is kept only when its alignment improves
 keypoints still agree and no projected marking moved by more than a fraction of the nearest marking spacing
 (so a camera never snaps to a neighbouring line).
 
-Pure numpy / OpenCV; pixels are those of the image given (the Calibrator's calibration frame, :mod:`~pitchcal.evidence.frame`)."""
+Pure numpy / OpenCV; pixels are those of the image given (the Calibrator's calibration frame,
+:mod:`~pitchcal.evidence.frame`)."""
 
 from __future__ import annotations
 

@@ -8,8 +8,9 @@ and the image's own marking pixels).
 Pixel frames: the model sees the image resized to its training input size (letterboxed when its shape is far from
 the input's: :class:`~pitchcal.pipeline.detector.Placement`); decoded points are mapped to a
 *calibration frame* of width 960 with the image's aspect ratio, or of height 540 for portrait and square-ish
-images (the solver's pixel thresholds are tuned for 960 x 540: :mod:`pitchcal.evidence.frame`), and the camera found there is rescaled to the input image's own pixels. Every returned camera,
-keypoint and line is in the input image's pixels.
+images (the solver's pixel thresholds are tuned for 960 x 540: :mod:`pitchcal.evidence.frame`), and the camera
+found there is rescaled to the input image's own pixels. Every returned camera, keypoint and line is in the input
+image's pixels.
 
 Data problems (an unreadable file, a 1x1 image, a grey frame with no pitch) are results with a ``reason``,
 never exceptions; a missing or malformed weights file raises :class:`WeightsError` when the Calibrator is built.

@@ -65,7 +65,8 @@ class FollowConfig:
             by more is not kept; the frame becomes a keyframe.
         min_samples: ... and so is one with fewer projected marking samples in view.
         cut_distance: a signature distance to the previous frame above this makes a keyframe (a cut).
-        max_shift_px: how far (calibration-frame px, median over the view) the refinement may move the pitch in one frame.
+        max_shift_px: how far (calibration-frame px, median over the view) the refinement may move the pitch in one
+            frame.
         min_confidence: a keyframe's camera less confident than this is not followed (the default is the
             stabiliser's :attr:`pitchcal.video.VideoConfig.plausible_confidence`: below it the default model's
             cameras are mostly wrong).
