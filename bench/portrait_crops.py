@@ -9,7 +9,7 @@ the frame's camera with the principal point moved to the crop's centre. Per fram
 image points on the pitch (the truth's ground points reprojected by both cameras, in the crop's pixels); a frame
 without a camera counts as an error. Two calibration frames side by side, in one process: the crop's own scale,
 540 high (``pitchcal.evidence.calibration_size``, the default), and 960 wide (as before cf56d3e: a 304x540 crop
-upscaled 3.2x), by setting ``NARROW_ASPECT`` to 0 where it is read.
+upscaled 3.2x), by setting ``pitchcal.poses.NARROW_ASPECT`` to 0.
 """
 
 from __future__ import annotations
@@ -32,15 +32,14 @@ from _report import emit  # noqa: E402
 @contextmanager
 def width_sized() -> Iterator[None]:
     """Calibration frames 960 wide for every shape, as before cf56d3e."""
-    import pitchcal.evidence.frame as frame
     import pitchcal.poses as poses
 
-    saved = frame.NARROW_ASPECT, poses.NARROW_ASPECT
-    frame.NARROW_ASPECT = poses.NARROW_ASPECT = 0.0
+    saved = poses.NARROW_ASPECT
+    poses.NARROW_ASPECT = 0.0
     try:
         yield
     finally:
-        frame.NARROW_ASPECT, poses.NARROW_ASPECT = saved
+        poses.NARROW_ASPECT = saved
 
 
 def crop_errors(cal, frames, width: int, upscale: float) -> tuple[np.ndarray, int, float]:  # noqa: ANN001

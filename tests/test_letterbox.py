@@ -79,7 +79,6 @@ def test_a_portrait_crop_is_calibrated_letterboxed_and_not_stretched(monkeypatch
     with its principal point moved to the crop's centre. Letterboxed, the default model finds it on several crops
     to a few pixels; stretched 3x across (the model input before letterboxing), on fewer; and on fewer too when its
     calibration frame is 960 wide (upscaled 3.2x) instead of its own 540 high pixels (8, 5 and 4 of the 12)."""
-    import pitchcal.evidence.frame
     import pitchcal.pipeline.detector as detector
     import pitchcal.poses
     from pitchcal import Calibrator, Camera
@@ -107,7 +106,6 @@ def test_a_portrait_crop_is_calibrated_letterboxed_and_not_stretched(monkeypatch
 
     letterboxed = good_crops()
     with monkeypatch.context() as m:  # the calibration frame 960 wide (1705 high) as before: upscaled 3.2x
-        m.setattr(pitchcal.evidence.frame, "NARROW_ASPECT", 0.0)
         m.setattr(pitchcal.poses, "NARROW_ASPECT", 0.0)
         width_sized = good_crops()
     monkeypatch.setattr(detector, "ASPECT_TOLERANCE", 10.0)  # every shape stretched

@@ -26,14 +26,28 @@ letterboxes) are sized by their height, not their width: a crop of a broadcast k
 along the height (:func:`reference_scale`, :func:`pitchcal.evidence.calibration_size`)."""
 POSE_COLUMNS = ("pan_deg", "tilt_deg", "roll_deg", "x_m", "y_m", "z_m", "focal_px")
 
-__all__ = ["ASPECT_FACTOR", "NARROW_ASPECT", "POSE_COLUMNS", "REFERENCE_WH", "load_pose_table", "reference_scale"]
+__all__ = [
+    "ASPECT_FACTOR",
+    "NARROW_ASPECT",
+    "POSE_COLUMNS",
+    "REFERENCE_WH",
+    "is_narrow",
+    "load_pose_table",
+    "reference_scale",
+]
+
+
+def is_narrow(image_wh: tuple[int, int]) -> bool:
+    """Whether a frame is narrower than :data:`NARROW_ASPECT`, and so sized by its height."""
+    w, h = image_wh
+    return w / h < NARROW_ASPECT
 
 
 def reference_scale(image_wh: tuple[int, int]) -> float:
     """Pixels of an ``image_wh`` frame per pixel of the table's 960 x 540 frame: by the width, or for a frame
     narrower than :data:`NARROW_ASPECT` by the height (the focal length of a portrait crop is its source's)."""
     w, h = image_wh
-    return h / REFERENCE_WH[1] if w / h < NARROW_ASPECT else w / REFERENCE_WH[0]
+    return h / REFERENCE_WH[1] if is_narrow(image_wh) else w / REFERENCE_WH[0]
 
 
 @lru_cache(maxsize=1)

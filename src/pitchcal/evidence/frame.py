@@ -17,7 +17,7 @@ import math
 import cv2
 import numpy as np
 
-from pitchcal.poses import NARROW_ASPECT
+from pitchcal import poses
 
 __all__ = [
     "CALIBRATION_HEIGHT",
@@ -37,8 +37,8 @@ CALIBRATION_HEIGHT = 540
 def calibration_size(image_wh: tuple[int, int]) -> tuple[int, int]:
     """(W, H) of the calibration frame of an image of ``image_wh``."""
     w, h = image_wh
-    if w / h < NARROW_ASPECT:  # narrow still when rounded (the pose prior tells it from this size)
-        narrow_max = math.ceil(CALIBRATION_HEIGHT * NARROW_ASPECT) - 1
+    if poses.is_narrow(image_wh):  # narrow still when rounded (the pose prior tells it from this size)
+        narrow_max = math.ceil(CALIBRATION_HEIGHT * poses.NARROW_ASPECT) - 1
         return min(narrow_max, max(2, int(round(CALIBRATION_HEIGHT * w / h)))), CALIBRATION_HEIGHT
     return CALIBRATION_WIDTH, max(2, int(round(CALIBRATION_WIDTH * h / w)))
 
