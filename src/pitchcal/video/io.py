@@ -284,13 +284,12 @@ class VideoReader:
         self._next_pts = None
         cut = _cut_reason(self.path, self.info.format)  # an mp4's is reported after the flush (_check_end)
         hold = cut is not None and "mpegts" in self.info.format.split(",")
-        packets, last_end, stop_pts, held = 0, -1, None, None
+        last_end, stop_pts, held = -1, None, None
         for pkt in self._packets(container, s):
             if pkt.is_corrupt:
                 self.damage = "the data of a frame is cut short or corrupt"
                 stop_pts = pkt.pts
                 break
-            packets += 1
             if pkt.pos is not None and pkt.pos >= 0:
                 last_end = max(last_end, pkt.pos + pkt.size)
             pkt, held = (held, pkt) if hold else (pkt, None)
@@ -310,7 +309,7 @@ class VideoReader:
             self.damage = self.damage or cut
         # an mp4 whose data ends inside a box is cut too, though its packets all read clean
         yield from self._flush(s, stop_pts, self.damage is not None or cut is not None)
-        self._check_end(packets, last_end, cut)
+        self._check_end(last_end, cut)
         if self.damage is not None:
             self.damage = f"{self.damage}; the {self.decoded} frames before it are kept"
 
@@ -355,7 +354,7 @@ class VideoReader:
         end, dur = self._next_pts
         return bool(frame.pts - end > dur // 2)
 
-    def _check_end(self, packets: int, last_end: int, cut: str | None) -> None:
+    def _check_end(self, last_end: int, cut: str | None) -> None:
         """A clean end that is still a cut: an mp4 that ends inside a box (between two frames' data: ``cut``,
         :func:`_cut_reason`), or, for containers that state no size (not mp4, Matroska, MPEG-TS), data short of the
         header's count that runs to the file's last byte (a whole file ends with its index or trailer, as an avi
