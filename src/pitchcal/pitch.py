@@ -493,13 +493,11 @@ class Pitch:
         """Class map under (x, y) -> (sx·x, sy·y): each class to the class with the transformed geometry."""
         s = np.array([sx, sy, 1.0])
         out: dict[Marking, Marking] = {}
+        by_ends: dict[frozenset[tuple[float, ...]], list[Marking]] = {}
+        for n, (p, q) in self.segments.items():  # each segment's rounded ends once, not once a pair
+            by_ends.setdefault(frozenset((tuple(np.round(p, 6)), tuple(np.round(q, 6)))), []).append(n)
         for m, (a, b) in self.segments.items():
-            ends = {tuple(np.round(a * s, 6)), tuple(np.round(b * s, 6))}
-            (match,) = [
-                n
-                for n, (c, d) in self.segments.items()
-                if {tuple(np.round(c, 6)), tuple(np.round(d, 6))} == ends
-            ]
+            (match,) = by_ends.get(frozenset((tuple(np.round(a * s, 6)), tuple(np.round(b * s, 6)))), [])
             out[m] = match
         for m, c in self.circles.items():
             centre = (round(c.centre[0] * sx, 6), round(c.centre[1] * sy, 6))
