@@ -105,6 +105,27 @@ def test_import_pitchcal_loads_no_heavy_module() -> None:
     assert res.stdout.strip() == ""
 
 
+def test_the_script_freezes_its_objects_when_the_command_ends() -> None:
+    """``pitchcal.cli.main`` (the script) freezes the process's objects once its command ends, also when it exits
+    with an error code, so that the interpreter's final garbage collections have nothing to traverse; ``app``,
+    which the tests and other programs call in their own processes, does not."""
+    res = _run(
+        """
+        import gc, sys
+        from pitchcal.cli import app, main
+        for run in (lambda: app(["--help"]), main):
+            sys.argv = ["pitchcal", "calibrate"]  # no input: exit code 2 from main
+            try:
+                run()
+            except SystemExit as e:
+                print("exit", e.code, gc.get_freeze_count() > 0)
+        """
+    )
+    assert res.returncode == 0, res.stderr
+    ends = [line.split()[1:] for line in res.stdout.splitlines() if line.startswith("exit ")]
+    assert ends == [["0", "False"], ["2", "True"]]
+
+
 def test_the_heatmap_codecs_decode_without_torch() -> None:
     """The codecs live in ``pitchcal.models`` beside the torch networks; the package loads its names lazily, so
     inference's numpy decoding imports no torch."""

@@ -6,6 +6,8 @@ Command modules import their heavy dependencies (torch, the renderer) inside the
 
 from __future__ import annotations
 
+import gc
+
 # Each module registers its commands on ``app`` when imported.
 from pitchcal.cli import (
     annotations_cmd,  # noqa: E402,F401  (keypoints, show-annotations)
@@ -24,7 +26,15 @@ from pitchcal.cli.app import app
 
 
 def main() -> None:
-    app()
+    """The ``pitchcal`` script. The process ends with the command, so its objects are frozen first
+    (:func:`gc.freeze`): the interpreter's final garbage collections then have nothing to traverse. They took
+    0.15-0.2 s of a one-image ``pitchcal calibrate`` (1.0-1.6 s in all) on this project's machine, and freed
+    nothing that the end of the process does not; reference counting still closes files and runs the exit
+    handlers as before."""
+    try:
+        app()
+    finally:
+        gc.freeze()
 
 
 __all__ = ["app", "main"]
