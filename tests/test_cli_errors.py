@@ -97,7 +97,8 @@ def test_minimap_unknown_extension_is_an_error(tmp_path: Path) -> None:
 @pytest.mark.parametrize("flag", ["--dropout", "--outliers"])
 def test_detector_simulation_probabilities_are_checked(tmp_path: Path, flag: str) -> None:
     code, out = run("calibrate-annotations", "--annotations", GT, "--out", tmp_path / "o", flag, "1.5")
-    assert code == 2 and "less than or equal to 1" in " ".join(out.split()) and flag in out
+    flat = " ".join(out.split())
+    assert code == 2 and flag in out and "1.5 is not in the range 0.0<=x<=1.0" in flat
     assert not (tmp_path / "o").exists()
 
 

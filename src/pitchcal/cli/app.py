@@ -14,20 +14,6 @@ from typing import Any, NoReturn
 import typer
 from typer.core import TyperGroup
 
-try:  # boolean flags take no value: show no ``<bool>`` placeholder in the rich help (every command)
-    from typer.core import TyperOption as _TyperOption
-
-    _display_type_rich = _TyperOption.display_type_rich
-
-    def _flag_display_type(self: _TyperOption, ctx: object) -> str | None:
-        if getattr(self, "is_flag", False) and self.metavar is None:
-            return None
-        return _display_type_rich(self, ctx)  # type: ignore[arg-type]
-
-    _TyperOption.display_type_rich = _flag_display_type  # type: ignore[method-assign,assignment]
-except (ImportError, AttributeError):  # another typer: its own rendering
-    pass
-
 EXIT_IO = 74
 """Exit code when the file system refuses a write or read (full disk, read-only folder, no permission)."""
 EXIT_BUSY = 75
