@@ -272,6 +272,8 @@ def main() -> int:
     ap.add_argument("--measure-only", action="store_true", help="do not run pitchcal video")
     ap.add_argument("--pair", default="", help="with --report: BASE,TREE[,STAB] labels: the side-by-side table")
     args = ap.parse_args()
+    if not (args.src / "src" / "pitchcal").is_dir():  # else the installed pitchcal would run, unnoticed
+        ap.error(f"--src {args.src}: no src/pitchcal in it (give the tree's root, the folder that holds src/)")
     clips = sorted(CLIPS.glob("*.mp4"))
     if args.clips:
         want = set(args.clips.split(","))
