@@ -11,8 +11,9 @@ import pytest
 from typer.testing import CliRunner
 
 from pitchcal.cli import app
+from pitchcal.models.heatmaps import CodecConfig, KeypointCodec
 from pitchcal.pipeline import Calibrator, default_weights, model_input, shipped_onnx
-from pitchcal.pipeline.networks import OnnxNetwork
+from pitchcal.pipeline.networks import TALL_INPUT_WH, OnnxNetwork, shipped_tall_onnx
 from tests_paths import REAL_FRAMES
 
 torch = pytest.importorskip("torch")
@@ -41,6 +42,10 @@ def test_the_shipped_export_is_the_embedded_weights() -> None:
     assert net.meta["weights_sha256"] == hashlib.sha256(weights.read_bytes()).hexdigest()
     int8 = shipped_onnx("keypoints", "int8")
     assert int8 is not None and OnnxNetwork(int8, 1).meta["weights_sha256"] == net.meta["weights_sha256"]
+    tall = shipped_tall_onnx()
+    assert tall is not None
+    assert OnnxNetwork(tall, 1).meta["weights_sha256"] == net.meta["weights_sha256"]
+    assert OnnxNetwork(tall, 1).meta["input_wh"] == list(TALL_INPUT_WH)
 
 
 @pytest.mark.slow
@@ -67,6 +72,28 @@ def test_shipped_heatmaps_and_keypoints_equal_torch() -> None:
     assert np.array_equal(np.isfinite(a[..., 0]), np.isfinite(b[..., 0]))
     ok = np.isfinite(a[..., 0])
     assert ok.sum() > 20 and np.max(np.abs(a[ok, :2] - b[ok, :2])) < 0.05
+
+
+@pytest.mark.slow
+def test_the_tall_export_equals_torch_at_its_size() -> None:
+    """The shipped export for tall frames (192 x 270): portrait crops' maps within 1e-3 of the torch model's at
+    that size, decoded keypoints within 0.05 px."""
+    weights, tall = default_weights("keypoints"), shipped_tall_onnx()
+    assert weights is not None and tall is not None
+    model, _, meta = load_model(weights, "cpu")
+    crops = [np.ascontiguousarray(f[:, 328:632]) for f in _frames()]
+    x = model_input(crops, TALL_INPUT_WH, stretch=False)
+    with torch.inference_mode():
+        ref = model(torch.from_numpy(x)).numpy()
+    got = OnnxNetwork(tall, 1)(x).keypoints
+    assert got is not None and got.shape == ref.shape == (len(crops), 58, 135, 96)
+    assert float(np.abs(got - ref).max()) < 1e-3
+    codec = KeypointCodec(CodecConfig(**meta["codec"]))
+    (a, ca), (b, cb) = codec.decode(ref), codec.decode(got)
+    ok = np.isfinite(a[..., 0]) & np.isfinite(b[..., 0])
+    assert ok.sum() > 10 and np.array_equal(np.isfinite(a[..., 0]), np.isfinite(b[..., 0]))
+    assert np.max(np.abs(a[ok] - b[ok])) < 0.05  # the input's pixels
+    assert float(np.abs(ca - cb).max()) < 1e-3
 
 
 @pytest.mark.slow

@@ -41,19 +41,23 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def export_onnx(weights: str | Path, out: str | Path, opset: int = OPSET) -> Path:
+def export_onnx(
+    weights: str | Path, out: str | Path, opset: int = OPSET, input_wh: tuple[int, int] | None = None
+) -> Path:
     """Export a pitchcal weights file (keypoint or line model) to ONNX: dynamic batch, float32, metadata kept.
 
-    The graph is traced at the weights' trained input size (``input_wh``), which is the only size it serves (the
-Calibrator runs torch at any other). The file is written atomically. Raises ValueError for a file without pitchcal
-metadata."""
+    The graph is traced at ``input_wh`` (default the weights' trained input size), the only size it serves (the
+Calibrator runs torch at any other); the file's metadata records that size. The file is written atomically.
+Raises ValueError for a file without pitchcal metadata."""
     import onnx
 
     from pitchcal.models.checkpoint import load_model
 
     src, dst = Path(weights), Path(out)
     model, _, meta = load_model(src, "cpu")
-    wh = meta.get("input_wh") or (480, 270)
+    wh = input_wh or meta.get("input_wh") or (480, 270)
+    if input_wh is not None:
+        meta = {**meta, "input_wh": [int(input_wh[0]), int(input_wh[1])]}
     x = torch.zeros(1, 3, int(wh[1]), int(wh[0]))
     names = ["heatmaps"] if model.config.task == "keypoints" else ["heatmaps", "presence"]
     graph: torch.nn.Module = model

@@ -107,9 +107,9 @@ def quantize_int8(
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``make models``: the shipped ONNX exports of the embedded default (fp32 and int8)."""
+    """``make models``: the shipped ONNX exports of the embedded default (fp32 and int8, and fp32 for tall frames)."""
     from pitchcal.models.onnx_backend import export_onnx
-    from pitchcal.pipeline.networks import default_weights
+    from pitchcal.pipeline.networks import TALL_INPUT_WH, default_weights
 
     ap = argparse.ArgumentParser(description=main.__doc__)
     ap.add_argument("--real", type=Path, default=Path("../shared/data/real-kp32"),
@@ -121,9 +121,10 @@ def main(argv: list[str] | None = None) -> None:
     if weights is None:
         raise SystemExit("no embedded default keypoint weights")
     fp32 = export_onnx(weights, weights.with_suffix(".onnx"))
+    tall = export_onnx(weights, weights.with_suffix(".tall.onnx"), input_wh=TALL_INPUT_WH)
     images = calibration_images(args.real, args.synthetic, args.n_real)
     int8 = quantize_int8(fp32, weights.with_suffix(".int8.onnx"), images)
-    print(f"{fp32} ({fp32.stat().st_size / 1e6:.1f} MB), {int8} ({int8.stat().st_size / 1e6:.1f} MB), "
+    print(f"{fp32} ({fp32.stat().st_size / 1e6:.1f} MB), {tall} ({tall.stat().st_size / 1e6:.1f} MB), {int8} ({int8.stat().st_size / 1e6:.1f} MB), "
           f"calibrated on {len(images)} frames")  # fmt: skip
 
 

@@ -36,7 +36,7 @@ from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS
 
 __all__ = ["Calibrator"]
 
-_DETECTOR_ATTRS = ("device", "batch_size", "precision", "flip_test", "use_lines", "backend", "input_wh",
+_DETECTOR_ATTRS = ("device", "batch_size", "precision", "flip_test", "use_lines", "backend", "input_wh", "tall_input_wh",
                    "weights_keypoints", "weights_lines", "shared_lines", "keypoint_codec", "line_codec",
                    "line_input_wh", "threads")  # fmt: skip
 _SOLVER_ATTRS = ("solver", "min_keypoint_confidence", "min_line_confidence", "lines_below", "refine_image",
@@ -236,12 +236,14 @@ class Calibrator:
             good.append(i)
             imgs.append(img)
         step = self.detector.batch_size or max(1, len(imgs))
-        for k in range(0, len(imgs), step):  # the kept maps of the adaptive flip test: one model batch at a time
-            part = self._detect_and_solve(imgs[k : k + step], [names[i] for i in good[k : k + step]], solve_pool,
-                                          None if evidence is None else [evidence[i] for i in good[k : k + step]],
-                                          mirror_first)  # fmt: skip
-            for i, res in zip(good[k : k + step], part, strict=True):
-                out[i] = res
+        for group in self.detector.groups(imgs):  # the images of one network (tall frames have their own)
+            for k in range(0, len(group), step):  # the kept maps of the adaptive flip test: one model batch at a time
+                at = [good[j] for j in group[k : k + step]]
+                part = self._detect_and_solve([imgs[j] for j in group[k : k + step]], [names[i] for i in at],
+                                              solve_pool, None if evidence is None else [evidence[i] for i in at],
+                                              mirror_first)  # fmt: skip
+                for i, res in zip(at, part, strict=True):
+                    out[i] = res
         return [r for r in out if r is not None]
 
     def _detect_and_solve(

@@ -26,6 +26,7 @@ from pitchcal.models.heatmaps import (
 )
 from pitchcal.pipeline.networks import (
     PRECISIONS,
+    TALL_INPUT_WH,
     ExportError,
     Network,
     WeightsError,
@@ -33,6 +34,7 @@ from pitchcal.pipeline.networks import (
     default_weights,
     open_network,
     resolve_backend,
+    shipped_tall_onnx,
     torch_available,
 )
 from pitchcal.pipeline.tta import flipped_batch, merge_flipped, merge_keypoint_flip, merge_line_flip
@@ -62,10 +64,11 @@ class Placement:
     offset: tuple[int, int]
 
     @classmethod
-    def of(cls, image_wh: tuple[int, int], input_wh: tuple[int, int]) -> Placement:
-        """The placement of an ``image_wh`` image in an ``input_wh`` input (see :data:`ASPECT_TOLERANCE`)."""
+    def of(cls, image_wh: tuple[int, int], input_wh: tuple[int, int], stretch: bool = True) -> Placement:
+        """The placement of an ``image_wh`` image in an ``input_wh`` input (see :data:`ASPECT_TOLERANCE`);
+        ``stretch`` False: letterboxed whatever the shapes (the tall input, :data:`TALL_INPUT_WH`)."""
         (w, h), (iw, ih) = image_wh, input_wh
-        if abs(np.log((w / h) / (iw / ih))) <= ASPECT_TOLERANCE:
+        if stretch and abs(np.log((w / h) / (iw / ih))) <= ASPECT_TOLERANCE:
             return cls((iw, ih), (0, 0))
         s = min(iw / w, ih / h)
         # the margins equal on both sides (the same parity as the input), so that the flip test's mirror of the
@@ -83,12 +86,12 @@ def _same_parity(n: int, total: int) -> int:
     return n if (total - n) % 2 == 0 else n - 1
 
 
-def model_input(imgs: Sequence[np.ndarray], wh: tuple[int, int]) -> np.ndarray:
+def model_input(imgs: Sequence[np.ndarray], wh: tuple[int, int], stretch: bool = True) -> np.ndarray:
     """BGR uint8 images of any sizes -> (B, 3, h, w) float32 RGB in [0, 1] at the model's input size ``wh``, each
     stretched or letterboxed as :meth:`Placement.of` says."""
     batch = np.zeros((len(imgs), wh[1], wh[0], 3), dtype=np.uint8)
     for b, im in enumerate(imgs):
-        p = Placement.of((im.shape[1], im.shape[0]), wh)
+        p = Placement.of((im.shape[1], im.shape[0]), wh, stretch)
         (x, y), (w, h) = p.offset, p.size
         batch[b, y : y + h, x : x + w] = cv2.cvtColor(cv2.resize(im, p.size, interpolation=cv2.INTER_AREA),
                                                       cv2.COLOR_BGR2RGB)  # fmt: skip
@@ -101,11 +104,21 @@ _Maps = tuple[np.ndarray, np.ndarray | None, np.ndarray | None]
 """A pass's keypoint maps, line maps (or None) and line presence logits (or None)."""
 
 
+@dataclass(frozen=True)
+class _Route:
+    """The network a batch goes through and where its images lie in that network's input."""
+
+    net: Network
+    input_wh: tuple[int, int]
+    stretch: bool  # Placement.of's: False for the tall input, letterboxed at the trained scale
+
+
 @dataclass
 class DirectPass:
     """A batch's pass on the images alone (their model inputs and maps), kept so that the flip test's mirrored
     pass can be added later for the images whose cameras need it (:meth:`Detector.detect_mirrored`)."""
 
+    route: _Route
     x: np.ndarray
     lx: np.ndarray | None
     heat: np.ndarray
@@ -176,6 +189,56 @@ class Detector:
             self._fall_back_to_torch(f"the ONNX export serves its trained input size {trained_wh}")
         self.keypoint_codec = KeypointCodec(CodecConfig(**self.keypoint_net.meta["codec"]))
         self._open_lines(weights_lines, input_wh)
+        self.tall_input_wh: tuple[int, int] | None = self._tall_input_wh(input_wh)
+        self._tall: _Route | None = None  # opened for the first tall batch
+        self._tall_open = threading.Lock()
+
+    def _tall_input_wh(self, input_wh: tuple[int, int] | None) -> tuple[int, int] | None:
+        """:data:`TALL_INPUT_WH` where the tall export serves this detector: the embedded default's weights on ONNX
+        Runtime in fp32 at the trained input size, without a line network (the export holds keypoints only)."""
+        default = default_weights("keypoints")
+        served = (
+            self.backend == "onnx" and self.precision == "fp32" and input_wh is None and default is not None
+            and self.weights_keypoints.resolve() == default.resolve() and not self.use_lines_net
+        )  # fmt: skip
+        return TALL_INPUT_WH if served and shipped_tall_onnx() is not None else None
+
+    @property
+    def use_lines_net(self) -> bool:
+        """Whether lines come from a network (a line model, or the keypoint model's own line head)."""
+        return self.line_net is not None or self.shared_lines
+
+    def is_tall(self, image_wh: tuple[int, int]) -> bool:
+        """Whether an image goes through the tall export: letterboxed in the trained input (narrower than it by
+        more than :data:`ASPECT_TOLERANCE`) and, at the trained input's scale, no wider than the tall input."""
+        if self.tall_input_wh is None:
+            return False
+        (w, h), (iw, ih) = image_wh, self.input_wh
+        return Placement.of(image_wh, self.input_wh).size[0] < iw and round(w * ih / h) <= self.tall_input_wh[0]
+
+    def _route(self, imgs: Sequence[np.ndarray]) -> _Route:
+        """The network of a batch (all tall or none: :meth:`groups`)."""
+        if imgs and self.is_tall((imgs[0].shape[1], imgs[0].shape[0])):
+            return self._tall_route()
+        return self._wide_route()
+
+    def _wide_route(self) -> _Route:
+        return _Route(self.keypoint_net, self.input_wh, True)
+
+    def _tall_route(self) -> _Route:
+        """The tall export, opened by the first batch that needs it (a session costs ~0.1 s and memory)."""
+        with self._tall_open:
+            if self._tall is None:
+                path = shipped_tall_onnx()
+                assert path is not None and self.tall_input_wh is not None
+                self._tall = _Route(self._open(path, "keypoints"), self.tall_input_wh, False)
+        return self._tall
+
+    def groups(self, imgs: Sequence[np.ndarray]) -> list[list[int]]:
+        """The positions of ``imgs`` by the network they go through (the wide ones, then the tall ones; each in
+        order): a batch of :meth:`detect_direct` takes one group."""
+        tall = [self.is_tall((im.shape[1], im.shape[0])) for im in imgs]
+        return [g for g in ([i for i, t in enumerate(tall) if not t], [i for i, t in enumerate(tall) if t]) if g]
 
     def _open(self, path: Path, task: str) -> Network:
         return open_network(path, task, self.backend, self.device, self.precision, self.threads)
@@ -226,29 +289,38 @@ class Detector:
         """BGR images -> ((B, 57, 3) x, y, confidence and (B, 23, 2, 3) line points + confidence, or None), all in
         each *input image's* pixels, with the flip test on every image when it is on. More than ``batch_size``
         images go through the networks in slices."""
+        groups = self.groups(imgs)
+        if len(groups) > 1:  # tall and wide images: each through its network, back in order
+            kps = np.empty((len(imgs), NUM_KEYPOINTS, 3))
+            for g in groups:
+                kps[g] = self.detect([imgs[i] for i in g])[0]
+            return kps, None  # tall images have no line network (_tall_input_wh)
         step = self.batch_size or max(1, len(imgs))
         if len(imgs) > step:
             parts = [self.detect(imgs[k : k + step]) for k in range(0, len(imgs), step)]
             ln_parts = [p[1] for p in parts if p[1] is not None]
             return np.concatenate([p[0] for p in parts]), np.concatenate(ln_parts) if ln_parts else None
-        x, lx = self._inputs(imgs)
-        heat, line_heat, presence = self._locked(lambda: self._forward(x, lx))
-        return self._decode(imgs, heat, line_heat, presence)
+        route = self._route(imgs)
+        x, lx = self._inputs(imgs, route)
+        heat, line_heat, presence = self._locked(lambda: self._forward(x, lx, route=route))
+        return self._decode(imgs, heat, line_heat, presence, route)
 
     def detect_direct(self, imgs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None, DirectPass]:
         """:meth:`detect` without the mirror, and the pass itself, to which :meth:`detect_mirrored` adds the mirror
-        for the images that need it (the adaptive flip test). One pass for the batch: the caller slices."""
-        x, lx = self._inputs(imgs)
-        heat, line_heat, presence = self._locked(lambda: self._forward(x, lx, mirror=False))
-        kps, lines = self._decode(imgs, heat, line_heat, presence)
-        return kps, lines, DirectPass(x, lx, heat, line_heat, presence)
+        for the images that need it (the adaptive flip test). One pass for the batch, which is one of :meth:`groups`:
+        the caller slices and groups."""
+        route = self._route(imgs)
+        x, lx = self._inputs(imgs, route)
+        heat, line_heat, presence = self._locked(lambda: self._forward(x, lx, mirror=False, route=route))
+        kps, lines = self._decode(imgs, heat, line_heat, presence, route)
+        return kps, lines, DirectPass(route, x, lx, heat, line_heat, presence)
 
     def detect_mirrored(
         self, imgs: Sequence[np.ndarray], direct: DirectPass, which: Sequence[int]
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """The flip test's result for ``imgs[which]`` (as :meth:`detect` gives it with the flip test on): their
         mirrors through the networks, merged with their maps of the ``direct`` pass."""
-        return self._decode([imgs[i] for i in which], *self.mirrored_maps(direct, which))
+        return self._decode([imgs[i] for i in which], *self.mirrored_maps(direct, which), route=direct.route)
 
     def mirrored_maps(self, direct: DirectPass, which: Sequence[int]) -> _Maps:
         """The flip test's maps of the images ``which`` of a direct pass (what :meth:`_forward` gives with the
@@ -256,7 +328,7 @@ class Detector:
         idx = np.asarray(which, dtype=int)
         x_m = np.ascontiguousarray(direct.x[idx][..., ::-1])
         lx_m = None if direct.lx is None else np.ascontiguousarray(direct.lx[idx][..., ::-1])
-        heat_m, line_m, pres_m = self._locked(lambda: self._forward(x_m, lx_m, mirror=False))
+        heat_m, line_m, pres_m = self._locked(lambda: self._forward(x_m, lx_m, mirror=False, route=direct.route))
         n = len(idx)
         heat = direct.heat[idx]  # a copy: the direct pass keeps its maps
         heat = merge_flipped(heat, heat_m, out=heat)
@@ -266,9 +338,12 @@ class Detector:
         line_heat, presence = merge_line_flip(np.concatenate([direct.line_heat[idx], line_m]), pres, n)
         return heat, line_heat, presence
 
-    def _inputs(self, imgs: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
-        """The model inputs of the keypoint network and, when it has another size, of the line network."""
-        x = model_input(imgs, self.input_wh)  # resizing (cv2, GIL released) overlaps another thread's model pass
+    def _inputs(self, imgs: Sequence[np.ndarray], route: _Route | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The model inputs of the keypoint network and, when it has another size, of the line network (``route``:
+        the batch's network, default :meth:`_route`'s)."""
+        route = route or self._route(imgs)
+        # resizing (cv2, GIL released) overlaps another thread's model pass
+        x = model_input(imgs, route.input_wh, route.stretch)
         lx = None
         if self.line_net is not None and self.line_input_wh is not None:
             lx = x if self.line_input_wh == self.input_wh else model_input(imgs, self.line_input_wh)
@@ -282,14 +357,20 @@ class Detector:
             return run()
 
     def _decode(
-        self, imgs: Sequence[np.ndarray], heat: np.ndarray, line_heat: np.ndarray | None, presence: np.ndarray | None
+        self,
+        imgs: Sequence[np.ndarray],
+        heat: np.ndarray,
+        line_heat: np.ndarray | None,
+        presence: np.ndarray | None,
+        route: _Route | None = None,
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """Maps -> keypoints and line points in each input image's pixels (see :meth:`detect`)."""
+        route = route or self._route(imgs)
         pts, conf = self.keypoint_codec.decode(heat)
         kps = np.empty((len(imgs), NUM_KEYPOINTS, 3))
         for b, im in enumerate(imgs):
             wh = (im.shape[1], im.shape[0])
-            kps[b, :, :2] = Placement.of(wh, self.input_wh).to_image(pts[b], wh)
+            kps[b, :, :2] = Placement.of(wh, route.input_wh, route.stretch).to_image(pts[b], wh)
             kps[b, :, 2] = conf[b]
         if line_heat is None or self.line_codec is None or self.line_input_wh is None:
             return kps, None
@@ -308,12 +389,17 @@ class Detector:
         s, self._lock_wait.seconds = self._lock_wait.seconds, 0.0
         return s
 
-    def _forward(self, x: np.ndarray, lx: np.ndarray | None, mirror: bool | None = None) -> _Maps:
+    def _forward(
+        self, x: np.ndarray, lx: np.ndarray | None, mirror: bool | None = None, route: _Route | None = None
+    ) -> _Maps:
         """Networks on the batch (and its mirror with the flip test, in the same pass) -> keypoint maps, line maps,
-        presence. ``mirror`` None: as ``flip_test`` says."""
+        presence. ``mirror`` None: as ``flip_test`` says; ``route`` None: the network of ``x``'s size."""
+        if route is None:
+            tall = self.tall_input_wh is not None and x.shape[-1] == self.tall_input_wh[0]
+            route = self._tall_route() if tall else self._wide_route()
         n = len(x)
         flip = self.flip_test if mirror is None else mirror
-        out = self.keypoint_net(flipped_batch(x) if flip else x)
+        out = route.net(flipped_batch(x) if flip else x)
         assert out.keypoints is not None
         maps = out.keypoints
         heat = merge_keypoint_flip(maps, n, in_place=maps.flags.writeable) if flip else maps

@@ -23,7 +23,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 __all__ = ["BACKENDS", "PRECISIONS", "ExportError", "NetOutput", "Network", "WeightsError", "default_weights", "open_network",
-           "session_options", "shipped_onnx"]  # fmt: skip
+           "TALL_INPUT_WH", "session_options", "shipped_onnx", "shipped_tall_onnx"]  # fmt: skip
 
 BACKENDS = ("auto", "torch", "onnx")
 PRECISIONS = ("auto", "fp32", "fp16", "int8")
@@ -66,6 +66,21 @@ def shipped_onnx(task: str = "keypoints", precision: str = "fp32") -> Path | Non
     """The ONNX export of the embedded default shipped in the package (``make models`` makes it), or None."""
     suffix = ".int8.onnx" if precision == "int8" else ".onnx"
     p = _data_file(f"default_{task}{suffix}")
+    return p if p.is_file() else None
+
+
+TALL_INPUT_WH = (192, 270)
+"""The input of the embedded default's second export, for tall frames (portrait and phone crops): the trained
+input's height and a width that holds a 2:3 frame at that height. A tall frame letterboxed into the trained
+480x270 input fills 152 of its 480 columns (a 9:16 crop); the network's cost grows with the input's area, so the
+other 328 columns cost twice the frame's own. Both exports are traced from the same weights
+(:func:`pitchcal.models.onnx_backend.export_onnx`); :class:`pitchcal.pipeline.Detector` sends a frame here when it
+fits at the trained scale (``bench/results/portrait.md``)."""
+
+
+def shipped_tall_onnx() -> Path | None:
+    """The embedded default's export at :data:`TALL_INPUT_WH` (fp32; ``make models`` makes it), or None."""
+    p = _data_file("default_keypoints.tall.onnx")
     return p if p.is_file() else None
 
 

@@ -90,7 +90,8 @@ class RunKey:
 def calibrator_settings(calibrator: Any, size: tuple[int, int] | None) -> dict[str, Any]:
     """What a Calibrator's results depend on, as a settings document: the package version, the SHA-256 of each
     weights file (None without one: the embedded model), the settings of :data:`RESULT_SETTINGS` (their
-    ``repr``) and the output size."""
+    ``repr``), the tall frames' input where it has one (:data:`pitchcal.pipeline.networks.TALL_INPUT_WH`) and the
+    output size."""
     import pitchcal
 
     doc: dict[str, Any] = {"version": pitchcal.__version__}
@@ -98,14 +99,20 @@ def calibrator_settings(calibrator: Any, size: tuple[int, int] | None) -> dict[s
     doc.update((attr, repr(getattr(calibrator, attr, None))) for attr in RESULT_SETTINGS)
     if getattr(calibrator, "flip_adaptive", False):  # else the results are those of the flip test on every image
         doc["flip_below"] = repr(calibrator.flip_below)  # (or of none): their key stays the one pitchcal wrote
+    tall = getattr(calibrator, "tall_input_wh", None)
+    if tall is not None:  # else every image goes through the trained input: the key stays the one pitchcal wrote
+        doc["tall_input_wh"] = list(tall)
     doc["size"] = list(size) if size else None
     return doc
 
 
 def run_key(calibrator: Any, size: tuple[int, int] | None) -> RunKey:
     """The key of a Calibrator's results at an output ``size`` (:func:`calibrator_settings`); it also accepts the
-    key of the same settings in the form pitchcal wrote until 2026-12-24 (:func:`_key_before_digest`)."""
+    key of the same settings in the form pitchcal wrote until 2026-12-24 (:func:`_key_before_digest`), unless tall
+    frames have their own input (which that form's runs did not have)."""
     settings = calibrator_settings(calibrator, size)
+    if "tall_input_wh" in settings:  # newer than that form: its runs sent tall frames through the trained input
+        return RunKey.of(settings)
     return RunKey.of(settings, (_key_before_digest(settings, size),))
 
 
