@@ -7,9 +7,11 @@ Each synthetic 960x540 frame (``pitchcal.synth.render_frame``) is cropped about 
 optionally upscaled (1.3333: a 405x720 crop, as a real 406x720 portrait clip), and calibrated; its exact camera is
 the frame's camera with the principal point moved to the crop's centre. Per frame, the median error over a grid of
 image points on the pitch (the truth's ground points reprojected by both cameras, in the crop's pixels); a frame
-without a camera counts as an error. Two calibration frames side by side, in one process: the crop's own scale,
-540 high (``pitchcal.evidence.calibration_size``, the default), and 960 wide (as before cf56d3e: a 304x540 crop
-upscaled 3.2x), by setting ``pitchcal.poses.NARROW_ASPECT`` to 0.
+without a camera counts as an error. Three settings side by side, in one process: the default (the tall frames'
+own export of the model, :data:`pitchcal.pipeline.networks.TALL_INPUT_WH`, and the crop's own scale, 540 high:
+``pitchcal.evidence.calibration_size``); the trained 480x270 input, the crop letterboxed in it (as before
+d886a36); and that input with a calibration frame 960 wide (as before cf56d3e: a 304x540 crop upscaled 3.2x, by
+setting ``pitchcal.poses.NARROW_ASPECT`` to 0).
 """
 
 from __future__ import annotations
@@ -40,6 +42,18 @@ def width_sized() -> Iterator[None]:
         yield
     finally:
         poses.NARROW_ASPECT = saved
+
+
+@contextmanager
+def trained_input(cal) -> Iterator[None]:  # noqa: ANN001
+    """Every frame through the trained input (letterboxed), as before d886a36."""
+    det = cal.detector
+    saved = det.tall_input_wh
+    det.tall_input_wh = None
+    try:
+        yield
+    finally:
+        det.tall_input_wh = saved
 
 
 def crop_errors(cal, frames, width: int, upscale: float) -> tuple[np.ndarray, int, float]:  # noqa: ANN001
@@ -74,6 +88,11 @@ def crop_errors(cal, frames, width: int, upscale: float) -> tuple[np.ndarray, in
     return np.array(errs), found, time.process_time() - t
 
 
+def _row(seed: str, size: str, label: str, e: np.ndarray, found: int, cpu: float) -> str:
+    within = " / ".join(f"{(e <= t).mean():.2f}" for t in (2, 5, 10))
+    return f"| {seed} | {size} | {label} | {found} of {len(e)} | {within} | {cpu:.1f} |"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, nargs="+", default=[515151, 616161])
@@ -91,19 +110,25 @@ def main() -> int:
         f"Portrait crops ({args.width}x540 of synthetic 960x540 frames, about the centre), the default Calibrator; "
         "a frame counts within t px when the median error over its pitch grid is.",
         "",
-        "| seed | crop | calibration frame | cameras | within 2 / 5 / 10 px | CPU s |",
+        "| seed | crop | model input, calibration frame | cameras | within 2 / 5 / 10 px | CPU s |",
         "|---|---|---|---|---|---|",
     ]
+    settings = (("tall input, 540 high (default)", nullcontext, nullcontext),
+                ("trained input, 540 high (before d886a36)", nullcontext, trained_input),
+                ("trained input, 960 wide (before cf56d3e)", width_sized, trained_input))  # fmt: skip
+    pooled: dict[str, list[tuple[np.ndarray, int, float]]] = {label: [] for label, _, _ in settings}
     for seed in args.seeds:
         frames = [render_frame(seed, i) for i in range(args.frames)]
         for up in args.upscale:
             size = f"{round(args.width * up)}x{round(540 * up)}"
-            for label, frame in (("540 high (default)", nullcontext), ("960 wide (before)", width_sized)):
-                with frame():
+            for label, frame, model in settings:
+                with frame(), model(cal):
                     e, found, cpu = crop_errors(cal, frames, args.width, up)
-                within = " / ".join(f"{(e <= t).mean():.2f}" for t in (2, 5, 10))
-                lines.append(f"| {seed} | {size} | {label} | {found} of {len(e)} | {within} "
-                             f"| {cpu:.1f} |")  # fmt: skip
+                pooled[label].append((e, found, cpu))
+                lines.append(_row(str(seed), size, label, e, found, cpu))
+    for label, runs in pooled.items():
+        e = np.concatenate([r[0] for r in runs])
+        lines.append(_row("**all**", "", label, e, sum(r[1] for r in runs), sum(r[2] for r in runs)))
     emit(lines, args.markdown)
     return 0
 
