@@ -143,11 +143,14 @@ def metric_frame(img: np.ndarray) -> np.ndarray:
     return img if (w, h) == wh else cv2.resize(img, wh, interpolation=cv2.INTER_AREA)
 
 
-def measure(video: Path, run_dir: Path) -> dict[str, object]:
-    """The figures of one run folder (module docstring)."""
+def measure(video: Path, run_dir: Path, versus: Path | None = None) -> dict[str, object]:
+    """The figures of one run folder (module docstring); with ``versus`` (another code's run folder of the same
+    clip), both stabilised tracks' alignment on the frames where both have a camera, too (``a_common``)."""
     from pitchcal.evidence import marking_evidence
 
     stab, raw, shot = load_tracks(run_dir)
+    other = load_tracks(versus)[0] if versus is not None else {}
+    common = np.zeros((2, 2))  # [this run, versus] x (samples, on)
     cap = cv2.VideoCapture(str(video))
     wh = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
     # alignment counts: [own stab, own raw, same stab, same raw] x (samples, on)
@@ -168,6 +171,9 @@ def measure(video: Path, run_dir: Path) -> dict[str, object]:
             if cs is not None and cr is not None:
                 acc[2] += rs
                 acc[3] += rr
+            if cs is not None and other.get(i) is not None:
+                common[0] += rs
+                common[1] += alignment_counts(other[i], dist, wh)
         i += 1
     cap.release()
     share = [float(a[1] / a[0]) if a[0] else float("nan") for a in acc]
@@ -185,6 +191,10 @@ def measure(video: Path, run_dir: Path) -> dict[str, object]:
         "j_stab_med": q(js, 50), "j_stab_p90": q(js, 90), "j_raw_med": q(jr, 50), "j_raw_p90": q(jr, 90),
         "a_stab": share[0], "a_raw": share[1], "a_stab_same": share[2], "a_raw_same": share[3],
         "image_check": summ.get("image_check"), "exit_truncated": summ.get("truncated"),
+        **({"a_common": float(common[0, 1] / common[0, 0]) if common[0, 0] else float("nan"),
+            "a_common_versus": float(common[1, 1] / common[1, 0]) if common[1, 0] else float("nan"),
+            "common_frames": sum(1 for k in stab if stab[k] is not None and other.get(k) is not None),
+            "versus": str(versus)} if versus is not None else {}),
     }  # fmt: skip
 
 
@@ -271,6 +281,8 @@ def main() -> int:
     ap.add_argument("--report", type=Path, default=None, help="write the markdown table of every row here")
     ap.add_argument("--measure-only", action="store_true", help="do not run pitchcal video")
     ap.add_argument("--pair", default="", help="with --report: BASE,TREE[,STAB] labels: the side-by-side table")
+    ap.add_argument("--versus", default="", help="another label: both stabilised tracks' alignment on the frames "
+                    "both have a camera (its run folder of each clip must exist)")  # fmt: skip
     args = ap.parse_args()
     if not (args.src / "src" / "pitchcal").is_dir():  # else the installed pitchcal would run, unnoticed
         ap.error(f"--src {args.src}: no src/pitchcal in it (give the tree's root, the folder that holds src/)")
@@ -294,7 +306,7 @@ def main() -> int:
             fps = json.loads(f.read_text())["fps"] if f.exists() else float("nan")
         row = {"label": args.label, "clip": clip.stem, "max_frames": args.max_frames, "rc": rc, "fps": fps,
                "cpu_s": cpu, "when": time.strftime("%Y-%m-%d %H:%M"), "load": os.getloadavg()[0],
-               **measure(video, run_dir)}  # fmt: skip
+               **measure(video, run_dir, args.out / args.versus / run_dir.name if args.versus else None)}  # fmt: skip
         print(json.dumps(row), flush=True)
         with open(args.out / "rows.jsonl", "a") as f:
             f.write(json.dumps(row) + "\n")
