@@ -124,8 +124,8 @@ def main(argv: list[str] | None = None) -> None:
     tall = export_onnx(weights, weights.with_suffix(".tall.onnx"), input_wh=TALL_INPUT_WH)
     images = calibration_images(args.real, args.synthetic, args.n_real)
     int8 = quantize_int8(fp32, weights.with_suffix(".int8.onnx"), images)
-    print(f"{fp32} ({fp32.stat().st_size / 1e6:.1f} MB), {tall} ({tall.stat().st_size / 1e6:.1f} MB), {int8} ({int8.stat().st_size / 1e6:.1f} MB), "
-          f"calibrated on {len(images)} frames")  # fmt: skip
+    sizes = ", ".join(f"{p} ({p.stat().st_size / 1e6:.1f} MB)" for p in (fp32, tall, int8))
+    print(f"{sizes}, calibrated on {len(images)} frames")
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ from pitchcal.pipeline.networks import (
     WeightsError,
     default_threads,
     default_weights,
+    is_embedded_default,
     open_network,
     resolve_backend,
     shipped_tall_onnx,
@@ -196,17 +197,11 @@ class Detector:
     def _tall_input_wh(self, input_wh: tuple[int, int] | None) -> tuple[int, int] | None:
         """:data:`TALL_INPUT_WH` where the tall export serves this detector: the embedded default's weights on ONNX
         Runtime in fp32 at the trained input size, without a line network (the export holds keypoints only)."""
-        default = default_weights("keypoints")
         served = (
-            self.backend == "onnx" and self.precision == "fp32" and input_wh is None and default is not None
-            and self.weights_keypoints.resolve() == default.resolve() and not self.use_lines_net
+            self.backend == "onnx" and self.precision == "fp32" and input_wh is None
+            and is_embedded_default(self.weights_keypoints, "keypoints") and not self.has_lines
         )  # fmt: skip
         return TALL_INPUT_WH if served and shipped_tall_onnx() is not None else None
-
-    @property
-    def use_lines_net(self) -> bool:
-        """Whether lines come from a network (a line model, or the keypoint model's own line head)."""
-        return self.line_net is not None or self.shared_lines
 
     def is_tall(self, image_wh: tuple[int, int]) -> bool:
         """Whether an image goes through the tall export: letterboxed in the trained input (narrower than it by
@@ -393,10 +388,8 @@ class Detector:
         self, x: np.ndarray, lx: np.ndarray | None, mirror: bool | None = None, route: _Route | None = None
     ) -> _Maps:
         """Networks on the batch (and its mirror with the flip test, in the same pass) -> keypoint maps, line maps,
-        presence. ``mirror`` None: as ``flip_test`` says; ``route`` None: the network of ``x``'s size."""
-        if route is None:
-            tall = self.tall_input_wh is not None and x.shape[-1] == self.tall_input_wh[0]
-            route = self._tall_route() if tall else self._wide_route()
+        presence. ``mirror`` None: as ``flip_test`` says; ``route`` None: the trained input's network."""
+        route = route or self._wide_route()
         n = len(x)
         flip = self.flip_test if mirror is None else mirror
         out = route.net(flipped_batch(x) if flip else x)

@@ -23,7 +23,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 __all__ = ["BACKENDS", "PRECISIONS", "ExportError", "NetOutput", "Network", "WeightsError", "default_weights", "open_network",
-           "TALL_INPUT_WH", "session_options", "shipped_onnx", "shipped_tall_onnx"]  # fmt: skip
+           "TALL_INPUT_WH", "is_embedded_default", "session_options", "shipped_onnx", "shipped_tall_onnx"]  # fmt: skip
 
 BACKENDS = ("auto", "torch", "onnx")
 PRECISIONS = ("auto", "fp32", "fp16", "int8")
@@ -60,6 +60,12 @@ def default_weights(task: str = "keypoints") -> Path | None:
     """The embedded default weights for ``task`` (``keypoints`` or ``lines``), or None when not shipped."""
     p = _data_file(f"default_{task}.safetensors")
     return p if p.is_file() else None
+
+
+def is_embedded_default(weights: Path, task: str = "keypoints") -> bool:
+    """Whether ``weights`` is the embedded default's file for ``task`` (whose exports are shipped)."""
+    default = default_weights(task)
+    return default is not None and weights.resolve() == default.resolve()
 
 
 def shipped_onnx(task: str = "keypoints", precision: str = "fp32") -> Path | None:
@@ -249,8 +255,7 @@ def _onnx_file(weights: Path, task: str, precision: str) -> Path:
     cached export (torch needed to make it)."""
     if weights.suffix == ".onnx":
         return weights
-    default = default_weights(task)
-    if default is not None and weights.resolve() == default.resolve():
+    if is_embedded_default(weights, task):
         shipped = shipped_onnx(task, precision)
         if shipped is not None:
             return shipped
