@@ -71,6 +71,43 @@ def test_only_the_images_in_doubt_are_mirrored_and_they_get_the_flip_tests_resul
     assert all(r.mirrored for r in flipped) and not any(r.mirrored for r in alone)
 
 
+def test_a_pipelined_stream_gives_each_batch_its_calibrate_batch_result_with_the_mirrored_passes_aside(
+    images: list[np.ndarray], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``calibrate_many`` (as ``pitchcal calibrate``): the model halves of the next batches in the pipeline's
+    threads, every solve in the calling thread, the flip test's mirrored passes in a thread of their own while
+    the next batch is calibrated; the results are :meth:`calibrate_batch`'s of each batch, to the last bit."""
+    import threading
+
+    from pitchcal.pipeline.detector import Detector
+    from pitchcal.pipeline.solver import FrameSolver
+
+    cal = Calibrator(flip_below=0.97)  # doubts some of these images and not others
+    one_by_one = [r for k in range(0, len(images), 2)
+                  for r in cal.calibrate_batch(images[k : k + 2], ids=[str(k), str(k + 1)][: len(images[k : k + 2])])]  # fmt: skip
+    assert 0 < sum(r.mirrored for r in one_by_one) < len(images)
+    seen: dict[str, set[str]] = {"solve": set(), "mirrored": set()}
+
+    def recording(kind: str, fn):  # noqa: ANN202 - a wrapper of either method
+        def wrapped(self, *args):  # noqa: ANN202
+            seen[kind].add(threading.current_thread().name)
+            return fn(self, *args)
+
+        return wrapped
+
+    monkeypatch.setattr(FrameSolver, "solve", recording("solve", FrameSolver.solve))
+    monkeypatch.setattr(Detector, "detect_mirrored", recording("mirrored", Detector.detect_mirrored))
+    piped = list(cal.calibrate_many(images, batch=2))
+    assert seen["solve"] == {threading.current_thread().name}
+    assert seen["mirrored"] and all(n.startswith("pitchcal-aside") for n in seen["mirrored"])
+    assert [r.id for r in piped] == [r.id for r in one_by_one]
+    for a, b in zip(one_by_one, piped, strict=True):
+        assert (a.reason, a.confidence, a.mirrored) == (b.reason, b.confidence, b.mirrored)
+        assert (a.camera is None) == (b.camera is None)
+        if a.camera is not None:
+            assert a.camera.to_dict() == b.camera.to_dict()
+
+
 def test_mirror_first_gives_the_doubted_images_their_flip_test_result_without_the_direct_solve(
     images: list[np.ndarray], monkeypatch: pytest.MonkeyPatch
 ) -> None:

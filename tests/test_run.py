@@ -249,39 +249,129 @@ def test_a_folder_run_calibrates_with_one_thread_per_opencv_and_blas_call(tmp_pa
         cv2.setNumThreads(before)
 
 
-@pytest.mark.parametrize(("model_threads", "in_flight"), [(2, 2), (1, 3)])
+@pytest.mark.parametrize("model_threads", [2, 1])
 def test_one_worker_pipelines_chunks_with_the_results_of_one_after_the_other(
-    tiny_kp, frames, oracle, monkeypatch, model_threads, in_flight
+    tiny_kp, frames, oracle, monkeypatch, model_threads
 ):
-    """On 2 CPUs: 2-thread model passes take turns, beside one chunk in calibration (2 chunks in flight);
-    1-thread passes run two at once (3 in flight). Either way the results are those of one chunk after the
-    other."""
+    """On 2 CPUs: 2-thread model passes take turns, 1-thread passes run two at once, in the pipeline's threads;
+    every calibration runs in the calling thread, the flip test's mirrored passes in a thread of their own.
+    Either way the results are those of one chunk after the other."""
     import pitchcal.run
+    from pitchcal.pipeline.detector import Detector
     from pitchcal.pipeline.folder import calibrate_chunks
     from pitchcal.pipeline.solver import FrameSolver
 
     monkeypatch.setattr(pitchcal.run, "usable_cpus", lambda: 2)
     cal = Calibrator(tiny_kp, threads=model_threads)
-    assert cal.detector.concurrent_passes == 3 - model_threads
+    passes = 3 - model_threads
+    assert cal.detector.concurrent_passes == passes
     paths = sorted(frames[0].glob("f*.png"))
     chunks = [[(p.stem, p)] for p in paths]
     plain = [cal.calibrate_batch([p], ids=[p.stem]) for p in paths]  # one chunk after the other
-    threads: set[int] = set()
-    solve = FrameSolver.solve
+    seen: dict[str, set[str]] = {"solve": set(), "direct": set(), "mirrored": set()}
 
-    def recording(self, *args):
-        threads.add(threading.get_ident())
-        return solve(self, *args)
+    def recording(kind: str, fn):
+        def wrapped(self, *args):
+            seen[kind].add(threading.current_thread().name)
+            return fn(self, *args)
 
-    monkeypatch.setattr(FrameSolver, "solve", recording)
+        return wrapped
+
+    monkeypatch.setattr(FrameSolver, "solve", recording("solve", FrameSolver.solve))
+    monkeypatch.setattr(Detector, "detect_direct", recording("direct", Detector.detect_direct))
+    monkeypatch.setattr(Detector, "detect_mirrored", recording("mirrored", Detector.detect_mirrored))
     piped = list(calibrate_chunks(cal, chunks, 1))
-    assert len(threads) == in_flight and threading.get_ident() not in threads  # the pipeline's threads, not this one
+    assert seen["solve"] == {threading.current_thread().name}
+    assert 1 <= len(seen["direct"]) <= passes and all(n.startswith("pitchcal-stage") for n in seen["direct"])
+    assert all(n.startswith("pitchcal-aside") for n in seen["mirrored"])  # test_adaptive_flip.py has some
     assert [[r.id for r in c] for c in piped] == [[p.stem] for p in paths]
     for a, b in zip(plain, piped, strict=True):
         assert a[0].reason == b[0].reason and a[0].confidence == b[0].confidence
+        assert a[0].mirrored == b[0].mirrored
         assert (a[0].camera is None) == (b[0].camera is None)
         if a[0].camera is not None:
             assert a[0].camera.to_dict() == b[0].camera.to_dict()
+
+
+def _steps_of(log: list[str], item: int):  # noqa: ANN202 - a generator of steps
+    """An item's second half: even items wait for one piece of work done aside, odd ones for none."""
+    log.append(f"start {item}")
+    if item % 2 == 0:
+        got = yield lambda: (threading.current_thread().name, item * 10)
+        log.append(f"resume {item}")
+        return (item, got)
+    return (item, None)
+
+
+def test_staged_map_gives_every_result_in_order_and_runs_the_waits_aside() -> None:
+    from pitchcal.run import staged_map
+
+    log: list[str] = []
+    pulled: list[int] = []
+
+    def items():
+        for i in range(7):
+            pulled.append(i)
+            yield i
+
+    first_threads: set[str] = set()
+
+    def first(i: int) -> int:
+        first_threads.add(threading.current_thread().name)
+        return i
+
+    out = staged_map(first, lambda i: _steps_of(log, i), items(), threads=2, ahead=2)
+    assert next(out)[0] == 0
+    assert len(pulled) <= 5  # lazily: the item whose steps ran, two ahead, and the next one started
+    rest = list(out)
+    results = [(0, ("pitchcal-aside_0", 0))] + rest
+    assert [r[0] for r in results] == list(range(7))
+    assert all(got == ("pitchcal-aside_0", i * 10) for i, got in results if i % 2 == 0)
+    assert all(got is None for i, got in results if i % 2 == 1)
+    assert first_threads <= {"pitchcal-stage_0", "pitchcal-stage_1"}
+    # while item 0 waited for its work, item 1's second half ran: the wait did not hold the calling thread
+    assert log.index("start 1") < log.index("resume 0")
+    assert all(log.index(f"start {i}") < log.index(f"start {i + 1}") for i in range(6))
+
+
+def test_staged_map_throws_a_waits_exception_into_its_steps_and_raises_at_its_item() -> None:
+    from pitchcal.run import staged_map
+
+    def second(i: int):  # noqa: ANN202 - a generator of steps
+        def work() -> int:
+            raise ValueError(f"work of {i}")
+
+        try:
+            yield work
+        except ValueError as e:
+            if i == 3:
+                raise RuntimeError("unhandled") from e
+            return f"handled {e}"
+        return "never"
+
+    out = staged_map(lambda i: i, second, range(6), threads=2, ahead=1)
+    assert [next(out) for _ in range(3)] == ["handled work of 0", "handled work of 1", "handled work of 2"]
+    with pytest.raises(RuntimeError, match="unhandled"):
+        next(out)
+
+    def first(i: int) -> int:
+        if i == 2:
+            raise KeyError("first of 2")
+        return i
+
+    out = staged_map(first, lambda i: _steps_of([], i), range(5), threads=2, ahead=2)
+    assert [next(out)[0] for _ in range(2)] == [0, 1]
+    with pytest.raises(KeyError, match="first of 2"):
+        next(out)
+
+
+def test_run_steps_drives_steps_in_this_thread() -> None:
+    from pitchcal.pipeline.steps import run_steps
+
+    log: list[str] = []
+    assert run_steps(_steps_of(log, 2)) == (2, (threading.current_thread().name, 20))
+    assert run_steps(_steps_of(log, 1)) == (1, None)
+    assert log == ["start 2", "resume 2", "start 1"]
 
 
 def test_batches_in_flight_follow_the_model_passes_at_once() -> None:

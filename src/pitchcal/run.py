@@ -352,6 +352,84 @@ def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int) -> Itera
                 f.cancel()
 
 
+class _InFlight:
+    """One item's second half in :func:`staged_map`: its steps, the work it waits for, or its result."""
+
+    def __init__(self, steps: Any) -> None:
+        self.steps = steps
+        self.waiting: Future[Any] | None = None
+        self.done = False
+        self.value: Any = None
+
+
+def staged_map(
+    first: Callable[[T], Any], second: Callable[[Any], Any], items: Iterable[T], threads: int, ahead: int
+) -> Iterator[Any]:
+    """The results of ``second(first(item))`` for each item, in order: ``first`` in ``threads`` threads of a
+    pool, up to ``ahead`` items beyond those in their second half, and ``second`` in the calling thread.
+
+    For work in two halves of which only the second holds the GIL: the model half (decoding, ONNX Runtime, both
+    outside the GIL) of the next batches goes on in the pool while this thread calibrates the last one (Python and
+    numpy, under the GIL). Calibrating in one thread, not in each of the pipeline's threads, leaves nothing to
+    fight over the GIL: where three threads each ran model and calibration in turn, all three were at times in
+    their calibrations, with a CPU idle (``bench/results/cpu.md``).
+
+    ``second`` returns :data:`pitchcal.pipeline.steps.Steps`: the work each item's steps yield (the flip test's
+    mirrored pass) runs in a thread of its own while this thread goes on with the next item's second half, and
+    the item's steps resume after that. ``items`` is pulled lazily; an exception of ``first`` or of the steps is
+    raised where its item's result would have been yielded (a step's exception is thrown into its steps first)."""
+    window: deque[Future[Any]] = deque()
+    active: deque[_InFlight] = deque()
+    with ThreadPoolExecutor(max(1, threads), thread_name_prefix="pitchcal-stage") as ex, \
+            ThreadPoolExecutor(1, thread_name_prefix="pitchcal-aside") as aside:  # fmt: skip
+
+        def advance(entry: _InFlight, value: Any = None, error: BaseException | None = None) -> None:
+            try:
+                work = entry.steps.throw(error) if error is not None else entry.steps.send(value)
+            except StopIteration as stop:
+                entry.done, entry.value, entry.waiting = True, stop.value, None
+            else:
+                entry.waiting = aside.submit(work)
+
+        def resume(entry: _InFlight) -> None:
+            assert entry.waiting is not None
+            try:
+                value = entry.waiting.result()
+            except Exception as e:  # noqa: BLE001 - thrown into the steps, which may handle it
+                advance(entry, error=e)
+            else:
+                advance(entry, value)
+
+        def finished(keep: int) -> Iterator[Any]:
+            """The results of the oldest items, in order, until ``keep`` items are left waiting."""
+            while active and (active[0].done or len(active) > keep):
+                if active[0].done:
+                    yield active.popleft().value
+                else:
+                    resume(active[0])
+
+        def start(x: Any) -> None:
+            entry = _InFlight(second(x))
+            advance(entry)
+            active.append(entry)
+
+        try:
+            for item in items:
+                window.append(ex.submit(first, item))
+                if len(window) > max(1, ahead):
+                    start(window.popleft().result())
+                    yield from finished(keep=1)
+            while window:
+                start(window.popleft().result())
+                yield from finished(keep=1)
+            yield from finished(keep=0)
+        finally:
+            for f in window:
+                f.cancel()
+            for entry in active:
+                entry.steps.close()
+
+
 # ---------------------------------------------------------------------------------------- calibration pool
 _SOLVER: Any = None
 

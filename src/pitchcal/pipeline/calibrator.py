@@ -18,8 +18,10 @@ never exceptions; a missing or malformed weights file raises :class:`WeightsErro
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, overload
 
@@ -32,6 +34,7 @@ from pitchcal.pipeline.detector import Detector, DirectPass
 from pitchcal.pipeline.images import MIN_IMAGE_SIDE, ImageInput, default_id, load_image
 from pitchcal.pipeline.result import ImageResult
 from pitchcal.pipeline.solver import DETECTOR_SOLVER, FrameSolver
+from pitchcal.pipeline.steps import Steps, run_steps
 from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS
 
 __all__ = ["Calibrator"]
@@ -155,24 +158,24 @@ class Calibrator:
         ids: Iterable[str] | None = None,
     ) -> Iterator[ImageResult]:
         """A stream of images (arrays and/or paths; a generator is read lazily, a few batches ahead) -> one
-        :class:`ImageResult` each, in order, with batches of ``batch`` images in flight: one in calibration and
-        one for each model pass the Detector runs at once (:func:`pitchcal.run.pipeline_threads`), so that the
-        decoding and model passes overlap the calibration (:func:`pitchcal.run.ordered_map`), as ``pitchcal
-        calibrate`` runs. The results are those of :meth:`calibrate_batch` on each batch.
+        :class:`ImageResult` each, in order, as ``pitchcal calibrate`` runs them: the next batches of ``batch``
+        images are decoded and go through the model (:meth:`detect_batch`) in one thread for each model pass the
+        Detector runs at once, while the calling thread calibrates the batch before (:meth:`solve_batch`,
+        :func:`pitchcal.run.staged_map`). The results are those of :meth:`calibrate_batch` on each batch.
 
         Args:
             ids: one per image (default: a path's stem, else the image's index in the stream); a different count
                 raises ``ValueError``.
         """
-        from pitchcal.run import batched, ordered_map, pipeline_threads
+        from pitchcal.run import batched, staged_map
 
         named = zip(images, ids, strict=True) if ids is not None else ((im, default_id(im, i)) for i, im in enumerate(images))
 
-        def run(chunk: list[tuple[ImageInput, str]]) -> list[ImageResult]:
-            return self.calibrate_batch([im for im, _ in chunk], color_order, [n for _, n in chunk])
+        def detect(chunk: list[tuple[ImageInput, str]]) -> DetectedBatch:
+            return self.detect_batch([im for im, _ in chunk], color_order, [n for _, n in chunk])
 
-        threads = pipeline_threads(1, batch, self.detector.concurrent_passes)
-        for results in ordered_map(run, batched(named, batch), threads):
+        passes = self.detector.concurrent_passes
+        for results in staged_map(detect, self.solve_steps, batched(named, batch), passes, passes):
             yield from results
 
     @overload
@@ -211,7 +214,8 @@ class Calibrator:
         Unreadable or too small images get a result with a reason; the others go through the model together
         (in slices of ``batch_size``). ``solve_pool`` (a :class:`pitchcal.run.SolvePool` of this Calibrator's
         :attr:`frame_solver`) runs the per-image calibration in worker processes, with the same results; several threads may call this method on one
-        Calibrator at once (the model passes take turns), which is how :mod:`pitchcal.run` pipelines batches.
+        Calibrator at once (the model passes take turns). :meth:`detect_batch` and :meth:`solve_batch` are its two
+        halves, which :meth:`calibrate_many` and ``pitchcal calibrate`` run in different threads.
         ``evidence``: each image's marking evidence (:func:`pitchcal.evidence.marking_evidence` of its calibration
         frame) when the caller made it already, so that the image refinement does not make it again (once for
         both solves of an image the adaptive flip test doubts). ``mirror_first``: with the adaptive flip test,
@@ -219,43 +223,98 @@ class Calibrator:
         its result, instead of a solve of the direct pass that the doubt would throw away (the keyframe
         follower's choice on views where nearly every camera is doubted, :mod:`pitchcal.video.follow`).
         """
+        batch = self._prepared(images, color_order, ids, evidence)
+        for part in self._parts(batch):  # the kept maps of the adaptive flip test: one model batch at a time
+            batch.place(part, run_steps(self._solve_part(self._detect_part(part), solve_pool, mirror_first)))
+        return batch.results()
+
+    def detect_batch(
+        self,
+        images: Sequence[ImageInput],
+        color_order: str = "bgr",
+        ids: Sequence[str] | None = None,
+        evidence: Sequence[MarkingEvidence] | None = None,
+    ) -> DetectedBatch:
+        """The first half of :meth:`calibrate_batch` (the same arguments): the images read and through the model
+        (every slice of ``batch_size`` at once, so keep batches small), not yet calibrated. Mostly outside the GIL
+        (decoding, ONNX Runtime), so a thread can run it for the next batch while another calibrates this one."""
+        batch = self._prepared(images, color_order, ids, evidence)
+        batch.detected = [self._detect_part(part) for part in self._parts(batch)]
+        return batch
+
+    def solve_batch(
+        self, batch: DetectedBatch, solve_pool: Any = None, mirror_first: bool = False
+    ) -> list[ImageResult]:
+        """The second half of :meth:`calibrate_batch`: a :meth:`detect_batch` result -> its results, in order
+        (the same results as :meth:`calibrate_batch`; the flip test's mirrored passes run here)."""
+        return run_steps(self.solve_steps(batch, solve_pool, mirror_first))
+
+    def solve_steps(
+        self, batch: DetectedBatch, solve_pool: Any = None, mirror_first: bool = False
+    ) -> Steps[list[ImageResult]]:
+        """:meth:`solve_batch` as steps (:func:`pitchcal.run.run_steps`): the generator calibrates, yields the
+        flip test's mirrored model passes (callables) for its driver to run where it likes, and returns the
+        results. :func:`pitchcal.run.staged_map` runs a batch's mirrored pass beside the next batch's
+        calibration."""
+        for part in batch.detected:
+            batch.place(part.part, (yield from self._solve_part(part, solve_pool, mirror_first)))
+        batch.detected = []
+        return batch.results()
+
+    def _prepared(
+        self,
+        images: Sequence[ImageInput],
+        color_order: str,
+        ids: Sequence[str] | None,
+        evidence: Sequence[MarkingEvidence] | None,
+    ) -> DetectedBatch:
+        """The batch's images read (the unusable ones' results made), its ids and evidence checked."""
         n = len(images)
         names = list(ids) if ids is not None else [default_id(im, i) for i, im in enumerate(images)]
         if len(names) != n:
             raise ValueError(f"got {n} images and {len(names)} ids")
         if evidence is not None and len(evidence) != n:
             raise ValueError(f"got {n} images and {len(evidence)} evidence maps")
-        out: list[ImageResult | None] = [None] * n
-        good: list[int] = []
-        imgs: list[np.ndarray] = []
+        batch = DetectedBatch(names, [None] * n, evidence)
         for i, item in enumerate(images):
             img = _usable_image(item, color_order, names[i])
             if isinstance(img, ImageResult):
-                out[i] = img
-                continue
-            good.append(i)
-            imgs.append(img)
-        step = self.detector.batch_size or max(1, len(imgs))
-        for group in self.detector.groups(imgs):  # the images of one network (tall frames have their own)
-            for k in range(0, len(group), step):  # the kept maps of the adaptive flip test: one model batch at a time
-                at = [good[j] for j in group[k : k + step]]
-                part = self._detect_and_solve([imgs[j] for j in group[k : k + step]], [names[i] for i in at],
-                                              solve_pool, None if evidence is None else [evidence[i] for i in at],
-                                              mirror_first)  # fmt: skip
-                for i, res in zip(at, part, strict=True):
-                    out[i] = res
-        return [r for r in out if r is not None]
+                batch.out[i] = img
+            else:
+                batch.good.append(i)
+                batch.imgs.append(img)
+        return batch
 
-    def _detect_and_solve(
-        self,
-        imgs: list[np.ndarray],
-        names: list[str],
-        solve_pool: Any,
-        evidence: list[MarkingEvidence] | None = None,
-        mirror_first: bool = False,
-    ) -> list[ImageResult]:
-        """One model batch -> its results; with :attr:`flip_adaptive`, the images in doubt get the flip test
-        (``mirror_first``: the images with enough keypoints get it at once, :meth:`calibrate_batch`)."""
+    def _parts(self, batch: DetectedBatch) -> Iterator[_Part]:
+        """The batch's model batches: the images of one network (tall frames have their own), in slices of
+        ``batch_size``."""
+        step = self.detector.batch_size or max(1, len(batch.imgs))
+        for group in self.detector.groups(batch.imgs):
+            for k in range(0, len(group), step):
+                at = [batch.good[j] for j in group[k : k + step]]
+                ev = None if batch.evidence is None else [batch.evidence[i] for i in at]
+                yield _Part(at, [batch.imgs[j] for j in group[k : k + step]], [batch.names[i] for i in at], ev)
+
+    def _detect_part(self, part: _Part) -> _Detected:
+        """One model batch through the model (with :attr:`flip_adaptive`, its direct pass only)."""
+        det = self.detector
+        t0 = time.perf_counter()
+        det.take_lock_wait()
+        direct = None
+        if self.flip_adaptive:
+            kps, lines, direct = det.detect_direct(part.imgs)
+        else:
+            kps, lines = det.detect(part.imgs)
+        t_model = (time.perf_counter() - t0 - det.take_lock_wait()) / len(part.imgs)  # not another batch's turn
+        return _Detected(part, kps, lines, direct, t_model)
+
+    def _solve_part(self, detected: _Detected, solve_pool: Any, mirror_first: bool) -> Steps[list[ImageResult]]:
+        """One model batch's detections -> its results (as steps: the mirrored passes are yielded); with
+        :attr:`flip_adaptive`, the images in doubt get the flip test (``mirror_first``: the images with enough
+        keypoints get it at once, :meth:`calibrate_batch`)."""
+        part, kps, lines, direct, t_model = (detected.part, detected.kps, detected.lines, detected.direct,
+                                             detected.t_model)  # fmt: skip
+        imgs, names, evidence = part.imgs, part.names, part.evidence
         det = self.detector
 
         def solve(ks: list[int], kps: np.ndarray, lines: np.ndarray | None) -> list[ImageResult]:
@@ -263,19 +322,12 @@ class Calibrator:
                       evidence[i] if evidence is not None else None) for j, i in enumerate(ks)]  # fmt: skip
             return solve_pool.solve(calls) if solve_pool is not None else [self.frame_solver.solve(*c) for c in calls]
 
-        t0 = time.perf_counter()
-        det.take_lock_wait()
-        direct = None
-        if self.flip_adaptive:
-            kps, lines, direct = det.detect_direct(imgs)
-        else:
-            kps, lines = det.detect(imgs)
-        t_model = (time.perf_counter() - t0 - det.take_lock_wait()) / len(imgs)  # not another batch's turn
         first = self._enough_keypoints(kps) if direct is not None and mirror_first else []
         rest = [i for i in range(len(imgs)) if i not in first]
         results: list[ImageResult | None] = [None] * len(imgs)
         if first and direct is not None:
-            self._mirrored_solve(imgs, direct, first, t_model, solve, results)
+            mirrored = yield functools.partial(self._mirrored_pass, imgs, direct, first)
+            self._mirrored_solve(first, mirrored, t_model, solve, results)
         direct_results = solve(rest, kps[rest], None if lines is None else lines[rest]) if rest else []
         for i, res in zip(rest, direct_results, strict=True):
             res.timings["model"] = t_model
@@ -284,7 +336,8 @@ class Calibrator:
         if direct is not None:
             doubt = [i for i in rest if (r := results[i]) is not None and self.in_doubt(r)]
             if doubt:
-                self._mirrored_solve(imgs, direct, doubt, t_model, solve, results)
+                mirrored = yield functools.partial(self._mirrored_pass, imgs, direct, doubt)
+                self._mirrored_solve(doubt, mirrored, t_model, solve, results)
         return [r for r in results if r is not None]
 
     def in_doubt(self, result: Any) -> bool | None:
@@ -303,20 +356,26 @@ class Calibrator:
         usable = (conf >= self.frame_solver.min_keypoint_confidence) & (conf > cfg.usable_confidence)
         return [int(i) for i in np.flatnonzero(np.count_nonzero(usable, axis=1) >= cfg.fewest_points)]
 
+    def _mirrored_pass(
+        self, imgs: list[np.ndarray], direct: DirectPass, which: list[int]
+    ) -> tuple[np.ndarray, np.ndarray | None, float]:
+        """The flip test's mirrored pass for ``imgs[which]``: (keypoints, lines, the model's seconds an image)."""
+        det = self.detector
+        t1 = time.perf_counter()
+        det.take_lock_wait()
+        kps_m, lines_m = det.detect_mirrored(imgs, direct, which)
+        return kps_m, lines_m, (time.perf_counter() - t1 - det.take_lock_wait()) / len(which)
+
     def _mirrored_solve(
         self,
-        imgs: list[np.ndarray],
-        direct: DirectPass,
         which: list[int],
+        mirrored: tuple[np.ndarray, np.ndarray | None, float],
         t_model: float,
         solve: Callable[[list[int], np.ndarray, np.ndarray | None], list[ImageResult]],
         results: list[ImageResult | None],
     ) -> None:
-        """The flip test's mirrored pass for ``imgs[which]`` and their solves, into ``results``."""
-        det = self.detector
-        t1 = time.perf_counter()
-        kps_m, lines_m = det.detect_mirrored(imgs, direct, which)
-        t_mirror = (time.perf_counter() - t1 - det.take_lock_wait()) / len(which)
+        """The solves of :meth:`_mirrored_pass`'s detections of ``imgs[which]``, into ``results``."""
+        kps_m, lines_m, t_mirror = mirrored
         for i, res in zip(which, solve(which, kps_m, lines_m), strict=True):
             res.timings["model"] = t_model + t_mirror
             res.mirrored = True
@@ -364,3 +423,46 @@ def _usable_image(item: ImageInput, color_order: str, id: str) -> np.ndarray | I
             id, None, reason=f"IMAGE_TOO_SMALL: {w}x{h} (at least {MIN_IMAGE_SIDE} px a side)", image_wh=(w, h)
         )
     return img
+
+
+@dataclass
+class _Part:
+    """One model batch of a :class:`DetectedBatch`: the positions of its images in the batch, the images, their
+    ids and marking evidence."""
+
+    at: list[int]
+    imgs: list[np.ndarray]
+    names: list[str]
+    evidence: list[MarkingEvidence] | None
+
+
+@dataclass
+class _Detected:
+    """A model batch after its pass: the decoded keypoints and lines, the direct pass the flip test may add its
+    mirrored pass to, and the model's seconds an image."""
+
+    part: _Part
+    kps: np.ndarray
+    lines: np.ndarray | None
+    direct: DirectPass | None
+    t_model: float
+
+
+@dataclass
+class DetectedBatch:
+    """A batch between :meth:`Calibrator.detect_batch` and :meth:`Calibrator.solve_batch`: the results known
+    already (unreadable and too small images) and the model batches of the others."""
+
+    names: list[str]
+    out: list[ImageResult | None]
+    evidence: Sequence[MarkingEvidence] | None
+    good: list[int] = field(default_factory=list)
+    imgs: list[np.ndarray] = field(default_factory=list)
+    detected: list[_Detected] = field(default_factory=list)
+
+    def place(self, part: _Part, results: list[ImageResult]) -> None:
+        for i, res in zip(part.at, results, strict=True):
+            self.out[i] = res
+
+    def results(self) -> list[ImageResult]:
+        return [r for r in self.out if r is not None]

@@ -262,8 +262,33 @@ def _calibrate_chunk(calibrator: Any, chunk: list[tuple[str, Path]], solve_pool:
     try:
         return list(calibrator.calibrate_batch([p for _, p in chunk], ids=ids, solve_pool=solve_pool))
     except Exception as e:  # noqa: BLE001 - the batch boundary: record and go on
-        log.exception("batch %s failed", ids)
-        return [ImageResult(fid, None, reason=f"UNEXPECTED: {type(e).__name__}: {e}") for fid in ids]
+        return _failed_chunk(ids, e)
+
+
+def _failed_chunk(ids: list[str], e: Exception) -> list[ImageResult]:
+    log.exception("batch %s failed", ids)
+    return [ImageResult(fid, None, reason=f"UNEXPECTED: {type(e).__name__}: {e}") for fid in ids]
+
+
+def _detect_chunk(calibrator: Any, chunk: list[tuple[str, Path]]) -> tuple[list[str], Any]:
+    """The model half of :func:`_calibrate_chunk`: (ids, the chunk's :class:`~pitchcal.pipeline.DetectedBatch`,
+    or the exception that stopped it)."""
+    ids = [fid for fid, _ in chunk]
+    try:
+        return ids, calibrator.detect_batch([p for _, p in chunk], ids=ids)
+    except Exception as e:  # noqa: BLE001 - the batch boundary: recorded by the calibration half
+        return ids, e
+
+
+def _solve_chunk(calibrator: Any, detected: tuple[list[str], Any]) -> Any:
+    """The calibration half of :func:`_calibrate_chunk`, as steps (:func:`pitchcal.run.staged_map`)."""
+    ids, batch = detected
+    if isinstance(batch, Exception):
+        return _failed_chunk(ids, batch)
+    try:
+        return list((yield from calibrator.solve_steps(batch)))
+    except Exception as e:  # noqa: BLE001 - the batch boundary: record and go on
+        return _failed_chunk(ids, e)
 
 
 def calibrate_chunks(
@@ -271,16 +296,20 @@ def calibrate_chunks(
 ) -> Iterator[list[ImageResult]]:
     """The ImageResults of each chunk (one model batch of (id, path)), in order.
 
-    A pipeline (:func:`pitchcal.run.ordered_map`): ``workers`` 1, a chunk in calibration and one for each model
-    pass the Detector runs at once, in threads of this process, so that decoding and model passes overlap the
-    calibration (the model passes take turns beyond that);
-    more, the next chunks' images are decoded and resized while the model runs on one chunk and ``workers``
-    processes (:class:`pitchcal.run.SolvePool`) calibrate the images of the chunks before. The results are those
-    of one chunk after the other."""
-    from pitchcal.run import SolvePool, ordered_map, pipeline_threads
+    ``workers`` 1: a pipeline of two halves (:func:`pitchcal.run.staged_map`): the next chunks are decoded and go
+    through the model in one thread for each model pass the Detector runs at once, while this thread calibrates
+    the chunk before. More: a pipeline of whole chunks (:func:`pitchcal.run.ordered_map`), the next chunks' images
+    decoded and resized while the model runs on one chunk and ``workers`` processes
+    (:class:`pitchcal.run.SolvePool`) calibrate the images of the chunks before. The results are those of one
+    chunk after the other."""
+    from pitchcal.run import SolvePool, ordered_map, pipeline_threads, staged_map
 
-    size = max((len(c) for c in chunks), default=1)
     passes = getattr(getattr(calibrator, "detector", None), "concurrent_passes", 1)  # any calibrate_batch will do
+    if workers <= 1 and hasattr(calibrator, "detect_batch"):
+        yield from staged_map(functools.partial(_detect_chunk, calibrator),
+                              functools.partial(_solve_chunk, calibrator), chunks, passes, passes)  # fmt: skip
+        return
+    size = max((len(c) for c in chunks), default=1)
     threads = pipeline_threads(workers, size, passes)
     with SolvePool(calibrator, workers) if workers > 1 else contextlib.nullcontext() as pool:
         yield from ordered_map(functools.partial(_calibrate_chunk, calibrator, solve_pool=pool), chunks, threads)
