@@ -4,9 +4,12 @@ Three ways to spread work, all handing results back **in input order** (so the f
 on how it ran):
 
 - :func:`map_with_progress`: a function over a list of tasks, in a process pool when ``workers > 1``.
-- :func:`ordered_map`: a function over an iterable in a few threads with a bounded lookahead; the image and video
-  pipelines run one model batch per call, so decoding the next batch, the model and the calibration of the
-  previous batch overlap (two batches in flight by default, more with ``--workers``, :func:`pipeline_threads`). :class:`SolvePool` runs the per-image calibration
+- :func:`staged_map`: work in two halves, the first (decoding and the model pass of a batch) in a few threads
+  ahead, the second (the calibration, which holds the GIL) in the calling thread; ``pitchcal calibrate`` and
+  ``Calibrator.calibrate_many`` run so.
+- :func:`ordered_map`: a function over an iterable in a few threads with a bounded lookahead; the video pipelines
+  and ``--workers`` runs take one model batch per call, so decoding the next batch, the model and the calibration
+  of the previous batch overlap (:func:`pipeline_threads`). :class:`SolvePool` runs the per-image calibration
   (:class:`pitchcal.pipeline.solver.FrameSolver`, pure numpy/OpenCV/scipy) in worker processes.
 - :func:`ray_map`: a function over a list of tasks on Ray workers (``--engine ray``), one actor per worker.
 

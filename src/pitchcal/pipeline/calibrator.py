@@ -37,7 +37,7 @@ from pitchcal.pipeline.solver import DETECTOR_SOLVER, FrameSolver
 from pitchcal.pipeline.steps import Steps, run_steps
 from pitchcal.pitch import LINE_MODEL_CLASSES, NUM_KEYPOINTS
 
-__all__ = ["Calibrator"]
+__all__ = ["Calibrator", "DetectedBatch"]
 
 _DETECTOR_ATTRS = ("device", "batch_size", "precision", "flip_test", "use_lines", "backend", "input_wh", "tall_input_wh",
                    "weights_keypoints", "weights_lines", "shared_lines", "keypoint_codec", "line_codec",

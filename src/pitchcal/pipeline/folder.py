@@ -271,7 +271,7 @@ def _failed_chunk(ids: list[str], e: Exception) -> list[ImageResult]:
 
 
 def _detect_chunk(calibrator: Any, chunk: list[tuple[str, Path]]) -> tuple[list[str], Any]:
-    """The model half of :func:`_calibrate_chunk`: (ids, the chunk's :class:`~pitchcal.pipeline.DetectedBatch`,
+    """The model half of :func:`_calibrate_chunk`: (ids, the chunk's :class:`~pitchcal.pipeline.calibrator.DetectedBatch`,
     or the exception that stopped it)."""
     ids = [fid for fid, _ in chunk]
     try:
