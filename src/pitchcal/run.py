@@ -255,8 +255,8 @@ def pipeline_threads(workers: int, batch: int, passes: int = 1) -> int:
 
 def pipelined_model_threads() -> int | None:
     """The model's intra-op threads for a pipelined run of many batches in one process: half the CPUs, so that
-    two passes run at once (:func:`pipeline_threads` then keeps three batches in flight), or None to keep the
-    default (``PITCHCAL_THREADS`` is set, or there is one CPU).
+    two passes run at once (:func:`staged_map`'s two model threads, or :func:`pipeline_threads`' batches in
+    flight), or None to keep the default (``PITCHCAL_THREADS`` is set, or there is one CPU).
 
     On this project's 2-CPU machine a 1-thread pass costs ~20% less CPU than a 2-thread one (ONNX Runtime's
     threads wait on each other), and two of them beside the calibration keep the CPUs busier: ``pitchcal
@@ -356,13 +356,17 @@ def ordered_map(fn: Callable[[T], R], items: Iterable[T], threads: int) -> Itera
 
 
 class _InFlight:
-    """One item's second half in :func:`staged_map`: its steps, the work it waits for, or its result."""
+    """One item's second half in :func:`staged_map`: its steps, and the work they wait for (None once they have
+    returned their result)."""
 
     def __init__(self, steps: Any) -> None:
         self.steps = steps
         self.waiting: Future[Any] | None = None
-        self.done = False
         self.value: Any = None
+
+    @property
+    def done(self) -> bool:
+        return self.waiting is None
 
 
 def staged_map(
@@ -381,39 +385,33 @@ def staged_map(
     mirrored pass) runs in a thread of its own while this thread goes on with the next item's second half, and
     the item's steps resume after that. ``items`` is pulled lazily; an exception of ``first`` or of the steps is
     raised where its item's result would have been yielded (a step's exception is thrown into its steps first)."""
+    from pitchcal.pipeline.steps import send_outcome
+
     window: deque[Future[Any]] = deque()
     active: deque[_InFlight] = deque()
     with ThreadPoolExecutor(max(1, threads), thread_name_prefix="pitchcal-stage") as ex, \
             ThreadPoolExecutor(1, thread_name_prefix="pitchcal-aside") as aside:  # fmt: skip
 
-        def advance(entry: _InFlight, value: Any = None, error: BaseException | None = None) -> None:
+        def advance(entry: _InFlight, outcome: Callable[[], Any]) -> None:
+            """Send the entry's steps ``outcome()`` and start the work they yield next, or keep their result."""
             try:
-                work = entry.steps.throw(error) if error is not None else entry.steps.send(value)
+                entry.waiting = aside.submit(send_outcome(entry.steps, outcome))
             except StopIteration as stop:
-                entry.done, entry.value, entry.waiting = True, stop.value, None
-            else:
-                entry.waiting = aside.submit(work)
-
-        def resume(entry: _InFlight) -> None:
-            assert entry.waiting is not None
-            try:
-                value = entry.waiting.result()
-            except Exception as e:  # noqa: BLE001 - thrown into the steps, which may handle it
-                advance(entry, error=e)
-            else:
-                advance(entry, value)
+                entry.waiting, entry.value = None, stop.value
 
         def finished(keep: int) -> Iterator[Any]:
             """The results of the oldest items, in order, until ``keep`` items are left waiting."""
             while active and (active[0].done or len(active) > keep):
-                if active[0].done:
+                head = active[0]
+                if head.done:
                     yield active.popleft().value
                 else:
-                    resume(active[0])
+                    assert head.waiting is not None
+                    advance(head, head.waiting.result)
 
         def start(x: Any) -> None:
             entry = _InFlight(second(x))
-            advance(entry)
+            advance(entry, lambda: None)  # a new generator's first step takes None
             active.append(entry)
 
         try:
