@@ -253,9 +253,10 @@ def test_a_folder_run_calibrates_with_one_thread_per_opencv_and_blas_call(tmp_pa
 def test_one_worker_pipelines_chunks_with_the_results_of_one_after_the_other(
     tiny_kp, frames, oracle, monkeypatch, model_threads
 ):
-    """On 2 CPUs: 2-thread model passes take turns, 1-thread passes run two at once, in the pipeline's threads;
-    every calibration runs in the calling thread, the flip test's mirrored passes in a thread of their own.
-    Either way the results are those of one chunk after the other."""
+    """On 2 CPUs: 2-thread model passes take turns, 1-thread passes run two at once, in the pipeline's threads,
+    which also make each image's marking evidence; every calibration runs in the calling thread, the flip test's
+    mirrored passes in a thread of their own. Either way the results are those of one chunk after the other."""
+    import pitchcal.pipeline.calibrator
     import pitchcal.run
     from pitchcal.pipeline.detector import Detector
     from pitchcal.pipeline.folder import calibrate_chunks
@@ -268,22 +269,25 @@ def test_one_worker_pipelines_chunks_with_the_results_of_one_after_the_other(
     paths = sorted(frames[0].glob("f*.png"))
     chunks = [[(p.stem, p)] for p in paths]
     plain = [cal.calibrate_batch([p], ids=[p.stem]) for p in paths]  # one chunk after the other
-    seen: dict[str, set[str]] = {"solve": set(), "direct": set(), "mirrored": set()}
+    seen: dict[str, set[str]] = {"solve": set(), "direct": set(), "mirrored": set(), "evidence": set()}
 
     def recording(kind: str, fn):
-        def wrapped(self, *args):
+        def wrapped(*args):
             seen[kind].add(threading.current_thread().name)
-            return fn(self, *args)
+            return fn(*args)
 
         return wrapped
 
     monkeypatch.setattr(FrameSolver, "solve", recording("solve", FrameSolver.solve))
+    monkeypatch.setattr(pitchcal.pipeline.calibrator, "frame_evidence",
+                        recording("evidence", pitchcal.pipeline.calibrator.frame_evidence))  # fmt: skip
     monkeypatch.setattr(Detector, "detect_direct", recording("direct", Detector.detect_direct))
     monkeypatch.setattr(Detector, "detect_mirrored", recording("mirrored", Detector.detect_mirrored))
     piped = list(calibrate_chunks(cal, chunks, 1))
     assert seen["solve"] == {threading.current_thread().name}
     assert 1 <= len(seen["direct"]) <= passes and all(n.startswith("pitchcal-stage") for n in seen["direct"])
     assert all(n.startswith("pitchcal-aside") for n in seen["mirrored"])  # test_adaptive_flip.py has some
+    assert seen["evidence"] and all(n.startswith("pitchcal-stage") for n in seen["evidence"])
     assert [[r.id for r in c] for c in piped] == [[p.stem] for p in paths]
     for a, b in zip(plain, piped, strict=True):
         assert a[0].reason == b[0].reason and a[0].confidence == b[0].confidence
@@ -332,6 +336,34 @@ def test_staged_map_gives_every_result_in_order_and_runs_the_waits_aside() -> No
     # while item 0 waited for its work, item 1's second half ran: the wait did not hold the calling thread
     assert log.index("start 1") < log.index("resume 0")
     assert all(log.index(f"start {i}") < log.index(f"start {i + 1}") for i in range(6))
+
+
+def test_staged_map_starts_the_first_halves_when_made_and_close_stops_it() -> None:
+    from pitchcal.run import staged_map
+
+    started = threading.Semaphore(0)
+    pulled: list[int] = []
+
+    def items():
+        for i in range(10):
+            pulled.append(i)
+            yield i
+
+    def first(i: int) -> int:
+        started.release()
+        return i
+
+    out = staged_map(first, lambda i: _steps_of([], i), items(), threads=2, ahead=2)
+    for _ in range(3):  # the first ahead + 1 first halves run before any result is asked for
+        assert started.acquire(timeout=10)
+    assert pulled == [0, 1, 2]
+    assert next(out)[0] == 0
+    out.close()
+    assert len(pulled) <= 6
+    with pytest.raises(StopIteration):
+        next(out)
+    with staged_map(first, lambda i: _steps_of([], i), range(4), threads=1, ahead=1) as run:
+        assert [r[0] for r in run] == [0, 1, 2, 3]
 
 
 def test_staged_map_throws_a_waits_exception_into_its_steps_and_raises_at_its_item() -> None:

@@ -122,7 +122,7 @@ class _TakesEvidence(OracleDetector):
 
 def test_each_frames_marking_evidence_is_made_once_and_given_to_the_model(tmp_path, monkeypatch):
     import pitchcal.evidence.markings as markings
-    import pitchcal.video.check as check
+    from pitchcal.evidence import to_calibration_frame
 
     made: list[tuple[int, int]] = []
     real = markings.marking_evidence
@@ -131,7 +131,8 @@ def test_each_frames_marking_evidence_is_made_once_and_given_to_the_model(tmp_pa
         made.append(image.shape[:2])
         return real(image, *a, **k)
 
-    monkeypatch.setattr(check, "marking_evidence", counted)  # the follower makes its own through check_evidence
+    # the follower makes its own through check_evidence, which is frame_evidence
+    monkeypatch.setattr(markings, "marking_evidence", counted)
     cams, _ = gt_sequence(12, shots=((0.0, 50.0, -14.0, 8.0),))
     path = write_video(tmp_path / "pan.mp4", cams)
     oracle = _TakesEvidence([FrameCalibration(i, c, 0.9, None, None, on_marking=0.9) for i, c in enumerate(cams)])
@@ -140,7 +141,7 @@ def test_each_frames_marking_evidence_is_made_once_and_given_to_the_model(tmp_pa
     assert len(made) == 12  # following, the image check and the model's frames share one evidence each
     frames = [img for _, _, img in iter_video(path)]
     for i, ev in oracle.evidence.items():
-        expect = real(check.to_calibration_frame(frames[i]))
+        expect = real(to_calibration_frame(frames[i]))
         assert ev.threshold == expect.threshold and np.array_equal(ev.strength, expect.strength)
 
 

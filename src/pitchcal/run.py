@@ -33,7 +33,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
@@ -371,7 +371,7 @@ class _InFlight:
 
 def staged_map(
     first: Callable[[T], Any], second: Callable[[Any], Any], items: Iterable[T], threads: int, ahead: int
-) -> Iterator[Any]:
+) -> StagedRun:
     """The results of ``second(first(item))`` for each item, in order: ``first`` in ``threads`` threads of a
     pool, up to ``ahead`` items beyond those in their second half, and ``second`` in the calling thread.
 
@@ -383,24 +383,81 @@ def staged_map(
 
     ``second`` returns :data:`pitchcal.pipeline.steps.Steps`: the work each item's steps yield (the flip test's
     mirrored pass) runs in a thread of its own while this thread goes on with the next item's second half, and
-    the item's steps resume after that. ``items`` is pulled lazily; an exception of ``first`` or of the steps is
+    the item's steps resume after that. The first halves of the first ``ahead + 1`` items start at once, when the
+    run is made: what the caller does before it asks for the first result (a progress bar's imports, the solver's)
+    overlaps the first model passes. Later items are pulled lazily; an exception of ``first`` or of the steps is
     raised where its item's result would have been yielded (a step's exception is thrown into its steps first)."""
-    from pitchcal.pipeline.steps import send_outcome
+    return StagedRun(first, second, items, threads, ahead)
 
-    window: deque[Future[Any]] = deque()
-    active: deque[_InFlight] = deque()
-    with ThreadPoolExecutor(max(1, threads), thread_name_prefix="pitchcal-stage") as ex, \
-            ThreadPoolExecutor(1, thread_name_prefix="pitchcal-aside") as aside:  # fmt: skip
+
+class StagedRun(Iterator[Any]):
+    """The iterator of :func:`staged_map`: its pool, its aside thread and the items in flight. Closed (threads
+    joined, the items not started cancelled) when it is exhausted, by :meth:`close` or as a context manager."""
+
+    def __init__(
+        self, first: Callable[[Any], Any], second: Callable[[Any], Any], items: Iterable[Any], threads: int, ahead: int
+    ) -> None:
+        self._first, self._second, self._items = first, second, iter(items)
+        self._pool = ThreadPoolExecutor(max(1, threads), thread_name_prefix="pitchcal-stage")
+        self._aside = ThreadPoolExecutor(1, thread_name_prefix="pitchcal-aside")
+        self._window: deque[Future[Any]] = deque()
+        self._active: deque[_InFlight] = deque()
+        self._closed = False
+        try:
+            for _ in range(max(1, ahead) + 1):
+                if not self._submit_next():
+                    break
+        except BaseException:
+            self._shutdown()
+            raise
+        self._results = self._run()
+
+    def __next__(self) -> Any:
+        return next(self._results)
+
+    def __enter__(self) -> StagedRun:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop: the items not started are cancelled, the steps in flight closed, the threads joined; the iterator
+        is exhausted from then on."""
+        self._results.close()  # its end shuts down, unless it never started
+        self._shutdown()
+
+    def _shutdown(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for f in self._window:
+            f.cancel()
+        for entry in self._active:
+            entry.steps.close()
+        self._pool.shutdown(wait=True)
+        self._aside.shutdown(wait=True)
+
+    def _submit_next(self) -> bool:
+        """The next item's first half into the pool; False when there are no more items."""
+        for item in self._items:
+            self._window.append(self._pool.submit(self._first, item))
+            return True
+        return False
+
+    def _run(self) -> Generator[Any, None, None]:
+        from pitchcal.pipeline.steps import send_outcome
 
         def advance(entry: _InFlight, outcome: Callable[[], Any]) -> None:
             """Send the entry's steps ``outcome()`` and start the work they yield next, or keep their result."""
             try:
-                entry.waiting = aside.submit(send_outcome(entry.steps, outcome))
+                entry.waiting = self._aside.submit(send_outcome(entry.steps, outcome))
             except StopIteration as stop:
                 entry.waiting, entry.value = None, stop.value
 
         def finished(keep: int) -> Iterator[Any]:
             """The results of the oldest items, in order, until ``keep`` items are left waiting."""
+            active = self._active
             while active and (active[0].done or len(active) > keep):
                 head = active[0]
                 if head.done:
@@ -409,26 +466,16 @@ def staged_map(
                     assert head.waiting is not None
                     advance(head, head.waiting.result)
 
-        def start(x: Any) -> None:
-            entry = _InFlight(second(x))
-            advance(entry, lambda: None)  # a new generator's first step takes None
-            active.append(entry)
-
         try:
-            for item in items:
-                window.append(ex.submit(first, item))
-                if len(window) > max(1, ahead):
-                    start(window.popleft().result())
-                    yield from finished(keep=1)
-            while window:
-                start(window.popleft().result())
+            while self._window:
+                entry = _InFlight(self._second(self._window.popleft().result()))
+                advance(entry, lambda: None)  # a new generator's first step takes None
+                self._active.append(entry)
                 yield from finished(keep=1)
+                self._submit_next()
             yield from finished(keep=0)
         finally:
-            for f in window:
-                f.cancel()
-            for entry in active:
-                entry.steps.close()
+            self._shutdown()
 
 
 # ---------------------------------------------------------------------------------------- calibration pool
@@ -547,7 +594,7 @@ def ray_map(
     workers: int | None = None,
     address: str | None = None,
     cpus_per_worker: int = 1,
-) -> Iterator[R]:
+) -> Generator[R, None, None]:
     """``fn(state, task)`` for every task on Ray actors, yielding the results in task order.
 
     Each of ``workers`` actors (default: as many as the cluster's CPUs allow, at most one per task) calls

@@ -4,7 +4,8 @@ One module per job, in the order an image meets them:
 
 - :mod:`~pitchcal.evidence.frame`: the calibration frame (the image at 960 px wide, or 540 high when narrow) the
   other modules' pixels are in.
-- :mod:`~pitchcal.evidence.markings`: the marking pixels of an image (:func:`marking_evidence`, no trained model).
+- :mod:`~pitchcal.evidence.markings`: the marking pixels of an image (:func:`marking_evidence`, no trained model;
+  :func:`frame_evidence`, those of its calibration frame).
 - :mod:`~pitchcal.evidence.sampling`: a camera's projected ground markings sampled inside the image, matched to
   marking pixels (:func:`match_markings`), and its :func:`alignment` with them.
 - :mod:`~pitchcal.evidence.refine`: :func:`refine_with_image`, a point-to-line refinement of the camera against the
@@ -34,7 +35,7 @@ from pitchcal.evidence.frame import (
     to_calibration_frame,
 )
 from pitchcal.evidence.judge import ImageJudge
-from pitchcal.evidence.markings import MarkingEvidence, marking_evidence
+from pitchcal.evidence.markings import MarkingEvidence, frame_evidence, marking_evidence
 from pitchcal.evidence.refine import ImageRefineOutcome, refine_with_image
 from pitchcal.evidence.sampling import (
     GROUND_MARKINGS,
@@ -60,6 +61,7 @@ __all__ = [
     "alignment",
     "calibration_size",
     "confidence_features",
+    "frame_evidence",
     "image_confidence",
     "marking_evidence",
     "match_markings",

@@ -14,9 +14,11 @@ import cv2
 import numpy as np
 
 from pitchcal.evidence.config import ImageRefineConfig
+from pitchcal.evidence.frame import to_calibration_frame
 
 __all__ = [
     "MarkingEvidence",
+    "frame_evidence",
     "marking_evidence",
 ]
 
@@ -90,3 +92,10 @@ def marking_evidence(image_bgr: np.ndarray, config: ImageRefineConfig = ImageRef
     thr = max(config.min_response, med + config.relative * max(mad, 1.0))
     strength = cv2.threshold(tophat, int(thr), 0, cv2.THRESH_TOZERO)[1]
     return MarkingEvidence(strength, thr)
+
+
+def frame_evidence(image_bgr: np.ndarray, config: ImageRefineConfig = ImageRefineConfig()) -> MarkingEvidence:
+    """The marking evidence a frame is judged by: :func:`marking_evidence` of its calibration frame
+    (:func:`~pitchcal.evidence.frame.to_calibration_frame`), made once per frame by whoever has the image first
+    (the model half of a folder run, the video pipeline's decoding pass) and handed to the solver and the checks."""
+    return marking_evidence(to_calibration_frame(image_bgr), config)

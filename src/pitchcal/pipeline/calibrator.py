@@ -21,7 +21,7 @@ from __future__ import annotations
 import functools
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, overload
 
@@ -29,7 +29,7 @@ import numpy as np
 
 from pitchcal._lazy import prefetch
 from pitchcal.calibrate import FailReason, SolverConfig
-from pitchcal.evidence import MarkingEvidence
+from pitchcal.evidence import MarkingEvidence, frame_evidence
 from pitchcal.pipeline.detector import Detector, DirectPass
 from pitchcal.pipeline.images import MIN_IMAGE_SIDE, ImageInput, default_id, load_image
 from pitchcal.pipeline.result import ImageResult
@@ -236,8 +236,9 @@ class Calibrator:
         evidence: Sequence[MarkingEvidence] | None = None,
     ) -> DetectedBatch:
         """The first half of :meth:`calibrate_batch` (the same arguments): the images read and through the model
-        (every slice of ``batch_size`` at once, so keep batches small), not yet calibrated. Mostly outside the GIL
-        (decoding, ONNX Runtime), so a thread can run it for the next batch while another calibrates this one."""
+        (every slice of ``batch_size`` at once, so keep batches small), not yet calibrated, with each image's marking
+        evidence for the image refinement (unless given). Mostly outside the GIL (decoding, ONNX Runtime, OpenCV),
+        so a thread can run it for the next batch while another calibrates this one."""
         batch = self._prepared(images, color_order, ids, evidence)
         batch.detected = [self._detect_part(part) for part in self._parts(batch)]
         return batch
@@ -306,7 +307,13 @@ class Calibrator:
         else:
             kps, lines = det.detect(part.imgs)
         t_model = (time.perf_counter() - t0 - det.take_lock_wait()) / len(part.imgs)  # not another batch's turn
-        return _Detected(part, kps, lines, direct, t_model)
+        if part.evidence is not None or not self.frame_solver.refine_image:
+            return _Detected(part, kps, lines, direct, t_model)
+        # the image refinement's marking evidence, made here (OpenCV, mostly outside the GIL) rather than in the
+        # thread that calibrates: in a folder run that thread is the one the others wait for
+        t1 = time.perf_counter()
+        part = replace(part, evidence=[frame_evidence(im) for im in part.imgs])
+        return _Detected(part, kps, lines, direct, t_model, (time.perf_counter() - t1) / len(part.imgs))
 
     def _solve_part(self, detected: _Detected, solve_pool: Any, mirror_first: bool) -> Steps[list[ImageResult]]:
         """One model batch's detections -> its results (as steps: the mirrored passes are yielded); with
@@ -320,7 +327,10 @@ class Calibrator:
         def solve(ks: list[int], kps: np.ndarray, lines: np.ndarray | None) -> list[ImageResult]:
             calls = [(names[i], imgs[i], kps[j], lines[j] if lines is not None else None,
                       evidence[i] if evidence is not None else None) for j, i in enumerate(ks)]  # fmt: skip
-            return solve_pool.solve(calls) if solve_pool is not None else [self.frame_solver.solve(*c) for c in calls]
+            out = solve_pool.solve(calls) if solve_pool is not None else [self.frame_solver.solve(*c) for c in calls]
+            for res in out:  # the evidence made with the model pass is the image refinement's time too
+                res.timings["refine_image"] = res.timings.get("refine_image", 0.0) + detected.t_evidence
+            return out
 
         first = self._enough_keypoints(kps) if direct is not None and mirror_first else []
         rest = [i for i in range(len(imgs)) if i not in first]
@@ -439,13 +449,14 @@ class _Part:
 @dataclass
 class _Detected:
     """A model batch after its pass: the decoded keypoints and lines, the direct pass the flip test may add its
-    mirrored pass to, and the model's seconds an image."""
+    mirrored pass to, the model's seconds an image and those of the marking evidence made beside it."""
 
     part: _Part
     kps: np.ndarray
     lines: np.ndarray | None
     direct: DirectPass | None
     t_model: float
+    t_evidence: float = 0.0
 
 
 @dataclass

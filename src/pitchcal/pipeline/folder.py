@@ -14,9 +14,9 @@ import json
 import logging
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +31,9 @@ from pitchcal.pipeline.runs import (
     run_key,
     take_over,
 )
+
+if TYPE_CHECKING:
+    from pitchcal.run import StagedRun
 
 log = logging.getLogger(__name__)
 
@@ -133,18 +136,21 @@ def calibrate_folder(
     writer = _ResultWriter(out, this_run.value, size, Minimap() if overlay else None, keypoints_out is not None)
     t0 = time.perf_counter()
     n_new = 0
-    with one_thread_per_call(), rate_progress("calibrate", "frames", quiet) as tick, \
-            open_append(out / RESULTS_NAME) as results:
-        append_jsonl(results, take_over(done, this_run))  # an earlier pitchcal's records, under this run's key
-        tick(0, len(todo))
-        chunks = [todo[k : k + batch] for k in range(0, len(todo), batch)]
+    chunks = [todo[k : k + batch] for k in range(0, len(todo), batch)]
+    produced: StagedRun | Generator[list[ImageResult], None, None]
+    with one_thread_per_call(), contextlib.ExitStack() as stack:
         if engine == "ray":
             from pitchcal.run import ray_map
 
             setup = functools.partial(build_calibrator, calibrator_spec(calibrator))
             produced = ray_map(_calibrate_chunk, chunks, setup, workers=workers, address=address)
-        else:
+        else:  # the first model passes start here, beside the progress bar's imports and the first records
             produced = calibrate_chunks(calibrator, chunks, workers or 1)
+        stack.enter_context(contextlib.closing(produced))  # a failed write stops the model passes in flight
+        tick = stack.enter_context(rate_progress("calibrate", "frames", quiet))
+        results = stack.enter_context(open_append(out / RESULTS_NAME))
+        append_jsonl(results, take_over(done, this_run))  # an earlier pitchcal's records, under this run's key
+        tick(0, len(todo))
         for chunk, res in zip(chunks, produced, strict=True):
             recs = [writer.write(fid, path, r) for (fid, path), r in zip(chunk, res, strict=True)]
             append_jsonl(results, recs)
@@ -293,22 +299,30 @@ def _solve_chunk(calibrator: Any, detected: tuple[list[str], Any]) -> Any:
 
 def calibrate_chunks(
     calibrator: Any, chunks: list[list[tuple[str, Path]]], workers: int = 1
-) -> Iterator[list[ImageResult]]:
+) -> StagedRun | Generator[list[ImageResult], None, None]:
     """The ImageResults of each chunk (one model batch of (id, path)), in order.
 
     ``workers`` 1: a pipeline of two halves (:func:`pitchcal.run.staged_map`): the next chunks are decoded and go
     through the model in one thread for each model pass the Detector runs at once, while this thread calibrates
-    the chunk before. More: a pipeline of whole chunks (:func:`pitchcal.run.ordered_map`), the next chunks' images
-    decoded and resized while the model runs on one chunk and ``workers`` processes
-    (:class:`pitchcal.run.SolvePool`) calibrate the images of the chunks before. The results are those of one
-    chunk after the other."""
-    from pitchcal.run import SolvePool, ordered_map, pipeline_threads, staged_map
+    the chunk before; its first model passes start at once, before the first result is asked for. More: a
+    pipeline of whole chunks (:func:`pitchcal.run.ordered_map`), the next chunks' images decoded and resized while
+    the model runs on one chunk and ``workers`` processes (:class:`pitchcal.run.SolvePool`) calibrate the images of
+    the chunks before. The results are those of one chunk after the other."""
+    from pitchcal.run import staged_map
 
     passes = getattr(getattr(calibrator, "detector", None), "concurrent_passes", 1)  # any calibrate_batch will do
     if workers <= 1 and hasattr(calibrator, "detect_batch"):
-        yield from staged_map(functools.partial(_detect_chunk, calibrator),
-                              functools.partial(_solve_chunk, calibrator), chunks, passes, passes)  # fmt: skip
-        return
+        return staged_map(functools.partial(_detect_chunk, calibrator),
+                          functools.partial(_solve_chunk, calibrator), chunks, passes, passes)  # fmt: skip
+    return _whole_chunks(calibrator, chunks, workers, passes)
+
+
+def _whole_chunks(
+    calibrator: Any, chunks: list[list[tuple[str, Path]]], workers: int, passes: int
+) -> Generator[list[ImageResult], None, None]:
+    """:func:`calibrate_chunks` of whole chunks, each calibrated in the thread that ran its model pass."""
+    from pitchcal.run import SolvePool, ordered_map, pipeline_threads
+
     size = max((len(c) for c in chunks), default=1)
     threads = pipeline_threads(workers, size, passes)
     with SolvePool(calibrator, workers) if workers > 1 else contextlib.nullcontext() as pool:

@@ -30,8 +30,7 @@ from pitchcal.evidence import (
     MarkingEvidence,
     alignment,
     calibration_size,
-    marking_evidence,
-    to_calibration_frame,
+    frame_evidence,
 )
 from pitchcal.video.records import FrameCalibration, StableFrame
 
@@ -158,7 +157,7 @@ def check_evidence(image: np.ndarray) -> MarkingEvidence:
     Args:
         image: (H, W, 3) uint8 BGR, the video's frame.
     """
-    return marking_evidence(to_calibration_frame(image))
+    return frame_evidence(image)
 
 
 class EvidenceStore:
