@@ -13,8 +13,11 @@ flip test, calibration, the marking-pixel refinement, the files written) with th
   moves less with the machine's load than the wall time's does (the processes of ``--workers`` would be left out:
   they are children of multiprocessing's fork server; no configuration here uses them).
 
-Each configuration runs once untimed first (a revision that exports its model to ONNX on first use does it then,
-into its own cache, as a user's second run finds it). Configurations take turns round after round, so a change
+Both revisions' ``src/`` are compiled to bytecode first (``compileall``), as ``pip install`` leaves a package, so
+that no run compiles the modules it imports at start-up (an environment with ``PYTHONDONTWRITEBYTECODE`` would
+otherwise compile them in every process: ~0.2 CPU s of this tree's one-image run). Each configuration runs once
+untimed first (a revision that exports its model to ONNX on first use does it then, into its own cache, as a
+user's second run finds it). Configurations take turns round after round, so a change
 of the machine's load hits all of them; the tables give the median over rounds, each round, the ratio to the
 baseline's default, the stages' own times per frame (results.jsonl), and the Score of the cameras against the
 frames' exact ground truth (completeness x Acc@5 at 960x540).
@@ -23,6 +26,7 @@ frames' exact ground truth (completeness x Acc@5 at 960x540).
 from __future__ import annotations
 
 import argparse
+import compileall
 import os
 import resource
 import subprocess
@@ -119,6 +123,8 @@ def main() -> int:
         dirs[n] = d
     one = dirs[min(args.frames)] / "00000.png"
     configs = _configs(rev, base / "src")
+    for src in {src for _, src, _ in configs}:  # as installed: bytecode compiled once, not in every process
+        compileall.compile_dir(str(src), quiet=1)
     env_of = {label: {"XDG_CACHE_HOME": str(tmp / f"cache{k}")} for k, (label, _, _) in enumerate(configs)}
     for label, src, extra in configs:  # warm-up: exports, caches, the OS's file cache
         _pitchcal(src, ["calibrate", str(one), "--out", str(tmp / "warm"), *extra], env_of[label])
