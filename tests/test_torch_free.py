@@ -4,6 +4,7 @@ torch (and the other training-only packages) unimportable, and a one-line error 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -103,6 +104,34 @@ def test_import_pitchcal_loads_no_heavy_module() -> None:
     )
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == ""
+
+
+@pytest.mark.parametrize(("argv", "env", "threads"), [(["calibrate"], None, 1), (["train"], None, 0), (["video"], "2", 2)])
+def test_the_command_line_starts_with_one_blas_thread_but_for_torch_commands_and_the_users_setting(
+    argv: list[str], env: str | None, threads: int
+) -> None:
+    """A ``pitchcal`` process (numpy not loaded yet) gets one OpenBLAS thread, so that no idle BLAS threads spin at
+    its start; the torch commands keep OpenBLAS's default (one per CPU; 0 here) and a user's
+    ``OPENBLAS_NUM_THREADS`` stays."""
+    environ = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if env is not None:
+        environ["OPENBLAS_NUM_THREADS"] = env
+    code = textwrap.dedent(
+        """
+        import os
+        import pitchcal.cli
+        from threadpoolctl import threadpool_info
+        print(os.environ.get("OPENBLAS_NUM_THREADS"), *(i["num_threads"] for i in threadpool_info()
+                                                        if i["internal_api"] == "openblas"))
+        """
+    )
+    res = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=120,
+                         check=False, env=environ)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    setting, *blas = res.stdout.split()
+    assert setting == ("1" if threads == 1 else str(env))
+    assert blas  # numpy's OpenBLAS, loaded by the CLI
+    assert all(int(b) == threads for b in blas) if threads else setting == "None"
 
 
 def test_the_script_freezes_its_objects_when_the_command_ends() -> None:

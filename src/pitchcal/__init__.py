@@ -11,31 +11,37 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from pitchcal._lazy import attach
-from pitchcal.camera import Camera
-from pitchcal.pitch import (
-    CLASS_NAMES,
-    LINE_MODEL_CLASSES,
-    MIRROR,
-    SOCCERNET_PITCH,
-    Keypoint,
-    KeypointGroup,
-    Marking,
-    Pitch,
-    Plane,
-)
 
 if TYPE_CHECKING:
+    from pitchcal.camera import Camera
     from pitchcal.pipeline import Calibrator, ImageResult
+    from pitchcal.pitch import (
+        CLASS_NAMES,
+        LINE_MODEL_CLASSES,
+        MIRROR,
+        SOCCERNET_PITCH,
+        Keypoint,
+        KeypointGroup,
+        Marking,
+        Pitch,
+        Plane,
+    )
     from pitchcal.players.video import calibrate_video
 
 __version__ = "0.1.0"
 
+_PITCH = ("CLASS_NAMES", "LINE_MODEL_CLASSES", "MIRROR", "SOCCERNET_PITCH", "Keypoint", "KeypointGroup", "Marking",
+          "Pitch", "Plane")  # fmt: skip
 _LAZY = {
+    "Camera": "pitchcal.camera",
+    **dict.fromkeys(_PITCH, "pitchcal.pitch"),
     "Calibrator": "pitchcal.pipeline",
     "ImageResult": "pitchcal.pipeline",
     "calibrate_video": "pitchcal.players.video",
 }
-"""Attributes imported on first access (OpenCV, SciPy and ONNX Runtime load when they are first used)."""
+"""Attributes imported on first access: ``import pitchcal`` loads nothing heavy, numpy comes with the camera and
+the pitch model, OpenCV, SciPy and ONNX Runtime when they are first used (and the command line can set the
+process's BLAS threads before numpy loads them, :mod:`pitchcal.cli`)."""
 
 
 __getattr__, __dir__ = attach(__name__, _LAZY)

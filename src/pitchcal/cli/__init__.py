@@ -7,9 +7,30 @@ Command modules import their heavy dependencies (torch, the renderer) inside the
 from __future__ import annotations
 
 import gc
+import os
+import sys
 
-# Each module registers its commands on ``app`` when imported.
-from pitchcal.cli import (
+_TORCH_COMMANDS = ("train", "train-line-head", "export-weights", "export-onnx")
+"""The commands that run torch, whose matrix products may go through OpenBLAS on some platforms."""
+
+
+def _one_blas_thread() -> None:
+    """At the start of a ``pitchcal`` process (numpy not loaded yet), one OpenBLAS thread unless the user set
+    ``OPENBLAS_NUM_THREADS``: the commands' matrices are small (3x3 to 9x9) and their runs keep the CPUs busy with
+    model passes, so the BLAS threads only spin. Each of the process's OpenBLAS copies (numpy's, SciPy's,
+    OpenCV's) starts one thread per CPU when it loads, and they spin ~0.1 s before they sleep: 0.3-0.4 of the
+    1.5-2.1 CPU s of a one-image ``pitchcal calibrate`` on this project's 2-CPU machine (four interleaved pairs).
+    Left alone: a process that loaded numpy before (a program or a test calling :data:`app`) and the torch
+    commands."""
+    if "numpy" in sys.modules or any(c in sys.argv[1:2] for c in _TORCH_COMMANDS):
+        return
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+_one_blas_thread()
+
+# Each module registers its commands on ``app`` when imported (after the BLAS setting: they load numpy).
+from pitchcal.cli import (  # noqa: E402
     annotations_cmd,  # noqa: E402,F401  (keypoints, show-annotations)
     calibrate_cmd,  # noqa: E402,F401  (calibrate-annotations, calibrate-keypoints, tune)
     evaluate_cmd,  # noqa: E402,F401  (issue: foundation / evaluator)
@@ -22,7 +43,7 @@ from pitchcal.cli import (
     train_cmd,  # noqa: E402,F401  (train)
     video_cmd,  # noqa: E402,F401  (video)
 )
-from pitchcal.cli.app import app
+from pitchcal.cli.app import app  # noqa: E402
 
 
 def main() -> None:
