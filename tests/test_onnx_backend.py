@@ -177,3 +177,21 @@ def test_a_failed_export_falls_back_to_torch(
     assert res.keypoints is not None and np.isfinite(res.keypoints[:, 0]).sum() >= 4
     with pytest.raises(WeightsError, match="no space left"):
         Calibrator(weights, backend="onnx")
+
+
+def test_sessions_plan_no_memory_pattern_and_give_the_maps_of_one() -> None:
+    """pitchcal's sessions run without ONNX Runtime's memory pattern (a pattern per batch size grew the arena) and
+    with it the shipped model gives the same maps, bit for bit, whatever batch sizes came before."""
+    import onnxruntime as ort
+
+    from pitchcal.pipeline.networks import session_options
+
+    opts = session_options(1)
+    assert not opts.enable_mem_pattern and opts.intra_op_num_threads == 1
+    x = model_input(_frames(), (480, 270))
+    plain = OnnxNetwork(shipped_onnx("keypoints"), threads=1)
+    with_pattern = session_options(1)
+    with_pattern.enable_mem_pattern = True
+    other = ort.InferenceSession(str(shipped_onnx("keypoints")), with_pattern, providers=["CPUExecutionProvider"])
+    for batch in (x[:1], x, x[1:]):
+        assert np.array_equal(plain(batch).keypoints, other.run(None, {"image": batch})[0])

@@ -115,13 +115,21 @@ def session_options(threads: int = 0) -> Any:
     """ONNX Runtime's session options for pitchcal's models (``threads`` intra-op threads, 0: all cores): every
     graph optimisation, and no busy-waiting of the pool threads between runs, because the pipelined batch run
     calibrates in another thread of this process meanwhile (in one process, 3 interleaved rounds of 48 frames on
-    2 cores: 7.30 / 7.77 / 7.83 frames/s against 7.0 / 7.4 / 7.6 with spinning)."""
+    2 cores: 7.30 / 7.77 / 7.83 frames/s against 7.0 / 7.4 / 7.6 with spinning).
+
+    No memory pattern: a pattern is planned and its block allocated for each input shape, and a folder run passes
+    batches of several sizes (the flip test's mirrored passes take the images in doubt) two at a time, so the
+    arena grew by blocks the kernel had to zero. Without it, 28 passes of batches of 1-4 in two threads made
+    94,000 page faults and 0.22 s of system time against 150,000 and 0.37 s, all on the first passes, and the same
+    time per pass after them (the same maps, bit for bit); a 96-frame ``pitchcal calibrate`` 165,000-183,000
+    faults against 222,000-248,000 (five interleaved pairs)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
     if threads > 0:
         opts.intra_op_num_threads = threads
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.enable_mem_pattern = False
     opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     return opts
 
