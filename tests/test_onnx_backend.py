@@ -195,3 +195,21 @@ def test_sessions_plan_no_memory_pattern_and_give_the_maps_of_one() -> None:
     other = ort.InferenceSession(str(shipped_onnx("keypoints")), with_pattern, providers=["CPUExecutionProvider"])
     for batch in (x[:1], x, x[1:]):
         assert np.array_equal(plain(batch).keypoints, other.run(None, {"image": batch})[0])
+
+
+def test_the_shipped_exports_crop_the_stem_once() -> None:
+    """The stem's map (64 channels at half the input resolution) is cut to the kept rows by one ``Slice`` and no
+    second one keeps its columns whole: in ONNX Runtime each slice is a copy of the map (3% of a pass)."""
+    import onnx
+
+    from pitchcal.models.heads import _cropped
+
+    x = torch.zeros(1, 2, 5, 7)
+    assert _cropped(x, 5, 7) is x and _cropped(x, 4, 7).shape == (1, 2, 4, 7) and _cropped(x, 4, 6).shape[-1] == 6
+    for path in (shipped_onnx("keypoints"), shipped_tall_onnx()):
+        assert path is not None
+        nodes = onnx.load(str(path)).graph.node
+        made_by = {out: n for n in nodes for out in n.output}
+        stem = [n for n in nodes if n.op_type == "Slice" and getattr(made_by.get(n.input[0]), "name", "") == "/backbone/relu/Relu"]
+        of_stem = [n for n in nodes if n.op_type == "Slice" and n.input[0] in {out for s in stem for out in s.output}]
+        assert len(stem) == 1 and not of_stem, path.name

@@ -143,6 +143,14 @@ def _widen(x: torch.Tensor, width: int, keep: int) -> torch.Tensor:
     return torch.matmul(x, interp_matrix(int(x.shape[-1]), width, x)[:keep].T)
 
 
+def _cropped(x: torch.Tensor, kh: int, kw: int) -> torch.Tensor:
+    """``x[..., :kh, :kw]`` without the slice of an axis it leaves whole: in an ONNX export each slice is a copy
+    of the map (the stem's, 64 channels at half the input resolution)."""
+    if x.shape[-2] > kh:
+        x = x[..., :kh, :]
+    return x[..., :kw] if x.shape[-1] > kw else x
+
+
 def reduce_upsampled(
     features: Sequence[torch.Tensor],
     weight: torch.Tensor,
@@ -170,7 +178,7 @@ def reduce_upsampled(
     for f, w in zip(features, parts, strict=True):
         hw_in = (int(f.shape[-2]), int(f.shape[-1]))
         if hw_in == (height, width):
-            r = conv1x1(f[..., :kh, :kw], w)
+            r = conv1x1(_cropped(f, kh, kw), w)
         elif _reduce_first(f.shape[1], w.shape[0], hw_in, (kh, kw)):
             r = _widen(conv1x1(f, w), width, kw)
             rows.append(r)
