@@ -18,7 +18,7 @@ def _one_blas_thread() -> None:
     """At the start of a ``pitchcal`` process (numpy not loaded yet), one OpenBLAS thread unless the user set
     ``OPENBLAS_NUM_THREADS``: the commands' matrices are small (3x3 to 9x9) and their runs keep the CPUs busy with
     model passes, so the BLAS threads only spin. Each of the process's OpenBLAS copies (numpy's, SciPy's,
-    OpenCV's) starts one thread per CPU when it loads, and they spin ~0.1 s before they sleep: 0.3-0.4 of the
+    OpenCV's) starts its worker threads when it loads, and they spin ~0.1 s before they sleep: 0.3-0.4 of the
     1.5-2.1 CPU s of a one-image ``pitchcal calibrate`` on this project's 2-CPU machine (four interleaved pairs).
     Left alone: a process that loaded numpy before (a program or a test calling :data:`app`) and the torch
     commands."""
