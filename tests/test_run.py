@@ -297,6 +297,26 @@ def test_one_worker_pipelines_chunks_with_the_results_of_one_after_the_other(
             assert a[0].camera.to_dict() == b[0].camera.to_dict()
 
 
+def test_calibrate_batch_leaves_the_marking_evidence_to_the_image_refinement(tiny_kp, frames, monkeypatch) -> None:
+    """Only the model half that another thread calibrates (``detect_batch``) makes the evidence beside the pass;
+    ``calibrate_batch`` (one thread, or worker processes with a solve pool) leaves it to the refinement."""
+    import pitchcal.pipeline.calibrator
+
+    made: list[str] = []
+    real = pitchcal.pipeline.calibrator.frame_evidence
+    monkeypatch.setattr(pitchcal.pipeline.calibrator, "frame_evidence",
+                        lambda im: made.append(threading.current_thread().name) or real(im))  # fmt: skip
+    cal = Calibrator(tiny_kp)
+    paths = sorted(frames[0].glob("f*.png"))[:2]
+    plain = cal.calibrate_batch(paths)
+    assert made == []
+    halves = cal.solve_batch(cal.detect_batch(paths))
+    assert len(made) == 2
+    assert [r.camera.to_dict() if r.camera else None for r in plain] == [
+        r.camera.to_dict() if r.camera else None for r in halves
+    ]
+
+
 def _steps_of(log: list[str], item: int):  # noqa: ANN202 - a generator of steps
     """An item's second half: even items wait for one piece of work done aside, odd ones for none."""
     log.append(f"start {item}")

@@ -106,7 +106,10 @@ def test_import_pitchcal_loads_no_heavy_module() -> None:
     assert res.stdout.strip() == ""
 
 
-@pytest.mark.parametrize(("argv", "env", "threads"), [(["calibrate"], None, 1), (["train"], None, 0), (["video"], "2", 2)])
+@pytest.mark.parametrize(
+    ("argv", "env", "threads"),
+    [(["calibrate"], None, 1), (["train"], None, 0), (["-v", "train"], None, 0), (["video"], "2", 2)],
+)
 def test_the_command_line_starts_with_one_blas_thread_but_for_torch_commands_and_the_users_setting(
     argv: list[str], env: str | None, threads: int
 ) -> None:

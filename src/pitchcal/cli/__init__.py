@@ -22,7 +22,8 @@ def _one_blas_thread() -> None:
     1.5-2.1 CPU s of a one-image ``pitchcal calibrate`` on this project's 2-CPU machine (four interleaved pairs).
     Left alone: a process that loaded numpy before (a program or a test calling :data:`app`) and the torch
     commands."""
-    if "numpy" in sys.modules or any(c in sys.argv[1:2] for c in _TORCH_COMMANDS):
+    command = next((a for a in sys.argv[1:] if not a.startswith("-")), None)  # after the global options (-v)
+    if "numpy" in sys.modules or command in _TORCH_COMMANDS:
         return
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 

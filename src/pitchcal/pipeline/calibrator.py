@@ -240,7 +240,7 @@ class Calibrator:
         evidence for the image refinement (unless given). Mostly outside the GIL (decoding, ONNX Runtime, OpenCV),
         so a thread can run it for the next batch while another calibrates this one."""
         batch = self._prepared(images, color_order, ids, evidence)
-        batch.detected = [self._detect_part(part) for part in self._parts(batch)]
+        batch.detected = [self._detect_part(part, with_evidence=True) for part in self._parts(batch)]
         return batch
 
     def solve_batch(
@@ -296,8 +296,11 @@ class Calibrator:
                 ev = None if batch.evidence is None else [batch.evidence[i] for i in at]
                 yield _Part(at, [batch.imgs[j] for j in group[k : k + step]], [batch.names[i] for i in at], ev)
 
-    def _detect_part(self, part: _Part) -> _Detected:
-        """One model batch through the model (with :attr:`flip_adaptive`, its direct pass only)."""
+    def _detect_part(self, part: _Part, with_evidence: bool = False) -> _Detected:
+        """One model batch through the model (with :attr:`flip_adaptive`, its direct pass only); ``with_evidence``:
+        and each image's marking evidence, where another thread will calibrate the batch (:meth:`detect_batch`).
+        :meth:`calibrate_batch` leaves it to the image refinement, made where it is needed: in the same thread, or
+        in the workers of a ``solve_pool``, which would otherwise be sent each map beside its image."""
         det = self.detector
         t0 = time.perf_counter()
         det.take_lock_wait()
@@ -307,7 +310,7 @@ class Calibrator:
         else:
             kps, lines = det.detect(part.imgs)
         t_model = (time.perf_counter() - t0 - det.take_lock_wait()) / len(part.imgs)  # not another batch's turn
-        if part.evidence is not None or not self.frame_solver.refine_image:
+        if not with_evidence or part.evidence is not None or not self.frame_solver.refine_image:
             return _Detected(part, kps, lines, direct, t_model)
         # the image refinement's marking evidence, made here (OpenCV, mostly outside the GIL) rather than in the
         # thread that calibrates: in a folder run that thread is the one the others wait for

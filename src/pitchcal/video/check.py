@@ -151,13 +151,9 @@ def _pick_tracks(out: list[StableFrame], shares: dict[int, _Shares], summary: Im
                     shares[k]["stab"] = shares[k]["alt"]
 
 
-def check_evidence(image: np.ndarray) -> MarkingEvidence:
-    """The evidence the check judges a frame by: the marking pixels of its calibration frame.
-
-    Args:
-        image: (H, W, 3) uint8 BGR, the video's frame.
-    """
-    return frame_evidence(image)
+check_evidence = frame_evidence
+"""The evidence the check judges a frame by (an (H, W, 3) uint8 BGR video frame): the marking pixels of its
+calibration frame, :func:`pitchcal.evidence.frame_evidence`, as the solver's image refinement sees them."""
 
 
 class EvidenceStore:
